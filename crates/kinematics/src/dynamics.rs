@@ -1,0 +1,254 @@
+//! Rigid-body dynamics of the chain, written by hand in 3D-vector form:
+//! recursive Newton-Euler ([`rnea`]), gravity and nonlinear effects, the composite rigid
+//! body algorithm ([`crba`]) and forward dynamics (CRBA + Cholesky).
+//!
+//! The equation of motion is (2.24): `M(q) q̈ + C(q, q̇) q̇ + g(q) = τ`.
+//! Every quantity of body `i` is in body `i`'s coordinates; moments are about its origin.
+
+use nalgebra::{DVector, Vector3};
+
+use crate::data::Data;
+use crate::error::{KinematicsError, Result};
+use crate::kinematics::{check, joint_transforms};
+use crate::model::{JointType, Model};
+
+/// Forward pass of RNEA over bodies `0..count`: angular velocity, angular acceleration and
+/// linear acceleration of each body origin (`data.omega`, `omega_dot`, `acc`), in body
+/// coordinates. `v` / `a` of `None` mean zero; `with_gravity` adds the base acceleration
+/// `-g` (gravity as a fictitious upward acceleration). Needs `data.iso_parent_body`.
+#[inline]
+pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a: Option<&[f64]>, with_gravity: bool, count: usize) {
+    let mut w_p = Vector3::zeros();
+    let mut wd_p = Vector3::zeros();
+    let mut a_p = if with_gravity { -model.gravity } else { Vector3::zeros() };
+    for i in 0..count {
+        let joint = &model.joints[i];
+        let iso = &data.iso_parent_body[i];
+        let p = iso.translation.vector;
+        let rot = iso.rotation.matrix();
+        let a_lin = rot.tr_mul(&(a_p + wd_p.cross(&p) + w_p.cross(&w_p.cross(&p))));
+        let w_in = rot.tr_mul(&w_p);
+        let wd_in = rot.tr_mul(&wd_p);
+        let s = joint.axis;
+        let qd = v.map_or(0.0, |v| v[i]);
+        let qdd = a.map_or(0.0, |a| a[i]);
+        let (w, wd, acc) = match joint.kind {
+            JointType::Revolute => (w_in + s * qd, wd_in + s * qdd + w_in.cross(&(s * qd)), a_lin),
+            JointType::Prismatic => (w_in, wd_in, a_lin + w_in.cross(&(s * qd)) * 2.0 + s * qdd),
+        };
+        data.omega[i] = w;
+        data.omega_dot[i] = wd;
+        data.acc[i] = acc;
+        (w_p, wd_p, a_p) = (w, wd, acc);
+    }
+}
+
+/// Body forces from the forward pass and the backward pass; torques into `out`.
+#[inline]
+fn backward_pass(model: &Model, data: &mut Data, out: &mut DVector<f64>) {
+    let n = model.nq();
+    for i in 0..n {
+        let b = &model.body_origin[i];
+        let (w, wd, acc) = (data.omega[i], data.omega_dot[i], data.acc[i]);
+        data.force[i] = acc * b.mass + wd.cross(&b.h) + w.cross(&w.cross(&b.h));
+        data.moment[i] = b.inertia * wd + w.cross(&(b.inertia * w)) + b.h.cross(&acc);
+    }
+    for i in (0..n).rev() {
+        let s = model.joints[i].axis;
+        out[i] = match model.joints[i].kind {
+            JointType::Revolute => s.dot(&data.moment[i]),
+            JointType::Prismatic => s.dot(&data.force[i]),
+        };
+        if i > 0 {
+            let iso = &data.iso_parent_body[i];
+            let f = iso.rotation * data.force[i];
+            let m = iso.rotation * data.moment[i] + iso.translation.vector.cross(&f);
+            data.force[i - 1] += f;
+            data.moment[i - 1] += m;
+        }
+    }
+}
+
+/// Inverse dynamics by recursive Newton-Euler: `τ = M(q) a + C(q, v) v + g(q)` into
+/// `data.tau` (length nq). `q`, `v`, `a` have length nq. Allocates nothing.
+pub fn rnea<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], a: &[f64]) -> Result<&'d DVector<f64>> {
+    check(model, data, "q", q)?;
+    check(model, data, "v", v)?;
+    check(model, data, "a", a)?;
+    joint_transforms(model, data, q);
+    forward_pass(model, data, Some(v), Some(a), true, model.nq());
+    let mut tau = std::mem::take(&mut data.tau);
+    backward_pass(model, data, &mut tau);
+    data.tau = tau;
+    Ok(&data.tau)
+}
+
+/// Gravity torques `g(q)` into `data.g`. Allocates nothing.
+pub fn gravity<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d DVector<f64>> {
+    check(model, data, "q", q)?;
+    joint_transforms(model, data, q);
+    forward_pass(model, data, None, None, true, model.nq());
+    let mut g = std::mem::take(&mut data.g);
+    backward_pass(model, data, &mut g);
+    data.g = g;
+    Ok(&data.g)
+}
+
+/// Nonlinear effects `C(q, v) v + g(q)` into `data.nle`. Allocates nothing.
+pub fn nonlinear_effects<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64]) -> Result<&'d DVector<f64>> {
+    check(model, data, "q", q)?;
+    check(model, data, "v", v)?;
+    joint_transforms(model, data, q);
+    forward_pass(model, data, Some(v), None, true, model.nq());
+    let mut nle = std::mem::take(&mut data.nle);
+    backward_pass(model, data, &mut nle);
+    data.nle = nle;
+    Ok(&data.nle)
+}
+
+/// Joint-space mass matrix by the composite rigid body algorithm into `data.mass_matrix`
+/// (nq x nq, both triangles filled). Allocates nothing.
+pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d nalgebra::DMatrix<f64>> {
+    check(model, data, "q", q)?;
+    joint_transforms(model, data, q);
+    crba_from_transforms(model, data);
+    Ok(&data.mass_matrix)
+}
+
+fn crba_from_transforms(model: &Model, data: &mut Data) {
+    let n = model.nq();
+    for i in 0..n {
+        let b = &model.body_origin[i];
+        data.comp_mass[i] = b.mass;
+        data.comp_h[i] = b.h;
+        data.comp_inertia[i] = b.inertia;
+    }
+    // Composite bodies, tip to base: body i's composite moved into its parent's frame.
+    for i in (1..n).rev() {
+        let iso = &data.iso_parent_body[i];
+        let (r, p) = (iso.rotation.matrix(), iso.translation.vector);
+        let m = data.comp_mass[i];
+        let h = r * data.comp_h[i];
+        let hp = h.dot(&p);
+        // I_parent = R I Rᵀ - (p hᵀ + h pᵀ - 2 (h·p) 1) + m (|p|² 1 - p pᵀ)
+        let mut inertia = r * data.comp_inertia[i] * r.transpose() - (p * h.transpose() + h * p.transpose()) - p * p.transpose() * m;
+        let diag = 2.0 * hp + m * p.norm_squared();
+        inertia[(0, 0)] += diag;
+        inertia[(1, 1)] += diag;
+        inertia[(2, 2)] += diag;
+        data.comp_mass[i - 1] += m;
+        data.comp_h[i - 1] += h + p * m;
+        data.comp_inertia[i - 1] += inertia;
+    }
+    // Column i: the force the composite of body i needs for a unit joint-i acceleration,
+    // carried down the chain and projected onto each joint axis.
+    for i in 0..n {
+        let s = model.joints[i].axis;
+        let (h, inertia, m) = (data.comp_h[i], &data.comp_inertia[i], data.comp_mass[i]);
+        let (mut f, mut nm) = match model.joints[i].kind {
+            JointType::Revolute => (s.cross(&h), inertia * s),
+            JointType::Prismatic => (s * m, h.cross(&s)),
+        };
+        data.mass_matrix[(i, i)] = project(model.joints[i].kind, &s, &f, &nm);
+        for j in (0..i).rev() {
+            let iso = &data.iso_parent_body[j + 1];
+            f = iso.rotation * f;
+            nm = iso.rotation * nm + iso.translation.vector.cross(&f);
+            let sj = model.joints[j].axis;
+            let mji = project(model.joints[j].kind, &sj, &f, &nm);
+            data.mass_matrix[(j, i)] = mji;
+            data.mass_matrix[(i, j)] = mji;
+        }
+    }
+}
+
+#[inline]
+fn project(kind: JointType, s: &Vector3<f64>, f: &Vector3<f64>, n: &Vector3<f64>) -> f64 {
+    match kind {
+        JointType::Revolute => s.dot(n),
+        JointType::Prismatic => s.dot(f),
+    }
+}
+
+/// Forward dynamics `q̈ = M(q)⁻¹ (τ - C(q, v) v - g(q))` into `data.qdd`, by CRBA,
+/// nonlinear effects and an in-place Cholesky solve. Also leaves `data.mass_matrix` and
+/// `data.nle` current. Allocates nothing.
+pub fn forward_dynamics<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f64]) -> Result<&'d DVector<f64>> {
+    check(model, data, "tau", tau)?;
+    nonlinear_effects(model, data, q, v)?;
+    crba_from_transforms(model, data);
+    data.chol.copy_from(&data.mass_matrix);
+    for i in 0..model.nq() {
+        data.rhs[i] = tau[i] - data.nle[i];
+    }
+    if !cholesky_solve_in_place(&mut data.chol, &mut data.rhs) {
+        return Err(KinematicsError::SingularMassMatrix);
+    }
+    data.qdd.copy_from(&data.rhs);
+    Ok(&data.qdd)
+}
+
+/// Solves `A x = b` for symmetric positive definite `A` in place: `A` is overwritten by
+/// its Cholesky factor (lower triangle), `b` by `x`. Returns false if `A` is not positive
+/// definite. Allocates nothing.
+pub fn cholesky_solve_in_place(a: &mut nalgebra::DMatrix<f64>, b: &mut DVector<f64>) -> bool {
+    let n = a.nrows();
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[(j, j)] = d;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[(i, k)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[(k, i)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+    true
+}
+
+/// Kinetic energy `½ vᵀ M(q) v` (J). Runs [`crba`].
+pub fn kinetic_energy(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) -> Result<f64> {
+    check(model, data, "v", v)?;
+    crba(model, data, q)?;
+    let n = model.nq();
+    let mut e = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            e += v[i] * data.mass_matrix[(i, j)] * v[j];
+        }
+    }
+    Ok(0.5 * e)
+}
+
+/// Potential energy `-Σ mᵢ gᵀ cᵢ` of all bodies in the base (J). Runs forward kinematics.
+pub fn potential_energy(model: &Model, data: &mut Data, q: &[f64]) -> Result<f64> {
+    crate::kinematics::forward_kinematics(model, data, q)?;
+    let mut e = 0.0;
+    for (i, b) in model.inertias().iter().enumerate() {
+        let c = data.iso_base_body[i] * nalgebra::Point3::from(b.com);
+        e -= b.mass * model.gravity.dot(&c.coords);
+    }
+    Ok(e)
+}

@@ -1,0 +1,128 @@
+//! Identities between the dynamics algorithms (CRBA columns = RNEA with unit accelerations,
+//! C q̇ = RNEA(q, q̇, 0) - g, forward dynamics inverts RNEA), energy conservation of
+//! unactuated motion under RK4, and the payload's gravity moment computed by hand.
+
+mod common;
+use common::*;
+use nalgebra::{DVector, Matrix3, Vector3};
+use scanservo_kinematics::*;
+
+#[test]
+fn mass_matrix_is_symmetric_positive_definite_and_matches_rnea_columns() {
+    let m = Model::iiwa14();
+    let mut d = Data::new(&m);
+    let mut r = rng(3);
+    for _ in 0..200 {
+        let q = random_q(&m, &mut r);
+        let mm = crba(&m, &mut d, &q).unwrap().clone();
+        assert!((&mm - mm.transpose()).amax() < 1e-14);
+        assert!(mm.clone().cholesky().is_some(), "M not positive definite at {q:?}");
+        let g = gravity(&m, &mut d, &q).unwrap().clone();
+        for i in 0..7 {
+            let mut e = vec![0.0; 7];
+            e[i] = 1.0;
+            let col = rnea(&m, &mut d, &q, &[0.0; 7], &e).unwrap() - &g;
+            assert!((col - mm.column(i)).amax() < 1e-12, "column {i}");
+        }
+    }
+}
+
+#[test]
+fn coriolis_term_matches_rnea_without_acceleration() {
+    let m = Model::iiwa14();
+    let mut d = Data::new(&m);
+    let mut r = rng(4);
+    for _ in 0..50 {
+        let q = random_q(&m, &mut r);
+        let v = random_vec(7, 2.0, &mut r);
+        let a = random_vec(7, 5.0, &mut r);
+        let g = gravity(&m, &mut d, &q).unwrap().clone();
+        let nle = nonlinear_effects(&m, &mut d, &q, &v).unwrap().clone();
+        let rn = rnea(&m, &mut d, &q, &v, &[0.0; 7]).unwrap().clone();
+        assert!((&nle - &rn).amax() < 1e-12);
+        // tau = M a + nle
+        let mm = crba(&m, &mut d, &q).unwrap().clone();
+        let tau = rnea(&m, &mut d, &q, &v, &a).unwrap().clone();
+        assert!((&tau - (&mm * DVector::from_column_slice(&a) + &nle)).amax() < 1e-10);
+        // C q̇ is quadratic in q̇: nle(2v) - g = 4 (nle(v) - g)
+        let v2: Vec<f64> = v.iter().map(|x| 2.0 * x).collect();
+        let nle2 = nonlinear_effects(&m, &mut d, &q, &v2).unwrap().clone();
+        assert!(((&nle2 - &g) - (&nle - &g) * 4.0).amax() < 1e-10);
+    }
+}
+
+#[test]
+fn forward_dynamics_inverts_rnea() {
+    let m = Model::iiwa14().with_payload(Inertia::cuboid(2.0, Vector3::new(0.01, 0.02, 0.06), Vector3::new(0.25, 0.23, 0.11))).unwrap();
+    let mut d = Data::new(&m);
+    let mut r = rng(5);
+    for _ in 0..100 {
+        let q = random_q(&m, &mut r);
+        let v = random_vec(7, 2.0, &mut r);
+        let a = random_vec(7, 5.0, &mut r);
+        let tau = rnea(&m, &mut d, &q, &v, &a).unwrap().clone();
+        let qdd = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
+        assert!((qdd - DVector::from_column_slice(&a)).amax() < 1e-9, "{qdd} vs {a:?}");
+    }
+}
+
+#[test]
+fn unactuated_motion_conserves_energy_under_rk4() {
+    let m = Model::iiwa14();
+    let mut d = Data::new(&m);
+    let mut q = DVector::from_column_slice(&[0.2, 0.5, -0.3, -1.0, 0.4, 0.8, 0.0]);
+    let mut v = DVector::from_column_slice(&[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]);
+    let energy = |q: &DVector<f64>, v: &DVector<f64>, d: &mut Data| {
+        kinetic_energy(&m, d, q.as_slice(), v.as_slice()).unwrap() + potential_energy(&m, d, q.as_slice()).unwrap()
+    };
+    let e0 = energy(&q, &v, &mut d);
+    let dt = 1e-4;
+    let zero = [0.0; 7];
+    let mut f = |q: &DVector<f64>, v: &DVector<f64>| forward_dynamics(&m, &mut d, q.as_slice(), v.as_slice(), &zero).unwrap().clone();
+    for _ in 0..10_000 {
+        let k1v = f(&q, &v);
+        let k1q = v.clone();
+        let k2v = f(&(&q + &k1q * (dt / 2.0)), &(&v + &k1v * (dt / 2.0)));
+        let k2q = &v + &k1v * (dt / 2.0);
+        let k3v = f(&(&q + &k2q * (dt / 2.0)), &(&v + &k2v * (dt / 2.0)));
+        let k3q = &v + &k2v * (dt / 2.0);
+        let k4v = f(&(&q + &k3q * dt), &(&v + &k3v * dt));
+        let k4q = &v + &k3v * dt;
+        q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
+        v += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
+    }
+    let e1 = energy(&q, &v, &mut d);
+    let scale = kinetic_energy(&m, &mut d, &[0.0; 7], &[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]).unwrap().max(1.0);
+    assert!(((e1 - e0) / scale).abs() < 1e-6, "energy drift {} J (E0 {e0})", e1 - e0);
+}
+
+#[test]
+fn payload_adds_the_weights_moment_to_gravity_at_q0() {
+    let m0 = Model::iiwa14();
+    let (mass, dx) = (3.0, 0.05);
+    let payload = Inertia::new(mass, Vector3::new(dx, 0.0, 0.1), Matrix3::from_diagonal(&Vector3::new(0.01, 0.02, 0.03)));
+    let m1 = m0.with_payload(payload).unwrap();
+    let mut d0 = Data::new(&m0);
+    let mut d1 = Data::new(&m1);
+    let g0 = gravity(&m0, &mut d0, &[0.0; 7]).unwrap().clone();
+    let g1 = gravity(&m1, &mut d1, &[0.0; 7]).unwrap().clone();
+    // At q = 0 the weight m g acts dx in front of every joint axis. The holding torque about
+    // +y (joints 2, 6) is -m g dx, about -y (joint 4) +m g dx; vertical axes feel nothing.
+    let w = mass * STANDARD_GRAVITY * dx;
+    let expected = [0.0, -w, 0.0, w, 0.0, -w, 0.0];
+    for i in 0..7 {
+        assert!(((g1[i] - g0[i]) - expected[i]).abs() < 1e-12, "joint {i}: {} vs {}", g1[i] - g0[i], expected[i]);
+    }
+    // Replacing the payload does not stack it; a zero mass removes it.
+    let again = m1.with_payload(payload).unwrap();
+    assert_eq!(again.inertias(), m1.inertias());
+    assert_eq!(m1.with_payload(Inertia::zero()).unwrap().inertias(), m0.inertias());
+    assert!(m0.with_payload(Inertia::new(-1.0, Vector3::zeros(), Matrix3::identity())).is_err());
+}
+
+#[test]
+fn cholesky_rejects_indefinite_matrices() {
+    let mut a = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+    let mut b = DVector::from_column_slice(&[1.0, 1.0]);
+    assert!(!cholesky_solve_in_place(&mut a, &mut b));
+}

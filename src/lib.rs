@@ -1,0 +1,11 @@
+//! scanservo: absolutely accurate path following with a stationary 2D laser line scanner,
+//! model-based ICP and task-space control of a KUKA LBR iiwa 14 R820.
+//!
+//! This facade re-exports the workspace crates:
+//! [`kinematics`] (robot model and dynamics), [`scanner`] (meshes and the line scanner)
+//! and [`icp`] (model-based registration).
+#![warn(missing_docs)]
+
+pub use scanservo_icp as icp;
+pub use scanservo_kinematics as kinematics;
+pub use scanservo_scanner as scanner;
