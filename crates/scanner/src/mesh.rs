@@ -1,0 +1,221 @@
+//! [`Mesh`]: a validated triangle mesh with normals (2.13), centroids (2.14), areas and the
+//! mass properties of the solid it bounds.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+
+use crate::error::{Result, ScannerError};
+
+/// What [`Mesh::new`] repaired while validating.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MeshReport {
+    /// Zero-area triangles that were dropped.
+    pub dropped_degenerate: usize,
+    /// True when the triangles were inward-facing (negative signed volume) and were flipped.
+    pub flipped: bool,
+}
+
+/// A triangle mesh. Units are whatever the vertices are in (m inside scanservo).
+///
+/// Normals are outward unit face normals `(d2 - d1) × (d3 - d1)`, normalised (2.13);
+/// centroids are the vertex means (2.14). Built only through [`Mesh::new`], so every mesh
+/// is valid: finite vertices, indices in range, no zero-area triangle, non-empty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh {
+    vertices: Vec<Point3<f64>>,
+    triangles: Vec<[u32; 3]>,
+    normals: Vec<Vector3<f64>>,
+    centroids: Vec<Point3<f64>>,
+    areas: Vec<f64>,
+    report: MeshReport,
+}
+
+/// Mass properties of the solid a closed mesh bounds, for a uniform density.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MassProperties {
+    /// Volume (unit³).
+    pub volume: f64,
+    /// Mass given by the caller.
+    pub mass: f64,
+    /// Centre of mass.
+    pub com: Point3<f64>,
+    /// Inertia tensor about the centre of mass, mesh axes.
+    pub inertia_com: Matrix3<f64>,
+}
+
+impl Mesh {
+    /// Validates and builds a mesh. Non-finite vertices, out-of-range indices and an empty
+    /// result are errors; zero-area triangles are dropped and an inward orientation (negative
+    /// signed volume) is flipped, both recorded in [`Mesh::report`].
+    pub fn new(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Result<Self> {
+        if let Some((index, v)) = vertices.iter().enumerate().find(|(_, v)| !v.iter().all(|c| c.is_finite())) {
+            return Err(ScannerError::NonFiniteVertex { index, value: [v.x, v.y, v.z] });
+        }
+        let count = vertices.len();
+        for (t, tri) in triangles.iter().enumerate() {
+            if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
+                return Err(ScannerError::IndexOutOfRange { triangle: t, vertex: bad as usize, count });
+            }
+        }
+        if triangles.is_empty() {
+            return Err(ScannerError::EmptyMesh { reason: "no triangles".into() });
+        }
+        let mut report = MeshReport::default();
+        let before = triangles.len();
+        let mut triangles: Vec<[u32; 3]> = triangles
+            .into_iter()
+            .filter(|t| {
+                let [a, b, c] = t.map(|i| vertices[i as usize]);
+                let cross = (b - a).cross(&(c - a));
+                let n = cross.norm();
+                // Zero area, or a sliver whose normal is pure rounding noise.
+                n > 0.0 && n.is_finite() && n > 1e-14 * (b - a).norm() * (c - a).norm()
+            })
+            .collect();
+        report.dropped_degenerate = before - triangles.len();
+        if triangles.is_empty() {
+            return Err(ScannerError::EmptyMesh { reason: format!("all {before} triangles have zero area") });
+        }
+        // Orientation is only defined for a closed surface; an open patch is kept as given.
+        if closed(&triangles) && signed_volume(&vertices, &triangles) < 0.0 {
+            for t in &mut triangles {
+                t.swap(1, 2);
+            }
+            report.flipped = true;
+        }
+        let mut mesh = Self { vertices, triangles, normals: Vec::new(), centroids: Vec::new(), areas: Vec::new(), report };
+        mesh.normals = mesh.triangles.iter().map(|t| mesh.face_cross(t).normalize()).collect();
+        mesh.areas = mesh.triangles.iter().map(|t| 0.5 * mesh.face_cross(t).norm()).collect();
+        mesh.centroids = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| mesh.vertices[i as usize].coords);
+                Point3::from((a + b + c) / 3.0)
+            })
+            .collect();
+        Ok(mesh)
+    }
+
+    fn face_cross(&self, t: &[u32; 3]) -> Vector3<f64> {
+        let [a, b, c] = t.map(|i| self.vertices[i as usize]);
+        (b - a).cross(&(c - a))
+    }
+
+    /// Vertices.
+    pub fn vertices(&self) -> &[Point3<f64>] {
+        &self.vertices
+    }
+    /// Triangles as vertex indices, counter-clockwise seen from outside.
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+    /// Outward unit face normals (2.13).
+    pub fn normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+    /// Face centroids (2.14).
+    pub fn centroids(&self) -> &[Point3<f64>] {
+        &self.centroids
+    }
+    /// Face areas.
+    pub fn areas(&self) -> &[f64] {
+        &self.areas
+    }
+    /// What validation repaired.
+    pub fn report(&self) -> MeshReport {
+        self.report
+    }
+    /// The three corners of triangle `i`.
+    pub fn triangle(&self, i: usize) -> [Point3<f64>; 3] {
+        self.triangles[i].map(|k| self.vertices[k as usize])
+    }
+    /// Total surface area.
+    pub fn surface_area(&self) -> f64 {
+        self.areas.iter().sum()
+    }
+    /// Axis-aligned bounding box (min, max).
+    pub fn bounding_box(&self) -> (Point3<f64>, Point3<f64>) {
+        let mut lo = Point3::from(Vector3::repeat(f64::INFINITY));
+        let mut hi = Point3::from(Vector3::repeat(f64::NEG_INFINITY));
+        for v in &self.vertices {
+            lo = lo.inf(v);
+            hi = hi.sup(v);
+        }
+        (lo, hi)
+    }
+    /// Signed volume enclosed (positive for an outward closed mesh).
+    pub fn volume(&self) -> f64 {
+        signed_volume(&self.vertices, &self.triangles)
+    }
+
+    /// True when every edge is shared by exactly two triangles with opposite directions
+    /// (a closed, consistently oriented 2-manifold).
+    pub fn is_closed(&self) -> bool {
+        closed(&self.triangles)
+    }
+
+
+    /// Volume, centre of mass and inertia about the centre of mass of the solid for a
+    /// uniform density giving `mass`, from signed tetrahedra to the origin (divergence
+    /// theorem). Only meaningful for a closed mesh.
+    pub fn mass_properties(&self, mass: f64) -> Result<MassProperties> {
+        if !(mass.is_finite() && mass > 0.0) {
+            return Err(ScannerError::InvalidParameter { name: "mass", value: mass, reason: "must be positive and finite" });
+        }
+        let mut volume = 0.0;
+        let mut first = Vector3::zeros();
+        let mut second = Matrix3::zeros();
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| self.vertices[i as usize].coords);
+            let det = a.dot(&b.cross(&c));
+            volume += det / 6.0;
+            first += (a + b + c) * (det / 24.0);
+            let s = a + b + c;
+            // ∫ x xᵀ dV over the tetrahedron (0, a, b, c) = det/120 (Σ vᵢ vᵢᵀ + s sᵀ).
+            second += (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose()) * (det / 120.0);
+        }
+        if volume <= 0.0 {
+            return Err(ScannerError::InvalidParameter { name: "volume", value: volume, reason: "the mesh encloses no volume (not closed?)" });
+        }
+        let density = mass / volume;
+        let com = first / volume;
+        // Second moment about the COM, then I = tr(C) 1 - C.
+        let c = (second - com * com.transpose() * volume) * density;
+        let inertia_com = Matrix3::identity() * c.trace() - c;
+        Ok(MassProperties { volume, mass, com: Point3::from(com), inertia_com })
+    }
+
+    /// A copy with every vertex mapped by `iso` (normals follow).
+    pub fn transformed(&self, iso: &nalgebra::Isometry3<f64>) -> Self {
+        let mut m = self.clone();
+        for v in &mut m.vertices {
+            *v = iso * *v;
+        }
+        for n in &mut m.normals {
+            *n = iso * *n;
+        }
+        for c in &mut m.centroids {
+            *c = iso * *c;
+        }
+        m
+    }
+}
+
+fn closed(triangles: &[[u32; 3]]) -> bool {
+    let mut edges: Vec<(u32, u32)> = triangles.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).collect();
+    edges.sort_unstable();
+    if edges.windows(2).any(|w| w[0] == w[1]) {
+        return false; // the same directed edge twice: inconsistent or non-manifold
+    }
+    edges.iter().all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
+}
+
+fn signed_volume(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> f64 {
+    triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| vertices[i as usize].coords);
+            a.dot(&b.cross(&c)) / 6.0
+        })
+        .sum()
+}
