@@ -1,0 +1,167 @@
+//! Parameters of [`crate::register`]; the defaults are the thesis's Table 3.3.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{IcpError, Result};
+
+/// How correspondences are found and which metric is minimised (thesis §3.4 names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variant {
+    /// ExPzP: exact closest points on the triangles, point-to-point metric, closed-form
+    /// rigid fit (Horn / SVD, eq. 3.5).
+    ExactPointToPoint,
+    /// ExPzE: exact closest points (BVH), point-to-plane metric: accurate, slower.
+    ExactPointToPlane,
+    /// ApPzE: nearest face centroid (kd-tree) and that face's plane (§3.2.3): the thesis's
+    /// fast method, with a systematic error of a few µm.
+    #[default]
+    ApproxPointToPlane,
+    /// Ours: nearest centroid from the kd-tree, then a walk over neighbouring triangles to
+    /// the one that holds the true closest point: ExPzE's accuracy at close to ApPzE's cost.
+    RefinedPointToPlane,
+}
+
+impl Variant {
+    /// The thesis's short name (ExPzP, ExPzE, ApPzE) or ours (RePzE).
+    pub fn short_name(self) -> &'static str {
+        match self {
+            Self::ExactPointToPoint => "ExPzP",
+            Self::ExactPointToPlane => "ExPzE",
+            Self::ApproxPointToPlane => "ApPzE",
+            Self::RefinedPointToPlane => "RePzE",
+        }
+    }
+    /// Every variant.
+    pub const ALL: [Variant; 4] = [Self::ExactPointToPoint, Self::ExactPointToPlane, Self::ApproxPointToPlane, Self::RefinedPointToPlane];
+}
+
+/// Down-weighting of large residuals.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum RobustKernel {
+    /// Plain least squares.
+    #[default]
+    None,
+    /// Huber: weight 1 up to `k` (m), `k / |r|` beyond.
+    Huber {
+        /// Threshold (m).
+        k: f64,
+    },
+    /// Tukey's biweight: `(1 - (r / c)²)²` up to `c` (m), 0 beyond.
+    Tukey {
+        /// Threshold (m).
+        c: f64,
+    },
+}
+
+impl RobustKernel {
+    /// Weight of a residual `r` (m).
+    #[inline]
+    pub fn weight(&self, r: f64) -> f64 {
+        match *self {
+            Self::None => 1.0,
+            Self::Huber { k } => {
+                let a = r.abs();
+                if a <= k { 1.0 } else { k / a }
+            }
+            Self::Tukey { c } => {
+                let u = r / c;
+                if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 }
+            }
+        }
+    }
+}
+
+/// Registration parameters. Defaults: Table 3.3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IcpParams {
+    /// Correspondences and metric. Default ApPzE.
+    pub variant: Variant,
+    /// k_max (3.20). Default 6.
+    pub max_iterations: usize,
+    /// τ_T,min: a step whose translation (3.17) is below this, with its rotation below
+    /// `min_step_rotation`, ends the iteration as converged (3.19) (m). Default 100e-6.
+    pub min_step_translation: f64,
+    /// τ_R,min (rad), (3.19). Default 0.1 deg.
+    pub min_step_rotation: f64,
+    /// τ_T,max: a total correction whose translation (3.17) exceeds this is rejected (3.21)
+    /// (m). Default 0.05.
+    pub max_translation: f64,
+    /// τ_R,max (rad), (3.21). Default 5 deg.
+    pub max_rotation: f64,
+    /// Pairs farther apart than this are dropped (m). Default infinite (none dropped).
+    pub max_correspondence_distance: f64,
+    /// Robust weighting of the point-to-plane residuals. Default none.
+    pub robust: RobustKernel,
+    /// Fewer usable correspondences than this gives `TooFewPoints`. Default 6.
+    pub min_points: usize,
+    /// A direction of the normal matrix whose eigenvalue, relative to the largest, is below
+    /// this is reported as weakly constrained (§5.5.1). Default 1e-4.
+    pub weak_ratio: f64,
+    /// Below this relative eigenvalue the problem is degenerate: the registration stops
+    /// with `Degenerate` and returns the initial guess. Default 1e-10.
+    pub degenerate_ratio: f64,
+    /// Search correspondences with rayon when there are at least this many points
+    /// (`usize::MAX`: always serial). Results are bit-identical either way. Default 2048.
+    pub parallel_min_points: usize,
+}
+
+impl Default for IcpParams {
+    fn default() -> Self {
+        Self {
+            variant: Variant::ApproxPointToPlane,
+            max_iterations: 6,
+            min_step_translation: 100e-6,
+            min_step_rotation: 0.1f64.to_radians(),
+            max_translation: 0.050,
+            max_rotation: 5f64.to_radians(),
+            max_correspondence_distance: f64::INFINITY,
+            robust: RobustKernel::None,
+            min_points: 6,
+            weak_ratio: 1e-4,
+            degenerate_ratio: 1e-10,
+            parallel_min_points: 2048,
+        }
+    }
+}
+
+impl IcpParams {
+    /// The defaults with another variant.
+    pub fn with_variant(variant: Variant) -> Self {
+        Self { variant, ..Self::default() }
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value, reason| Err(IcpError::InvalidParameter { name, value, reason });
+        if self.max_iterations == 0 {
+            return bad("max_iterations", 0.0, "at least 1");
+        }
+        for (name, v) in [
+            ("min_step_translation", self.min_step_translation),
+            ("min_step_rotation", self.min_step_rotation),
+            ("max_translation", self.max_translation),
+            ("max_rotation", self.max_rotation),
+            ("max_correspondence_distance", self.max_correspondence_distance),
+        ] {
+            if !(v >= 0.0) {
+                return bad(name, v, "must be non-negative");
+            }
+        }
+        if self.min_points < 6 {
+            return bad("min_points", self.min_points as f64, "six points at least fix a pose");
+        }
+        if !(self.degenerate_ratio >= 0.0 && self.weak_ratio >= self.degenerate_ratio && self.weak_ratio < 1.0) {
+            return bad("weak_ratio", self.weak_ratio, "needs 0 <= degenerate_ratio <= weak_ratio < 1");
+        }
+        match self.robust {
+            RobustKernel::Huber { k: t } | RobustKernel::Tukey { c: t } if !(t > 0.0 && t.is_finite()) => {
+                return bad("robust", t, "the threshold must be positive");
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}

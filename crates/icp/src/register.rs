@@ -1,0 +1,414 @@
+//! [`register`]: the model-based ICP of thesis §3.2.5, one iteration being
+//!
+//! 1. correspondences: for every point of `P_{k-1}` a point and plane on the model (3.3);
+//! 2. linearisation: each pair gives a row of the point-to-plane problem (3.12)-(3.14), or
+//!    the pair itself for the point-to-point fit (3.5);
+//! 3. solve: the 6x6 normal equations (3.15)-(3.16), the step rebuilt as an exact rotation
+//!    (3.9) and composed into the total (3.8);
+//! 4. termination (3.19)-(3.21).
+
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use rayon::prelude::*;
+
+use crate::error::{IcpError, Result};
+use crate::params::{IcpParams, Variant};
+use crate::target::Target;
+
+/// Why a registration was rejected (3.21).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RejectReason {
+    /// The total translation (3.17) exceeded `max_translation`.
+    Translation,
+    /// The total rotation (3.18) exceeded `max_rotation`.
+    Rotation,
+}
+
+/// How a registration ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Status {
+    /// A step fell below both minimum tolerances (3.19).
+    Converged,
+    /// k_max iterations were done (3.20); the result is the last estimate.
+    MaxIterations,
+    /// The total correction exceeded a maximum (3.21); the result is the initial guess.
+    Rejected(RejectReason),
+    /// Fewer usable correspondences than `min_points`; the result is the initial guess.
+    TooFewPoints,
+    /// The points do not fix all six degrees of freedom (a plane, a sphere, a straight
+    /// line); the result is the initial guess and the free directions are reported.
+    Degenerate,
+}
+
+impl Status {
+    /// Short lower-case name (`converged`, `max_iterations`, `rejected_translation`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Converged => "converged",
+            Self::MaxIterations => "max_iterations",
+            Self::Rejected(RejectReason::Translation) => "rejected_translation",
+            Self::Rejected(RejectReason::Rotation) => "rejected_rotation",
+            Self::TooFewPoints => "too_few_points",
+            Self::Degenerate => "degenerate",
+        }
+    }
+    /// True for `Converged` and `MaxIterations`: the transform is an estimate.
+    pub fn has_estimate(&self) -> bool {
+        matches!(self, Self::Converged | Self::MaxIterations)
+    }
+}
+
+/// A direction of the 6x6 normal matrix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Direction {
+    /// Eigenvalue relative to the largest one.
+    pub relative_eigenvalue: f64,
+    /// Rotation part (unit-less, about the points' centroid) in the model frame.
+    pub rotation: Vector3<f64>,
+    /// Translation part in the model frame.
+    pub translation: Vector3<f64>,
+}
+
+impl std::fmt::Display for Direction {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (r, t) = (self.rotation.norm(), self.translation.norm());
+        let name = |v: &Vector3<f64>| {
+            let v = v.normalize();
+            let i = v.iamax();
+            let axis = ["x", "y", "z"][i];
+            format!("{axis} ({:+.2}, {:+.2}, {:+.2})", v.x, v.y, v.z)
+        };
+        if r >= t {
+            write!(f, "rotation about {}", name(&self.rotation))
+        } else {
+            write!(f, "translation along {}", name(&self.translation))
+        }
+    }
+}
+
+/// The result of [`register`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Registration {
+    /// `H_icp`: maps the source points (nominal object frame O) onto the model (3.6, 3.28).
+    pub transform: Isometry3<f64>,
+    /// Iterations done.
+    pub iterations: usize,
+    /// How it ended.
+    pub status: Status,
+    /// RMS point-to-plane residual of the last correspondence search (m); point-to-point
+    /// distance for ExPzP.
+    pub rms: f64,
+    /// Correspondences used in the last iteration.
+    pub num_correspondences: usize,
+    /// Eigenvalues of the normal matrix of the last iteration, ascending, in coordinates
+    /// where rotations are scaled by `length_scale` (so both halves are in m).
+    pub eigenvalues: [f64; 6],
+    /// Eigenvectors (columns, `[rotation; translation]`) matching `eigenvalues`.
+    pub eigenvectors: Matrix6<f64>,
+    /// Per eigenpair: weakly constrained (relative eigenvalue below `weak_ratio`).
+    pub weak: [bool; 6],
+    /// RMS distance of the points from their centroid (m), the scale of the rotations.
+    pub length_scale: f64,
+}
+
+impl Registration {
+    /// True when any direction is weakly constrained.
+    pub fn is_poorly_constrained(&self) -> bool {
+        self.weak.iter().any(|w| *w)
+    }
+    /// The weakly constrained directions, weakest first.
+    pub fn weak_directions(&self) -> impl Iterator<Item = Direction> + '_ {
+        let top = self.eigenvalues[5].max(f64::MIN_POSITIVE);
+        (0..6).filter(|&i| self.weak[i]).map(move |i| {
+            let v = self.eigenvectors.column(i);
+            Direction {
+                relative_eigenvalue: self.eigenvalues[i] / top,
+                rotation: Vector3::new(v[0], v[1], v[2]),
+                translation: Vector3::new(v[3], v[4], v[5]),
+            }
+        })
+    }
+    fn unregistered(initial: &Isometry3<f64>, status: Status, iterations: usize) -> Self {
+        Self {
+            transform: *initial,
+            iterations,
+            status,
+            rms: f64::NAN,
+            num_correspondences: 0,
+            eigenvalues: [0.0; 6],
+            eigenvectors: Matrix6::identity(),
+            weak: [false; 6],
+            length_scale: 0.0,
+        }
+    }
+}
+
+/// One point's correspondence.
+#[derive(Debug, Clone, Copy, Default)]
+struct Pair {
+    /// Point on the model.
+    q: Vector3<f64>,
+    /// Plane normal at `q`.
+    n: Vector3<f64>,
+    /// Triangle of `q` (the walk's start in the next iteration).
+    tri: u32,
+    /// Robust weight; 0 for a dropped pair.
+    w: f64,
+}
+
+/// Scratch for [`register`]: sized to the largest scan seen, reused across calls.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace {
+    current: Vec<Vector3<f64>>,
+    pairs: Vec<Pair>,
+}
+
+impl Workspace {
+    /// An empty workspace; it grows to the scan size on first use.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// A workspace for scans of up to `n` points (no allocation for those).
+    pub fn with_capacity(n: usize) -> Self {
+        Self { current: Vec::with_capacity(n), pairs: Vec::with_capacity(n) }
+    }
+}
+
+/// (3.17): translation of the point cloud's centroid `c` by `h`.
+#[inline]
+pub fn translation_metric(h: &Isometry3<f64>, centroid: &Point3<f64>) -> f64 {
+    (h * centroid - centroid).norm()
+}
+
+/// (3.18): rotation angle of `h` (rad).
+#[inline]
+pub fn rotation_metric(h: &Isometry3<f64>) -> f64 {
+    h.rotation.angle()
+}
+
+/// Registers `source` points (in the object's nominal frame, eq. 3.22) to `target`, starting
+/// from `initial` (`H_icp^ε` of the previous run for a warm start, 3.27-3.28, or identity).
+/// Returns `H_icp`, which maps the points onto the model. Allocates nothing once `ws` has
+/// held a scan of this size. Errors only for invalid input (non-finite points or guess, bad
+/// parameters); a scan that cannot be registered returns its [`Status`] and `initial`.
+pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64>, params: &IcpParams, ws: &mut Workspace) -> Result<Registration> {
+    params.validate()?;
+    if let Some(i) = source.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        return Err(IcpError::NonFinitePoint(i));
+    }
+    if !(initial.translation.vector.iter().chain(initial.rotation.coords.iter()).all(|v| v.is_finite())) {
+        return Err(IcpError::NonFiniteGuess);
+    }
+    let n = source.len();
+    if n < params.min_points {
+        return Ok(Registration::unregistered(initial, Status::TooFewPoints, 0));
+    }
+    // (3.27) P_0 = H^ε P_U
+    ws.current.clear();
+    ws.current.extend(source.iter().map(|p| (initial * p).coords));
+    ws.pairs.resize(n, Pair::default());
+    let centroid0 = centroid(&ws.current);
+    let mut correction = Isometry3::identity();
+    let mut last = Registration::unregistered(initial, Status::MaxIterations, 0);
+    for k in 1..=params.max_iterations {
+        // 1. Correspondences P_Z,k (3.3) and normals N_Z,k.
+        find_pairs(target, params, k == 1, ws);
+        // 2.-3. Linearise around the centroid of P_{k-1} and solve.
+        let c = centroid(&ws.current);
+        let system = accumulate(&ws.current, &ws.pairs, &c, params.variant);
+        last.iterations = k;
+        last.num_correspondences = system.count;
+        last.rms = system.rms;
+        if system.count < params.min_points {
+            return Ok(Registration { status: Status::TooFewPoints, transform: *initial, ..last });
+        }
+        let eig = diagnose(&system, params, &mut last);
+        if eig.degenerate {
+            return Ok(Registration { status: Status::Degenerate, transform: *initial, ..last });
+        }
+        let step = match params.variant {
+            Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
+            _ => solve_point_to_plane(&system, &eig, &c),
+        };
+        for p in &mut ws.current {
+            *p = step.transform_point(&Point3::from(*p)).coords;
+        }
+        correction = step * correction; // (3.8): P_k = H_{k-1}^k P_{k-1}
+        // 4. Termination: (3.21) reject, (3.19) converged, (3.20) k_max.
+        let total_t = translation_metric(&correction, &Point3::from(centroid0));
+        let total_r = rotation_metric(&correction);
+        if total_t > params.max_translation || total_r > params.max_rotation {
+            let reason = if total_t > params.max_translation { RejectReason::Translation } else { RejectReason::Rotation };
+            return Ok(Registration { status: Status::Rejected(reason), transform: *initial, ..last });
+        }
+        if translation_metric(&step, &Point3::from(c)) < params.min_step_translation && rotation_metric(&step) < params.min_step_rotation {
+            last.status = Status::Converged;
+            break;
+        }
+    }
+    // (3.28) H_icp = H^V H^ε
+    Ok(Registration { transform: correction * initial, ..last })
+}
+
+fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
+    points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64
+}
+
+/// Fills `ws.pairs` for the current points; in parallel above the threshold (each point
+/// writes only its own slot, so the result does not depend on the thread count).
+fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspace) {
+    let work = |p: &Vector3<f64>, pair: &mut Pair| {
+        let (q, tri) = match params.variant {
+            Variant::ExactPointToPoint | Variant::ExactPointToPlane => target.closest_point_exact(p),
+            Variant::ApproxPointToPlane => {
+                // Later iterations move little: descend from the last answer instead of a
+                // fresh kd-tree query.
+                let (t, _) = if first { target.nearest_centroid(p) } else { target.walk_nearest_centroid(p, pair.tri as usize) };
+                (target.centroid(t), t)
+            }
+            Variant::RefinedPointToPlane => {
+                let start = if first { target.nearest_centroid(p).0 } else { pair.tri as usize };
+                target.walk_closest_point(p, start)
+            }
+        };
+        let n = target.normals()[tri];
+        let r = n.dot(&(q - p));
+        let dist = if params.variant == Variant::ApproxPointToPlane { r.abs() } else { (q - p).norm() };
+        let w = if dist > params.max_correspondence_distance { 0.0 } else { params.robust.weight(r) };
+        *pair = Pair { q, n, tri: tri as u32, w };
+    };
+    if ws.current.len() >= params.parallel_min_points {
+        ws.current.par_iter().zip(ws.pairs.par_iter_mut()).for_each(|(p, pair)| work(p, pair));
+    } else {
+        ws.current.iter().zip(ws.pairs.iter_mut()).for_each(|(p, pair)| work(p, pair));
+    }
+}
+
+/// The point-to-plane normal equations `A x = b` (3.14)-(3.15), with x = [α; d] for a
+/// rotation about the centroid `c` (a change of variables of (3.10) that leaves the
+/// least-squares optimum unchanged and keeps the matrix well conditioned).
+struct System {
+    a: Matrix6<f64>,
+    b: Vector6<f64>,
+    count: usize,
+    rms: f64,
+    scale: f64,
+}
+
+fn accumulate(points: &[Vector3<f64>], pairs: &[Pair], c: &Vector3<f64>, variant: Variant) -> System {
+    let mut a = Matrix6::zeros();
+    let mut b = Vector6::zeros();
+    let (mut count, mut sq, mut spread, mut wsum) = (0, 0.0, 0.0, 0.0);
+    for (p, pair) in points.iter().zip(pairs) {
+        if pair.w <= 0.0 {
+            continue;
+        }
+        let rel = p - c;
+        let j = Vector6::new(0.0, 0.0, 0.0, pair.n.x, pair.n.y, pair.n.z);
+        let rot = rel.cross(&pair.n);
+        let j = Vector6::new(rot.x, rot.y, rot.z, j[3], j[4], j[5]);
+        let r = pair.n.dot(&(pair.q - p));
+        a += j * j.transpose() * pair.w;
+        b += j * (r * pair.w);
+        count += 1;
+        wsum += pair.w;
+        sq += if variant == Variant::ExactPointToPoint { (pair.q - p).norm_squared() } else { r * r } * pair.w;
+        spread += rel.norm_squared();
+    }
+    let rms = if wsum > 0.0 { (sq / wsum).sqrt() } else { f64::NAN };
+    let scale = if count > 0 { (spread / count as f64).sqrt() } else { 0.0 };
+    System { a, b, count, rms, scale }
+}
+
+struct Eigen {
+    degenerate: bool,
+    /// S A S with S = diag(1/L, 1/L, 1/L, 1, 1, 1).
+    scaled: Matrix6<f64>,
+    values: Vector6<f64>,
+    vectors: Matrix6<f64>,
+}
+
+/// Eigen-decomposes the scaled normal matrix: poorly constrained directions (§5.5.1) into
+/// `out`, and whether the problem is degenerate.
+fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> Eigen {
+    let l = system.scale.max(1e-12);
+    let s = Vector6::new(1.0 / l, 1.0 / l, 1.0 / l, 1.0, 1.0, 1.0);
+    let scaled = Matrix6::from_fn(|i, j| system.a[(i, j)] * s[i] * s[j]);
+    let eig = SymmetricEigen::new(scaled);
+    // Sort ascending.
+    let mut order = [0usize, 1, 2, 3, 4, 5];
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    let values = Vector6::from_fn(|i, _| eig.eigenvalues[order[i]]);
+    let vectors = Matrix6::from_fn(|r, c| eig.eigenvectors[(r, order[c])]);
+    let top = values[5].max(f64::MIN_POSITIVE);
+    let finite = values.iter().all(|v| v.is_finite());
+    for i in 0..6 {
+        out.eigenvalues[i] = values[i];
+        out.weak[i] = !(values[i] / top >= params.weak_ratio);
+    }
+    out.eigenvectors = vectors;
+    out.length_scale = system.scale;
+    let degenerate = !finite || !(values[0] / top > params.degenerate_ratio) || !(values[5] > 0.0);
+    Eigen { degenerate, scaled, values, vectors }
+}
+
+/// (3.16) and (3.9): x from the scaled normal equations (Cholesky; the eigen-decomposition
+/// if Cholesky fails), the step as the exact rotation Rz Ry Rx about the centroid plus the
+/// translation.
+fn solve_point_to_plane(system: &System, eig: &Eigen, c: &Vector3<f64>) -> Isometry3<f64> {
+    let l = system.scale.max(1e-12);
+    let s = Vector6::new(1.0 / l, 1.0 / l, 1.0 / l, 1.0, 1.0, 1.0);
+    let bs = system.b.component_mul(&s);
+    let xs = match eig.scaled.cholesky() {
+        Some(ch) => ch.solve(&bs),
+        None => {
+            let mut x = Vector6::zeros();
+            for i in 0..6 {
+                let v = eig.vectors.column(i);
+                x += v * (v.dot(&bs) / eig.values[i]);
+            }
+            x
+        }
+    };
+    let x = xs.component_mul(&s);
+    let rot = Rotation3::from_euler_angles(x[0], x[1], x[2]); // Rz(αz) Ry(αy) Rx(αx)
+    let rot = UnitQuaternion::from_rotation_matrix(&rot);
+    // p' = R (p - c) + c + d
+    let t = c + Vector3::new(x[3], x[4], x[5]) - rot * c;
+    Isometry3::from_parts(Translation3::from(t), rot)
+}
+
+/// The rigid transform that best maps the current points onto their pairs (weighted Kabsch:
+/// SVD of the cross-covariance, reflection excluded), eq. (3.5).
+fn kabsch(points: &[Vector3<f64>], pairs: &[Pair]) -> Isometry3<f64> {
+    let mut wsum = 0.0;
+    let (mut cp, mut cq) = (Vector3::zeros(), Vector3::zeros());
+    for (p, pair) in points.iter().zip(pairs) {
+        if pair.w > 0.0 {
+            cp += p * pair.w;
+            cq += pair.q * pair.w;
+            wsum += pair.w;
+        }
+    }
+    if wsum <= 0.0 {
+        return Isometry3::identity();
+    }
+    cp /= wsum;
+    cq /= wsum;
+    let mut h = Matrix3::zeros();
+    for (p, pair) in points.iter().zip(pairs) {
+        if pair.w > 0.0 {
+            h += (p - cp) * (pair.q - cq).transpose() * pair.w;
+        }
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Isometry3::identity();
+    };
+    let mut d = Matrix3::identity();
+    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = v_t.transpose() * d * u.transpose();
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Isometry3::from_parts(Translation3::from(cq - rot * cp), rot)
+}

@@ -1,0 +1,237 @@
+//! [`Target`]: the model surface the scans are registered to, with every acceleration
+//! structure built once.
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::Vector3;
+use parry3d_f64::math::Vector as PVector;
+use parry3d_f64::query::PointQuery;
+use parry3d_f64::shape::TriMesh;
+
+use crate::closest::{closest_point_on_triangle, Feature};
+use crate::error::{IcpError, Result};
+
+/// A triangle mesh prepared for registration: face normals and centroids (§3.2.3), a kd-tree
+/// over the centroids, a parry BVH for exact closest points, and the triangles around each
+/// vertex for walking across the surface. Immutable; share it between threads.
+pub struct Target {
+    vertices: Vec<Vector3<f64>>,
+    triangles: Vec<[u32; 3]>,
+    normals: Vec<Vector3<f64>>,
+    centroids: Vec<[f64; 3]>,
+    kdtree: ImmutableKdTree<f64, 3>,
+    trimesh: TriMesh,
+    /// Triangles around vertex v: `vertex_faces[vertex_offsets[v]..vertex_offsets[v + 1]]`.
+    vertex_offsets: Vec<u32>,
+    vertex_faces: Vec<u32>,
+    /// Neighbour across edge k (a-b, b-c, c-a) of each triangle, `u32::MAX` on a border.
+    edge_neighbours: Vec<[u32; 3]>,
+}
+
+impl std::fmt::Debug for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Target").field("vertices", &self.vertices.len()).field("triangles", &self.triangles.len()).finish()
+    }
+}
+
+/// No neighbour across this edge.
+pub(crate) const NONE: u32 = u32::MAX;
+
+impl Target {
+    /// Builds the target from vertices (model frame, m) and counter-clockwise triangles
+    /// (outward normals). Errors name the offending vertex or triangle.
+    pub fn new(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> Result<Self> {
+        if triangles.is_empty() {
+            return Err(IcpError::EmptyTarget);
+        }
+        if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+            return Err(IcpError::NonFiniteVertex(i));
+        }
+        let count = vertices.len();
+        let vertices: Vec<Vector3<f64>> = vertices.iter().map(|v| Vector3::from(*v)).collect();
+        let mut normals = Vec::with_capacity(triangles.len());
+        let mut centroids = Vec::with_capacity(triangles.len());
+        for (t, tri) in triangles.iter().enumerate() {
+            if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
+                return Err(IcpError::IndexOutOfRange { triangle: t, vertex: bad as usize, count });
+            }
+            let [a, b, c] = tri.map(|i| vertices[i as usize]);
+            let n = (b - a).cross(&(c - a));
+            let len = n.norm();
+            if !(len > 0.0) {
+                return Err(IcpError::DegenerateTriangle(t));
+            }
+            normals.push(n / len); // (2.13)
+            let m = (a + b + c) / 3.0; // (2.14)
+            centroids.push([m.x, m.y, m.z]);
+        }
+        let kdtree = ImmutableKdTree::new_from_slice(&centroids).map_err(|e| IcpError::Build(format!("{e:?}")))?;
+        let trimesh = TriMesh::new(vertices.iter().map(|v| PVector::new(v.x, v.y, v.z)).collect(), triangles.to_vec())
+            .map_err(|e| IcpError::Build(format!("{e:?}")))?;
+        // Vertex -> triangles, in CSR form.
+        let mut vertex_offsets = vec![0u32; count + 1];
+        for tri in triangles {
+            for &v in tri {
+                vertex_offsets[v as usize + 1] += 1;
+            }
+        }
+        for v in 0..count {
+            vertex_offsets[v + 1] += vertex_offsets[v];
+        }
+        let mut fill = vertex_offsets.clone();
+        let mut vertex_faces = vec![0u32; 3 * triangles.len()];
+        for (t, tri) in triangles.iter().enumerate() {
+            for &v in tri {
+                vertex_faces[fill[v as usize] as usize] = t as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        let mut target = Self { vertices, triangles: triangles.to_vec(), normals, centroids, kdtree, trimesh, vertex_offsets, vertex_faces, edge_neighbours: Vec::new() };
+        target.edge_neighbours = (0..target.triangles.len())
+            .map(|t| {
+                let tri = target.triangles[t];
+                let mut out = [NONE; 3];
+                for (k, slot) in out.iter_mut().enumerate() {
+                    let (u, v) = (tri[k], tri[(k + 1) % 3]);
+                    *slot = target.faces_at(u).iter().copied().find(|&o| o as usize != t && target.triangles[o as usize].contains(&v)).unwrap_or(NONE);
+                }
+                out
+            })
+            .collect();
+        Ok(target)
+    }
+
+    /// Number of triangles.
+    pub fn num_triangles(&self) -> usize {
+        self.triangles.len()
+    }
+    /// Vertices (model frame).
+    pub fn vertices(&self) -> &[Vector3<f64>] {
+        &self.vertices
+    }
+    /// Triangles.
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+    /// Unit face normals (2.13).
+    pub fn normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+    /// Face centroid of triangle `t` (2.14).
+    pub fn centroid(&self, t: usize) -> Vector3<f64> {
+        Vector3::from(self.centroids[t])
+    }
+    /// Triangles that share vertex `v`.
+    pub fn faces_at(&self, v: u32) -> &[u32] {
+        &self.vertex_faces[self.vertex_offsets[v as usize] as usize..self.vertex_offsets[v as usize + 1] as usize]
+    }
+    /// Neighbours across the three edges of triangle `t` (`u32::MAX` on a border).
+    pub fn edge_neighbours(&self, t: usize) -> [u32; 3] {
+        self.edge_neighbours[t]
+    }
+
+    /// The triangle whose centroid is nearest to `p` (kd-tree query), and the squared
+    /// distance to that centroid.
+    #[inline]
+    pub fn nearest_centroid(&self, p: &Vector3<f64>) -> (usize, f64) {
+        let r = self.kdtree.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
+        (r.item as usize, r.distance)
+    }
+
+    /// Descends from triangle `start` over vertex-adjacent triangles to one whose centroid is
+    /// a local minimum of the distance to `p`. Cheaper than a kd-tree query when `start` is
+    /// already close (the previous iteration's answer); returns the triangle and squared
+    /// distance. On a fine, smooth mesh the local minimum is the global one for points near
+    /// the surface; the tests compare it with the kd-tree.
+    #[inline]
+    pub fn walk_nearest_centroid(&self, p: &Vector3<f64>, start: usize) -> (usize, f64) {
+        let d2 = |t: usize| {
+            let c = &self.centroids[t];
+            (c[0] - p.x).powi(2) + (c[1] - p.y).powi(2) + (c[2] - p.z).powi(2)
+        };
+        let mut best = (start, d2(start));
+        for _ in 0..64 {
+            let current = best.0;
+            for &v in &self.triangles[current] {
+                for &o in self.faces_at(v) {
+                    let d = d2(o as usize);
+                    if d < best.1 {
+                        best = (o as usize, d);
+                    }
+                }
+            }
+            if best.0 == current {
+                return best;
+            }
+        }
+        self.nearest_centroid(p)
+    }
+
+    /// The exact closest point to `p` on the whole surface through the BVH, and its triangle.
+    #[inline]
+    pub fn closest_point_exact(&self, p: &Vector3<f64>) -> (Vector3<f64>, usize) {
+        let (proj, _) = self.trimesh.project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
+    }
+
+    /// Closest point to `p` on triangle `t` and its feature.
+    #[inline]
+    pub fn closest_on(&self, p: &Vector3<f64>, t: usize) -> (Vector3<f64>, Feature) {
+        let [a, b, c] = self.triangles[t].map(|i| &self.vertices[i as usize]);
+        closest_point_on_triangle(p, a, b, c)
+    }
+
+    /// Walks from triangle `start` across the surface to the triangle that holds the closest
+    /// point to `p`: while the closest point on the current triangle lies on an edge, step to
+    /// the neighbour across it; on a vertex, try every triangle around it; inside the face,
+    /// try the three edge neighbours. Stops when no candidate is strictly closer, a local
+    /// minimum of the distance, which is the global one for points near a smooth surface. Returns the closest point and its triangle; falls back
+    /// to the BVH after 256 steps (never seen on smooth meshes).
+    #[inline]
+    pub fn walk_closest_point(&self, p: &Vector3<f64>, start: usize) -> (Vector3<f64>, usize) {
+        let (mut q, mut feature) = self.closest_on(p, start);
+        let mut t = start;
+        let mut d2 = (q - p).norm_squared();
+        for _ in 0..256 {
+            let mut improved = false;
+            let try_face = |o: u32, q: &mut Vector3<f64>, feature: &mut Feature, t: &mut usize, d2: &mut f64| {
+                if o == NONE || o as usize == *t {
+                    return false;
+                }
+                let (qo, fo) = self.closest_on(p, o as usize);
+                let d = (qo - p).norm_squared();
+                if d < *d2 {
+                    (*q, *feature, *t, *d2) = (qo, fo, o as usize, d);
+                    return true;
+                }
+                false
+            };
+            match feature {
+                // On the concave side of a faceted surface a neighbour's interior can hold a
+                // closer projection too: look across the three edges before stopping.
+                Feature::Face => {
+                    let (mut bq, mut bf, mut bt, mut bd) = (q, feature, t, d2);
+                    for o in self.edge_neighbours[t] {
+                        improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
+                    }
+                    (q, feature, t, d2) = (bq, bf, bt, bd);
+                }
+                Feature::Edge(k) => {
+                    let o = self.edge_neighbours[t][k as usize];
+                    improved |= try_face(o, &mut q, &mut feature, &mut t, &mut d2);
+                }
+                Feature::Vertex(k) => {
+                    let v = self.triangles[t][k as usize];
+                    let (mut bq, mut bf, mut bt, mut bd) = (q, feature, t, d2);
+                    for &o in self.faces_at(v) {
+                        improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
+                    }
+                    (q, feature, t, d2) = (bq, bf, bt, bd);
+                }
+            }
+            if !improved {
+                return (q, t);
+            }
+        }
+        self.closest_point_exact(p)
+    }
+}

@@ -1,0 +1,271 @@
+//! Registration on the generated workpiece: known transforms recovered by the exact and
+//! refined variants, each termination condition on a case built for it, warm start,
+//! degeneracy of planes, spheres and lines, bad input, and serial = parallel bit for bit.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::{RngExt, SeedableRng};
+use scanservo_icp::*;
+use scanservo_scanner::{Mesh, WorkpieceParams};
+
+type Rng = rand::rngs::Xoshiro256PlusPlus;
+
+fn target_of(mesh: &Mesh) -> Target {
+    let v: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
+    Target::new(&v, mesh.triangles()).unwrap()
+}
+
+fn workpiece() -> (Mesh, Target) {
+    let mesh = Mesh::workpiece();
+    let t = target_of(&mesh);
+    (mesh, t)
+}
+
+/// Points sampled on the top of the mesh inside a 90 x 40 mm patch (like a few scan lines).
+fn sample_top(mesh: &Mesh, n: usize, seed: u64) -> Vec<Point3<f64>> {
+    let mut r = Rng::seed_from_u64(seed);
+    let candidates: Vec<usize> = (0..mesh.triangles().len())
+        .filter(|&t| mesh.normals()[t].z > 0.3 && mesh.centroids()[t].x.abs() < 0.045 && mesh.centroids()[t].y.abs() < 0.04)
+        .collect();
+    (0..n)
+        .map(|_| {
+            let t = candidates[r.random_range(0..candidates.len())];
+            let [a, b, c] = mesh.triangle(t);
+            let (mut u, mut v) = (r.random_range(0.0..1.0), r.random_range(0.0..1.0));
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            a + (b - a) * u + (c - a) * v
+        })
+        .collect()
+}
+
+fn tight(variant: Variant) -> IcpParams {
+    IcpParams { max_iterations: 30, min_step_translation: 1e-13, min_step_rotation: 1e-13, ..IcpParams::with_variant(variant) }
+}
+
+fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    let d = a.inverse() * b;
+    (d.translation.vector.norm(), d.rotation.angle())
+}
+
+#[test]
+fn exact_and_refined_recover_a_known_transform_to_1e_9() {
+    let (mesh, target) = workpiece();
+    let on_model = sample_top(&mesh, 600, 1);
+    let truth = Isometry3::new(Vector3::new(0.003, -0.002, 0.0015), Vector3::new(0.01, -0.015, 0.02));
+    let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
+    for variant in [Variant::ExactPointToPlane, Variant::RefinedPointToPlane, Variant::ExactPointToPoint] {
+        let r = register(&target, &source, &Isometry3::identity(), &tight(variant), &mut Workspace::new()).unwrap();
+        let (dt, dr) = pose_error(&r.transform, &truth);
+        if variant == Variant::ExactPointToPoint {
+            // Point-to-point slides slowly along a smooth surface (the thesis's finding): it
+            // only has to get closer than the start.
+            let (t0, r0) = pose_error(&Isometry3::identity(), &truth);
+            assert!(dt < t0 && dr < r0, "ExPzP {dt:e} {dr:e}");
+        } else {
+            assert!(dt < 1e-9 && dr < 1e-7, "{variant:?}: {dt:e} m {dr:e} rad after {} it ({:?})", r.iterations, r.status);
+            assert_eq!(r.status, Status::Converged);
+            assert!(r.rms < 1e-9);
+        }
+    }
+    // ApPzE: close but with its systematic error of a few µm.
+    let r = register(&target, &source, &Isometry3::identity(), &tight(Variant::ApproxPointToPlane), &mut Workspace::new()).unwrap();
+    let (dt, dr) = pose_error(&r.transform, &truth);
+    assert!(dt < 50e-6 && dr < 1e-3, "ApPzE {dt:e} {dr:e}");
+}
+
+#[test]
+fn walks_agree_with_kd_tree_and_bvh() {
+    let (mesh, target) = workpiece();
+    let mut r = Rng::seed_from_u64(2);
+    let pts = sample_top(&mesh, 2000, 3);
+    let mut centroid_mismatch = 0;
+    for p in &pts {
+        // Within ±0.3 mm of the surface (noise, converged ICP) or up to 3 mm outside it
+        // (an ICP start several millimetres off).
+        let n = target.normals()[target.closest_point_exact(&p.coords).1];
+        let off = if r.random_range(0.0..1.0) < 0.5 { r.random_range(-3e-4..3e-4) } else { r.random_range(0.0..3e-3) };
+        let p = p.coords + n * off + Vector3::new(r.random_range(-1e-3..1e-3), r.random_range(-1e-3..1e-3), 0.0);
+        let (exact_q, _) = target.closest_point_exact(&p);
+        let (t0, _) = target.nearest_centroid(&p);
+        let (walk_q, _) = target.walk_closest_point(&p, t0);
+        assert!((walk_q - exact_q).norm() < 1e-12, "walk {walk_q} vs BVH {exact_q}: dist walk {:e} exact {:e} brute {:e}", (walk_q - p).norm(), (exact_q - p).norm(), (0..target.num_triangles()).map(|t| (target.closest_on(&p, t).0 - p).norm()).fold(f64::INFINITY, f64::min));
+        // From a start a few triangles away, as in later iterations.
+        let far_start = target.nearest_centroid(&(p + Vector3::new(0.002, -0.001, 0.0))).0;
+        let (walk_q, wt) = target.walk_closest_point(&p, far_start);
+        assert!((walk_q - exact_q).norm() < 1e-12, "far walk: dist walk {:e} exact {:e}, tri {wt} feature {:?}, start {far_start}", (walk_q - p).norm(), (exact_q - p).norm(), target.closest_on(&p, wt).1);
+        let (tw, dw) = target.walk_nearest_centroid(&p, far_start);
+        let (_, dk) = target.nearest_centroid(&p);
+        if tw != t0 && (dw - dk).abs() > 1e-18 {
+            centroid_mismatch += 1;
+        }
+    }
+    assert_eq!(centroid_mismatch, 0, "centroid walk missed the kd-tree answer");
+}
+
+#[test]
+fn closest_point_on_triangle_matches_brute_force() {
+    let mut r = Rng::seed_from_u64(4);
+    for _ in 0..2000 {
+        let mut v = || Vector3::new(r.random_range(-1.0..1.0), r.random_range(-1.0..1.0), r.random_range(-1.0..1.0));
+        let (a, b, c, p) = (v(), v(), v(), v() * 2.0);
+        let (q, _) = closest_point_on_triangle(&p, &a, &b, &c);
+        let mut best = f64::INFINITY;
+        let n = 300;
+        for i in 0..=n {
+            for j in 0..=(n - i) {
+                let (u, w) = (i as f64 / n as f64, j as f64 / n as f64);
+                best = best.min((a + (b - a) * u + (c - a) * w - p).norm());
+            }
+        }
+        let d = (q - p).norm();
+        assert!(d <= best + 1e-12 && d > best - 0.01, "{d} vs grid {best}");
+    }
+}
+
+#[test]
+fn termination_conditions_trigger_on_their_cases() {
+    let (mesh, target) = workpiece();
+    let on_model = sample_top(&mesh, 500, 5);
+    let ws = &mut Workspace::new();
+    // (3.21) translation: a 60 mm offset is beyond tau_T,max = 50 mm.
+    let shift = Isometry3::translation(0.0, 0.0, 0.06);
+    let far: Vec<Point3<f64>> = on_model.iter().map(|p| shift * p).collect();
+    let r = register(&target, &far, &Isometry3::identity(), &IcpParams::with_variant(Variant::ExactPointToPlane), ws).unwrap();
+    assert_eq!(r.status, Status::Rejected(RejectReason::Translation));
+    assert_eq!(r.transform, Isometry3::identity());
+    // (3.21) rotation: a tiny rotation limit rejects a 2 deg correction.
+    let turn = Isometry3::rotation(Vector3::new(0.0, 2f64.to_radians(), 0.0));
+    let turned: Vec<Point3<f64>> = on_model.iter().map(|p| turn * p).collect();
+    let p = IcpParams { max_rotation: 0.5f64.to_radians(), ..IcpParams::with_variant(Variant::ExactPointToPlane) };
+    let r = register(&target, &turned, &Isometry3::identity(), &p, ws).unwrap();
+    assert_eq!(r.status, Status::Rejected(RejectReason::Rotation));
+    // (3.20) k_max: one iteration from 2 deg off cannot meet 0.1 deg / 100 µm steps.
+    let p = IcpParams { max_iterations: 1, ..IcpParams::with_variant(Variant::ExactPointToPlane) };
+    let r = register(&target, &turned, &Isometry3::identity(), &p, ws).unwrap();
+    assert_eq!((r.status, r.iterations), (Status::MaxIterations, 1));
+    // (3.19) converged, and a warm start from the exact answer converges in one iteration.
+    let r = register(&target, &turned, &Isometry3::identity(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    assert_eq!(r.status, Status::Converged);
+    let again = register(&target, &turned, &r.transform, &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    assert_eq!((again.status, again.iterations), (Status::Converged, 1));
+    let exact = register(&target, &turned, &turn.inverse(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    assert_eq!((exact.status, exact.iterations), (Status::Converged, 1));
+    assert!(pose_error(&exact.transform, &turn.inverse()).0 < 1e-12);
+}
+
+fn flat_grid(n: usize) -> (Target, Vec<Point3<f64>>) {
+    let v = [[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]];
+    let t = Target::new(&v, &[[0, 1, 2], [0, 2, 3]]).unwrap();
+    let pts = (0..n * n).map(|i| Point3::new((i % n) as f64 * 0.01, (i / n) as f64 * 0.01, 0.001)).collect();
+    (t, pts)
+}
+
+#[test]
+fn planes_spheres_and_lines_are_degenerate_and_name_their_free_directions() {
+    let ws = &mut Workspace::new();
+    // A plane: translation in x and y and rotation about z are free.
+    let (plane, pts) = flat_grid(10);
+    for variant in Variant::ALL {
+        let r = register(&plane, &pts, &Isometry3::identity(), &IcpParams::with_variant(variant), ws).unwrap();
+        assert_eq!(r.status, Status::Degenerate, "{variant:?}");
+        assert_eq!(r.transform, Isometry3::identity());
+        let free: Vec<Direction> = r.weak_directions().collect();
+        assert_eq!(free.len(), 3, "{free:?}");
+        assert!(free.iter().all(|d| d.relative_eigenvalue.is_finite()));
+        // The free space is spanned by t_x, t_y and r_z.
+        for d in &free {
+            assert!(d.translation.z.abs() < 1e-9 && d.rotation.x.abs() < 1e-9 && d.rotation.y.abs() < 1e-9, "{d:?}");
+        }
+        let names: Vec<String> = free.iter().map(|d| d.to_string()).collect();
+        assert!(names.iter().any(|n| n.starts_with("rotation about z")), "{names:?}");
+    }
+    // A sphere: all three rotations are free.
+    let sphere = Mesh::sphere(0.1, 100).unwrap();
+    let st = target_of(&sphere);
+    let spts: Vec<Point3<f64>> = sphere.centroids().iter().step_by(7).map(|c| Point3::from(c.coords * 1.0001)).collect();
+    let r = register(&st, &spts, &Isometry3::identity(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    // The facets pin the rotations only through their tiny tilts: flagged, not singular.
+    assert!(r.is_poorly_constrained());
+    let free: Vec<Direction> = r.weak_directions().collect();
+    assert_eq!(free.len(), 3);
+    assert!(free.iter().all(|d| d.translation.norm() < 1e-2 && d.to_string().starts_with("rotation")), "{free:?}");
+    // A straight line of points on a plane.
+    let line: Vec<Point3<f64>> = (0..50).map(|i| Point3::new(i as f64 * 0.002, 0.0, 0.0005)).collect();
+    let r = register(&plane, &line, &Isometry3::identity(), &IcpParams::default(), ws).unwrap();
+    assert_eq!(r.status, Status::Degenerate);
+    assert!(r.weak_directions().count() >= 3);
+    assert!(!r.transform.translation.vector.iter().any(|v| v.is_nan()));
+}
+
+#[test]
+fn too_few_points_and_bad_input() {
+    let (_, target) = workpiece();
+    let ws = &mut Workspace::new();
+    let r = register(&target, &[], &Isometry3::identity(), &IcpParams::default(), ws).unwrap();
+    assert_eq!(r.status, Status::TooFewPoints);
+    let few = [Point3::new(0.0, 0.0, 0.1); 5];
+    assert_eq!(register(&target, &few, &Isometry3::identity(), &IcpParams::default(), ws).unwrap().status, Status::TooFewPoints);
+    let mut pts = vec![Point3::new(0.0, 0.0, 0.11); 20];
+    pts[7].y = f64::NAN;
+    assert_eq!(register(&target, &pts, &Isometry3::identity(), &IcpParams::default(), ws).unwrap_err(), IcpError::NonFinitePoint(7));
+    let bad = IcpParams { max_iterations: 0, ..IcpParams::default() };
+    assert!(matches!(register(&target, &few, &Isometry3::identity(), &bad, ws), Err(IcpError::InvalidParameter { name: "max_iterations", .. })));
+    let guess = Isometry3::translation(f64::INFINITY, 0.0, 0.0);
+    assert_eq!(register(&target, &few, &guess, &IcpParams::default(), ws).unwrap_err(), IcpError::NonFiniteGuess);
+    // Far-away points with a correspondence limit: none usable.
+    let far = vec![Point3::new(0.0, 0.0, 0.5); 20];
+    let p = IcpParams { max_correspondence_distance: 0.01, ..IcpParams::default() };
+    assert_eq!(register(&target, &far, &Isometry3::identity(), &p, ws).unwrap().status, Status::TooFewPoints);
+    // Bad targets.
+    assert_eq!(Target::new(&[], &[]).unwrap_err(), IcpError::EmptyTarget);
+    assert!(matches!(Target::new(&[[0.0; 3]; 3], &[[0, 1, 5]]), Err(IcpError::IndexOutOfRange { vertex: 5, .. })));
+    assert_eq!(Target::new(&[[0.0; 3]; 3], &[[0, 1, 2]]).unwrap_err(), IcpError::DegenerateTriangle(0));
+    assert_eq!(Target::new(&[[f64::NAN, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]]).unwrap_err(), IcpError::NonFiniteVertex(0));
+}
+
+#[test]
+fn outliers_are_down_weighted() {
+    let (mesh, target) = workpiece();
+    let mut pts: Vec<Point3<f64>> = mesh.centroids().iter().step_by(200).copied().collect();
+    let normals: Vec<Vector3<f64>> = mesh.normals().iter().step_by(200).copied().collect();
+    for (p, n) in pts.iter_mut().zip(&normals).step_by(10) {
+        *p += n * 0.004; // 10 % of the points 4 mm off the surface
+    }
+    let ws = &mut Workspace::new();
+    let plain = register(&target, &pts, &Isometry3::identity(), &tight(Variant::RefinedPointToPlane), ws).unwrap();
+    let robust = IcpParams { robust: RobustKernel::Tukey { c: 0.001 }, ..tight(Variant::RefinedPointToPlane) };
+    let r = register(&target, &pts, &Isometry3::identity(), &robust, ws).unwrap();
+    let (dt_plain, _) = pose_error(&plain.transform, &Isometry3::identity());
+    let (dt, _) = pose_error(&r.transform, &Isometry3::identity());
+    assert!(dt_plain > 1e-4, "outliers should bias plain least squares: {dt_plain} {:?}", plain.status);
+    assert!(dt < 1e-9, "Tukey should ignore them: {dt}");
+}
+
+#[test]
+fn serial_and_parallel_paths_give_identical_transforms() {
+    let (mesh, target) = workpiece();
+    let on_model = sample_top(&mesh, 3000, 7);
+    let truth = Isometry3::new(Vector3::new(0.002, 0.001, -0.003), Vector3::new(0.02, 0.01, -0.01));
+    let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
+    for variant in Variant::ALL {
+        let serial = IcpParams { parallel_min_points: usize::MAX, ..IcpParams::with_variant(variant) };
+        let parallel = IcpParams { parallel_min_points: 1, ..IcpParams::with_variant(variant) };
+        let a = register(&target, &source, &Isometry3::identity(), &serial, &mut Workspace::new()).unwrap();
+        let b = register(&target, &source, &Isometry3::identity(), &parallel, &mut Workspace::new()).unwrap();
+        assert_eq!(a.transform, b.transform, "{variant:?}");
+        assert_eq!(a.iterations, b.iterations);
+        assert_eq!(a.rms.to_bits(), b.rms.to_bits());
+    }
+}
+
+#[test]
+fn smaller_workpieces_work_too() {
+    let mesh = Mesh::workpiece_with(&WorkpieceParams { triangles: 5_000, ..Default::default() }).unwrap();
+    let target = target_of(&mesh);
+    let on_model = sample_top(&mesh, 300, 8);
+    let truth = Isometry3::new(Vector3::new(-0.002, 0.001, 0.001), Vector3::new(0.0, 0.01, 0.01));
+    let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
+    let r = register(&target, &source, &Isometry3::identity(), &tight(Variant::RefinedPointToPlane), &mut Workspace::new()).unwrap();
+    assert!(pose_error(&r.transform, &truth).0 < 1e-9);
+}
