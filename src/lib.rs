@@ -2,10 +2,11 @@
 //! model-based ICP and task-space control of a KUKA LBR iiwa 14 R820.
 //!
 //! This facade re-exports the workspace crates:
-//! [`kinematics`] (robot model and dynamics), [`scanner`] (meshes and the line scanner)
-//! and [`icp`] (model-based registration).
+//! [`kinematics`] (robot model and dynamics), [`scanner`] (meshes and the line scanner),
+//! [`icp`] (model-based registration) and [`sim`] (studies and the closed loop).
 #![warn(missing_docs)]
 
 pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
 pub use scanservo_scanner as scanner;
+pub use scanservo_sim as sim;

@@ -103,6 +103,12 @@ pub struct IcpParams {
     /// Below this relative eigenvalue the problem is degenerate: the registration stops
     /// with `Degenerate` and returns the initial guess. Default 1e-10.
     pub degenerate_ratio: f64,
+    /// Levenberg-Marquardt-style damping of the step: `damping · (rms / L)² · tr(A)` is
+    /// added to the scaled normal matrix (L = the points' spread). Far from the answer it
+    /// keeps weakly constrained directions (§5.5.1) from overshooting into a rejection; it
+    /// vanishes as the residual does, so the converged result is unchanged. 0 gives the
+    /// thesis's plain Gauss-Newton step. Default 3.
+    pub damping: f64,
     /// Search correspondences with rayon when there are at least this many points
     /// (`usize::MAX`: always serial). Results are bit-identical either way. Default 2048.
     pub parallel_min_points: usize,
@@ -122,6 +128,7 @@ impl Default for IcpParams {
             min_points: 6,
             weak_ratio: 1e-4,
             degenerate_ratio: 1e-10,
+            damping: 3.0,
             parallel_min_points: 2048,
         }
     }
@@ -145,6 +152,7 @@ impl IcpParams {
             ("max_translation", self.max_translation),
             ("max_rotation", self.max_rotation),
             ("max_correspondence_distance", self.max_correspondence_distance),
+            ("damping", self.damping),
         ] {
             if !(v >= 0.0) {
                 return bad(name, v, "must be non-negative");

@@ -153,7 +153,21 @@ struct Pair {
     tri: u32,
     /// Robust weight; 0 for a dropped pair.
     w: f64,
+    /// Distance from the point to `q` at the last search (squared centroid distance for
+    /// ApPzE).
+    d: f64,
+    /// ApPzE: smallest squared distance to a centroid of the 1-ring at the last search.
+    margin: f64,
+    /// How far the point moved since the last search (m).
+    moved: f64,
 }
+
+/// Points are searched in fixed chunks: in the first iteration each chunk starts with a
+/// kd-tree query and walks on from the previous point of the scan line. Serial and rayon
+/// paths use the same chunks, so results do not depend on the thread count.
+const CHUNK: usize = 32;
+/// Consecutive points farther apart than this do not share a walk (m).
+const WALK_REACH: f64 = 0.005;
 
 /// Scratch for [`register`]: sized to the largest scan seen, reused across calls.
 #[derive(Debug, Clone, Default)]
@@ -209,28 +223,31 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
     let centroid0 = centroid(&ws.current);
     let mut correction = Isometry3::identity();
     let mut last = Registration::unregistered(initial, Status::MaxIterations, 0);
+    let mut system = System::default();
     for k in 1..=params.max_iterations {
         // 1. Correspondences P_Z,k (3.3) and normals N_Z,k.
         find_pairs(target, params, k == 1, ws);
         // 2.-3. Linearise around the centroid of P_{k-1} and solve.
         let c = centroid(&ws.current);
-        let system = accumulate(&ws.current, &ws.pairs, &c, params.variant);
+        system = accumulate(&ws.current, &ws.pairs, &c, params.variant);
         last.iterations = k;
         last.num_correspondences = system.count;
         last.rms = system.rms;
         if system.count < params.min_points {
             return Ok(Registration { status: Status::TooFewPoints, transform: *initial, ..last });
         }
-        let eig = diagnose(&system, params, &mut last);
-        if eig.degenerate {
+        // The conditioning is a property of the scan: checked once, reported at the end.
+        if k == 1 && diagnose(&system, params, &mut last) {
             return Ok(Registration { status: Status::Degenerate, transform: *initial, ..last });
         }
         let step = match params.variant {
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
-            _ => solve_point_to_plane(&system, &eig, &c),
+            _ => solve_point_to_plane(&system, &c, params.damping),
         };
-        for p in &mut ws.current {
-            *p = step.transform_point(&Point3::from(*p)).coords;
+        for (p, pair) in ws.current.iter_mut().zip(ws.pairs.iter_mut()) {
+            let moved = step.transform_point(&Point3::from(*p)).coords;
+            pair.moved += (moved - *p).norm();
+            *p = moved;
         }
         correction = step * correction; // (3.8): P_k = H_{k-1}^k P_{k-1}
         // 4. Termination: (3.21) reject, (3.19) converged, (3.20) k_max.
@@ -245,6 +262,9 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
             break;
         }
     }
+    if last.iterations > 1 {
+        diagnose(&system, params, &mut last);
+    }
     // (3.28) H_icp = H^V H^ε
     Ok(Registration { transform: correction * initial, ..last })
 }
@@ -253,39 +273,77 @@ fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
     points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64
 }
 
-/// Fills `ws.pairs` for the current points; in parallel above the threshold (each point
-/// writes only its own slot, so the result does not depend on the thread count).
+/// Fills `ws.pairs` for the current points, chunk by chunk (in parallel above the
+/// threshold; each chunk writes only its own slots).
 fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspace) {
-    let work = |p: &Vector3<f64>, pair: &mut Pair| {
-        let (q, tri) = match params.variant {
-            Variant::ExactPointToPoint | Variant::ExactPointToPlane => target.closest_point_exact(p),
-            Variant::ApproxPointToPlane => {
-                // Later iterations move little: descend from the last answer instead of a
-                // fresh kd-tree query.
-                let (t, _) = if first { target.nearest_centroid(p) } else { target.walk_nearest_centroid(p, pair.tri as usize) };
-                (target.centroid(t), t)
-            }
-            Variant::RefinedPointToPlane => {
-                let start = if first { target.nearest_centroid(p).0 } else { pair.tri as usize };
-                target.walk_closest_point(p, start)
-            }
-        };
-        let n = target.normals()[tri];
-        let r = n.dot(&(q - p));
-        let dist = if params.variant == Variant::ApproxPointToPlane { r.abs() } else { (q - p).norm() };
-        let w = if dist > params.max_correspondence_distance { 0.0 } else { params.robust.weight(r) };
-        *pair = Pair { q, n, tri: tri as u32, w };
+    let chunk = |points: &[Vector3<f64>], pairs: &mut [Pair]| {
+        for i in 0..points.len() {
+            let p = &points[i];
+            let previous = if first && i > 0 && (points[i - 1] - p).norm() < WALK_REACH { Some(pairs[i - 1]) } else { None };
+            let pair = &mut pairs[i];
+            search(target, params, p, first, previous.as_ref(), pair);
+            let r = pair.n.dot(&(pair.q - p));
+            let dist = if params.variant == Variant::ApproxPointToPlane { r.abs() } else { (pair.q - p).norm() };
+            pair.w = if dist > params.max_correspondence_distance { 0.0 } else { params.robust.weight(r) };
+        }
     };
     if ws.current.len() >= params.parallel_min_points {
-        ws.current.par_iter().zip(ws.pairs.par_iter_mut()).for_each(|(p, pair)| work(p, pair));
+        ws.current.par_chunks(CHUNK).zip(ws.pairs.par_chunks_mut(CHUNK)).for_each(|(p, q)| chunk(p, q));
     } else {
-        ws.current.iter().zip(ws.pairs.iter_mut()).for_each(|(p, pair)| work(p, pair));
+        ws.current.chunks(CHUNK).zip(ws.pairs.chunks_mut(CHUNK)).for_each(|(p, q)| chunk(p, q));
     }
+}
+
+/// The correspondence of one point. `previous` is the pair of the preceding point on the
+/// scan line (first iteration only); `pair` holds this point's pair from the last iteration.
+#[inline]
+fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, previous: Option<&Pair>, pair: &mut Pair) {
+    // A start triangle near p: the last answer, the previous point's, or the kd-tree's.
+    let start = |pair: &Pair| if !first { pair.tri as usize } else if let Some(prev) = previous { prev.tri as usize } else { target.nearest_centroid(p).0 };
+    let (q, tri) = match params.variant {
+        Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
+            // The last distance plus the way moved bounds the new distance (and so does the
+            // previous point's): the BVH only visits nodes that close.
+            let bound = if !first {
+                pair.d + pair.moved
+            } else if let Some(prev) = previous {
+                (prev.q - p).norm()
+            } else {
+                f64::INFINITY
+            };
+            let (q, t) = if bound.is_finite() { target.closest_point_exact_within(p, bound * (1.0 + 1e-9) + 1e-12) } else { target.closest_point_exact(p) };
+            pair.d = (q - p).norm();
+            (q, t)
+        }
+        Variant::ApproxPointToPlane => {
+            // Skip the search when the point cannot have come nearer to a 1-ring centroid
+            // than to its own: 2 · moved < √margin - √d (triangle inequality).
+            // `d`, `margin` and `moved` stay those of the last real search.
+            if !first && 2.0 * pair.moved < pair.margin.sqrt() - pair.d.sqrt() {
+                return;
+            } else {
+                let (t, d, margin) = target.walk_nearest_centroid(p, start(pair));
+                pair.d = d;
+                pair.margin = margin;
+                (target.centroid(t), t)
+            }
+        }
+        Variant::RefinedPointToPlane => {
+            let (q, t) = target.walk_closest_point(p, start(pair));
+            pair.d = (q - p).norm();
+            (q, t)
+        }
+    };
+    pair.moved = 0.0;
+    pair.q = q;
+    pair.n = target.normals()[tri];
+    pair.tri = tri as u32;
 }
 
 /// The point-to-plane normal equations `A x = b` (3.14)-(3.15), with x = [α; d] for a
 /// rotation about the centroid `c` (a change of variables of (3.10) that leaves the
 /// least-squares optimum unchanged and keeps the matrix well conditioned).
+#[derive(Default)]
 struct System {
     a: Matrix6<f64>,
     b: Vector6<f64>,
@@ -303,68 +361,74 @@ fn accumulate(points: &[Vector3<f64>], pairs: &[Pair], c: &Vector3<f64>, variant
             continue;
         }
         let rel = p - c;
-        let j = Vector6::new(0.0, 0.0, 0.0, pair.n.x, pair.n.y, pair.n.z);
+        // Row of (3.14): [(p - c) × n; n], residual n · (q - p).
         let rot = rel.cross(&pair.n);
-        let j = Vector6::new(rot.x, rot.y, rot.z, j[3], j[4], j[5]);
+        let j = [rot.x, rot.y, rot.z, pair.n.x, pair.n.y, pair.n.z];
         let r = pair.n.dot(&(pair.q - p));
-        a += j * j.transpose() * pair.w;
-        b += j * (r * pair.w);
+        for row in 0..6 {
+            let wj = j[row] * pair.w;
+            for col in row..6 {
+                a[(row, col)] += wj * j[col];
+            }
+            b[row] += wj * r;
+        }
         count += 1;
         wsum += pair.w;
         sq += if variant == Variant::ExactPointToPoint { (pair.q - p).norm_squared() } else { r * r } * pair.w;
         spread += rel.norm_squared();
     }
+    a.fill_lower_triangle_with_upper_triangle();
     let rms = if wsum > 0.0 { (sq / wsum).sqrt() } else { f64::NAN };
     let scale = if count > 0 { (spread / count as f64).sqrt() } else { 0.0 };
     System { a, b, count, rms, scale }
 }
 
-struct Eigen {
-    degenerate: bool,
-    /// S A S with S = diag(1/L, 1/L, 1/L, 1, 1, 1).
-    scaled: Matrix6<f64>,
-    values: Vector6<f64>,
-    vectors: Matrix6<f64>,
-}
-
-/// Eigen-decomposes the scaled normal matrix: poorly constrained directions (§5.5.1) into
-/// `out`, and whether the problem is degenerate.
-fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> Eigen {
+/// S A S with S = diag(1/L, 1/L, 1/L, 1, 1, 1): rotations scaled by the points' spread, so
+/// both halves of x are in metres.
+fn scaled_matrix(system: &System) -> (Matrix6<f64>, Vector6<f64>) {
     let l = system.scale.max(1e-12);
     let s = Vector6::new(1.0 / l, 1.0 / l, 1.0 / l, 1.0, 1.0, 1.0);
-    let scaled = Matrix6::from_fn(|i, j| system.a[(i, j)] * s[i] * s[j]);
+    (Matrix6::from_fn(|i, j| system.a[(i, j)] * s[i] * s[j]), s)
+}
+
+/// Eigen-decomposes the scaled normal matrix into `out` (ascending eigenvalues, eigenvectors,
+/// weakly constrained directions, §5.5.1); returns whether the problem is degenerate.
+fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> bool {
+    let (scaled, _) = scaled_matrix(system);
     let eig = SymmetricEigen::new(scaled);
-    // Sort ascending.
     let mut order = [0usize, 1, 2, 3, 4, 5];
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
-    let values = Vector6::from_fn(|i, _| eig.eigenvalues[order[i]]);
-    let vectors = Matrix6::from_fn(|r, c| eig.eigenvectors[(r, order[c])]);
-    let top = values[5].max(f64::MIN_POSITIVE);
-    let finite = values.iter().all(|v| v.is_finite());
-    for i in 0..6 {
-        out.eigenvalues[i] = values[i];
-        out.weak[i] = !(values[i] / top >= params.weak_ratio);
+    let top = eig.eigenvalues[order[5]].max(f64::MIN_POSITIVE);
+    for (k, &i) in order.iter().enumerate() {
+        out.eigenvalues[k] = eig.eigenvalues[i];
+        out.weak[k] = !(eig.eigenvalues[i] / top >= params.weak_ratio);
+        out.eigenvectors.set_column(k, &eig.eigenvectors.column(i));
     }
-    out.eigenvectors = vectors;
     out.length_scale = system.scale;
-    let degenerate = !finite || !(values[0] / top > params.degenerate_ratio) || !(values[5] > 0.0);
-    Eigen { degenerate, scaled, values, vectors }
+    let smallest = out.eigenvalues[0];
+    !out.eigenvalues.iter().all(|v| v.is_finite()) || !(smallest / top > params.degenerate_ratio) || !(out.eigenvalues[5] > 0.0)
 }
 
-/// (3.16) and (3.9): x from the scaled normal equations (Cholesky; the eigen-decomposition
-/// if Cholesky fails), the step as the exact rotation Rz Ry Rx about the centroid plus the
-/// translation.
-fn solve_point_to_plane(system: &System, eig: &Eigen, c: &Vector3<f64>) -> Isometry3<f64> {
-    let l = system.scale.max(1e-12);
-    let s = Vector6::new(1.0 / l, 1.0 / l, 1.0 / l, 1.0, 1.0, 1.0);
+/// (3.16) and (3.9): x from the scaled, damped normal equations by Cholesky (a truncated
+/// eigen-solution if that fails), the step as the exact rotation Rz Ry Rx about the
+/// centroid plus the translation.
+fn solve_point_to_plane(system: &System, c: &Vector3<f64>, damping: f64) -> Isometry3<f64> {
+    let (scaled, s) = scaled_matrix(system);
     let bs = system.b.component_mul(&s);
-    let xs = match eig.scaled.cholesky() {
+    // The trace bounds λ_max within a factor of 6: cheap, and enough for a damping scale.
+    let lambda = damping * (system.rms / system.scale.max(1e-12)).powi(2) * scaled.trace();
+    let damped = scaled + Matrix6::identity() * lambda;
+    let xs = match damped.cholesky() {
         Some(ch) => ch.solve(&bs),
         None => {
+            let eig = SymmetricEigen::new(damped);
+            let top = eig.eigenvalues.amax();
             let mut x = Vector6::zeros();
             for i in 0..6 {
-                let v = eig.vectors.column(i);
-                x += v * (v.dot(&bs) / eig.values[i]);
+                if eig.eigenvalues[i] > 1e-12 * top {
+                    let v = eig.eigenvectors.column(i);
+                    x += v * (v.dot(&bs) / eig.eigenvalues[i]);
+                }
             }
             x
         }

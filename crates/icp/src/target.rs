@@ -25,6 +25,10 @@ pub struct Target {
     vertex_faces: Vec<u32>,
     /// Neighbour across edge k (a-b, b-c, c-a) of each triangle, `u32::MAX` on a border.
     edge_neighbours: Vec<[u32; 3]>,
+    /// The 1-ring of triangle t (every other triangle sharing a vertex with it):
+    /// `ring[ring_offsets[t]..ring_offsets[t + 1]]`.
+    ring_offsets: Vec<u32>,
+    ring: Vec<u32>,
 }
 
 impl std::fmt::Debug for Target {
@@ -85,7 +89,30 @@ impl Target {
                 fill[v as usize] += 1;
             }
         }
-        let mut target = Self { vertices, triangles: triangles.to_vec(), normals, centroids, kdtree, trimesh, vertex_offsets, vertex_faces, edge_neighbours: Vec::new() };
+        let mut target = Self {
+            vertices,
+            triangles: triangles.to_vec(),
+            normals,
+            centroids,
+            kdtree,
+            trimesh,
+            vertex_offsets,
+            vertex_faces,
+            edge_neighbours: Vec::new(),
+            ring_offsets: vec![0],
+            ring: Vec::new(),
+        };
+        let mut around: Vec<u32> = Vec::new();
+        for (t, tri) in target.triangles.iter().enumerate() {
+            around.clear();
+            for &v in tri {
+                around.extend(target.faces_at(v).iter().copied().filter(|&o| o as usize != t));
+            }
+            around.sort_unstable();
+            around.dedup();
+            target.ring.extend_from_slice(&around);
+            target.ring_offsets.push(target.ring.len() as u32);
+        }
         target.edge_neighbours = (0..target.triangles.len())
             .map(|t| {
                 let tri = target.triangles[t];
@@ -137,33 +164,48 @@ impl Target {
         (r.item as usize, r.distance)
     }
 
-    /// Descends from triangle `start` over vertex-adjacent triangles to one whose centroid is
-    /// a local minimum of the distance to `p`. Cheaper than a kd-tree query when `start` is
-    /// already close (the previous iteration's answer); returns the triangle and squared
-    /// distance. On a fine, smooth mesh the local minimum is the global one for points near
-    /// the surface; the tests compare it with the kd-tree.
+    /// The 1-ring of triangle `t`: every other triangle that shares a vertex with it.
+    pub fn ring(&self, t: usize) -> &[u32] {
+        &self.ring[self.ring_offsets[t] as usize..self.ring_offsets[t + 1] as usize]
+    }
+
     #[inline]
-    pub fn walk_nearest_centroid(&self, p: &Vector3<f64>, start: usize) -> (usize, f64) {
-        let d2 = |t: usize| {
-            let c = &self.centroids[t];
-            (c[0] - p.x).powi(2) + (c[1] - p.y).powi(2) + (c[2] - p.z).powi(2)
-        };
-        let mut best = (start, d2(start));
-        for _ in 0..64 {
+    fn centroid_d2(&self, t: usize, p: &Vector3<f64>) -> f64 {
+        let c = &self.centroids[t];
+        let (dx, dy, dz) = (c[0] - p.x, c[1] - p.y, c[2] - p.z);
+        dx * dx + dy * dy + dz * dz
+    }
+
+    /// Descends from triangle `start` over 1-rings to a triangle whose centroid is nearer to
+    /// `p` than every centroid of its 1-ring. Cheaper than a kd-tree query when `start` is
+    /// close (the previous iteration's or the previous scan point's answer). On a fine,
+    /// smooth mesh this local minimum is the global one for points near the surface; the
+    /// tests compare it with the kd-tree. Returns the triangle, its squared distance and the
+    /// smallest squared distance among its 1-ring (the margin [`register`] uses to skip
+    /// searches for points that barely moved).
+    ///
+    /// [`register`]: crate::register
+    #[inline]
+    pub fn walk_nearest_centroid(&self, p: &Vector3<f64>, start: usize) -> (usize, f64, f64) {
+        let mut best = (start, self.centroid_d2(start, p));
+        for _ in 0..256 {
             let current = best.0;
-            for &v in &self.triangles[current] {
-                for &o in self.faces_at(v) {
-                    let d = d2(o as usize);
-                    if d < best.1 {
-                        best = (o as usize, d);
-                    }
+            let mut second = f64::INFINITY;
+            for &o in self.ring(current) {
+                let d = self.centroid_d2(o as usize, p);
+                if d < best.1 {
+                    second = second.min(best.1);
+                    best = (o as usize, d);
+                } else {
+                    second = second.min(d);
                 }
             }
             if best.0 == current {
-                return best;
+                return (best.0, best.1, second);
             }
         }
-        self.nearest_centroid(p)
+        let (t, d) = self.nearest_centroid(p);
+        (t, d, d)
     }
 
     /// The exact closest point to `p` on the whole surface through the BVH, and its triangle.
@@ -171,6 +213,17 @@ impl Target {
     pub fn closest_point_exact(&self, p: &Vector3<f64>) -> (Vector3<f64>, usize) {
         let (proj, _) = self.trimesh.project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
         (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
+    }
+
+    /// As [`Target::closest_point_exact`], but the BVH search only visits nodes within
+    /// `bound` of `p` (a known upper bound of the distance, e.g. the last distance plus how
+    /// far the point moved); falls back to the full search if nothing lies within it.
+    #[inline]
+    pub fn closest_point_exact_within(&self, p: &Vector3<f64>, bound: f64) -> (Vector3<f64>, usize) {
+        match self.trimesh.project_local_point_with_max_dist(PVector::new(p.x, p.y, p.z), false, bound) {
+            Some(proj) => (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize),
+            None => self.closest_point_exact(p),
+        }
     }
 
     /// Closest point to `p` on triangle `t` and its feature.

@@ -191,6 +191,11 @@ impl LineScanner {
         Ok(profile)
     }
 
+    /// The noise-free profile of a single target (as [`LineScanner::scan`] without an RNG).
+    pub fn scan_exact(&self, target: &ScanTarget, iso_s_o: &Isometry3<f64>) -> Result<Profile> {
+        self.scan::<rand::rngs::Xoshiro256PlusPlus>(target, iso_s_o, None)
+    }
+
     /// One profile of a scene of several targets (the workpiece, a tool, any occluder),
     /// each with its pose in S, into `profile` (reused: no allocation once it has the size).
     pub fn scan_into<R: Rng + ?Sized>(&self, targets: &[(&ScanTarget, Isometry3<f64>)], rng: Option<&mut R>, profile: &mut Profile) -> Result<()> {

@@ -40,11 +40,18 @@ impl Default for WorkpieceParams {
 /// phase is chosen so that no reflection or rotation maps the surface onto itself.
 fn radius(d: &Vector3<f64>) -> f64 {
     let (x, y, z) = (d.x, d.y, d.z);
+    // Low orders shape the body; the higher ones (wavelengths of 30-90 mm on the top) give
+    // every scan line a profile whose shape fixes all six degrees of freedom.
     1.0 + 0.055 * (2.9 * x + 1.3 * y + 0.4).sin()
         + 0.045 * (2.3 * y - 1.7 * z + 1.1).cos()
         + 0.030 * (3.7 * x * y + 1.9 * z + 0.3).sin()
         + 0.040 * x
         + 0.025 * (1.1 * x + 2.6 * y * z - 0.7).sin()
+        + 0.08 * (9.3 * x + 2.1 * y + 0.5).sin() * (7.1 * y - 1.3 * x + 0.9).cos()
+        + 0.05 * (12.7 * y + 4.1 * x * x - 0.2).sin()
+        + 0.04 * (14.3 * x - 6.2 * y + 1.7).cos()
+        + 0.035 * (21.1 * x + 3.7 * y - 0.4).sin() * (17.9 * y + 2.3 * x + 1.2).sin()
+        + 0.025 * (26.3 * y - 9.1 * x + 0.8).cos()
 }
 
 impl Mesh {
