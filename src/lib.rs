@@ -3,9 +3,11 @@
 //!
 //! This facade re-exports the workspace crates:
 //! [`kinematics`] (robot model and dynamics), [`scanner`] (meshes and the line scanner),
-//! [`icp`] (model-based registration) and [`sim`] (studies and the closed loop).
+//! [`icp`] (model-based registration), [`control`] (path, trajectory, filter, controller)
+//! and [`sim`] (studies and the closed loop).
 #![warn(missing_docs)]
 
+pub use scanservo_control as control;
 pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
 pub use scanservo_scanner as scanner;

@@ -1,0 +1,298 @@
+//! A path on the workpiece surface (§4.1.1): a uniform quintic B-spline (C⁴) interpolating
+//! sample points and their surface normals, reparametrised by arc length, and the contact
+//! frame (4.1) with its first and second derivatives along the path.
+
+use nalgebra::{DMatrix, Matrix3, Point3, Vector3};
+
+use crate::error::{ControlError, Result};
+use crate::jet::Jet3;
+
+/// Samples of margin before and after a course built by [`Path::on_surface`].
+const MARGIN: usize = 3;
+
+/// Binomial coefficients C(6, k).
+const C6: [f64; 7] = [1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0];
+
+/// m-th derivative (m = 0..=5) of the centred uniform quintic B-spline (support [-3, 3]) at
+/// `t`, from its truncated-power form `(1/120) Σ (-1)ᵏ C(6,k) (t + 3 - k)₊⁵`; right-continuous.
+fn bspline5(t: f64, m: usize) -> f64 {
+    let falling = [1.0, 5.0, 20.0, 60.0, 120.0, 120.0][m];
+    let mut s = 0.0;
+    for (k, c) in C6.iter().enumerate() {
+        let x = t + 3.0 - k as f64;
+        if x > 0.0 || (m == 5 && x == 0.0) {
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            s += sign * c * falling * x.powi(5 - m as i32);
+        }
+    }
+    s / 120.0
+}
+
+/// A uniform quintic spline through `values[i]` at parameter `i`, stored as Taylor
+/// coefficients per segment for Horner evaluation.
+#[derive(Debug, Clone)]
+struct Spline3 {
+    /// Per segment i: coefficients a₀..a₅ of s(i + u) = Σ aₘ uᵐ.
+    segments: Vec<[Vector3<f64>; 6]>,
+}
+
+impl Spline3 {
+    /// Interpolates the values; the ends are "natural" (third and fourth derivative zero).
+    fn interpolate(values: &[Vector3<f64>]) -> Result<Self> {
+        let n = values.len();
+        let unknowns = n + 4; // control points c_{-2} .. c_{n+1}
+        let mut a = DMatrix::zeros(unknowns, unknowns);
+        let mut rhs = DMatrix::zeros(unknowns, 3);
+        let col = |j: i64| (j + 2) as usize;
+        for i in 0..n as i64 {
+            for j in i - 2..=i + 2 {
+                a[(i as usize, col(j))] = bspline5((i - j) as f64, 0);
+            }
+            for k in 0..3 {
+                rhs[(i as usize, k)] = values[i as usize][k];
+            }
+        }
+        let mut row = n;
+        for (knot, m) in [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)] {
+            for j in knot - 3..=knot + 3 {
+                if (-2..=n as i64 + 1).contains(&j) {
+                    a[(row, col(j))] = bspline5((knot - j) as f64, m);
+                }
+            }
+            row += 1;
+        }
+        let c = a.lu().solve(&rhs).ok_or(ControlError::Path("the spline system is singular".into()))?;
+        let mut segments = Vec::with_capacity(n - 1);
+        let factorial = [1.0, 1.0, 2.0, 6.0, 24.0, 120.0];
+        for i in 0..n as i64 - 1 {
+            let mut seg = [Vector3::zeros(); 6];
+            for (m, coeff) in seg.iter_mut().enumerate() {
+                for j in i - 2..=i + 3 {
+                    let w = bspline5((i - j) as f64, m) / factorial[m];
+                    *coeff += Vector3::new(c[(col(j), 0)], c[(col(j), 1)], c[(col(j), 2)]) * w;
+                }
+            }
+            segments.push(seg);
+        }
+        Ok(Self { segments })
+    }
+
+    fn segments(&self) -> usize {
+        self.segments.len()
+    }
+
+    /// Value and derivatives 1..=3 at parameter t ∈ [0, segments].
+    #[inline]
+    fn eval(&self, t: f64) -> [Vector3<f64>; 4] {
+        let i = (t.floor().max(0.0) as usize).min(self.segments.len() - 1);
+        let u = t - i as f64;
+        let a = &self.segments[i];
+        let p = a[0] + (a[1] + (a[2] + (a[3] + (a[4] + a[5] * u) * u) * u) * u) * u;
+        let d1 = a[1] + (a[2] * 2.0 + (a[3] * 3.0 + (a[4] * 4.0 + a[5] * 5.0 * u) * u) * u) * u;
+        let d2 = a[2] * 2.0 + (a[3] * 6.0 + (a[4] * 12.0 + a[5] * 20.0 * u) * u) * u;
+        let d3 = a[3] * 6.0 + (a[4] * 24.0 + a[5] * 60.0 * u) * u;
+        [p, d1, d2, d3]
+    }
+}
+
+/// 8-point Gauss-Legendre nodes and weights on [-1, 1].
+const GAUSS: [(f64, f64); 8] = [
+    (-0.960_289_856_497_536_2, 0.101_228_536_290_376_26),
+    (-0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+    (-0.525_532_409_916_329, 0.313_706_645_877_887_3),
+    (-0.183_434_642_495_649_8, 0.362_683_783_378_362),
+    (0.183_434_642_495_649_8, 0.362_683_783_378_362),
+    (0.525_532_409_916_329, 0.313_706_645_877_887_3),
+    (0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+    (0.960_289_856_497_536_2, 0.101_228_536_290_376_26),
+];
+
+/// The contact frame K at one arc length and its derivatives with respect to the arc
+/// length p (4.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathFrame {
+    /// π(p): position in O.
+    pub position: Vector3<f64>,
+    /// ∂π/∂p: unit tangent (= the x axis).
+    pub d_position: Vector3<f64>,
+    /// ∂²π/∂p².
+    pub dd_position: Vector3<f64>,
+    /// ∂³π/∂p³.
+    pub ddd_position: Vector3<f64>,
+    /// Orientation [x, y, z]: x along the path, z the outward normal (orthogonalised), y = z × x.
+    pub rotation: Matrix3<f64>,
+    /// ∂R/∂p.
+    pub d_rotation: Matrix3<f64>,
+    /// ∂²R/∂p².
+    pub dd_rotation: Matrix3<f64>,
+    /// ω_p with ∂R/∂p = [ω_p]× R (rad/m).
+    pub omega: Vector3<f64>,
+    /// ∂ω_p/∂p (rad/m²).
+    pub d_omega: Vector3<f64>,
+}
+
+/// An arc-length parametrised path on a surface.
+#[derive(Debug, Clone)]
+pub struct Path {
+    position: Spline3,
+    normal: Spline3,
+    /// Arc length at each knot.
+    cumulative: Vec<f64>,
+    /// Arc length of the spline at path parameter 0 (margin samples before the start).
+    origin: f64,
+}
+
+fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]) * 0.5
+}
+
+impl Path {
+    /// A path through `points` (in O, at least 4, distinct, in order) with the outward
+    /// surface normals `normals` at them. The spline's "natural" ends (third and fourth
+    /// derivative zero) are less accurate over the first and last two samples; give a few
+    /// samples of margin there ([`Path::on_surface`] does).
+    pub fn new(points: &[Point3<f64>], normals: &[Vector3<f64>]) -> Result<Self> {
+        if points.len() < 4 || points.len() != normals.len() {
+            return Err(ControlError::Path(format!("need at least 4 points with one normal each, got {} points and {} normals", points.len(), normals.len())));
+        }
+        if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+            return Err(ControlError::Path(format!("point {i} is not finite")));
+        }
+        if let Some(i) = normals.iter().position(|n| !(n.norm() > 1e-9 && n.iter().all(|c| c.is_finite()))) {
+            return Err(ControlError::Path(format!("normal {i} is zero or not finite")));
+        }
+        if let Some(i) = points.windows(2).position(|w| (w[1] - w[0]).norm() < 1e-9) {
+            return Err(ControlError::Path(format!("points {i} and {} coincide", i + 1)));
+        }
+        let position = Spline3::interpolate(&points.iter().map(|p| p.coords).collect::<Vec<_>>())?;
+        let normal = Spline3::interpolate(&normals.iter().map(|n| n.normalize()).collect::<Vec<_>>())?;
+        let mut cumulative = vec![0.0];
+        for i in 0..position.segments() {
+            let l = cumulative[i] + segment_length(&position, i as f64, i as f64 + 1.0);
+            cumulative.push(l);
+        }
+        Ok(Self { position, normal, cumulative, origin: 0.0 })
+    }
+
+    /// Marches a course over a surface: from `start` along `direction`, in the plane spanned
+    /// by the direction and the surface normal at the start, one sample every `spacing` m
+    /// until `length` m are covered (plus two samples of margin). `project` maps a point to
+    /// its closest point on the surface and the outward normal there (None if it cannot).
+    pub fn on_surface(
+        start: &Point3<f64>,
+        direction: &Vector3<f64>,
+        length: f64,
+        spacing: f64,
+        mut project: impl FnMut(&Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)>,
+    ) -> Result<Self> {
+        if !(length > 0.0 && spacing > 0.0 && spacing < length) {
+            return Err(ControlError::Path(format!("length {length} and spacing {spacing} must satisfy 0 < spacing < length")));
+        }
+        let fail = |what: &str| ControlError::Path(format!("the course left the surface: {what}"));
+        let (p0, n0) = project(start).ok_or_else(|| fail("start"))?;
+        let d0 = (direction - n0 * n0.dot(direction)).try_normalize(1e-12).ok_or_else(|| fail("direction is normal to the surface"))?;
+        let plane = d0.cross(&n0).normalize();
+        let onto_plane = |p: Point3<f64>| p - plane * plane.dot(&(p - p0));
+        let mut march = |from: Point3<f64>, dir0: Vector3<f64>, count: Option<usize>, reach: f64| -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
+            let (mut points, mut normals) = (Vec::new(), Vec::new());
+            let (mut last, mut dir, mut covered) = (from, dir0, 0.0);
+            while count.map_or(covered < reach, |c| points.len() < c) {
+                let mut p = onto_plane(last + dir * spacing);
+                let mut n = n0;
+                for _ in 0..3 {
+                    let (q, nq) = project(&p).ok_or_else(|| fail("projection failed"))?;
+                    p = onto_plane(q);
+                    n = nq;
+                }
+                let step = p - last;
+                if step.norm() < 0.25 * spacing {
+                    return Err(fail("no progress (edge of the surface?)"));
+                }
+                covered += step.norm();
+                dir = step.normalize();
+                points.push(p);
+                normals.push(n);
+                last = p;
+            }
+            Ok((points, normals))
+        };
+        // Three samples of margin before the start and after the end keep the spline's end
+        // effects off the used length.
+        let (mut before, mut before_n) = march(p0, -d0, Some(MARGIN), 0.0)?;
+        let (after, after_n) = march(p0, d0, None, length + MARGIN as f64 * spacing)?;
+        before.reverse();
+        before_n.reverse();
+        let points: Vec<Point3<f64>> = before.into_iter().chain(std::iter::once(p0)).chain(after).collect();
+        let normals: Vec<Vector3<f64>> = before_n.into_iter().chain(std::iter::once(n0)).chain(after_n).collect();
+        let mut path = Self::new(&points, &normals)?;
+        path.origin = path.cumulative[MARGIN];
+        Ok(path)
+    }
+
+    /// Arc length from the path start to the end of the spline (m).
+    pub fn length(&self) -> f64 {
+        self.cumulative[self.cumulative.len() - 1] - self.origin
+    }
+
+    /// The path parameter of each interpolated sample (knot); negative before the start.
+    pub fn knot_lengths(&self) -> Vec<f64> {
+        self.cumulative.iter().map(|c| c - self.origin).collect()
+    }
+
+    /// Spline parameter t of arc length p (Newton on the Gauss-Legendre arc length).
+    fn parameter(&self, p: f64) -> f64 {
+        let p = (p + self.origin).clamp(0.0, self.cumulative[self.cumulative.len() - 1]);
+        let last = self.position.segments() - 1;
+        let i = match self.cumulative.binary_search_by(|c| c.total_cmp(&p)) {
+            Ok(i) => i.min(last),
+            Err(i) => i.saturating_sub(1).min(last),
+        };
+        let (lo, hi) = (i as f64, i as f64 + 1.0);
+        let seg = self.cumulative[i + 1] - self.cumulative[i];
+        let mut t = lo + (p - self.cumulative[i]) / seg;
+        for _ in 0..20 {
+            let s = self.cumulative[i] + segment_length(&self.position, lo, t);
+            let v = self.position.eval(t)[1].norm();
+            let dt = (s - p) / v;
+            t = (t - dt).clamp(lo, hi);
+            if dt.abs() < 1e-15 {
+                break;
+            }
+        }
+        t
+    }
+
+    /// The contact frame at arc length `p` from the start (clamped to the spline) and its
+    /// derivatives.
+    /// Allocates nothing.
+    pub fn frame(&self, p: f64) -> PathFrame {
+        let t = self.parameter(p);
+        let [pos, x1, x2, x3] = self.position.eval(t);
+        // t(p): t' = 1/v, t'' = -v'/v³, t''' by differentiating once more (v = |π'|).
+        let v = x1.norm();
+        let v1 = x1.dot(&x2) / v;
+        let v2 = (x2.dot(&x2) + x1.dot(&x3) - v1 * v1) / v;
+        let (tp, tpp) = (1.0 / v, -v1 / (v * v * v));
+        let tppp = (-v2 / (v * v * v) + 3.0 * v1 * v1 / (v * v * v * v)) / v;
+        let d_position = x1 * tp;
+        let dd_position = x2 * tp * tp + x1 * tpp;
+        let ddd_position = x3 * tp * tp * tp + x2 * (3.0 * tp * tpp) + x1 * tppp;
+        let [n0, n1, n2, _] = self.normal.eval(t);
+        let x = Jet3 { v: d_position, d: dd_position, dd: ddd_position };
+        let n = Jet3 { v: n0, d: n1 * tp, dd: n2 * tp * tp + n1 * tpp };
+        // (4.1): z = n orthogonalised against x, y = z × x.
+        let z = n.sub(&x.scale(n.dot(&x))).normalize();
+        let y = z.cross(&x);
+        let rotation = Matrix3::from_columns(&[x.v, y.v, z.v]);
+        let d_rotation = Matrix3::from_columns(&[x.d, y.d, z.d]);
+        let dd_rotation = Matrix3::from_columns(&[x.dd, y.dd, z.dd]);
+        let omega = vee(&(d_rotation * rotation.transpose()));
+        let d_omega = vee(&((dd_rotation - omega.cross_matrix() * d_rotation) * rotation.transpose()));
+        PathFrame { position: pos, d_position, dd_position, ddd_position, rotation, d_rotation, dd_rotation, omega, d_omega }
+    }
+}
+
+fn segment_length(spline: &Spline3, a: f64, b: f64) -> f64 {
+    let (mid, half) = ((a + b) * 0.5, (b - a) * 0.5);
+    GAUSS.iter().map(|(x, w)| w * spline.eval(mid + half * x)[1].norm()).sum::<f64>() * half
+}

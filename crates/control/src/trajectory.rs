@@ -1,0 +1,137 @@
+//! The trajectory along the path (§4.1.2): rest for T_init, constant speed v_d, rest (4.3);
+//! the path parameter smoothed by the third-order filter (4.4) discretised by zero-order hold
+//! (4.5); the desired pose, twist and acceleration of the tool in O (4.6)-(4.8).
+
+use nalgebra::{Isometry3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ControlError, Result};
+use crate::path::Path;
+use crate::zoh::DiscreteLti;
+
+/// Trajectory parameters; defaults are Tables 4.1 and 5.1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrajectoryParams {
+    /// Rest before the motion, T_init (s). Default 1.
+    pub t_init: f64,
+    /// Path speed v_d (m/s). Default 0.007.
+    pub speed: f64,
+    /// Path length l_p (m), at most the path's own. Default 0.18.
+    pub length: f64,
+    /// Filter coefficients b_p0, b_p1, b_p2 of (4.4). Default 1000, 300, 30.
+    pub filter: [f64; 3],
+    /// Sample time T_R (s). Default 125e-6.
+    pub dt: f64,
+}
+
+impl Default for TrajectoryParams {
+    fn default() -> Self {
+        Self { t_init: 1.0, speed: 0.007, length: 0.18, filter: [1000.0, 300.0, 30.0], dt: 125e-6 }
+    }
+}
+
+impl TrajectoryParams {
+    /// T_end = T_init + l_p / v_d (4.2).
+    pub fn t_end(&self) -> f64 {
+        self.t_init + self.length / self.speed
+    }
+}
+
+/// Desired output at one instant: the tool pose in O and its derivatives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Desired {
+    /// Desired pose of T (= the contact frame K) in O (4.7).
+    pub pose: Isometry3<f64>,
+    /// [ḋ_d; ω_d] in O (4.7c).
+    pub twist: Vector6<f64>,
+    /// [d̈_d; ω̇_d] in O (4.7d).
+    pub acceleration: Vector6<f64>,
+    /// Filtered path parameter p̄ (m) and its rate (m/s).
+    pub p: f64,
+    /// ṗ̄ (m/s).
+    pub p_dot: f64,
+}
+
+/// The running trajectory generator: call [`Trajectory::step`] every T_R.
+#[derive(Debug, Clone)]
+pub struct Trajectory {
+    params: TrajectoryParams,
+    lti: DiscreteLti<3>,
+    state: SVector<f64, 3>,
+    time: f64,
+}
+
+impl Trajectory {
+    /// A trajectory at rest at the path start, for a path of at least `params.length`.
+    pub fn new(params: TrajectoryParams, path: &Path) -> Result<Self> {
+        for (name, v) in [("t_init", params.t_init), ("speed", params.speed), ("length", params.length), ("dt", params.dt)] {
+            if !(v.is_finite() && v >= 0.0) || (name != "t_init" && v == 0.0) {
+                return Err(ControlError::InvalidParameter { name, value: v, reason: "must be positive and finite" });
+            }
+        }
+        if params.length > path.length() + 1e-12 {
+            return Err(ControlError::InvalidParameter { name: "length", value: params.length, reason: "longer than the path" });
+        }
+        if params.filter.iter().any(|b| !(b.is_finite() && *b > 0.0)) {
+            return Err(ControlError::InvalidParameter { name: "filter", value: params.filter[0], reason: "coefficients must be positive" });
+        }
+        Ok(Self { lti: DiscreteLti::low_pass(params.filter, params.dt), params, state: SVector::zeros(), time: 0.0 })
+    }
+
+    /// The unfiltered path parameter p(t) (4.3).
+    pub fn raw_parameter(&self, t: f64) -> f64 {
+        if t <= self.params.t_init {
+            0.0
+        } else if t <= self.params.t_end() {
+            self.params.speed * (t - self.params.t_init)
+        } else {
+            self.params.length
+        }
+    }
+
+    /// Elapsed time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Parameters.
+    pub fn params(&self) -> &TrajectoryParams {
+        &self.params
+    }
+
+    /// Advances by T_R (4.5a) with the held input p(t_k). Allocates nothing.
+    pub fn step(&mut self) {
+        let u = self.raw_parameter(self.time);
+        self.state = self.lti.step(&self.state, u);
+        self.time += self.params.dt;
+    }
+
+    /// [p̄, ṗ̄, p̈̄] now.
+    pub fn parameter(&self) -> [f64; 3] {
+        [self.state[0], self.state[1], self.state[2]]
+    }
+
+    /// The desired output now (4.6)-(4.8).
+    pub fn desired(&self, path: &Path) -> Desired {
+        let [p, pd, pdd] = self.parameter();
+        let f = path.frame(p.clamp(0.0, self.params.length));
+        let lin_v = f.d_position * pd;
+        let ang_v = f.omega * pd;
+        let lin_a = f.dd_position * pd * pd + f.d_position * pdd;
+        let ang_a = f.d_omega * pd * pd + f.omega * pdd;
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rotation));
+        Desired {
+            pose: Isometry3::from_parts(Translation3::from(f.position), rot),
+            twist: Vector6::new(lin_v.x, lin_v.y, lin_v.z, ang_v.x, ang_v.y, ang_v.z),
+            acceleration: Vector6::new(lin_a.x, lin_a.y, lin_a.z, ang_a.x, ang_a.y, ang_a.z),
+            p,
+            p_dot: pd,
+        }
+    }
+}
+
+/// Helper for tests and reports: |v| of the linear part.
+pub fn linear_speed(twist: &Vector6<f64>) -> f64 {
+    Vector3::new(twist[0], twist[1], twist[2]).norm()
+}

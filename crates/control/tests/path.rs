@@ -1,0 +1,135 @@
+//! The path: unit speed, orthonormal right-handed contact frames, derivatives against
+//! finite differences, and continuity of the third derivative across knots; the trajectory
+//! starts and ends at rest and reaches v_d in between.
+
+use nalgebra::{Point3, Vector3};
+use scanservo_control::*;
+
+/// A wavy course over a curved surface z = f(x, y), sampled every 2 mm.
+fn surface(x: f64, y: f64) -> (f64, Vector3<f64>) {
+    let z = 0.01 * (30.0 * x).sin() + 0.005 * (20.0 * y + 10.0 * x).cos() - 0.5 * x * x;
+    let dzdx = 0.3 * (30.0 * x).cos() - 0.05 * (20.0 * y + 10.0 * x).sin() - x;
+    let dzdy = -0.1 * (20.0 * y + 10.0 * x).sin();
+    (z, Vector3::new(-dzdx, -dzdy, 1.0).normalize())
+}
+
+fn test_path() -> Path {
+    let (mut pts, mut nrm) = (Vec::new(), Vec::new());
+    for i in 0..=100 {
+        let x = i as f64 * 0.002;
+        let y = 0.01 * (8.0 * x).sin();
+        let (z, n) = surface(x, y);
+        pts.push(Point3::new(x, y, z));
+        nrm.push(n);
+    }
+    Path::new(&pts, &nrm).unwrap()
+}
+
+#[test]
+fn unit_speed_and_orthonormal_right_handed_frames() {
+    let path = test_path();
+    let l = path.length();
+    assert!(l > 0.2 && l < 0.25, "{l}");
+    for k in 0..=1000 {
+        let f = path.frame(l * k as f64 / 1000.0);
+        assert!((f.d_position.norm() - 1.0).abs() < 1e-9, "speed {}", f.d_position.norm());
+        let r = f.rotation;
+        assert!((r.transpose() * r - nalgebra::Matrix3::identity()).amax() < 1e-12);
+        assert!((r.determinant() - 1.0).abs() < 1e-12);
+        assert!((r.column(0) - f.d_position).norm() < 1e-12);
+    }
+    // Arc length by brute force: a fine polyline of the positions.
+    let mut poly = 0.0;
+    let n = 20000;
+    for k in 0..n {
+        poly += (path.frame(l * (k + 1) as f64 / n as f64).position - path.frame(l * k as f64 / n as f64).position).norm();
+    }
+    assert!((poly / l - 1.0).abs() < 1e-6, "polyline {poly} vs {l}");
+}
+
+#[test]
+fn derivatives_match_finite_differences() {
+    let path = test_path();
+    let h = 2e-5;
+    for k in 1..50 {
+        let p = path.length() * k as f64 / 50.0;
+        let (a, f, b) = (path.frame(p - h), path.frame(p), path.frame(p + h));
+        let close = |x: Vector3<f64>, y: Vector3<f64>, tol: f64| assert!((x - y).norm() < tol, "{x} vs {y}");
+        close((b.position - a.position) / (2.0 * h), f.d_position, 1e-6);
+        close((b.d_position - a.d_position) / (2.0 * h), f.dd_position, 1e-5 * f.dd_position.norm().max(1.0));
+        close((b.dd_position - a.dd_position) / (2.0 * h), f.ddd_position, 1e-3 * f.ddd_position.norm().max(1.0));
+        let dr = (b.rotation - a.rotation) / (2.0 * h);
+        assert!((dr - f.d_rotation).amax() < 1e-5);
+        let ddr = (b.d_rotation - a.d_rotation) / (2.0 * h);
+        assert!((ddr - f.dd_rotation).amax() < 1e-3 * f.dd_rotation.amax().max(1.0));
+        close((b.omega - a.omega) / (2.0 * h), f.d_omega, 1e-3 * f.d_omega.norm().max(1.0));
+        assert!((f.omega.cross_matrix() * f.rotation - f.d_rotation).amax() < 1e-10);
+    }
+}
+
+#[test]
+fn third_derivative_is_continuous_across_knots() {
+    let path = test_path();
+    let knots = path.knot_lengths();
+    for &s in &knots[2..knots.len() - 2] {
+        let (a, b) = (path.frame(s - 1e-9), path.frame(s + 1e-9));
+        assert!((a.ddd_position - b.ddd_position).norm() < 1e-4 * a.ddd_position.norm().max(1.0), "jump at {s}");
+    }
+}
+
+#[test]
+fn bad_paths_are_errors() {
+    let p = [Point3::origin(); 3];
+    assert!(Path::new(&p, &[Vector3::z(); 3]).is_err());
+    let pts: Vec<Point3<f64>> = (0..5).map(|i| Point3::new(i as f64, 0.0, 0.0)).collect();
+    assert!(Path::new(&pts, &[Vector3::z(); 4]).is_err());
+    let mut dup = pts.clone();
+    dup[2] = dup[1];
+    assert!(Path::new(&dup, &[Vector3::z(); 5]).is_err());
+    assert!(Path::new(&pts, &[Vector3::zeros(); 5]).is_err());
+}
+
+#[test]
+fn path_on_a_surface_follows_the_course() {
+    // A sphere of radius 0.2: the course from the top along +x is a great circle.
+    let project = |p: &Point3<f64>| Some((Point3::from(p.coords.normalize() * 0.2), p.coords.normalize()));
+    let path = Path::on_surface(&Point3::new(0.0, 0.0, 0.25), &Vector3::x(), 0.18, 0.002, project).unwrap();
+    assert!(path.length() >= 0.18);
+    for k in 0..=90 {
+        let f = path.frame(0.18 * k as f64 / 90.0);
+        assert!((f.position.norm() - 0.2).abs() < 1e-8);
+        assert!(f.position.y.abs() < 1e-12);
+        assert!((f.rotation.column(2) - f.position.normalize()).norm() < 1e-7);
+        // The curvature of a great circle: |π''| = 1/r.
+        assert!((f.dd_position.norm() - 5.0).abs() < 1e-4, "{}", f.dd_position.norm());
+    }
+}
+
+#[test]
+fn trajectory_rests_then_moves_at_v_d_then_rests() {
+    let path = test_path();
+    let params = TrajectoryParams { length: 0.18, ..Default::default() };
+    let mut tr = Trajectory::new(params, &path).unwrap();
+    let total = params.t_end() + 2.0;
+    let steps = (total / params.dt) as usize;
+    let mut max_speed: f64 = 0.0;
+    let mut first = None;
+    for _ in 0..steps {
+        tr.step();
+        let d = tr.desired(&path);
+        max_speed = max_speed.max(linear_speed(&d.twist));
+        if tr.time() < params.t_init {
+            assert_eq!(d.p, 0.0);
+        }
+        if first.is_none() && d.p > 0.0 {
+            first = Some(tr.time());
+        }
+    }
+    let d = tr.desired(&path);
+    assert!((max_speed - 0.007).abs() < 1e-6, "{max_speed}");
+    assert!((d.p - 0.18).abs() < 1e-6 && d.p_dot.abs() < 1e-6, "{} {}", d.p, d.p_dot);
+    assert!(linear_speed(&d.twist) < 1e-6);
+    assert!((params.t_end() - (1.0 + 0.18 / 0.007)).abs() < 1e-12);
+    assert!(first.unwrap() > params.t_init - 1e-9);
+    assert!(Trajectory::new(TrajectoryParams { length: 1.0, ..Default::default() }, &path).is_err());
+}
