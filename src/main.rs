@@ -1,7 +1,12 @@
-//! The `scanservo` command line.
+//! The `scanservo` command line: `cargo run --release` runs the thesis's scenario
+//! (`scanservo run`, preset `estimation`, §5.3).
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use scanservo::sim::{simulate, Scenario, Scene, Summary, PRESETS};
 
 #[derive(Parser)]
 #[command(name = "scanservo", version, about = "Absolutely accurate path following with a 2D laser line scanner and model-based ICP")]
@@ -12,30 +17,115 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The ICP comparison of thesis §3.4 (Tables 3.4 and 3.5); the default command.
-    IcpStudy {
-        /// Write the results as JSON to this file.
+    /// Run the closed loop (the default command).
+    Run {
+        /// Scenario TOML (keys on top of the preset; see `scanservo config`).
         #[arg(long)]
-        json: Option<std::path::PathBuf>,
+        config: Option<PathBuf>,
+        /// Preset: estimation, no-estimation, pd, ideal, noise-only, model-error-only.
+        #[arg(long, default_value = "estimation")]
+        preset: String,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// No progress bar and no table.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Print the full default scenario as TOML (of a preset).
+    Config {
+        /// Preset.
+        #[arg(long, default_value = "estimation")]
+        preset: String,
+    },
+    /// The ICP comparison of thesis §3.4 (Tables 3.4 and 3.5).
+    IcpStudy {
+        /// Output directory for icp_study.json.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
         /// Triangles of the generated workpiece.
         #[arg(long, default_value_t = 100_000)]
         triangles: usize,
     },
 }
 
+fn write_json(dir: &std::path::Path, name: &str, value: &impl serde::Serialize) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(name);
+    let tmp = dir.join(format!(".{name}.tmp"));
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(path)
+}
+
+fn print_summary(s: &Summary) {
+    println!("preset {}  seed {}  simulated {:.2} s in {:.2} s ({:.1}x real time)", s.preset, s.seed, s.sim_time_s, s.wall_time_s, s.realtime_factor);
+    println!("{:<24} {:>10} {:>10} {:>10}", "error", "max mm", "max deg", "rms mm");
+    for (name, mm, deg, rms) in [
+        ("model (K~ vs K)", s.max_model_error_mm, s.max_model_error_deg, s.rms_model_error_mm),
+        ("pose estimation (K~ vs K^)", s.max_pose_estimation_error_mm, s.max_pose_estimation_error_deg, s.rms_pose_estimation_error_mm),
+        ("control (K^ vs T)", s.max_control_error_mm, s.max_control_error_deg, s.rms_control_error_mm),
+        ("total (K~ vs T)", s.max_total_error_mm, s.max_total_error_deg, s.rms_total_error_mm),
+    ] {
+        println!("{name:<24} {mm:>10.4} {deg:>10.4} {rms:>10.4}");
+    }
+    println!("path accuracy AP_p {:.4} mm", s.path_accuracy_mm);
+    println!(
+        "ICP: {} runs, {} rejected, {:.2} iterations, {:.0} points, median {:.0} us; torque clamped in {} of {} steps",
+        s.icp_runs, s.icp_rejected, s.icp_mean_iterations, s.icp_mean_points, s.icp_median_latency_us, s.torque_clamped_steps, s.controller_steps
+    );
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command.unwrap_or(Command::IcpStudy { json: None, triangles: 100_000 }) {
-        Command::IcpStudy { json, triangles } => {
+    let command = cli.command.unwrap_or(Command::Run { config: None, preset: "estimation".into(), out: "out".into(), quiet: false });
+    match command {
+        Command::Run { config, preset, out, quiet } => {
+            let scenario = match config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                    Scenario::from_toml(&text, &preset).with_context(|| format!("in {}", path.display()))?
+                }
+                None => Scenario::preset(&preset).with_context(|| format!("presets: {}", PRESETS.join(", ")))?,
+            };
+            if !quiet {
+                eprintln!("scanservo: preset `{}`, {:.1} s simulated; building the scene ...", scenario.preset, scenario.duration());
+            }
+            let scene = Scene::new(&scenario)?;
+            let bar = !quiet && std::io::stderr().is_terminal();
+            let mut last = -1i64;
+            let result = simulate(&scene, |f| {
+                let pct = (f * 100.0) as i64;
+                if bar && pct != last {
+                    last = pct;
+                    let n = (pct / 2) as usize;
+                    eprint!("\r[{}{}] {pct:3}%", "#".repeat(n), " ".repeat(50 - n.min(50)));
+                    let _ = std::io::stderr().flush();
+                }
+                true
+            });
+            if bar {
+                eprintln!();
+            }
+            let summary_path = write_json(&out, "summary.json", &result.summary)?;
+            write_json(&out, "recording.json", &result.recording)?;
+            if !quiet {
+                print_summary(&result.summary);
+                eprintln!("written {} and recording.json", summary_path.display());
+            }
+            if let Some(e) = result.error {
+                anyhow::bail!("{e} (the records up to then are in {})", out.display());
+            }
+        }
+        Command::Config { preset } => print!("{}", Scenario::preset(&preset)?.to_toml()),
+        Command::IcpStudy { out, triangles } => {
             let mut config = scanservo::sim::IcpStudyConfig::default();
             config.workpiece.triangles = triangles;
             eprintln!("ICP study (thesis §3.4): {} sensor poses, workpiece with ~{} triangles ...", config.poses, triangles);
             let study = scanservo::sim::icp_study(&config).map_err(anyhow::Error::msg)?;
             print!("{}", study.table());
-            if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&study)?).with_context(|| format!("writing {}", path.display()))?;
-                eprintln!("written {}", path.display());
-            }
+            let path = write_json(&out, "icp_study.json", &study)?;
+            eprintln!("written {}", path.display());
         }
     }
     Ok(())

@@ -188,6 +188,8 @@ pub struct ControlErrors {
 #[derive(Debug, Clone)]
 pub struct Controller<const N: usize> {
     params: ControllerParams,
+    /// Posture the null-space controller pulls toward (q = 0 in (4.29)).
+    q_ref: SVector<f64, N>,
     integral: Vector6<f64>,
     tau: SVector<f64, N>,
     errors: ControlErrors,
@@ -211,7 +213,17 @@ impl<const N: usize> Controller<N> {
                 return Err(ControlError::InvalidParameter { name: "gains", value: f64::NAN, reason: "gains must be finite and non-negative" });
             }
         }
-        Ok(Self { params, integral: Vector6::zeros(), tau: SVector::zeros(), errors: ControlErrors::default() })
+        Ok(Self { params, q_ref: SVector::zeros(), integral: Vector6::zeros(), tau: SVector::zeros(), errors: ControlErrors::default() })
+    }
+
+    /// The posture the null-space controller pulls toward: `u_N = -K_D,N q̇ - K_P,N (q - q_ref)`.
+    /// (4.29) uses q_ref = 0, the default.
+    pub fn set_null_space_target(&mut self, q_ref: &[f64]) -> Result<()> {
+        if q_ref.len() != N || !q_ref.iter().all(|v| v.is_finite()) {
+            return Err(ControlError::NonFinite("null-space target (length or value)"));
+        }
+        self.q_ref = SVector::<f64, N>::from_fn(|i, _| q_ref[i]);
+        Ok(())
     }
 
     /// Parameters.
@@ -269,7 +281,7 @@ impl<const N: usize> Controller<N> {
         // (the kinematic projector of (4.28) would leak into it through M⁻¹).
         let q_v = SVector::<f64, N>::from_fn(|i, _| q[i]);
         let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
-        let u_n = -(qd_v * self.params.null_kd) - q_v * self.params.null_kp;
+        let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;
         let m_chol = m.cholesky().ok_or(ControlError::NonFinite("mass matrix"))?;
         let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(&j.transpose());
         let lambda = (j * minv_jt).try_inverse().ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;

@@ -1,7 +1,14 @@
-//! The scanservo simulation layer: the thesis's studies on top of the scanner and ICP
-//! crates. [`icp_study`] is §3.4 (Tables 3.4 and 3.5).
+//! The scanservo simulation layer: the [`Scenario`] (TOML), the closed loop of Fig. 5.1
+//! ([`Scene`], [`simulate`]) with its metrics (§5.1.3) and the thesis's studies
+//! ([`icp_study`]: §3.4, Tables 3.4 and 3.5).
 #![warn(missing_docs)]
 
+mod error;
+mod scenario;
+mod sim;
 pub mod study;
 
+pub use error::{Result, SimError};
+pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig, PRESETS};
+pub use sim::{simulate, IcpRecord, Recording, RunResult, Scene, Summary};
 pub use study::{icp_study, sensor_poses, IcpStudy, IcpStudyConfig, IcpStudyRow};

@@ -1,0 +1,289 @@
+//! [`Scenario`]: every parameter of a closed-loop run (DESIGN.md §3, thesis Tables 2.1-5.1),
+//! read from TOML with the thesis's values as defaults. Unknown keys are errors.
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use scanservo_control::{ControllerParams, PoseFilterParams, TrajectoryParams};
+use scanservo_icp::IcpParams;
+use scanservo_scanner::{ScannerParams, WorkpieceParams};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+
+/// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseConfig {
+    /// Translation (m).
+    pub translation: [f64; 3],
+    /// Rotation matrix, row by row.
+    pub rotation: [[f64; 3]; 3],
+}
+
+impl PoseConfig {
+    /// The pose, with the rotation re-orthonormalised (the thesis gives 0.866 for √3/2).
+    pub fn isometry(&self, name: &'static str) -> Result<Isometry3<f64>> {
+        let m = Matrix3::from_row_slice(&self.rotation.concat());
+        if !m.iter().chain(self.translation.iter()).all(|v| v.is_finite()) {
+            return Err(SimError::Config(format!("pose `{name}` is not finite")));
+        }
+        let det = m.determinant();
+        if !(det > 0.9 && det < 1.1) || (m.transpose() * m - Matrix3::identity()).amax() > 0.01 {
+            return Err(SimError::Config(format!("pose `{name}`: the rotation is not a rotation matrix (det {det:.3})")));
+        }
+        let rot = Rotation3::from_matrix_eps(&m, 1e-12, 100, Rotation3::identity());
+        Ok(Isometry3::from_parts(Translation3::from(nalgebra::Vector3::from(self.translation)), UnitQuaternion::from_rotation_matrix(&rot)))
+    }
+}
+
+/// Robot and model error (Tables 2.1, 5.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// URDF file; empty for the bundled iiwa 14.
+    pub urdf: String,
+    /// Base link name.
+    pub base_link: String,
+    /// Flange link name.
+    pub tip_link: String,
+    /// Model error ~d_y per joint (m) (2.25). Default 2 mm on all 7.
+    pub model_error_d_y: Vec<f64>,
+    /// Model error ~q per joint (deg). Default [0, 0, 0, 0.5, 1, 1, 1].
+    pub model_error_q_deg: Vec<f64>,
+    /// Workpiece mass (kg), carried as payload. Default 2.
+    pub workpiece_mass: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            urdf: String::new(),
+            base_link: "iiwa_link_0".into(),
+            tip_link: "iiwa_link_ee".into(),
+            model_error_d_y: vec![0.002; 7],
+            model_error_q_deg: vec![0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 1.0],
+            workpiece_mass: 2.0,
+        }
+    }
+}
+
+/// The workpiece: a mesh file or the generator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkpieceConfig {
+    /// Mesh file (STL, OBJ, PLY) in the object frame O; empty for the generated one.
+    pub file: String,
+    /// Scale of the file's units to m. Default 1e-3 (CAD in mm).
+    pub scale: f64,
+    /// Generator settings.
+    pub generator: WorkpieceParams,
+    /// Translation of the mesh in O = E (m). Default [0, 0, -0.087]: the generated solid
+    /// (z from 0 to 112 mm) sits in a holder around the flange with its top 25 mm in front
+    /// of the flange face. With the Appendix A.1 tool pose a contact 112 mm in front of the
+    /// flange would need the elbow (joint 4) at about 123 deg, beyond its 120 deg limit; at
+    /// 25 mm it needs about 105 deg.
+    pub offset: [f64; 3],
+}
+
+impl Default for WorkpieceConfig {
+    fn default() -> Self {
+        Self { file: String::new(), scale: 1e-3, generator: WorkpieceParams::default(), offset: [0.0, 0.0, -0.087] }
+    }
+}
+
+/// The course over the workpiece (§5.1.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PathConfig {
+    /// Start point above the surface in O (m); projected onto it. Default [-0.09, 0, 0.1].
+    pub start: [f64; 3],
+    /// Direction in O. Default +x.
+    pub direction: [f64; 3],
+    /// Sample spacing of the course (m). Default 0.002.
+    pub spacing: f64,
+}
+
+impl Default for PathConfig {
+    fn default() -> Self {
+        Self { start: [-0.09, 0.0, 0.1], direction: [1.0, 0.0, 0.0], spacing: 0.002 }
+    }
+}
+
+/// Poses of base, tool and sensor in W (Appendix A.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PosesConfig {
+    /// Robot base B (mounted upside down).
+    pub base: PoseConfig,
+    /// Stationary tool T.
+    pub tool: PoseConfig,
+    /// Line scanner S.
+    pub sensor: PoseConfig,
+}
+
+impl Default for PosesConfig {
+    fn default() -> Self {
+        Self {
+            base: PoseConfig { translation: [0.0, 0.0, 1.9], rotation: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]] },
+            tool: PoseConfig { translation: [-0.65, 0.0, 1.5], rotation: [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]] },
+            sensor: PoseConfig { translation: [-0.8578, 0.0, 1.635], rotation: [[0.0, 0.866, 0.5], [-1.0, 0.0, 0.0], [0.0, -0.5, 0.866]] },
+        }
+    }
+}
+
+/// Rates and switches of the loop (Tables 3.1, 5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Controller, trajectory, filter and fusion period T_R (s). Default 125e-6.
+    pub controller_dt: f64,
+    /// Scanner and ICP period (s). Default 0.05.
+    pub scan_period: f64,
+    /// RK4 sub-steps of the plant per controller period. Default 1.
+    pub plant_substeps: usize,
+    /// Use the pose estimation (scanner, ICP, filter, fusion). Default true.
+    pub estimation: bool,
+    /// Add the scanner noise. Default true.
+    pub noise: bool,
+    /// Apply the model error to the plant. Default true.
+    pub model_error: bool,
+    /// Simulated time after the path's end (s). Default 2.
+    pub settle_time: f64,
+    /// Fixed delay before an ICP result takes effect (s). Default 0.
+    pub icp_latency: f64,
+    /// Record every this many controller steps (80 = 100 Hz). Default 80.
+    pub record_every: usize,
+    /// Pull the null space toward the initial configuration instead of q = 0 (4.29).
+    /// With the Appendix A.1 poses the path start is far from q = 0 along the self-motion,
+    /// and pulling there keeps the arm reconfiguring all run long; its model error then
+    /// changes faster than the pose filter follows. Default true.
+    pub null_space_to_initial: bool,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self { controller_dt: 125e-6, scan_period: 0.05, plant_substeps: 1, estimation: true, noise: true, model_error: true, settle_time: 2.0, icp_latency: 0.0, record_every: 80, null_space_to_initial: true }
+    }
+}
+
+/// Everything a run needs. `Scenario::default()` is the thesis's §5.3 (estimation) run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// Name of the preset this came from.
+    pub preset: String,
+    /// Seed of the scanner noise.
+    pub seed: u64,
+    /// Robot, model error, payload.
+    pub robot: RobotConfig,
+    /// The workpiece.
+    pub workpiece: WorkpieceConfig,
+    /// The course.
+    pub path: PathConfig,
+    /// Poses in W.
+    pub poses: PosesConfig,
+    /// Scanner (Table 2.2).
+    pub scanner: ScannerParams,
+    /// ICP (Table 3.3).
+    pub icp: IcpParams,
+    /// Pose filter (Table 3.2).
+    pub filter: PoseFilterParams,
+    /// Trajectory (Table 4.1).
+    pub trajectory: TrajectoryParams,
+    /// Controller (Table 5.1).
+    pub controller: ControllerParams,
+    /// Loop rates and switches.
+    #[serde(rename = "loop")]
+    pub run: LoopConfig,
+}
+
+/// The presets of the thesis's chapter 5.
+pub const PRESETS: [&str; 6] = ["estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only"];
+
+impl Scenario {
+    /// A preset: `estimation` (§5.3), `no-estimation` (§5.2), `pd` (§5.4, PD without
+    /// estimation), `ideal` (§5.5.1), `noise-only` (§5.5.2), `model-error-only` (§5.5.3).
+    pub fn preset(name: &str) -> Result<Self> {
+        let mut s = Self { preset: name.to_string(), seed: 1, ..Self::default() };
+        match name {
+            "estimation" => {}
+            "no-estimation" => s.run.estimation = false,
+            "pd" => {
+                s.run.estimation = false;
+                s.controller = ControllerParams::pd();
+            }
+            "ideal" => {
+                s.run.noise = false;
+                s.run.model_error = false;
+            }
+            "noise-only" => s.run.model_error = false,
+            "model-error-only" => s.run.noise = false,
+            _ => return Err(SimError::Config(format!("unknown preset `{name}`; one of {}", PRESETS.join(", ")))),
+        }
+        Ok(s)
+    }
+
+    /// Parses TOML on top of a preset's defaults (`preset` key or `base`).
+    pub fn from_toml(text: &str, base: &str) -> Result<Self> {
+        let value: toml::Table = toml::from_str(text).map_err(|e| SimError::Config(e.to_string()))?;
+        let preset = value.get("preset").and_then(|v| v.as_str()).unwrap_or(base).to_string();
+        let mut merged = toml::Table::try_from(Self::preset(&preset)?).map_err(|e| SimError::Config(e.to_string()))?;
+        merge(&mut merged, value);
+        let s: Self = merged.try_into().map_err(|e: toml::de::Error| SimError::Config(e.to_string()))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// The scenario as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialise: {e}"))
+    }
+
+    /// Checks values that serde cannot; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
+        let r = &self.run;
+        if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
+            return bad("loop.controller_dt", "must lie in (0, 0.01] s");
+        }
+        if !(r.scan_period >= r.controller_dt) {
+            return bad("loop.scan_period", "must be at least one controller period");
+        }
+        if r.plant_substeps == 0 || r.record_every == 0 {
+            return bad("loop.plant_substeps / loop.record_every", "must be at least 1");
+        }
+        if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
+            return bad("loop.settle_time / loop.icp_latency", "must be non-negative");
+        }
+        if !(self.robot.workpiece_mass > 0.0) {
+            return bad("robot.workpiece_mass", "must be positive");
+        }
+        if !(self.path.spacing > 0.0 && self.path.spacing < 0.02) {
+            return bad("path.spacing", "must lie in (0, 0.02) m");
+        }
+        if (self.filter.dt - r.controller_dt).abs() > 1e-15 || (self.trajectory.dt - r.controller_dt).abs() > 1e-15 || (self.controller.dt - r.controller_dt).abs() > 1e-15 {
+            return bad("filter.dt / trajectory.dt / controller.dt", "must equal loop.controller_dt");
+        }
+        self.scanner.validate().map_err(|e| SimError::Config(format!("`scanner`: {e}")))?;
+        self.icp.validate().map_err(|e| SimError::Config(format!("`icp`: {e}")))?;
+        for (name, p) in [("poses.base", &self.poses.base), ("poses.tool", &self.poses.tool), ("poses.sensor", &self.poses.sensor)] {
+            p.isometry(name).map(|_| ()).map_err(|e| SimError::Config(format!("`{name}`: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// Simulated duration: T_init + l_p / v_d + settle time (s).
+    pub fn duration(&self) -> f64 {
+        self.trajectory.t_end() + self.run.settle_time
+    }
+}
+
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
