@@ -1,0 +1,89 @@
+//! The closed loop of thesis chapter 5 end to end: without pose estimation the tool misses
+//! the path by the model error (§5.2); with it the miss shrinks by an order of magnitude
+//! (§5.3); PD leaves a larger control error than PID (§5.4); runs are deterministic; bad
+//! configuration is rejected with a message naming the key.
+
+use scanservo::sim::{simulate, RunResult, Scenario, Scene};
+
+fn run(preset: &str) -> RunResult {
+    let scenario = Scenario::preset(preset).unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let r = simulate(&scene, |_| true);
+    assert!(r.error.is_none(), "{preset}: {:?}", r.error);
+    r
+}
+
+#[test]
+fn without_estimation_the_tool_misses_the_path_by_the_model_error() {
+    let s = run("no-estimation").summary;
+    assert!((5.0..=20.0).contains(&s.max_model_error_mm), "model error {}", s.max_model_error_mm);
+    assert!((5.0..=20.0).contains(&s.max_total_error_mm), "total error {}", s.max_total_error_mm);
+    assert!(s.max_control_error_mm <= 0.05, "control error {}", s.max_control_error_mm);
+    assert_eq!(s.icp_runs, 0);
+    assert!((s.sim_time_s - 28.714).abs() < 0.01, "{}", s.sim_time_s);
+}
+
+#[test]
+fn with_estimation_the_miss_shrinks_by_an_order_of_magnitude() {
+    let r = run("estimation");
+    let s = &r.summary;
+    assert_eq!(s.icp_rejected, 0);
+    assert!(s.icp_runs >= 570, "{}", s.icp_runs);
+    assert!(r.recording.icp.iter().all(|i| i.points >= 300), "a profile had fewer than 300 points");
+    assert!(s.max_model_error_mm > 5.0);
+    // The thesis reaches 0.6 mm / 1.5 deg; this workpiece's profiles constrain the rotation
+    // about the scan line less well (see the README), so the bound here is looser.
+    assert!(s.max_total_error_mm < 1.5, "total {}", s.max_total_error_mm);
+    assert!(s.rms_total_error_mm < 0.1 * s.rms_model_error_mm, "rms total {} vs model {}", s.rms_total_error_mm, s.rms_model_error_mm);
+    assert!(s.max_control_error_mm < 0.15, "control {}", s.max_control_error_mm);
+}
+
+#[test]
+fn ideal_run_follows_the_path_closely_and_pd_leaves_a_larger_control_error() {
+    let ideal = run("ideal").summary;
+    assert!(ideal.max_total_error_mm < 0.2, "ideal total {}", ideal.max_total_error_mm);
+    let pd = run("pd").summary;
+    let pid = run("no-estimation").summary;
+    assert!(pd.max_control_error_mm > 10.0 * pid.max_control_error_mm, "PD {} vs PID {}", pd.max_control_error_mm, pid.max_control_error_mm);
+}
+
+#[test]
+fn same_seed_same_numbers() {
+    let scenario = Scenario::preset("estimation").unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let mut a = simulate(&scene, |_| true).summary;
+    let mut b = simulate(&scene, |_| true).summary;
+    for s in [&mut a, &mut b] {
+        s.wall_time_s = 0.0;
+        s.realtime_factor = 0.0;
+        s.icp_median_latency_us = 0.0;
+    }
+    assert_eq!(a, b);
+}
+
+#[test]
+fn interrupting_keeps_what_was_recorded() {
+    let scene = Scene::new(&Scenario::preset("no-estimation").unwrap()).unwrap();
+    let r = simulate(&scene, |f| f < 0.1);
+    assert!(r.error.as_deref().is_some_and(|e| e.contains("interrupted")));
+    assert!(r.recording.time_s.len() > 100);
+    assert!(r.summary.sim_time_s > 2.0 && r.summary.sim_time_s < 4.0);
+}
+
+#[test]
+fn bad_configuration_names_the_key() {
+    let e = Scenario::from_toml("[loop]\ncontroller_dtt = 1e-4\n", "estimation").unwrap_err().to_string();
+    assert!(e.contains("controller_dtt"), "{e}");
+    let e = Scenario::from_toml("[loop]\nscan_period = 0.0\n", "estimation").unwrap_err().to_string();
+    assert!(e.contains("scan_period"), "{e}");
+    let e = Scenario::from_toml("[scanner]\nbeams = 1\n", "estimation").unwrap_err().to_string();
+    assert!(e.contains("beams"), "{e}");
+    let e = Scenario::from_toml("[icp]\nvariant = \"nearest\"\n", "estimation").unwrap_err().to_string();
+    assert!(e.contains("variant"), "{e}");
+    let e = Scenario::from_toml("[poses.tool]\ntranslation = [0, 0, 1]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 2]]\n", "estimation").unwrap_err().to_string();
+    assert!(e.contains("poses.tool"), "{e}");
+    assert!(Scenario::preset("fast").is_err());
+    // The default TOML reads back to the same scenario.
+    let s = Scenario::preset("pd").unwrap();
+    assert_eq!(Scenario::from_toml(&s.to_toml(), "estimation").unwrap(), s);
+}
