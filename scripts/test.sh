@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo test --workspace --release
+cargo test --workspace
 # The benches must still build and run (a short smoke run, no timing is checked).
 cargo bench --workspace --no-run
 

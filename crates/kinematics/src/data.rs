@@ -12,7 +12,8 @@ use crate::model::Model;
 pub struct Data {
     /// Pose of body `i` in its parent body (or the base), from the last call.
     pub iso_parent_body: Vec<IsometryMatrix3<f64>>,
-    /// Pose of body `i` in the base, from the last [`crate::forward_kinematics`].
+    /// Pose of body `i` in the base, from the last [`crate::forward_kinematics`] (or
+    /// [`crate::crba`], which computes it too).
     pub iso_base_body: Vec<IsometryMatrix3<f64>>,
     /// Pose of every model frame in the base, from the last [`crate::forward_kinematics`].
     pub iso_base_frame: Vec<IsometryMatrix3<f64>>,

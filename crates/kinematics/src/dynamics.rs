@@ -115,58 +115,62 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d nalg
     Ok(&data.mass_matrix)
 }
 
+/// CRBA in base coordinates: every body's inertia is moved once to the base origin, the
+/// composite inertias are then plain sums from the tip, and `M_ji = S_jᵀ F_i` is a cross and
+/// a dot product per pair (no transform is carried down the chain).
 fn crba_from_transforms(model: &Model, data: &mut Data) {
     let n = model.nq();
+    // Body poses in the base, and each body's (m, h, I) about the base origin.
     for i in 0..n {
-        let b = &model.body_origin[i];
-        data.comp_mass[i] = b.mass;
-        data.comp_h[i] = b.h;
-        data.comp_inertia[i] = b.inertia;
+        data.iso_base_body[i] = if i == 0 { data.iso_parent_body[0] } else { data.iso_base_body[i - 1] * data.iso_parent_body[i] };
     }
-    // Composite bodies, tip to base: body i's composite moved into its parent's frame.
-    for i in (1..n).rev() {
-        let iso = &data.iso_parent_body[i];
+    for i in (0..n).rev() {
+        let b = &model.body_origin[i];
+        let iso = &data.iso_base_body[i];
         let (r, p) = (iso.rotation.matrix(), iso.translation.vector);
-        let m = data.comp_mass[i];
-        let h = r * data.comp_h[i];
-        let hp = h.dot(&p);
-        // I_parent = R I Rᵀ - (p hᵀ + h pᵀ - 2 (h·p) 1) + m (|p|² 1 - p pᵀ)
-        let mut inertia = r * data.comp_inertia[i] * r.transpose() - (p * h.transpose() + h * p.transpose()) - p * p.transpose() * m;
-        let diag = 2.0 * hp + m * p.norm_squared();
+        let h = r * b.h;
+        // I_base = R I Rᵀ - (p hᵀ + h pᵀ - 2 (h·p) 1) + m (|p|² 1 - p pᵀ)
+        let mut inertia = r * b.inertia * r.transpose() - (p * h.transpose() + h * p.transpose()) - p * p.transpose() * b.mass;
+        let diag = 2.0 * h.dot(&p) + b.mass * p.norm_squared();
         inertia[(0, 0)] += diag;
         inertia[(1, 1)] += diag;
         inertia[(2, 2)] += diag;
-        data.comp_mass[i - 1] += m;
-        data.comp_h[i - 1] += h + p * m;
-        data.comp_inertia[i - 1] += inertia;
+        let (mut m, mut hc) = (b.mass, h + p * b.mass);
+        if i + 1 < n {
+            m += data.comp_mass[i + 1];
+            hc += data.comp_h[i + 1];
+            inertia += data.comp_inertia[i + 1];
+        }
+        data.comp_mass[i] = m;
+        data.comp_h[i] = hc;
+        data.comp_inertia[i] = inertia;
     }
-    // Column i: the force the composite of body i needs for a unit joint-i acceleration,
-    // carried down the chain and projected onto each joint axis.
+    // Joint axes (a) and axis points (o) in the base.
     for i in 0..n {
-        let s = model.joints[i].axis;
-        let (h, inertia, m) = (data.comp_h[i], &data.comp_inertia[i], data.comp_mass[i]);
-        let (mut f, mut nm) = match model.joints[i].kind {
-            JointType::Revolute => (s.cross(&h), inertia * s),
-            JointType::Prismatic => (s * m, h.cross(&s)),
+        let iso = &data.iso_base_body[i];
+        data.omega[i] = iso.rotation * model.joints[i].axis;
+        data.acc[i] = iso.translation.vector;
+    }
+    for i in 0..n {
+        let (a, o) = (data.omega[i], data.acc[i]);
+        let (m, h, inertia) = (data.comp_mass[i], data.comp_h[i], &data.comp_inertia[i]);
+        // Momentum of composite i for a unit rate of joint i, about the base origin.
+        let (f, nm) = match model.joints[i].kind {
+            JointType::Revolute => {
+                let v0 = o.cross(&a); // velocity of the point at the base origin
+                (v0 * m + a.cross(&h), inertia * a + h.cross(&v0))
+            }
+            JointType::Prismatic => (a * m, h.cross(&a)),
         };
-        data.mass_matrix[(i, i)] = project(model.joints[i].kind, &s, &f, &nm);
-        for j in (0..i).rev() {
-            let iso = &data.iso_parent_body[j + 1];
-            f = iso.rotation * f;
-            nm = iso.rotation * nm + iso.translation.vector.cross(&f);
-            let sj = model.joints[j].axis;
-            let mji = project(model.joints[j].kind, &sj, &f, &nm);
+        for j in 0..=i {
+            let (aj, oj) = (data.omega[j], data.acc[j]);
+            let mji = match model.joints[j].kind {
+                JointType::Revolute => aj.dot(&(nm - oj.cross(&f))),
+                JointType::Prismatic => aj.dot(&f),
+            };
             data.mass_matrix[(j, i)] = mji;
             data.mass_matrix[(i, j)] = mji;
         }
-    }
-}
-
-#[inline]
-fn project(kind: JointType, s: &Vector3<f64>, f: &Vector3<f64>, n: &Vector3<f64>) -> f64 {
-    match kind {
-        JointType::Revolute => s.dot(n),
-        JointType::Prismatic => s.dot(f),
     }
 }
 
