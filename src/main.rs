@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use scanservo::sim::{simulate, Scenario, Scene, Summary, PRESETS};
+use scanservo::sim::{simulate_with, McapRecorder, Scenario, Scene, Summary, PRESETS};
 
 #[derive(Parser)]
 #[command(name = "scanservo", version, about = "Absolutely accurate path following with a 2D laser line scanner and model-based ICP")]
@@ -31,6 +31,9 @@ enum Command {
         /// No progress bar and no table.
         #[arg(long)]
         quiet: bool,
+        /// Do not write run.mcap.
+        #[arg(long)]
+        no_mcap: bool,
     },
     /// Print the full default scenario as TOML (of a preset).
     Config {
@@ -78,9 +81,9 @@ fn print_summary(s: &Summary) {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let command = cli.command.unwrap_or(Command::Run { config: None, preset: "estimation".into(), out: "out".into(), quiet: false });
+    let command = cli.command.unwrap_or(Command::Run { config: None, preset: "estimation".into(), out: "out".into(), quiet: false, no_mcap: false });
     match command {
-        Command::Run { config, preset, out, quiet } => {
+        Command::Run { config, preset, out, quiet, no_mcap } => {
             let scenario = match config {
                 Some(path) => {
                     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -94,7 +97,9 @@ fn main() -> anyhow::Result<()> {
             let scene = Scene::new(&scenario)?;
             let bar = !quiet && std::io::stderr().is_terminal();
             let mut last = -1i64;
-            let result = simulate(&scene, |f| {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut mcap = if no_mcap { None } else { Some(McapRecorder::create(&out.join("run.mcap"))?) };
+            let result = simulate_with(&scene, mcap.as_mut(), |f| {
                 let pct = (f * 100.0) as i64;
                 if bar && pct != last {
                     last = pct;
@@ -111,7 +116,7 @@ fn main() -> anyhow::Result<()> {
             write_json(&out, "recording.json", &result.recording)?;
             if !quiet {
                 print_summary(&result.summary);
-                eprintln!("written {} and recording.json", summary_path.display());
+                eprintln!("written {}, recording.json{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
             }
             if let Some(e) = result.error {
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());

@@ -4,11 +4,13 @@
 #![warn(missing_docs)]
 
 mod error;
+mod mcap_out;
 mod scenario;
 mod sim;
 pub mod study;
 
 pub use error::{Result, SimError};
 pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig, PRESETS};
-pub use sim::{simulate, IcpRecord, Recording, RunResult, Scene, Summary};
+pub use mcap_out::{base64, McapRecorder, Transform};
+pub use sim::{simulate, simulate_with, IcpRecord, Recording, RunResult, Scene, Summary};
 pub use study::{icp_study, sensor_poses, IcpStudy, IcpStudyConfig, IcpStudyRow};

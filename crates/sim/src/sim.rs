@@ -12,7 +12,11 @@ use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
+use crate::mcap_out::{McapRecorder, Transform};
 use crate::scenario::Scenario;
+
+/// Frame names of the links in `/tf`.
+const LINK_NAMES: [&str; 7] = ["L1", "L2", "L3", "L4", "L5", "L6", "L7"];
 
 /// Everything built once for a run.
 pub struct Scene {
@@ -267,18 +271,29 @@ pub struct RunResult {
 
 /// Runs the scenario. `progress` is called now and then with the simulated fraction done and
 /// may return false to interrupt the run.
-pub fn simulate(scene: &Scene, mut progress: impl FnMut(f64) -> bool) -> RunResult {
+pub fn simulate(scene: &Scene, progress: impl FnMut(f64) -> bool) -> RunResult {
+    simulate_with(scene, None, progress)
+}
+
+/// As [`simulate`], also writing an MCAP file through `mcap` (finished even if the run
+/// fails, so it stays readable).
+pub fn simulate_with(scene: &Scene, mut mcap: Option<&mut McapRecorder>, mut progress: impl FnMut(f64) -> bool) -> RunResult {
     let s = &scene.scenario;
     let start_wall = Instant::now();
     let mut rec = Recording::default();
     let mut summary = Summary { preset: s.preset.clone(), seed: s.seed, ..Summary::default() };
-    let error = run_loop(scene, &mut rec, &mut summary, &mut progress).err().map(|e| e.to_string());
+    let mut error = run_loop(scene, &mut rec, &mut summary, mcap.as_deref_mut(), &mut progress).err().map(|e| e.to_string());
+    if let Some(m) = mcap {
+        if let Err(e) = m.finish() {
+            error.get_or_insert_with(|| e.to_string());
+        }
+    }
     summary.wall_time_s = start_wall.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
     RunResult { summary, recording: rec, error }
 }
 
-fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, progress: &mut impl FnMut(f64) -> bool) -> Result<()> {
+fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap: Option<&mut McapRecorder>, progress: &mut impl FnMut(f64) -> bool) -> Result<()> {
     let s = &scene.scenario;
     let dt = s.run.controller_dt;
     let steps = (s.duration() / dt).round() as usize;
@@ -308,6 +323,12 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, progress:
     let flange = nominal.tip;
     let iso_w_b = scene.setup.iso_w_b;
     let mut last_contact: Option<Vector3<f64>> = None;
+    if let Some(m) = mcap.as_deref_mut() {
+        let mut stl = Vec::new();
+        scene.mesh.write_stl(&mut stl, 1.0).map_err(|e| SimError::Io { path: "workpiece".into(), message: e.to_string() })?;
+        m.workpiece(0.0, "O_real", &stl)?;
+    }
+    let mut scan_points_s: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
     for k in 0..steps {
         let t = k as f64 * dt;
         // Sensors: real and nominal flange poses from the joint readings.
@@ -328,7 +349,14 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, progress:
             let reg = register(&scene.target, &points, &h_icp, &s.icp, &mut ws).map_err(|e| fail(t, e))?;
             let latency = started.elapsed().as_secs_f64() * 1e6;
             latencies.push(latency);
-            rec.icp.push(IcpRecord { time_s: t, points: points.len(), iterations: reg.iterations, status: reg.status.name().into(), latency_us: latency });
+            let record = IcpRecord { time_s: t, points: points.len(), iterations: reg.iterations, status: reg.status.name().into(), latency_us: latency };
+            if let Some(m) = mcap.as_deref_mut() {
+                scan_points_s.clear();
+                scan_points_s.extend(profile.valid_points());
+                m.scan(t, &scan_points_s)?;
+                m.json("/icp", t, &serde_json::to_value(&record).unwrap_or_default())?;
+            }
+            rec.icp.push(record);
             if reg.status.has_estimate() {
                 h_icp = reg.transform;
                 if k == 0 {
@@ -405,6 +433,36 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, progress:
             rec.desired_speed_mm_s.push(desired.p_dot * 1e3);
             rec.torques.push(tau);
             rec.q.push(std::array::from_fn(|i| q[i]));
+            if let Some(m) = mcap.as_deref_mut() {
+                let iso_b_e_real = iso_w_b.inverse() * iso_w_o_real;
+                let mut tf = vec![
+                    Transform { parent: "W", child: "B", iso: iso_w_b },
+                    Transform { parent: "B", child: "E", iso: iso_b_e_real },
+                    Transform { parent: "E", child: "O_real", iso: scene.setup.iso_e_o },
+                    Transform { parent: "W", child: "O", iso: iso_w_o_nom },
+                    Transform { parent: "O", child: "O_est", iso: estimate.pose.inverse() },
+                    Transform { parent: "O_real", child: "K", iso: iso_o_k },
+                    Transform { parent: "W", child: "T", iso: t_w },
+                    Transform { parent: "W", child: "S", iso: scene.iso_w_s },
+                ];
+                let mut origins = vec![Point3::origin()];
+                for (i, name) in LINK_NAMES.iter().enumerate() {
+                    let iso = scanservo_kinematics::to_isometry(&dr.iso_base_body[i]);
+                    origins.push(Point3::from(iso.translation.vector));
+                    tf.push(Transform { parent: "B", child: name, iso });
+                }
+                origins.push(Point3::from(iso_b_e_real.translation.vector));
+                m.transforms(t, &tf)?;
+                m.robot(t, &origins)?;
+                let metrics = serde_json::json!({
+                    "time_s": t, "model_error_mm": e_model.0, "model_error_deg": e_model.1,
+                    "pose_estimation_error_mm": e_est.0, "pose_estimation_error_deg": e_est.1,
+                    "control_error_mm": e_ctrl.0, "control_error_deg": e_ctrl.1,
+                    "total_error_mm": e_total.0, "total_error_deg": e_total.1,
+                    "path_speed_mm_s": speed, "desired_speed_mm_s": desired.p_dot * 1e3, "torques_nm": tau,
+                });
+                m.json("/metrics", t, &metrics)?;
+            }
             if !progress(k as f64 / steps as f64) {
                 summary.sim_time_s = t;
                 finish(summary, &st_model, &st_est, &st_ctrl, &st_total, &rec.icp, &mut latencies, ap, k);

@@ -1,0 +1,174 @@
+//! MCAP recording with Foxglove's well-known message layouts, JSON encoded: `/tf`
+//! (`foxglove.FrameTransforms`), `/scan` (`foxglove.PointCloud` in S), `/workpiece`
+//! (`foxglove.SceneUpdate`: the mesh as an embedded STL in the real object frame),
+//! `/robot` (`foxglove.SceneUpdate`: the links as a line strip), `/metrics` and `/icp`.
+//! The file is written under a temporary name and renamed when finished; a failed run
+//! still finishes it, so it stays readable.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3};
+use serde_json::{json, Value};
+
+use crate::error::{Result, SimError};
+
+/// Standard base64 (RFC 4648) of `bytes`, for the byte fields of Foxglove's JSON messages.
+pub fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+fn stamp(t: f64) -> Value {
+    let ns = (t.max(0.0) * 1e9).round() as u64;
+    json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+}
+
+fn pose(iso: &Isometry3<f64>) -> Value {
+    let (t, q) = (iso.translation.vector, iso.rotation.quaternion());
+    json!({ "position": { "x": t.x, "y": t.y, "z": t.z }, "orientation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } })
+}
+
+/// One transform of `/tf`.
+pub struct Transform<'a> {
+    /// Parent frame name.
+    pub parent: &'a str,
+    /// Child frame name.
+    pub child: &'a str,
+    /// Pose of the child in the parent.
+    pub iso: Isometry3<f64>,
+}
+
+/// The MCAP writer of a run.
+pub struct McapRecorder {
+    writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
+    channels: BTreeMap<&'static str, u16>,
+    sequence: u32,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+const TOPICS: [(&str, &str); 6] = [
+    ("/tf", "foxglove.FrameTransforms"),
+    ("/scan", "foxglove.PointCloud"),
+    ("/workpiece", "foxglove.SceneUpdate"),
+    ("/robot", "foxglove.SceneUpdate"),
+    ("/metrics", "scanservo.Metrics"),
+    ("/icp", "scanservo.IcpRun"),
+];
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Io { path: path.display().to_string(), message: e.to_string() }
+}
+
+impl McapRecorder {
+    /// Creates `path` (written as `path.tmp` until [`McapRecorder::finish`]).
+    pub fn create(path: &Path) -> Result<Self> {
+        let tmp = path.with_extension("mcap.tmp");
+        let file = std::fs::File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(|e| io_err(&tmp, e))?;
+        let mut channels = BTreeMap::new();
+        for (topic, schema) in TOPICS {
+            // A minimal JSON schema: Foxglove recognises the well-known types by name.
+            let schema_text = json!({ "title": schema, "type": "object" }).to_string();
+            let sid = writer.add_schema(schema, "jsonschema", schema_text.as_bytes()).map_err(|e| io_err(&tmp, e))?;
+            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| io_err(&tmp, e))?;
+            channels.insert(topic, cid);
+        }
+        Ok(Self { writer: Some(writer), channels, sequence: 0, tmp, path: path.to_path_buf() })
+    }
+
+    fn write(&mut self, topic: &'static str, t: f64, message: &Value) -> Result<()> {
+        let Some(w) = self.writer.as_mut() else { return Ok(()) };
+        let ns = (t.max(0.0) * 1e9).round() as u64;
+        self.sequence += 1;
+        let header = mcap::records::MessageHeader { channel_id: self.channels[topic], sequence: self.sequence, log_time: ns, publish_time: ns };
+        w.write_to_known_channel(&header, message.to_string().as_bytes()).map_err(|e| io_err(&self.tmp, e))
+    }
+
+    /// `/tf`: a set of transforms at time `t`.
+    pub fn transforms(&mut self, t: f64, transforms: &[Transform]) -> Result<()> {
+        let list: Vec<Value> = transforms
+            .iter()
+            .map(|tr| {
+                let (p, q) = (tr.iso.translation.vector, tr.iso.rotation.quaternion());
+                json!({ "timestamp": stamp(t), "parent_frame_id": tr.parent, "child_frame_id": tr.child,
+                        "translation": { "x": p.x, "y": p.y, "z": p.z }, "rotation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } })
+            })
+            .collect();
+        self.write("/tf", t, &json!({ "transforms": list }))
+    }
+
+    /// `/scan`: the valid points of a profile in S.
+    pub fn scan(&mut self, t: f64, points: &[Point3<f64>]) -> Result<()> {
+        let mut data = Vec::with_capacity(points.len() * 12);
+        for p in points {
+            for c in [p.x, p.y, p.z] {
+                data.extend_from_slice(&(c as f32).to_le_bytes());
+            }
+        }
+        let fields = json!([{ "name": "x", "offset": 0, "type": 7 }, { "name": "y", "offset": 4, "type": 7 }, { "name": "z", "offset": 8, "type": 7 }]);
+        let msg = json!({ "timestamp": stamp(t), "frame_id": "S", "pose": pose(&Isometry3::identity()), "point_stride": 12, "fields": fields, "data": base64(&data) });
+        self.write("/scan", t, &msg)
+    }
+
+    /// `/workpiece`: the mesh (binary STL bytes) fixed in `frame`.
+    pub fn workpiece(&mut self, t: f64, frame: &str, stl: &[u8]) -> Result<()> {
+        let model = json!({ "pose": pose(&Isometry3::identity()), "scale": { "x": 1.0, "y": 1.0, "z": 1.0 },
+                            "color": { "r": 0.7, "g": 0.72, "b": 0.78, "a": 1.0 }, "override_color": true,
+                            "url": "", "media_type": "model/stl", "data": base64(stl) });
+        let entity = json!({ "timestamp": stamp(t), "frame_id": frame, "id": "workpiece", "lifetime": { "sec": 0, "nsec": 0 },
+                             "frame_locked": true, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+                             "lines": [], "triangles": [], "texts": [], "models": [model] });
+        self.write("/workpiece", t, &json!({ "deletions": [], "entities": [entity] }))
+    }
+
+    /// `/robot`: the link origins (in B) as a line strip with spheres.
+    pub fn robot(&mut self, t: f64, link_origins_b: &[Point3<f64>]) -> Result<()> {
+        let pts: Vec<Value> = link_origins_b.iter().map(|p| json!({ "x": p.x, "y": p.y, "z": p.z })).collect();
+        let line = json!({ "type": 0, "pose": pose(&Isometry3::identity()), "thickness": 0.06, "scale_invariant": false,
+                           "points": pts, "color": { "r": 1.0, "g": 0.45, "b": 0.1, "a": 1.0 }, "colors": [], "indices": [] });
+        let entity = json!({ "timestamp": stamp(t), "frame_id": "B", "id": "robot", "lifetime": { "sec": 0, "nsec": 0 },
+                             "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+                             "lines": [line], "triangles": [], "texts": [], "models": [] });
+        self.write("/robot", t, &json!({ "deletions": [], "entities": [entity] }))
+    }
+
+    /// `/metrics` or `/icp`: any JSON object.
+    pub fn json(&mut self, topic: &'static str, t: f64, value: &Value) -> Result<()> {
+        self.write(topic, t, value)
+    }
+
+    /// Finishes the file and renames it to its final name.
+    pub fn finish(&mut self) -> Result<PathBuf> {
+        if let Some(mut w) = self.writer.take() {
+            w.finish().map_err(|e| io_err(&self.tmp, e))?;
+            drop(w);
+            std::fs::rename(&self.tmp, &self.path).map_err(|e| io_err(&self.path, e))?;
+        }
+        Ok(self.path.clone())
+    }
+}
+
+impl Drop for McapRecorder {
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
+}
