@@ -114,9 +114,11 @@ fn main() -> anyhow::Result<()> {
             }
             let summary_path = write_json(&out, "summary.json", &result.summary)?;
             write_json(&out, "recording.json", &result.recording)?;
+            let svg = scanservo::sim::errors_svg(&result.recording, &format!("scanservo: preset {}, seed {}", scenario.preset, scenario.seed));
+            std::fs::write(out.join("errors.svg"), svg).with_context(|| format!("writing {}", out.join("errors.svg").display()))?;
             if !quiet {
                 print_summary(&result.summary);
-                eprintln!("written {}, recording.json{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
+                eprintln!("written {}, recording.json, errors.svg{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
             }
             if let Some(e) = result.error {
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());

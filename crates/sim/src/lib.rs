@@ -5,6 +5,7 @@
 
 mod error;
 mod mcap_out;
+mod plot;
 mod scenario;
 mod sim;
 pub mod study;
@@ -12,5 +13,6 @@ pub mod study;
 pub use error::{Result, SimError};
 pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig, PRESETS};
 pub use mcap_out::{base64, McapRecorder, Transform};
+pub use plot::errors_svg;
 pub use sim::{simulate, simulate_with, IcpRecord, Recording, RunResult, Scene, Summary};
 pub use study::{icp_study, sensor_poses, IcpStudy, IcpStudyConfig, IcpStudyRow};
