@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 cargo test --workspace
-# The benches must still build and run (a short smoke run, no timing is checked).
+# The benches must still build (no timing is checked in tests).
 cargo bench --workspace --no-run
 
 if [ -f py/pyproject.toml ]; then
@@ -13,6 +13,7 @@ if [ -f py/pyproject.toml ]; then
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --upgrade pip
   "$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy
-  "$venv/bin/pip" install --quiet ./py
+  # Share the Rust build with the workspace.
+  CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
   "$venv/bin/python" -m pytest -q py/tests
 fi

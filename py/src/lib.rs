@@ -1,0 +1,452 @@
+//! The `scanservo._native` module: a thin pyo3 layer over the crates. numpy arrays in and
+//! out, the GIL released in every call that computes, errors as ValueError / TypeError /
+//! OSError naming the argument.
+
+use std::sync::{Arc, OnceLock};
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use numpy::ndarray::Array2;
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+use rand::SeedableRng;
+
+use scanservo_icp as icp;
+use scanservo_kinematics as kin;
+use scanservo_scanner as sc;
+use scanservo_sim as sim;
+
+fn value_err(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// An (N, cols) float array, checked for shape and finiteness.
+fn rows(a: &PyArrayLike2<'_, f64, AllowTypeChange>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
+    let v = a.as_array();
+    if v.ncols() != cols {
+        return Err(value_err(format!("`{name}` must have shape (N, {cols}), got {:?}", v.shape())));
+    }
+    let mut out = Vec::with_capacity(v.nrows());
+    for (i, r) in v.rows().into_iter().enumerate() {
+        if !r.iter().all(|x| x.is_finite()) {
+            return Err(value_err(format!("`{name}` row {i} is not finite")));
+        }
+        out.push([r[0], r[1], r[2]]);
+    }
+    Ok(out)
+}
+
+fn vector(a: &PyArrayLike1<'_, f64, AllowTypeChange>, name: &str, len: usize) -> PyResult<Vec<f64>> {
+    let v = a.as_array();
+    if v.len() != len {
+        return Err(value_err(format!("`{name}` must have length {len}, got {}", v.len())));
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(value_err(format!("`{name}` is not finite")));
+    }
+    Ok(v.to_vec())
+}
+
+/// A 4x4 homogeneous transform into an isometry (rotation re-orthonormalised).
+fn pose(a: &PyArrayLike2<'_, f64, AllowTypeChange>, name: &str) -> PyResult<Isometry3<f64>> {
+    let v = a.as_array();
+    if v.shape() != [4, 4] {
+        return Err(value_err(format!("`{name}` must be a 4x4 matrix, got {:?}", v.shape())));
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(value_err(format!("`{name}` is not finite")));
+    }
+    let m = Matrix3::from_fn(|i, j| v[[i, j]]);
+    if (m.transpose() * m - Matrix3::identity()).amax() > 1e-6 || m.determinant() < 0.0 {
+        return Err(value_err(format!("`{name}`: the upper-left 3x3 block is not a rotation")));
+    }
+    let rot = Rotation3::from_matrix_eps(&m, 1e-15, 50, Rotation3::identity());
+    Ok(Isometry3::from_parts(Translation3::new(v[[0, 3]], v[[1, 3]], v[[2, 3]]), UnitQuaternion::from_rotation_matrix(&rot)))
+}
+
+fn matrix4<'py>(py: Python<'py>, iso: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
+    let m: Matrix4<f64> = iso.to_homogeneous();
+    Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+fn points_array<'py>(py: Python<'py>, pts: impl Iterator<Item = [f64; 3]>) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<[f64; 3]> = pts.collect();
+    Array2::from_shape_fn((flat.len(), 3), |(i, j)| flat[i][j]).into_pyarray(py)
+}
+
+/// A validated triangle mesh.
+#[pyclass(module = "scanservo._native", frozen)]
+struct Mesh {
+    mesh: Arc<sc::Mesh>,
+    scan_target: OnceLock<Arc<sc::ScanTarget>>,
+}
+
+impl Mesh {
+    fn wrap(mesh: sc::Mesh) -> Self {
+        Self { mesh: Arc::new(mesh), scan_target: OnceLock::new() }
+    }
+    fn scan_target(&self) -> PyResult<Arc<sc::ScanTarget>> {
+        if let Some(t) = self.scan_target.get() {
+            return Ok(t.clone());
+        }
+        let t = Arc::new(sc::ScanTarget::new((*self.mesh).clone()).map_err(value_err)?);
+        Ok(self.scan_target.get_or_init(|| t).clone())
+    }
+}
+
+#[pymethods]
+impl Mesh {
+    /// Mesh(vertices (N, 3), faces (M, 3)): validated; zero-area faces dropped.
+    #[new]
+    fn new(vertices: PyArrayLike2<'_, f64, AllowTypeChange>, faces: PyArrayLike2<'_, i64, AllowTypeChange>) -> PyResult<Self> {
+        let v = rows(&vertices, "vertices", 3)?;
+        let f = faces.as_array();
+        if f.ncols() != 3 {
+            return Err(value_err(format!("`faces` must have shape (M, 3), got {:?}", f.shape())));
+        }
+        let mut tris = Vec::with_capacity(f.nrows());
+        for (i, r) in f.rows().into_iter().enumerate() {
+            let t: Result<Vec<u32>, _> = r.iter().map(|x| u32::try_from(*x)).collect();
+            let t = t.map_err(|_| value_err(format!("`faces` row {i} has a negative or too large index")))?;
+            tris.push([t[0], t[1], t[2]]);
+        }
+        let mesh = sc::Mesh::new(v.iter().map(|p| Point3::from(*p)).collect(), tris).map_err(value_err)?;
+        Ok(Self::wrap(mesh))
+    }
+    /// Loads STL, OBJ or PLY, coordinates multiplied by `scale`.
+    #[staticmethod]
+    #[pyo3(signature = (path, scale = 1.0))]
+    fn load(py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<Self> {
+        let mesh = py.detach(|| sc::Mesh::load(&path, scale)).map_err(|e| match e {
+            sc::ScannerError::Io { .. } => PyOSError::new_err(e.to_string()),
+            other => value_err(other),
+        })?;
+        Ok(Self::wrap(mesh))
+    }
+    /// The generated default workpiece (m).
+    #[staticmethod]
+    #[pyo3(signature = (triangles = 100_000))]
+    fn workpiece(py: Python<'_>, triangles: usize) -> PyResult<Self> {
+        let m = py.detach(|| sc::Mesh::workpiece_with(&sc::WorkpieceParams { triangles, ..Default::default() })).map_err(value_err)?;
+        Ok(Self::wrap(m))
+    }
+    #[getter]
+    fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.vertices().iter().map(|p| [p.x, p.y, p.z]))
+    }
+    #[getter]
+    fn faces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
+        let t = self.mesh.triangles();
+        Array2::from_shape_fn((t.len(), 3), |(i, j)| t[i][j] as i64).into_pyarray(py)
+    }
+    #[getter]
+    fn normals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.normals().iter().map(|n| [n.x, n.y, n.z]))
+    }
+    #[getter]
+    fn centroids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.centroids().iter().map(|p| [p.x, p.y, p.z]))
+    }
+    /// Surface area.
+    fn surface_area(&self) -> f64 {
+        self.mesh.surface_area()
+    }
+    /// True when closed and consistently oriented.
+    fn is_closed(&self) -> bool {
+        self.mesh.is_closed()
+    }
+    /// Writes binary STL (coordinates times `scale`).
+    #[pyo3(signature = (path, scale = 1.0))]
+    fn save_stl(&self, py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<()> {
+        py.detach(|| self.mesh.save_stl(&path, scale)).map_err(|e| PyOSError::new_err(e.to_string()))
+    }
+    fn __len__(&self) -> usize {
+        self.mesh.triangles().len()
+    }
+    fn __repr__(&self) -> String {
+        format!("Mesh({} vertices, {} triangles)", self.mesh.vertices().len(), self.mesh.triangles().len())
+    }
+}
+
+/// The 2D laser line scanner (Table 2.2 defaults).
+#[pyclass(module = "scanservo._native", frozen)]
+struct LineScanner {
+    scanner: sc::LineScanner,
+}
+
+#[pymethods]
+impl LineScanner {
+    #[new]
+    #[pyo3(signature = (opening_angle_deg = 21.4, beams = 640, l_min = 0.19, l_max = 0.29, period = 0.3e-3, noise_sigma = 65e-6, noise_mean = 0.0))]
+    fn new(opening_angle_deg: f64, beams: usize, l_min: f64, l_max: f64, period: f64, noise_sigma: f64, noise_mean: f64) -> PyResult<Self> {
+        let p = sc::ScannerParams { opening_angle_deg, beams, l_min, l_max, period, noise_sigma, noise_mean };
+        Ok(Self { scanner: sc::LineScanner::new(p).map_err(value_err)? })
+    }
+    /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
+    #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
+    fn scan<'py>(&self, py: Python<'py>, mesh: &Mesh, pose_sensor_object: PyArrayLike2<'py, f64, AllowTypeChange>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+        let iso = pose(&pose_sensor_object, "pose_sensor_object")?;
+        let target = mesh.scan_target()?;
+        let profile = py
+            .detach(|| match seed {
+                Some(s) => self.scanner.scan(&target, &iso, Some(&mut rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s))),
+                None => self.scanner.scan_exact(&target, &iso),
+            })
+            .map_err(value_err)?;
+        let beams: Vec<i64> = profile.valid_beams().map(|b| b as i64).collect();
+        Ok((points_array(py, profile.valid_points().map(|p| [p.x, p.y, p.z])), beams.into_pyarray(py)))
+    }
+}
+
+/// The result of IcpTarget.register.
+#[pyclass(module = "scanservo._native", frozen, get_all)]
+struct Registration {
+    transform: Py<PyArray2<f64>>,
+    iterations: usize,
+    status: String,
+    rms: f64,
+    num_correspondences: usize,
+    eigenvalues: Py<PyArray1<f64>>,
+    degenerate: bool,
+    weak_directions: Vec<String>,
+}
+
+#[pymethods]
+impl Registration {
+    fn __repr__(&self) -> String {
+        format!("Registration(status={:?}, iterations={}, rms={:.3e})", self.status, self.iterations, self.rms)
+    }
+}
+
+/// A mesh prepared for model-based ICP.
+#[pyclass(module = "scanservo._native", frozen)]
+struct IcpTarget {
+    target: Arc<icp::Target>,
+}
+
+fn parse_variant(name: &str) -> PyResult<icp::Variant> {
+    Ok(match name {
+        "approx_point_to_plane" => icp::Variant::ApproxPointToPlane,
+        "exact_point_to_plane" => icp::Variant::ExactPointToPlane,
+        "exact_point_to_point" => icp::Variant::ExactPointToPoint,
+        "refined_point_to_plane" => icp::Variant::RefinedPointToPlane,
+        _ => return Err(value_err(format!("`variant` {name:?}: one of approx_point_to_plane, exact_point_to_plane, exact_point_to_point, refined_point_to_plane"))),
+    })
+}
+
+#[pymethods]
+impl IcpTarget {
+    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)).
+    #[new]
+    #[pyo3(signature = (mesh_or_vertices, faces = None))]
+    fn new(py: Python<'_>, mesh_or_vertices: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let mesh: Arc<sc::Mesh> = match (mesh_or_vertices.cast::<Mesh>(), faces) {
+            (Ok(m), None) => m.get().mesh.clone(),
+            (_, Some(f)) => {
+                let v: PyArrayLike2<f64, AllowTypeChange> = mesh_or_vertices.extract()?;
+                let f: PyArrayLike2<i64, AllowTypeChange> = f.extract()?;
+                Mesh::new(v, f)?.mesh
+            }
+            (Err(_), None) => return Err(pyo3::exceptions::PyTypeError::new_err("IcpTarget(mesh) needs a Mesh, or pass IcpTarget(vertices, faces)")),
+        };
+        let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
+        let target = py.detach(|| icp::Target::new(&verts, mesh.triangles())).map_err(value_err)?;
+        Ok(Self { target: Arc::new(target) })
+    }
+
+    /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
+    #[pyo3(signature = (points, initial = None, variant = "approx_point_to_plane", max_iterations = 6, min_step_translation = 100e-6, min_step_rotation_deg = 0.1, max_translation = 0.05, max_rotation_deg = 5.0, max_correspondence_distance = f64::INFINITY))]
+    #[allow(clippy::too_many_arguments)]
+    fn register(
+        &self,
+        py: Python<'_>,
+        points: PyArrayLike2<'_, f64, AllowTypeChange>,
+        initial: Option<PyArrayLike2<'_, f64, AllowTypeChange>>,
+        variant: &str,
+        max_iterations: usize,
+        min_step_translation: f64,
+        min_step_rotation_deg: f64,
+        max_translation: f64,
+        max_rotation_deg: f64,
+        max_correspondence_distance: f64,
+    ) -> PyResult<Registration> {
+        let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?.into_iter().map(Point3::from).collect();
+        let init = match &initial {
+            Some(a) => pose(a, "initial")?,
+            None => Isometry3::identity(),
+        };
+        let params = icp::IcpParams {
+            variant: parse_variant(variant)?,
+            max_iterations,
+            min_step_translation,
+            min_step_rotation: min_step_rotation_deg.to_radians(),
+            max_translation,
+            max_rotation: max_rotation_deg.to_radians(),
+            max_correspondence_distance,
+            ..icp::IcpParams::default()
+        };
+        let target = self.target.clone();
+        let r = py.detach(|| icp::register(&target, &pts, &init, &params, &mut icp::Workspace::new())).map_err(value_err)?;
+        Ok(Registration {
+            transform: matrix4(py, &r.transform).unbind(),
+            iterations: r.iterations,
+            status: r.status.name().to_string(),
+            rms: r.rms,
+            num_correspondences: r.num_correspondences,
+            eigenvalues: r.eigenvalues.to_vec().into_pyarray(py).unbind(),
+            degenerate: r.status == icp::Status::Degenerate,
+            weak_directions: r.weak_directions().map(|d| d.to_string()).collect(),
+        })
+    }
+}
+
+/// A serial robot (default: the iiwa 14 of Table 2.1).
+#[pyclass(module = "scanservo._native", frozen)]
+struct Robot {
+    model: Arc<kin::Model>,
+}
+
+fn kin_err(e: kin::KinematicsError) -> PyErr {
+    value_err(e)
+}
+
+impl Robot {
+    fn data(&self) -> kin::Data {
+        kin::Data::new(&self.model)
+    }
+    fn q(&self, a: &PyArrayLike1<'_, f64, AllowTypeChange>, name: &str) -> PyResult<Vec<f64>> {
+        vector(a, name, self.model.nq())
+    }
+}
+
+#[pymethods]
+impl Robot {
+    #[staticmethod]
+    fn iiwa14() -> Self {
+        Self { model: Arc::new(kin::Model::iiwa14()) }
+    }
+    #[staticmethod]
+    fn from_urdf(path: std::path::PathBuf, base: &str, tip: &str) -> PyResult<Self> {
+        Ok(Self { model: Arc::new(kin::Model::from_urdf_file(&path, base, tip).map_err(kin_err)?) })
+    }
+    /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
+    fn with_kinematic_errors(&self, d_y: PyArrayLike1<'_, f64, AllowTypeChange>, q_offset: PyArrayLike1<'_, f64, AllowTypeChange>) -> PyResult<Self> {
+        let (dy, dq) = (self.q(&d_y, "d_y")?, self.q(&q_offset, "q_offset")?);
+        Ok(Self { model: Arc::new(self.model.with_kinematic_errors(&dy, &dq).map_err(kin_err)?) })
+    }
+    #[getter]
+    fn nq(&self) -> usize {
+        self.model.nq()
+    }
+    /// Flange pose (4x4) in the base.
+    fn fk<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(&q, "q")?;
+        let iso = kin::tip_pose(&self.model, &mut self.data(), &q).map_err(kin_err)?;
+        Ok(matrix4(py, &iso))
+    }
+    /// Geometric Jacobian (6 x n, rows [linear; angular], base axes) of the flange.
+    fn jacobian<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(&q, "q")?;
+        let mut d = self.data();
+        kin::frame_jacobian(&self.model, &mut d, &q, self.model.tip, kin::Reference::BaseAligned).map_err(kin_err)?;
+        Ok(Array2::from_shape_fn((6, self.model.nq()), |(i, j)| d.jacobian[(i, j)]).into_pyarray(py))
+    }
+    fn rnea<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>, qdd: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd, qdd) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&qdd, "qdd")?);
+        Ok(kin::rnea(&self.model, &mut self.data(), &q, &qd, &qdd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+    }
+    fn mass_matrix<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(&q, "q")?;
+        let mut d = self.data();
+        let m = kin::crba(&self.model, &mut d, &q).map_err(kin_err)?;
+        Ok(Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py))
+    }
+    fn gravity<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = self.q(&q, "q")?;
+        Ok(kin::gravity(&self.model, &mut self.data(), &q).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+    }
+    fn nonlinear_effects<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd) = (self.q(&q, "q")?, self.q(&qd, "qd")?);
+        Ok(kin::nonlinear_effects(&self.model, &mut self.data(), &q, &qd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+    }
+    fn forward_dynamics<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>, tau: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd, tau) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&tau, "tau")?);
+        Ok(kin::forward_dynamics(&self.model, &mut self.data(), &q, &qd, &tau).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+    }
+    /// Joint positions putting the flange at `pose` (4x4), from `q0`.
+    fn ik<'py>(&self, py: Python<'py>, pose_: PyArrayLike2<'py, f64, AllowTypeChange>, q0: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let target = pose(&pose_, "pose")?;
+        let q0 = self.q(&q0, "q0")?;
+        let model = self.model.clone();
+        let q = py
+            .detach(|| kin::inverse_kinematics(&model, &mut kin::Data::new(&model), model.tip, &target, &q0, None, &kin::IkParams::default()))
+            .map_err(kin_err)?;
+        Ok(q.as_slice().to_vec().into_pyarray(py))
+    }
+}
+
+/// The default scenario of a preset as TOML text.
+#[pyfunction]
+#[pyo3(signature = (preset = "estimation"))]
+fn default_config_toml(preset: &str) -> PyResult<String> {
+    Ok(sim::Scenario::preset(preset).map_err(value_err)?.to_toml())
+}
+
+/// Runs the closed loop; returns (summary JSON, recording JSON). Interruptible.
+#[pyfunction]
+#[pyo3(signature = (config_toml = None, preset = "estimation", mcap = None))]
+fn simulate_json(py: Python<'_>, config_toml: Option<&str>, preset: &str, mcap: Option<std::path::PathBuf>) -> PyResult<(String, String)> {
+    let scenario = match config_toml {
+        Some(t) => sim::Scenario::from_toml(t, preset),
+        None => sim::Scenario::preset(preset),
+    }
+    .map_err(value_err)?;
+    let mut interrupted = false;
+    let result = py.detach(|| -> PyResult<sim::RunResult> {
+        let scene = sim::Scene::new(&scenario).map_err(value_err)?;
+        let mut rec = match &mcap {
+            Some(p) => Some(sim::McapRecorder::create(p).map_err(|e| PyOSError::new_err(e.to_string()))?),
+            None => None,
+        };
+        let mut last = 0.0;
+        Ok(sim::simulate_with(&scene, rec.as_mut(), |f| {
+            if f - last < 0.002 {
+                return true;
+            }
+            last = f;
+            let ok = Python::attach(|py| py.check_signals().is_ok());
+            interrupted |= !ok;
+            ok
+        }))
+    })?;
+    if interrupted {
+        return Err(PyKeyboardInterrupt::new_err("simulation interrupted"));
+    }
+    if let Some(e) = &result.error {
+        return Err(PyRuntimeError::new_err(e.clone()));
+    }
+    let s = serde_json::to_string(&result.summary).map_err(value_err)?;
+    let r = serde_json::to_string(&result.recording).map_err(value_err)?;
+    Ok((s, r))
+}
+
+/// The §3.4 study as JSON.
+#[pyfunction]
+fn icp_study_json(py: Python<'_>) -> PyResult<String> {
+    let study = py.detach(|| sim::icp_study(&sim::IcpStudyConfig::default())).map_err(PyRuntimeError::new_err)?;
+    serde_json::to_string(&study).map_err(value_err)
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Mesh>()?;
+    m.add_class::<LineScanner>()?;
+    m.add_class::<IcpTarget>()?;
+    m.add_class::<Registration>()?;
+    m.add_class::<Robot>()?;
+    m.add_function(wrap_pyfunction!(default_config_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_json, m)?)?;
+    m.add_function(wrap_pyfunction!(icp_study_json, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,130 @@
+"""The Python package against the Rust side on fixed cases, and its error handling."""
+
+import json
+
+import numpy as np
+import pytest
+
+import scanservo
+
+
+def test_fk_at_zero_is_1332_mm_and_mass_matrix_is_spd():
+    robot = scanservo.Robot.iiwa14()
+    flange = robot.fk(np.zeros(7))
+    assert flange.shape == (4, 4)
+    assert abs(flange[2, 3] - 1.332) < 1e-12
+    assert np.allclose(flange[:3, :3], np.eye(3), atol=1e-12)
+    q = np.array([0.3, -0.5, 0.2, 1.0, -0.4, 0.7, 0.1])
+    m = robot.mass_matrix(q)
+    assert np.allclose(m, m.T, atol=1e-14)
+    assert np.all(np.linalg.eigvalsh(m) > 0)
+    # RNEA = M qdd + nle, and forward dynamics inverts it.
+    qd, qdd = np.linspace(-0.5, 0.5, 7), np.linspace(1.0, -1.0, 7)
+    tau = robot.rnea(q, qd, qdd)
+    assert np.allclose(tau, m @ qdd + robot.nonlinear_effects(q, qd), atol=1e-10)
+    assert np.allclose(robot.forward_dynamics(q, qd, tau), qdd, atol=1e-9)
+    assert robot.jacobian(q).shape == (6, 7)
+    assert np.allclose(robot.nonlinear_effects(q, np.zeros(7)), robot.gravity(q), atol=1e-12)
+
+
+def test_model_error_and_ik():
+    robot = scanservo.Robot.iiwa14()
+    real = robot.with_kinematic_errors(np.full(7, 0.002), np.radians([0, 0, 0, 0.5, 1, 1, 1]))
+    d = np.linalg.norm(real.fk(np.zeros(7))[:3, 3] - robot.fk(np.zeros(7))[:3, 3])
+    assert abs(d * 1e3 - 8.59) < 0.005
+    q_true = np.array([0.2, 0.4, -0.3, -1.2, 0.5, 0.8, -0.2])
+    q = robot.ik(robot.fk(q_true), q_true + 0.1)
+    assert np.allclose(robot.fk(q), robot.fk(q_true), atol=1e-9)
+
+
+def test_icp_recovers_a_known_transform_with_exact_and_refined_variants():
+    mesh = scanservo.Mesh.workpiece(triangles=50_000)
+    target = scanservo.IcpTarget(mesh)
+    c, n = mesh.centroids, mesh.normals
+    pts = c[(n[:, 2] > 0.3) & (np.abs(c[:, 0]) < 0.045) & (np.abs(c[:, 1]) < 0.04)][::3]
+    a = np.radians(1.0)
+    truth = np.eye(4)
+    truth[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    truth[:3, 3] = [0.002, -0.001, 0.001]
+    inv = np.linalg.inv(truth)
+    src = pts @ inv[:3, :3].T + inv[:3, 3]
+    for variant in ["exact_point_to_plane", "refined_point_to_plane"]:
+        r = target.register(src, variant=variant, max_iterations=30, min_step_translation=1e-13, min_step_rotation_deg=1e-12)
+        assert r.status == "converged", r
+        assert np.allclose(r.transform, truth, atol=1e-9)
+    r = target.register(src)
+    assert r.eigenvalues.shape == (6,) and not r.degenerate
+
+
+def test_scanner_sees_the_workpiece_and_is_reproducible():
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    scanner = scanservo.LineScanner()
+    # Sensor 240 mm above the top, looking down (S's y = -z of O).
+    pose_o_s = np.eye(4)
+    pose_o_s[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+    pose_o_s[:3, 3] = [0, 0, 0.112 + 0.24]
+    pose_s_o = np.linalg.inv(pose_o_s)
+    pts, beams = scanner.scan(mesh, pose_s_o)
+    assert pts.shape[1] == 3 and len(pts) == len(beams) > 500
+    assert np.all((np.linalg.norm(pts, axis=1) > 0.19) & (np.linalg.norm(pts, axis=1) < 0.29))
+    a, _ = scanner.scan(mesh, pose_s_o, seed=3)
+    b, _ = scanner.scan(mesh, pose_s_o, seed=3)
+    assert np.array_equal(a, b) and not np.array_equal(a, pts)
+
+
+def test_bad_input_raises_with_the_argument_named(tmp_path):
+    robot = scanservo.Robot.iiwa14()
+    with pytest.raises(ValueError, match="q"):
+        robot.fk(np.zeros(6))
+    with pytest.raises(ValueError, match="not finite"):
+        robot.fk(np.array([0, 0, np.nan, 0, 0, 0, 0.0]))
+    with pytest.raises((TypeError, ValueError), match="q"):
+        robot.fk(np.array(["a"] * 7))
+    with pytest.raises(TypeError):
+        robot.fk({"q": 1})
+    with pytest.raises(ValueError, match="vertices"):
+        scanservo.Mesh(np.zeros((3, 2)), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="vertex 5"):
+        scanservo.Mesh(np.eye(3), np.array([[0, 1, 5]]))
+    with pytest.raises(OSError):
+        scanservo.Mesh.load(str(tmp_path / "missing.stl"))
+    target = scanservo.IcpTarget(np.eye(3), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="points"):
+        target.register(np.zeros((10, 4)))
+    with pytest.raises(ValueError, match="variant"):
+        target.register(np.zeros((10, 3)), variant="nearest")
+    with pytest.raises(ValueError, match="initial"):
+        target.register(np.zeros((10, 3)), initial=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="beams"):
+        scanservo.LineScanner(beams=1)
+
+
+def test_simulate_matches_the_cli_summary_and_rejects_bad_config():
+    cfg = scanservo.default_config("no-estimation")
+    assert cfg["loop"]["estimation"] is False
+    r = scanservo.simulate(preset="no-estimation")
+    s = r.summary
+    assert 5.0 <= s["max_model_error_mm"] <= 20.0
+    assert s["max_control_error_mm"] <= 0.05
+    assert len(r.time) == len(r.total_error_mm) == r.torques.shape[0]
+    assert r.torques.shape[1] == 7
+    # Same seed, same numbers.
+    again = scanservo.simulate(preset="no-estimation")
+    assert again.summary["max_total_error_mm"] == s["max_total_error_mm"]
+    with pytest.raises(ValueError, match="controller_dtt"):
+        scanservo.simulate({"loop": {"controller_dtt": 1e-4}})
+    with pytest.raises(TypeError):
+        scanservo.simulate("fast")
+
+
+def test_a_long_simulation_can_be_interrupted():
+    import _thread
+    import threading
+    import time
+
+    timer = threading.Timer(0.8, _thread.interrupt_main)
+    timer.start()
+    start = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        scanservo.simulate(preset="no-estimation")
+    assert time.time() - start < 2.0  # a full run takes longer
