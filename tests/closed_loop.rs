@@ -31,17 +31,17 @@ fn with_estimation_the_miss_shrinks_by_an_order_of_magnitude() {
     assert!(s.icp_runs >= 570, "{}", s.icp_runs);
     assert!(r.recording.icp.iter().all(|i| i.points >= 300), "a profile had fewer than 300 points");
     assert!(s.max_model_error_mm > 5.0);
-    // The thesis reaches 0.6 mm / 1.5 deg; this workpiece's profiles constrain the rotation
-    // about the scan line less well (see the README), so the bound here is looser.
-    assert!(s.max_total_error_mm < 1.5, "total {}", s.max_total_error_mm);
+    // The thesis's result (§5.3): 0.6 mm and 1.5 deg.
+    assert!(s.max_total_error_mm <= 0.6, "total {}", s.max_total_error_mm);
+    assert!(s.max_total_error_deg <= 1.5, "total {} deg", s.max_total_error_deg);
     assert!(s.rms_total_error_mm < 0.1 * s.rms_model_error_mm, "rms total {} vs model {}", s.rms_total_error_mm, s.rms_model_error_mm);
-    assert!(s.max_control_error_mm < 0.15, "control {}", s.max_control_error_mm);
+    assert!(s.max_control_error_mm <= 0.1 && s.max_control_error_deg <= 0.3, "control {} mm {} deg", s.max_control_error_mm, s.max_control_error_deg);
 }
 
 #[test]
 fn ideal_run_follows_the_path_closely_and_pd_leaves_a_larger_control_error() {
     let ideal = run("ideal").summary;
-    assert!(ideal.max_total_error_mm < 0.2, "ideal total {}", ideal.max_total_error_mm);
+    assert!(ideal.max_total_error_mm <= 0.1, "ideal total {}", ideal.max_total_error_mm);
     let pd = run("pd").summary;
     let pid = run("no-estimation").summary;
     assert!(pd.max_control_error_mm > 10.0 * pid.max_control_error_mm, "PD {} vs PID {}", pd.max_control_error_mm, pid.max_control_error_mm);

@@ -109,6 +109,12 @@ pub struct IcpParams {
     /// vanishes as the residual does, so the converged result is unchanged. 0 gives the
     /// thesis's plain Gauss-Newton step. Default 3.
     pub damping: f64,
+    /// Weight of a prior that pulls the total correction toward the initial guess:
+    /// `prior · tr(A)` times the squared (scaled) correction joins the cost. With a warm
+    /// start this keeps directions the profile barely constrains (§5.5.1) near the last
+    /// estimate instead of letting noise move them; well-constrained directions are almost
+    /// unaffected. 0 (the default) is the thesis's unregularised problem.
+    pub prior: f64,
     /// Search correspondences with rayon when there are at least this many points
     /// (`usize::MAX`: always serial). Results are bit-identical either way. Default 2048.
     pub parallel_min_points: usize,
@@ -129,6 +135,7 @@ impl Default for IcpParams {
             weak_ratio: 1e-4,
             degenerate_ratio: 1e-10,
             damping: 3.0,
+            prior: 0.0,
             parallel_min_points: 2048,
         }
     }
@@ -153,6 +160,7 @@ impl IcpParams {
             ("max_rotation", self.max_rotation),
             ("max_correspondence_distance", self.max_correspondence_distance),
             ("damping", self.damping),
+            ("prior", self.prior),
         ] {
             if !(v >= 0.0) {
                 return bad(name, v, "must be non-negative");

@@ -224,6 +224,8 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
     let mut correction = Isometry3::identity();
     let mut last = Registration::unregistered(initial, Status::MaxIterations, 0);
     let mut system = System::default();
+    // Sum of the scaled steps so far: the correction the prior acts on.
+    let mut accumulated = Vector6::zeros();
     for k in 1..=params.max_iterations {
         // 1. Correspondences P_Z,k (3.3) and normals N_Z,k.
         find_pairs(target, params, k == 1, ws);
@@ -242,7 +244,7 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
         }
         let step = match params.variant {
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
-            _ => solve_point_to_plane(&system, &c, params.damping),
+            _ => solve_point_to_plane(&system, &c, params.damping, params.prior, &mut accumulated),
         };
         for (p, pair) in ws.current.iter_mut().zip(ws.pairs.iter_mut()) {
             let moved = step.transform_point(&Point3::from(*p)).coords;
@@ -412,12 +414,13 @@ fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> bool
 /// (3.16) and (3.9): x from the scaled, damped normal equations by Cholesky (a truncated
 /// eigen-solution if that fails), the step as the exact rotation Rz Ry Rx about the
 /// centroid plus the translation.
-fn solve_point_to_plane(system: &System, c: &Vector3<f64>, damping: f64) -> Isometry3<f64> {
+fn solve_point_to_plane(system: &System, c: &Vector3<f64>, damping: f64, prior: f64, accumulated: &mut Vector6<f64>) -> Isometry3<f64> {
     let (scaled, s) = scaled_matrix(system);
-    let bs = system.b.component_mul(&s);
     // The trace bounds λ_max within a factor of 6: cheap, and enough for a damping scale.
     let lambda = damping * (system.rms / system.scale.max(1e-12)).powi(2) * scaled.trace();
-    let damped = scaled + Matrix6::identity() * lambda;
+    let lambda_prior = prior * scaled.trace();
+    let bs = system.b.component_mul(&s) - *accumulated * lambda_prior;
+    let damped = scaled + Matrix6::identity() * (lambda + lambda_prior);
     let xs = match damped.cholesky() {
         Some(ch) => ch.solve(&bs),
         None => {
@@ -433,6 +436,7 @@ fn solve_point_to_plane(system: &System, c: &Vector3<f64>, damping: f64) -> Isom
             x
         }
     };
+    *accumulated += xs;
     let x = xs.component_mul(&s);
     let rot = Rotation3::from_euler_angles(x[0], x[1], x[2]); // Rz(αz) Ry(αy) Rx(αx)
     let rot = UnitQuaternion::from_rotation_matrix(&rot);

@@ -272,3 +272,29 @@ fn smaller_workpieces_work_too() {
     let r = register(&target, &source, &Isometry3::identity(), &tight(Variant::RefinedPointToPlane), &mut Workspace::new()).unwrap();
     assert!(pose_error(&r.transform, &truth).0 < 1e-9);
 }
+
+#[test]
+fn prior_holds_weakly_constrained_directions_at_the_warm_start() {
+    // On a sphere the rotations are only pinned by the facets; a shifted scan with noise-like
+    // wiggles should move the translation but leave the rotation at the guess.
+    let sphere = Mesh::sphere(0.1, 60).unwrap();
+    let target = target_of(&sphere);
+    let shift = Vector3::new(0.001, -0.0005, 0.0008);
+    let mut r = Rng::seed_from_u64(12);
+    let pts: Vec<Point3<f64>> = sphere
+        .centroids()
+        .iter()
+        .zip(sphere.normals())
+        .step_by(5)
+        .map(|(c, n)| c + n * r.random_range(-2e-5..2e-5) - shift)
+        .collect();
+    let with = IcpParams { prior: 1e-3, max_iterations: 20, ..IcpParams::with_variant(Variant::RefinedPointToPlane) };
+    let reg = register(&target, &pts, &Isometry3::identity(), &with, &mut Workspace::new()).unwrap();
+    assert!((reg.transform.translation.vector - shift).norm() < 2e-5, "{}", reg.transform.translation.vector);
+    let without = IcpParams { prior: 0.0, ..with };
+    let free = register(&target, &pts, &Isometry3::identity(), &without, &mut Workspace::new()).unwrap();
+    let (held, drifted) = (reg.transform.rotation.angle(), free.transform.rotation.angle());
+    assert!(held < 0.5 * drifted, "rotation with prior {held}, without {drifted}");
+    let bad = IcpParams { prior: -1.0, ..IcpParams::default() };
+    assert!(register(&target, &pts, &Isometry3::identity(), &bad, &mut Workspace::new()).is_err());
+}

@@ -204,6 +204,9 @@ impl Scenario {
     /// estimation), `ideal` (§5.5.1), `noise-only` (§5.5.2), `model-error-only` (§5.5.3).
     pub fn preset(name: &str) -> Result<Self> {
         let mut s = Self { preset: name.to_string(), seed: 1, ..Self::default() };
+        // Ours on top of the thesis's ApPzE: a weak prior toward the warm start keeps the
+        // directions a profile barely constrains from following the noise (see IcpParams).
+        s.icp.prior = 1e-3;
         match name {
             "estimation" => {}
             "no-estimation" => s.run.estimation = false,
