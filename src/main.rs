@@ -41,6 +41,15 @@ enum Command {
         #[arg(long, default_value = "estimation")]
         preset: String,
     },
+    /// Thesis §5.6 / Table 5.2: the closed loop with 640, 320, 160 and 80 beams.
+    BeamStudy {
+        /// Output directory for beam_study.json.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Preset the runs start from.
+        #[arg(long, default_value = "estimation")]
+        preset: String,
+    },
     /// The ICP comparison of thesis §3.4 (Tables 3.4 and 3.5).
     IcpStudy {
         /// Output directory for icp_study.json.
@@ -123,6 +132,17 @@ fn main() -> anyhow::Result<()> {
             if let Some(e) = result.error {
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());
             }
+        }
+        Command::BeamStudy { out, preset } => {
+            let base = Scenario::preset(&preset)?;
+            eprintln!("beam study (thesis §5.6): four closed-loop runs of preset `{preset}` in parallel ...");
+            let rows = scanservo::sim::beam_study(&base, &[640, 320, 160, 80])?;
+            println!("{:>6} {:>8} {:>11} {:>10} {:>10} {:>14} {:>14}", "beams", "points", "latency ms", "iterations", "rejected", "max est. mm", "max est. deg");
+            for r in &rows {
+                println!("{:>6} {:>8.0} {:>11.3} {:>10.2} {:>6}/{:<3} {:>14.3} {:>14.3}", r.beams, r.mean_points, r.mean_latency_ms, r.mean_iterations, r.rejections, r.runs, r.max_pose_estimation_error_mm, r.max_pose_estimation_error_deg);
+            }
+            let path = write_json(&out, "beam_study.json", &rows)?;
+            eprintln!("written {}", path.display());
         }
         Command::Config { preset } => print!("{}", Scenario::preset(&preset)?.to_toml()),
         Command::IcpStudy { out, triangles } => {

@@ -87,3 +87,16 @@ fn bad_configuration_names_the_key() {
     let s = Scenario::preset("pd").unwrap();
     assert_eq!(Scenario::from_toml(&s.to_toml(), "estimation").unwrap(), s);
 }
+
+#[test]
+fn fewer_beams_give_proportionally_fewer_points_and_still_track_the_path() {
+    let rows = scanservo::sim::beam_study(&Scenario::preset("estimation").unwrap(), &[640, 160]).unwrap();
+    assert_eq!(rows[0].beams, 640);
+    let ratio = rows[1].mean_points / rows[0].mean_points;
+    assert!((ratio - 0.25).abs() < 0.02, "points {} vs {}", rows[1].mean_points, rows[0].mean_points);
+    assert_eq!(rows[0].rejections, 0);
+    for r in &rows {
+        assert!(r.max_pose_estimation_error_mm < 1.0, "{r:?}");
+        assert!(r.runs >= 570);
+    }
+}

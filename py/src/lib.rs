@@ -438,6 +438,15 @@ fn icp_study_json(py: Python<'_>) -> PyResult<String> {
     serde_json::to_string(&study).map_err(value_err)
 }
 
+/// The §5.6 beam study (640, 320, 160, 80 beams) as JSON.
+#[pyfunction]
+#[pyo3(signature = (preset = "estimation"))]
+fn beam_study_json(py: Python<'_>, preset: &str) -> PyResult<String> {
+    let base = sim::Scenario::preset(preset).map_err(value_err)?;
+    let rows = py.detach(|| sim::beam_study(&base, &[640, 320, 160, 80])).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    serde_json::to_string(&rows).map_err(value_err)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Mesh>()?;
@@ -448,5 +457,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_json, m)?)?;
     m.add_function(wrap_pyfunction!(icp_study_json, m)?)?;
+    m.add_function(wrap_pyfunction!(beam_study_json, m)?)?;
     Ok(())
 }

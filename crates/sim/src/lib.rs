@@ -15,4 +15,4 @@ pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig,
 pub use mcap_out::{base64, McapRecorder, Transform};
 pub use plot::errors_svg;
 pub use sim::{simulate, simulate_with, IcpRecord, Recording, RunResult, Scene, Summary};
-pub use study::{icp_study, sensor_poses, IcpStudy, IcpStudyConfig, IcpStudyRow};
+pub use study::{beam_study, icp_study, sensor_poses, BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow};

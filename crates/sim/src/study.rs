@@ -198,3 +198,58 @@ impl IcpStudy {
         s
     }
 }
+
+/// One row of the beam-count study (§5.6, Table 5.2).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct BeamStudyRow {
+    /// Beams of the scanner.
+    pub beams: usize,
+    /// Mean valid points per profile.
+    pub mean_points: f64,
+    /// Mean ICP compute time (ms).
+    pub mean_latency_ms: f64,
+    /// Mean ICP iterations.
+    pub mean_iterations: f64,
+    /// ICP runs rejected, degenerate or with too few points.
+    pub rejections: usize,
+    /// ICP runs.
+    pub runs: usize,
+    /// Max pose-estimation error (mm).
+    pub max_pose_estimation_error_mm: f64,
+    /// Max pose-estimation error (deg).
+    pub max_pose_estimation_error_deg: f64,
+    /// Max total error (mm).
+    pub max_total_error_mm: f64,
+}
+
+/// §5.6: the closed loop of `base` with 640, 320, 160 and 80 beams (or `beams`), the runs
+/// in parallel with rayon; each run is deterministic, so the rows do not depend on the
+/// thread count (the latencies aside).
+pub fn beam_study(base: &crate::Scenario, beams: &[usize]) -> crate::Result<Vec<BeamStudyRow>> {
+    use rayon::prelude::*;
+    beams
+        .par_iter()
+        .map(|&n| {
+            let mut s = base.clone();
+            s.scanner.beams = n;
+            let scene = crate::Scene::new(&s)?;
+            let r = crate::simulate(&scene, |_| true);
+            if let Some(e) = r.error {
+                return Err(crate::SimError::Failed { time: r.summary.sim_time_s, reason: format!("{n} beams: {e}") });
+            }
+            let icp = &r.recording.icp;
+            let runs = icp.len().max(1) as f64;
+            Ok(BeamStudyRow {
+                beams: n,
+                mean_points: r.summary.icp_mean_points,
+                mean_latency_ms: icp.iter().map(|i| i.latency_us).sum::<f64>() / runs * 1e-3,
+                mean_iterations: r.summary.icp_mean_iterations,
+                rejections: r.summary.icp_rejected,
+                runs: icp.len(),
+                max_pose_estimation_error_mm: r.summary.max_pose_estimation_error_mm,
+                max_pose_estimation_error_deg: r.summary.max_pose_estimation_error_deg,
+                max_total_error_mm: r.summary.max_total_error_mm,
+            })
+        })
+        .collect()
+}

@@ -19,7 +19,7 @@ import numpy as np
 from ._native import IcpTarget, LineScanner, Mesh, Registration, Robot
 from . import _native
 
-__all__ = ["Mesh", "LineScanner", "IcpTarget", "Registration", "Robot", "default_config", "simulate", "icp_study", "SimResult", "PRESETS"]
+__all__ = ["Mesh", "LineScanner", "IcpTarget", "Registration", "Robot", "default_config", "simulate", "icp_study", "beam_study", "SimResult", "PRESETS"]
 
 PRESETS = ("estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only")
 
@@ -119,3 +119,9 @@ def simulate(config: Optional[Dict[str, Any]] = None, preset: str = "estimation"
 def icp_study() -> Dict[str, Any]:
     """Thesis §3.4 (Tables 3.4 and 3.5): the CLI's icp_study.json as a dict."""
     return json.loads(_native.icp_study_json())
+
+
+def beam_study(preset: str = "estimation") -> List[Dict[str, Any]]:
+    """Thesis §5.6 / Table 5.2: the closed loop with 640, 320, 160 and 80 beams; one dict per
+    row (the CLI's beam_study.json)."""
+    return json.loads(_native.beam_study_json(preset))
