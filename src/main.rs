@@ -149,7 +149,7 @@ fn main() -> anyhow::Result<()> {
             let mut config = scanservo::sim::IcpStudyConfig::default();
             config.workpiece.triangles = triangles;
             eprintln!("ICP study (thesis §3.4): {} sensor poses, workpiece with ~{} triangles ...", config.poses, triangles);
-            let study = scanservo::sim::icp_study(&config).map_err(anyhow::Error::msg)?;
+            let study = scanservo::sim::icp_study(&config)?;
             print!("{}", study.table());
             let path = write_json(&out, "icp_study.json", &study)?;
             eprintln!("written {}", path.display());

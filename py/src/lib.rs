@@ -434,7 +434,7 @@ fn simulate_json(py: Python<'_>, config_toml: Option<&str>, preset: &str, mcap: 
 /// The §3.4 study as JSON.
 #[pyfunction]
 fn icp_study_json(py: Python<'_>) -> PyResult<String> {
-    let study = py.detach(|| sim::icp_study(&sim::IcpStudyConfig::default())).map_err(PyRuntimeError::new_err)?;
+    let study = py.detach(|| sim::icp_study(&sim::IcpStudyConfig::default())).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     serde_json::to_string(&study).map_err(value_err)
 }
 

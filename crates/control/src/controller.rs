@@ -4,7 +4,7 @@
 //! error (4.20c) and a forward-Euler integrator (4.27), and null-space control (4.28)-(4.29).
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use scanservo_kinematics::{crba, nonlinear_effects, point_bias_acceleration, point_jacobian, Data, FrameId, Model, Reference};
+use scanservo_kinematics::{crba, nonlinear_effects, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ControlError, Result};
@@ -64,9 +64,10 @@ pub fn tool_output<const N: usize>(model: &Model, data: &mut Data, setup: &Setup
     scanservo_kinematics::forward_kinematics(model, data, q)?;
     let iso_b_e = scanservo_kinematics::frame_pose(model, data, setup.flange)?;
     let offset = (iso_b_e.inverse() * nalgebra::Point3::from(iso_b_t.translation.vector)).coords;
-    point_jacobian(model, data, q, setup.flange, &offset, Reference::BaseAligned)?;
+    // One FK serves the pose, the Jacobian and the bias acceleration.
+    point_jacobian_after_fk(model, data, setup.flange, &offset, Reference::BaseAligned)?;
     let jp = SMatrix::<f64, 6, N>::from_fn(|i, j| data.jacobian[(i, j)]);
-    let bias_p = point_bias_acceleration(model, data, q, qd, setup.flange, &offset)?;
+    let bias_p = point_bias_acceleration_after_fk(model, data, qd, setup.flange, &offset)?;
     let iso_b_o = iso_b_e * setup.iso_e_o;
     let rt = iso_b_o.rotation.inverse().to_rotation_matrix().into_inner();
     let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);

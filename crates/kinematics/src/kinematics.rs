@@ -85,6 +85,13 @@ fn frame_check(model: &Model, frame: FrameId) -> Result<()> {
 pub fn point_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameId, offset: &Vector3<f64>, reference: Reference) -> Result<()> {
     frame_check(model, frame)?;
     forward_kinematics(model, data, q)?;
+    point_jacobian_after_fk(model, data, frame, offset, reference)
+}
+
+/// As [`point_jacobian`], for the configuration of the last [`forward_kinematics`] call:
+/// lets a caller that needs the poses and several Jacobians pay for FK once.
+pub fn point_jacobian_after_fk(model: &Model, data: &mut Data, frame: FrameId, offset: &Vector3<f64>, reference: Reference) -> Result<()> {
+    frame_check(model, frame)?;
     let iso_b_f = data.iso_base_frame[frame];
     let point = iso_b_f * nalgebra::Point3::from(*offset);
     let last = model.frames[frame].body;
@@ -117,9 +124,14 @@ pub fn frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameId,
 /// the classical linear and the angular acceleration `[p̈; ω̇]` at `q̈ = 0`, in base axes
 /// (m/s², rad/s²). Allocates nothing; overwrites the recursion scratch in `data`.
 pub fn point_bias_acceleration(model: &Model, data: &mut Data, q: &[f64], v: &[f64], frame: FrameId, offset: &Vector3<f64>) -> Result<Vector6<f64>> {
+    forward_kinematics(model, data, q)?;
+    point_bias_acceleration_after_fk(model, data, v, frame, offset)
+}
+
+/// As [`point_bias_acceleration`], for the configuration of the last [`forward_kinematics`].
+pub fn point_bias_acceleration_after_fk(model: &Model, data: &mut Data, v: &[f64], frame: FrameId, offset: &Vector3<f64>) -> Result<Vector6<f64>> {
     frame_check(model, frame)?;
     check(model, data, "v", v)?;
-    forward_kinematics(model, data, q)?;
     let Some(last) = model.frames[frame].body else {
         return Ok(Vector6::zeros());
     };

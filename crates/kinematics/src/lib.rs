@@ -36,6 +36,9 @@ pub use dynamics::{cholesky_solve_in_place, crba, forward_dynamics, gravity, kin
 pub use error::{KinematicsError, Result};
 pub use ik::{inverse_kinematics, IkParams};
 pub use inertia::Inertia;
-pub use kinematics::{forward_kinematics, frame_jacobian, frame_pose, point_bias_acceleration, point_jacobian, point_velocity, tip_pose, to_isometry, Reference};
+pub use kinematics::{
+    forward_kinematics, frame_jacobian, frame_pose, point_bias_acceleration, point_bias_acceleration_after_fk, point_jacobian, point_jacobian_after_fk,
+    point_velocity, tip_pose, to_isometry, Reference,
+};
 pub use model::{Frame, FrameId, Joint, JointType, Model, STANDARD_GRAVITY};
 pub use urdf::IIWA14_URDF;

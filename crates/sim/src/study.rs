@@ -98,18 +98,19 @@ pub fn sensor_poses(count: usize) -> Vec<Isometry3<f64>> {
 }
 
 /// Runs the study. Deterministic apart from the timings.
-pub fn icp_study(config: &IcpStudyConfig) -> Result<IcpStudy, String> {
-    let mesh = Mesh::workpiece_with(&config.workpiece).map_err(|e| e.to_string())?;
+pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
+    let setup = |e: &dyn std::fmt::Display| crate::SimError::Setup(e.to_string());
+    let mesh = Mesh::workpiece_with(&config.workpiece).map_err(|e| setup(&e))?;
     let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-    let target = Target::new(&verts, mesh.triangles()).map_err(|e| e.to_string())?;
+    let target = Target::new(&verts, mesh.triangles()).map_err(|e| setup(&e))?;
     let triangles = mesh.triangles().len();
-    let scan_target = ScanTarget::new(mesh).map_err(|e| e.to_string())?;
-    let scanner = LineScanner::new(ScannerParams { noise_sigma: 0.0, ..config.scanner }).map_err(|e| e.to_string())?;
+    let scan_target = ScanTarget::new(mesh).map_err(|e| setup(&e))?;
+    let scanner = LineScanner::new(ScannerParams { noise_sigma: 0.0, ..config.scanner }).map_err(|e| setup(&e))?;
     // Profiles in S, noise-free.
     let poses = sensor_poses(config.poses);
     let mut scans = Vec::new();
     for iso_s_o in &poses {
-        let profile = scanner.scan_exact(&scan_target, iso_s_o).map_err(|e| e.to_string())?;
+        let profile = scanner.scan_exact(&scan_target, iso_s_o).map_err(|e| setup(&e))?;
         scans.push((iso_s_o, profile.valid_points().collect::<Vec<Point3<f64>>>()));
     }
     let h_v = Isometry3::from_parts(
@@ -130,7 +131,7 @@ pub fn icp_study(config: &IcpStudyConfig) -> Result<IcpStudy, String> {
                 let start = Instant::now();
                 let mut reg = None;
                 for _ in 0..config.timing_repeats.max(1) {
-                    reg = Some(register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| e.to_string())?);
+                    reg = Some(register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?);
                 }
                 times += start.elapsed().as_secs_f64() / config.timing_repeats.max(1) as f64;
                 let reg = reg.expect("at least one repetition");
