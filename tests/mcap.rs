@@ -66,3 +66,48 @@ fn base64_matches_rfc_4648_vectors() {
         assert_eq!(base64(plain.as_bytes()), coded);
     }
 }
+
+#[test]
+fn messages_carry_the_recorded_values() {
+    let dir = std::env::temp_dir().join(format!("scanservo-mcap-val-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let scene = Scene::new(&short_scenario()).unwrap();
+    let mut rec = McapRecorder::create(&path).unwrap();
+    let r = simulate_with(&scene, Some(&mut rec), |_| true);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let bytes = std::fs::read(&path).unwrap();
+    let (mut metrics, mut tfs) = (Vec::new(), 0);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        match m.channel.topic.as_str() {
+            "/metrics" => {
+                assert_eq!(v["torques_nm"].as_array().unwrap().len(), 7);
+                metrics.push((v["time_s"].as_f64().unwrap(), v["total_error_mm"].as_f64().unwrap()));
+            }
+            "/tf" => {
+                let list = v["transforms"].as_array().unwrap();
+                assert_eq!(list.len(), 15);
+                let children: std::collections::BTreeSet<&str> = list.iter().map(|t| t["child_frame_id"].as_str().unwrap()).collect();
+                assert_eq!(children.len(), 15, "{children:?}");
+                for t in list {
+                    let ns = t["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000 + t["timestamp"]["nsec"].as_u64().unwrap();
+                    assert_eq!(ns, m.log_time);
+                    let q = &t["rotation"];
+                    let norm = ["x", "y", "z", "w"].iter().map(|k| q[k].as_f64().unwrap().powi(2)).sum::<f64>();
+                    assert!((norm - 1.0).abs() < 1e-12, "{norm}");
+                }
+                tfs += 1;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(tfs, r.recording.time_s.len());
+    // Numbers are written in shortest round-trip form (serde_json's default parser may be
+    // one ulp off).
+    assert_eq!(metrics.len(), r.recording.time_s.len());
+    for ((t, e), (t_rec, e_rec)) in metrics.iter().zip(r.recording.time_s.iter().zip(&r.recording.total_error_mm)) {
+        assert!((t - t_rec).abs() <= 1e-15 * t_rec.abs() && (e - e_rec).abs() <= 1e-15 * e_rec.abs(), "{t} {e} vs {t_rec} {e_rec}");
+    }
+}

@@ -4,7 +4,7 @@
 //! error (4.20c) and a forward-Euler integrator (4.27), and null-space control (4.28)-(4.29).
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use scanservo_kinematics::{crba, nonlinear_effects, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
+use scanservo_kinematics::{crba_after_fk, nonlinear_effects_after_fk, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ControlError, Result};
@@ -265,29 +265,38 @@ impl<const N: usize> Controller<N> {
         self.integral += join(e_t, e_o) * self.params.dt;
         self.errors = ControlErrors { translation: e_t, orientation: e_o };
         // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
-        let nle = nonlinear_effects(model, data, q, qd)?;
+        // tool_output ran the forward kinematics at q: NLE and CRBA reuse its transforms.
+        let nle = nonlinear_effects_after_fk(model, data, qd)?;
         let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
-        let m = crba(model, data, q)?;
+        let m = crba_after_fk(model, data)?;
         let m = SMatrix::<f64, N, N>::from_fn(|i, j| m[(i, j)]);
         let j = &y.jacobian;
-        let jjt: Matrix6<f64> = j * j.transpose();
-        let manip = jjt.determinant().max(0.0).sqrt();
+        let jt: SMatrix<f64, N, 6> = j.transpose();
+        // Damped pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² 1)⁻¹ applied to a vector by one Cholesky
+        // solve; √det(J Jᵀ) is the product of the factor's diagonal.
+        let jjt: Matrix6<f64> = j * jt;
         let w0 = self.params.manipulability_threshold;
-        let lambda2 = if manip < w0 { (self.params.max_damping * (1.0 - manip / w0)).powi(2) } else { 0.0 };
-        let chol = (jjt + Matrix6::identity() * lambda2).cholesky().ok_or(ControlError::NonFinite("J Jᵀ (singular configuration)"))?;
-        let j_pinv: SMatrix<f64, N, 6> = j.transpose() * chol.inverse();
-        let tau_r = nle + m * (j_pinv * (u - y.bias));
+        let undamped = jjt.cholesky();
+        let manip = undamped.as_ref().map_or(0.0, |c| c.l_dirty().diagonal().product());
+        let chol = match undamped {
+            Some(c) if manip >= w0 => c,
+            _ => {
+                let lambda = self.params.max_damping * (1.0 - manip / w0);
+                (jjt + Matrix6::identity() * (lambda * lambda)).cholesky().ok_or(ControlError::NonFinite("J Jᵀ (singular configuration)"))?
+            }
+        };
+        let tau_r = nle + m * (jt * chol.solve(&(u - y.bias)));
         // Null space (4.28)-(4.29) with the dynamically consistent projector
-        // (1 - Jᵀ J̄ᵀ), J̄ = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)⁻¹, so τ_N adds no task-space acceleration
-        // (the kinematic projector of (4.28) would leak into it through M⁻¹).
+        // (1 - Jᵀ J̄ᵀ), J̄ = M⁻¹ Jᵀ Λ, Λ = (J M⁻¹ Jᵀ)⁻¹, so τ_N adds no task-space acceleration
+        // (the kinematic projector of (4.28) would leak into it through M⁻¹). With M
+        // symmetric, J̄ᵀ u_N = Λ J M⁻¹ u_N: two Cholesky solves, no inverse.
         let q_v = SVector::<f64, N>::from_fn(|i, _| q[i]);
         let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
         let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;
         let m_chol = m.cholesky().ok_or(ControlError::NonFinite("mass matrix"))?;
-        let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(&j.transpose());
-        let lambda = (j * minv_jt).try_inverse().ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
-        let j_bar: SMatrix<f64, N, 6> = minv_jt * lambda;
-        let tau_n = u_n - j.transpose() * (j_bar.transpose() * u_n);
+        let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(&jt);
+        let lambda_chol = (j * minv_jt).cholesky().ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
+        let tau_n = u_n - jt * lambda_chol.solve(&(minv_jt.transpose() * u_n));
         self.tau = tau_r + tau_n;
         if !self.tau.iter().all(|t| t.is_finite()) {
             return Err(ControlError::NonFinite("controller torque"));

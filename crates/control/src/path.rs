@@ -95,6 +95,9 @@ impl Spline3 {
     }
 }
 
+/// Arc-length table entries per spline segment.
+const SUB: usize = 8;
+
 /// 8-point Gauss-Legendre nodes and weights on [-1, 1].
 const GAUSS: [(f64, f64); 8] = [
     (-0.960_289_856_497_536_2, 0.101_228_536_290_376_26),
@@ -136,7 +139,7 @@ pub struct PathFrame {
 pub struct Path {
     position: Spline3,
     normal: Spline3,
-    /// Arc length at each knot.
+    /// Arc length at `t = k / SUB` for k = 0 ..= SUB * segments (the knots are every SUB-th).
     cumulative: Vec<f64>,
     /// Arc length of the spline at path parameter 0 (margin samples before the start).
     origin: f64,
@@ -167,9 +170,9 @@ impl Path {
         let position = Spline3::interpolate(&points.iter().map(|p| p.coords).collect::<Vec<_>>())?;
         let normal = Spline3::interpolate(&normals.iter().map(|n| n.normalize()).collect::<Vec<_>>())?;
         let mut cumulative = vec![0.0];
-        for i in 0..position.segments() {
-            let l = cumulative[i] + segment_length(&position, i as f64, i as f64 + 1.0);
-            cumulative.push(l);
+        for k in 0..position.segments() * SUB {
+            let (a, b) = (k as f64 / SUB as f64, (k + 1) as f64 / SUB as f64);
+            cumulative.push(cumulative[k] + segment_length(&position, a, b));
         }
         Ok(Self { position, normal, cumulative, origin: 0.0 })
     }
@@ -225,7 +228,7 @@ impl Path {
         let points: Vec<Point3<f64>> = before.into_iter().chain(std::iter::once(p0)).chain(after).collect();
         let normals: Vec<Vector3<f64>> = before_n.into_iter().chain(std::iter::once(n0)).chain(after_n).collect();
         let mut path = Self::new(&points, &normals)?;
-        path.origin = path.cumulative[MARGIN];
+        path.origin = path.cumulative[MARGIN * SUB];
         Ok(path)
     }
 
@@ -236,26 +239,32 @@ impl Path {
 
     /// The path parameter of each interpolated sample (knot); negative before the start.
     pub fn knot_lengths(&self) -> Vec<f64> {
-        self.cumulative.iter().map(|c| c - self.origin).collect()
+        self.cumulative.iter().step_by(SUB).map(|c| c - self.origin).collect()
     }
 
-    /// Spline parameter t of arc length p (Newton on the Gauss-Legendre arc length).
+    /// Spline parameter t of arc length p: a cubic Hermite guess inside the sub-interval of
+    /// the arc-length table (slopes dt/ds = 1/|π'|), then Newton on the Gauss-Legendre arc
+    /// length of that sub-interval. The guess is good to ~1e-10, so one Newton step
+    /// usually finishes (the error after a step of size δ is O(δ²)).
     fn parameter(&self, p: f64) -> f64 {
         let p = (p + self.origin).clamp(0.0, self.cumulative[self.cumulative.len() - 1]);
-        let last = self.position.segments() - 1;
-        let i = match self.cumulative.binary_search_by(|c| c.total_cmp(&p)) {
-            Ok(i) => i.min(last),
-            Err(i) => i.saturating_sub(1).min(last),
+        let last = self.cumulative.len() - 2;
+        let k = match self.cumulative.binary_search_by(|c| c.total_cmp(&p)) {
+            Ok(k) => k.min(last),
+            Err(k) => k.saturating_sub(1).min(last),
         };
-        let (lo, hi) = (i as f64, i as f64 + 1.0);
-        let seg = self.cumulative[i + 1] - self.cumulative[i];
-        let mut t = lo + (p - self.cumulative[i]) / seg;
+        let h = 1.0 / SUB as f64;
+        let (lo, hi) = (k as f64 * h, (k + 1) as f64 * h);
+        let (s_lo, ds) = (self.cumulative[k], self.cumulative[k + 1] - self.cumulative[k]);
+        let speed = |t: f64| self.position.eval(t)[1].norm();
+        let u = (p - s_lo) / ds;
+        let (h00, h10, h01, h11) = ((1.0 + 2.0 * u) * (1.0 - u) * (1.0 - u), u * (1.0 - u) * (1.0 - u), u * u * (3.0 - 2.0 * u), u * u * (u - 1.0));
+        let mut t = (lo * h00 + hi * h01 + ds * (h10 / speed(lo) + h11 / speed(hi))).clamp(lo, hi);
         for _ in 0..20 {
-            let s = self.cumulative[i] + segment_length(&self.position, lo, t);
-            let v = self.position.eval(t)[1].norm();
-            let dt = (s - p) / v;
+            let s = s_lo + segment_length(&self.position, lo, t);
+            let dt = (s - p) / speed(t);
             t = (t - dt).clamp(lo, hi);
-            if dt.abs() < 1e-15 {
+            if dt.abs() < 1e-9 * h {
                 break;
             }
         }

@@ -103,6 +103,13 @@ fn path_on_a_surface_follows_the_course() {
         // The curvature of a great circle: |π''| = 1/r.
         assert!((f.dd_position.norm() - 5.0).abs() < 1e-4, "{}", f.dd_position.norm());
     }
+    // Arc length: the great-circle angle from the start is p / r, at any p (not only knots).
+    let start = path.frame(0.0).position;
+    for k in 0..=997 {
+        let p = 0.18 * k as f64 / 997.0;
+        let angle = start.angle(&path.frame(p).position);
+        assert!((angle * 0.2 - p).abs() < 1e-7, "p {p}: arc {}", angle * 0.2);
+    }
 }
 
 #[test]

@@ -124,5 +124,67 @@ fn payload_adds_the_weights_moment_to_gravity_at_q0() {
 fn cholesky_rejects_indefinite_matrices() {
     let mut a = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
     let mut b = DVector::from_column_slice(&[1.0, 1.0]);
-    assert!(!cholesky_solve_in_place(&mut a, &mut b));
+    assert!(!ldlt_solve_in_place(&mut a, &mut b));
+}
+
+/// A revolute-prismatic-revolute chain with oblique axes and offset, rotated inertias.
+const MIXED: &str = r#"<robot name="mixed">
+  <link name="base"/>
+  <link name="l1"><inertial><origin xyz="0.1 0.02 0.05" rpy="0.1 0.2 0.3"/><mass value="2.0"/>
+    <inertia ixx="0.03" ixy="0.001" ixz="0.002" iyy="0.04" iyz="0.003" izz="0.05"/></inertial></link>
+  <link name="l2"><inertial><origin xyz="0.0 0.1 0.2" rpy="0 0 0.4"/><mass value="1.5"/>
+    <inertia ixx="0.02" ixy="0" ixz="0.001" iyy="0.025" iyz="0" izz="0.01"/></inertial></link>
+  <link name="l3"><inertial><origin xyz="0.05 -0.03 0.1" rpy="0.3 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.005" ixy="0.0002" ixz="0" iyy="0.006" iyz="0.0001" izz="0.004"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.3" rpy="0 0.2 0"/>
+    <axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0.1" rpy="0.3 0 0.1"/>
+    <axis xyz="0.6 0 0.8"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0 0.1 0.2" rpy="0 0 0.5"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+</robot>"#;
+
+#[test]
+fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
+    let m = Model::from_urdf_str(MIXED, "base", "l3").unwrap();
+    assert_eq!(m.joints[1].kind, JointType::Prismatic);
+    let mut d = Data::new(&m);
+    let mut r = rng(11);
+    for _ in 0..50 {
+        let q = random_q(&m, &mut r);
+        let v: Vec<f64> = random_q(&m, &mut r).iter().map(|x| x * 0.7).collect();
+        let mm = crba(&m, &mut d, &q).unwrap().clone();
+        let g = gravity(&m, &mut d, &q).unwrap().clone();
+        for i in 0..3 {
+            let mut e = vec![0.0; 3];
+            e[i] = 1.0;
+            let col = rnea(&m, &mut d, &q, &[0.0; 3], &e).unwrap() - &g;
+            assert!((col - mm.column(i)).amax() < 1e-12, "column {i}");
+        }
+        let nle = nonlinear_effects(&m, &mut d, &q, &v).unwrap().clone();
+        forward_kinematics(&m, &mut d, &q).unwrap();
+        assert!((crba_after_fk(&m, &mut d).unwrap() - &mm).amax() < 1e-15);
+        assert!((nonlinear_effects_after_fk(&m, &mut d, &v).unwrap() - &nle).amax() < 1e-15);
+        let tau = rnea(&m, &mut d, &q, &v, &[0.4, -0.2, 0.9]).unwrap().clone();
+        let a = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
+        assert!((a - DVector::from_column_slice(&[0.4, -0.2, 0.9])).amax() < 1e-10);
+    }
+}
+
+#[test]
+fn ldlt_solves_a_known_system() {
+    // A = L Lᵀ with a known L; x known, b = A x.
+    let l = nalgebra::DMatrix::from_row_slice(4, 4, &[2.0, 0.0, 0.0, 0.0, 0.5, 1.5, 0.0, 0.0, -1.0, 0.25, 3.0, 0.0, 0.3, -0.7, 0.2, 0.9]);
+    let a0 = &l * l.transpose();
+    let x = DVector::from_column_slice(&[1.0, -2.0, 0.5, 3.0]);
+    let mut a = a0.clone();
+    let mut b = &a0 * &x;
+    assert!(ldlt_solve_in_place(&mut a, &mut b));
+    assert!((b - x).amax() < 1e-13);
+    // L D Lᵀ from the overwritten matrix reproduces A.
+    let d = nalgebra::DMatrix::from_diagonal(&a.diagonal());
+    let unit_l = a.lower_triangle() - &d + nalgebra::DMatrix::identity(4, 4);
+    assert!((&unit_l * d * unit_l.transpose() - a0).amax() < 1e-12);
+    let (mut wrong, mut b3) = (nalgebra::DMatrix::identity(3, 3), DVector::zeros(4));
+    assert!(!ldlt_solve_in_place(&mut wrong, &mut b3));
 }

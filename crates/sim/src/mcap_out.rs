@@ -6,6 +6,7 @@
 //! still finishes it, so it stays readable.
 
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
@@ -42,6 +43,34 @@ fn pose(iso: &Isometry3<f64>) -> Value {
     json!({ "position": { "x": t.x, "y": t.y, "z": t.z }, "orientation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } })
 }
 
+/// Appends `x` as a JSON number (`null` when not finite, as serde_json does).
+fn number(out: &mut String, x: f64) {
+    if x.is_finite() {
+        let _ = write!(out, "{x}");
+    } else {
+        out.push_str("null");
+    }
+}
+
+/// Appends `{"x":..,"y":..,"z":..}` (and `"w"` when given).
+fn xyzw(out: &mut String, [x, y, z]: [f64; 3], w: Option<f64>) {
+    for (key, v) in [("{\"x\":", x), (",\"y\":", y), (",\"z\":", z)] {
+        out.push_str(key);
+        number(out, v);
+    }
+    if let Some(w) = w {
+        out.push_str(",\"w\":");
+        number(out, w);
+    }
+    out.push('}');
+}
+
+/// Appends Foxglove's `{"sec":..,"nsec":..}` for time `t` (s).
+fn stamp_into(out: &mut String, t: f64) {
+    let ns = (t.max(0.0) * 1e9).round() as u64;
+    let _ = write!(out, "{{\"sec\":{},\"nsec\":{}}}", ns / 1_000_000_000, ns % 1_000_000_000);
+}
+
 /// One transform of `/tf`.
 pub struct Transform<'a> {
     /// Parent frame name.
@@ -57,6 +86,8 @@ pub struct McapRecorder {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
+    /// The message being written (the per-step messages are built here, not as `Value`s).
+    text: String,
     tmp: PathBuf,
     path: PathBuf,
 }
@@ -92,28 +123,42 @@ impl McapRecorder {
             let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| io_err(&tmp, e))?;
             channels.insert(topic, cid);
         }
-        Ok(Self { writer: Some(writer), channels, sequence: 0, tmp, path: path.to_path_buf() })
+        Ok(Self { writer: Some(writer), channels, sequence: 0, text: String::new(), tmp, path: path.to_path_buf() })
     }
 
     fn write(&mut self, topic: &'static str, t: f64, message: &Value) -> Result<()> {
+        self.text.clear();
+        let _ = write!(self.text, "{message}");
+        self.write_text(topic, t)
+    }
+
+    /// Writes `self.text` as the message.
+    fn write_text(&mut self, topic: &'static str, t: f64) -> Result<()> {
         let Some(w) = self.writer.as_mut() else { return Ok(()) };
         let ns = (t.max(0.0) * 1e9).round() as u64;
         self.sequence += 1;
         let header = mcap::records::MessageHeader { channel_id: self.channels[topic], sequence: self.sequence, log_time: ns, publish_time: ns };
-        w.write_to_known_channel(&header, message.to_string().as_bytes()).map_err(|e| io_err(&self.tmp, e))
+        w.write_to_known_channel(&header, self.text.as_bytes()).map_err(|e| io_err(&self.tmp, e))
     }
 
     /// `/tf`: a set of transforms at time `t`.
     pub fn transforms(&mut self, t: f64, transforms: &[Transform]) -> Result<()> {
-        let list: Vec<Value> = transforms
-            .iter()
-            .map(|tr| {
-                let (p, q) = (tr.iso.translation.vector, tr.iso.rotation.quaternion());
-                json!({ "timestamp": stamp(t), "parent_frame_id": tr.parent, "child_frame_id": tr.child,
-                        "translation": { "x": p.x, "y": p.y, "z": p.z }, "rotation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } })
-            })
-            .collect();
-        self.write("/tf", t, &json!({ "transforms": list }))
+        let out = &mut self.text;
+        out.clear();
+        out.push_str("{\"transforms\":[");
+        for (k, tr) in transforms.iter().enumerate() {
+            let (p, q) = (tr.iso.translation.vector, tr.iso.rotation.quaternion());
+            out.push_str(if k == 0 { "{\"timestamp\":" } else { ",{\"timestamp\":" });
+            stamp_into(out, t);
+            // Frame names are identifiers of ours (no characters JSON would need escaped).
+            let _ = write!(out, ",\"parent_frame_id\":\"{}\",\"child_frame_id\":\"{}\",\"translation\":", tr.parent, tr.child);
+            xyzw(out, [p.x, p.y, p.z], None);
+            out.push_str(",\"rotation\":");
+            xyzw(out, [q.i, q.j, q.k], Some(q.w));
+            out.push('}');
+        }
+        out.push_str("]}");
+        self.write_text("/tf", t)
     }
 
     /// `/scan`: the valid points of a profile in S.
@@ -140,15 +185,47 @@ impl McapRecorder {
         self.write("/workpiece", t, &json!({ "deletions": [], "entities": [entity] }))
     }
 
-    /// `/robot`: the link origins (in B) as a line strip with spheres.
+    /// `/robot`: the link origins (in B) as a line strip.
     pub fn robot(&mut self, t: f64, link_origins_b: &[Point3<f64>]) -> Result<()> {
-        let pts: Vec<Value> = link_origins_b.iter().map(|p| json!({ "x": p.x, "y": p.y, "z": p.z })).collect();
-        let line = json!({ "type": 0, "pose": pose(&Isometry3::identity()), "thickness": 0.06, "scale_invariant": false,
-                           "points": pts, "color": { "r": 1.0, "g": 0.45, "b": 0.1, "a": 1.0 }, "colors": [], "indices": [] });
-        let entity = json!({ "timestamp": stamp(t), "frame_id": "B", "id": "robot", "lifetime": { "sec": 0, "nsec": 0 },
-                             "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-                             "lines": [line], "triangles": [], "texts": [], "models": [] });
-        self.write("/robot", t, &json!({ "deletions": [], "entities": [entity] }))
+        let out = &mut self.text;
+        out.clear();
+        out.push_str("{\"deletions\":[],\"entities\":[{\"timestamp\":");
+        stamp_into(out, t);
+        out.push_str(",\"frame_id\":\"B\",\"id\":\"robot\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":false,\"metadata\":[],");
+        out.push_str("\"arrows\":[],\"cubes\":[],\"spheres\":[],\"cylinders\":[],\"triangles\":[],\"texts\":[],\"models\":[],");
+        out.push_str("\"lines\":[{\"type\":0,\"pose\":{\"position\":{\"x\":0,\"y\":0,\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}},");
+        out.push_str("\"thickness\":0.06,\"scale_invariant\":false,\"color\":{\"r\":1.0,\"g\":0.45,\"b\":0.1,\"a\":1.0},\"colors\":[],\"indices\":[],\"points\":[");
+        for (k, p) in link_origins_b.iter().enumerate() {
+            if k > 0 {
+                out.push(',');
+            }
+            xyzw(out, [p.x, p.y, p.z], None);
+        }
+        out.push_str("]}]}]}");
+        self.write_text("/robot", t)
+    }
+
+    /// `/metrics`: named numbers and named arrays of numbers, one flat JSON object.
+    pub fn metrics(&mut self, t: f64, values: &[(&str, f64)], arrays: &[(&str, &[f64])]) -> Result<()> {
+        let out = &mut self.text;
+        out.clear();
+        out.push('{');
+        for (k, (name, v)) in values.iter().enumerate() {
+            let _ = write!(out, "{}\"{name}\":", if k == 0 { "" } else { "," });
+            number(out, *v);
+        }
+        for (k, (name, vs)) in arrays.iter().enumerate() {
+            let _ = write!(out, "{}\"{name}\":[", if k + values.len() == 0 { "" } else { "," });
+            for (i, v) in vs.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                number(out, *v);
+            }
+            out.push(']');
+        }
+        out.push('}');
+        self.write_text("/metrics", t)
     }
 
     /// `/metrics` or `/icp`: any JSON object.

@@ -329,6 +329,9 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         m.workpiece(0.0, "O_real", &stl)?;
     }
     let mut scan_points_s: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
+    // Recording buffers, reused.
+    let mut tf: Vec<Transform> = Vec::with_capacity(8 + LINK_NAMES.len());
+    let mut origins: Vec<Point3<f64>> = Vec::with_capacity(LINK_NAMES.len() + 2);
     for k in 0..steps {
         let t = k as f64 * dt;
         // Sensors: real and nominal flange poses from the joint readings.
@@ -435,7 +438,8 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
             rec.q.push(std::array::from_fn(|i| q[i]));
             if let Some(m) = mcap.as_deref_mut() {
                 let iso_b_e_real = iso_w_b.inverse() * iso_w_o_real;
-                let mut tf = vec![
+                tf.clear();
+                tf.extend([
                     Transform { parent: "W", child: "B", iso: iso_w_b },
                     Transform { parent: "B", child: "E", iso: iso_b_e_real },
                     Transform { parent: "E", child: "O_real", iso: scene.setup.iso_e_o },
@@ -444,8 +448,9 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
                     Transform { parent: "O_real", child: "K", iso: iso_o_k },
                     Transform { parent: "W", child: "T", iso: t_w },
                     Transform { parent: "W", child: "S", iso: scene.iso_w_s },
-                ];
-                let mut origins = vec![Point3::origin()];
+                ]);
+                origins.clear();
+                origins.push(Point3::origin());
                 for (i, name) in LINK_NAMES.iter().enumerate() {
                     let iso = scanservo_kinematics::to_isometry(&dr.iso_base_body[i]);
                     origins.push(Point3::from(iso.translation.vector));
@@ -454,14 +459,20 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
                 origins.push(Point3::from(iso_b_e_real.translation.vector));
                 m.transforms(t, &tf)?;
                 m.robot(t, &origins)?;
-                let metrics = serde_json::json!({
-                    "time_s": t, "model_error_mm": e_model.0, "model_error_deg": e_model.1,
-                    "pose_estimation_error_mm": e_est.0, "pose_estimation_error_deg": e_est.1,
-                    "control_error_mm": e_ctrl.0, "control_error_deg": e_ctrl.1,
-                    "total_error_mm": e_total.0, "total_error_deg": e_total.1,
-                    "path_speed_mm_s": speed, "desired_speed_mm_s": desired.p_dot * 1e3, "torques_nm": tau,
-                });
-                m.json("/metrics", t, &metrics)?;
+                let values = [
+                    ("time_s", t),
+                    ("model_error_mm", e_model.0),
+                    ("model_error_deg", e_model.1),
+                    ("pose_estimation_error_mm", e_est.0),
+                    ("pose_estimation_error_deg", e_est.1),
+                    ("control_error_mm", e_ctrl.0),
+                    ("control_error_deg", e_ctrl.1),
+                    ("total_error_mm", e_total.0),
+                    ("total_error_deg", e_total.1),
+                    ("path_speed_mm_s", speed),
+                    ("desired_speed_mm_s", desired.p_dot * 1e3),
+                ];
+                m.metrics(t, &values, &[("torques_nm", &tau)])?;
             }
             if !progress(k as f64 / steps as f64) {
                 summary.sim_time_s = t;
