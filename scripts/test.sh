@@ -12,8 +12,9 @@ if [ -f py/pyproject.toml ]; then
   venv=target/test-venv
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --upgrade pip
-  "$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy
+  "$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib
   # Share the Rust build with the workspace.
   CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
-  "$venv/bin/python" -m pytest -q py/tests
+  # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
+  SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests
 fi

@@ -3,6 +3,9 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -107,27 +110,35 @@ fn main() -> anyhow::Result<()> {
             let bar = !quiet && std::io::stderr().is_terminal();
             let mut last = -1i64;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            // Ctrl-C stops the run at the next recorded step; the MCAP file is finished and
+            // everything recorded so far is written.
+            let interrupted = Arc::new(AtomicBool::new(false));
+            let flag = interrupted.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the Ctrl-C handler")?;
             let mut mcap = if no_mcap { None } else { Some(McapRecorder::create(&out.join("run.mcap"))?) };
+            let started = Instant::now();
             let result = simulate_with(&scene, mcap.as_mut(), |f| {
                 let pct = (f * 100.0) as i64;
                 if bar && pct != last {
                     last = pct;
                     let n = (pct / 2) as usize;
-                    eprint!("\r[{}{}] {pct:3}%", "#".repeat(n), " ".repeat(50 - n.min(50)));
+                    let elapsed = started.elapsed().as_secs_f64();
+                    let eta = if f > 0.01 { format!("{:.1} s left", elapsed * (1.0 - f) / f) } else { String::new() };
+                    eprint!("\r[{}{}] {pct:3}%  {:.1} s simulated in {elapsed:.1} s  {eta}   ", "#".repeat(n), " ".repeat(50 - n.min(50)), f * scenario.duration());
                     let _ = std::io::stderr().flush();
                 }
-                true
+                !interrupted.load(Ordering::Relaxed)
             });
             if bar {
                 eprintln!();
             }
             let summary_path = write_json(&out, "summary.json", &result.summary)?;
             write_json(&out, "recording.json", &result.recording)?;
-            let svg = scanservo::sim::errors_svg(&result.recording, &format!("scanservo: preset {}, seed {}", scenario.preset, scenario.seed));
-            std::fs::write(out.join("errors.svg"), svg).with_context(|| format!("writing {}", out.join("errors.svg").display()))?;
+            let title = format!("scanservo: preset {}, seed {}", scenario.preset, scenario.seed);
+            scanservo::sim::write_errors_plot(&result.recording, &title, &out.join("errors.png"))?;
             if !quiet {
                 print_summary(&result.summary);
-                eprintln!("written {}, recording.json, errors.svg{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
+                eprintln!("written {}, recording.json, errors.png{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
             }
             if let Some(e) = result.error {
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());

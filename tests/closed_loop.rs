@@ -100,3 +100,28 @@ fn fewer_beams_give_proportionally_fewer_points_and_still_track_the_path() {
         assert!(r.runs >= 570);
     }
 }
+
+#[test]
+fn icp_latency_delays_when_the_estimate_takes_effect() {
+    let short = |latency: f64| {
+        let mut s = Scenario::preset("estimation").unwrap();
+        s.trajectory.length = 0.02;
+        s.run.settle_time = 0.2;
+        s.run.icp_latency = latency;
+        let r = simulate(&Scene::new(&s).unwrap(), |_| true);
+        assert!(r.error.is_none(), "{:?}", r.error);
+        r.recording
+    };
+    let (now, late) = (short(0.0), short(0.04));
+    // Samples every 10 ms: before 40 ms the delayed run has no estimate yet, so its
+    // pose-estimation error is the whole model error; without delay it is already small.
+    for k in 0..4 {
+        assert!((late.pose_estimation_error_mm[k] - late.model_error_mm[k]).abs() < 1e-9, "t {}", late.time_s[k]);
+        assert!(now.pose_estimation_error_mm[k] < 0.1 * now.model_error_mm[k], "t {}", now.time_s[k]);
+    }
+    assert!(late.pose_estimation_error_mm[4] < 0.1 * late.model_error_mm[4]);
+    let mut bad = Scenario::preset("estimation").unwrap();
+    bad.run.icp_latency = 0.05;
+    let e = Scene::new(&bad).err().expect("latency of a whole scan period is rejected").to_string();
+    assert!(e.contains("loop.icp_latency"), "{e}");
+}

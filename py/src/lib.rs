@@ -6,9 +6,11 @@ use std::sync::{Arc, OnceLock};
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2};
-use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError};
+use numpy::ndarray::{Dimension, Ix1, Ix2};
+use numpy::{AllowTypeChange, Element, IntoPyArray, PyArray1, PyArray2, PyArrayLike};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
 
 use rand::SeedableRng;
 
@@ -21,8 +23,45 @@ fn value_err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+/// A real numeric array-like (numpy array of a bool, integer or float dtype, or nested
+/// sequences of numbers), converted once to `T`. Anything else (strings, objects, complex)
+/// is a TypeError, which pyo3 prefixes with the argument's name; shapes and values are
+/// checked by the callers (ValueError).
+struct Numeric<'py, T: Element, D: Dimension>(PyArrayLike<'py, T, D, AllowTypeChange>);
+
+impl<'py, T: Element, D: Dimension> std::ops::Deref for Numeric<'py, T, D> {
+    type Target = PyArrayLike<'py, T, D, AllowTypeChange>;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl<'a, 'py, T, D> FromPyObject<'a, 'py> for Numeric<'py, T, D>
+where
+    T: Element + 'py,
+    D: Dimension + 'py,
+    Vec<T>: FromPyObject<'a, 'py>,
+{
+    type Error = PyErr;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        if let Ok(dtype) = obj.getattr("dtype") {
+            let kind: String = dtype.getattr("kind").and_then(|k| k.extract()).unwrap_or_default();
+            if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
+                return Err(PyTypeError::new_err(format!("expected a real numeric array, got dtype {dtype}")));
+            }
+        }
+        obj.extract::<PyArrayLike<'py, T, D, AllowTypeChange>>()
+            .map(Self)
+            .map_err(|e| PyTypeError::new_err(format!("expected a real numeric array-like ({e})")))
+    }
+}
+
+type F1<'py> = Numeric<'py, f64, Ix1>;
+type F2<'py> = Numeric<'py, f64, Ix2>;
+type I2<'py> = Numeric<'py, i64, Ix2>;
+
 /// An (N, cols) float array, checked for shape and finiteness.
-fn rows(a: &PyArrayLike2<'_, f64, AllowTypeChange>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
+fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != cols {
         return Err(value_err(format!("`{name}` must have shape (N, {cols}), got {:?}", v.shape())));
@@ -37,7 +76,7 @@ fn rows(a: &PyArrayLike2<'_, f64, AllowTypeChange>, name: &str, cols: usize) -> 
     Ok(out)
 }
 
-fn vector(a: &PyArrayLike1<'_, f64, AllowTypeChange>, name: &str, len: usize) -> PyResult<Vec<f64>> {
+fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {
     let v = a.as_array();
     if v.len() != len {
         return Err(value_err(format!("`{name}` must have length {len}, got {}", v.len())));
@@ -49,7 +88,7 @@ fn vector(a: &PyArrayLike1<'_, f64, AllowTypeChange>, name: &str, len: usize) ->
 }
 
 /// A 4x4 homogeneous transform into an isometry (rotation re-orthonormalised).
-fn pose(a: &PyArrayLike2<'_, f64, AllowTypeChange>, name: &str) -> PyResult<Isometry3<f64>> {
+fn pose(a: &F2<'_>, name: &str) -> PyResult<Isometry3<f64>> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
         return Err(value_err(format!("`{name}` must be a 4x4 matrix, got {:?}", v.shape())));
@@ -99,7 +138,7 @@ impl Mesh {
 impl Mesh {
     /// Mesh(vertices (N, 3), faces (M, 3)): validated; zero-area faces dropped.
     #[new]
-    fn new(vertices: PyArrayLike2<'_, f64, AllowTypeChange>, faces: PyArrayLike2<'_, i64, AllowTypeChange>) -> PyResult<Self> {
+    fn new(vertices: F2<'_>, faces: I2<'_>) -> PyResult<Self> {
         let v = rows(&vertices, "vertices", 3)?;
         let f = faces.as_array();
         if f.ncols() != 3 {
@@ -185,7 +224,7 @@ impl LineScanner {
     }
     /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
     #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
-    fn scan<'py>(&self, py: Python<'py>, mesh: &Mesh, pose_sensor_object: PyArrayLike2<'py, f64, AllowTypeChange>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+    fn scan<'py>(&self, py: Python<'py>, mesh: &Mesh, pose_sensor_object: F2<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
         let iso = pose(&pose_sensor_object, "pose_sensor_object")?;
         let target = mesh.scan_target()?;
         let profile = py
@@ -244,8 +283,8 @@ impl IcpTarget {
         let mesh: Arc<sc::Mesh> = match (mesh_or_vertices.cast::<Mesh>(), faces) {
             (Ok(m), None) => m.get().mesh.clone(),
             (_, Some(f)) => {
-                let v: PyArrayLike2<f64, AllowTypeChange> = mesh_or_vertices.extract()?;
-                let f: PyArrayLike2<i64, AllowTypeChange> = f.extract()?;
+                let v: F2 = mesh_or_vertices.extract()?;
+                let f: I2 = f.extract()?;
                 Mesh::new(v, f)?.mesh
             }
             (Err(_), None) => return Err(pyo3::exceptions::PyTypeError::new_err("IcpTarget(mesh) needs a Mesh, or pass IcpTarget(vertices, faces)")),
@@ -261,8 +300,8 @@ impl IcpTarget {
     fn register(
         &self,
         py: Python<'_>,
-        points: PyArrayLike2<'_, f64, AllowTypeChange>,
-        initial: Option<PyArrayLike2<'_, f64, AllowTypeChange>>,
+        points: F2<'_>,
+        initial: Option<F2<'_>>,
         variant: &str,
         max_iterations: usize,
         min_step_translation: f64,
@@ -287,7 +326,12 @@ impl IcpTarget {
             ..icp::IcpParams::default()
         };
         let target = self.target.clone();
-        let r = py.detach(|| icp::register(&target, &pts, &init, &params, &mut icp::Workspace::new())).map_err(value_err)?;
+        // One workspace per calling thread, reused: no allocation per call once warm, and
+        // threads registering at once never wait for each other.
+        thread_local! {
+            static WORKSPACE: std::cell::RefCell<icp::Workspace> = std::cell::RefCell::new(icp::Workspace::new());
+        }
+        let r = py.detach(|| WORKSPACE.with(|ws| icp::register(&target, &pts, &init, &params, &mut ws.borrow_mut()))).map_err(value_err)?;
         Ok(Registration {
             transform: matrix4(py, &r.transform).unbind(),
             iterations: r.iterations,
@@ -315,7 +359,7 @@ impl Robot {
     fn data(&self) -> kin::Data {
         kin::Data::new(&self.model)
     }
-    fn q(&self, a: &PyArrayLike1<'_, f64, AllowTypeChange>, name: &str) -> PyResult<Vec<f64>> {
+    fn q(&self, a: &F1<'_>, name: &str) -> PyResult<Vec<f64>> {
         vector(a, name, self.model.nq())
     }
 }
@@ -331,7 +375,7 @@ impl Robot {
         Ok(Self { model: Arc::new(kin::Model::from_urdf_file(&path, base, tip).map_err(kin_err)?) })
     }
     /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
-    fn with_kinematic_errors(&self, d_y: PyArrayLike1<'_, f64, AllowTypeChange>, q_offset: PyArrayLike1<'_, f64, AllowTypeChange>) -> PyResult<Self> {
+    fn with_kinematic_errors(&self, d_y: F1<'_>, q_offset: F1<'_>) -> PyResult<Self> {
         let (dy, dq) = (self.q(&d_y, "d_y")?, self.q(&q_offset, "q_offset")?);
         Ok(Self { model: Arc::new(self.model.with_kinematic_errors(&dy, &dq).map_err(kin_err)?) })
     }
@@ -340,42 +384,42 @@ impl Robot {
         self.model.nq()
     }
     /// Flange pose (4x4) in the base.
-    fn fk<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn fk<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let iso = kin::tip_pose(&self.model, &mut self.data(), &q).map_err(kin_err)?;
         Ok(matrix4(py, &iso))
     }
     /// Geometric Jacobian (6 x n, rows [linear; angular], base axes) of the flange.
-    fn jacobian<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let mut d = self.data();
         kin::frame_jacobian(&self.model, &mut d, &q, self.model.tip, kin::Reference::BaseAligned).map_err(kin_err)?;
         Ok(Array2::from_shape_fn((6, self.model.nq()), |(i, j)| d.jacobian[(i, j)]).into_pyarray(py))
     }
-    fn rnea<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>, qdd: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn rnea<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>, qdd: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, qdd) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&qdd, "qdd")?);
         Ok(kin::rnea(&self.model, &mut self.data(), &q, &qd, &qdd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
     }
-    fn mass_matrix<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn mass_matrix<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let mut d = self.data();
         let m = kin::crba(&self.model, &mut d, &q).map_err(kin_err)?;
         Ok(Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py))
     }
-    fn gravity<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn gravity<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = self.q(&q, "q")?;
         Ok(kin::gravity(&self.model, &mut self.data(), &q).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
     }
-    fn nonlinear_effects<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn nonlinear_effects<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd) = (self.q(&q, "q")?, self.q(&qd, "qd")?);
         Ok(kin::nonlinear_effects(&self.model, &mut self.data(), &q, &qd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
     }
-    fn forward_dynamics<'py>(&self, py: Python<'py>, q: PyArrayLike1<'py, f64, AllowTypeChange>, qd: PyArrayLike1<'py, f64, AllowTypeChange>, tau: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn forward_dynamics<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>, tau: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, tau) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&tau, "tau")?);
         Ok(kin::forward_dynamics(&self.model, &mut self.data(), &q, &qd, &tau).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
     }
     /// Joint positions putting the flange at `pose` (4x4), from `q0`.
-    fn ik<'py>(&self, py: Python<'py>, pose_: PyArrayLike2<'py, f64, AllowTypeChange>, q0: PyArrayLike1<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn ik<'py>(&self, py: Python<'py>, pose_: F2<'py>, q0: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let target = pose(&pose_, "pose")?;
         let q0 = self.q(&q0, "q0")?;
         let model = self.model.clone();
@@ -393,10 +437,11 @@ fn default_config_toml(preset: &str) -> PyResult<String> {
     Ok(sim::Scenario::preset(preset).map_err(value_err)?.to_toml())
 }
 
-/// Runs the closed loop; returns (summary JSON, recording JSON). Interruptible.
+/// Runs the closed loop; returns (summary JSON, dict of the recorded series as numpy arrays
+/// handed over without copying, list of per-ICP-run dicts). Interruptible.
 #[pyfunction]
 #[pyo3(signature = (config_toml = None, preset = "estimation", mcap = None))]
-fn simulate_json(py: Python<'_>, config_toml: Option<&str>, preset: &str, mcap: Option<std::path::PathBuf>) -> PyResult<(String, String)> {
+fn simulate_native<'py>(py: Python<'py>, config_toml: Option<&str>, preset: &str, mcap: Option<std::path::PathBuf>) -> PyResult<(String, Bound<'py, PyDict>, Bound<'py, PyList>)> {
     let scenario = match config_toml {
         Some(t) => sim::Scenario::from_toml(t, preset),
         None => sim::Scenario::preset(preset),
@@ -426,9 +471,54 @@ fn simulate_json(py: Python<'_>, config_toml: Option<&str>, preset: &str, mcap: 
     if let Some(e) = &result.error {
         return Err(PyRuntimeError::new_err(e.clone()));
     }
-    let s = serde_json::to_string(&result.summary).map_err(value_err)?;
-    let r = serde_json::to_string(&result.recording).map_err(value_err)?;
-    Ok((s, r))
+    let summary = serde_json::to_string(&result.summary).map_err(value_err)?;
+    let r = result.recording;
+    let series = PyDict::new(py);
+    let columns = [
+        ("time", r.time_s),
+        ("model_error_mm", r.model_error_mm),
+        ("model_error_deg", r.model_error_deg),
+        ("pose_estimation_error_mm", r.pose_estimation_error_mm),
+        ("pose_estimation_error_deg", r.pose_estimation_error_deg),
+        ("control_error_mm", r.control_error_mm),
+        ("control_error_deg", r.control_error_deg),
+        ("total_error_mm", r.total_error_mm),
+        ("total_error_deg", r.total_error_deg),
+        ("path_speed_mm_s", r.path_speed_mm_s),
+        ("desired_speed_mm_s", r.desired_speed_mm_s),
+    ];
+    for (name, values) in columns {
+        series.set_item(name, values.into_pyarray(py))?;
+    }
+    for (name, rows) in [("torques", r.torques), ("q", r.q)] {
+        let n = rows.len();
+        let flat: Vec<f64> = rows.into_iter().flatten().collect();
+        let array = Array2::from_shape_vec((n, 7), flat).map_err(value_err)?;
+        series.set_item(name, array.into_pyarray(py))?;
+    }
+    let icp = PyList::empty(py);
+    for run in r.icp {
+        let d = PyDict::new(py);
+        d.set_item("time_s", run.time_s)?;
+        d.set_item("points", run.points)?;
+        d.set_item("iterations", run.iterations)?;
+        d.set_item("status", run.status)?;
+        d.set_item("latency_us", run.latency_us)?;
+        icp.append(d)?;
+    }
+    Ok((summary, series, icp))
+}
+
+/// The sensor poses of the §3.4 study, `pose_sensor_object` (O in S), as (count, 4, 4).
+#[pyfunction]
+#[pyo3(signature = (count = 10))]
+fn sensor_poses<'py>(py: Python<'py>, count: usize) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+    let poses = sim::sensor_poses(count);
+    let flat: Vec<f64> = poses.iter().flat_map(|iso| {
+        let m = iso.to_homogeneous();
+        (0..16).map(move |k| m[(k / 4, k % 4)])
+    }).collect();
+    Ok(numpy::ndarray::Array3::from_shape_vec((count, 4, 4), flat).map_err(value_err)?.into_pyarray(py))
 }
 
 /// The §3.4 study as JSON.
@@ -455,8 +545,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Registration>()?;
     m.add_class::<Robot>()?;
     m.add_function(wrap_pyfunction!(default_config_toml, m)?)?;
-    m.add_function(wrap_pyfunction!(simulate_json, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_native, m)?)?;
     m.add_function(wrap_pyfunction!(icp_study_json, m)?)?;
+    m.add_function(wrap_pyfunction!(sensor_poses, m)?)?;
     m.add_function(wrap_pyfunction!(beam_study_json, m)?)?;
     Ok(())
 }

@@ -78,10 +78,15 @@ def test_bad_input_raises_with_the_argument_named(tmp_path):
         robot.fk(np.zeros(6))
     with pytest.raises(ValueError, match="not finite"):
         robot.fk(np.array([0, 0, np.nan, 0, 0, 0, 0.0]))
-    with pytest.raises((TypeError, ValueError), match="q"):
-        robot.fk(np.array(["a"] * 7))
-    with pytest.raises(TypeError):
-        robot.fk({"q": 1})
+    # Wrong dtypes are TypeErrors naming the argument; integers and bools convert.
+    for wrong in [np.array(["a"] * 7), ["a"] * 7, np.zeros(7, dtype=complex), np.array([None] * 7, dtype=object), {"q": 1}]:
+        with pytest.raises(TypeError, match="q"):
+            robot.fk(wrong)
+    assert np.array_equal(robot.fk(np.zeros(7, dtype=np.int32)), robot.fk(np.zeros(7)))
+    with pytest.raises(TypeError, match="points"):
+        scanservo.IcpTarget(np.eye(3), np.array([[0, 1, 2]])).register(np.full((10, 3), "x"))
+    with pytest.raises(TypeError, match="faces"):
+        scanservo.Mesh(np.eye(3), np.array([["0", "1", "2"]]))
     with pytest.raises(ValueError, match="vertices"):
         scanservo.Mesh(np.zeros((3, 2)), np.array([[0, 1, 2]]))
     with pytest.raises(ValueError, match="vertex 5"):
@@ -97,6 +102,35 @@ def test_bad_input_raises_with_the_argument_named(tmp_path):
         target.register(np.zeros((10, 3)), initial=np.zeros((3, 3)))
     with pytest.raises(ValueError, match="beams"):
         scanservo.LineScanner(beams=1)
+
+
+def _cli_summary(preset, tmp_path):
+    import os
+    import subprocess
+
+    cli = os.environ.get("SCANSERVO_CLI")
+    if not cli:
+        pytest.skip("set SCANSERVO_CLI to the scanservo binary (scripts/test.sh does)")
+    out = tmp_path / preset
+    subprocess.run([cli, "run", "--preset", preset, "--quiet", "--no-mcap", "--out", str(out)], check=True)
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("preset", ["no-estimation", "estimation"])
+def test_simulate_reproduces_the_cli_summary(preset, tmp_path):
+    cli = _cli_summary(preset, tmp_path)
+    r = scanservo.simulate(preset=preset)
+    timing = {"wall_time_s", "realtime_factor", "icp_median_latency_us"}
+    assert {k: v for k, v in r.summary.items() if k not in timing} == {k: v for k, v in cli.items() if k not in timing}
+    n = len(r.time)
+    assert n == (r.summary["controller_steps"] + 79) // 80
+    for name in ["model_error_mm", "pose_estimation_error_deg", "control_error_mm", "total_error_deg", "path_speed_mm_s", "desired_speed_mm_s"]:
+        assert getattr(r, name).shape == (n,), name
+    assert r.torques.shape == r.q.shape == (n, 7)
+    assert len(r.icp) == r.summary["icp_runs"]
+    # The series are Rust's buffers handed to numpy (owned by a base object), not copies.
+    assert not r.time.flags["OWNDATA"] and r.time.base is not None
+    assert not r.torques.flags["OWNDATA"] and r.torques.flags["C_CONTIGUOUS"]
 
 
 def test_simulate_matches_the_cli_summary_and_rejects_bad_config():
@@ -128,3 +162,48 @@ def test_a_long_simulation_can_be_interrupted():
     with pytest.raises(KeyboardInterrupt):
         scanservo.simulate(preset="no-estimation")
     assert time.time() - start < 2.0  # a full run takes longer
+
+
+def test_sensor_poses_see_the_workpiece():
+    poses = scanservo.sensor_poses(10)
+    assert poses.shape == (10, 4, 4)
+    for p in poses:
+        assert np.allclose(p[:3, :3] @ p[:3, :3].T, np.eye(3), atol=1e-12)
+        assert np.allclose(p[3], [0, 0, 0, 1])
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    pts, beams = scanservo.LineScanner().scan(mesh, poses[3])
+    assert len(pts) >= 300 and len(beams) == len(pts)
+    # The points lie in the fan plane (z = 0 in S), the beams along +y, within the range.
+    assert np.allclose(pts[:, 2], 0.0, atol=1e-12)
+    assert np.all((pts[:, 1] > 0.18) & (np.linalg.norm(pts, axis=1) < 0.30))
+
+
+def test_two_threads_register_at_once():
+    import sys
+    import threading
+
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    target = scanservo.IcpTarget(mesh)
+    pts, _ = scanservo.LineScanner().scan(mesh, scanservo.sensor_poses(10)[3])
+    src = pts @ scanservo.sensor_poses(10)[3][:3, :3] - scanservo.sensor_poses(10)[3][:3, 3] @ scanservo.sensor_poses(10)[3][:3, :3]
+    log = []
+
+    def work(name):
+        for i in range(20):
+            target.register(src, variant="exact_point_to_plane")
+            log.append(name)
+
+    # With a huge switch interval the interpreter hands the GIL over only when a call releases
+    # it: if `register` kept it, one thread would finish all its calls before the other ran.
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)
+    try:
+        threads = [threading.Thread(target=work, args=(n,)) for n in "AB"]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(old)
+    switches = sum(a != b for a, b in zip(log, log[1:]))
+    assert len(log) == 40 and switches >= 5, "".join(log)

@@ -13,6 +13,6 @@ pub mod study;
 pub use error::{Result, SimError};
 pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig, PRESETS};
 pub use mcap_out::{base64, McapRecorder, Transform};
-pub use plot::errors_svg;
+pub use plot::{write_errors_plot, PLOT_SIZE};
 pub use sim::{simulate, simulate_with, IcpRecord, Recording, RunResult, Scene, Summary};
 pub use study::{beam_study, icp_study, sensor_poses, BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow};

@@ -1,89 +1,73 @@
-//! `errors.svg`: pose-estimation, control and total error over time, translation and
-//! rotation, like the thesis's Fig. 5.4 / 5.5. Plain SVG, no dependency.
+//! `errors.png` / `errors.svg`: pose-estimation, control and total error over time,
+//! translation and rotation, one panel each, like the thesis's Fig. 5.4 / 5.5 (plotters).
+//! The PNG's text uses an ASCII subset of DejaVu Sans embedded in the binary (license in
+//! `assets/DejaVuSans-LICENSE`), so no system font is needed.
 
-use std::fmt::Write;
+use std::path::Path;
+use std::sync::Once;
 
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::error::{Result, SimError};
 use crate::sim::Recording;
 
-/// One panel: a title, a unit, and the series (time, value) with their colours and names.
-struct Panel<'a> {
-    title: &'a str,
-    unit: &'a str,
-    series: Vec<(&'a str, &'a str, &'a [f64])>,
-}
+const FONT: &str = "scanservo-sans";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
+static REGISTER: Once = Once::new();
 
-fn nice_max(v: f64) -> f64 {
+/// Picture size in pixels (SVG user units).
+pub const PLOT_SIZE: (u32, u32) = (1200, 900);
+
+/// A y range from 0 to a round number above the largest finite value after `skip`.
+fn nice_max(values: &[f64], skip: usize) -> f64 {
+    let v = values.iter().skip(skip).filter(|v| v.is_finite()).fold(0.0f64, |a, b| a.max(*b));
     if !(v > 0.0) {
         return 1.0;
     }
     let e = 10f64.powf(v.log10().floor());
-    for m in [1.0, 2.0, 2.5, 5.0, 10.0] {
-        if v <= m * e {
-            return m * e;
-        }
-    }
-    10.0 * e
+    [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * e).find(|m| v <= *m).unwrap_or(10.0 * e)
 }
 
-/// The SVG document of a recording.
-pub fn errors_svg(rec: &Recording, title: &str) -> String {
-    let panels = [
-        Panel { title: "translation error", unit: "mm", series: vec![
-            ("pose estimation (K~ vs K^)", "#1f77b4", &rec.pose_estimation_error_mm[..]),
-            ("control (K^ vs T)", "#2ca02c", &rec.control_error_mm[..]),
-            ("total (K~ vs T)", "#d62728", &rec.total_error_mm[..]),
-        ] },
-        Panel { title: "rotation error", unit: "deg", series: vec![
-            ("pose estimation", "#1f77b4", &rec.pose_estimation_error_deg[..]),
-            ("control", "#2ca02c", &rec.control_error_deg[..]),
-            ("total", "#d62728", &rec.total_error_deg[..]),
-        ] },
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Recording, title: &str) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let root = root.titled(title, (FONT, 22))?;
+    let rows: [(&str, &[f64], &[f64], RGBColor); 3] = [
+        ("pose estimation error (K~ vs K^)", &rec.pose_estimation_error_mm, &rec.pose_estimation_error_deg, RGBColor(31, 119, 180)),
+        ("control error (K^ vs T)", &rec.control_error_mm, &rec.control_error_deg, RGBColor(44, 160, 44)),
+        ("total error (K~ vs T)", &rec.total_error_mm, &rec.total_error_deg, RGBColor(214, 39, 40)),
     ];
-    let (w, ph, left, top) = (960.0, 300.0, 70.0, 40.0);
-    let height = top + panels.len() as f64 * (ph + 60.0) + 20.0;
     let t_end = rec.time_s.last().copied().unwrap_or(1.0).max(1e-9);
-    let mut s = String::new();
-    let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{height}" font-family="sans-serif" font-size="12">"#);
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/><text x="{left}" y="22" font-size="15">{title}</text>"#);
-    for (k, panel) in panels.iter().enumerate() {
-        let y0 = top + k as f64 * (ph + 60.0) + 20.0;
-        let pw = w - left - 30.0;
-        // The scale ignores the first second (the pull from the nominal start).
-        let skip = rec.time_s.iter().position(|t| *t >= 1.0).unwrap_or(0);
-        let vmax = nice_max(panel.series.iter().flat_map(|(_, _, v)| v[skip.min(v.len())..].iter()).filter(|v| v.is_finite()).fold(0.0, |a: f64, b| a.max(*b)));
-        let _ = writeln!(s, r##"<rect x="{left}" y="{y0}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
-        let _ = writeln!(s, r#"<text x="{left}" y="{}">{} ({})</text>"#, y0 - 6.0, panel.title, panel.unit);
-        for i in 0..=5 {
-            let v = vmax * i as f64 / 5.0;
-            let y = y0 + ph - ph * i as f64 / 5.0;
-            let _ = writeln!(s, r##"<line x1="{left}" x2="{}" y1="{y}" y2="{y}" stroke="#ddd"/><text x="{}" y="{}" text-anchor="end">{v:.3}</text>"##, left + pw, left - 6.0, y + 4.0);
-        }
-        let ticks = (t_end / 5.0).ceil() as usize;
-        for i in 0..=ticks {
-            let t = i as f64 * 5.0;
-            if t > t_end {
-                break;
-            }
-            let x = left + pw * t / t_end;
-            let _ = writeln!(s, r#"<text x="{x}" y="{}" text-anchor="middle">{t:.0} s</text>"#, y0 + ph + 16.0);
-        }
-        for (n, (name, colour, values)) in panel.series.iter().enumerate() {
-            let mut d = String::new();
-            for (t, v) in rec.time_s.iter().zip(values.iter()) {
-                if !v.is_finite() {
-                    continue;
-                }
-                let x = left + pw * t / t_end;
-                let y = y0 + ph - ph * (v / vmax).min(1.05);
-                let _ = write!(d, "{}{x:.1},{y:.1}", if d.is_empty() { "M" } else { " L" });
-            }
-            if !d.is_empty() {
-                let _ = writeln!(s, r#"<path d="{d}" fill="none" stroke="{colour}" stroke-width="1.2"/>"#);
-            }
-            let lx = left + 10.0 + n as f64 * 230.0;
-            let _ = writeln!(s, r#"<rect x="{lx}" y="{}" width="14" height="3" fill="{colour}"/><text x="{}" y="{}">{name}</text>"#, y0 + ph + 30.0, lx + 18.0, y0 + ph + 35.0);
-        }
+    // The scale ignores the first second (the pull from the nominal start onto the path).
+    let skip = rec.time_s.iter().position(|t| *t >= 1.0).unwrap_or(0);
+    let areas = root.split_evenly((3, 2));
+    for (k, area) in areas.iter().enumerate() {
+        let (name, mm, deg, colour) = rows[k / 2];
+        let (values, unit) = if k % 2 == 0 { (mm, "mm") } else { (deg, "deg") };
+        let y_max = nice_max(values, skip);
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{name}, {unit}"), (FONT, 15))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, 0.0..y_max)?;
+        chart.configure_mesh().x_desc("t (s)").label_style((FONT, 12)).axis_desc_style((FONT, 12)).light_line_style(RGBColor(235, 235, 235)).draw()?;
+        let points = rec.time_s.iter().zip(values.iter()).filter(|(_, v)| v.is_finite()).map(|(t, v)| (*t, v.min(y_max * 1.05)));
+        chart.draw_series(LineSeries::new(points, colour.stroke_width(1)))?;
     }
-    s.push_str("</svg>\n");
-    s
+    root.present()
+}
+
+/// Writes the error plot of `rec` to `path`: PNG or SVG by the extension.
+pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()> {
+    REGISTER.call_once(|| {
+        // The embedded font is valid; a failure would only lose the text, not the plot.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+    let err = |e: &dyn std::fmt::Display| SimError::Io { path: path.display().to_string(), message: e.to_string() };
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("png") => draw(BitMapBackend::new(path, PLOT_SIZE).into_drawing_area(), rec, title).map_err(|e| err(&e)),
+        Some("svg") => draw(SVGBackend::new(path, PLOT_SIZE).into_drawing_area(), rec, title).map_err(|e| err(&e)),
+        _ => Err(err(&"the plot's file name must end in .png or .svg")),
+    }
 }

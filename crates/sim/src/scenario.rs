@@ -150,6 +150,9 @@ pub struct LoopConfig {
     pub settle_time: f64,
     /// Fixed delay before an ICP result takes effect (s). Default 0.
     pub icp_latency: f64,
+    /// Also delay each ICP result by its measured compute time (wall clock), as a real
+    /// system would. Makes runs depend on the machine and its load. Default false.
+    pub icp_latency_measured: bool,
     /// Record every this many controller steps (80 = 100 Hz). Default 80.
     pub record_every: usize,
     /// Pull the null space toward the initial configuration instead of q = 0 (4.29).
@@ -161,7 +164,7 @@ pub struct LoopConfig {
 
 impl Default for LoopConfig {
     fn default() -> Self {
-        Self { controller_dt: 125e-6, scan_period: 0.05, plant_substeps: 1, estimation: true, noise: true, model_error: true, settle_time: 2.0, icp_latency: 0.0, record_every: 80, null_space_to_initial: true }
+        Self { controller_dt: 125e-6, scan_period: 0.05, plant_substeps: 1, estimation: true, noise: true, model_error: true, settle_time: 2.0, icp_latency: 0.0, icp_latency_measured: false, record_every: 80, null_space_to_initial: true }
     }
 }
 
@@ -256,6 +259,9 @@ impl Scenario {
         }
         if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
             return bad("loop.settle_time / loop.icp_latency", "must be non-negative");
+        }
+        if r.icp_latency >= r.scan_period {
+            return bad("loop.icp_latency", "must be shorter than loop.scan_period (one registration in flight)");
         }
         if !(self.robot.workpiece_mass > 0.0) {
             return bad("robot.workpiece_mass", "must be positive");

@@ -313,6 +313,16 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
     let mut points: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
     let mut h_icp = Isometry3::identity();
     let mut pending: Option<(f64, Isometry3<f64>)> = None;
+    let mut filter_started = false;
+    // (3.23d): the filter starts at rest at its first input; later inputs are steps.
+    let apply = |filter: &mut PoseFilter, started: &mut bool, pose: &Isometry3<f64>| {
+        if *started {
+            filter.set_input(pose);
+        } else {
+            *filter = PoseFilter::new(&s.filter, pose);
+            *started = true;
+        }
+    };
     let mut q = DVector::from_column_slice(&scene.q0);
     let mut v = DVector::zeros(7);
     let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
@@ -362,18 +372,19 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
             rec.icp.push(record);
             if reg.status.has_estimate() {
                 h_icp = reg.transform;
-                if k == 0 {
-                    // (3.23d): the filter starts at rest at its first input.
-                    filter = PoseFilter::new(&s.filter, &reg.transform);
+                // A result still waiting (latency longer than the scan period) goes in first.
+                if let Some((_, older)) = pending.take() {
+                    apply(&mut filter, &mut filter_started, &older);
                 }
-                pending = Some((t + s.run.icp_latency, reg.transform));
+                let delay = s.run.icp_latency + if s.run.icp_latency_measured { latency * 1e-6 } else { 0.0 };
+                pending = Some((t + delay, reg.transform));
             } else if matches!(reg.status, Status::Rejected(_) | Status::Degenerate | Status::TooFewPoints) {
                 summary.icp_rejected += 1;
             }
         }
         if let Some((when, pose)) = pending {
             if t >= when {
-                filter.set_input(&pose);
+                apply(&mut filter, &mut filter_started, &pose);
                 pending = None;
             }
         }

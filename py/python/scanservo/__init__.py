@@ -19,7 +19,7 @@ import numpy as np
 from ._native import IcpTarget, LineScanner, Mesh, Registration, Robot
 from . import _native
 
-__all__ = ["Mesh", "LineScanner", "IcpTarget", "Registration", "Robot", "default_config", "simulate", "icp_study", "beam_study", "SimResult", "PRESETS"]
+__all__ = ["Mesh", "LineScanner", "IcpTarget", "Registration", "Robot", "default_config", "simulate", "icp_study", "beam_study", "sensor_poses", "SimResult", "PRESETS"]
 
 PRESETS = ("estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only")
 
@@ -94,26 +94,14 @@ def simulate(config: Optional[Dict[str, Any]] = None, preset: str = "estimation"
     if config is not None and not isinstance(config, dict):
         raise TypeError("`config` must be a dict (see scanservo.default_config())")
     text = _toml_dumps(config) if config else None
-    summary_json, recording_json = _native.simulate_json(text, preset, mcap)
-    rec = json.loads(recording_json)
-    arr = lambda k: np.asarray(rec[k], dtype=float)
-    return SimResult(
-        summary=json.loads(summary_json),
-        time=arr("time_s"),
-        model_error_mm=arr("model_error_mm"),
-        model_error_deg=arr("model_error_deg"),
-        pose_estimation_error_mm=np.asarray([np.nan if v is None else v for v in rec["pose_estimation_error_mm"]], dtype=float),
-        pose_estimation_error_deg=np.asarray([np.nan if v is None else v for v in rec["pose_estimation_error_deg"]], dtype=float),
-        control_error_mm=arr("control_error_mm"),
-        control_error_deg=arr("control_error_deg"),
-        total_error_mm=arr("total_error_mm"),
-        total_error_deg=arr("total_error_deg"),
-        path_speed_mm_s=arr("path_speed_mm_s"),
-        desired_speed_mm_s=arr("desired_speed_mm_s"),
-        torques=np.asarray(rec["torques"], dtype=float).reshape(-1, 7),
-        q=np.asarray(rec["q"], dtype=float).reshape(-1, 7),
-        icp=rec["icp"],
-    )
+    summary_json, series, icp = _native.simulate_native(text, preset, None if mcap is None else str(mcap))
+    return SimResult(summary=json.loads(summary_json), icp=icp, **series)
+
+
+def sensor_poses(count: int = 10) -> np.ndarray:
+    """The sensor poses of the thesis's §3.4 study as `pose_sensor_object` matrices (O in S),
+    shape (count, 4, 4): for `LineScanner.scan` and ICP experiments of your own."""
+    return _native.sensor_poses(count)
 
 
 def icp_study() -> Dict[str, Any]:

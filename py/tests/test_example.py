@@ -1,0 +1,30 @@
+"""The notebook's plain-Python twin runs headless and writes every figure; the committed
+notebook has the twin's cells."""
+
+import importlib.util
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_notebook_matches_its_python_twin():
+    spec = importlib.util.spec_from_file_location("make_notebook", EXAMPLES / "make_notebook.py")
+    make = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make)
+    assert (EXAMPLES / "closed_loop.ipynb").read_text() == make.render(EXAMPLES / "closed_loop.py"), "run python py/examples/make_notebook.py"
+
+
+def test_closed_loop_example_runs_headless(tmp_path):
+    pytest.importorskip("matplotlib")
+    env = dict(os.environ, MPLBACKEND="Agg", SCANSERVO_FIGURES=str(tmp_path))
+    done = subprocess.run([sys.executable, str(EXAMPLES / "closed_loop.py")], env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for name in ["fig5_3_model_error.png", "fig5_4_errors.png", "fig5_speed_torques.png", "table5_2_beams.png"]:
+        png = tmp_path / name
+        assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert "640 beams" in done.stdout and "estimation" in done.stdout
