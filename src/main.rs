@@ -141,6 +141,11 @@ fn main() -> anyhow::Result<()> {
                 eprintln!("written {}, recording.json, errors.png{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
             }
             if let Some(e) = result.error {
+                if interrupted.load(Ordering::Relaxed) {
+                    // The shell's convention for a run ended by SIGINT.
+                    eprintln!("scanservo: {e}; the records up to then are in {}", out.display());
+                    std::process::exit(130);
+                }
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());
             }
         }

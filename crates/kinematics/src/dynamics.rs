@@ -16,14 +16,17 @@ use crate::model::{JointType, Model};
 /// linear acceleration of each body origin (`data.omega`, `omega_dot`, `acc`), in body
 /// coordinates. `v` / `a` of `None` mean zero; `with_gravity` adds the base acceleration
 /// `-g` (gravity as a fictitious upward acceleration). Needs `data.iso_parent_body`.
-#[inline]
+#[inline(always)]
 pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a: Option<&[f64]>, with_gravity: bool, count: usize) {
+    let (joints, poses) = (&model.joints[..count], &data.iso_parent_body[..count]);
+    let (omega, omega_dot, acc) = (&mut data.omega[..count], &mut data.omega_dot[..count], &mut data.acc[..count]);
+    let (v, a) = (v.map(|v| &v[..count]), a.map(|a| &a[..count]));
     let mut w_p = Vector3::zeros();
     let mut wd_p = Vector3::zeros();
     let mut a_p = if with_gravity { -model.gravity } else { Vector3::zeros() };
     for i in 0..count {
-        let joint = &model.joints[i];
-        let iso = &data.iso_parent_body[i];
+        let joint = &joints[i];
+        let iso = &poses[i];
         let p = iso.translation.vector;
         let rot = iso.rotation.matrix();
         let a_lin = rot.tr_mul(&(a_p + wd_p.cross(&p) + w_p.cross(&w_p.cross(&p))));
@@ -32,39 +35,42 @@ pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a:
         let s = joint.axis;
         let qd = v.map_or(0.0, |v| v[i]);
         let qdd = a.map_or(0.0, |a| a[i]);
-        let (w, wd, acc) = match joint.kind {
+        let (w, wd, acc_i) = match joint.kind {
             JointType::Revolute => (w_in + s * qd, wd_in + s * qdd + w_in.cross(&(s * qd)), a_lin),
             JointType::Prismatic => (w_in, wd_in, a_lin + w_in.cross(&(s * qd)) * 2.0 + s * qdd),
         };
-        data.omega[i] = w;
-        data.omega_dot[i] = wd;
-        data.acc[i] = acc;
-        (w_p, wd_p, a_p) = (w, wd, acc);
+        omega[i] = w;
+        omega_dot[i] = wd;
+        acc[i] = acc_i;
+        (w_p, wd_p, a_p) = (w, wd, acc_i);
     }
 }
 
 /// Body forces from the forward pass and the backward pass; torques into `out`.
-#[inline]
+#[inline(always)]
 fn backward_pass(model: &Model, data: &mut Data, out: &mut DVector<f64>) {
     let n = model.nq();
+    let (bodies, joints, poses) = (&model.body_origin[..n], &model.joints[..n], &data.iso_parent_body[..n]);
+    let (omega, omega_dot, acc) = (&data.omega[..n], &data.omega_dot[..n], &data.acc[..n]);
+    let (force, moment, out) = (&mut data.force[..n], &mut data.moment[..n], &mut out.as_mut_slice()[..n]);
     for i in 0..n {
-        let b = &model.body_origin[i];
-        let (w, wd, acc) = (data.omega[i], data.omega_dot[i], data.acc[i]);
-        data.force[i] = acc * b.mass + wd.cross(&b.h) + w.cross(&w.cross(&b.h));
-        data.moment[i] = b.inertia * wd + w.cross(&(b.inertia * w)) + b.h.cross(&acc);
+        let b = &bodies[i];
+        let (w, wd, a) = (omega[i], omega_dot[i], acc[i]);
+        force[i] = a * b.mass + wd.cross(&b.h) + w.cross(&w.cross(&b.h));
+        moment[i] = b.inertia * wd + w.cross(&(b.inertia * w)) + b.h.cross(&a);
     }
     for i in (0..n).rev() {
-        let s = model.joints[i].axis;
-        out[i] = match model.joints[i].kind {
-            JointType::Revolute => s.dot(&data.moment[i]),
-            JointType::Prismatic => s.dot(&data.force[i]),
+        let s = joints[i].axis;
+        out[i] = match joints[i].kind {
+            JointType::Revolute => s.dot(&moment[i]),
+            JointType::Prismatic => s.dot(&force[i]),
         };
         if i > 0 {
-            let iso = &data.iso_parent_body[i];
-            let f = iso.rotation * data.force[i];
-            let m = iso.rotation * data.moment[i] + iso.translation.vector.cross(&f);
-            data.force[i - 1] += f;
-            data.moment[i - 1] += m;
+            let iso = &poses[i];
+            let f = iso.rotation * force[i];
+            let m = iso.rotation * moment[i] + iso.translation.vector.cross(&f);
+            force[i - 1] += f;
+            moment[i - 1] += m;
         }
     }
 }
@@ -111,7 +117,7 @@ pub fn nonlinear_effects<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[
 pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d nalgebra::DMatrix<f64>> {
     check(model, data, "q", q)?;
     joint_transforms(model, data, q);
-    compose_base_poses(model, data);
+    compose_base_poses(data, model.nq());
     crba_from_base_poses(model, data);
     Ok(&data.mass_matrix)
 }
@@ -138,10 +144,11 @@ pub fn nonlinear_effects_after_fk<'d>(model: &Model, data: &'d mut Data, v: &[f6
 }
 
 /// `data.iso_base_body` from `data.iso_parent_body`.
-#[inline]
-fn compose_base_poses(model: &Model, data: &mut Data) {
-    for i in 0..model.nq() {
-        data.iso_base_body[i] = if i == 0 { data.iso_parent_body[0] } else { data.iso_base_body[i - 1] * data.iso_parent_body[i] };
+#[inline(always)]
+fn compose_base_poses(data: &mut Data, n: usize) {
+    let (parent, base) = (&data.iso_parent_body[..n], &mut data.iso_base_body[..n]);
+    for i in 0..n {
+        base[i] = if i == 0 { parent[0] } else { base[i - 1] * parent[i] };
     }
 }
 
@@ -149,48 +156,63 @@ fn compose_base_poses(model: &Model, data: &mut Data) {
 /// composite inertias are then plain sums from the tip, and `M_ji = S_jᵀ F_i` is a 6D dot
 /// product per pair (no transform is carried down the chain). Needs `data.iso_base_body`.
 fn crba_from_base_poses(model: &Model, data: &mut Data) {
-    let n = model.nq();
+    // A constant size for the common arm lets the compiler unroll and drop bounds checks.
+    match model.nq() {
+        7 => crba_sized(model, data, 7),
+        6 => crba_sized(model, data, 6),
+        n => crba_sized(model, data, n),
+    }
+}
+
+#[inline(always)]
+fn crba_sized(model: &Model, data: &mut Data, n: usize) {
+    let (bodies, joints) = (&model.body_origin[..n], &model.joints[..n]);
+    let poses = &data.iso_base_body[..n];
+    let (comp_mass, comp_h, comp_inertia) = (&mut data.comp_mass[..n], &mut data.comp_h[..n], &mut data.comp_inertia[..n]);
     for i in (0..n).rev() {
-        let b = &model.body_origin[i];
-        let iso = &data.iso_base_body[i];
-        let (r, p) = (iso.rotation.matrix(), iso.translation.vector);
+        let b = &bodies[i];
+        let (r, p) = (poses[i].rotation.matrix(), poses[i].translation.vector);
         let h = r * b.h;
-        // I_base = R I Rᵀ - (p hᵀ + h pᵀ - 2 (h·p) 1) + m (|p|² 1 - p pᵀ)
-        let mut inertia = r * b.inertia * r.transpose() - (p * h.transpose() + h * p.transpose()) - p * p.transpose() * b.mass;
+        // I_base = R I Rᵀ - (p hᵀ + h pᵀ - 2 (h·p) 1) + m (|p|² 1 - p pᵀ), symmetric: the
+        // six distinct entries only.
+        let r_i = r * b.inertia;
         let diag = 2.0 * h.dot(&p) + b.mass * p.norm_squared();
-        inertia[(0, 0)] += diag;
-        inertia[(1, 1)] += diag;
-        inertia[(2, 2)] += diag;
+        let mut inertia = nalgebra::Matrix3::zeros();
+        for (a, c) in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)] {
+            let rir = r_i[(a, 0)] * r[(c, 0)] + r_i[(a, 1)] * r[(c, 1)] + r_i[(a, 2)] * r[(c, 2)];
+            let value = rir - (p[a] * h[c] + h[a] * p[c]) - b.mass * p[a] * p[c] + if a == c { diag } else { 0.0 };
+            inertia[(a, c)] = value;
+            inertia[(c, a)] = value;
+        }
         let (mut m, mut hc) = (b.mass, h + p * b.mass);
         if i + 1 < n {
-            m += data.comp_mass[i + 1];
-            hc += data.comp_h[i + 1];
-            inertia += data.comp_inertia[i + 1];
+            m += comp_mass[i + 1];
+            hc += comp_h[i + 1];
+            inertia += comp_inertia[i + 1];
         }
-        data.comp_mass[i] = m;
-        data.comp_h[i] = hc;
-        data.comp_inertia[i] = inertia;
+        comp_mass[i] = m;
+        comp_h[i] = hc;
+        comp_inertia[i] = inertia;
     }
     // Joint motion axes S_j in the base, about the base origin: angular part (data.omega) and
     // linear part (data.acc): (a, o × a) for a revolute joint through o, (0, a) for a
     // prismatic one.
+    let (ang, lin) = (&mut data.omega[..n], &mut data.acc[..n]);
     for i in 0..n {
-        let iso = &data.iso_base_body[i];
-        let a = iso.rotation * model.joints[i].axis;
-        (data.omega[i], data.acc[i]) = match model.joints[i].kind {
-            JointType::Revolute => (a, iso.translation.vector.cross(&a)),
+        let a = poses[i].rotation * joints[i].axis;
+        (ang[i], lin[i]) = match joints[i].kind {
+            JointType::Revolute => (a, poses[i].translation.vector.cross(&a)),
             JointType::Prismatic => (Vector3::zeros(), a),
         };
     }
-    let mm = data.mass_matrix.as_mut_slice();
+    let mm = &mut data.mass_matrix.as_mut_slice()[..n * n];
     for i in 0..n {
-        let (ang, lin) = (data.omega[i], data.acc[i]);
-        let (m, h, inertia) = (data.comp_mass[i], data.comp_h[i], &data.comp_inertia[i]);
         // Momentum F_i = I_c S_i of composite i for a unit rate of joint i, about the base origin.
-        let f = lin * m + ang.cross(&h);
-        let nm = inertia * ang + h.cross(&lin);
+        let (m, h) = (comp_mass[i], comp_h[i]);
+        let f = lin[i] * m + ang[i].cross(&h);
+        let nm = comp_inertia[i] * ang[i] + h.cross(&lin[i]);
         for j in 0..=i {
-            let mji = data.omega[j].dot(&nm) + data.acc[j].dot(&f);
+            let mji = ang[j].dot(&nm) + lin[j].dot(&f);
             mm[j + i * n] = mji;
             mm[i + j * n] = mji;
         }
@@ -201,19 +223,41 @@ fn crba_from_base_poses(model: &Model, data: &mut Data) {
 /// nonlinear effects and an in-place LDLᵀ solve. Also leaves `data.mass_matrix` and
 /// `data.nle` current. Allocates nothing.
 pub fn forward_dynamics<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f64]) -> Result<&'d DVector<f64>> {
+    check(model, data, "q", q)?;
+    check(model, data, "v", v)?;
     check(model, data, "tau", tau)?;
-    nonlinear_effects(model, data, q, v)?;
-    compose_base_poses(model, data);
-    crba_from_base_poses(model, data);
-    data.chol.copy_from(&data.mass_matrix);
-    for i in 0..model.nq() {
-        data.rhs[i] = tau[i] - data.nle[i];
-    }
-    if !ldlt_solve_in_place(&mut data.chol, &mut data.rhs) {
+    // The whole chain with the size as a constant for the common arms (the plant calls this
+    // four times per RK4 step): unrolled loops, no bounds checks.
+    let solved = match model.nq() {
+        7 => forward_dynamics_sized(model, data, q, v, tau, 7),
+        6 => forward_dynamics_sized(model, data, q, v, tau, 6),
+        n => forward_dynamics_sized(model, data, q, v, tau, n),
+    };
+    if !solved {
         return Err(KinematicsError::SingularMassMatrix);
     }
-    data.qdd.copy_from(&data.rhs);
     Ok(&data.qdd)
+}
+
+#[inline(always)]
+fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], n: usize) -> bool {
+    joint_transforms(model, data, &q[..n]);
+    forward_pass(model, data, Some(v), None, true, n);
+    let mut nle = std::mem::take(&mut data.nle);
+    backward_pass(model, data, &mut nle);
+    data.nle = nle;
+    compose_base_poses(data, n);
+    crba_sized(model, data, n);
+    let (m, chol, rhs) = (&data.mass_matrix.as_slice()[..n * n], &mut data.chol.as_mut_slice()[..n * n], &mut data.rhs.as_mut_slice()[..n]);
+    chol.copy_from_slice(m);
+    for i in 0..n {
+        rhs[i] = tau[i] - data.nle[i];
+    }
+    if !ldlt_sized(chol, rhs, n) {
+        return false;
+    }
+    data.qdd.as_mut_slice()[..n].copy_from_slice(rhs);
+    true
 }
 
 /// Solves `A x = b` for symmetric positive definite `A` in place by `A = L D Lᵀ`: `A`'s
@@ -230,41 +274,54 @@ pub fn ldlt_solve_in_place(a: &mut nalgebra::DMatrix<f64>, b: &mut DVector<f64>)
     if a.ncols() != n || b.len() != n {
         return false;
     }
-    let a = a.as_mut_slice(); // column-major: a[i + j n]
-    let b = b.as_mut_slice();
+    let (a, b) = (a.as_mut_slice(), b.as_mut_slice());
+    // The same code with the size as a constant for the common arms: unrolled, no bounds
+    // checks (about 5x fewer instructions for the iiwa's 7 joints than with a runtime n).
+    match n {
+        7 => ldlt_sized(a, b, 7),
+        6 => ldlt_sized(a, b, 6),
+        _ => ldlt_sized(a, b, n),
+    }
+}
+
+/// [`ldlt_solve_in_place`] on a column-major `n x n` slice; inlined into each call site so
+/// that a constant `n` specialises it.
+#[inline(always)]
+fn ldlt_sized(a: &mut [f64], b: &mut [f64], n: usize) -> bool {
+    let (a, b) = (&mut a[..n * n], &mut b[..n]);
     for j in 0..n {
         let d = a[j + j * n];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
         let inv = 1.0 / d;
-        let (left, right) = a.split_at_mut((j + 1) * n);
-        let col_j = &mut left[j * n..];
-        // col_j[i > j] holds d l_ij here: the trailing update uses it before the scaling.
-        for (k, col_k) in right.chunks_exact_mut(n).enumerate() {
-            let k = j + 1 + k;
-            let f = col_j[k] * inv;
-            for (x, a_ij) in col_k[k..].iter_mut().zip(&col_j[k..]) {
-                *x -= a_ij * f;
+        // a[i, j] (i > j) holds d l_ij here: the trailing update uses it before the scaling.
+        for k in j + 1..n {
+            let f = a[k + j * n] * inv;
+            for i in k..n {
+                a[i + k * n] -= a[i + j * n] * f;
             }
         }
-        for x in &mut col_j[j + 1..] {
-            *x *= inv;
+        for i in j + 1..n {
+            a[i + j * n] *= inv;
         }
     }
     // L z = b, column by column; then D y = z; then Lᵀ x = y (row i of Lᵀ is column i of L).
-    for (j, col) in a.chunks_exact(n).enumerate() {
+    for j in 0..n {
         let z = b[j];
-        for (bi, l) in b[j + 1..].iter_mut().zip(&col[j + 1..]) {
-            *bi -= l * z;
+        for i in j + 1..n {
+            b[i] -= a[i + j * n] * z;
         }
     }
-    for (j, col) in a.chunks_exact(n).enumerate() {
-        b[j] /= col[j];
+    for j in 0..n {
+        b[j] /= a[j + j * n];
     }
     for i in (0..n).rev() {
-        let col = &a[i * n..(i + 1) * n];
-        b[i] -= col[i + 1..].iter().zip(&b[i + 1..]).map(|(l, x)| l * x).sum::<f64>();
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[k + i * n] * b[k];
+        }
+        b[i] = s;
     }
     true
 }

@@ -26,10 +26,10 @@ pub(crate) fn check(model: &Model, data: &Data, what: &str, x: &[f64]) -> Result
 }
 
 /// Fills `data.iso_parent_body` for configuration `q` (no checks; callers check).
-#[inline]
+#[inline(always)]
 pub(crate) fn joint_transforms(model: &Model, data: &mut Data, q: &[f64]) {
-    for (i, j) in model.joints.iter().enumerate() {
-        data.iso_parent_body[i] = j.transform(q[i]);
+    for ((iso, j), q) in data.iso_parent_body.iter_mut().zip(&model.joints).zip(q) {
+        *iso = j.transform(*q);
     }
 }
 
