@@ -24,14 +24,20 @@ fn read(path: &std::path::Path) -> BTreeMap<String, (String, usize)> {
     topics
 }
 
-#[test]
-fn recording_has_every_topic_with_the_configured_counts() {
-    let dir = std::env::temp_dir().join(format!("scanservo-mcap-{}", std::process::id()));
+/// A short run recorded to a fresh `run.mcap` in a directory named after `name`.
+fn recorded_run(name: &str, progress: impl FnMut(f64) -> bool) -> (std::path::PathBuf, scanservo::sim::RunResult) {
+    let dir = std::env::temp_dir().join(format!("scanservo-mcap-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("run.mcap");
     let scene = Scene::new(&short_scenario()).unwrap();
     let mut rec = McapRecorder::create(&path).unwrap();
-    let r = simulate_with(&scene, Some(&mut rec), |_| true);
+    let r = simulate_with(&scene, Some(&mut rec), progress);
+    (path, r)
+}
+
+#[test]
+fn recording_has_every_topic_with_the_configured_counts() {
+    let (path, r) = recorded_run("counts", |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     assert!(!path.with_extension("mcap.tmp").exists());
     let topics = read(&path);
@@ -48,12 +54,7 @@ fn recording_has_every_topic_with_the_configured_counts() {
 
 #[test]
 fn an_interrupted_run_leaves_a_readable_file() {
-    let dir = std::env::temp_dir().join(format!("scanservo-mcap-int-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("run.mcap");
-    let scene = Scene::new(&short_scenario()).unwrap();
-    let mut rec = McapRecorder::create(&path).unwrap();
-    let r = simulate_with(&scene, Some(&mut rec), |f| f < 0.3);
+    let (path, r) = recorded_run("interrupted", |f| f < 0.3);
     assert!(r.error.is_some());
     let topics = read(&path);
     assert_eq!(topics["/tf"].1, r.recording.time_s.len());
@@ -69,12 +70,7 @@ fn base64_matches_rfc_4648_vectors() {
 
 #[test]
 fn messages_carry_the_recorded_values() {
-    let dir = std::env::temp_dir().join(format!("scanservo-mcap-val-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("run.mcap");
-    let scene = Scene::new(&short_scenario()).unwrap();
-    let mut rec = McapRecorder::create(&path).unwrap();
-    let r = simulate_with(&scene, Some(&mut rec), |_| true);
+    let (path, r) = recorded_run("values", |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     let bytes = std::fs::read(&path).unwrap();
     let (mut metrics, mut tfs) = (Vec::new(), 0);

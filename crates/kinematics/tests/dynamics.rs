@@ -7,6 +7,20 @@ use common::*;
 use nalgebra::{DVector, Matrix3, Vector3};
 use scanservo_kinematics::*;
 
+/// CRBA at q, checked column by column against RNEA with unit accelerations (minus g).
+fn crba_matching_rnea(m: &Model, d: &mut Data, q: &[f64]) -> nalgebra::DMatrix<f64> {
+    let n = m.nq();
+    let mm = crba(m, d, q).unwrap().clone();
+    let g = gravity(m, d, q).unwrap().clone();
+    for i in 0..n {
+        let mut e = vec![0.0; n];
+        e[i] = 1.0;
+        let col = rnea(m, d, q, &vec![0.0; n], &e).unwrap() - &g;
+        assert!((col - mm.column(i)).amax() < 1e-12, "column {i} at {q:?}");
+    }
+    mm
+}
+
 #[test]
 fn mass_matrix_is_symmetric_positive_definite_and_matches_rnea_columns() {
     let m = Model::iiwa14();
@@ -14,16 +28,9 @@ fn mass_matrix_is_symmetric_positive_definite_and_matches_rnea_columns() {
     let mut r = rng(3);
     for _ in 0..200 {
         let q = random_q(&m, &mut r);
-        let mm = crba(&m, &mut d, &q).unwrap().clone();
+        let mm = crba_matching_rnea(&m, &mut d, &q);
         assert!((&mm - mm.transpose()).amax() < 1e-14);
         assert!(mm.clone().cholesky().is_some(), "M not positive definite at {q:?}");
-        let g = gravity(&m, &mut d, &q).unwrap().clone();
-        for i in 0..7 {
-            let mut e = vec![0.0; 7];
-            e[i] = 1.0;
-            let col = rnea(&m, &mut d, &q, &[0.0; 7], &e).unwrap() - &g;
-            assert!((col - mm.column(i)).amax() < 1e-12, "column {i}");
-        }
     }
 }
 
@@ -153,14 +160,7 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
     for _ in 0..50 {
         let q = random_q(&m, &mut r);
         let v: Vec<f64> = random_q(&m, &mut r).iter().map(|x| x * 0.7).collect();
-        let mm = crba(&m, &mut d, &q).unwrap().clone();
-        let g = gravity(&m, &mut d, &q).unwrap().clone();
-        for i in 0..3 {
-            let mut e = vec![0.0; 3];
-            e[i] = 1.0;
-            let col = rnea(&m, &mut d, &q, &[0.0; 3], &e).unwrap() - &g;
-            assert!((col - mm.column(i)).amax() < 1e-12, "column {i}");
-        }
+        let mm = crba_matching_rnea(&m, &mut d, &q);
         let nle = nonlinear_effects(&m, &mut d, &q, &v).unwrap().clone();
         forward_kinematics(&m, &mut d, &q).unwrap();
         assert!((crba_after_fk(&m, &mut d).unwrap() - &mm).amax() < 1e-15);
