@@ -57,11 +57,17 @@ fn join(a: Vector3<f64>, b: Vector3<f64>) -> Vector6<f64> {
 /// that coincides with T: ḋ = -Rᵀ v_P, ω = -Rᵀ ω_E, hence J = -diag(Rᵀ, Rᵀ) J_P and
 /// J̇ q̇ = [Rᵀ (2 ω_E × v_P - a_P); -Rᵀ ω̇_E] with a_P, ω̇_E the bias accelerations at q̈ = 0.
 pub fn tool_output<const N: usize>(model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64]) -> Result<ToolOutput<N>> {
-    if model.nq() != N {
-        return Err(ControlError::JointCount { got: model.nq(), expected: N });
+    scanservo_kinematics::forward_kinematics(model, data, q)?;
+    tool_output_after_fk(model, data, setup, qd)
+}
+
+/// [`tool_output`] at the configuration of the last
+/// [`scanservo_kinematics::forward_kinematics`] in `data` (its poses are reused).
+pub fn tool_output_after_fk<const N: usize>(model: &Model, data: &mut Data, setup: &Setup, qd: &[f64]) -> Result<ToolOutput<N>> {
+    if model.nq() != N || qd.len() != N {
+        return Err(ControlError::JointCount { got: if model.nq() != N { model.nq() } else { qd.len() }, expected: N });
     }
     let iso_b_t = setup.iso_w_b.inverse() * setup.iso_w_t;
-    scanservo_kinematics::forward_kinematics(model, data, q)?;
     let iso_b_e = scanservo_kinematics::frame_pose(model, data, setup.flange)?;
     let offset = (iso_b_e.inverse() * nalgebra::Point3::from(iso_b_t.translation.vector)).coords;
     // One FK serves the pose, the Jacobian and the bias acceleration.
@@ -241,7 +247,19 @@ impl<const N: usize> Controller<N> {
     /// with pose estimation, the filtered ICP estimate (fusion 4.15-4.17). Uses the model
     /// (nominal) for everything. Allocates nothing.
     pub fn step(&mut self, model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64], desired: &Desired, estimate: Option<&FilteredPose>) -> Result<&SVector<f64, N>> {
-        let nominal = tool_output::<N>(model, data, setup, q, qd)?;
+        scanservo_kinematics::forward_kinematics(model, data, q)?;
+        self.step_after_fk(model, data, setup, q, qd, desired, estimate)
+    }
+
+    /// [`Controller::step`] when `data` already holds
+    /// [`scanservo_kinematics::forward_kinematics`] at `q` (the loop needs the nominal
+    /// flange pose for the scan anyway; one FK then serves both).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_after_fk(&mut self, model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64], desired: &Desired, estimate: Option<&FilteredPose>) -> Result<&SVector<f64, N>> {
+        if q.len() != N {
+            return Err(ControlError::JointCount { got: q.len(), expected: N });
+        }
+        let nominal = tool_output_after_fk::<N>(model, data, setup, qd)?;
         let y = match estimate {
             Some(e) => fuse(&nominal, e),
             None => nominal,
@@ -265,7 +283,7 @@ impl<const N: usize> Controller<N> {
         self.integral += join(e_t, e_o) * self.params.dt;
         self.errors = ControlErrors { translation: e_t, orientation: e_o };
         // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
-        // tool_output ran the forward kinematics at q: NLE and CRBA reuse its transforms.
+        // The forward kinematics at q is in `data`: NLE and CRBA reuse its transforms.
         let nle = nonlinear_effects_after_fk(model, data, qd)?;
         let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
         let m = crba_after_fk(model, data)?;

@@ -20,7 +20,7 @@ mod path;
 mod trajectory;
 mod zoh;
 
-pub use controller::{fuse, orientation_error, tool_output, ControlErrors, ControlLaw, Controller, ControllerParams, Gains, Setup, ToolOutput};
+pub use controller::{fuse, orientation_error, tool_output, tool_output_after_fk, ControlErrors, ControlLaw, Controller, ControllerParams, Gains, Setup, ToolOutput};
 pub use error::{ControlError, Result};
 pub use filter::{FilteredPose, PoseFilter, PoseFilterParams};
 pub use jet::{Jet, Jet3};

@@ -5,7 +5,7 @@
 
 use nalgebra::{DVector, Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
 use scanservo_control::*;
-use scanservo_kinematics::{forward_dynamics, Data, Model};
+use scanservo_kinematics::{rk4_step, Data, Model};
 
 fn setup(model: &Model) -> Setup {
     let rot = |rows: [[f64; 3]; 3]| UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&rows.concat())));
@@ -39,18 +39,7 @@ fn run(plant: &Model, nominal: &Model, params: ControllerParams, desired: &Desir
     for _ in 0..(seconds / dt) as usize {
         let tau = *ctrl.step(nominal, &mut dn, &s, q.as_slice(), v.as_slice(), desired, None).unwrap();
         errors.push(ctrl.errors().translation);
-        let tau = tau.as_slice().to_vec();
-        let mut f = |q: &DVector<f64>, v: &DVector<f64>| forward_dynamics(plant, &mut dp, q.as_slice(), v.as_slice(), &tau).unwrap().clone();
-        let k1v = f(&q, &v);
-        let k1q = v.clone();
-        let k2v = f(&(&q + &k1q * (dt / 2.0)), &(&v + &k1v * (dt / 2.0)));
-        let k2q = &v + &k1v * (dt / 2.0);
-        let k3v = f(&(&q + &k2q * (dt / 2.0)), &(&v + &k2v * (dt / 2.0)));
-        let k3q = &v + &k2v * (dt / 2.0);
-        let k4v = f(&(&q + &k3q * dt), &(&v + &k3v * dt));
-        let k4q = &v + &k3v * dt;
-        q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
-        v += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
+        rk4_step(plant, &mut dp, q.as_mut_slice(), v.as_mut_slice(), tau.as_slice(), dt).unwrap();
     }
     errors
 }

@@ -40,6 +40,8 @@ pub struct Data {
     pub(crate) comp_inertia: Vec<Matrix3<f64>>,
     pub(crate) chol: DMatrix<f64>,
     pub(crate) rhs: DVector<f64>,
+    /// Stages of [`crate::rk4_step`]: 8 vectors of length nq.
+    pub(crate) rk4: Vec<f64>,
 }
 
 impl Data {
@@ -68,6 +70,7 @@ impl Data {
             comp_inertia: vec![Matrix3::zeros(); n],
             chol: DMatrix::zeros(n, n),
             rhs: DVector::zeros(n),
+            rk4: vec![0.0; 8 * n],
         }
     }
 

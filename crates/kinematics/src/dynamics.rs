@@ -260,6 +260,55 @@ fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], 
     true
 }
 
+/// One classical Runge-Kutta (RK4) step of length `h` of the free motion
+/// `q̈ = M(q)⁻¹ (τ - C(q, q̇) q̇ - g(q))` with the torque held, in place on `q` and `v`
+/// (four [`forward_dynamics`]). Allocates nothing; on an error `q` and `v` are unchanged.
+pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+    check(model, data, "q", q)?;
+    check(model, data, "v", v)?;
+    check(model, data, "tau", tau)?;
+    let mut buf = std::mem::take(&mut data.rk4);
+    let result = rk4_stages(model, data, &mut buf, q, v, tau, h);
+    data.rk4 = buf;
+    result
+}
+
+fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+    let n = model.nq();
+    if buf.len() != 8 * n {
+        return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: buf.len() / 8, expected: n });
+    }
+    let (qs, rest) = buf.split_at_mut(n);
+    let (a1, rest) = rest.split_at_mut(n);
+    let (a2, rest) = rest.split_at_mut(n);
+    let (a3, rest) = rest.split_at_mut(n);
+    let (a4, rest) = rest.split_at_mut(n);
+    let (v2, rest) = rest.split_at_mut(n);
+    let (v3, v4) = rest.split_at_mut(n);
+    let accel = |qs: &[f64], vs: &[f64], out: &mut [f64], data: &mut Data| -> Result<()> {
+        out.copy_from_slice(forward_dynamics(model, data, qs, vs, tau)?.as_slice());
+        Ok(())
+    };
+    accel(q, v, a1, data)?;
+    for i in 0..n {
+        (qs[i], v2[i]) = (q[i] + v[i] * (h / 2.0), v[i] + a1[i] * (h / 2.0));
+    }
+    accel(qs, v2, a2, data)?;
+    for i in 0..n {
+        (qs[i], v3[i]) = (q[i] + v2[i] * (h / 2.0), v[i] + a2[i] * (h / 2.0));
+    }
+    accel(qs, v3, a3, data)?;
+    for i in 0..n {
+        (qs[i], v4[i]) = (q[i] + v3[i] * h, v[i] + a3[i] * h);
+    }
+    accel(qs, v4, a4, data)?;
+    for i in 0..n {
+        q[i] += h / 6.0 * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i]);
+        v[i] += h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);
+    }
+    Ok(())
+}
+
 /// Solves `A x = b` for symmetric positive definite `A` in place by `A = L D Lᵀ`: `A`'s
 /// strict lower triangle is overwritten by the unit lower triangular `L`, its diagonal by
 /// `D`, `b` by `x`; the upper triangle is left alone. Returns false if `A` is not positive

@@ -32,7 +32,7 @@ mod model;
 mod urdf;
 
 pub use data::Data;
-pub use dynamics::{ldlt_solve_in_place, crba, crba_after_fk, forward_dynamics, gravity, kinetic_energy, nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rnea};
+pub use dynamics::{ldlt_solve_in_place, crba, crba_after_fk, forward_dynamics, gravity, kinetic_energy, nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step, rnea};
 pub use error::{KinematicsError, Result};
 pub use ik::{inverse_kinematics, IkParams};
 pub use inertia::Inertia;

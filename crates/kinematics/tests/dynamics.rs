@@ -84,20 +84,12 @@ fn unactuated_motion_conserves_energy_under_rk4() {
     };
     let e0 = energy(&q, &v, &mut d);
     let dt = 1e-4;
-    let zero = [0.0; 7];
-    let mut f = |q: &DVector<f64>, v: &DVector<f64>| forward_dynamics(&m, &mut d, q.as_slice(), v.as_slice(), &zero).unwrap().clone();
     for _ in 0..10_000 {
-        let k1v = f(&q, &v);
-        let k1q = v.clone();
-        let k2v = f(&(&q + &k1q * (dt / 2.0)), &(&v + &k1v * (dt / 2.0)));
-        let k2q = &v + &k1v * (dt / 2.0);
-        let k3v = f(&(&q + &k2q * (dt / 2.0)), &(&v + &k2v * (dt / 2.0)));
-        let k3q = &v + &k2v * (dt / 2.0);
-        let k4v = f(&(&q + &k3q * dt), &(&v + &k3v * dt));
-        let k4q = &v + &k3v * dt;
-        q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
-        v += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
+        rk4_step(&m, &mut d, q.as_mut_slice(), v.as_mut_slice(), &[0.0; 7], dt).unwrap();
     }
+    let (q_before, v_before) = (q.clone(), v.clone());
+    assert!(rk4_step(&m, &mut d, q.as_mut_slice(), v.as_mut_slice(), &[0.0; 6], dt).is_err());
+    assert_eq!((&q, &v), (&q_before, &v_before), "a failed step leaves the state alone");
     let e1 = energy(&q, &v, &mut d);
     let scale = kinetic_energy(&m, &mut d, &[0.0; 7], &[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]).unwrap().max(1.0);
     assert!(((e1 - e0) / scale).abs() < 1e-6, "energy drift {} J (E0 {e0})", e1 - e0);

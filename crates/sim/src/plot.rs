@@ -61,7 +61,8 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Recording, title
 /// Writes the error plot of `rec` to `path`: PNG or SVG by the extension.
 pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()> {
     REGISTER.call_once(|| {
-        // The embedded font is valid; a failure would only lose the text, not the plot.
+        // The embedded font parses (tests/plot.rs draws with it); were it ever rejected,
+        // drawing the first text would return FontUnavailable, reported as an error below.
         let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
     });
     let err = |e: &dyn std::fmt::Display| SimError::Io { path: path.display().to_string(), message: e.to_string() };

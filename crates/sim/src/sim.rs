@@ -7,7 +7,7 @@ use nalgebra::{DVector, Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use scanservo_control::{Controller, Desired, FilteredPose, Path, PoseFilter, Setup, Trajectory};
 use scanservo_icp::{register, Status, Target, Workspace};
-use scanservo_kinematics::{forward_dynamics, frame_pose, forward_kinematics, inverse_kinematics, Data, IkParams, Inertia, Model};
+use scanservo_kinematics::{frame_pose, forward_kinematics, inverse_kinematics, rk4_step, Data, IkParams, Inertia, Model};
 use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
 
@@ -181,6 +181,30 @@ pub struct Recording {
     pub icp: Vec<IcpRecord>,
 }
 
+impl Recording {
+    /// Room for `samples` recorded steps and `scans` ICP runs (no growth during a run).
+    pub fn reserve(&mut self, samples: usize, scans: usize) {
+        for series in [
+            &mut self.time_s,
+            &mut self.model_error_mm,
+            &mut self.model_error_deg,
+            &mut self.pose_estimation_error_mm,
+            &mut self.pose_estimation_error_deg,
+            &mut self.control_error_mm,
+            &mut self.control_error_deg,
+            &mut self.total_error_mm,
+            &mut self.total_error_deg,
+            &mut self.path_speed_mm_s,
+            &mut self.desired_speed_mm_s,
+        ] {
+            series.reserve(samples);
+        }
+        self.torques.reserve(samples);
+        self.q.reserve(samples);
+        self.icp.reserve(scans);
+    }
+}
+
 /// The numbers of `summary.json`. Error maxima and RMS values are taken over t >= T_init
 /// (the motion and the final rest); the series in [`Recording`] cover the whole run.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
@@ -299,7 +323,7 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
     let steps = (s.duration() / dt).round() as usize;
     let scan_every = ((s.run.scan_period / dt).round() as usize).max(1);
     let (nominal, real) = (&scene.nominal, &scene.real);
-    let (mut dn, mut dr, mut dm) = (Data::new(nominal), Data::new(real), Data::new(nominal));
+    let (mut dn, mut dr) = (Data::new(nominal), Data::new(real));
     let mut ctrl = Controller::<7>::new(s.controller).map_err(|e| SimError::Setup(e.to_string()))?;
     if s.run.null_space_to_initial {
         ctrl.set_null_space_target(&scene.q0).map_err(|e| SimError::Setup(e.to_string()))?;
@@ -327,7 +351,8 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
     let mut v = DVector::zeros(7);
     let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
     let (mut st_model, mut st_est, mut st_ctrl, mut st_total) = (Stat::default(), Stat::default(), Stat::default(), Stat::default());
-    let mut latencies = Vec::new();
+    let mut latencies = Vec::with_capacity(steps / scan_every + 1);
+    rec.reserve(steps / s.run.record_every + 1, steps / scan_every + 1);
     let mut ap = 0.0f64;
     let mut tau = [0.0; 7];
     let flange = nominal.tip;
@@ -347,8 +372,10 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         // Sensors: real and nominal flange poses from the joint readings.
         forward_kinematics(real, &mut dr, q.as_slice()).map_err(|e| fail(t, e))?;
         let iso_w_o_real = iso_w_b * frame_pose(real, &dr, flange).map_err(|e| fail(t, e))?;
-        forward_kinematics(nominal, &mut dm, q.as_slice()).map_err(|e| fail(t, e))?;
-        let iso_w_o_nom = iso_w_b * frame_pose(nominal, &dm, flange).map_err(|e| fail(t, e))?;
+        // The nominal FK also serves the controller below (`step_after_fk`); nothing in
+        // between touches `dn`.
+        forward_kinematics(nominal, &mut dn, q.as_slice()).map_err(|e| fail(t, e))?;
+        let iso_w_o_nom = iso_w_b * frame_pose(nominal, &dn, flange).map_err(|e| fail(t, e))?;
         // Scanner and ICP every 50 ms (3.22, 3.27-3.28).
         if s.run.estimation && k % scan_every == 0 {
             let iso_s_o = scene.iso_w_s.inverse() * iso_w_o_real;
@@ -394,7 +421,7 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         traj.step();
         let desired: Desired = traj.desired(&scene.path);
         let out = ctrl
-            .step(nominal, &mut dn, &scene.setup, q.as_slice(), v.as_slice(), &desired, s.run.estimation.then_some(&estimate))
+            .step_after_fk(nominal, &mut dn, &scene.setup, q.as_slice(), v.as_slice(), &desired, s.run.estimation.then_some(&estimate))
             .map_err(|e| fail(t, e))?;
         let mut clamped = false;
         for i in 0..7 {
@@ -494,7 +521,7 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         // Plant: the real model, RK4 with the torque held (sub-steps configurable).
         let h = dt / s.run.plant_substeps as f64;
         for _ in 0..s.run.plant_substeps {
-            rk4(real, &mut dr, &mut q, &mut v, &tau, h).map_err(|e| fail(t, e))?;
+            rk4_step(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h).map_err(|e| fail(t, e))?;
         }
         if !q.iter().chain(v.iter()).all(|x| x.is_finite()) {
             return Err(fail(t, "the joint state became non-finite"));
@@ -536,27 +563,4 @@ fn finish(summary: &mut Summary, m: &Stat, e: &Stat, c: &Stat, t: &Stat, icp: &[
     (summary.max_control_error_mm, summary.max_control_error_deg, summary.rms_control_error_mm) = (c.max_mm, c.max_deg, c.rms());
     (summary.max_total_error_mm, summary.max_total_error_deg, summary.rms_total_error_mm) = (t.max_mm, t.max_deg, t.rms());
     summary.path_accuracy_mm = ap;
-}
-
-/// One RK4 step of the plant with the torque held.
-fn rk4(model: &Model, data: &mut Data, q: &mut DVector<f64>, v: &mut DVector<f64>, tau: &[f64; 7], h: f64) -> scanservo_kinematics::Result<()> {
-    let mut f = |qq: &[f64], vv: &[f64]| -> scanservo_kinematics::Result<[f64; 7]> {
-        let a = forward_dynamics(model, data, qq, vv, tau)?;
-        Ok(std::array::from_fn(|i| a[i]))
-    };
-    let q0: [f64; 7] = std::array::from_fn(|i| q[i]);
-    let v0: [f64; 7] = std::array::from_fn(|i| v[i]);
-    let add = |x: &[f64; 7], d: &[f64; 7], s: f64| -> [f64; 7] { std::array::from_fn(|i| x[i] + d[i] * s) };
-    let a1 = f(&q0, &v0)?;
-    let (q2, v2) = (add(&q0, &v0, h / 2.0), add(&v0, &a1, h / 2.0));
-    let a2 = f(&q2, &v2)?;
-    let (q3, v3) = (add(&q0, &v2, h / 2.0), add(&v0, &a2, h / 2.0));
-    let a3 = f(&q3, &v3)?;
-    let (q4, v4) = (add(&q0, &v3, h), add(&v0, &a3, h));
-    let a4 = f(&q4, &v4)?;
-    for i in 0..7 {
-        q[i] = q0[i] + h / 6.0 * (v0[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i]);
-        v[i] = v0[i] + h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);
-    }
-    Ok(())
 }

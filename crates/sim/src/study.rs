@@ -129,12 +129,11 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
                 let h = if offset { h_v } else { Isometry3::identity() };
                 let o_p_v: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * (h * p)).collect(); // (3.30), (3.31)
                 let start = Instant::now();
-                let mut reg = None;
-                for _ in 0..config.timing_repeats.max(1) {
-                    reg = Some(register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?);
+                let mut reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?;
+                for _ in 1..config.timing_repeats {
+                    reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?;
                 }
                 times += start.elapsed().as_secs_f64() / config.timing_repeats.max(1) as f64;
-                let reg = reg.expect("at least one repetition");
                 its += reg.iterations as f64;
                 points += p_s.len() as f64;
                 if !matches!(reg.status, Status::Converged | Status::MaxIterations) {
