@@ -30,4 +30,4 @@ pub use error::{Result, ScannerError};
 pub use io::MeshFormat;
 pub use mesh::{MassProperties, Mesh, MeshReport};
 pub use scan::{BeamStatus, LineScanner, Profile, ScanTarget, ScannerParams};
-pub use workpiece::WorkpieceParams;
+pub use workpiece::{Tessellation, WorkpieceParams};

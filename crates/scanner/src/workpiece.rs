@@ -2,9 +2,15 @@
 //! symmetry (the thesis shows that symmetric surfaces leave the pose unobservable, §3.4),
 //! sized like the thesis's object (Table 3.3: 252 x 230 x 112 mm).
 //!
-//! Construction: an equal-angle cube sphere (6 faces of n x n quads, 12 n² triangles, so any
-//! resolution is reachable) whose radius is modulated by a few smooth, deliberately
-//! incommensurate sine terms and then stretched to the requested bounding box.
+//! Construction: a tessellated sphere whose radius is modulated by a few smooth, deliberately
+//! incommensurate sine terms and then stretched to the requested bounding box. The default
+//! tessellation is geodesic (an icosahedron with every face cut into ν² triangles, 20 ν² in
+//! all): near-equilateral triangles, as a good mesher makes them. That matters for the
+//! thesis's fast ICP (ApPzE, §3.2.3), which takes the plane of the nearest *centroid*: on an
+//! equilateral tiling the region nearest to a centroid is its own triangle, so a point on the
+//! mesh mostly gets its own plane, while on the right triangles of split quads (the
+//! `CubeSphere` option) many points get a neighbour's and the estimate is biased (about 6x
+//! the rotational error on the §3.4 study, see the README).
 //!
 //! How it sits on the flange: the object frame O is the flange frame E (eq. 3.6 context).
 //! The solid lies on the +z side of the flange face, its bounding box centred on the flange
@@ -19,20 +25,34 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, ScannerError};
 use crate::mesh::Mesh;
 
+/// How the generated surface is cut into triangles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Tessellation {
+    /// Geodesic sphere: 20 ν² near-equilateral triangles, `ν = round(sqrt(triangles / 20))`.
+    #[default]
+    Geodesic,
+    /// Equal-angle cube sphere: 6 faces of n x n quads split into two right triangles,
+    /// 12 n² triangles, `n = round(sqrt(triangles / 12))`.
+    CubeSphere,
+}
+
 /// Parameters of the generated workpiece.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorkpieceParams {
-    /// Approximate number of triangles (1e3 ..= 1e6); the mesh has `12 n²` with
-    /// `n = round(sqrt(triangles / 12))`. Default 100 000.
+    /// Approximate number of triangles (1e3 ..= 1e6); the exact count depends on the
+    /// tessellation (100 820 for the default geodesic one). Default 100 000.
     pub triangles: usize,
     /// Bounding box edge lengths along x, y, z (m). Default `[0.252, 0.230, 0.112]`.
     pub size: [f64; 3],
+    /// Triangle layout. Default geodesic.
+    pub tessellation: Tessellation,
 }
 
 impl Default for WorkpieceParams {
     fn default() -> Self {
-        Self { triangles: 100_000, size: [0.252, 0.230, 0.112] }
+        Self { triangles: 100_000, size: [0.252, 0.230, 0.112], tessellation: Tessellation::Geodesic }
     }
 }
 
@@ -72,8 +92,10 @@ impl Mesh {
         if params.size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(ScannerError::InvalidParameter { name: "size", value: params.size[0].min(params.size[1]).min(params.size[2]), reason: "edge lengths must be positive" });
         }
-        let n = ((params.triangles as f64 / 12.0).sqrt().round() as usize).max(2);
-        let (dirs, triangles) = cube_sphere(n);
+        let (dirs, triangles) = match params.tessellation {
+            Tessellation::Geodesic => geodesic_sphere(((params.triangles as f64 / 20.0).sqrt().round() as usize).max(2)),
+            Tessellation::CubeSphere => cube_sphere(((params.triangles as f64 / 12.0).sqrt().round() as usize).max(2)),
+        };
         let mut points: Vec<Point3<f64>> = dirs.iter().map(|d| Point3::from(d * radius(d))).collect();
         // Stretch to the requested box, centred in x and y, resting on z = 0.
         let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
@@ -111,6 +133,54 @@ impl Mesh {
         let h = Vector3::from(size) * 0.5 * 3f64.sqrt();
         Mesh::new(dirs.iter().map(|d| Point3::from(d.component_mul(&h))).collect(), triangles)
     }
+}
+
+/// Unit directions and outward triangles of a geodesic sphere of frequency `nu`: each of the
+/// icosahedron's 20 faces cut into `nu²` triangles, the grid points projected onto the unit
+/// sphere. Grid points on shared edges and corners are merged by their integer barycentric
+/// coordinates on the icosahedron's vertices, so the mesh is closed.
+fn geodesic_sphere(nu: usize) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
+    let g = (1.0 + 5f64.sqrt()) / 2.0;
+    let corners = [
+        [-1.0, g, 0.0], [1.0, g, 0.0], [-1.0, -g, 0.0], [1.0, -g, 0.0],
+        [0.0, -1.0, g], [0.0, 1.0, g], [0.0, -1.0, -g], [0.0, 1.0, -g],
+        [g, 0.0, -1.0], [g, 0.0, 1.0], [-g, 0.0, -1.0], [-g, 0.0, 1.0],
+    ]
+    .map(Vector3::from);
+    // Counter-clockwise seen from outside.
+    const FACES: [[usize; 3]; 20] = [
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ];
+    let mut index: HashMap<[(usize, usize); 3], u32> = HashMap::new();
+    let mut dirs: Vec<Vector3<f64>> = Vec::new();
+    let mut triangles = Vec::with_capacity(20 * nu * nu);
+    let mut grid = vec![0u32; (nu + 1) * (nu + 1)];
+    for face in FACES {
+        for i in 0..=nu {
+            for j in 0..=nu - i {
+                // Weights on the face's corners; the key lists (corner, weight) sorted by
+                // corner with the zero weights as (usize::MAX, 0), the same on every face.
+                let mut key = [(face[0], nu - i - j), (face[1], i), (face[2], j)].map(|(c, w)| if w == 0 { (usize::MAX, 0) } else { (c, w) });
+                key.sort_unstable();
+                grid[i * (nu + 1) + j] = *index.entry(key).or_insert_with(|| {
+                    let p = key.iter().filter(|(_, w)| *w > 0).map(|&(c, w)| corners[c] * w as f64).sum::<Vector3<f64>>();
+                    dirs.push(p.normalize());
+                    (dirs.len() - 1) as u32
+                });
+            }
+        }
+        let at = |i: usize, j: usize| grid[i * (nu + 1) + j];
+        for i in 0..nu {
+            for j in 0..nu - i {
+                triangles.push([at(i, j), at(i + 1, j), at(i, j + 1)]);
+                if j + 1 < nu - i {
+                    triangles.push([at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)]);
+                }
+            }
+        }
+    }
+    (dirs, triangles)
 }
 
 /// Unit directions and outward triangles of an equal-angle cube sphere with n x n quads per

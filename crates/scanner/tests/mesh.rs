@@ -189,3 +189,40 @@ proptest! {
         let _ = Mesh::from_bytes(&stl, MeshFormat::Stl, 1.0);
     }
 }
+
+/// Longest over shortest edge of every triangle, sorted.
+fn edge_ratios(m: &Mesh) -> Vec<f64> {
+    let mut r: Vec<f64> = (0..m.triangles().len())
+        .map(|i| {
+            let [a, b, c] = m.triangle(i);
+            let e = [(b - a).norm(), (c - b).norm(), (a - c).norm()];
+            e.iter().cloned().fold(0.0, f64::max) / e.iter().cloned().fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    r.sort_by(f64::total_cmp);
+    r
+}
+
+#[test]
+fn both_tessellations_are_closed_outward_with_the_expected_counts() {
+    for (tessellation, expected) in [(Tessellation::Geodesic, 20 * 22 * 22), (Tessellation::CubeSphere, 12 * 29 * 29)] {
+        let m = Mesh::workpiece_with(&WorkpieceParams { triangles: 10_000, tessellation, ..Default::default() }).unwrap();
+        assert_eq!(m.triangles().len(), expected, "{tessellation:?}");
+        assert!(m.is_closed(), "{tessellation:?}");
+        // Generated outward: nothing needed flipping, nothing was degenerate.
+        assert_eq!(m.report(), MeshReport::default(), "{tessellation:?}");
+        // Euler characteristic of a sphere: V - E + F = 2 with E = 3F/2.
+        let (v, f) = (m.vertices().len() as i64, m.triangles().len() as i64);
+        assert_eq!(v - 3 * f / 2 + f, 2, "{tessellation:?}");
+    }
+}
+
+#[test]
+fn geodesic_triangles_are_near_equilateral_where_the_cube_sphere_has_right_triangles() {
+    let geo = edge_ratios(&Mesh::workpiece_with(&WorkpieceParams { triangles: 20_000, size: [0.2, 0.2, 0.2], ..Default::default() }).unwrap());
+    let cube = edge_ratios(&Mesh::workpiece_with(&WorkpieceParams { triangles: 20_000, size: [0.2, 0.2, 0.2], tessellation: Tessellation::CubeSphere }).unwrap());
+    let median = |r: &[f64]| r[r.len() / 2];
+    // A right isosceles triangle has sqrt(2) = 1.41; an equilateral one 1.
+    assert!(median(&geo) < 1.25, "geodesic median edge ratio {}", median(&geo));
+    assert!(median(&cube) > 1.35, "cube-sphere median edge ratio {}", median(&cube));
+}

@@ -74,7 +74,14 @@ pub struct WorkpieceConfig {
     pub file: String,
     /// Scale of the file's units to m. Default 1e-3 (CAD in mm).
     pub scale: f64,
-    /// Generator settings.
+    /// Generator settings. Default: 1e5 triangles as a cube sphere (`tessellation =
+    /// "cube_sphere"`), unlike the generator's own default (geodesic). The scenario's
+    /// decisions (holder offset, course, initial configuration) and the results in the README
+    /// were worked out on it. The geodesic mesh cuts ApPzE's bias about fivefold (preset
+    /// `ideal`: 0.009 mm / 0.03 deg instead of 0.045 mm / 0.19 deg) but moves the course's
+    /// start by about 1 mm, which selects an arm configuration whose model error changes
+    /// faster under the 50 ms sampling (`estimation`: 0.62 mm / 0.91 deg instead of
+    /// 0.51 mm / 0.57 deg) and whose first cold registrations exceed the 5 deg rejection.
     pub generator: WorkpieceParams,
     /// Translation of the mesh in O = E (m). Default [0, 0, -0.087]: the generated solid
     /// (z from 0 to 112 mm) sits in a holder around the flange with its top 25 mm in front
@@ -86,7 +93,12 @@ pub struct WorkpieceConfig {
 
 impl Default for WorkpieceConfig {
     fn default() -> Self {
-        Self { file: String::new(), scale: 1e-3, generator: WorkpieceParams::default(), offset: [0.0, 0.0, -0.087] }
+        Self {
+            file: String::new(),
+            scale: 1e-3,
+            generator: WorkpieceParams { tessellation: scanservo_scanner::Tessellation::CubeSphere, ..WorkpieceParams::default() },
+            offset: [0.0, 0.0, -0.087],
+        }
     }
 }
 

@@ -105,25 +105,55 @@ impl Scene {
             .map_err(|e| setup_err(&e))?;
         let setup = Setup { iso_w_b, iso_w_t, iso_e_o: Isometry3::identity(), flange: nominal.tip };
         // Initial configuration: the tool on the path start, null space pulled toward q = 0.
-        let start = path.frame(0.0);
-        let iso_o_k = Isometry3::from_parts(
-            nalgebra::Translation3::from(start.position),
-            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(start.rotation)),
-        );
-        let iso_b_e = iso_w_b.inverse() * iso_w_t * iso_o_k.inverse();
+        // The arm's redundancy leaves several branches. Of those that can follow the whole
+        // path (each distinct solution is followed by warm-started IK with the null space
+        // holding it, as the controller's does) within 95 % of every joint's range, the one
+        // farthest from the joint limits at the start is kept.
+        let iso_b_e_at = |p: f64| {
+            let f = path.frame(p);
+            let iso_o_k = Isometry3::from_parts(
+                nalgebra::Translation3::from(f.position),
+                nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(f.rotation)),
+            );
+            iso_w_b.inverse() * iso_w_t * iso_o_k.inverse()
+        };
+        let margin = |q: &[f64]| nominal.joints.iter().zip(q).map(|(j, q)| 1.0 - (q / j.upper).abs()).fold(f64::INFINITY, f64::min);
         let mut data = Data::new(&nominal);
-        // Several deterministic starts; keep the solution farthest from the joint limits.
         let params = IkParams { max_iterations: 500, ..IkParams::default() };
-        let mut best: Option<(f64, Vec<f64>)> = None;
+        let mut candidates: Vec<Vec<f64>> = Vec::new();
         for k in 0..48 {
             let g: Vec<f64> = (0..7).map(|j| ((k * 7 + j * 3) % 11) as f64 / 10.0 * 2.4 - 1.2).collect();
-            let Ok(q) = inverse_kinematics(&nominal, &mut data, nominal.tip, &iso_b_e, &g, Some(&[0.0; 7]), &params) else { continue };
-            let margin = nominal.joints.iter().zip(q.iter()).map(|(j, q)| 1.0 - (q / j.upper).abs()).fold(f64::INFINITY, f64::min);
-            if best.as_ref().is_none_or(|(m, _)| margin > *m) {
-                best = Some((margin, q.as_slice().to_vec()));
+            let Ok(q) = inverse_kinematics(&nominal, &mut data, nominal.tip, &iso_b_e_at(0.0), &g, Some(&[0.0; 7]), &params) else { continue };
+            let q = q.as_slice().to_vec();
+            if candidates.iter().all(|c| c.iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 1e-3) {
+                candidates.push(q);
             }
         }
-        let (_, q0) = best.ok_or_else(|| SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()))?;
+        // Samples every 5 mm or so along the path.
+        let length = path.length();
+        let samples = ((length / 0.005).ceil() as usize).max(1);
+        if candidates.is_empty() {
+            return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
+        }
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        for q_start in candidates {
+            let mut q = q_start.clone();
+            let mut feasible = true;
+            for i in 1..=samples {
+                match inverse_kinematics(&nominal, &mut data, nominal.tip, &iso_b_e_at(length * i as f64 / samples as f64), &q, Some(&q_start), &params) {
+                    Ok(next) if margin(next.as_slice()) > 0.05 => q = next.as_slice().to_vec(),
+                    _ => {
+                        feasible = false;
+                        break;
+                    }
+                }
+            }
+            let start_margin = margin(&q_start);
+            if feasible && best.as_ref().is_none_or(|(m, _)| start_margin > *m) {
+                best = Some((start_margin, q_start));
+            }
+        }
+        let (_, q0) = best.ok_or_else(|| SimError::Setup("no inverse-kinematics branch from the path start follows the whole path within 95 % of the joint ranges".into()))?;
         Ok(Self { scenario: scenario.clone(), nominal, real, mesh, target, scan_target, path, setup, iso_w_s, q0 })
     }
 }
