@@ -176,8 +176,8 @@ impl Target {
         dx * dx + dy * dy + dz * dz
     }
 
-    /// Descends from triangle `start` over 1-rings to a triangle whose centroid is nearer to
-    /// `p` than every centroid of its 1-ring. Cheaper than a kd-tree query when `start` is
+    /// Descends from triangle `start` (across edges, then over 1-rings) to a triangle whose
+    /// centroid is nearer to `p` than every centroid of its 1-ring. Cheaper than a kd-tree query when `start` is
     /// close (the previous iteration's or the previous scan point's answer). On a fine,
     /// smooth mesh this local minimum is the global one for points near the surface; the
     /// tests compare it with the kd-tree. Returns the triangle, its squared distance and the
@@ -189,6 +189,22 @@ impl Target {
     pub fn walk_nearest_centroid(&self, p: &Vector3<f64>, start: usize) -> (usize, f64, f64) {
         let mut best = (start, self.centroid_d2(start, p));
         for _ in 0..256 {
+            // Most of the way goes across edges, three centroids a step; the 1-ring (about
+            // twelve) is only looked at to confirm the minimum and for the margin.
+            for _ in 0..256 {
+                let current = best.0;
+                for o in self.edge_neighbours[current] {
+                    if o != NONE {
+                        let d = self.centroid_d2(o as usize, p);
+                        if d < best.1 {
+                            best = (o as usize, d);
+                        }
+                    }
+                }
+                if best.0 == current {
+                    break;
+                }
+            }
             let current = best.0;
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {
