@@ -156,7 +156,8 @@ struct Pair {
     /// Distance from the point to `q` at the last search (squared centroid distance for
     /// ApPzE).
     d: f64,
-    /// ApPzE: smallest squared distance to a centroid of the 1-ring at the last search.
+    /// ApPzE: lower bound of the squared distance to the other centroids of the 1-ring at the
+    /// last search.
     margin: f64,
     /// How far the point moved since the last search (m).
     moved: f64,

@@ -29,6 +29,10 @@ pub struct Target {
     /// `ring[ring_offsets[t]..ring_offsets[t + 1]]`.
     ring_offsets: Vec<u32>,
     ring: Vec<u32>,
+    /// Half the smallest distance from each triangle's centroid to the centroid of a 1-ring
+    /// triangle that is not an edge neighbour (infinite if there is none): a point nearer
+    /// than that to the centroid is nearer to it than to all of those (triangle inequality).
+    clearance: Vec<f64>,
 }
 
 impl std::fmt::Debug for Target {
@@ -101,6 +105,7 @@ impl Target {
             edge_neighbours: Vec::new(),
             ring_offsets: vec![0],
             ring: Vec::new(),
+            clearance: Vec::new(),
         };
         let mut around: Vec<u32> = Vec::new();
         for (t, tri) in target.triangles.iter().enumerate() {
@@ -122,6 +127,13 @@ impl Target {
                     *slot = target.faces_at(u).iter().copied().find(|&o| o as usize != t && target.triangles[o as usize].contains(&v)).unwrap_or(NONE);
                 }
                 out
+            })
+            .collect();
+        target.clearance = (0..target.triangles.len())
+            .map(|t| {
+                let c = Vector3::from(target.centroids[t]);
+                let edge = target.edge_neighbours[t];
+                0.5 * target.ring(t).iter().filter(|o| !edge.contains(o)).map(|&o| target.centroid_d2(o as usize, &c)).fold(f64::INFINITY, f64::min).sqrt()
             })
             .collect();
         Ok(target)
@@ -177,27 +189,31 @@ impl Target {
     }
 
     /// Descends from triangle `start` (across edges, then over 1-rings) to a triangle whose
-    /// centroid is nearer to `p` than every centroid of its 1-ring. Cheaper than a kd-tree query when `start` is
-    /// close (the previous iteration's or the previous scan point's answer). On a fine,
-    /// smooth mesh this local minimum is the global one for points near the surface; the
-    /// tests compare it with the kd-tree. Returns the triangle, its squared distance and the
-    /// smallest squared distance among its 1-ring (the margin [`register`] uses to skip
-    /// searches for points that barely moved).
+    /// centroid is nearer to `p` than every centroid of its 1-ring. Cheaper than a kd-tree
+    /// query when `start` is close (the previous iteration's or the previous scan point's
+    /// answer). On a fine, smooth mesh this local minimum is the global one for points near
+    /// the surface; the tests compare it with the kd-tree. Returns the triangle, its squared
+    /// distance and a lower bound of the squared distance to every other centroid of its
+    /// 1-ring (the margin [`register`] uses to skip searches for points that barely moved).
     ///
     /// [`register`]: crate::register
     #[inline]
     pub fn walk_nearest_centroid(&self, p: &Vector3<f64>, start: usize) -> (usize, f64, f64) {
         let mut best = (start, self.centroid_d2(start, p));
         for _ in 0..256 {
-            // Most of the way goes across edges, three centroids a step; the 1-ring (about
-            // twelve) is only looked at to confirm the minimum and for the margin.
+            // Most of the way goes across edges, three centroids a step.
+            let mut edge_min = f64::INFINITY;
             for _ in 0..256 {
                 let current = best.0;
+                edge_min = f64::INFINITY;
                 for o in self.edge_neighbours[current] {
                     if o != NONE {
                         let d = self.centroid_d2(o as usize, p);
                         if d < best.1 {
+                            edge_min = edge_min.min(best.1);
                             best = (o as usize, d);
+                        } else {
+                            edge_min = edge_min.min(d);
                         }
                     }
                 }
@@ -205,7 +221,15 @@ impl Target {
                     break;
                 }
             }
+            // Nearer than every edge neighbour; the rest of the 1-ring (about nine) is only
+            // looked at when the point is not within the triangle's clearance of its
+            // centroid (near a corner), and the margin is then a lower bound.
             let current = best.0;
+            let d = best.1.sqrt();
+            let clearance = self.clearance[current];
+            if d < clearance {
+                return (current, best.1, edge_min.min((2.0 * clearance - d).powi(2)));
+            }
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {
                 let d = self.centroid_d2(o as usize, p);

@@ -95,11 +95,15 @@ fn walks_agree_with_kd_tree_and_bvh() {
         let far_start = target.nearest_centroid(&(p + Vector3::new(0.002, -0.001, 0.0))).0;
         let (walk_q, wt) = target.walk_closest_point(&p, far_start);
         assert!((walk_q - exact_q).norm() < 1e-12, "far walk: dist walk {:e} exact {:e}, tri {wt} feature {:?}, start {far_start}", (walk_q - p).norm(), (exact_q - p).norm(), target.closest_on(&p, wt).1);
-        let (tw, dw, _) = target.walk_nearest_centroid(&p, far_start);
+        let (tw, dw, margin) = target.walk_nearest_centroid(&p, far_start);
         let (_, dk) = target.nearest_centroid(&p);
         if tw != t0 && (dw - dk).abs() > 1e-18 {
             centroid_mismatch += 1;
         }
+        // The margin bounds the distance to every other centroid of the 1-ring from below
+        // (the skip test of later iterations relies on it) and is not below the own one.
+        let ring_min = target.ring(tw).iter().map(|&o| (target.centroid(o as usize) - p).norm_squared()).fold(f64::INFINITY, f64::min);
+        assert!(margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12), "margin {margin:e}, ring {ring_min:e}, own {dw:e}");
     }
     assert_eq!(centroid_mismatch, 0, "centroid walk missed the kd-tree answer");
 }
