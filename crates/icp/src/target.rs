@@ -33,6 +33,10 @@ pub struct Target {
     /// triangle that is not an edge neighbour (infinite if there is none): a point nearer
     /// than that to the centroid is nearer to it than to all of those (triangle inequality).
     clearance: Vec<f64>,
+    /// Per triangle and edge: the side of the triangle's plane on which the neighbour across
+    /// that edge bends, the sign of `n · (v - a)` for its far vertex v (-1 convex, +1
+    /// concave, 0 flat or no neighbour).
+    bend: Vec<[i8; 3]>,
 }
 
 impl std::fmt::Debug for Target {
@@ -106,6 +110,7 @@ impl Target {
             ring_offsets: vec![0],
             ring: Vec::new(),
             clearance: Vec::new(),
+            bend: Vec::new(),
         };
         let mut around: Vec<u32> = Vec::new();
         for (t, tri) in target.triangles.iter().enumerate() {
@@ -127,6 +132,19 @@ impl Target {
                     *slot = target.faces_at(u).iter().copied().find(|&o| o as usize != t && target.triangles[o as usize].contains(&v)).unwrap_or(NONE);
                 }
                 out
+            })
+            .collect();
+        target.bend = (0..target.triangles.len())
+            .map(|t| {
+                let tri = target.triangles[t];
+                let (n, a) = (target.normals[t], target.vertices[tri[0] as usize]);
+                target.edge_neighbours[t].map(|o| {
+                    if o == NONE {
+                        return 0;
+                    }
+                    let far = target.triangles[o as usize].iter().copied().find(|v| !tri.contains(v));
+                    far.map_or(0, |v| n.dot(&(target.vertices[v as usize] - a)).signum() as i8)
+                })
             })
             .collect();
         target.clearance = (0..target.triangles.len())
@@ -300,11 +318,17 @@ impl Target {
             };
             match feature {
                 // On the concave side of a faceted surface a neighbour's interior can hold a
-                // closer projection too: look across the three edges before stopping.
+                // closer projection too: look across the edges before stopping. A neighbour
+                // that bends away to the far side of this face's plane from p cannot hold a
+                // closer point (all of it is at least the plane distance away): skipped.
                 Feature::Face => {
                     let (mut bq, mut bf, mut bt, mut bd) = (q, feature, t, d2);
-                    for o in self.edge_neighbours[t] {
-                        improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
+                    let side = self.normals[t].dot(&(p - q));
+                    for (o, bend) in self.edge_neighbours[t].into_iter().zip(self.bend[t]) {
+                        let beyond = if side >= 0.0 { bend <= 0 } else { bend >= 0 };
+                        if !beyond {
+                            improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
+                        }
                     }
                     (q, feature, t, d2) = (bq, bf, bt, bd);
                 }
