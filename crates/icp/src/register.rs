@@ -247,8 +247,10 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
             _ => solve_point_to_plane(&system, &c, params.damping, params.prior, &mut accumulated),
         };
+        // As a matrix: 9 products a point instead of a quaternion rotation.
+        let (rot, shift) = (step.rotation.to_rotation_matrix(), step.translation.vector);
         for (p, pair) in ws.current.iter_mut().zip(ws.pairs.iter_mut()) {
-            let moved = step.transform_point(&Point3::from(*p)).coords;
+            let moved = rot * *p + shift;
             pair.moved += (moved - *p).norm();
             *p = moved;
         }
