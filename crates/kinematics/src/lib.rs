@@ -29,6 +29,7 @@ mod ik;
 mod inertia;
 mod kinematics;
 mod model;
+mod trig;
 mod urdf;
 
 pub use data::Data;

@@ -73,7 +73,7 @@ impl Joint {
         let r = self.placement.rotation.matrix();
         match self.kind {
             JointType::Revolute => {
-                let (s, c) = q.sin_cos();
+                let (s, c) = crate::trig::sin_cos(q);
                 let rot = if self.axis_is_z {
                     // R_placement * Rz(q): only the first two columns change.
                     let c0 = r.column(0);
