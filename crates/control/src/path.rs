@@ -81,14 +81,26 @@ impl Spline3 {
         self.segments.len()
     }
 
+    /// Segment and local parameter of t ∈ [0, segments].
+    #[inline]
+    fn locate(&self, t: f64) -> (&[Vector3<f64>; 6], f64) {
+        let i = (t.floor().max(0.0) as usize).min(self.segments.len() - 1);
+        (&self.segments[i], t - i as f64)
+    }
+
+    /// First derivative at t (the arc-length integrand and the Newton slope need no more).
+    #[inline]
+    fn eval_d1(&self, t: f64) -> Vector3<f64> {
+        let (a, u) = self.locate(t);
+        a[1] + (a[2] * 2.0 + (a[3] * 3.0 + (a[4] * 4.0 + a[5] * 5.0 * u) * u) * u) * u
+    }
+
     /// Value and derivatives 1..=3 at parameter t ∈ [0, segments].
     #[inline]
     fn eval(&self, t: f64) -> [Vector3<f64>; 4] {
-        let i = (t.floor().max(0.0) as usize).min(self.segments.len() - 1);
-        let u = t - i as f64;
-        let a = &self.segments[i];
+        let (a, u) = self.locate(t);
         let p = a[0] + (a[1] + (a[2] + (a[3] + (a[4] + a[5] * u) * u) * u) * u) * u;
-        let d1 = a[1] + (a[2] * 2.0 + (a[3] * 3.0 + (a[4] * 4.0 + a[5] * 5.0 * u) * u) * u) * u;
+        let d1 = self.eval_d1(t);
         let d2 = a[2] * 2.0 + (a[3] * 6.0 + (a[4] * 12.0 + a[5] * 20.0 * u) * u) * u;
         let d3 = a[3] * 6.0 + (a[4] * 24.0 + a[5] * 60.0 * u) * u;
         [p, d1, d2, d3]
@@ -256,7 +268,7 @@ impl Path {
         let h = 1.0 / SUB as f64;
         let (lo, hi) = (k as f64 * h, (k + 1) as f64 * h);
         let (s_lo, ds) = (self.cumulative[k], self.cumulative[k + 1] - self.cumulative[k]);
-        let speed = |t: f64| self.position.eval(t)[1].norm();
+        let speed = |t: f64| self.position.eval_d1(t).norm();
         let u = (p - s_lo) / ds;
         let (h00, h10, h01, h11) = ((1.0 + 2.0 * u) * (1.0 - u) * (1.0 - u), u * (1.0 - u) * (1.0 - u), u * u * (3.0 - 2.0 * u), u * u * (u - 1.0));
         let mut t = (lo * h00 + hi * h01 + ds * (h10 / speed(lo) + h11 / speed(hi))).clamp(lo, hi);
@@ -303,5 +315,5 @@ impl Path {
 
 fn segment_length(spline: &Spline3, a: f64, b: f64) -> f64 {
     let (mid, half) = ((a + b) * 0.5, (b - a) * 0.5);
-    GAUSS.iter().map(|(x, w)| w * spline.eval(mid + half * x)[1].norm()).sum::<f64>() * half
+    GAUSS.iter().map(|(x, w)| w * spline.eval_d1(mid + half * x).norm()).sum::<f64>() * half
 }
