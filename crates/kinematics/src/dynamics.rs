@@ -228,25 +228,33 @@ pub fn forward_dynamics<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f
     check(model, data, "tau", tau)?;
     // The whole chain with the size as a constant for the common arms (the plant calls this
     // four times per RK4 step): unrolled loops, no bounds checks.
-    let solved = match model.nq() {
-        7 => forward_dynamics_sized(model, data, q, v, tau, 7),
-        6 => forward_dynamics_sized(model, data, q, v, tau, 6),
-        n => forward_dynamics_sized(model, data, q, v, tau, n),
-    };
-    if !solved {
-        return Err(KinematicsError::SingularMassMatrix);
-    }
+    forward_dynamics_unchecked(model, data, q, v, tau, false)?;
     Ok(&data.qdd)
 }
 
+/// Forward dynamics into `data.qdd` without the size checks; with `after_fk` the joint
+/// transforms and body poses of a [`crate::forward_kinematics`] at `q` are reused.
+fn forward_dynamics_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], after_fk: bool) -> Result<()> {
+    let solved = match model.nq() {
+        7 => forward_dynamics_sized(model, data, q, v, tau, 7, after_fk),
+        6 => forward_dynamics_sized(model, data, q, v, tau, 6, after_fk),
+        n => forward_dynamics_sized(model, data, q, v, tau, n, after_fk),
+    };
+    if solved { Ok(()) } else { Err(KinematicsError::SingularMassMatrix) }
+}
+
 #[inline(always)]
-fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], n: usize) -> bool {
-    joint_transforms(model, data, &q[..n]);
+fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], n: usize, after_fk: bool) -> bool {
+    if !after_fk {
+        joint_transforms(model, data, &q[..n]);
+    }
     forward_pass(model, data, Some(v), None, true, n);
     let mut nle = std::mem::take(&mut data.nle);
     backward_pass(model, data, &mut nle);
     data.nle = nle;
-    compose_base_poses(data, n);
+    if !after_fk {
+        compose_base_poses(data, n);
+    }
     crba_sized(model, data, n);
     let (m, chol, rhs) = (&data.mass_matrix.as_slice()[..n * n], &mut data.chol.as_mut_slice()[..n * n], &mut data.rhs.as_mut_slice()[..n]);
     chol.copy_from_slice(m);
@@ -268,12 +276,27 @@ pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], ta
     check(model, data, "v", v)?;
     check(model, data, "tau", tau)?;
     let mut buf = std::mem::take(&mut data.rk4);
-    let result = rk4_stages(model, data, &mut buf, q, v, tau, h);
+    let result = rk4_stages(model, data, &mut buf, q, v, tau, h, false);
     data.rk4 = buf;
     result
 }
 
-fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+/// [`rk4_step`] right after [`crate::forward_kinematics`] at `q` with the same model and
+/// data: the first stage reuses its joint transforms and body poses (a plant that needs the
+/// real poses every step anyway saves one seventh of the joint transforms). Bit-identical to
+/// [`rk4_step`] when that holds; wrong if anything changed `data`'s poses in between.
+pub fn rk4_step_after_fk(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+    check(model, data, "q", q)?;
+    check(model, data, "v", v)?;
+    check(model, data, "tau", tau)?;
+    let mut buf = std::mem::take(&mut data.rk4);
+    let result = rk4_stages(model, data, &mut buf, q, v, tau, h, true);
+    data.rk4 = buf;
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64, after_fk: bool) -> Result<()> {
     let n = model.nq();
     if buf.len() != 8 * n {
         return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: buf.len() / 8, expected: n });
@@ -285,23 +308,24 @@ fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v:
     let (a4, rest) = rest.split_at_mut(n);
     let (v2, rest) = rest.split_at_mut(n);
     let (v3, v4) = rest.split_at_mut(n);
-    let accel = |qs: &[f64], vs: &[f64], out: &mut [f64], data: &mut Data| -> Result<()> {
-        out.copy_from_slice(forward_dynamics(model, data, qs, vs, tau)?.as_slice());
+    let accel = |qs: &[f64], vs: &[f64], out: &mut [f64], data: &mut Data, after_fk: bool| -> Result<()> {
+        forward_dynamics_unchecked(model, data, qs, vs, tau, after_fk)?;
+        out.copy_from_slice(&data.qdd.as_slice()[..n]);
         Ok(())
     };
-    accel(q, v, a1, data)?;
+    accel(q, v, a1, data, after_fk)?;
     for i in 0..n {
         (qs[i], v2[i]) = (q[i] + v[i] * (h / 2.0), v[i] + a1[i] * (h / 2.0));
     }
-    accel(qs, v2, a2, data)?;
+    accel(qs, v2, a2, data, false)?;
     for i in 0..n {
         (qs[i], v3[i]) = (q[i] + v2[i] * (h / 2.0), v[i] + a2[i] * (h / 2.0));
     }
-    accel(qs, v3, a3, data)?;
+    accel(qs, v3, a3, data, false)?;
     for i in 0..n {
         (qs[i], v4[i]) = (q[i] + v3[i] * h, v[i] + a3[i] * h);
     }
-    accel(qs, v4, a4, data)?;
+    accel(qs, v4, a4, data, false)?;
     for i in 0..n {
         q[i] += h / 6.0 * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i]);
         v[i] += h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);

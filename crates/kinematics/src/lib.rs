@@ -33,7 +33,10 @@ mod trig;
 mod urdf;
 
 pub use data::Data;
-pub use dynamics::{ldlt_solve_in_place, crba, crba_after_fk, forward_dynamics, gravity, kinetic_energy, nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step, rnea};
+pub use dynamics::{
+    crba, crba_after_fk, forward_dynamics, gravity, kinetic_energy, ldlt_solve_in_place, nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step,
+    rk4_step_after_fk, rnea,
+};
 pub use error::{KinematicsError, Result};
 pub use ik::{inverse_kinematics, IkParams};
 pub use inertia::Inertia;

@@ -180,3 +180,20 @@ fn ldlt_solves_a_known_system() {
     let (mut wrong, mut b3) = (nalgebra::DMatrix::identity(3, 3), DVector::zeros(4));
     assert!(!ldlt_solve_in_place(&mut wrong, &mut b3));
 }
+
+#[test]
+fn rk4_after_forward_kinematics_is_bit_identical() {
+    // The model with kinematic errors has joint offsets and non-z placements: every part of
+    // the reused poses matters.
+    let m = Model::iiwa14().with_kinematic_errors(&[0.002; 7], &[0.0, 0.0, 0.0, 0.5f64.to_radians(), 0.01, 0.01, 0.01]).unwrap();
+    let (mut d1, mut d2) = (Data::new(&m), Data::new(&m));
+    let (mut q1, mut v1) = (vec![0.2, 0.5, -0.3, -1.0, 0.4, 0.8, 0.1], vec![0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]);
+    let (mut q2, mut v2) = (q1.clone(), v1.clone());
+    let tau = [3.0, -20.0, 1.0, 5.0, 0.5, -0.2, 0.1];
+    for _ in 0..50 {
+        rk4_step(&m, &mut d1, &mut q1, &mut v1, &tau, 1e-3).unwrap();
+        forward_kinematics(&m, &mut d2, &q2).unwrap();
+        rk4_step_after_fk(&m, &mut d2, &mut q2, &mut v2, &tau, 1e-3).unwrap();
+    }
+    assert_eq!((q1, v1), (q2, v2));
+}

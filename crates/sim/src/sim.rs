@@ -7,7 +7,7 @@ use nalgebra::{DVector, Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use scanservo_control::{Controller, Desired, FilteredPose, Path, PoseFilter, Setup, Trajectory};
 use scanservo_icp::{register, Status, Target, Workspace};
-use scanservo_kinematics::{frame_pose, forward_kinematics, inverse_kinematics, rk4_step, Data, IkParams, Inertia, Model};
+use scanservo_kinematics::{frame_pose, forward_kinematics, inverse_kinematics, rk4_step, rk4_step_after_fk, Data, IkParams, Inertia, Model};
 use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
 
@@ -549,8 +549,10 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
             }
         }
         // Plant: the real model, RK4 with the torque held (sub-steps configurable).
+        // The first sub-step reuses the real FK of this step's start (only read since).
         let h = dt / s.run.plant_substeps as f64;
-        for _ in 0..s.run.plant_substeps {
+        rk4_step_after_fk(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h).map_err(|e| fail(t, e))?;
+        for _ in 1..s.run.plant_substeps {
             rk4_step(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h).map_err(|e| fail(t, e))?;
         }
         if !q.iter().chain(v.iter()).all(|x| x.is_finite()) {
