@@ -112,6 +112,7 @@ impl McapRecorder {
         let file = std::fs::File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .profile("")
             .create(BufWriter::new(file))
             .map_err(|e| io_err(&tmp, e))?;
