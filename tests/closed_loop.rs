@@ -125,3 +125,16 @@ fn icp_latency_delays_when_the_estimate_takes_effect() {
     let e = Scene::new(&bad).err().expect("latency of a whole scan period is rejected").to_string();
     assert!(e.contains("loop.icp_latency"), "{e}");
 }
+
+/// On the geodesic mesh the IK solution with the largest joint-limit margin at the path start
+/// would run joint 7 into its limit after 19 s; the initial configuration is therefore taken
+/// only from branches that can follow the whole course, and the run completes.
+#[test]
+fn initial_configuration_follows_the_whole_course() {
+    let mut scenario = Scenario::preset("no-estimation").unwrap();
+    scenario.workpiece.generator.tessellation = scanservo::scanner::Tessellation::Geodesic;
+    let scene = Scene::new(&scenario).unwrap();
+    let r = simulate(&scene, |_| true);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    assert!((r.summary.sim_time_s - 28.714).abs() < 0.01, "{}", r.summary.sim_time_s);
+}
