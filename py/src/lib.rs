@@ -163,11 +163,17 @@ impl Mesh {
         })?;
         Ok(Self::wrap(mesh))
     }
-    /// The generated default workpiece (m).
+    /// The generated default workpiece (m). `tessellation` is "geodesic" (near-equilateral
+    /// triangles, the default) or "cube_sphere" (quads split into right triangles).
     #[staticmethod]
-    #[pyo3(signature = (triangles = 100_000))]
-    fn workpiece(py: Python<'_>, triangles: usize) -> PyResult<Self> {
-        let m = py.detach(|| sc::Mesh::workpiece_with(&sc::WorkpieceParams { triangles, ..Default::default() })).map_err(value_err)?;
+    #[pyo3(signature = (triangles = 100_000, tessellation = "geodesic"))]
+    fn workpiece(py: Python<'_>, triangles: usize, tessellation: &str) -> PyResult<Self> {
+        let tessellation = match tessellation {
+            "geodesic" => sc::Tessellation::Geodesic,
+            "cube_sphere" => sc::Tessellation::CubeSphere,
+            other => return Err(PyValueError::new_err(format!("tessellation must be \"geodesic\" or \"cube_sphere\", not {other:?}"))),
+        };
+        let m = py.detach(|| sc::Mesh::workpiece_with(&sc::WorkpieceParams { triangles, tessellation, ..Default::default() })).map_err(value_err)?;
         Ok(Self::wrap(m))
     }
     #[getter]

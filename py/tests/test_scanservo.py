@@ -56,6 +56,17 @@ def test_icp_recovers_a_known_transform_with_exact_and_refined_variants():
     assert r.eigenvalues.shape == (6,) and not r.degenerate
 
 
+def test_workpiece_tessellations():
+    geo = scanservo.Mesh.workpiece(triangles=10_000)
+    cube = scanservo.Mesh.workpiece(triangles=10_000, tessellation="cube_sphere")
+    assert len(geo.faces) == 20 * 22 * 22 and len(cube.faces) == 12 * 29 * 29
+    # Same surface: the same bounding box.
+    assert np.allclose(geo.vertices.min(0), cube.vertices.min(0), atol=1e-12)
+    assert np.allclose(geo.vertices.max(0), cube.vertices.max(0), atol=1e-12)
+    with pytest.raises(ValueError, match="tessellation"):
+        scanservo.Mesh.workpiece(tessellation="icosphere")
+
+
 def test_scanner_sees_the_workpiece_and_is_reproducible():
     mesh = scanservo.Mesh.workpiece(triangles=20_000)
     scanner = scanservo.LineScanner()
