@@ -206,6 +206,19 @@ impl Target {
         dx * dx + dy * dy + dz * dz
     }
 
+    /// Moves `best` (triangle, squared distance) to triangle `o` if its centroid is nearer to
+    /// `p`; `second` keeps the smallest squared distance of the others seen.
+    #[inline]
+    fn try_centroid(&self, p: &Vector3<f64>, o: u32, best: &mut (usize, f64), second: &mut f64) {
+        let d = self.centroid_d2(o as usize, p);
+        if d < best.1 {
+            *second = second.min(best.1);
+            *best = (o as usize, d);
+        } else {
+            *second = second.min(d);
+        }
+    }
+
     /// Descends from triangle `start` (across edges, then over 1-rings) to a triangle whose
     /// centroid is nearer to `p` than every centroid of its 1-ring. Cheaper than a kd-tree
     /// query when `start` is close (the previous iteration's or the previous scan point's
@@ -226,13 +239,7 @@ impl Target {
                 edge_min = f64::INFINITY;
                 for o in self.edge_neighbours[current] {
                     if o != NONE {
-                        let d = self.centroid_d2(o as usize, p);
-                        if d < best.1 {
-                            edge_min = edge_min.min(best.1);
-                            best = (o as usize, d);
-                        } else {
-                            edge_min = edge_min.min(d);
-                        }
+                        self.try_centroid(p, o, &mut best, &mut edge_min);
                     }
                 }
                 if best.0 == current {
@@ -250,13 +257,7 @@ impl Target {
             }
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {
-                let d = self.centroid_d2(o as usize, p);
-                if d < best.1 {
-                    second = second.min(best.1);
-                    best = (o as usize, d);
-                } else {
-                    second = second.min(d);
-                }
+                self.try_centroid(p, o, &mut best, &mut second);
             }
             if best.0 == current {
                 return (best.0, best.1, second);

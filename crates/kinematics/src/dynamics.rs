@@ -9,7 +9,7 @@ use nalgebra::{DVector, Vector3};
 
 use crate::data::Data;
 use crate::error::{KinematicsError, Result};
-use crate::kinematics::{check, joint_transforms};
+use crate::kinematics::{check, check_data, joint_transforms};
 use crate::model::{JointType, Model};
 
 /// Forward pass of RNEA over bodies `0..count`: angular velocity, angular acceleration and
@@ -125,9 +125,7 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d nalg
 /// [`crba`] at the configuration of the last [`crate::forward_kinematics`] (its body poses
 /// are reused). Allocates nothing.
 pub fn crba_after_fk<'d>(model: &Model, data: &'d mut Data) -> Result<&'d nalgebra::DMatrix<f64>> {
-    if data.tau.len() != model.nq() {
-        return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: data.tau.len(), expected: model.nq() });
-    }
+    check_data(model, data)?;
     crba_from_base_poses(model, data);
     Ok(&data.mass_matrix)
 }
@@ -272,13 +270,7 @@ fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], 
 /// `q̈ = M(q)⁻¹ (τ - C(q, q̇) q̇ - g(q))` with the torque held, in place on `q` and `v`
 /// (four [`forward_dynamics`]). Allocates nothing; on an error `q` and `v` are unchanged.
 pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
-    check(model, data, "q", q)?;
-    check(model, data, "v", v)?;
-    check(model, data, "tau", tau)?;
-    let mut buf = std::mem::take(&mut data.rk4);
-    let result = rk4_stages(model, data, &mut buf, q, v, tau, h, false);
-    data.rk4 = buf;
-    result
+    rk4(model, data, q, v, tau, h, false)
 }
 
 /// [`rk4_step`] right after [`crate::forward_kinematics`] at `q` with the same model and
@@ -286,21 +278,24 @@ pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], ta
 /// real poses every step anyway saves one seventh of the joint transforms). Bit-identical to
 /// [`rk4_step`] when that holds; wrong if anything changed `data`'s poses in between.
 pub fn rk4_step_after_fk(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+    rk4(model, data, q, v, tau, h, true)
+}
+
+fn rk4(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64, after_fk: bool) -> Result<()> {
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     check(model, data, "tau", tau)?;
     let mut buf = std::mem::take(&mut data.rk4);
-    let result = rk4_stages(model, data, &mut buf, q, v, tau, h, true);
+    let result = rk4_stages(model, data, &mut buf, q, v, tau, h, after_fk);
     data.rk4 = buf;
     result
 }
 
+/// The stages in `buf` (`data.rk4`, 8 nq long: [`Data::new`] sizes it from the same joint
+/// count that [`check`] compares, so the splits below always fit).
 #[allow(clippy::too_many_arguments)]
 fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64, after_fk: bool) -> Result<()> {
     let n = model.nq();
-    if buf.len() != 8 * n {
-        return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: buf.len() / 8, expected: n });
-    }
     let (qs, rest) = buf.split_at_mut(n);
     let (a1, rest) = rest.split_at_mut(n);
     let (a2, rest) = rest.split_at_mut(n);

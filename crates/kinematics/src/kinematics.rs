@@ -19,10 +19,17 @@ pub enum Reference {
 
 /// Checks the sizes of `data` and of a joint vector.
 pub(crate) fn check(model: &Model, data: &Data, what: &str, x: &[f64]) -> Result<()> {
+    check_data(model, data)?;
+    model.check_vector(what, x)
+}
+
+/// Checks that `data` was made for `model` (every buffer of a [`Data`] is sized by
+/// [`Data::new`] from the joint count, so one length tells).
+pub(crate) fn check_data(model: &Model, data: &Data) -> Result<()> {
     if data.tau.len() != model.nq() {
         return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: data.tau.len(), expected: model.nq() });
     }
-    model.check_vector(what, x)
+    Ok(())
 }
 
 /// Fills `data.iso_parent_body` for configuration `q` (no checks; callers check).

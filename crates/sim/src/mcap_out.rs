@@ -33,8 +33,13 @@ pub fn base64(bytes: &[u8]) -> String {
     out
 }
 
+/// Simulated time `t` (s) as MCAP/Foxglove nanoseconds (negative times clamp to 0).
+fn nanos(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
 fn stamp(t: f64) -> Value {
-    let ns = (t.max(0.0) * 1e9).round() as u64;
+    let ns = nanos(t);
     json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
 }
 
@@ -67,7 +72,7 @@ fn xyzw(out: &mut String, [x, y, z]: [f64; 3], w: Option<f64>) {
 
 /// Appends Foxglove's `{"sec":..,"nsec":..}` for time `t` (s).
 fn stamp_into(out: &mut String, t: f64) {
-    let ns = (t.max(0.0) * 1e9).round() as u64;
+    let ns = nanos(t);
     let _ = write!(out, "{{\"sec\":{},\"nsec\":{}}}", ns / 1_000_000_000, ns % 1_000_000_000);
 }
 
@@ -136,7 +141,7 @@ impl McapRecorder {
     /// Writes `self.text` as the message.
     fn write_text(&mut self, topic: &'static str, t: f64) -> Result<()> {
         let Some(w) = self.writer.as_mut() else { return Ok(()) };
-        let ns = (t.max(0.0) * 1e9).round() as u64;
+        let ns = nanos(t);
         self.sequence += 1;
         let header = mcap::records::MessageHeader { channel_id: self.channels[topic], sequence: self.sequence, log_time: ns, publish_time: ns };
         w.write_to_known_channel(&header, self.text.as_bytes()).map_err(|e| io_err(&self.tmp, e))

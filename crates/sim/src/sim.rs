@@ -120,18 +120,20 @@ impl Scene {
         let margin = |q: &[f64]| nominal.joints.iter().zip(q).map(|(j, q)| 1.0 - (q / j.upper).abs()).fold(f64::INFINITY, f64::min);
         let mut data = Data::new(&nominal);
         let params = IkParams { max_iterations: 500, ..IkParams::default() };
+        let start = iso_b_e_at(0.0);
         let mut candidates: Vec<Vec<f64>> = Vec::new();
         for k in 0..48 {
             let g: Vec<f64> = (0..7).map(|j| ((k * 7 + j * 3) % 11) as f64 / 10.0 * 2.4 - 1.2).collect();
-            let Ok(q) = inverse_kinematics(&nominal, &mut data, nominal.tip, &iso_b_e_at(0.0), &g, Some(&[0.0; 7]), &params) else { continue };
+            let Ok(q) = inverse_kinematics(&nominal, &mut data, nominal.tip, &start, &g, Some(&[0.0; 7]), &params) else { continue };
             let q = q.as_slice().to_vec();
             if candidates.iter().all(|c| c.iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 1e-3) {
                 candidates.push(q);
             }
         }
-        // Samples every 5 mm or so along the path.
+        // Flange targets every 5 mm or so along the path, shared by all candidates.
         let length = path.length();
         let samples = ((length / 0.005).ceil() as usize).max(1);
+        let targets: Vec<Isometry3<f64>> = (1..=samples).map(|i| iso_b_e_at(length * i as f64 / samples as f64)).collect();
         if candidates.is_empty() {
             return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
         }
@@ -139,8 +141,8 @@ impl Scene {
         for q_start in candidates {
             let mut q = q_start.clone();
             let mut feasible = true;
-            for i in 1..=samples {
-                match inverse_kinematics(&nominal, &mut data, nominal.tip, &iso_b_e_at(length * i as f64 / samples as f64), &q, Some(&q_start), &params) {
+            for iso_b_e in &targets {
+                match inverse_kinematics(&nominal, &mut data, nominal.tip, iso_b_e, &q, Some(&q_start), &params) {
                     Ok(next) if margin(next.as_slice()) > 0.05 => q = next.as_slice().to_vec(),
                     _ => {
                         feasible = false;
