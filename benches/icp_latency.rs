@@ -13,6 +13,7 @@ fn icp(c: &mut Criterion) {
     let mesh = Mesh::workpiece();
     let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
     let target = Target::new(&verts, mesh.triangles()).unwrap();
+    target.prepare_exact();
     let scan_target = ScanTarget::new(mesh).unwrap();
     let iso_s_o = scanservo::sim::sensor_poses(10)[3];
     let h_v = Isometry3::from_parts(Translation3::new(0.0, 0.0, -0.005), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()));
@@ -48,7 +49,15 @@ fn icp(c: &mut Criterion) {
     }
     let mut g = c.benchmark_group("target_build");
     g.sample_size(10);
-    g.bench_function("1e5_triangles", |b| b.iter(|| Target::new(black_box(&verts), Mesh::workpiece().triangles()).unwrap()));
+    let triangles = Mesh::workpiece().triangles().to_vec();
+    g.bench_function("1e5_triangles", |b| b.iter(|| Target::new(black_box(&verts), &triangles).unwrap()));
+    g.bench_function("1e5_triangles_with_bvh", |b| {
+        b.iter(|| {
+            let target = Target::new(black_box(&verts), &triangles).unwrap();
+            target.prepare_exact();
+            target
+        })
+    });
     g.finish();
 }
 

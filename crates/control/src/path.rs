@@ -84,7 +84,9 @@ impl Spline3 {
     /// Segment and local parameter of t ∈ [0, segments].
     #[inline]
     fn locate(&self, t: f64) -> (&[Vector3<f64>; 6], f64) {
-        let i = (t.floor().max(0.0) as usize).min(self.segments.len() - 1);
+        // `as` truncates toward zero and sends negatives and NaN to 0: floor for t >= 0
+        // without the libm call `f64::floor` is on baseline x86-64.
+        let i = (t as usize).min(self.segments.len() - 1);
         (&self.segments[i], t - i as f64)
     }
 

@@ -48,6 +48,38 @@ fn unit_speed_and_orthonormal_right_handed_frames() {
 }
 
 #[test]
+fn arc_length_parametrisation_is_exact_on_uneven_samples() {
+    // Samples alternately 2 mm and 3 mm apart: the spline's speed |π'| changes inside every
+    // segment, so t(s) is not linear there (the case the arc-length table must handle).
+    let (mut pts, mut nrm) = (Vec::new(), Vec::new());
+    let mut x = 0.0;
+    for i in 0..60 {
+        let (z, n) = surface(x, 0.0);
+        pts.push(Point3::new(x, 0.0, z));
+        nrm.push(n);
+        x += if i % 2 == 0 { 0.002 } else { 0.003 };
+    }
+    let path = Path::new(&pts, &nrm).unwrap();
+    // Every 1 mm piece, measured as a polyline of 4000 chords (chord error ~ δ²κ²/24
+    // relative, below 1e-13 here), is 1 mm long: t(p) is the true arc-length parameter, not
+    // just close to it (the table's Hermite guess alone is off by 5e-8 m, 2e-10 m even with
+    // 32 entries per segment; the Newton step brings it to 4e-14 m).
+    let piece = 1e-3;
+    let n = 4000;
+    for k in 0..60 {
+        let p0 = (path.length() - piece) * k as f64 / 59.0;
+        let mut poly = 0.0;
+        let mut last = path.frame(p0).position;
+        for i in 1..=n {
+            let next = path.frame(p0 + piece * i as f64 / n as f64).position;
+            poly += (next - last).norm();
+            last = next;
+        }
+        assert!((poly - piece).abs() < 1e-12, "piece at {p0}: {:e} m off", poly - piece);
+    }
+}
+
+#[test]
 fn derivatives_match_finite_differences() {
     let path = test_path();
     let h = 2e-5;

@@ -2,7 +2,8 @@
 //! triangle mesh, after thesis chapter 3. Depends on no other scanservo crate: give it
 //! vertices, triangles and points.
 //!
-//! - [`Target::new`]: normals, centroids, kd-tree (kiddo), BVH (parry), adjacency; built once.
+//! - [`Target::new`]: normals, centroids, kd-tree (kiddo), adjacency; built once (the BVH of
+//!   the exact variants on their first use, or by [`Target::prepare_exact`]).
 //! - [`register`]: the iteration of §3.2.5 with the variants of §3.4 ([`Variant`]) and ours,
 //!   termination (3.19)-(3.21), warm start (3.27)-(3.28), optional outlier handling, and a
 //!   [`Registration`] with status, residual and the conditioning of the problem.

@@ -1,6 +1,8 @@
 //! [`Target`]: the model surface the scans are registered to, with every acceleration
 //! structure built once.
 
+use std::sync::OnceLock;
+
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
 use parry3d_f64::math::Vector as PVector;
@@ -11,15 +13,20 @@ use crate::closest::{closest_point_on_triangle, Feature};
 use crate::error::{IcpError, Result};
 
 /// A triangle mesh prepared for registration: face normals and centroids (§3.2.3), a kd-tree
-/// over the centroids, a parry BVH for exact closest points, and the triangles around each
-/// vertex for walking across the surface. Immutable; share it between threads.
+/// over the centroids, the triangles around each vertex for walking across the surface, and
+/// a parry BVH for exact closest points. Immutable; share it between threads.
+///
+/// The BVH serves only the exact variants (`ExPzP`, `ExPzE`), so it is built on their first
+/// use (about as long as everything else together for 1e5 triangles); call
+/// [`Target::prepare_exact`] to build it up front.
 pub struct Target {
     vertices: Vec<Vector3<f64>>,
     triangles: Vec<[u32; 3]>,
     normals: Vec<Vector3<f64>>,
     centroids: Vec<[f64; 3]>,
     kdtree: ImmutableKdTree<f64, 3>,
-    trimesh: TriMesh,
+    /// Built on first use by [`Target::bvh`].
+    trimesh: OnceLock<TriMesh>,
     /// Triangles around vertex v: `vertex_faces[vertex_offsets[v]..vertex_offsets[v + 1]]`.
     vertex_offsets: Vec<u32>,
     vertex_faces: Vec<u32>,
@@ -77,8 +84,6 @@ impl Target {
             centroids.push([m.x, m.y, m.z]);
         }
         let kdtree = ImmutableKdTree::new_from_slice(&centroids).map_err(|e| IcpError::Build(format!("{e:?}")))?;
-        let trimesh = TriMesh::new(vertices.iter().map(|v| PVector::new(v.x, v.y, v.z)).collect(), triangles.to_vec())
-            .map_err(|e| IcpError::Build(format!("{e:?}")))?;
         // Vertex -> triangles, in CSR form.
         let mut vertex_offsets = vec![0u32; count + 1];
         for tri in triangles {
@@ -103,7 +108,7 @@ impl Target {
             normals,
             centroids,
             kdtree,
-            trimesh,
+            trimesh: OnceLock::new(),
             vertex_offsets,
             vertex_faces,
             edge_neighbours: Vec::new(),
@@ -267,10 +272,29 @@ impl Target {
         (t, d, d)
     }
 
+    /// Builds the BVH of the exact closest-point queries now rather than on their first use
+    /// (for timing the queries alone, or to keep the cost out of a real-time loop).
+    pub fn prepare_exact(&self) {
+        self.bvh();
+    }
+
+    /// The parry mesh with its BVH, built on the first call.
+    fn bvh(&self) -> &TriMesh {
+        self.trimesh.get_or_init(|| {
+            let vertices = self.vertices.iter().map(|v| PVector::new(v.x, v.y, v.z)).collect();
+            // parry refuses only an empty index list (with the default flags, no topology
+            // checks), and `new` refused that already.
+            match TriMesh::new(vertices, self.triangles.clone()) {
+                Ok(mesh) => mesh,
+                Err(e) => unreachable!("parry rejected a non-empty triangle list: {e:?}"),
+            }
+        })
+    }
+
     /// The exact closest point to `p` on the whole surface through the BVH, and its triangle.
     #[inline]
     pub fn closest_point_exact(&self, p: &Vector3<f64>) -> (Vector3<f64>, usize) {
-        let (proj, _) = self.trimesh.project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        let (proj, _) = self.bvh().project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
         (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
     }
 
@@ -279,7 +303,7 @@ impl Target {
     /// far the point moved); falls back to the full search if nothing lies within it.
     #[inline]
     pub fn closest_point_exact_within(&self, p: &Vector3<f64>, bound: f64) -> (Vector3<f64>, usize) {
-        match self.trimesh.project_local_point_with_max_dist(PVector::new(p.x, p.y, p.z), false, bound) {
+        match self.bvh().project_local_point_with_max_dist(PVector::new(p.x, p.y, p.z), false, bound) {
             Some(proj) => (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize),
             None => self.closest_point_exact(p),
         }

@@ -95,8 +95,15 @@ fn solve(
             return Ok(q);
         }
         let j = &data.jacobian;
+        // J Jᵀ as a sum of column outer products: a fixed-size 6x6, where `j * j.transpose()`
+        // of the dynamic-width Jacobian would go through a general matrix product.
+        let mut jjt = Matrix6::<f64>::zeros();
+        for c in j.column_iter() {
+            let c = Vector6::new(c[0], c[1], c[2], c[3], c[4], c[5]);
+            jjt += c * c.transpose();
+        }
         // Damping shrinks as the error does, so the last steps are Gauss-Newton steps.
-        let a: Matrix6<f64> = j * j.transpose() + Matrix6::identity() * (lambda2 * (ep + er).min(1.0));
+        let a: Matrix6<f64> = jjt + Matrix6::identity() * (lambda2 * (ep + er).min(1.0));
         let Some(chol) = a.cholesky() else {
             return Err(KinematicsError::IkNotConverged { iterations: it, position_error: ep, rotation_error: er });
         };
@@ -106,7 +113,7 @@ fn solve(
         // leaves the task error untouched to first order.
         let z = (&q_pref - &q) * params.null_space_gain;
         let jz: Vector6<f64> = j * &z;
-        let exact = (j * j.transpose()).cholesky();
+        let exact = jjt.cholesky();
         let back = match &exact {
             Some(c) => c.solve(&jz),
             None => chol.solve(&jz),

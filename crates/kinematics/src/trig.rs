@@ -32,7 +32,11 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     if !(x.abs() < REDUCE_LIMIT) {
         return x.sin_cos();
     }
-    let k = (x * std::f64::consts::FRAC_2_PI).round();
+    // Nearest integer by adding and removing 1.5·2⁵² (exact for |x 2/π| < 2⁵¹; ties go to
+    // even, either neighbour reduces to |r| <= π/4): `f64::round` is a libm call on
+    // baseline x86-64, which has no rounding instruction.
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let k = (x * std::f64::consts::FRAC_2_PI + SHIFTER) - SHIFTER;
     let r = (x - k * PIO2_HI) - k * PIO2_LO;
     let z = r * r;
     let s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));

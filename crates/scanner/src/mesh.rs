@@ -202,12 +202,17 @@ impl Mesh {
 }
 
 fn closed(triangles: &[[u32; 3]]) -> bool {
-    let mut edges: Vec<(u32, u32)> = triangles.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).collect();
+    // Directed edge a -> b as one integer; its reverse b -> a is the halves swapped.
+    let key = |a: u32, b: u32| (a as u64) << 32 | b as u64;
+    let mut edges: Vec<u64> = triangles.iter().flat_map(|t| [key(t[0], t[1]), key(t[1], t[2]), key(t[2], t[0])]).collect();
     edges.sort_unstable();
     if edges.windows(2).any(|w| w[0] == w[1]) {
         return false; // the same directed edge twice: inconsistent or non-manifold
     }
-    edges.iter().all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
+    // Every edge has its reverse iff the (duplicate-free, equally long) sets are equal.
+    let mut reversed: Vec<u64> = edges.iter().map(|e| e.rotate_left(32)).collect();
+    reversed.sort_unstable();
+    edges == reversed
 }
 
 fn signed_volume(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> f64 {

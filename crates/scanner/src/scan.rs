@@ -14,6 +14,7 @@
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use parry3d_f64::math::Vector as PVector;
 use parry3d_f64::partitioning::TraversalAction;
+use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::TriMesh;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -116,6 +117,13 @@ impl ScanTarget {
     /// The mesh.
     pub fn mesh(&self) -> &Mesh {
         &self.mesh
+    }
+
+    /// The closest point of the surface to `p` (object frame) and the triangle holding it,
+    /// through the same BVH as the beams.
+    pub fn closest_point(&self, p: &Point3<f64>) -> (Point3<f64>, usize) {
+        let (proj, _) = self.trimesh.project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        (Point3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
     }
 }
 

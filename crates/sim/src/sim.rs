@@ -89,7 +89,9 @@ impl Scene {
         // The course: closest points on the mesh, normals interpolated from the vertices.
         let vn = vertex_normals(&mesh);
         let project = |p: &Point3<f64>| {
-            let (q, t) = target.closest_point_exact(&p.coords);
+            // The scanner's BVH: the ICP target builds its own only for the exact variants.
+            let (q, t) = scan_target.closest_point(p);
+            let q = q.coords;
             let [a, b, c] = mesh.triangle(t);
             let tri = mesh.triangles()[t];
             // Barycentric weights of q in its triangle.
@@ -137,25 +139,23 @@ impl Scene {
         if candidates.is_empty() {
             return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
         }
-        let mut best: Option<(f64, Vec<f64>)> = None;
-        for q_start in candidates {
-            let mut q = q_start.clone();
-            let mut feasible = true;
-            for iso_b_e in &targets {
-                match inverse_kinematics(&nominal, &mut data, nominal.tip, iso_b_e, &q, Some(&q_start), &params) {
-                    Ok(next) if margin(next.as_slice()) > 0.05 => q = next.as_slice().to_vec(),
-                    _ => {
-                        feasible = false;
-                        break;
-                    }
+        // Largest start margin first (a stable sort keeps the search order among ties): the
+        // first branch that follows the path is the one kept, and the rest need no check.
+        candidates.sort_by(|a, b| margin(b).total_cmp(&margin(a)));
+        let follows = |q_start: &[f64], data: &mut Data| {
+            let mut q = q_start.to_vec();
+            targets.iter().all(|iso_b_e| match inverse_kinematics(&nominal, data, nominal.tip, iso_b_e, &q, Some(q_start), &params) {
+                Ok(next) if margin(next.as_slice()) > 0.05 => {
+                    q.copy_from_slice(next.as_slice());
+                    true
                 }
-            }
-            let start_margin = margin(&q_start);
-            if feasible && best.as_ref().is_none_or(|(m, _)| start_margin > *m) {
-                best = Some((start_margin, q_start));
-            }
-        }
-        let (_, q0) = best.ok_or_else(|| SimError::Setup("no inverse-kinematics branch from the path start follows the whole path within 95 % of the joint ranges".into()))?;
+                _ => false,
+            })
+        };
+        let q0 = candidates
+            .into_iter()
+            .find(|q_start| follows(q_start, &mut data))
+            .ok_or_else(|| SimError::Setup("no inverse-kinematics branch from the path start follows the whole path within 95 % of the joint ranges".into()))?;
         Ok(Self { scenario: scenario.clone(), nominal, real, mesh, target, scan_target, path, setup, iso_w_s, q0 })
     }
 }
