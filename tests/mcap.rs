@@ -96,6 +96,21 @@ fn messages_carry_the_recorded_values() {
                 }
                 tfs += 1;
             }
+            "/scan" => {
+                assert_eq!((v["frame_id"].as_str(), v["point_stride"].as_u64()), (Some("S"), Some(12)));
+                let data = v["data"].as_str().unwrap();
+                let bytes = data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
+                assert!(bytes > 0 && bytes % 12 == 0, "{bytes} bytes of points");
+                assert_eq!(v["fields"].as_array().unwrap().len(), 3);
+            }
+            "/workpiece" => {
+                let model = &v["entities"][0]["models"][0];
+                assert_eq!((model["media_type"].as_str(), v["entities"][0]["frame_id"].as_str()), (Some("model/stl"), Some("O_real")));
+                // Binary STL: 84 header bytes, then 50 per triangle.
+                let data = model["data"].as_str().unwrap();
+                let bytes = data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
+                assert!(bytes > 84 && (bytes - 84) % 50 == 0, "{bytes} bytes of STL");
+            }
             _ => {}
         }
     }

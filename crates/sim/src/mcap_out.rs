@@ -17,20 +17,30 @@ use crate::error::{Result, SimError};
 
 /// Standard base64 (RFC 4648) of `bytes`, for the byte fields of Foxglove's JSON messages.
 pub fn base64(bytes: &[u8]) -> String {
+    let mut out = String::new();
+    base64_into(&mut out, bytes);
+    out
+}
+
+/// Appends the base64 of `bytes` to `out`.
+fn base64_into(out: &mut String, bytes: &[u8]) {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+    out.reserve(bytes.len().div_ceil(3) * 4);
+    let sextet = |n: u32, k: u32| ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char;
+    let mut chunks = bytes.chunks_exact(3);
+    for c in &mut chunks {
+        let n = (c[0] as u32) << 16 | (c[1] as u32) << 8 | c[2] as u32;
         for k in 0..4 {
-            if k <= chunk.len() {
-                out.push(ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
+            out.push(sextet(n, k));
         }
     }
-    out
+    let rest = chunks.remainder();
+    if !rest.is_empty() {
+        let n = (rest[0] as u32) << 16 | (*rest.get(1).unwrap_or(&0) as u32) << 8;
+        for k in 0..4 {
+            out.push(if k <= rest.len() as u32 { sextet(n, k) } else { '=' });
+        }
+    }
 }
 
 /// Simulated time `t` (s) as MCAP/Foxglove nanoseconds (negative times clamp to 0).
@@ -38,20 +48,15 @@ fn nanos(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
 }
 
-fn stamp(t: f64) -> Value {
-    let ns = nanos(t);
-    json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
-}
+/// Foxglove's identity `Pose`.
+const IDENTITY_POSE: &str = "{\"position\":{\"x\":0,\"y\":0,\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}}";
 
-fn pose(iso: &Isometry3<f64>) -> Value {
-    let (t, q) = (iso.translation.vector, iso.rotation.quaternion());
-    json!({ "position": { "x": t.x, "y": t.y, "z": t.z }, "orientation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } })
-}
-
-/// Appends `x` as a JSON number (`null` when not finite, as serde_json does).
+/// Appends `x` as a JSON number (`null` when not finite, as serde_json does), shortest
+/// round-trip form (zmij, what serde_json prints floats with; several times cheaper than
+/// `Display`, which the per-step messages would otherwise spend most of their time in).
 fn number(out: &mut String, x: f64) {
     if x.is_finite() {
-        let _ = write!(out, "{x}");
+        out.push_str(zmij::Buffer::new().format_finite(x));
     } else {
         out.push_str("null");
     }
@@ -73,7 +78,12 @@ fn xyzw(out: &mut String, [x, y, z]: [f64; 3], w: Option<f64>) {
 /// Appends Foxglove's `{"sec":..,"nsec":..}` for time `t` (s).
 fn stamp_into(out: &mut String, t: f64) {
     let ns = nanos(t);
-    let _ = write!(out, "{{\"sec\":{},\"nsec\":{}}}", ns / 1_000_000_000, ns % 1_000_000_000);
+    let mut digits = itoa::Buffer::new();
+    out.push_str("{\"sec\":");
+    out.push_str(digits.format(ns / 1_000_000_000));
+    out.push_str(",\"nsec\":");
+    out.push_str(digits.format(ns % 1_000_000_000));
+    out.push('}');
 }
 
 /// One transform of `/tf`.
@@ -91,8 +101,10 @@ pub struct McapRecorder {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
-    /// The message being written (the per-step messages are built here, not as `Value`s).
+    /// The message being written (built as text, not as `Value`s).
     text: String,
+    /// Binary payload scratch (the point cloud before base64).
+    bytes: Vec<u8>,
     tmp: PathBuf,
     path: PathBuf,
 }
@@ -129,7 +141,7 @@ impl McapRecorder {
             let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| io_err(&tmp, e))?;
             channels.insert(topic, cid);
         }
-        Ok(Self { writer: Some(writer), channels, sequence: 0, text: String::new(), tmp, path: path.to_path_buf() })
+        Ok(Self { writer: Some(writer), channels, sequence: 0, text: String::new(), bytes: Vec::new(), tmp, path: path.to_path_buf() })
     }
 
     fn write(&mut self, topic: &'static str, t: f64, message: &Value) -> Result<()> {
@@ -157,7 +169,9 @@ impl McapRecorder {
             out.push_str(if k == 0 { "{\"timestamp\":" } else { ",{\"timestamp\":" });
             stamp_into(out, t);
             // Frame names are identifiers of ours (no characters JSON would need escaped).
-            let _ = write!(out, ",\"parent_frame_id\":\"{}\",\"child_frame_id\":\"{}\",\"translation\":", tr.parent, tr.child);
+            for part in [",\"parent_frame_id\":\"", tr.parent, "\",\"child_frame_id\":\"", tr.child, "\",\"translation\":"] {
+                out.push_str(part);
+            }
             xyzw(out, [p.x, p.y, p.z], None);
             out.push_str(",\"rotation\":");
             xyzw(out, [q.i, q.j, q.k], Some(q.w));
@@ -169,26 +183,43 @@ impl McapRecorder {
 
     /// `/scan`: the valid points of a profile in S.
     pub fn scan(&mut self, t: f64, points: &[Point3<f64>]) -> Result<()> {
-        let mut data = Vec::with_capacity(points.len() * 12);
+        self.bytes.clear();
         for p in points {
             for c in [p.x, p.y, p.z] {
-                data.extend_from_slice(&(c as f32).to_le_bytes());
+                self.bytes.extend_from_slice(&(c as f32).to_le_bytes());
             }
         }
-        let fields = json!([{ "name": "x", "offset": 0, "type": 7 }, { "name": "y", "offset": 4, "type": 7 }, { "name": "z", "offset": 8, "type": 7 }]);
-        let msg = json!({ "timestamp": stamp(t), "frame_id": "S", "pose": pose(&Isometry3::identity()), "point_stride": 12, "fields": fields, "data": base64(&data) });
-        self.write("/scan", t, &msg)
+        let out = &mut self.text;
+        out.clear();
+        out.push_str("{\"timestamp\":");
+        stamp_into(out, t);
+        out.push_str(",\"frame_id\":\"S\",\"pose\":");
+        out.push_str(IDENTITY_POSE);
+        out.push_str(",\"point_stride\":12,\"fields\":[{\"name\":\"x\",\"offset\":0,\"type\":7},{\"name\":\"y\",\"offset\":4,\"type\":7},");
+        out.push_str("{\"name\":\"z\",\"offset\":8,\"type\":7}],\"data\":\"");
+        base64_into(out, &self.bytes);
+        out.push_str("\"}");
+        self.write_text("/scan", t)
     }
 
-    /// `/workpiece`: the mesh (binary STL bytes) fixed in `frame`.
+    /// `/workpiece`: the mesh (binary STL bytes) fixed in `frame` (a frame name of ours: no
+    /// characters JSON would need escaped).
     pub fn workpiece(&mut self, t: f64, frame: &str, stl: &[u8]) -> Result<()> {
-        let model = json!({ "pose": pose(&Isometry3::identity()), "scale": { "x": 1.0, "y": 1.0, "z": 1.0 },
-                            "color": { "r": 0.7, "g": 0.72, "b": 0.78, "a": 1.0 }, "override_color": true,
-                            "url": "", "media_type": "model/stl", "data": base64(stl) });
-        let entity = json!({ "timestamp": stamp(t), "frame_id": frame, "id": "workpiece", "lifetime": { "sec": 0, "nsec": 0 },
-                             "frame_locked": true, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-                             "lines": [], "triangles": [], "texts": [], "models": [model] });
-        self.write("/workpiece", t, &json!({ "deletions": [], "entities": [entity] }))
+        let out = &mut self.text;
+        out.clear();
+        out.push_str("{\"deletions\":[],\"entities\":[{\"timestamp\":");
+        stamp_into(out, t);
+        for part in [",\"frame_id\":\"", frame, "\",\"id\":\"workpiece\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":true,"] {
+            out.push_str(part);
+        }
+        out.push_str("\"metadata\":[],\"arrows\":[],\"cubes\":[],\"spheres\":[],\"cylinders\":[],\"lines\":[],\"triangles\":[],\"texts\":[],");
+        out.push_str("\"models\":[{\"pose\":");
+        out.push_str(IDENTITY_POSE);
+        out.push_str(",\"scale\":{\"x\":1.0,\"y\":1.0,\"z\":1.0},\"color\":{\"r\":0.7,\"g\":0.72,\"b\":0.78,\"a\":1.0},\"override_color\":true,");
+        out.push_str("\"url\":\"\",\"media_type\":\"model/stl\",\"data\":\"");
+        base64_into(out, stl);
+        out.push_str("\"}]}]}");
+        self.write_text("/workpiece", t)
     }
 
     /// `/robot`: the link origins (in B) as a line strip.
@@ -199,7 +230,9 @@ impl McapRecorder {
         stamp_into(out, t);
         out.push_str(",\"frame_id\":\"B\",\"id\":\"robot\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":false,\"metadata\":[],");
         out.push_str("\"arrows\":[],\"cubes\":[],\"spheres\":[],\"cylinders\":[],\"triangles\":[],\"texts\":[],\"models\":[],");
-        out.push_str("\"lines\":[{\"type\":0,\"pose\":{\"position\":{\"x\":0,\"y\":0,\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}},");
+        out.push_str("\"lines\":[{\"type\":0,\"pose\":");
+        out.push_str(IDENTITY_POSE);
+        out.push(',');
         out.push_str("\"thickness\":0.06,\"scale_invariant\":false,\"color\":{\"r\":1.0,\"g\":0.45,\"b\":0.1,\"a\":1.0},\"colors\":[],\"indices\":[],\"points\":[");
         for (k, p) in link_origins_b.iter().enumerate() {
             if k > 0 {
@@ -217,11 +250,15 @@ impl McapRecorder {
         out.clear();
         out.push('{');
         for (k, (name, v)) in values.iter().enumerate() {
-            let _ = write!(out, "{}\"{name}\":", if k == 0 { "" } else { "," });
+            for part in [if k == 0 { "\"" } else { ",\"" }, name, "\":"] {
+                out.push_str(part);
+            }
             number(out, *v);
         }
         for (k, (name, vs)) in arrays.iter().enumerate() {
-            let _ = write!(out, "{}\"{name}\":[", if k + values.len() == 0 { "" } else { "," });
+            for part in [if k + values.len() == 0 { "\"" } else { ",\"" }, name, "\":["] {
+                out.push_str(part);
+            }
             for (i, v) in vs.iter().enumerate() {
                 if i > 0 {
                     out.push(',');
