@@ -4,7 +4,7 @@
 //! error (4.20c) and a forward-Euler integrator (4.27), and null-space control (4.28)-(4.29).
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use scanservo_kinematics::{crba_after_fk, nonlinear_effects_after_fk, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
+use scanservo_kinematics::{crba_and_nle_after_fk, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ControlError, Result};
@@ -284,10 +284,9 @@ impl<const N: usize> Controller<N> {
         self.errors = ControlErrors { translation: e_t, orientation: e_o };
         // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
         // The forward kinematics at q is in `data`: NLE and CRBA reuse its transforms.
-        let nle = nonlinear_effects_after_fk(model, data, qd)?;
-        let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
-        let m = crba_after_fk(model, data)?;
-        let m = SMatrix::<f64, N, N>::from_fn(|i, j| m[(i, j)]);
+        crba_and_nle_after_fk(model, data, qd)?;
+        let nle = SVector::<f64, N>::from_fn(|i, _| data.nle[i]);
+        let m = SMatrix::<f64, N, N>::from_fn(|i, j| data.mass_matrix[(i, j)]);
         let j = &y.jacobian;
         let jt: SMatrix<f64, N, 6> = j.transpose();
         // Damped pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² 1)⁻¹ applied to a vector by one Cholesky

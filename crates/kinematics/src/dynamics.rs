@@ -3,7 +3,11 @@
 //! body algorithm ([`crba`]) and forward dynamics (CRBA + LDLᵀ).
 //!
 //! The equation of motion is (2.24): `M(q) q̈ + C(q, q̇) q̇ + g(q) = τ`.
-//! Every quantity of body `i` is in body `i`'s coordinates; moments are about its origin.
+//! [`rnea`], [`gravity`] and [`nonlinear_effects`] work in body coordinates (every quantity
+//! of body `i` in its own axes, moments about its origin). The mass matrix, and the bias
+//! forces where they are needed together with it ([`forward_dynamics`],
+//! [`crba_and_nle_after_fk`]), work in base coordinates about the base origin: every body's
+//! inertia is moved there once and shared by both.
 
 use nalgebra::{DVector, Vector3};
 
@@ -141,6 +145,31 @@ pub fn nonlinear_effects_after_fk<'d>(model: &Model, data: &'d mut Data, v: &[f6
     Ok(&data.nle)
 }
 
+/// [`crba_after_fk`] and [`nonlinear_effects_after_fk`] together into `data.mass_matrix`
+/// and `data.nle`: both from the body inertias moved to the base once (cheaper than the two
+/// calls; equal to them to rounding). Allocates nothing.
+pub fn crba_and_nle_after_fk(model: &Model, data: &mut Data, v: &[f64]) -> Result<()> {
+    check(model, data, "v", v)?;
+    match model.nq() {
+        7 => mass_matrix_and_bias_sized(model, data, v, 7),
+        6 => mass_matrix_and_bias_sized(model, data, v, 6),
+        n => mass_matrix_and_bias_sized(model, data, v, n),
+    }
+    Ok(())
+}
+
+/// Mass matrix and bias forces sharing the body inertias moved to the base once. Needs
+/// `data.iso_base_body`.
+#[inline(always)]
+fn mass_matrix_and_bias_sized(model: &Model, data: &mut Data, v: &[f64], n: usize) {
+    body_inertias_in_base(model, data, n);
+    let mut nle = std::mem::take(&mut data.nle);
+    bias_forces_in_base(model, data, v, nle.as_mut_slice(), n);
+    data.nle = nle;
+    composite_inertias(data, n);
+    mass_matrix_from_composites(data, n);
+}
+
 /// `data.iso_base_body` from `data.iso_parent_body`.
 #[inline(always)]
 fn compose_base_poses(data: &mut Data, n: usize) {
@@ -164,10 +193,23 @@ fn crba_from_base_poses(model: &Model, data: &mut Data) {
 
 #[inline(always)]
 fn crba_sized(model: &Model, data: &mut Data, n: usize) {
+    body_inertias_in_base(model, data, n);
+    composite_inertias(data, n);
+    mass_matrix_from_composites(data, n);
+}
+
+/// Every body's inertia moved once to the base origin, in base axes, into `data.comp_*`
+/// (mass, first moment `h = m c`, rotational inertia about the base origin), and the joint
+/// motion axes S_j in the base, about the base origin: angular part into `data.omega`,
+/// linear part into `data.acc`: (a, o × a) for a revolute joint through o, (0, a) for a
+/// prismatic one. Needs `data.iso_base_body`.
+#[inline(always)]
+fn body_inertias_in_base(model: &Model, data: &mut Data, n: usize) {
     let (bodies, joints) = (&model.body_origin[..n], &model.joints[..n]);
     let poses = &data.iso_base_body[..n];
     let (comp_mass, comp_h, comp_inertia) = (&mut data.comp_mass[..n], &mut data.comp_h[..n], &mut data.comp_inertia[..n]);
-    for i in (0..n).rev() {
+    let (ang, lin) = (&mut data.omega[..n], &mut data.acc[..n]);
+    for i in 0..n {
         let b = &bodies[i];
         let (r, p) = (poses[i].rotation.matrix(), poses[i].translation.vector);
         let h = r * b.h;
@@ -182,27 +224,35 @@ fn crba_sized(model: &Model, data: &mut Data, n: usize) {
             inertia[(a, c)] = value;
             inertia[(c, a)] = value;
         }
-        let (mut m, mut hc) = (b.mass, h + p * b.mass);
-        if i + 1 < n {
-            m += comp_mass[i + 1];
-            hc += comp_h[i + 1];
-            inertia += comp_inertia[i + 1];
-        }
-        comp_mass[i] = m;
-        comp_h[i] = hc;
+        comp_mass[i] = b.mass;
+        comp_h[i] = h + p * b.mass;
         comp_inertia[i] = inertia;
-    }
-    // Joint motion axes S_j in the base, about the base origin: angular part (data.omega) and
-    // linear part (data.acc): (a, o × a) for a revolute joint through o, (0, a) for a
-    // prismatic one.
-    let (ang, lin) = (&mut data.omega[..n], &mut data.acc[..n]);
-    for i in 0..n {
         let a = poses[i].rotation * joints[i].axis;
         (ang[i], lin[i]) = match joints[i].kind {
-            JointType::Revolute => (a, poses[i].translation.vector.cross(&a)),
+            JointType::Revolute => (a, p.cross(&a)),
             JointType::Prismatic => (Vector3::zeros(), a),
         };
     }
+}
+
+/// Composite inertias: with every body's inertia about the same point in the same axes
+/// (from [`body_inertias_in_base`]), plain sums from the tip, in place.
+#[inline(always)]
+fn composite_inertias(data: &mut Data, n: usize) {
+    let (comp_mass, comp_h, comp_inertia) = (&mut data.comp_mass[..n], &mut data.comp_h[..n], &mut data.comp_inertia[..n]);
+    for i in (0..n.saturating_sub(1)).rev() {
+        comp_mass[i] += comp_mass[i + 1];
+        comp_h[i] += comp_h[i + 1];
+        comp_inertia[i] += comp_inertia[i + 1];
+    }
+}
+
+/// `M_ji = S_jᵀ F_i`, a 6D dot product per pair, from the composite inertias and the axes
+/// of [`body_inertias_in_base`] (no transform is carried down the chain).
+#[inline(always)]
+fn mass_matrix_from_composites(data: &mut Data, n: usize) {
+    let (comp_mass, comp_h, comp_inertia) = (&data.comp_mass[..n], &data.comp_h[..n], &data.comp_inertia[..n]);
+    let (ang, lin) = (&data.omega[..n], &data.acc[..n]);
     let mm = &mut data.mass_matrix.as_mut_slice()[..n * n];
     for i in 0..n {
         // Momentum F_i = I_c S_i of composite i for a unit rate of joint i, about the base origin.
@@ -214,6 +264,42 @@ fn crba_sized(model: &Model, data: &mut Data, n: usize) {
             mm[j + i * n] = mji;
             mm[i + j * n] = mji;
         }
+    }
+}
+
+/// Nonlinear effects `C(q, v) v + g(q)` into `out` by Newton-Euler in base coordinates
+/// (Featherstone's spatial form, every quantity about the base origin in base axes), on the
+/// per-body inertias and axes of [`body_inertias_in_base`]: no rotation per body, and the
+/// inertias the mass matrix needs anyway are moved to the base only once.
+///
+/// Forward, with q̈ = 0: `v_i = v_{i-1} + S_i q̇_i`, `a_i = a_{i-1} + v_i ×ₘ S_i q̇_i` from
+/// `a_0 = (0, -g)`; body force `f_i = I_i a_i + v_i ×_f I_i v_i`; backward: `τ_i = S_iᵀ Σ_{j≥i} f_j`.
+/// The spatial inertia acts on a motion (ω, v) as `(I_o ω + h × v, m v + ω × h)`.
+#[inline(always)]
+fn bias_forces_in_base(model: &Model, data: &mut Data, v: &[f64], out: &mut [f64], n: usize) {
+    let (comp_mass, comp_h, comp_inertia) = (&data.comp_mass[..n], &data.comp_h[..n], &data.comp_inertia[..n]);
+    let (ang, lin) = (&data.omega[..n], &data.acc[..n]);
+    let (force, moment) = (&mut data.force[..n], &mut data.moment[..n]);
+    let (v, out) = (&v[..n], &mut out[..n]);
+    let (mut w, mut vl) = (Vector3::zeros(), Vector3::zeros());
+    let (mut aw, mut al) = (Vector3::zeros(), -model.gravity);
+    for i in 0..n {
+        let (ja, jl) = (ang[i] * v[i], lin[i] * v[i]);
+        w += ja;
+        vl += jl;
+        aw += w.cross(&ja);
+        al += w.cross(&jl) + vl.cross(&ja);
+        let (m, h, inertia) = (comp_mass[i], comp_h[i], &comp_inertia[i]);
+        let (n_a, f_a) = (inertia * aw + h.cross(&al), al * m + aw.cross(&h));
+        let (n_v, f_v) = (inertia * w + h.cross(&vl), vl * m + w.cross(&h));
+        moment[i] = n_a + w.cross(&n_v) + vl.cross(&f_v);
+        force[i] = f_a + w.cross(&f_v);
+    }
+    let (mut nn, mut ff) = (Vector3::zeros(), Vector3::zeros());
+    for i in (0..n).rev() {
+        nn += moment[i];
+        ff += force[i];
+        out[i] = ang[i].dot(&nn) + lin[i].dot(&ff);
     }
 }
 
@@ -245,15 +331,9 @@ fn forward_dynamics_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f6
 fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], n: usize, after_fk: bool) -> bool {
     if !after_fk {
         joint_transforms(model, data, &q[..n]);
-    }
-    forward_pass(model, data, Some(v), None, true, n);
-    let mut nle = std::mem::take(&mut data.nle);
-    backward_pass(model, data, &mut nle);
-    data.nle = nle;
-    if !after_fk {
         compose_base_poses(data, n);
     }
-    crba_sized(model, data, n);
+    mass_matrix_and_bias_sized(model, data, v, n);
     let (m, chol, rhs) = (&data.mass_matrix.as_slice()[..n * n], &mut data.chol.as_mut_slice()[..n * n], &mut data.rhs.as_mut_slice()[..n]);
     chol.copy_from_slice(m);
     for i in 0..n {

@@ -50,8 +50,11 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> Result<(
     for i in 0..model.nq() {
         data.iso_base_body[i] = if i == 0 { data.iso_parent_body[0] } else { data.iso_base_body[i - 1] * data.iso_parent_body[i] };
     }
+    let identity = IsometryMatrix3::identity();
     for (k, f) in model.frames.iter().enumerate() {
         data.iso_base_frame[k] = match f.body {
+            // The link frames sit at their body's origin: a copy, not a product.
+            Some(b) if f.placement == identity => data.iso_base_body[b],
             Some(b) => data.iso_base_body[b] * f.placement,
             None => f.placement,
         };

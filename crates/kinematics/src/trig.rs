@@ -5,6 +5,9 @@
 //! minimax kernels of fdlibm (Sun Microsystems, `k_sin.c` / `k_cos.c`, whose coefficients
 //! are used here) do the same to within an ulp. Larger or non-finite arguments go to libm.
 
+// The constants are written with fdlibm's published digits (more than a double holds).
+#![allow(clippy::excessive_precision)]
+
 /// π/2 split so that `k · PIO2_HI` is exact for the |k| used here (fdlibm's `pio2_1`).
 const PIO2_HI: f64 = 1.570_796_326_734_125_614_17e+00;
 /// π/2 - PIO2_HI (fdlibm's `pio2_1t`).

@@ -157,6 +157,8 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
         forward_kinematics(&m, &mut d, &q).unwrap();
         assert!((crba_after_fk(&m, &mut d).unwrap() - &mm).amax() < 1e-15);
         assert!((nonlinear_effects_after_fk(&m, &mut d, &v).unwrap() - &nle).amax() < 1e-15);
+        crba_and_nle_after_fk(&m, &mut d, &v).unwrap();
+        assert!((&d.mass_matrix - &mm).amax() < 1e-12 && (&d.nle - &nle).amax() < 1e-12, "base-frame terms");
         let tau = rnea(&m, &mut d, &q, &v, &[0.4, -0.2, 0.9]).unwrap().clone();
         let a = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
         assert!((a - DVector::from_column_slice(&[0.4, -0.2, 0.9])).amax() < 1e-10);
