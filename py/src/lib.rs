@@ -282,7 +282,8 @@ fn parse_variant(name: &str) -> PyResult<icp::Variant> {
 
 #[pymethods]
 impl IcpTarget {
-    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)).
+    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)). The BVH of the exact
+    /// variants is built on their first registration.
     #[new]
     #[pyo3(signature = (mesh_or_vertices, faces = None))]
     fn new(py: Python<'_>, mesh_or_vertices: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {

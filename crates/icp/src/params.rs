@@ -23,6 +23,12 @@ pub enum Variant {
 }
 
 impl Variant {
+    /// Whether the variant's correspondences come from the BVH of exact closest points
+    /// (built on first use; see [`crate::Target::prepare_exact`]).
+    pub fn uses_bvh(self) -> bool {
+        matches!(self, Self::ExactPointToPoint | Self::ExactPointToPlane)
+    }
+
     /// The thesis's short name (ExPzP, ExPzE, ApPzE) or ours (RePzE).
     pub fn short_name(self) -> &'static str {
         match self {

@@ -169,6 +169,9 @@ struct Pair {
 const CHUNK: usize = 32;
 /// Consecutive points farther apart than this do not share a walk (m).
 const WALK_REACH: f64 = 0.005;
+/// Beyond this move since its last search (m), a point's walk may start from the preceding
+/// scan point's new triangle instead of its own old one.
+const START_SWITCH: f64 = 0.0005;
 
 /// Scratch for [`register`]: sized to the largest scan seen, reused across calls.
 #[derive(Debug, Clone, Default)]
@@ -284,7 +287,8 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
     let chunk = |points: &[Vector3<f64>], pairs: &mut [Pair]| {
         for i in 0..points.len() {
             let p = &points[i];
-            let previous = if first && i > 0 && (points[i - 1] - p).norm() < WALK_REACH { Some(pairs[i - 1]) } else { None };
+            // The preceding scan point's pair of this iteration (already updated).
+            let previous = if i > 0 && (points[i - 1] - p).norm() < WALK_REACH { Some(pairs[i - 1]) } else { None };
             let pair = &mut pairs[i];
             search(target, params, p, first, previous.as_ref(), pair);
             let r = pair.n.dot(&(pair.q - p));
@@ -303,8 +307,18 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
 /// scan line (first iteration only); `pair` holds this point's pair from the last iteration.
 #[inline]
 fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, previous: Option<&Pair>, pair: &mut Pair) {
-    // A start triangle near p: the last answer, the previous point's, or the kd-tree's.
-    let start = |pair: &Pair| if !first { pair.tri as usize } else if let Some(prev) = previous { prev.tri as usize } else { target.nearest_centroid(p).0 };
+    // A start triangle near p: the last answer or, when the points moved far since (the
+    // first steps of a cold start), the preceding scan point's fresh one if its centroid is
+    // nearer; in the first iteration that one, or the kd-tree's.
+    let start = |pair: &Pair| match (first, previous) {
+        (false, Some(prev)) if pair.moved > START_SWITCH => {
+            let (own, theirs) = (pair.tri as usize, prev.tri as usize);
+            if (target.centroid(theirs) - p).norm_squared() < (target.centroid(own) - p).norm_squared() { theirs } else { own }
+        }
+        (false, _) => pair.tri as usize,
+        (true, Some(prev)) => prev.tri as usize,
+        (true, None) => target.nearest_centroid(p).0,
+    };
     let (q, tri) = match params.variant {
         Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
             // The last distance plus the way moved bounds the new distance (and so does the

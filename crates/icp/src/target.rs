@@ -40,6 +40,10 @@ pub struct Target {
     /// triangle that is not an edge neighbour (infinite if there is none): a point nearer
     /// than that to the centroid is nearer to it than to all of those (triangle inequality).
     clearance: Vec<f64>,
+    /// Per triangle, the largest |sin| of the angle between its plane and the direction to
+    /// a non-edge 1-ring centroid: how much a point's height above the plane can bring it
+    /// nearer to one of those (0 on a flat patch).
+    tilt: Vec<f64>,
     /// Per triangle and edge: the side of the triangle's plane on which the neighbour across
     /// that edge bends, the sign of `n · (v - a)` for its far vertex v (-1 convex, +1
     /// concave, 0 flat or no neighbour).
@@ -115,6 +119,7 @@ impl Target {
             ring_offsets: vec![0],
             ring: Vec::new(),
             clearance: Vec::new(),
+            tilt: Vec::new(),
             bend: Vec::new(),
         };
         let mut around: Vec<u32> = Vec::new();
@@ -152,13 +157,20 @@ impl Target {
                 })
             })
             .collect();
-        target.clearance = (0..target.triangles.len())
+        (target.clearance, target.tilt) = (0..target.triangles.len())
             .map(|t| {
-                let c = Vector3::from(target.centroids[t]);
+                let (c, n) = (Vector3::from(target.centroids[t]), target.normals[t]);
                 let edge = target.edge_neighbours[t];
-                0.5 * target.ring(t).iter().filter(|o| !edge.contains(o)).map(|&o| target.centroid_d2(o as usize, &c)).fold(f64::INFINITY, f64::min).sqrt()
+                let (mut nearest, mut tilt) = (f64::INFINITY, 0.0f64);
+                for &o in target.ring(t).iter().filter(|o| !edge.contains(o)) {
+                    let e = target.centroid(o as usize) - c;
+                    let len = e.norm();
+                    nearest = nearest.min(len);
+                    tilt = tilt.max(e.dot(&n).abs() / len);
+                }
+                (0.5 * nearest, tilt)
             })
-            .collect();
+            .unzip();
         Ok(target)
     }
 
@@ -252,13 +264,20 @@ impl Target {
                 }
             }
             // Nearer than every edge neighbour; the rest of the 1-ring (about nine) is only
-            // looked at when the point is not within the triangle's clearance of its
-            // centroid (near a corner), and the margin is then a lower bound.
+            // looked at when the point may be nearer to one of them. With p - c = δ n + t
+            // (height δ above the plane, t in it) and e = c_j - c for such a centroid
+            // (|e| >= 2a, a the clearance; |e · n| <= b |e|, b the tilt):
+            // |p - c_j|² = |p - c|² + |e|² - 2 e · (p - c) >= |p - c|² + |e| (|e| - 2 |t| - 2 |δ| b),
+            // which exceeds |p - c|² by at least 4 a s when s = a - |t| - |δ| b > 0. That is the
+            // skip test and the margin: on the surface (δ = 0) it is (2a - |p - c|)², the
+            // triangle inequality; above it the height barely counts (b is small on a fine
+            // mesh), which is where the cold start's first iterations are.
             let current = best.0;
-            let d = best.1.sqrt();
-            let clearance = self.clearance[current];
-            if d < clearance {
-                return (current, best.1, edge_min.min((2.0 * clearance - d).powi(2)));
+            let rel = p - Vector3::from(self.centroids[current]);
+            let height = rel.dot(&self.normals[current]);
+            let slack = self.clearance[current] - (best.1 - height * height).max(0.0).sqrt() - height.abs() * self.tilt[current];
+            if slack > 0.0 {
+                return (current, best.1, edge_min.min(best.1 + 4.0 * self.clearance[current] * slack));
             }
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {

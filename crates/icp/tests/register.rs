@@ -106,6 +106,18 @@ fn walks_agree_with_kd_tree_and_bvh() {
         assert!(margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12), "margin {margin:e}, ring {ring_min:e}, own {dw:e}");
     }
     assert_eq!(centroid_mismatch, 0, "centroid walk missed the kd-tree answer");
+    // Far off the surface (a cold start's first iterations: up to 5 mm above or below it,
+    // anywhere along it) the walk may stop next to the kd-tree's answer, but its margin must
+    // still bound every other 1-ring centroid's distance from below.
+    for p in pts.iter().take(500) {
+        let n = target.normals()[target.closest_point_exact(&p.coords).1];
+        let p = p.coords + n * r.random_range(-5e-3..5e-3) + Vector3::new(r.random_range(-2e-3..2e-3), r.random_range(-2e-3..2e-3), 0.0);
+        let start = target.nearest_centroid(&(p + Vector3::new(0.003, 0.002, 0.0))).0;
+        let (tw, dw, margin) = target.walk_nearest_centroid(&p, start);
+        assert!((dw - (target.centroid(tw) - p).norm_squared()).abs() <= 1e-15);
+        let ring_min = target.ring(tw).iter().map(|&o| (target.centroid(o as usize) - p).norm_squared()).fold(f64::INFINITY, f64::min);
+        assert!(margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12), "far: margin {margin:e}, ring {ring_min:e}, own {dw:e}");
+    }
 }
 
 #[test]

@@ -103,6 +103,8 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
     let mesh = Mesh::workpiece_with(&config.workpiece).map_err(|e| setup(&e))?;
     let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
     let target = Target::new(&verts, mesh.triangles()).map_err(|e| setup(&e))?;
+    // The exact variants are timed: their BVH must not be built inside the first run.
+    target.prepare_exact();
     let triangles = mesh.triangles().len();
     let scan_target = ScanTarget::new(mesh).map_err(|e| setup(&e))?;
     let scanner = LineScanner::new(ScannerParams { noise_sigma: 0.0, ..config.scanner }).map_err(|e| setup(&e))?;
