@@ -287,10 +287,11 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
     let chunk = |points: &[Vector3<f64>], pairs: &mut [Pair]| {
         for i in 0..points.len() {
             let p = &points[i];
-            // The preceding scan point's pair of this iteration (already updated).
-            let previous = if i > 0 && (points[i - 1] - p).norm() < WALK_REACH { Some(pairs[i - 1]) } else { None };
-            let pair = &mut pairs[i];
-            search(target, params, p, first, previous.as_ref(), pair);
+            // The preceding scan point and its pair of this iteration (already updated).
+            let (before, rest) = pairs.split_at_mut(i);
+            let previous = before.last().map(|prev| (&points[i - 1], &*prev));
+            let pair = &mut rest[0];
+            search(target, params, p, first, previous, pair);
             let r = pair.n.dot(&(pair.q - p));
             let dist = if params.variant == Variant::ApproxPointToPlane { r.abs() } else { (pair.q - p).norm() };
             pair.w = if dist > params.max_correspondence_distance { 0.0 } else { params.robust.weight(r) };
@@ -303,21 +304,22 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
     }
 }
 
-/// The correspondence of one point. `previous` is the pair of the preceding point on the
-/// scan line (first iteration only); `pair` holds this point's pair from the last iteration.
+/// The correspondence of one point. `previous` is the preceding point on the scan line
+/// and its pair of this iteration; `pair` holds this point's pair from the last iteration.
 #[inline]
-fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, previous: Option<&Pair>, pair: &mut Pair) {
+fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, previous: Option<(&Vector3<f64>, &Pair)>, pair: &mut Pair) {
+    // In the first iteration the preceding point's answer is a start when that point is near.
+    let neighbour = || previous.filter(|(q, _)| (*q - p).norm() < WALK_REACH).map(|(_, prev)| prev);
     // A start triangle near p: the last answer or, when the points moved far since (the
     // first steps of a cold start), the preceding scan point's fresh one if its centroid is
-    // nearer; in the first iteration that one, or the kd-tree's.
+    // nearer; in the first iteration the neighbour's, or the kd-tree's.
     let start = |pair: &Pair| match (first, previous) {
-        (false, Some(prev)) if pair.moved > START_SWITCH => {
+        (false, Some((_, prev))) if pair.moved > START_SWITCH => {
             let (own, theirs) = (pair.tri as usize, prev.tri as usize);
             if (target.centroid(theirs) - p).norm_squared() < (target.centroid(own) - p).norm_squared() { theirs } else { own }
         }
         (false, _) => pair.tri as usize,
-        (true, Some(prev)) => prev.tri as usize,
-        (true, None) => target.nearest_centroid(p).0,
+        (true, _) => neighbour().map_or_else(|| target.nearest_centroid(p).0, |prev| prev.tri as usize),
     };
     let (q, tri) = match params.variant {
         Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
@@ -325,7 +327,7 @@ fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, pr
             // previous point's): the BVH only visits nodes that close.
             let bound = if !first {
                 pair.d + pair.moved
-            } else if let Some(prev) = previous {
+            } else if let Some(prev) = neighbour() {
                 (prev.q - p).norm()
             } else {
                 f64::INFINITY

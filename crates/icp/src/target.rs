@@ -269,15 +269,21 @@ impl Target {
             // (|e| >= 2a, a the clearance; |e · n| <= b |e|, b the tilt):
             // |p - c_j|² = |p - c|² + |e|² - 2 e · (p - c) >= |p - c|² + |e| (|e| - 2 |t| - 2 |δ| b),
             // which exceeds |p - c|² by at least 4 a s when s = a - |t| - |δ| b > 0. That is the
-            // skip test and the margin: on the surface (δ = 0) it is (2a - |p - c|)², the
-            // triangle inequality; above it the height barely counts (b is small on a fine
-            // mesh), which is where the cold start's first iterations are.
+            // skip test and the margin where the plain one fails: on the surface (δ = 0) the
+            // two agree; above it the height barely counts (b is small on a fine mesh), which
+            // is where the cold start's first iterations are.
+            // Near the surface (a converged or warm-started scan) the plain triangle
+            // inequality |p - c_j| >= 2a - |p - c| decides, and more cheaply.
             let current = best.0;
+            let (d, clearance) = (best.1.sqrt(), self.clearance[current]);
+            if d < clearance {
+                return (current, best.1, edge_min.min((2.0 * clearance - d).powi(2)));
+            }
             let rel = p - Vector3::from(self.centroids[current]);
             let height = rel.dot(&self.normals[current]);
-            let slack = self.clearance[current] - (best.1 - height * height).max(0.0).sqrt() - height.abs() * self.tilt[current];
+            let slack = clearance - (best.1 - height * height).max(0.0).sqrt() - height.abs() * self.tilt[current];
             if slack > 0.0 {
-                return (current, best.1, edge_min.min(best.1 + 4.0 * self.clearance[current] * slack));
+                return (current, best.1, edge_min.min(best.1 + 4.0 * clearance * slack));
             }
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {
