@@ -112,7 +112,17 @@ impl Spline3 {
 /// Arc-length table entries per spline segment.
 const SUB: usize = 8;
 
-/// 8-point Gauss-Legendre nodes and weights on [-1, 1].
+/// 4-point Gauss-Legendre nodes and weights on [-1, 1], for the Newton step's length of a
+/// part of one table interval (exact for degree 7; the error there is far below 1e-15 m,
+/// see the arc-length test).
+const GAUSS4: [(f64, f64); 4] = [
+    (-0.861_136_311_594_052_6, 0.347_854_845_137_453_86),
+    (-0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
+    (0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
+    (0.861_136_311_594_052_6, 0.347_854_845_137_453_86),
+];
+
+/// 8-point Gauss-Legendre nodes and weights on [-1, 1], for the arc-length table.
 const GAUSS: [(f64, f64); 8] = [
     (-0.960_289_856_497_536_2, 0.101_228_536_290_376_26),
     (-0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
@@ -186,7 +196,7 @@ impl Path {
         let mut cumulative = vec![0.0];
         for k in 0..position.segments() * SUB {
             let (a, b) = (k as f64 / SUB as f64, (k + 1) as f64 / SUB as f64);
-            cumulative.push(cumulative[k] + segment_length(&position, a, b));
+            cumulative.push(cumulative[k] + segment_length(&position, a, b, &GAUSS));
         }
         Ok(Self { position, normal, cumulative, origin: 0.0 })
     }
@@ -275,7 +285,7 @@ impl Path {
         let (h00, h10, h01, h11) = ((1.0 + 2.0 * u) * (1.0 - u) * (1.0 - u), u * (1.0 - u) * (1.0 - u), u * u * (3.0 - 2.0 * u), u * u * (u - 1.0));
         let mut t = (lo * h00 + hi * h01 + ds * (h10 / speed(lo) + h11 / speed(hi))).clamp(lo, hi);
         for _ in 0..20 {
-            let s = s_lo + segment_length(&self.position, lo, t);
+            let s = s_lo + segment_length(&self.position, lo, t, &GAUSS4);
             let dt = (s - p) / speed(t);
             t = (t - dt).clamp(lo, hi);
             if dt.abs() < 1e-9 * h {
@@ -315,7 +325,8 @@ impl Path {
     }
 }
 
-fn segment_length(spline: &Spline3, a: f64, b: f64) -> f64 {
+/// Arc length of the spline between parameters a and b by the Gauss-Legendre `rule`.
+fn segment_length(spline: &Spline3, a: f64, b: f64, rule: &[(f64, f64)]) -> f64 {
     let (mid, half) = ((a + b) * 0.5, (b - a) * 0.5);
-    GAUSS.iter().map(|(x, w)| w * spline.eval_d1(mid + half * x).norm()).sum::<f64>() * half
+    rule.iter().map(|(x, w)| w * spline.eval_d1(mid + half * x).norm()).sum::<f64>() * half
 }

@@ -67,7 +67,7 @@ impl Joint {
 
     /// Pose of the child body in the parent body for joint coordinate `q`:
     /// `placement * motion(q + q_offset)`.
-    #[inline]
+    #[inline(always)]
     pub fn transform(&self, q: f64) -> IsometryMatrix3<f64> {
         let q = q + self.q_offset;
         let r = self.placement.rotation.matrix();

@@ -84,12 +84,19 @@ impl Scene {
             nominal.clone()
         };
         let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-        let target = Target::new(&verts, mesh.triangles()).map_err(|e| setup_err(&e))?;
-        if scenario.icp.variant.uses_bvh() {
-            // Not inside the first registration of the loop, whose latency is measured.
-            target.prepare_exact();
-        }
-        let scan_target = ScanTarget::new(mesh.clone()).map_err(|e| setup_err(&e))?;
+        // The ICP target and the scanner's BVH are independent: built side by side.
+        let (target, scan_target) = rayon::join(
+            || {
+                let target = Target::new(&verts, mesh.triangles())?;
+                if scenario.icp.variant.uses_bvh() {
+                    // Not inside the first registration of the loop, whose latency is measured.
+                    target.prepare_exact();
+                }
+                Ok::<_, scanservo_icp::IcpError>(target)
+            },
+            || ScanTarget::new(mesh.clone()),
+        );
+        let (target, scan_target) = (target.map_err(|e| setup_err(&e))?, scan_target.map_err(|e| setup_err(&e))?);
         // The course: closest points on the mesh, normals interpolated from the vertices.
         let vn = vertex_normals(&mesh);
         let project = |p: &Point3<f64>| {
