@@ -113,8 +113,8 @@ impl Spline3 {
 const SUB: usize = 8;
 
 /// 4-point Gauss-Legendre nodes and weights on [-1, 1], for the Newton step's length of a
-/// part of one table interval (exact for degree 7; the error there is far below 1e-15 m,
-/// see the arc-length test).
+/// part of one table interval (exact for degree 7; with it the arc-length test on uneven
+/// samples still holds to 1e-13 m).
 const GAUSS4: [(f64, f64); 4] = [
     (-0.861_136_311_594_052_6, 0.347_854_845_137_453_86),
     (-0.339_981_043_584_856_3, 0.652_145_154_862_546_1),

@@ -63,7 +63,7 @@ fn arc_length_parametrisation_is_exact_on_uneven_samples() {
     // Every 1 mm piece, measured as a polyline of 4000 chords (chord error ~ δ²κ²/24
     // relative, below 1e-13 here), is 1 mm long: t(p) is the true arc-length parameter, not
     // just close to it (the table's Hermite guess alone is off by 5e-8 m, 2e-10 m even with
-    // 32 entries per segment; the Newton step brings it to 4e-14 m).
+    // 32 entries per segment; the Newton step brings it below 1e-13 m).
     let piece = 1e-3;
     let n = 4000;
     for k in 0..60 {

@@ -264,21 +264,20 @@ impl Target {
                 }
             }
             // Nearer than every edge neighbour; the rest of the 1-ring (about nine) is only
-            // looked at when the point may be nearer to one of them. With p - c = δ n + t
-            // (height δ above the plane, t in it) and e = c_j - c for such a centroid
-            // (|e| >= 2a, a the clearance; |e · n| <= b |e|, b the tilt):
-            // |p - c_j|² = |p - c|² + |e|² - 2 e · (p - c) >= |p - c|² + |e| (|e| - 2 |t| - 2 |δ| b),
-            // which exceeds |p - c|² by at least 4 a s when s = a - |t| - |δ| b > 0. That is the
-            // skip test and the margin where the plain one fails: on the surface (δ = 0) the
-            // two agree; above it the height barely counts (b is small on a fine mesh), which
-            // is where the cold start's first iterations are.
-            // Near the surface (a converged or warm-started scan) the plain triangle
-            // inequality |p - c_j| >= 2a - |p - c| decides, and more cheaply.
+            // looked at when the point may be nearer to one of them. Near the surface (a
+            // converged or warm-started scan) the triangle inequality decides, cheaply:
+            // |p - c_j| >= |e| - |p - c| >= 2a - |p - c| for e = c_j - c, a the clearance.
             let current = best.0;
             let (d, clearance) = (best.1.sqrt(), self.clearance[current]);
             if d < clearance {
                 return (current, best.1, edge_min.min((2.0 * clearance - d).powi(2)));
             }
+            // Above the surface (a cold start's first iterations), with p - c = δ n + t (height
+            // δ above the plane, t in it) and |e · n| <= b |e| (b the tilt):
+            // |p - c_j|² = |p - c|² + |e|² - 2 e · (p - c) >= |p - c|² + |e| (|e| - 2 |t| - 2 |δ| b),
+            // which exceeds |p - c|² by at least 4 a s when s = a - |t| - |δ| b > 0: the height
+            // barely counts (b is small on a fine mesh). On the surface (δ = 0) the two tests
+            // agree.
             let rel = p - Vector3::from(self.centroids[current]);
             let height = rel.dot(&self.normals[current]);
             let slack = clearance - (best.1 - height * height).max(0.0).sqrt() - height.abs() * self.tilt[current];

@@ -1,6 +1,6 @@
 //! `sin` and `cos` of a joint angle together, for the joint transforms that the plant and the
-//! controller evaluate about 42 times per 125 µs step (7 joints, four RK4 stages, two forward
-//! kinematics). libm's `sincos` handles every double and costs about as much as the rest of
+//! controller evaluate about 35 times per 125 µs step (7 joints; three RK4 stages, the fourth
+//! reuses the step's FK; two forward kinematics). libm's `sincos` handles every double and costs about as much as the rest of
 //! a joint transform; joint angles are small, so a short Cody-Waite reduction by π/2 and the
 //! minimax kernels of fdlibm (Sun Microsystems, `k_sin.c` / `k_cos.c`, whose coefficients
 //! are used here) do the same to within an ulp. Larger or non-finite arguments go to libm.

@@ -143,13 +143,13 @@ impl Scene {
                 candidates.push(q);
             }
         }
+        if candidates.is_empty() {
+            return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
+        }
         // Flange targets every 5 mm or so along the path, shared by all candidates.
         let length = path.length();
         let samples = ((length / 0.005).ceil() as usize).max(1);
         let targets: Vec<Isometry3<f64>> = (1..=samples).map(|i| iso_b_e_at(length * i as f64 / samples as f64)).collect();
-        if candidates.is_empty() {
-            return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
-        }
         // Largest start margin first (a stable sort keeps the search order among ties): the
         // first branch that follows the path is the one kept, and the rest need no check.
         candidates.sort_by(|a, b| margin(b).total_cmp(&margin(a)));
