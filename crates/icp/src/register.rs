@@ -323,16 +323,12 @@ fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, pr
     };
     let (q, tri) = match params.variant {
         Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
-            // The last distance plus the way moved bounds the new distance (and so does the
-            // previous point's): the BVH only visits nodes that close.
-            let bound = if !first {
-                pair.d + pair.moved
-            } else if let Some(prev) = neighbour() {
-                (prev.q - p).norm()
-            } else {
-                f64::INFINITY
-            };
-            let (q, t) = if bound.is_finite() { target.closest_point_exact_within(p, bound * (1.0 + 1e-9) + 1e-12) } else { target.closest_point_exact(p) };
+            // The walk's answer is a point on the surface, so its distance bounds the true
+            // one: the BVH then only visits the nodes that close, and the answer is the
+            // global closest point whatever the walk found.
+            let (q_walk, _) = target.walk_closest_point(p, start(pair));
+            let bound = (q_walk - p).norm();
+            let (q, t) = target.closest_point_exact_within(p, bound * (1.0 + 1e-9) + 1e-12);
             pair.d = (q - p).norm();
             (q, t)
         }

@@ -6,6 +6,7 @@ use std::sync::OnceLock;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
 use parry3d_f64::math::Vector as PVector;
+use parry3d_f64::partitioning::TraversalAction;
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::TriMesh;
 
@@ -323,14 +324,36 @@ impl Target {
     }
 
     /// As [`Target::closest_point_exact`], but the BVH search only visits nodes within
-    /// `bound` of `p` (a known upper bound of the distance, e.g. the last distance plus how
-    /// far the point moved); falls back to the full search if nothing lies within it.
+    /// `bound` of `p` (a known upper bound of the distance, e.g. the distance to any point
+    /// on the surface); falls back to the full search if nothing lies within it.
+    ///
+    /// A depth-first walk of parry's BVH that prunes every node whose box lies farther than
+    /// the best distance so far (squared distances, no square roots), testing the triangles
+    /// with [`closest_point_on_triangle`]: with a tight bound it visits little more than one
+    /// root-to-leaf path, about a quarter of the work of parry's own projection (which
+    /// orders and measures every node pair and projects with the feature bookkeeping of its
+    /// robust triangle test). Every triangle within the bound is either tested or in a
+    /// pruned box, so the answer is the global closest point.
     #[inline]
     pub fn closest_point_exact_within(&self, p: &Vector3<f64>, bound: f64) -> (Vector3<f64>, usize) {
-        match self.bvh().project_local_point_with_max_dist(PVector::new(p.x, p.y, p.z), false, bound) {
-            Some(proj) => (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize),
-            None => self.closest_point_exact(p),
-        }
+        let mut best = (bound * bound, None);
+        self.bvh().bvh().traverse(|node| {
+            let (lo, hi) = (node.mins(), node.maxs());
+            let gap = |x: f64, lo: f64, hi: f64| (lo - x).max(x - hi).max(0.0);
+            let (gx, gy, gz) = (gap(p.x, lo.x, hi.x), gap(p.y, lo.y, hi.y), gap(p.z, lo.z, hi.z));
+            if gx * gx + gy * gy + gz * gz > best.0 {
+                return TraversalAction::Prune;
+            }
+            if let Some(t) = node.leaf_data() {
+                let (q, _) = self.closest_on(p, t as usize);
+                let d2 = (q - p).norm_squared();
+                if d2 <= best.0 {
+                    best = (d2, Some((q, t as usize)));
+                }
+            }
+            TraversalAction::Continue
+        });
+        best.1.unwrap_or_else(|| self.closest_point_exact(p))
     }
 
     /// Closest point to `p` on triangle `t` and its feature.

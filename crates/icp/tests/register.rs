@@ -121,6 +121,32 @@ fn walks_agree_with_kd_tree_and_bvh() {
 }
 
 #[test]
+fn bounded_exact_query_is_the_global_closest_point() {
+    // Points on, near and up to 10 mm off the surface, with bounds from tight (the distance
+    // to some surface point) to loose; the answer must be the brute-force minimum over all
+    // triangles and parry's own projection, whatever the bound, as long as it bounds.
+    let (mesh, target) = workpiece();
+    let mut r = Rng::seed_from_u64(21);
+    for p in sample_top(&mesh, 300, 22) {
+        let n = target.normals()[target.closest_point_exact(&p.coords).1];
+        let p = p.coords + n * r.random_range(-1e-2..1e-2) + Vector3::new(r.random_range(-3e-3..3e-3), r.random_range(-3e-3..3e-3), 0.0);
+        let brute = (0..target.num_triangles()).map(|t| (target.closest_on(&p, t).0 - p).norm()).fold(f64::INFINITY, f64::min);
+        let (parry_q, _) = target.closest_point_exact(&p);
+        // A surface point's distance (a random triangle near p) bounds the true distance.
+        let some_tri = target.nearest_centroid(&(p + Vector3::new(r.random_range(-5e-3..5e-3), 0.004, 0.0))).0;
+        let loose = (target.closest_on(&p, some_tri).0 - p).norm();
+        for bound in [brute * (1.0 + 1e-9) + 1e-12, loose, 1.0] {
+            let (q, t) = target.closest_point_exact_within(&p, bound);
+            assert!(((q - p).norm() - brute).abs() < 1e-15, "bound {bound:e}: {:e} vs brute {brute:e}", (q - p).norm());
+            assert!((q - parry_q).norm() < 1e-12 && (target.closest_on(&p, t).0 - q).norm() < 1e-15, "bound {bound:e}: point or triangle differ");
+        }
+        // A bound below the true distance finds nothing within it and falls back.
+        let (q, _) = target.closest_point_exact_within(&p, brute * 0.5);
+        assert!(((q - p).norm() - brute).abs() < 1e-15);
+    }
+}
+
+#[test]
 fn closest_point_on_triangle_matches_brute_force() {
     let mut r = Rng::seed_from_u64(4);
     for _ in 0..2000 {
