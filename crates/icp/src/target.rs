@@ -328,12 +328,12 @@ impl Target {
     /// on the surface); falls back to the full search if nothing lies within it.
     ///
     /// A depth-first walk of parry's BVH that prunes every node whose box lies farther than
-    /// the best distance so far (squared distances, no square roots), testing the triangles
-    /// with [`closest_point_on_triangle`]: with a tight bound it visits little more than one
-    /// root-to-leaf path, about a quarter of the work of parry's own projection (which
-    /// orders and measures every node pair and projects with the feature bookkeeping of its
-    /// robust triangle test). Every triangle within the bound is either tested or in a
-    /// pruned box, so the answer is the global closest point.
+    /// the best distance so far, on squared distances (parry's own projection takes a square
+    /// root per box and runs its robust triangle test with feature bookkeeping), testing the
+    /// triangles with [`closest_point_on_triangle`]. In the ICP, with the walk's distance as
+    /// the bound, it takes about 2,800 instructions a query against parry's 3,300, and 30 %
+    /// less time. Every triangle within the bound is either tested or in a pruned box, so
+    /// the answer is the global closest point.
     #[inline]
     pub fn closest_point_exact_within(&self, p: &Vector3<f64>, bound: f64) -> (Vector3<f64>, usize) {
         let mut best = (bound * bound, None);
