@@ -144,6 +144,7 @@ fn main() -> anyhow::Result<()> {
                 }
                 !interrupted.load(Ordering::Relaxed)
             });
+            let steal = steal_before.zip(cpu_steal_s()).map(|(before, after)| after - before);
             if bar {
                 eprintln!();
             }
@@ -155,11 +156,8 @@ fn main() -> anyhow::Result<()> {
                 print_summary(&result.summary);
                 // On a shared virtual machine the wall time includes waiting for a physical
                 // CPU; say so when it was more than a little.
-                if let (Some(before), Some(after)) = (steal_before, cpu_steal_s()) {
-                    let steal = after - before;
-                    if steal > 0.02 * result.summary.wall_time_s.max(1.0) {
-                        eprintln!("note: the hypervisor withheld {steal:.2} s of CPU time from this machine during the run (`steal` in /proc/stat, all CPUs together); the wall time includes that wait");
-                    }
+                if let Some(steal) = steal.filter(|&st| st > 0.02 * result.summary.wall_time_s.max(1.0)) {
+                    eprintln!("note: during the run the hypervisor withheld {steal:.2} s of CPU time from this machine (`steal` in /proc/stat, all CPUs together): the wall time is longer than the code's own cost");
                 }
                 eprintln!("written {}, recording.json, errors.png{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
             }
