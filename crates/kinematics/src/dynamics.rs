@@ -13,7 +13,7 @@ use nalgebra::{DVector, Vector3};
 
 use crate::data::Data;
 use crate::error::{KinematicsError, Result};
-use crate::kinematics::{check, check_data, joint_transforms};
+use crate::kinematics::{check, check_data, compose_base_poses, joint_transforms};
 use crate::model::{JointType, Model};
 
 /// Forward pass of RNEA over bodies `0..count`: angular velocity, angular acceleration and
@@ -168,15 +168,6 @@ fn mass_matrix_and_bias_sized(model: &Model, data: &mut Data, v: &[f64], n: usiz
     data.nle = nle;
     composite_inertias(data, n);
     mass_matrix_from_composites(data, n);
-}
-
-/// `data.iso_base_body` from `data.iso_parent_body`.
-#[inline(always)]
-fn compose_base_poses(data: &mut Data, n: usize) {
-    let (parent, base) = (&data.iso_parent_body[..n], &mut data.iso_base_body[..n]);
-    for i in 0..n {
-        base[i] = if i == 0 { parent[0] } else { base[i - 1] * parent[i] };
-    }
 }
 
 /// CRBA in base coordinates: every body's inertia is moved once to the base origin, the

@@ -40,6 +40,15 @@ pub(crate) fn joint_transforms(model: &Model, data: &mut Data, q: &[f64]) {
     }
 }
 
+/// `data.iso_base_body` of bodies `0..n` from `data.iso_parent_body`.
+#[inline(always)]
+pub(crate) fn compose_base_poses(data: &mut Data, n: usize) {
+    let (parent, base) = (&data.iso_parent_body[..n], &mut data.iso_base_body[..n]);
+    for i in 0..n {
+        base[i] = if i == 0 { parent[0] } else { base[i - 1] * parent[i] };
+    }
+}
+
 /// Forward kinematics: fills `data.iso_base_body` (every body) and `data.iso_base_frame`
 /// (every frame, the flange among them) for joint positions `q` (length nq, rad or m).
 /// Allocates nothing.
@@ -47,9 +56,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> Result<(
     check(model, data, "q", q)?;
     data.fit_frames(model);
     joint_transforms(model, data, q);
-    for i in 0..model.nq() {
-        data.iso_base_body[i] = if i == 0 { data.iso_parent_body[0] } else { data.iso_base_body[i - 1] * data.iso_parent_body[i] };
-    }
+    compose_base_poses(data, model.nq());
     let identity = IsometryMatrix3::identity();
     for (k, f) in model.frames.iter().enumerate() {
         data.iso_base_frame[k] = match f.body {
