@@ -3,8 +3,8 @@
 //! target, path, IK) is built once outside the timed loop; `cargo run --release` pays it
 //! once more (about 0.3 s). Realtime factor = 28.7 s / median.
 
-use criterion::{criterion_group, criterion_main, Criterion};
-use scanservo::sim::{simulate, simulate_with, McapRecorder, Scenario, Scene};
+use criterion::{Criterion, criterion_group, criterion_main};
+use scanservo::sim::{McapRecorder, Scenario, Scene, simulate, simulate_with};
 use std::time::Duration;
 
 fn closed_loop(c: &mut Criterion) {
@@ -13,7 +13,9 @@ fn closed_loop(c: &mut Criterion) {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("run.mcap");
     let mut g = c.benchmark_group("closed_loop");
-    g.sample_size(10).measurement_time(Duration::from_secs(40)).warm_up_time(Duration::from_secs(1));
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(40))
+        .warm_up_time(Duration::from_secs(1));
     g.bench_function("default_run_no_mcap", |b| {
         b.iter(|| {
             let r = simulate(&scene, |_| true);

@@ -3,7 +3,7 @@
 //! all threads: cold from the 5 mm / 2 deg offset (3.29), and warm-started from the answer
 //! of a profile taken 50 ms earlier along the path (0.35 mm at 7 mm/s). Target prebuilt.
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use scanservo::icp::*;
 use scanservo::scanner::*;
@@ -16,33 +16,88 @@ fn icp(c: &mut Criterion) {
     target.prepare_exact();
     let scan_target = ScanTarget::new(mesh).unwrap();
     let iso_s_o = scanservo::sim::sensor_poses(10)[3];
-    let h_v = Isometry3::from_parts(Translation3::new(0.0, 0.0, -0.005), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()));
+    let h_v = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, -0.005),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()),
+    );
     let warm_offset = Isometry3::translation(0.00035, 0.0, 0.0);
     for beams in [80usize, 160, 320, 640] {
-        let scanner = LineScanner::new(ScannerParams { beams, ..Default::default() }).unwrap();
+        let scanner = LineScanner::new(ScannerParams {
+            beams,
+            ..Default::default()
+        })
+        .unwrap();
         let profile = scanner.scan_exact(&scan_target, &iso_s_o).unwrap();
-        let cold: Vec<Point3<f64>> = profile.valid_points().map(|p| iso_s_o.inverse() * (h_v * p)).collect();
+        let cold: Vec<Point3<f64>> = profile
+            .valid_points()
+            .map(|p| iso_s_o.inverse() * (h_v * p))
+            .collect();
         // The answer of the profile before, 0.35 mm away: the warm start.
-        let earlier = scanner.scan_exact(&scan_target, &(iso_s_o * warm_offset)).unwrap();
-        let earlier_pts: Vec<Point3<f64>> = earlier.valid_points().map(|p| iso_s_o.inverse() * (h_v * p)).collect();
-        for variant in [Variant::ApproxPointToPlane, Variant::RefinedPointToPlane, Variant::ExactPointToPlane] {
+        let earlier = scanner
+            .scan_exact(&scan_target, &(iso_s_o * warm_offset))
+            .unwrap();
+        let earlier_pts: Vec<Point3<f64>> = earlier
+            .valid_points()
+            .map(|p| iso_s_o.inverse() * (h_v * p))
+            .collect();
+        for variant in [
+            Variant::ApproxPointToPlane,
+            Variant::RefinedPointToPlane,
+            Variant::ExactPointToPlane,
+        ] {
             let mut g = c.benchmark_group(format!("icp_{}", variant.short_name()));
             for (threads, min_par) in [("1_thread", usize::MAX), ("all_threads", 1)] {
-                let params = IcpParams { parallel_min_points: min_par, ..IcpParams::with_variant(variant) };
+                let params = IcpParams {
+                    parallel_min_points: min_par,
+                    ..IcpParams::with_variant(variant)
+                };
                 let mut ws = Workspace::with_capacity(beams);
-                let prev = register(&target, &earlier_pts, &Isometry3::identity(), &params, &mut ws).unwrap();
-                let r_cold = register(&target, &cold, &Isometry3::identity(), &params, &mut ws).unwrap();
+                let prev = register(
+                    &target,
+                    &earlier_pts,
+                    &Isometry3::identity(),
+                    &params,
+                    &mut ws,
+                )
+                .unwrap();
+                let r_cold =
+                    register(&target, &cold, &Isometry3::identity(), &params, &mut ws).unwrap();
                 let r_warm = register(&target, &cold, &prev.transform, &params, &mut ws).unwrap();
                 eprintln!(
                     "{} {beams} beams {threads}: {} points, cold {} it ({}), warm {} it ({})",
-                    variant.short_name(), cold.len(), r_cold.iterations, r_cold.status.name(), r_warm.iterations, r_warm.status.name()
+                    variant.short_name(),
+                    cold.len(),
+                    r_cold.iterations,
+                    r_cold.status.name(),
+                    r_warm.iterations,
+                    r_warm.status.name()
                 );
-                g.bench_with_input(BenchmarkId::new(format!("cold_{threads}"), beams), &beams, |b, _| {
-                    b.iter(|| register(&target, black_box(&cold), &Isometry3::identity(), &params, &mut ws).unwrap())
-                });
-                g.bench_with_input(BenchmarkId::new(format!("warm_{threads}"), beams), &beams, |b, _| {
-                    b.iter(|| register(&target, black_box(&cold), &prev.transform, &params, &mut ws).unwrap())
-                });
+                g.bench_with_input(
+                    BenchmarkId::new(format!("cold_{threads}"), beams),
+                    &beams,
+                    |b, _| {
+                        b.iter(|| {
+                            register(
+                                &target,
+                                black_box(&cold),
+                                &Isometry3::identity(),
+                                &params,
+                                &mut ws,
+                            )
+                            .unwrap()
+                        })
+                    },
+                );
+                g.bench_with_input(
+                    BenchmarkId::new(format!("warm_{threads}"), beams),
+                    &beams,
+                    |b, _| {
+                        b.iter(|| {
+                            register(&target, black_box(&cold), &prev.transform, &params, &mut ws)
+                                .unwrap()
+                        })
+                    },
+                );
             }
             g.finish();
         }
@@ -50,7 +105,9 @@ fn icp(c: &mut Criterion) {
     let mut g = c.benchmark_group("target_build");
     g.sample_size(10);
     let triangles = Mesh::workpiece().triangles().to_vec();
-    g.bench_function("1e5_triangles", |b| b.iter(|| Target::new(black_box(&verts), &triangles).unwrap()));
+    g.bench_function("1e5_triangles", |b| {
+        b.iter(|| Target::new(black_box(&verts), &triangles).unwrap())
+    });
     g.bench_function("1e5_triangles_with_bvh", |b| {
         b.iter(|| {
             let target = Target::new(black_box(&verts), &triangles).unwrap();

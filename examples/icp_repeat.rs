@@ -5,14 +5,19 @@
 //! `valgrind --tool=callgrind target/release/examples/icp_repeat 100 cold` and
 //! `callgrind_annotate --inclusive=yes callgrind.out.* | grep 'register::register '`.
 
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use scanservo::icp::{register, IcpParams, Target, Variant, Workspace};
+use scanservo::icp::{IcpParams, Target, Variant, Workspace, register};
 use scanservo::scanner::{LineScanner, Mesh, ScanTarget, ScannerParams};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
-    let count: usize = args.next().map(|s| s.parse()).transpose().context("count")?.unwrap_or(200);
+    let count: usize = args
+        .next()
+        .map(|s| s.parse())
+        .transpose()
+        .context("count")?
+        .unwrap_or(200);
     let warm = match args.next().as_deref() {
         None | Some("cold") => false,
         Some("warm") => true,
@@ -30,18 +35,34 @@ fn main() -> anyhow::Result<()> {
     target.prepare_exact();
     let scan_target = ScanTarget::new(mesh)?;
     let iso_s_o = scanservo::sim::sensor_poses(10)[3];
-    let offset = Isometry3::from_parts(Translation3::new(0.0, 0.0, -0.005), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()));
+    let offset = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, -0.005),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()),
+    );
     let profile = LineScanner::new(ScannerParams::default())?.scan_exact(&scan_target, &iso_s_o)?;
-    let points: Vec<Point3<f64>> = profile.valid_points().map(|p| iso_s_o.inverse() * (offset * p)).collect();
+    let points: Vec<Point3<f64>> = profile
+        .valid_points()
+        .map(|p| iso_s_o.inverse() * (offset * p))
+        .collect();
     let params = IcpParams::with_variant(variant);
     let mut ws = Workspace::with_capacity(points.len());
-    let guess = if warm { register(&target, &points, &Isometry3::identity(), &params, &mut ws)?.transform * Isometry3::translation(0.0003, 0.0, 0.0) } else { Isometry3::identity() };
+    let guess = if warm {
+        register(&target, &points, &Isometry3::identity(), &params, &mut ws)?.transform
+            * Isometry3::translation(0.0003, 0.0, 0.0)
+    } else {
+        Isometry3::identity()
+    };
     let started = std::time::Instant::now();
     let mut iterations = 0;
     for _ in 0..count {
         iterations += register(&target, &points, &guess, &params, &mut ws)?.iterations;
     }
     let per_call = started.elapsed().as_secs_f64() / count.max(1) as f64;
-    println!("{} points, {:.1} µs per registration, {:.2} iterations", points.len(), per_call * 1e6, iterations as f64 / count.max(1) as f64);
+    println!(
+        "{} points, {:.1} µs per registration, {:.2} iterations",
+        points.len(),
+        per_call * 1e6,
+        iterations as f64 / count.max(1) as f64
+    );
     Ok(())
 }

@@ -3,16 +3,20 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use scanservo::sim::{simulate_with, McapRecorder, Scenario, Scene, Summary, PRESETS};
+use scanservo::sim::{McapRecorder, PRESETS, Scenario, Scene, Summary, simulate_with};
 
 #[derive(Parser)]
-#[command(name = "scanservo", version, about = "Absolutely accurate path following with a 2D laser line scanner and model-based ICP")]
+#[command(
+    name = "scanservo",
+    version,
+    about = "Absolutely accurate path following with a 2D laser line scanner and model-based ICP"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -64,11 +68,16 @@ enum Command {
     },
 }
 
-fn write_json(dir: &std::path::Path, name: &str, value: &impl serde::Serialize) -> anyhow::Result<PathBuf> {
+fn write_json(
+    dir: &std::path::Path,
+    name: &str,
+    value: &impl serde::Serialize,
+) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(name);
     let tmp = dir.join(format!(".{name}.tmp"));
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
     Ok(path)
 }
@@ -88,37 +97,88 @@ fn steal_from_proc_stat(stat: &str) -> Option<f64> {
 }
 
 fn print_summary(s: &Summary) {
-    println!("preset {}  seed {}  simulated {:.2} s in {:.2} s ({:.1}x real time)", s.preset, s.seed, s.sim_time_s, s.wall_time_s, s.realtime_factor);
-    println!("{:<24} {:>10} {:>10} {:>10}", "error", "max mm", "max deg", "rms mm");
+    println!(
+        "preset {}  seed {}  simulated {:.2} s in {:.2} s ({:.1}x real time)",
+        s.preset, s.seed, s.sim_time_s, s.wall_time_s, s.realtime_factor
+    );
+    println!(
+        "{:<24} {:>10} {:>10} {:>10}",
+        "error", "max mm", "max deg", "rms mm"
+    );
     for (name, mm, deg, rms) in [
-        ("model (K~ vs K)", s.max_model_error_mm, s.max_model_error_deg, s.rms_model_error_mm),
-        ("pose estimation (K~ vs K^)", s.max_pose_estimation_error_mm, s.max_pose_estimation_error_deg, s.rms_pose_estimation_error_mm),
-        ("control (K^ vs T)", s.max_control_error_mm, s.max_control_error_deg, s.rms_control_error_mm),
-        ("total (K~ vs T)", s.max_total_error_mm, s.max_total_error_deg, s.rms_total_error_mm),
+        (
+            "model (K~ vs K)",
+            s.max_model_error_mm,
+            s.max_model_error_deg,
+            s.rms_model_error_mm,
+        ),
+        (
+            "pose estimation (K~ vs K^)",
+            s.max_pose_estimation_error_mm,
+            s.max_pose_estimation_error_deg,
+            s.rms_pose_estimation_error_mm,
+        ),
+        (
+            "control (K^ vs T)",
+            s.max_control_error_mm,
+            s.max_control_error_deg,
+            s.rms_control_error_mm,
+        ),
+        (
+            "total (K~ vs T)",
+            s.max_total_error_mm,
+            s.max_total_error_deg,
+            s.rms_total_error_mm,
+        ),
     ] {
         println!("{name:<24} {mm:>10.4} {deg:>10.4} {rms:>10.4}");
     }
     println!("path accuracy AP_p {:.4} mm", s.path_accuracy_mm);
     println!(
         "ICP: {} runs, {} rejected, {:.2} iterations, {:.0} points, median {:.0} us; torque clamped in {} of {} steps",
-        s.icp_runs, s.icp_rejected, s.icp_mean_iterations, s.icp_mean_points, s.icp_median_latency_us, s.torque_clamped_steps, s.controller_steps
+        s.icp_runs,
+        s.icp_rejected,
+        s.icp_mean_iterations,
+        s.icp_mean_points,
+        s.icp_median_latency_us,
+        s.torque_clamped_steps,
+        s.controller_steps
     );
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let command = cli.command.unwrap_or(Command::Run { config: None, preset: "estimation".into(), out: "out".into(), quiet: false, no_mcap: false });
+    let command = cli.command.unwrap_or(Command::Run {
+        config: None,
+        preset: "estimation".into(),
+        out: "out".into(),
+        quiet: false,
+        no_mcap: false,
+    });
     match command {
-        Command::Run { config, preset, out, quiet, no_mcap } => {
+        Command::Run {
+            config,
+            preset,
+            out,
+            quiet,
+            no_mcap,
+        } => {
             let scenario = match config {
                 Some(path) => {
-                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-                    Scenario::from_toml(&text, &preset).with_context(|| format!("in {}", path.display()))?
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("reading {}", path.display()))?;
+                    Scenario::from_toml(&text, &preset)
+                        .with_context(|| format!("in {}", path.display()))?
                 }
-                None => Scenario::preset(&preset).with_context(|| format!("presets: {}", PRESETS.join(", ")))?,
+                None => Scenario::preset(&preset)
+                    .with_context(|| format!("presets: {}", PRESETS.join(", ")))?,
             };
             if !quiet {
-                eprintln!("scanservo: preset `{}`, {:.1} s simulated; building the scene ...", scenario.preset, scenario.duration());
+                eprintln!(
+                    "scanservo: preset `{}`, {:.1} s simulated; building the scene ...",
+                    scenario.preset,
+                    scenario.duration()
+                );
             }
             let scene = Scene::new(&scenario)?;
             let bar = !quiet && std::io::stderr().is_terminal();
@@ -128,8 +188,13 @@ fn main() -> anyhow::Result<()> {
             // everything recorded so far is written.
             let interrupted = Arc::new(AtomicBool::new(false));
             let flag = interrupted.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the Ctrl-C handler")?;
-            let mut mcap = if no_mcap { None } else { Some(McapRecorder::create(&out.join("run.mcap"))?) };
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the Ctrl-C handler")?;
+            let mut mcap = if no_mcap {
+                None
+            } else {
+                Some(McapRecorder::create(&out.join("run.mcap"))?)
+            };
             let started = Instant::now();
             let steal_before = cpu_steal_s();
             let result = simulate_with(&scene, mcap.as_mut(), |f| {
@@ -138,33 +203,62 @@ fn main() -> anyhow::Result<()> {
                     last = pct;
                     let n = (pct / 2) as usize;
                     let elapsed = started.elapsed().as_secs_f64();
-                    let eta = if f > 0.01 { format!("{:.1} s left", elapsed * (1.0 - f) / f) } else { String::new() };
-                    eprint!("\r[{}{}] {pct:3}%  {:.1} s simulated in {elapsed:.1} s  {eta}   ", "#".repeat(n), " ".repeat(50 - n.min(50)), f * scenario.duration());
+                    let eta = if f > 0.01 {
+                        format!("{:.1} s left", elapsed * (1.0 - f) / f)
+                    } else {
+                        String::new()
+                    };
+                    eprint!(
+                        "\r[{}{}] {pct:3}%  {:.1} s simulated in {elapsed:.1} s  {eta}   ",
+                        "#".repeat(n),
+                        " ".repeat(50 - n.min(50)),
+                        f * scenario.duration()
+                    );
                     let _ = std::io::stderr().flush();
                 }
                 !interrupted.load(Ordering::Relaxed)
             });
-            let steal = steal_before.zip(cpu_steal_s()).map(|(before, after)| after - before);
+            let steal = steal_before
+                .zip(cpu_steal_s())
+                .map(|(before, after)| after - before);
             if bar {
                 eprintln!();
             }
             let summary_path = write_json(&out, "summary.json", &result.summary)?;
             write_json(&out, "recording.json", &result.recording)?;
-            let title = format!("scanservo: preset {}, seed {}", scenario.preset, scenario.seed);
+            let title = format!(
+                "scanservo: preset {}, seed {}",
+                scenario.preset, scenario.seed
+            );
             scanservo::sim::write_errors_plot(&result.recording, &title, &out.join("errors.png"))?;
             if !quiet {
                 print_summary(&result.summary);
                 // On a shared virtual machine the wall time includes waiting for a physical
                 // CPU; say so when it was more than a little.
-                if let Some(steal) = steal.filter(|&st| st > 0.02 * result.summary.wall_time_s.max(1.0)) {
-                    eprintln!("note: during the run the hypervisor withheld {steal:.2} s of CPU time from this machine (`steal` in /proc/stat, all CPUs together): the wall time is longer than the code's own cost");
+                if let Some(steal) =
+                    steal.filter(|&st| st > 0.02 * result.summary.wall_time_s.max(1.0))
+                {
+                    eprintln!(
+                        "note: during the run the hypervisor withheld {steal:.2} s of CPU time from this machine (`steal` in /proc/stat, all CPUs together): the wall time is longer than the code's own cost"
+                    );
                 }
-                eprintln!("written {}, recording.json, errors.png{}", summary_path.display(), if no_mcap { "" } else { " and run.mcap (open it in Foxglove)" });
+                eprintln!(
+                    "written {}, recording.json, errors.png{}",
+                    summary_path.display(),
+                    if no_mcap {
+                        ""
+                    } else {
+                        " and run.mcap (open it in Foxglove)"
+                    }
+                );
             }
             if let Some(e) = result.error {
                 if interrupted.load(Ordering::Relaxed) {
                     // The shell's convention for a run ended by SIGINT.
-                    eprintln!("scanservo: {e}; the records up to then are in {}", out.display());
+                    eprintln!(
+                        "scanservo: {e}; the records up to then are in {}",
+                        out.display()
+                    );
                     std::process::exit(130);
                 }
                 anyhow::bail!("{e} (the records up to then are in {})", out.display());
@@ -172,11 +266,32 @@ fn main() -> anyhow::Result<()> {
         }
         Command::BeamStudy { out, preset } => {
             let base = Scenario::preset(&preset)?;
-            eprintln!("beam study (thesis §5.6): four closed-loop runs of preset `{preset}` in parallel ...");
+            eprintln!(
+                "beam study (thesis §5.6): four closed-loop runs of preset `{preset}` in parallel ..."
+            );
             let rows = scanservo::sim::beam_study(&base, &[640, 320, 160, 80])?;
-            println!("{:>6} {:>8} {:>11} {:>10} {:>10} {:>14} {:>14}", "beams", "points", "latency ms", "iterations", "rejected", "max est. mm", "max est. deg");
+            println!(
+                "{:>6} {:>8} {:>11} {:>10} {:>10} {:>14} {:>14}",
+                "beams",
+                "points",
+                "latency ms",
+                "iterations",
+                "rejected",
+                "max est. mm",
+                "max est. deg"
+            );
             for r in &rows {
-                println!("{:>6} {:>8.0} {:>11.3} {:>10.2} {:>6}/{:<3} {:>14.3} {:>14.3}", r.beams, r.mean_points, r.mean_latency_ms, r.mean_iterations, r.rejections, r.runs, r.max_pose_estimation_error_mm, r.max_pose_estimation_error_deg);
+                println!(
+                    "{:>6} {:>8.0} {:>11.3} {:>10.2} {:>6}/{:<3} {:>14.3} {:>14.3}",
+                    r.beams,
+                    r.mean_points,
+                    r.mean_latency_ms,
+                    r.mean_iterations,
+                    r.rejections,
+                    r.runs,
+                    r.max_pose_estimation_error_mm,
+                    r.max_pose_estimation_error_deg
+                );
             }
             let path = write_json(&out, "beam_study.json", &rows)?;
             eprintln!("written {}", path.display());
@@ -185,7 +300,10 @@ fn main() -> anyhow::Result<()> {
         Command::IcpStudy { out, triangles } => {
             let mut config = scanservo::sim::IcpStudyConfig::default();
             config.workpiece.triangles = triangles;
-            eprintln!("ICP study (thesis §3.4): {} sensor poses, workpiece with ~{} triangles ...", config.poses, triangles);
+            eprintln!(
+                "ICP study (thesis §3.4): {} sensor poses, workpiece with ~{} triangles ...",
+                config.poses, triangles
+            );
             let study = scanservo::sim::icp_study(&config)?;
             print!("{}", study.table());
             let path = write_json(&out, "icp_study.json", &study)?;

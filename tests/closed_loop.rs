@@ -3,7 +3,7 @@
 //! (§5.3); PD leaves a larger control error than PID (§5.4); runs are deterministic; bad
 //! configuration is rejected with a message naming the key.
 
-use scanservo::sim::{simulate, RunResult, Scenario, Scene};
+use scanservo::sim::{RunResult, Scenario, Scene, simulate};
 
 fn run(preset: &str) -> RunResult {
     let scenario = Scenario::preset(preset).unwrap();
@@ -16,9 +16,21 @@ fn run(preset: &str) -> RunResult {
 #[test]
 fn without_estimation_the_tool_misses_the_path_by_the_model_error() {
     let s = run("no-estimation").summary;
-    assert!((5.0..=20.0).contains(&s.max_model_error_mm), "model error {}", s.max_model_error_mm);
-    assert!((5.0..=20.0).contains(&s.max_total_error_mm), "total error {}", s.max_total_error_mm);
-    assert!(s.max_control_error_mm <= 0.05, "control error {}", s.max_control_error_mm);
+    assert!(
+        (5.0..=20.0).contains(&s.max_model_error_mm),
+        "model error {}",
+        s.max_model_error_mm
+    );
+    assert!(
+        (5.0..=20.0).contains(&s.max_total_error_mm),
+        "total error {}",
+        s.max_total_error_mm
+    );
+    assert!(
+        s.max_control_error_mm <= 0.05,
+        "control error {}",
+        s.max_control_error_mm
+    );
     assert_eq!(s.icp_runs, 0);
     assert!((s.sim_time_s - 28.714).abs() < 0.01, "{}", s.sim_time_s);
 }
@@ -29,22 +41,52 @@ fn with_estimation_the_miss_shrinks_by_an_order_of_magnitude() {
     let s = &r.summary;
     assert_eq!(s.icp_rejected, 0);
     assert!(s.icp_runs >= 570, "{}", s.icp_runs);
-    assert!(r.recording.icp.iter().all(|i| i.points >= 300), "a profile had fewer than 300 points");
+    assert!(
+        r.recording.icp.iter().all(|i| i.points >= 300),
+        "a profile had fewer than 300 points"
+    );
     assert!(s.max_model_error_mm > 5.0);
     // The thesis's result (§5.3): 0.6 mm and 1.5 deg.
-    assert!(s.max_total_error_mm <= 0.6, "total {}", s.max_total_error_mm);
-    assert!(s.max_total_error_deg <= 1.5, "total {} deg", s.max_total_error_deg);
-    assert!(s.rms_total_error_mm < 0.1 * s.rms_model_error_mm, "rms total {} vs model {}", s.rms_total_error_mm, s.rms_model_error_mm);
-    assert!(s.max_control_error_mm <= 0.1 && s.max_control_error_deg <= 0.3, "control {} mm {} deg", s.max_control_error_mm, s.max_control_error_deg);
+    assert!(
+        s.max_total_error_mm <= 0.6,
+        "total {}",
+        s.max_total_error_mm
+    );
+    assert!(
+        s.max_total_error_deg <= 1.5,
+        "total {} deg",
+        s.max_total_error_deg
+    );
+    assert!(
+        s.rms_total_error_mm < 0.1 * s.rms_model_error_mm,
+        "rms total {} vs model {}",
+        s.rms_total_error_mm,
+        s.rms_model_error_mm
+    );
+    assert!(
+        s.max_control_error_mm <= 0.1 && s.max_control_error_deg <= 0.3,
+        "control {} mm {} deg",
+        s.max_control_error_mm,
+        s.max_control_error_deg
+    );
 }
 
 #[test]
 fn ideal_run_follows_the_path_closely_and_pd_leaves_a_larger_control_error() {
     let ideal = run("ideal").summary;
-    assert!(ideal.max_total_error_mm <= 0.1, "ideal total {}", ideal.max_total_error_mm);
+    assert!(
+        ideal.max_total_error_mm <= 0.1,
+        "ideal total {}",
+        ideal.max_total_error_mm
+    );
     let pd = run("pd").summary;
     let pid = run("no-estimation").summary;
-    assert!(pd.max_control_error_mm > 10.0 * pid.max_control_error_mm, "PD {} vs PID {}", pd.max_control_error_mm, pid.max_control_error_mm);
+    assert!(
+        pd.max_control_error_mm > 10.0 * pid.max_control_error_mm,
+        "PD {} vs PID {}",
+        pd.max_control_error_mm,
+        pid.max_control_error_mm
+    );
 }
 
 #[test]
@@ -65,22 +107,39 @@ fn same_seed_same_numbers() {
 fn interrupting_keeps_what_was_recorded() {
     let scene = Scene::new(&Scenario::preset("no-estimation").unwrap()).unwrap();
     let r = simulate(&scene, |f| f < 0.1);
-    assert!(r.error.as_deref().is_some_and(|e| e.contains("interrupted")));
+    assert!(
+        r.error
+            .as_deref()
+            .is_some_and(|e| e.contains("interrupted"))
+    );
     assert!(r.recording.time_s.len() > 100);
     assert!(r.summary.sim_time_s > 2.0 && r.summary.sim_time_s < 4.0);
 }
 
 #[test]
 fn bad_configuration_names_the_key() {
-    let e = Scenario::from_toml("[loop]\ncontroller_dtt = 1e-4\n", "estimation").unwrap_err().to_string();
+    let e = Scenario::from_toml("[loop]\ncontroller_dtt = 1e-4\n", "estimation")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("controller_dtt"), "{e}");
-    let e = Scenario::from_toml("[loop]\nscan_period = 0.0\n", "estimation").unwrap_err().to_string();
+    let e = Scenario::from_toml("[loop]\nscan_period = 0.0\n", "estimation")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("scan_period"), "{e}");
-    let e = Scenario::from_toml("[scanner]\nbeams = 1\n", "estimation").unwrap_err().to_string();
+    let e = Scenario::from_toml("[scanner]\nbeams = 1\n", "estimation")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("beams"), "{e}");
-    let e = Scenario::from_toml("[icp]\nvariant = \"nearest\"\n", "estimation").unwrap_err().to_string();
+    let e = Scenario::from_toml("[icp]\nvariant = \"nearest\"\n", "estimation")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("variant"), "{e}");
-    let e = Scenario::from_toml("[poses.tool]\ntranslation = [0, 0, 1]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 2]]\n", "estimation").unwrap_err().to_string();
+    let e = Scenario::from_toml(
+        "[poses.tool]\ntranslation = [0, 0, 1]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 2]]\n",
+        "estimation",
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("poses.tool"), "{e}");
     assert!(Scenario::preset("fast").is_err());
     // The default TOML reads back to the same scenario.
@@ -90,10 +149,16 @@ fn bad_configuration_names_the_key() {
 
 #[test]
 fn fewer_beams_give_proportionally_fewer_points_and_still_track_the_path() {
-    let rows = scanservo::sim::beam_study(&Scenario::preset("estimation").unwrap(), &[640, 160]).unwrap();
+    let rows =
+        scanservo::sim::beam_study(&Scenario::preset("estimation").unwrap(), &[640, 160]).unwrap();
     assert_eq!(rows[0].beams, 640);
     let ratio = rows[1].mean_points / rows[0].mean_points;
-    assert!((ratio - 0.25).abs() < 0.02, "points {} vs {}", rows[1].mean_points, rows[0].mean_points);
+    assert!(
+        (ratio - 0.25).abs() < 0.02,
+        "points {} vs {}",
+        rows[1].mean_points,
+        rows[0].mean_points
+    );
     assert_eq!(rows[0].rejections, 0);
     for r in &rows {
         assert!(r.max_pose_estimation_error_mm < 1.0, "{r:?}");
@@ -116,13 +181,24 @@ fn icp_latency_delays_when_the_estimate_takes_effect() {
     // Samples every 10 ms: before 40 ms the delayed run has no estimate yet, so its
     // pose-estimation error is the whole model error; without delay it is already small.
     for k in 0..4 {
-        assert!((late.pose_estimation_error_mm[k] - late.model_error_mm[k]).abs() < 1e-9, "t {}", late.time_s[k]);
-        assert!(now.pose_estimation_error_mm[k] < 0.1 * now.model_error_mm[k], "t {}", now.time_s[k]);
+        assert!(
+            (late.pose_estimation_error_mm[k] - late.model_error_mm[k]).abs() < 1e-9,
+            "t {}",
+            late.time_s[k]
+        );
+        assert!(
+            now.pose_estimation_error_mm[k] < 0.1 * now.model_error_mm[k],
+            "t {}",
+            now.time_s[k]
+        );
     }
     assert!(late.pose_estimation_error_mm[4] < 0.1 * late.model_error_mm[4]);
     let mut bad = Scenario::preset("estimation").unwrap();
     bad.run.icp_latency = 0.05;
-    let e = Scene::new(&bad).err().expect("latency of a whole scan period is rejected").to_string();
+    let e = Scene::new(&bad)
+        .err()
+        .expect("latency of a whole scan period is rejected")
+        .to_string();
     assert!(e.contains("loop.icp_latency"), "{e}");
 }
 
@@ -136,5 +212,9 @@ fn initial_configuration_follows_the_whole_course() {
     let scene = Scene::new(&scenario).unwrap();
     let r = simulate(&scene, |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
-    assert!((r.summary.sim_time_s - 28.714).abs() < 0.01, "{}", r.summary.sim_time_s);
+    assert!(
+        (r.summary.sim_time_s - 28.714).abs() < 0.01,
+        "{}",
+        r.summary.sim_time_s
+    );
 }

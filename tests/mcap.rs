@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use scanservo::sim::{base64, simulate_with, McapRecorder, Scenario, Scene};
+use scanservo::sim::{McapRecorder, Scenario, Scene, base64, simulate_with};
 
 fn short_scenario() -> Scenario {
     let mut s = Scenario::preset("estimation").unwrap();
@@ -17,15 +17,26 @@ fn read(path: &std::path::Path) -> BTreeMap<String, (String, usize)> {
     let mut topics: BTreeMap<String, (String, usize)> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
         serde_json::from_slice::<serde_json::Value>(&m.data).expect("every message is JSON");
-        topics.entry(m.channel.topic.clone()).or_insert((schema, 0)).1 += 1;
+        topics
+            .entry(m.channel.topic.clone())
+            .or_insert((schema, 0))
+            .1 += 1;
     }
     topics
 }
 
 /// A short run recorded to a fresh `run.mcap` in a directory named after `name`.
-fn recorded_run(name: &str, progress: impl FnMut(f64) -> bool) -> (std::path::PathBuf, scanservo::sim::RunResult) {
+fn recorded_run(
+    name: &str,
+    progress: impl FnMut(f64) -> bool,
+) -> (std::path::PathBuf, scanservo::sim::RunResult) {
     let dir = std::env::temp_dir().join(format!("scanservo-mcap-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("run.mcap");
@@ -43,12 +54,21 @@ fn recording_has_every_topic_with_the_configured_counts() {
     let topics = read(&path);
     let samples = r.recording.time_s.len();
     let scans = r.recording.icp.len();
-    assert_eq!(topics["/tf"], ("foxglove.FrameTransforms".to_string(), samples));
-    assert_eq!(topics["/robot"], ("foxglove.SceneUpdate".to_string(), samples));
+    assert_eq!(
+        topics["/tf"],
+        ("foxglove.FrameTransforms".to_string(), samples)
+    );
+    assert_eq!(
+        topics["/robot"],
+        ("foxglove.SceneUpdate".to_string(), samples)
+    );
     assert_eq!(topics["/metrics"].1, samples);
     assert_eq!(topics["/scan"], ("foxglove.PointCloud".to_string(), scans));
     assert_eq!(topics["/icp"].1, scans);
-    assert_eq!(topics["/workpiece"], ("foxglove.SceneUpdate".to_string(), 1));
+    assert_eq!(
+        topics["/workpiece"],
+        ("foxglove.SceneUpdate".to_string(), 1)
+    );
     assert_eq!(samples, (r.summary.controller_steps + 79) / 80);
 }
 
@@ -63,7 +83,15 @@ fn an_interrupted_run_leaves_a_readable_file() {
 
 #[test]
 fn base64_matches_rfc_4648_vectors() {
-    for (plain, coded) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")] {
+    for (plain, coded) in [
+        ("", ""),
+        ("f", "Zg=="),
+        ("fo", "Zm8="),
+        ("foo", "Zm9v"),
+        ("foob", "Zm9vYg=="),
+        ("fooba", "Zm9vYmE="),
+        ("foobar", "Zm9vYmFy"),
+    ] {
         assert_eq!(base64(plain.as_bytes()), coded);
     }
 }
@@ -80,35 +108,56 @@ fn messages_carry_the_recorded_values() {
         match m.channel.topic.as_str() {
             "/metrics" => {
                 assert_eq!(v["torques_nm"].as_array().unwrap().len(), 7);
-                metrics.push((v["time_s"].as_f64().unwrap(), v["total_error_mm"].as_f64().unwrap()));
+                metrics.push((
+                    v["time_s"].as_f64().unwrap(),
+                    v["total_error_mm"].as_f64().unwrap(),
+                ));
             }
             "/tf" => {
                 let list = v["transforms"].as_array().unwrap();
                 assert_eq!(list.len(), 15);
-                let children: std::collections::BTreeSet<&str> = list.iter().map(|t| t["child_frame_id"].as_str().unwrap()).collect();
+                let children: std::collections::BTreeSet<&str> = list
+                    .iter()
+                    .map(|t| t["child_frame_id"].as_str().unwrap())
+                    .collect();
                 assert_eq!(children.len(), 15, "{children:?}");
                 for t in list {
-                    let ns = t["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000 + t["timestamp"]["nsec"].as_u64().unwrap();
+                    let ns = t["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+                        + t["timestamp"]["nsec"].as_u64().unwrap();
                     assert_eq!(ns, m.log_time);
                     let q = &t["rotation"];
-                    let norm = ["x", "y", "z", "w"].iter().map(|k| q[k].as_f64().unwrap().powi(2)).sum::<f64>();
+                    let norm = ["x", "y", "z", "w"]
+                        .iter()
+                        .map(|k| q[k].as_f64().unwrap().powi(2))
+                        .sum::<f64>();
                     assert!((norm - 1.0).abs() < 1e-12, "{norm}");
                 }
                 tfs += 1;
             }
             "/scan" => {
-                assert_eq!((v["frame_id"].as_str(), v["point_stride"].as_u64()), (Some("S"), Some(12)));
+                assert_eq!(
+                    (v["frame_id"].as_str(), v["point_stride"].as_u64()),
+                    (Some("S"), Some(12))
+                );
                 let data = v["data"].as_str().unwrap();
-                let bytes = data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
+                let bytes =
+                    data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
                 assert!(bytes > 0 && bytes % 12 == 0, "{bytes} bytes of points");
                 assert_eq!(v["fields"].as_array().unwrap().len(), 3);
             }
             "/workpiece" => {
                 let model = &v["entities"][0]["models"][0];
-                assert_eq!((model["media_type"].as_str(), v["entities"][0]["frame_id"].as_str()), (Some("model/stl"), Some("O_real")));
+                assert_eq!(
+                    (
+                        model["media_type"].as_str(),
+                        v["entities"][0]["frame_id"].as_str()
+                    ),
+                    (Some("model/stl"), Some("O_real"))
+                );
                 // Binary STL: 84 header bytes, then 50 per triangle.
                 let data = model["data"].as_str().unwrap();
-                let bytes = data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
+                let bytes =
+                    data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
                 assert!(bytes > 84 && (bytes - 84) % 50 == 0, "{bytes} bytes of STL");
             }
             _ => {}
@@ -118,7 +167,13 @@ fn messages_carry_the_recorded_values() {
     // Numbers are written in shortest round-trip form (serde_json's default parser may be
     // one ulp off).
     assert_eq!(metrics.len(), r.recording.time_s.len());
-    for ((t, e), (t_rec, e_rec)) in metrics.iter().zip(r.recording.time_s.iter().zip(&r.recording.total_error_mm)) {
-        assert!((t - t_rec).abs() <= 1e-15 * t_rec.abs() && (e - e_rec).abs() <= 1e-15 * e_rec.abs(), "{t} {e} vs {t_rec} {e_rec}");
+    for ((t, e), (t_rec, e_rec)) in metrics
+        .iter()
+        .zip(r.recording.time_s.iter().zip(&r.recording.total_error_mm))
+    {
+        assert!(
+            (t - t_rec).abs() <= 1e-15 * t_rec.abs() && (e - e_rec).abs() <= 1e-15 * e_rec.abs(),
+            "{t} {e} vs {t_rec} {e_rec}"
+        );
     }
 }

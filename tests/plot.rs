@@ -1,12 +1,17 @@
 //! The error plot: a PNG of the configured size (read back from its header) or an SVG,
 //! from any recording, NaN samples (no estimation) included; a wrong extension is an error.
 
-use scanservo::sim::{write_errors_plot, Recording, PLOT_SIZE};
+use scanservo::sim::{PLOT_SIZE, Recording, write_errors_plot};
 
 fn recording() -> Recording {
     let n = 500;
     let time_s: Vec<f64> = (0..n).map(|k| k as f64 * 0.01).collect();
-    let wave = |s: f64| time_s.iter().map(|t| s * (1.0 + (t * 3.0).sin())).collect::<Vec<f64>>();
+    let wave = |s: f64| {
+        time_s
+            .iter()
+            .map(|t| s * (1.0 + (t * 3.0).sin()))
+            .collect::<Vec<f64>>()
+    };
     Recording {
         pose_estimation_error_mm: vec![f64::NAN; n],
         pose_estimation_error_deg: vec![f64::NAN; n],
@@ -32,8 +37,14 @@ fn png_and_svg_are_written() {
     let svg = dir.join("errors.svg");
     write_errors_plot(&recording(), "test", &svg).unwrap();
     let text = std::fs::read_to_string(&svg).unwrap();
-    assert!(text.starts_with("<svg") && text.contains("total error"), "{}", &text[..100.min(text.len())]);
-    let e = write_errors_plot(&recording(), "test", &dir.join("errors.jpg")).unwrap_err().to_string();
+    assert!(
+        text.starts_with("<svg") && text.contains("total error"),
+        "{}",
+        &text[..100.min(text.len())]
+    );
+    let e = write_errors_plot(&recording(), "test", &dir.join("errors.jpg"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("errors.jpg") && e.contains(".png"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -45,9 +45,14 @@ where
     type Error = PyErr;
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
         if let Ok(dtype) = obj.getattr("dtype") {
-            let kind: String = dtype.getattr("kind").and_then(|k| k.extract()).unwrap_or_default();
+            let kind: String = dtype
+                .getattr("kind")
+                .and_then(|k| k.extract())
+                .unwrap_or_default();
             if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
-                return Err(PyTypeError::new_err(format!("expected a real numeric array, got dtype {dtype}")));
+                return Err(PyTypeError::new_err(format!(
+                    "expected a real numeric array, got dtype {dtype}"
+                )));
             }
         }
         obj.extract::<PyArrayLike<'py, T, D, AllowTypeChange>>()
@@ -64,7 +69,10 @@ type I2<'py> = Numeric<'py, i64, Ix2>;
 fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
     let v = a.as_array();
     if v.ncols() != cols {
-        return Err(value_err(format!("`{name}` must have shape (N, {cols}), got {:?}", v.shape())));
+        return Err(value_err(format!(
+            "`{name}` must have shape (N, {cols}), got {:?}",
+            v.shape()
+        )));
     }
     let mut out = Vec::with_capacity(v.nrows());
     for (i, r) in v.rows().into_iter().enumerate() {
@@ -79,7 +87,10 @@ fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
 fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {
     let v = a.as_array();
     if v.len() != len {
-        return Err(value_err(format!("`{name}` must have length {len}, got {}", v.len())));
+        return Err(value_err(format!(
+            "`{name}` must have length {len}, got {}",
+            v.len()
+        )));
     }
     if !v.iter().all(|x| x.is_finite()) {
         return Err(value_err(format!("`{name}` is not finite")));
@@ -91,17 +102,25 @@ fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {
 fn pose(a: &F2<'_>, name: &str) -> PyResult<Isometry3<f64>> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
-        return Err(value_err(format!("`{name}` must be a 4x4 matrix, got {:?}", v.shape())));
+        return Err(value_err(format!(
+            "`{name}` must be a 4x4 matrix, got {:?}",
+            v.shape()
+        )));
     }
     if !v.iter().all(|x| x.is_finite()) {
         return Err(value_err(format!("`{name}` is not finite")));
     }
     let m = Matrix3::from_fn(|i, j| v[[i, j]]);
     if (m.transpose() * m - Matrix3::identity()).amax() > 1e-6 || m.determinant() < 0.0 {
-        return Err(value_err(format!("`{name}`: the upper-left 3x3 block is not a rotation")));
+        return Err(value_err(format!(
+            "`{name}`: the upper-left 3x3 block is not a rotation"
+        )));
     }
     let rot = Rotation3::from_matrix_eps(&m, 1e-15, 50, Rotation3::identity());
-    Ok(Isometry3::from_parts(Translation3::new(v[[0, 3]], v[[1, 3]], v[[2, 3]]), UnitQuaternion::from_rotation_matrix(&rot)))
+    Ok(Isometry3::from_parts(
+        Translation3::new(v[[0, 3]], v[[1, 3]], v[[2, 3]]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
 }
 
 fn matrix4<'py>(py: Python<'py>, iso: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
@@ -109,7 +128,10 @@ fn matrix4<'py>(py: Python<'py>, iso: &Isometry3<f64>) -> Bound<'py, PyArray2<f6
     Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py)
 }
 
-fn points_array<'py>(py: Python<'py>, pts: impl Iterator<Item = [f64; 3]>) -> Bound<'py, PyArray2<f64>> {
+fn points_array<'py>(
+    py: Python<'py>,
+    pts: impl Iterator<Item = [f64; 3]>,
+) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<[f64; 3]> = pts.collect();
     Array2::from_shape_fn((flat.len(), 3), |(i, j)| flat[i][j]).into_pyarray(py)
 }
@@ -123,7 +145,10 @@ struct Mesh {
 
 impl Mesh {
     fn wrap(mesh: sc::Mesh) -> Self {
-        Self { mesh: Arc::new(mesh), scan_target: OnceLock::new() }
+        Self {
+            mesh: Arc::new(mesh),
+            scan_target: OnceLock::new(),
+        }
     }
     fn scan_target(&self) -> PyResult<Arc<sc::ScanTarget>> {
         if let Some(t) = self.scan_target.get() {
@@ -142,25 +167,33 @@ impl Mesh {
         let v = rows(&vertices, "vertices", 3)?;
         let f = faces.as_array();
         if f.ncols() != 3 {
-            return Err(value_err(format!("`faces` must have shape (M, 3), got {:?}", f.shape())));
+            return Err(value_err(format!(
+                "`faces` must have shape (M, 3), got {:?}",
+                f.shape()
+            )));
         }
         let mut tris = Vec::with_capacity(f.nrows());
         for (i, r) in f.rows().into_iter().enumerate() {
             let t: Result<Vec<u32>, _> = r.iter().map(|x| u32::try_from(*x)).collect();
-            let t = t.map_err(|_| value_err(format!("`faces` row {i} has a negative or too large index")))?;
+            let t = t.map_err(|_| {
+                value_err(format!("`faces` row {i} has a negative or too large index"))
+            })?;
             tris.push([t[0], t[1], t[2]]);
         }
-        let mesh = sc::Mesh::new(v.iter().map(|p| Point3::from(*p)).collect(), tris).map_err(value_err)?;
+        let mesh =
+            sc::Mesh::new(v.iter().map(|p| Point3::from(*p)).collect(), tris).map_err(value_err)?;
         Ok(Self::wrap(mesh))
     }
     /// Loads STL, OBJ or PLY, coordinates multiplied by `scale`.
     #[staticmethod]
     #[pyo3(signature = (path, scale = 1.0))]
     fn load(py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<Self> {
-        let mesh = py.detach(|| sc::Mesh::load(&path, scale)).map_err(|e| match e {
-            sc::ScannerError::Io { .. } => PyOSError::new_err(e.to_string()),
-            other => value_err(other),
-        })?;
+        let mesh = py
+            .detach(|| sc::Mesh::load(&path, scale))
+            .map_err(|e| match e {
+                sc::ScannerError::Io { .. } => PyOSError::new_err(e.to_string()),
+                other => value_err(other),
+            })?;
         Ok(Self::wrap(mesh))
     }
     /// The generated default workpiece (m). `tessellation` is "geodesic" (near-equilateral
@@ -171,9 +204,21 @@ impl Mesh {
         let tessellation = match tessellation {
             "geodesic" => sc::Tessellation::Geodesic,
             "cube_sphere" => sc::Tessellation::CubeSphere,
-            other => return Err(PyValueError::new_err(format!("tessellation must be \"geodesic\" or \"cube_sphere\", not {other:?}"))),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "tessellation must be \"geodesic\" or \"cube_sphere\", not {other:?}"
+                )));
+            }
         };
-        let m = py.detach(|| sc::Mesh::workpiece_with(&sc::WorkpieceParams { triangles, tessellation, ..Default::default() })).map_err(value_err)?;
+        let m = py
+            .detach(|| {
+                sc::Mesh::workpiece_with(&sc::WorkpieceParams {
+                    triangles,
+                    tessellation,
+                    ..Default::default()
+                })
+            })
+            .map_err(value_err)?;
         Ok(Self::wrap(m))
     }
     #[getter]
@@ -204,13 +249,18 @@ impl Mesh {
     /// Writes binary STL (coordinates times `scale`).
     #[pyo3(signature = (path, scale = 1.0))]
     fn save_stl(&self, py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<()> {
-        py.detach(|| self.mesh.save_stl(&path, scale)).map_err(|e| PyOSError::new_err(e.to_string()))
+        py.detach(|| self.mesh.save_stl(&path, scale))
+            .map_err(|e| PyOSError::new_err(e.to_string()))
     }
     fn __len__(&self) -> usize {
         self.mesh.triangles().len()
     }
     fn __repr__(&self) -> String {
-        format!("Mesh({} vertices, {} triangles)", self.mesh.vertices().len(), self.mesh.triangles().len())
+        format!(
+            "Mesh({} vertices, {} triangles)",
+            self.mesh.vertices().len(),
+            self.mesh.triangles().len()
+        )
     }
 }
 
@@ -224,23 +274,54 @@ struct LineScanner {
 impl LineScanner {
     #[new]
     #[pyo3(signature = (opening_angle_deg = 21.4, beams = 640, l_min = 0.19, l_max = 0.29, period = 0.3e-3, noise_sigma = 65e-6, noise_mean = 0.0))]
-    fn new(opening_angle_deg: f64, beams: usize, l_min: f64, l_max: f64, period: f64, noise_sigma: f64, noise_mean: f64) -> PyResult<Self> {
-        let p = sc::ScannerParams { opening_angle_deg, beams, l_min, l_max, period, noise_sigma, noise_mean };
-        Ok(Self { scanner: sc::LineScanner::new(p).map_err(value_err)? })
+    fn new(
+        opening_angle_deg: f64,
+        beams: usize,
+        l_min: f64,
+        l_max: f64,
+        period: f64,
+        noise_sigma: f64,
+        noise_mean: f64,
+    ) -> PyResult<Self> {
+        let p = sc::ScannerParams {
+            opening_angle_deg,
+            beams,
+            l_min,
+            l_max,
+            period,
+            noise_sigma,
+            noise_mean,
+        };
+        Ok(Self {
+            scanner: sc::LineScanner::new(p).map_err(value_err)?,
+        })
     }
     /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
     #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
-    fn scan<'py>(&self, py: Python<'py>, mesh: &Mesh, pose_sensor_object: F2<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+    fn scan<'py>(
+        &self,
+        py: Python<'py>,
+        mesh: &Mesh,
+        pose_sensor_object: F2<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
         let iso = pose(&pose_sensor_object, "pose_sensor_object")?;
         let target = mesh.scan_target()?;
         let profile = py
             .detach(|| match seed {
-                Some(s) => self.scanner.scan(&target, &iso, Some(&mut rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s))),
+                Some(s) => self.scanner.scan(
+                    &target,
+                    &iso,
+                    Some(&mut rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s)),
+                ),
                 None => self.scanner.scan_exact(&target, &iso),
             })
             .map_err(value_err)?;
         let beams: Vec<i64> = profile.valid_beams().map(|b| b as i64).collect();
-        Ok((points_array(py, profile.valid_points().map(|p| [p.x, p.y, p.z])), beams.into_pyarray(py)))
+        Ok((
+            points_array(py, profile.valid_points().map(|p| [p.x, p.y, p.z])),
+            beams.into_pyarray(py),
+        ))
     }
 }
 
@@ -260,7 +341,10 @@ struct Registration {
 #[pymethods]
 impl Registration {
     fn __repr__(&self) -> String {
-        format!("Registration(status={:?}, iterations={}, rms={:.3e})", self.status, self.iterations, self.rms)
+        format!(
+            "Registration(status={:?}, iterations={}, rms={:.3e})",
+            self.status, self.iterations, self.rms
+        )
     }
 }
 
@@ -276,7 +360,11 @@ fn parse_variant(name: &str) -> PyResult<icp::Variant> {
         "exact_point_to_plane" => icp::Variant::ExactPointToPlane,
         "exact_point_to_point" => icp::Variant::ExactPointToPoint,
         "refined_point_to_plane" => icp::Variant::RefinedPointToPlane,
-        _ => return Err(value_err(format!("`variant` {name:?}: one of approx_point_to_plane, exact_point_to_plane, exact_point_to_point, refined_point_to_plane"))),
+        _ => {
+            return Err(value_err(format!(
+                "`variant` {name:?}: one of approx_point_to_plane, exact_point_to_plane, exact_point_to_point, refined_point_to_plane"
+            )));
+        }
     })
 }
 
@@ -286,7 +374,11 @@ impl IcpTarget {
     /// variants is built on their first registration.
     #[new]
     #[pyo3(signature = (mesh_or_vertices, faces = None))]
-    fn new(py: Python<'_>, mesh_or_vertices: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        mesh_or_vertices: &Bound<'_, PyAny>,
+        faces: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let mesh: Arc<sc::Mesh> = match (mesh_or_vertices.cast::<Mesh>(), faces) {
             (Ok(m), None) => m.get().mesh.clone(),
             (_, Some(f)) => {
@@ -294,11 +386,19 @@ impl IcpTarget {
                 let f: I2 = f.extract()?;
                 Mesh::new(v, f)?.mesh
             }
-            (Err(_), None) => return Err(pyo3::exceptions::PyTypeError::new_err("IcpTarget(mesh) needs a Mesh, or pass IcpTarget(vertices, faces)")),
+            (Err(_), None) => {
+                return Err(pyo3::exceptions::PyTypeError::new_err(
+                    "IcpTarget(mesh) needs a Mesh, or pass IcpTarget(vertices, faces)",
+                ));
+            }
         };
         let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-        let target = py.detach(|| icp::Target::new(&verts, mesh.triangles())).map_err(value_err)?;
-        Ok(Self { target: Arc::new(target) })
+        let target = py
+            .detach(|| icp::Target::new(&verts, mesh.triangles()))
+            .map_err(value_err)?;
+        Ok(Self {
+            target: Arc::new(target),
+        })
     }
 
     /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
@@ -317,7 +417,10 @@ impl IcpTarget {
         max_rotation_deg: f64,
         max_correspondence_distance: f64,
     ) -> PyResult<Registration> {
-        let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?.into_iter().map(Point3::from).collect();
+        let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?
+            .into_iter()
+            .map(Point3::from)
+            .collect();
         let init = match &initial {
             Some(a) => pose(a, "initial")?,
             None => Isometry3::identity(),
@@ -338,7 +441,12 @@ impl IcpTarget {
         thread_local! {
             static WORKSPACE: std::cell::RefCell<icp::Workspace> = std::cell::RefCell::new(icp::Workspace::new());
         }
-        let r = py.detach(|| WORKSPACE.with(|ws| icp::register(&target, &pts, &init, &params, &mut ws.borrow_mut()))).map_err(value_err)?;
+        let r = py
+            .detach(|| {
+                WORKSPACE
+                    .with(|ws| icp::register(&target, &pts, &init, &params, &mut ws.borrow_mut()))
+            })
+            .map_err(value_err)?;
         Ok(Registration {
             transform: matrix4(py, &r.transform).unbind(),
             iterations: r.iterations,
@@ -375,16 +483,26 @@ impl Robot {
 impl Robot {
     #[staticmethod]
     fn iiwa14() -> Self {
-        Self { model: Arc::new(kin::Model::iiwa14()) }
+        Self {
+            model: Arc::new(kin::Model::iiwa14()),
+        }
     }
     #[staticmethod]
     fn from_urdf(path: std::path::PathBuf, base: &str, tip: &str) -> PyResult<Self> {
-        Ok(Self { model: Arc::new(kin::Model::from_urdf_file(&path, base, tip).map_err(kin_err)?) })
+        Ok(Self {
+            model: Arc::new(kin::Model::from_urdf_file(&path, base, tip).map_err(kin_err)?),
+        })
     }
     /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
     fn with_kinematic_errors(&self, d_y: F1<'_>, q_offset: F1<'_>) -> PyResult<Self> {
         let (dy, dq) = (self.q(&d_y, "d_y")?, self.q(&q_offset, "q_offset")?);
-        Ok(Self { model: Arc::new(self.model.with_kinematic_errors(&dy, &dq).map_err(kin_err)?) })
+        Ok(Self {
+            model: Arc::new(
+                self.model
+                    .with_kinematic_errors(&dy, &dq)
+                    .map_err(kin_err)?,
+            ),
+        })
     }
     #[getter]
     fn nq(&self) -> usize {
@@ -400,12 +518,32 @@ impl Robot {
     fn jacobian<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let mut d = self.data();
-        kin::frame_jacobian(&self.model, &mut d, &q, self.model.tip, kin::Reference::BaseAligned).map_err(kin_err)?;
-        Ok(Array2::from_shape_fn((6, self.model.nq()), |(i, j)| d.jacobian[(i, j)]).into_pyarray(py))
+        kin::frame_jacobian(
+            &self.model,
+            &mut d,
+            &q,
+            self.model.tip,
+            kin::Reference::BaseAligned,
+        )
+        .map_err(kin_err)?;
+        Ok(
+            Array2::from_shape_fn((6, self.model.nq()), |(i, j)| d.jacobian[(i, j)])
+                .into_pyarray(py),
+        )
     }
-    fn rnea<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>, qdd: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn rnea<'py>(
+        &self,
+        py: Python<'py>,
+        q: F1<'py>,
+        qd: F1<'py>,
+        qdd: F1<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, qdd) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&qdd, "qdd")?);
-        Ok(kin::rnea(&self.model, &mut self.data(), &q, &qd, &qdd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+        Ok(kin::rnea(&self.model, &mut self.data(), &q, &qd, &qdd)
+            .map_err(kin_err)?
+            .as_slice()
+            .to_vec()
+            .into_pyarray(py))
     }
     fn mass_matrix<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
@@ -415,23 +553,65 @@ impl Robot {
     }
     fn gravity<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = self.q(&q, "q")?;
-        Ok(kin::gravity(&self.model, &mut self.data(), &q).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+        Ok(kin::gravity(&self.model, &mut self.data(), &q)
+            .map_err(kin_err)?
+            .as_slice()
+            .to_vec()
+            .into_pyarray(py))
     }
-    fn nonlinear_effects<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn nonlinear_effects<'py>(
+        &self,
+        py: Python<'py>,
+        q: F1<'py>,
+        qd: F1<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd) = (self.q(&q, "q")?, self.q(&qd, "qd")?);
-        Ok(kin::nonlinear_effects(&self.model, &mut self.data(), &q, &qd).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+        Ok(
+            kin::nonlinear_effects(&self.model, &mut self.data(), &q, &qd)
+                .map_err(kin_err)?
+                .as_slice()
+                .to_vec()
+                .into_pyarray(py),
+        )
     }
-    fn forward_dynamics<'py>(&self, py: Python<'py>, q: F1<'py>, qd: F1<'py>, tau: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn forward_dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        q: F1<'py>,
+        qd: F1<'py>,
+        tau: F1<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, tau) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&tau, "tau")?);
-        Ok(kin::forward_dynamics(&self.model, &mut self.data(), &q, &qd, &tau).map_err(kin_err)?.as_slice().to_vec().into_pyarray(py))
+        Ok(
+            kin::forward_dynamics(&self.model, &mut self.data(), &q, &qd, &tau)
+                .map_err(kin_err)?
+                .as_slice()
+                .to_vec()
+                .into_pyarray(py),
+        )
     }
     /// Joint positions putting the flange at `pose` (4x4), from `q0`.
-    fn ik<'py>(&self, py: Python<'py>, pose_: F2<'py>, q0: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn ik<'py>(
+        &self,
+        py: Python<'py>,
+        pose_: F2<'py>,
+        q0: F1<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let target = pose(&pose_, "pose")?;
         let q0 = self.q(&q0, "q0")?;
         let model = self.model.clone();
         let q = py
-            .detach(|| kin::inverse_kinematics(&model, &mut kin::Data::new(&model), model.tip, &target, &q0, None, &kin::IkParams::default()))
+            .detach(|| {
+                kin::inverse_kinematics(
+                    &model,
+                    &mut kin::Data::new(&model),
+                    model.tip,
+                    &target,
+                    &q0,
+                    None,
+                    &kin::IkParams::default(),
+                )
+            })
             .map_err(kin_err)?;
         Ok(q.as_slice().to_vec().into_pyarray(py))
     }
@@ -448,7 +628,12 @@ fn default_config_toml(preset: &str) -> PyResult<String> {
 /// handed over without copying, list of per-ICP-run dicts). Interruptible.
 #[pyfunction]
 #[pyo3(signature = (config_toml = None, preset = "estimation", mcap = None))]
-fn simulate_native<'py>(py: Python<'py>, config_toml: Option<&str>, preset: &str, mcap: Option<std::path::PathBuf>) -> PyResult<(String, Bound<'py, PyDict>, Bound<'py, PyList>)> {
+fn simulate_native<'py>(
+    py: Python<'py>,
+    config_toml: Option<&str>,
+    preset: &str,
+    mcap: Option<std::path::PathBuf>,
+) -> PyResult<(String, Bound<'py, PyDict>, Bound<'py, PyList>)> {
     let scenario = match config_toml {
         Some(t) => sim::Scenario::from_toml(t, preset),
         None => sim::Scenario::preset(preset),
@@ -458,7 +643,9 @@ fn simulate_native<'py>(py: Python<'py>, config_toml: Option<&str>, preset: &str
     let result = py.detach(|| -> PyResult<sim::RunResult> {
         let scene = sim::Scene::new(&scenario).map_err(value_err)?;
         let mut rec = match &mcap {
-            Some(p) => Some(sim::McapRecorder::create(p).map_err(|e| PyOSError::new_err(e.to_string()))?),
+            Some(p) => {
+                Some(sim::McapRecorder::create(p).map_err(|e| PyOSError::new_err(e.to_string()))?)
+            }
             None => None,
         };
         let mut last = 0.0;
@@ -521,17 +708,24 @@ fn simulate_native<'py>(py: Python<'py>, config_toml: Option<&str>, preset: &str
 #[pyo3(signature = (count = 10))]
 fn sensor_poses<'py>(py: Python<'py>, count: usize) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
     let poses = sim::sensor_poses(count);
-    let flat: Vec<f64> = poses.iter().flat_map(|iso| {
-        let m = iso.to_homogeneous();
-        (0..16).map(move |k| m[(k / 4, k % 4)])
-    }).collect();
-    Ok(numpy::ndarray::Array3::from_shape_vec((count, 4, 4), flat).map_err(value_err)?.into_pyarray(py))
+    let flat: Vec<f64> = poses
+        .iter()
+        .flat_map(|iso| {
+            let m = iso.to_homogeneous();
+            (0..16).map(move |k| m[(k / 4, k % 4)])
+        })
+        .collect();
+    Ok(numpy::ndarray::Array3::from_shape_vec((count, 4, 4), flat)
+        .map_err(value_err)?
+        .into_pyarray(py))
 }
 
 /// The §3.4 study as JSON.
 #[pyfunction]
 fn icp_study_json(py: Python<'_>) -> PyResult<String> {
-    let study = py.detach(|| sim::icp_study(&sim::IcpStudyConfig::default())).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let study = py
+        .detach(|| sim::icp_study(&sim::IcpStudyConfig::default()))
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     serde_json::to_string(&study).map_err(value_err)
 }
 
@@ -540,7 +734,9 @@ fn icp_study_json(py: Python<'_>) -> PyResult<String> {
 #[pyo3(signature = (preset = "estimation"))]
 fn beam_study_json(py: Python<'_>, preset: &str) -> PyResult<String> {
     let base = sim::Scenario::preset(preset).map_err(value_err)?;
-    let rows = py.detach(|| sim::beam_study(&base, &[640, 320, 160, 80])).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let rows = py
+        .detach(|| sim::beam_study(&base, &[640, 320, 160, 80]))
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     serde_json::to_string(&rows).map_err(value_err)
 }
 

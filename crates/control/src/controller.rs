@@ -4,7 +4,10 @@
 //! error (4.20c) and a forward-Euler integrator (4.27), and null-space control (4.28)-(4.29).
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use scanservo_kinematics::{crba_and_nle_after_fk, point_bias_acceleration_after_fk, point_jacobian_after_fk, Data, FrameId, Model, Reference};
+use scanservo_kinematics::{
+    Data, FrameId, Model, Reference, crba_and_nle_after_fk, point_bias_acceleration_after_fk,
+    point_jacobian_after_fk,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ControlError, Result};
@@ -44,7 +47,10 @@ fn block_rotate(r: &Matrix3<f64>, v: &Vector6<f64>) -> Vector6<f64> {
 }
 
 fn split(v: &Vector6<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    (Vector3::new(v[0], v[1], v[2]), Vector3::new(v[3], v[4], v[5]))
+    (
+        Vector3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
 }
 
 fn join(a: Vector3<f64>, b: Vector3<f64>) -> Vector6<f64> {
@@ -56,16 +62,34 @@ fn join(a: Vector3<f64>, b: Vector3<f64>) -> Vector6<f64> {
 /// T is fixed in W while O moves with the flange, so with R = R_b_o and P the flange point
 /// that coincides with T: ḋ = -Rᵀ v_P, ω = -Rᵀ ω_E, hence J = -diag(Rᵀ, Rᵀ) J_P and
 /// J̇ q̇ = [Rᵀ (2 ω_E × v_P - a_P); -Rᵀ ω̇_E] with a_P, ω̇_E the bias accelerations at q̈ = 0.
-pub fn tool_output<const N: usize>(model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64]) -> Result<ToolOutput<N>> {
+pub fn tool_output<const N: usize>(
+    model: &Model,
+    data: &mut Data,
+    setup: &Setup,
+    q: &[f64],
+    qd: &[f64],
+) -> Result<ToolOutput<N>> {
     scanservo_kinematics::forward_kinematics(model, data, q)?;
     tool_output_after_fk(model, data, setup, qd)
 }
 
 /// [`tool_output`] at the configuration of the last
 /// [`scanservo_kinematics::forward_kinematics`] in `data` (its poses are reused).
-pub fn tool_output_after_fk<const N: usize>(model: &Model, data: &mut Data, setup: &Setup, qd: &[f64]) -> Result<ToolOutput<N>> {
+pub fn tool_output_after_fk<const N: usize>(
+    model: &Model,
+    data: &mut Data,
+    setup: &Setup,
+    qd: &[f64],
+) -> Result<ToolOutput<N>> {
     if model.nq() != N || qd.len() != N {
-        return Err(ControlError::JointCount { got: if model.nq() != N { model.nq() } else { qd.len() }, expected: N });
+        return Err(ControlError::JointCount {
+            got: if model.nq() != N {
+                model.nq()
+            } else {
+                qd.len()
+            },
+            expected: N,
+        });
     }
     let iso_b_t = setup.iso_w_b.inverse() * setup.iso_w_t;
     let iso_b_e = scanservo_kinematics::frame_pose(model, data, setup.flange)?;
@@ -85,7 +109,12 @@ pub fn tool_output_after_fk<const N: usize>(model: &Model, data: &mut Data, setu
     }
     let (a_p, wd) = split(&bias_p);
     let bias = join(rt * (w.cross(&v_p) * 2.0 - a_p), -(rt * wd));
-    Ok(ToolOutput { pose: iso_b_o.inverse() * iso_b_t, jacobian, bias, twist: jacobian * qd_v })
+    Ok(ToolOutput {
+        pose: iso_b_o.inverse() * iso_b_t,
+        jacobian,
+        bias,
+        twist: jacobian * qd_v,
+    })
 }
 
 /// Sensor fusion (4.14)-(4.17): the output in the estimated object frame Ô from the nominal
@@ -97,14 +126,25 @@ pub fn fuse<const N: usize>(nominal: &ToolOutput<N>, estimate: &FilteredPose) ->
     let w_icp = estimate.angular_velocity;
     let d = nominal.pose.translation.vector;
     let (dd, w) = split(&nominal.twist);
-    let twist = join(estimate.velocity + w_icp.cross(&(r * d)) + r * dd, w_icp + r * w);
+    let twist = join(
+        estimate.velocity + w_icp.cross(&(r * d)) + r * dd,
+        w_icp + r * w,
+    );
     let mut jacobian = SMatrix::<f64, 6, N>::zeros();
     for j in 0..N {
-        jacobian.set_column(j, &block_rotate(&r, &nominal.jacobian.column(j).into_owned()));
+        jacobian.set_column(
+            j,
+            &block_rotate(&r, &nominal.jacobian.column(j).into_owned()),
+        );
     }
     let (b_lin, b_ang) = split(&block_rotate(&r, &nominal.bias));
     let bias = join(b_lin + w_icp.cross(&(r * dd)) * 2.0, b_ang);
-    ToolOutput { pose: estimate.pose * nominal.pose, jacobian, bias, twist }
+    ToolOutput {
+        pose: estimate.pose * nominal.pose,
+        jacobian,
+        bias,
+        twist,
+    }
 }
 
 /// PD (4.18) or PID (4.23).
@@ -134,8 +174,16 @@ impl Gains {
     /// Gains placing all poles of (s + pole)³ (PID) or (s + pole)² (PD) at -pole.
     pub fn from_pole(pole: f64, law: ControlLaw) -> Self {
         match law {
-            ControlLaw::Pid => Self { kd: [3.0 * pole; 3], kp: [3.0 * pole * pole; 3], ki: [pole.powi(3); 3] },
-            ControlLaw::Pd => Self { kd: [2.0 * pole; 3], kp: [pole * pole; 3], ki: [0.0; 3] },
+            ControlLaw::Pid => Self {
+                kd: [3.0 * pole; 3],
+                kp: [3.0 * pole * pole; 3],
+                ki: [pole.powi(3); 3],
+            },
+            ControlLaw::Pd => Self {
+                kd: [2.0 * pole; 3],
+                kp: [pole * pole; 3],
+                ki: [0.0; 3],
+            },
         }
     }
 }
@@ -173,12 +221,26 @@ impl ControllerParams {
     /// PID with poles at -30 (Table 5.1).
     pub fn pid() -> Self {
         let g = Gains::from_pole(30.0, ControlLaw::Pid);
-        Self { law: ControlLaw::Pid, translation: g, rotation: g, null_kd: 10.0, null_kp: 25.0, max_damping: 0.02, manipulability_threshold: 1e-3, dt: 125e-6 }
+        Self {
+            law: ControlLaw::Pid,
+            translation: g,
+            rotation: g,
+            null_kd: 10.0,
+            null_kp: 25.0,
+            max_damping: 0.02,
+            manipulability_threshold: 1e-3,
+            dt: 125e-6,
+        }
     }
     /// PD with poles at -30 (§5.4).
     pub fn pd() -> Self {
         let g = Gains::from_pole(30.0, ControlLaw::Pd);
-        Self { law: ControlLaw::Pd, translation: g, rotation: g, ..Self::pid() }
+        Self {
+            law: ControlLaw::Pd,
+            translation: g,
+            rotation: g,
+            ..Self::pid()
+        }
     }
 }
 
@@ -213,21 +275,42 @@ impl<const N: usize> Controller<N> {
     /// A controller with the integrator at zero.
     pub fn new(params: ControllerParams) -> Result<Self> {
         if !(params.dt.is_finite() && params.dt > 0.0) {
-            return Err(ControlError::InvalidParameter { name: "dt", value: params.dt, reason: "must be positive" });
+            return Err(ControlError::InvalidParameter {
+                name: "dt",
+                value: params.dt,
+                reason: "must be positive",
+            });
         }
         for g in [params.translation, params.rotation] {
-            if g.kd.iter().chain(&g.kp).chain(&g.ki).any(|k| !(k.is_finite() && *k >= 0.0)) {
-                return Err(ControlError::InvalidParameter { name: "gains", value: f64::NAN, reason: "gains must be finite and non-negative" });
+            if g.kd
+                .iter()
+                .chain(&g.kp)
+                .chain(&g.ki)
+                .any(|k| !(k.is_finite() && *k >= 0.0))
+            {
+                return Err(ControlError::InvalidParameter {
+                    name: "gains",
+                    value: f64::NAN,
+                    reason: "gains must be finite and non-negative",
+                });
             }
         }
-        Ok(Self { params, q_ref: SVector::zeros(), integral: Vector6::zeros(), tau: SVector::zeros(), errors: ControlErrors::default() })
+        Ok(Self {
+            params,
+            q_ref: SVector::zeros(),
+            integral: Vector6::zeros(),
+            tau: SVector::zeros(),
+            errors: ControlErrors::default(),
+        })
     }
 
     /// The posture the null-space controller pulls toward: `u_N = -K_D,N q̇ - K_P,N (q - q_ref)`.
     /// (4.29) uses q_ref = 0, the default.
     pub fn set_null_space_target(&mut self, q_ref: &[f64]) -> Result<()> {
         if q_ref.len() != N || !q_ref.iter().all(|v| v.is_finite()) {
-            return Err(ControlError::NonFinite("null-space target (length or value)"));
+            return Err(ControlError::NonFinite(
+                "null-space target (length or value)",
+            ));
         }
         self.q_ref = SVector::<f64, N>::from_fn(|i, _| q_ref[i]);
         Ok(())
@@ -246,7 +329,16 @@ impl<const N: usize> Controller<N> {
     /// One controller period: joint torques for the state (q, q̇), the desired output and,
     /// with pose estimation, the filtered ICP estimate (fusion 4.15-4.17). Uses the model
     /// (nominal) for everything. Allocates nothing.
-    pub fn step(&mut self, model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64], desired: &Desired, estimate: Option<&FilteredPose>) -> Result<&SVector<f64, N>> {
+    pub fn step(
+        &mut self,
+        model: &Model,
+        data: &mut Data,
+        setup: &Setup,
+        q: &[f64],
+        qd: &[f64],
+        desired: &Desired,
+        estimate: Option<&FilteredPose>,
+    ) -> Result<&SVector<f64, N>> {
         scanservo_kinematics::forward_kinematics(model, data, q)?;
         self.step_after_fk(model, data, setup, q, qd, desired, estimate)
     }
@@ -255,9 +347,21 @@ impl<const N: usize> Controller<N> {
     /// [`scanservo_kinematics::forward_kinematics`] at `q` (the loop needs the nominal
     /// flange pose for the scan anyway; one FK then serves both).
     #[allow(clippy::too_many_arguments)]
-    pub fn step_after_fk(&mut self, model: &Model, data: &mut Data, setup: &Setup, q: &[f64], qd: &[f64], desired: &Desired, estimate: Option<&FilteredPose>) -> Result<&SVector<f64, N>> {
+    pub fn step_after_fk(
+        &mut self,
+        model: &Model,
+        data: &mut Data,
+        setup: &Setup,
+        q: &[f64],
+        qd: &[f64],
+        desired: &Desired,
+        estimate: Option<&FilteredPose>,
+    ) -> Result<&SVector<f64, N>> {
         if q.len() != N {
-            return Err(ControlError::JointCount { got: q.len(), expected: N });
+            return Err(ControlError::JointCount {
+                got: q.len(),
+                expected: N,
+            });
         }
         let nominal = tool_output_after_fk::<N>(model, data, setup, qd)?;
         let y = match estimate {
@@ -274,14 +378,25 @@ impl<const N: usize> Controller<N> {
         let pid = self.params.law == ControlLaw::Pid;
         let mut u = Vector6::zeros();
         for k in 0..3 {
-            let it = if pid { gt.ki[k] * self.integral[k] } else { 0.0 };
-            let ir = if pid { gr.ki[k] * self.integral[k + 3] } else { 0.0 };
+            let it = if pid {
+                gt.ki[k] * self.integral[k]
+            } else {
+                0.0
+            };
+            let ir = if pid {
+                gr.ki[k] * self.integral[k + 3]
+            } else {
+                0.0
+            };
             u[k] = a_d[k] - gt.kd[k] * (v[k] - v_d[k]) - gt.kp[k] * e_t[k] - it; // (4.23)
             u[k + 3] = wd_d[k] - gr.kd[k] * (w[k] - w_d[k]) - gr.kp[k] * e_o[k] - ir;
         }
         // Forward-Euler integrator (4.27).
         self.integral += join(e_t, e_o) * self.params.dt;
-        self.errors = ControlErrors { translation: e_t, orientation: e_o };
+        self.errors = ControlErrors {
+            translation: e_t,
+            orientation: e_o,
+        };
         // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
         // The forward kinematics at q is in `data`: NLE and CRBA reuse its transforms.
         crba_and_nle_after_fk(model, data, qd)?;
@@ -294,12 +409,16 @@ impl<const N: usize> Controller<N> {
         let jjt: Matrix6<f64> = j * jt;
         let w0 = self.params.manipulability_threshold;
         let undamped = jjt.cholesky();
-        let manip = undamped.as_ref().map_or(0.0, |c| c.l_dirty().diagonal().product());
+        let manip = undamped
+            .as_ref()
+            .map_or(0.0, |c| c.l_dirty().diagonal().product());
         let chol = match undamped {
             Some(c) if manip >= w0 => c,
             _ => {
                 let lambda = self.params.max_damping * (1.0 - manip / w0);
-                (jjt + Matrix6::identity() * (lambda * lambda)).cholesky().ok_or(ControlError::NonFinite("J Jᵀ (singular configuration)"))?
+                (jjt + Matrix6::identity() * (lambda * lambda))
+                    .cholesky()
+                    .ok_or(ControlError::NonFinite("J Jᵀ (singular configuration)"))?
             }
         };
         let tau_r = nle + m * (jt * chol.solve(&(u - y.bias)));
@@ -312,7 +431,9 @@ impl<const N: usize> Controller<N> {
         let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;
         let m_chol = m.cholesky().ok_or(ControlError::NonFinite("mass matrix"))?;
         let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(&jt);
-        let lambda_chol = (j * minv_jt).cholesky().ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
+        let lambda_chol = (j * minv_jt)
+            .cholesky()
+            .ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
         let tau_n = u_n - jt * lambda_chol.solve(&(minv_jt.transpose() * u_n));
         self.tau = tau_r + tau_n;
         if !self.tau.iter().all(|t| t.is_finite()) {

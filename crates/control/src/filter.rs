@@ -21,7 +21,11 @@ pub struct PoseFilterParams {
 
 impl Default for PoseFilterParams {
     fn default() -> Self {
-        Self { b0: 400.0, b1: 40.0, dt: 125e-6 }
+        Self {
+            b0: 400.0,
+            b1: 40.0,
+            dt: 125e-6,
+        }
     }
 }
 
@@ -49,7 +53,11 @@ impl PoseFilter {
     pub fn new(params: &PoseFilterParams, initial: &Isometry3<f64>) -> Self {
         let lti = DiscreteLti::<2>::low_pass([params.b0, params.b1], params.dt);
         let u = Self::to_input(initial, None);
-        Self { lti, states: u.map(|v| SVector::<f64, 2>::new(v, 0.0)), input: u }
+        Self {
+            lti,
+            states: u.map(|v| SVector::<f64, 2>::new(v, 0.0)),
+            input: u,
+        }
     }
 
     /// [d; w x y z], the quaternion in the hemisphere of `reference` so the filter never
@@ -95,7 +103,10 @@ impl PoseFilter {
         let rho_dot_q = Quaternion::new(rho_dot[0], rho_dot[1], rho_dot[2], rho_dot[3]);
         let omega = (rho_dot_q * rho_q.conjugate()).vector() * 2.0; // (3.25c)
         FilteredPose {
-            pose: Isometry3::from_parts(Translation3::new(x(0), x(1), x(2)), UnitQuaternion::from_quaternion(rho_q)),
+            pose: Isometry3::from_parts(
+                Translation3::new(x(0), x(1), x(2)),
+                UnitQuaternion::from_quaternion(rho_q),
+            ),
             velocity: Vector3::new(xd(0), xd(1), xd(2)),
             angular_velocity: Vector3::new(omega[0], omega[1], omega[2]),
         }

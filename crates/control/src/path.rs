@@ -61,7 +61,10 @@ impl Spline3 {
             }
             row += 1;
         }
-        let c = a.lu().solve(&rhs).ok_or(ControlError::Path("the spline system is singular".into()))?;
+        let c = a
+            .lu()
+            .solve(&rhs)
+            .ok_or(ControlError::Path("the spline system is singular".into()))?;
         let mut segments = Vec::with_capacity(n - 1);
         let factorial = [1.0, 1.0, 2.0, 6.0, 24.0, 120.0];
         for i in 0..n as i64 - 1 {
@@ -170,7 +173,11 @@ pub struct Path {
 }
 
 fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]) * 0.5
+    Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    ) * 0.5
 }
 
 impl Path {
@@ -180,25 +187,46 @@ impl Path {
     /// samples of margin there ([`Path::on_surface`] does).
     pub fn new(points: &[Point3<f64>], normals: &[Vector3<f64>]) -> Result<Self> {
         if points.len() < 4 || points.len() != normals.len() {
-            return Err(ControlError::Path(format!("need at least 4 points with one normal each, got {} points and {} normals", points.len(), normals.len())));
+            return Err(ControlError::Path(format!(
+                "need at least 4 points with one normal each, got {} points and {} normals",
+                points.len(),
+                normals.len()
+            )));
         }
-        if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        if let Some(i) = points
+            .iter()
+            .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+        {
             return Err(ControlError::Path(format!("point {i} is not finite")));
         }
-        if let Some(i) = normals.iter().position(|n| !(n.norm() > 1e-9 && n.iter().all(|c| c.is_finite()))) {
-            return Err(ControlError::Path(format!("normal {i} is zero or not finite")));
+        if let Some(i) = normals
+            .iter()
+            .position(|n| !(n.norm() > 1e-9 && n.iter().all(|c| c.is_finite())))
+        {
+            return Err(ControlError::Path(format!(
+                "normal {i} is zero or not finite"
+            )));
         }
         if let Some(i) = points.windows(2).position(|w| (w[1] - w[0]).norm() < 1e-9) {
-            return Err(ControlError::Path(format!("points {i} and {} coincide", i + 1)));
+            return Err(ControlError::Path(format!(
+                "points {i} and {} coincide",
+                i + 1
+            )));
         }
         let position = Spline3::interpolate(&points.iter().map(|p| p.coords).collect::<Vec<_>>())?;
-        let normal = Spline3::interpolate(&normals.iter().map(|n| n.normalize()).collect::<Vec<_>>())?;
+        let normal =
+            Spline3::interpolate(&normals.iter().map(|n| n.normalize()).collect::<Vec<_>>())?;
         let mut cumulative = vec![0.0];
         for k in 0..position.segments() * SUB {
             let (a, b) = (k as f64 / SUB as f64, (k + 1) as f64 / SUB as f64);
             cumulative.push(cumulative[k] + segment_length(&position, a, b, &GAUSS));
         }
-        Ok(Self { position, normal, cumulative, origin: 0.0 })
+        Ok(Self {
+            position,
+            normal,
+            cumulative,
+            origin: 0.0,
+        })
     }
 
     /// Marches a course over a surface: from `start` along `direction`, in the plane spanned
@@ -213,14 +241,22 @@ impl Path {
         mut project: impl FnMut(&Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)>,
     ) -> Result<Self> {
         if !(length > 0.0 && spacing > 0.0 && spacing < length) {
-            return Err(ControlError::Path(format!("length {length} and spacing {spacing} must satisfy 0 < spacing < length")));
+            return Err(ControlError::Path(format!(
+                "length {length} and spacing {spacing} must satisfy 0 < spacing < length"
+            )));
         }
         let fail = |what: &str| ControlError::Path(format!("the course left the surface: {what}"));
         let (p0, n0) = project(start).ok_or_else(|| fail("start"))?;
-        let d0 = (direction - n0 * n0.dot(direction)).try_normalize(1e-12).ok_or_else(|| fail("direction is normal to the surface"))?;
+        let d0 = (direction - n0 * n0.dot(direction))
+            .try_normalize(1e-12)
+            .ok_or_else(|| fail("direction is normal to the surface"))?;
         let plane = d0.cross(&n0).normalize();
         let onto_plane = |p: Point3<f64>| p - plane * plane.dot(&(p - p0));
-        let mut march = |from: Point3<f64>, dir0: Vector3<f64>, count: Option<usize>, reach: f64| -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
+        let mut march = |from: Point3<f64>,
+                         dir0: Vector3<f64>,
+                         count: Option<usize>,
+                         reach: f64|
+         -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
             let (mut points, mut normals) = (Vec::new(), Vec::new());
             let (mut last, mut dir, mut covered) = (from, dir0, 0.0);
             while count.map_or(covered < reach, |c| points.len() < c) {
@@ -249,8 +285,16 @@ impl Path {
         let (after, after_n) = march(p0, d0, None, length + MARGIN as f64 * spacing)?;
         before.reverse();
         before_n.reverse();
-        let points: Vec<Point3<f64>> = before.into_iter().chain(std::iter::once(p0)).chain(after).collect();
-        let normals: Vec<Vector3<f64>> = before_n.into_iter().chain(std::iter::once(n0)).chain(after_n).collect();
+        let points: Vec<Point3<f64>> = before
+            .into_iter()
+            .chain(std::iter::once(p0))
+            .chain(after)
+            .collect();
+        let normals: Vec<Vector3<f64>> = before_n
+            .into_iter()
+            .chain(std::iter::once(n0))
+            .chain(after_n)
+            .collect();
         let mut path = Self::new(&points, &normals)?;
         path.origin = path.cumulative[MARGIN * SUB];
         Ok(path)
@@ -263,7 +307,11 @@ impl Path {
 
     /// The path parameter of each interpolated sample (knot); negative before the start.
     pub fn knot_lengths(&self) -> Vec<f64> {
-        self.cumulative.iter().step_by(SUB).map(|c| c - self.origin).collect()
+        self.cumulative
+            .iter()
+            .step_by(SUB)
+            .map(|c| c - self.origin)
+            .collect()
     }
 
     /// Spline parameter t of arc length p: a cubic Hermite guess inside the sub-interval of
@@ -279,10 +327,18 @@ impl Path {
         };
         let h = 1.0 / SUB as f64;
         let (lo, hi) = (k as f64 * h, (k + 1) as f64 * h);
-        let (s_lo, ds) = (self.cumulative[k], self.cumulative[k + 1] - self.cumulative[k]);
+        let (s_lo, ds) = (
+            self.cumulative[k],
+            self.cumulative[k + 1] - self.cumulative[k],
+        );
         let speed = |t: f64| self.position.eval_d1(t).norm();
         let u = (p - s_lo) / ds;
-        let (h00, h10, h01, h11) = ((1.0 + 2.0 * u) * (1.0 - u) * (1.0 - u), u * (1.0 - u) * (1.0 - u), u * u * (3.0 - 2.0 * u), u * u * (u - 1.0));
+        let (h00, h10, h01, h11) = (
+            (1.0 + 2.0 * u) * (1.0 - u) * (1.0 - u),
+            u * (1.0 - u) * (1.0 - u),
+            u * u * (3.0 - 2.0 * u),
+            u * u * (u - 1.0),
+        );
         let mut t = (lo * h00 + hi * h01 + ds * (h10 / speed(lo) + h11 / speed(hi))).clamp(lo, hi);
         for _ in 0..20 {
             let s = s_lo + segment_length(&self.position, lo, t, &GAUSS4);
@@ -311,8 +367,16 @@ impl Path {
         let dd_position = x2 * tp * tp + x1 * tpp;
         let ddd_position = x3 * tp * tp * tp + x2 * (3.0 * tp * tpp) + x1 * tppp;
         let [n0, n1, n2, _] = self.normal.eval(t);
-        let x = Jet3 { v: d_position, d: dd_position, dd: ddd_position };
-        let n = Jet3 { v: n0, d: n1 * tp, dd: n2 * tp * tp + n1 * tpp };
+        let x = Jet3 {
+            v: d_position,
+            d: dd_position,
+            dd: ddd_position,
+        };
+        let n = Jet3 {
+            v: n0,
+            d: n1 * tp,
+            dd: n2 * tp * tp + n1 * tpp,
+        };
         // (4.1): z = n orthogonalised against x, y = z × x.
         let z = n.sub(&x.scale(n.dot(&x))).normalize();
         let y = z.cross(&x);
@@ -320,13 +384,27 @@ impl Path {
         let d_rotation = Matrix3::from_columns(&[x.d, y.d, z.d]);
         let dd_rotation = Matrix3::from_columns(&[x.dd, y.dd, z.dd]);
         let omega = vee(&(d_rotation * rotation.transpose()));
-        let d_omega = vee(&((dd_rotation - omega.cross_matrix() * d_rotation) * rotation.transpose()));
-        PathFrame { position: pos, d_position, dd_position, ddd_position, rotation, d_rotation, dd_rotation, omega, d_omega }
+        let d_omega =
+            vee(&((dd_rotation - omega.cross_matrix() * d_rotation) * rotation.transpose()));
+        PathFrame {
+            position: pos,
+            d_position,
+            dd_position,
+            ddd_position,
+            rotation,
+            d_rotation,
+            dd_rotation,
+            omega,
+            d_omega,
+        }
     }
 }
 
 /// Arc length of the spline between parameters a and b by the Gauss-Legendre `rule`.
 fn segment_length(spline: &Spline3, a: f64, b: f64, rule: &[(f64, f64)]) -> f64 {
     let (mid, half) = ((a + b) * 0.5, (b - a) * 0.5);
-    rule.iter().map(|(x, w)| w * spline.eval_d1(mid + half * x).norm()).sum::<f64>() * half
+    rule.iter()
+        .map(|(x, w)| w * spline.eval_d1(mid + half * x).norm())
+        .sum::<f64>()
+        * half
 }

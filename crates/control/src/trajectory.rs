@@ -27,7 +27,13 @@ pub struct TrajectoryParams {
 
 impl Default for TrajectoryParams {
     fn default() -> Self {
-        Self { t_init: 1.0, speed: 0.007, length: 0.18, filter: [1000.0, 300.0, 30.0], dt: 125e-6 }
+        Self {
+            t_init: 1.0,
+            speed: 0.007,
+            length: 0.18,
+            filter: [1000.0, 300.0, 30.0],
+            dt: 125e-6,
+        }
     }
 }
 
@@ -65,18 +71,40 @@ pub struct Trajectory {
 impl Trajectory {
     /// A trajectory at rest at the path start, for a path of at least `params.length`.
     pub fn new(params: TrajectoryParams, path: &Path) -> Result<Self> {
-        for (name, v) in [("t_init", params.t_init), ("speed", params.speed), ("length", params.length), ("dt", params.dt)] {
+        for (name, v) in [
+            ("t_init", params.t_init),
+            ("speed", params.speed),
+            ("length", params.length),
+            ("dt", params.dt),
+        ] {
             if !(v.is_finite() && v >= 0.0) || (name != "t_init" && v == 0.0) {
-                return Err(ControlError::InvalidParameter { name, value: v, reason: "must be positive and finite" });
+                return Err(ControlError::InvalidParameter {
+                    name,
+                    value: v,
+                    reason: "must be positive and finite",
+                });
             }
         }
         if params.length > path.length() + 1e-12 {
-            return Err(ControlError::InvalidParameter { name: "length", value: params.length, reason: "longer than the path" });
+            return Err(ControlError::InvalidParameter {
+                name: "length",
+                value: params.length,
+                reason: "longer than the path",
+            });
         }
         if params.filter.iter().any(|b| !(b.is_finite() && *b > 0.0)) {
-            return Err(ControlError::InvalidParameter { name: "filter", value: params.filter[0], reason: "coefficients must be positive" });
+            return Err(ControlError::InvalidParameter {
+                name: "filter",
+                value: params.filter[0],
+                reason: "coefficients must be positive",
+            });
         }
-        Ok(Self { lti: DiscreteLti::low_pass(params.filter, params.dt), params, state: SVector::zeros(), time: 0.0 })
+        Ok(Self {
+            lti: DiscreteLti::low_pass(params.filter, params.dt),
+            params,
+            state: SVector::zeros(),
+            time: 0.0,
+        })
     }
 
     /// The unfiltered path parameter p(t) (4.3).
@@ -120,7 +148,8 @@ impl Trajectory {
         let ang_v = f.omega * pd;
         let lin_a = f.dd_position * pd * pd + f.d_position * pdd;
         let ang_a = f.d_omega * pd * pd + f.omega * pdd;
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rotation));
+        let rot =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rotation));
         Desired {
             pose: Isometry3::from_parts(Translation3::from(f.position), rot),
             twist: Vector6::new(lin_v.x, lin_v.y, lin_v.z, ang_v.x, ang_v.y, ang_v.z),

@@ -9,7 +9,11 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 pub fn matrix_exponential(m: &DMatrix<f64>) -> DMatrix<f64> {
     let n = m.nrows();
     let norm = m.abs().row_sum().max();
-    let squarings = if norm > 0.5 { (norm / 0.5).log2().ceil() as i32 } else { 0 };
+    let squarings = if norm > 0.5 {
+        (norm / 0.5).log2().ceil() as i32
+    } else {
+        0
+    };
     let scaled = m / 2f64.powi(squarings);
     let mut result = DMatrix::identity(n, n);
     let mut term = DMatrix::identity(n, n);
@@ -50,7 +54,13 @@ impl<const N: usize> DiscreteLti<N> {
         let e = matrix_exponential(&aug);
         let phi = SMatrix::<f64, N, N>::from_fn(|i, j| e[(i, j)]);
         let gamma = SVector::<f64, N>::from_fn(|i, _| e[(i, N)]);
-        Self { phi, gamma, a, b, dt }
+        Self {
+            phi,
+            gamma,
+            a,
+            b,
+            dt,
+        }
     }
 
     /// The companion form of `x⁽ᴺ⁾ = b₀ (u - x) - b₁ ẋ - ... - b_{N-1} x⁽ᴺ⁻¹⁾` (unit DC gain),

@@ -3,15 +3,27 @@
 //! static error and PD keeps one (§5.4); the null-space torque adds no task acceleration;
 //! the output Jacobian and J̇ q̇ match finite differences of the output.
 
-use nalgebra::{DVector, Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    DVector, Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use scanservo_control::*;
-use scanservo_kinematics::{rk4_step, Data, Model};
+use scanservo_kinematics::{Data, Model, rk4_step};
 
 fn setup(model: &Model) -> Setup {
-    let rot = |rows: [[f64; 3]; 3]| UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&rows.concat())));
+    let rot = |rows: [[f64; 3]; 3]| {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+            Matrix3::from_row_slice(&rows.concat()),
+        ))
+    };
     Setup {
-        iso_w_b: Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.9), rot([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])),
-        iso_w_t: Isometry3::from_parts(Translation3::new(-0.65, 0.0, 1.5), rot([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])),
+        iso_w_b: Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 1.9),
+            rot([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]),
+        ),
+        iso_w_t: Isometry3::from_parts(
+            Translation3::new(-0.65, 0.0, 1.5),
+            rot([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+        ),
         iso_e_o: Isometry3::identity(),
         flange: model.tip,
     }
@@ -24,11 +36,23 @@ fn gravity_down_in_base(model: &mut Model, s: &Setup) {
 const Q0: [f64; 7] = [0.1, 0.6, -0.1, -1.3, 0.2, 0.8, 0.3];
 
 fn hold(pose: Isometry3<f64>) -> Desired {
-    Desired { pose, twist: Vector6::zeros(), acceleration: Vector6::zeros(), p: 0.0, p_dot: 0.0 }
+    Desired {
+        pose,
+        twist: Vector6::zeros(),
+        acceleration: Vector6::zeros(),
+        p: 0.0,
+        p_dot: 0.0,
+    }
 }
 
 /// Closed loop: returns the translation error history (every controller step).
-fn run(plant: &Model, nominal: &Model, params: ControllerParams, desired: &Desired, seconds: f64) -> Vec<Vector3<f64>> {
+fn run(
+    plant: &Model,
+    nominal: &Model,
+    params: ControllerParams,
+    desired: &Desired,
+    seconds: f64,
+) -> Vec<Vector3<f64>> {
     let s = setup(nominal);
     let mut ctrl = Controller::<7>::new(params).unwrap();
     let (mut dn, mut dp) = (Data::new(nominal), Data::new(plant));
@@ -37,9 +61,27 @@ fn run(plant: &Model, nominal: &Model, params: ControllerParams, desired: &Desir
     let dt = params.dt;
     let mut errors = Vec::new();
     for _ in 0..(seconds / dt) as usize {
-        let tau = *ctrl.step(nominal, &mut dn, &s, q.as_slice(), v.as_slice(), desired, None).unwrap();
+        let tau = *ctrl
+            .step(
+                nominal,
+                &mut dn,
+                &s,
+                q.as_slice(),
+                v.as_slice(),
+                desired,
+                None,
+            )
+            .unwrap();
         errors.push(ctrl.errors().translation);
-        rk4_step(plant, &mut dp, q.as_mut_slice(), v.as_mut_slice(), tau.as_slice(), dt).unwrap();
+        rk4_step(
+            plant,
+            &mut dp,
+            q.as_mut_slice(),
+            v.as_mut_slice(),
+            tau.as_slice(),
+            dt,
+        )
+        .unwrap();
     }
     errors
 }
@@ -71,7 +113,20 @@ fn pid_error_decays_like_the_triple_pole_at_minus_30() {
 #[test]
 fn with_a_model_error_pid_removes_the_static_error_and_pd_does_not() {
     let m = nominal_model();
-    let plant = m.with_kinematic_errors(&[0.002; 7], &[0.0, 0.0, 0.0, 0.5f64.to_radians(), 1f64.to_radians(), 1f64.to_radians(), 1f64.to_radians()]).unwrap();
+    let plant = m
+        .with_kinematic_errors(
+            &[0.002; 7],
+            &[
+                0.0,
+                0.0,
+                0.0,
+                0.5f64.to_radians(),
+                1f64.to_radians(),
+                1f64.to_radians(),
+                1f64.to_radians(),
+            ],
+        )
+        .unwrap();
     let mut d = Data::new(&m);
     let y0 = tool_output::<7>(&m, &mut d, &setup(&m), &Q0, &[0.0; 7]).unwrap();
     let desired = hold(y0.pose);
@@ -91,11 +146,18 @@ fn null_space_torque_adds_no_task_acceleration() {
     let qd = [0.1, -0.2, 0.3, 0.1, -0.1, 0.2, 0.4];
     let y = tool_output::<7>(&m, &mut d, &s, &q, &qd).unwrap();
     let desired = hold(Translation3::new(0.001, 0.0, 0.0) * y.pose);
-    let with = *Controller::<7>::new(ControllerParams::pid()).unwrap().step(&m, &mut d, &s, &q, &qd, &desired, None).unwrap();
-    let without = *Controller::<7>::new(ControllerParams { null_kd: 0.0, null_kp: 0.0, ..ControllerParams::pid() })
+    let with = *Controller::<7>::new(ControllerParams::pid())
         .unwrap()
         .step(&m, &mut d, &s, &q, &qd, &desired, None)
         .unwrap();
+    let without = *Controller::<7>::new(ControllerParams {
+        null_kd: 0.0,
+        null_kp: 0.0,
+        ..ControllerParams::pid()
+    })
+    .unwrap()
+    .step(&m, &mut d, &s, &q, &qd, &desired, None)
+    .unwrap();
     let tau_n = with - without;
     assert!(tau_n.norm() > 1.0, "{tau_n}");
     let mm = scanservo_kinematics::crba(&m, &mut d, &q).unwrap();
@@ -123,7 +185,10 @@ fn output_jacobian_and_bias_match_finite_differences() {
     let dp = (b.pose.translation.vector - a.pose.translation.vector) / (2.0 * h);
     let dr = (b.pose.rotation * a.pose.rotation.inverse()).scaled_axis() / (2.0 * h);
     let tw = y.twist;
-    assert!((dp - Vector3::new(tw[0], tw[1], tw[2])).norm() < 1e-7, "{dp} vs {tw}");
+    assert!(
+        (dp - Vector3::new(tw[0], tw[1], tw[2])).norm() < 1e-7,
+        "{dp} vs {tw}"
+    );
     assert!((dr - Vector3::new(tw[3], tw[4], tw[5])).norm() < 1e-7);
     // J̇ q̇ = d/dt (J q̇) at fixed q̇.
     let bias = (b.twist - a.twist) / (2.0 * h);

@@ -15,12 +15,20 @@ fn zoh_matches_the_continuous_step_response_at_the_samples() {
         // Step response of 400 / (s + 20)²: 1 - (1 + 20 t) e^{-20 t}.
         let exact = 1.0 - (1.0 + 20.0 * t) * (-20.0 * t).exp();
         let exact_rate = 400.0 * t * (-20.0 * t).exp();
-        assert!((x[0] - exact).abs() < 1e-9 && (x[1] - exact_rate).abs() < 1e-9, "t {t}: {} vs {exact}", x[0]);
+        assert!(
+            (x[0] - exact).abs() < 1e-9 && (x[1] - exact_rate).abs() < 1e-9,
+            "t {t}: {} vs {exact}",
+            x[0]
+        );
     }
     for _ in 0..40_000 {
         x = lti.step(&x, 1.0);
     }
-    assert!((x[0] - 1.0).abs() < 1e-12 && x[1].abs() < 1e-10, "DC gain {}", x[0]);
+    assert!(
+        (x[0] - 1.0).abs() < 1e-12 && x[1].abs() < 1e-10,
+        "DC gain {}",
+        x[0]
+    );
 }
 
 #[test]
@@ -63,7 +71,10 @@ fn pose_filter_tracks_a_constant_rate_turn_with_unit_quaternions() {
         // The input is held for 50 ms like an ICP result.
         let t_held = (t / 0.05).floor() * 0.05;
         let q = UnitQuaternion::from_scaled_axis(rate * t_held);
-        f.set_input(&Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.001 * t_held), q));
+        f.set_input(&Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.001 * t_held),
+            q,
+        ));
         f.step();
         let out = f.output();
         assert!((out.pose.rotation.quaternion().norm() - 1.0).abs() < 1e-12);
@@ -74,7 +85,10 @@ fn pose_filter_tracks_a_constant_rate_turn_with_unit_quaternions() {
     }
     // After 5 s the filter tracks the staircase ramp: over one hold period its mean rate is
     // the true one.
-    assert!((mean_rate - rate).norm() < 1e-3 * rate.norm(), "{mean_rate}");
+    assert!(
+        (mean_rate - rate).norm() < 1e-3 * rate.norm(),
+        "{mean_rate}"
+    );
     assert!((mean_vz - 0.001).abs() < 1e-6, "{mean_vz}");
 }
 

@@ -32,7 +32,11 @@ fn unit_speed_and_orthonormal_right_handed_frames() {
     assert!(l > 0.2 && l < 0.25, "{l}");
     for k in 0..=1000 {
         let f = path.frame(l * k as f64 / 1000.0);
-        assert!((f.d_position.norm() - 1.0).abs() < 1e-9, "speed {}", f.d_position.norm());
+        assert!(
+            (f.d_position.norm() - 1.0).abs() < 1e-9,
+            "speed {}",
+            f.d_position.norm()
+        );
         let r = f.rotation;
         assert!((r.transpose() * r - nalgebra::Matrix3::identity()).amax() < 1e-12);
         assert!((r.determinant() - 1.0).abs() < 1e-12);
@@ -42,7 +46,9 @@ fn unit_speed_and_orthonormal_right_handed_frames() {
     let mut poly = 0.0;
     let n = 20000;
     for k in 0..n {
-        poly += (path.frame(l * (k + 1) as f64 / n as f64).position - path.frame(l * k as f64 / n as f64).position).norm();
+        poly += (path.frame(l * (k + 1) as f64 / n as f64).position
+            - path.frame(l * k as f64 / n as f64).position)
+            .norm();
     }
     assert!((poly / l - 1.0).abs() < 1e-6, "polyline {poly} vs {l}");
 }
@@ -75,7 +81,11 @@ fn arc_length_parametrisation_is_exact_on_uneven_samples() {
             poly += (next - last).norm();
             last = next;
         }
-        assert!((poly - piece).abs() < 1e-12, "piece at {p0}: {:e} m off", poly - piece);
+        assert!(
+            (poly - piece).abs() < 1e-12,
+            "piece at {p0}: {:e} m off",
+            poly - piece
+        );
     }
 }
 
@@ -86,15 +96,29 @@ fn derivatives_match_finite_differences() {
     for k in 1..50 {
         let p = path.length() * k as f64 / 50.0;
         let (a, f, b) = (path.frame(p - h), path.frame(p), path.frame(p + h));
-        let close = |x: Vector3<f64>, y: Vector3<f64>, tol: f64| assert!((x - y).norm() < tol, "{x} vs {y}");
+        let close = |x: Vector3<f64>, y: Vector3<f64>, tol: f64| {
+            assert!((x - y).norm() < tol, "{x} vs {y}")
+        };
         close((b.position - a.position) / (2.0 * h), f.d_position, 1e-6);
-        close((b.d_position - a.d_position) / (2.0 * h), f.dd_position, 1e-5 * f.dd_position.norm().max(1.0));
-        close((b.dd_position - a.dd_position) / (2.0 * h), f.ddd_position, 1e-3 * f.ddd_position.norm().max(1.0));
+        close(
+            (b.d_position - a.d_position) / (2.0 * h),
+            f.dd_position,
+            1e-5 * f.dd_position.norm().max(1.0),
+        );
+        close(
+            (b.dd_position - a.dd_position) / (2.0 * h),
+            f.ddd_position,
+            1e-3 * f.ddd_position.norm().max(1.0),
+        );
         let dr = (b.rotation - a.rotation) / (2.0 * h);
         assert!((dr - f.d_rotation).amax() < 1e-5);
         let ddr = (b.d_rotation - a.d_rotation) / (2.0 * h);
         assert!((ddr - f.dd_rotation).amax() < 1e-3 * f.dd_rotation.amax().max(1.0));
-        close((b.omega - a.omega) / (2.0 * h), f.d_omega, 1e-3 * f.d_omega.norm().max(1.0));
+        close(
+            (b.omega - a.omega) / (2.0 * h),
+            f.d_omega,
+            1e-3 * f.d_omega.norm().max(1.0),
+        );
         assert!((f.omega.cross_matrix() * f.rotation - f.d_rotation).amax() < 1e-10);
     }
 }
@@ -105,7 +129,10 @@ fn third_derivative_is_continuous_across_knots() {
     let knots = path.knot_lengths();
     for &s in &knots[2..knots.len() - 2] {
         let (a, b) = (path.frame(s - 1e-9), path.frame(s + 1e-9));
-        assert!((a.ddd_position - b.ddd_position).norm() < 1e-4 * a.ddd_position.norm().max(1.0), "jump at {s}");
+        assert!(
+            (a.ddd_position - b.ddd_position).norm() < 1e-4 * a.ddd_position.norm().max(1.0),
+            "jump at {s}"
+        );
     }
 }
 
@@ -124,8 +151,20 @@ fn bad_paths_are_errors() {
 #[test]
 fn path_on_a_surface_follows_the_course() {
     // A sphere of radius 0.2: the course from the top along +x is a great circle.
-    let project = |p: &Point3<f64>| Some((Point3::from(p.coords.normalize() * 0.2), p.coords.normalize()));
-    let path = Path::on_surface(&Point3::new(0.0, 0.0, 0.25), &Vector3::x(), 0.18, 0.002, project).unwrap();
+    let project = |p: &Point3<f64>| {
+        Some((
+            Point3::from(p.coords.normalize() * 0.2),
+            p.coords.normalize(),
+        ))
+    };
+    let path = Path::on_surface(
+        &Point3::new(0.0, 0.0, 0.25),
+        &Vector3::x(),
+        0.18,
+        0.002,
+        project,
+    )
+    .unwrap();
     assert!(path.length() >= 0.18);
     for k in 0..=90 {
         let f = path.frame(0.18 * k as f64 / 90.0);
@@ -133,7 +172,11 @@ fn path_on_a_surface_follows_the_course() {
         assert!(f.position.y.abs() < 1e-12);
         assert!((f.rotation.column(2) - f.position.normalize()).norm() < 1e-7);
         // The curvature of a great circle: |π''| = 1/r.
-        assert!((f.dd_position.norm() - 5.0).abs() < 1e-4, "{}", f.dd_position.norm());
+        assert!(
+            (f.dd_position.norm() - 5.0).abs() < 1e-4,
+            "{}",
+            f.dd_position.norm()
+        );
     }
     // Arc length: the great-circle angle from the start is p / r, at any p (not only knots).
     let start = path.frame(0.0).position;
@@ -147,7 +190,10 @@ fn path_on_a_surface_follows_the_course() {
 #[test]
 fn trajectory_rests_then_moves_at_v_d_then_rests() {
     let path = test_path();
-    let params = TrajectoryParams { length: 0.18, ..Default::default() };
+    let params = TrajectoryParams {
+        length: 0.18,
+        ..Default::default()
+    };
     let mut tr = Trajectory::new(params, &path).unwrap();
     let total = params.t_end() + 2.0;
     let steps = (total / params.dt) as usize;
@@ -166,9 +212,23 @@ fn trajectory_rests_then_moves_at_v_d_then_rests() {
     }
     let d = tr.desired(&path);
     assert!((max_speed - 0.007).abs() < 1e-6, "{max_speed}");
-    assert!((d.p - 0.18).abs() < 1e-6 && d.p_dot.abs() < 1e-6, "{} {}", d.p, d.p_dot);
+    assert!(
+        (d.p - 0.18).abs() < 1e-6 && d.p_dot.abs() < 1e-6,
+        "{} {}",
+        d.p,
+        d.p_dot
+    );
     assert!(linear_speed(&d.twist) < 1e-6);
     assert!((params.t_end() - (1.0 + 0.18 / 0.007)).abs() < 1e-12);
     assert!(first.unwrap() > params.t_init - 1e-9);
-    assert!(Trajectory::new(TrajectoryParams { length: 1.0, ..Default::default() }, &path).is_err());
+    assert!(
+        Trajectory::new(
+            TrajectoryParams {
+                length: 1.0,
+                ..Default::default()
+            },
+            &path
+        )
+        .is_err()
+    );
 }

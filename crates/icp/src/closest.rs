@@ -16,7 +16,12 @@ pub enum Feature {
 
 /// The closest point to `p` on triangle `[a, b, c]` and its feature.
 #[inline]
-pub fn closest_point_on_triangle(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> (Vector3<f64>, Feature) {
+pub fn closest_point_on_triangle(
+    p: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    c: &Vector3<f64>,
+) -> (Vector3<f64>, Feature) {
     let ab = b - a;
     let ac = c - a;
     let ap = p - a;

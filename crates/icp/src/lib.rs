@@ -33,8 +33,11 @@ mod params;
 mod register;
 mod target;
 
-pub use closest::{closest_point_on_triangle, Feature};
+pub use closest::{Feature, closest_point_on_triangle};
 pub use error::{IcpError, Result};
 pub use params::{IcpParams, RobustKernel, Variant};
-pub use register::{register, rotation_metric, translation_metric, Direction, RejectReason, Registration, Status, Workspace};
+pub use register::{
+    Direction, Registration, RejectReason, Status, Workspace, register, rotation_metric,
+    translation_metric,
+};
 pub use target::Target;

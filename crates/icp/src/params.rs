@@ -39,7 +39,12 @@ impl Variant {
         }
     }
     /// Every variant.
-    pub const ALL: [Variant; 4] = [Self::ExactPointToPoint, Self::ExactPointToPlane, Self::ApproxPointToPlane, Self::RefinedPointToPlane];
+    pub const ALL: [Variant; 4] = [
+        Self::ExactPointToPoint,
+        Self::ExactPointToPlane,
+        Self::ApproxPointToPlane,
+        Self::RefinedPointToPlane,
+    ];
 }
 
 /// Down-weighting of large residuals.
@@ -73,7 +78,11 @@ impl RobustKernel {
             }
             Self::Tukey { c } => {
                 let u = r / c;
-                if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 }
+                if u.abs() < 1.0 {
+                    (1.0 - u * u).powi(2)
+                } else {
+                    0.0
+                }
             }
         }
     }
@@ -150,12 +159,21 @@ impl Default for IcpParams {
 impl IcpParams {
     /// The defaults with another variant.
     pub fn with_variant(variant: Variant) -> Self {
-        Self { variant, ..Self::default() }
+        Self {
+            variant,
+            ..Self::default()
+        }
     }
 
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name, value, reason| Err(IcpError::InvalidParameter { name, value, reason });
+        let bad = |name, value, reason| {
+            Err(IcpError::InvalidParameter {
+                name,
+                value,
+                reason,
+            })
+        };
         if self.max_iterations == 0 {
             return bad("max_iterations", 0.0, "at least 1");
         }
@@ -164,7 +182,10 @@ impl IcpParams {
             ("min_step_rotation", self.min_step_rotation),
             ("max_translation", self.max_translation),
             ("max_rotation", self.max_rotation),
-            ("max_correspondence_distance", self.max_correspondence_distance),
+            (
+                "max_correspondence_distance",
+                self.max_correspondence_distance,
+            ),
             ("damping", self.damping),
             ("prior", self.prior),
         ] {
@@ -173,13 +194,26 @@ impl IcpParams {
             }
         }
         if self.min_points < 6 {
-            return bad("min_points", self.min_points as f64, "six points at least fix a pose");
+            return bad(
+                "min_points",
+                self.min_points as f64,
+                "six points at least fix a pose",
+            );
         }
-        if !(self.degenerate_ratio >= 0.0 && self.weak_ratio >= self.degenerate_ratio && self.weak_ratio < 1.0) {
-            return bad("weak_ratio", self.weak_ratio, "needs 0 <= degenerate_ratio <= weak_ratio < 1");
+        if !(self.degenerate_ratio >= 0.0
+            && self.weak_ratio >= self.degenerate_ratio
+            && self.weak_ratio < 1.0)
+        {
+            return bad(
+                "weak_ratio",
+                self.weak_ratio,
+                "needs 0 <= degenerate_ratio <= weak_ratio < 1",
+            );
         }
         match self.robust {
-            RobustKernel::Huber { k: t } | RobustKernel::Tukey { c: t } if !(t > 0.0 && t.is_finite()) => {
+            RobustKernel::Huber { k: t } | RobustKernel::Tukey { c: t }
+                if !(t > 0.0 && t.is_finite()) =>
+            {
                 return bad("robust", t, "the threshold must be positive");
             }
             _ => {}

@@ -7,7 +7,10 @@
 //!    (3.9) and composed into the total (3.8);
 //! 4. termination (3.19)-(3.21).
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion,
+    Vector3, Vector6,
+};
 use rayon::prelude::*;
 
 use crate::error::{IcpError, Result};
@@ -187,7 +190,10 @@ impl Workspace {
     }
     /// A workspace for scans of up to `n` points (no allocation for those).
     pub fn with_capacity(n: usize) -> Self {
-        Self { current: Vec::with_capacity(n), pairs: Vec::with_capacity(n) }
+        Self {
+            current: Vec::with_capacity(n),
+            pairs: Vec::with_capacity(n),
+        }
     }
 }
 
@@ -208,12 +214,27 @@ pub fn rotation_metric(h: &Isometry3<f64>) -> f64 {
 /// Returns `H_icp`, which maps the points onto the model. Allocates nothing once `ws` has
 /// held a scan of this size. Errors only for invalid input (non-finite points or guess, bad
 /// parameters); a scan that cannot be registered returns its [`Status`] and `initial`.
-pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64>, params: &IcpParams, ws: &mut Workspace) -> Result<Registration> {
+pub fn register(
+    target: &Target,
+    source: &[Point3<f64>],
+    initial: &Isometry3<f64>,
+    params: &IcpParams,
+    ws: &mut Workspace,
+) -> Result<Registration> {
     params.validate()?;
-    if let Some(i) = source.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+    if let Some(i) = source
+        .iter()
+        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
         return Err(IcpError::NonFinitePoint(i));
     }
-    if !(initial.translation.vector.iter().chain(initial.rotation.coords.iter()).all(|v| v.is_finite())) {
+    if !(initial
+        .translation
+        .vector
+        .iter()
+        .chain(initial.rotation.coords.iter())
+        .all(|v| v.is_finite()))
+    {
         return Err(IcpError::NonFiniteGuess);
     }
     let n = source.len();
@@ -222,7 +243,8 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
     }
     // (3.27) P_0 = H^ε P_U
     ws.current.clear();
-    ws.current.extend(source.iter().map(|p| (initial * p).coords));
+    ws.current
+        .extend(source.iter().map(|p| (initial * p).coords));
     ws.pairs.resize(n, Pair::default());
     let centroid0 = centroid(&ws.current);
     let mut correction = Isometry3::identity();
@@ -240,11 +262,19 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
         last.num_correspondences = system.count;
         last.rms = system.rms;
         if system.count < params.min_points {
-            return Ok(Registration { status: Status::TooFewPoints, transform: *initial, ..last });
+            return Ok(Registration {
+                status: Status::TooFewPoints,
+                transform: *initial,
+                ..last
+            });
         }
         // The conditioning is a property of the scan: checked once, reported at the end.
         if k == 1 && diagnose(&system, params, &mut last) {
-            return Ok(Registration { status: Status::Degenerate, transform: *initial, ..last });
+            return Ok(Registration {
+                status: Status::Degenerate,
+                transform: *initial,
+                ..last
+            });
         }
         let step = match params.variant {
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
@@ -262,10 +292,20 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
         let total_t = translation_metric(&correction, &Point3::from(centroid0));
         let total_r = rotation_metric(&correction);
         if total_t > params.max_translation || total_r > params.max_rotation {
-            let reason = if total_t > params.max_translation { RejectReason::Translation } else { RejectReason::Rotation };
-            return Ok(Registration { status: Status::Rejected(reason), transform: *initial, ..last });
+            let reason = if total_t > params.max_translation {
+                RejectReason::Translation
+            } else {
+                RejectReason::Rotation
+            };
+            return Ok(Registration {
+                status: Status::Rejected(reason),
+                transform: *initial,
+                ..last
+            });
         }
-        if translation_metric(&step, &Point3::from(c)) < params.min_step_translation && rotation_metric(&step) < params.min_step_rotation {
+        if translation_metric(&step, &Point3::from(c)) < params.min_step_translation
+            && rotation_metric(&step) < params.min_step_rotation
+        {
             last.status = Status::Converged;
             break;
         }
@@ -274,7 +314,10 @@ pub fn register(target: &Target, source: &[Point3<f64>], initial: &Isometry3<f64
         diagnose(&system, params, &mut last);
     }
     // (3.28) H_icp = H^V H^ε
-    Ok(Registration { transform: correction * initial, ..last })
+    Ok(Registration {
+        transform: correction * initial,
+        ..last
+    })
 }
 
 fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
@@ -293,33 +336,66 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
             let pair = &mut rest[0];
             search(target, params, p, first, previous, pair);
             let r = pair.n.dot(&(pair.q - p));
-            let dist = if params.variant == Variant::ApproxPointToPlane { r.abs() } else { (pair.q - p).norm() };
-            pair.w = if dist > params.max_correspondence_distance { 0.0 } else { params.robust.weight(r) };
+            let dist = if params.variant == Variant::ApproxPointToPlane {
+                r.abs()
+            } else {
+                (pair.q - p).norm()
+            };
+            pair.w = if dist > params.max_correspondence_distance {
+                0.0
+            } else {
+                params.robust.weight(r)
+            };
         }
     };
     if ws.current.len() >= params.parallel_min_points {
-        ws.current.par_chunks(CHUNK).zip(ws.pairs.par_chunks_mut(CHUNK)).for_each(|(p, q)| chunk(p, q));
+        ws.current
+            .par_chunks(CHUNK)
+            .zip(ws.pairs.par_chunks_mut(CHUNK))
+            .for_each(|(p, q)| chunk(p, q));
     } else {
-        ws.current.chunks(CHUNK).zip(ws.pairs.chunks_mut(CHUNK)).for_each(|(p, q)| chunk(p, q));
+        ws.current
+            .chunks(CHUNK)
+            .zip(ws.pairs.chunks_mut(CHUNK))
+            .for_each(|(p, q)| chunk(p, q));
     }
 }
 
 /// The correspondence of one point. `previous` is the preceding point on the scan line
 /// and its pair of this iteration; `pair` holds this point's pair from the last iteration.
 #[inline]
-fn search(target: &Target, params: &IcpParams, p: &Vector3<f64>, first: bool, previous: Option<(&Vector3<f64>, &Pair)>, pair: &mut Pair) {
+fn search(
+    target: &Target,
+    params: &IcpParams,
+    p: &Vector3<f64>,
+    first: bool,
+    previous: Option<(&Vector3<f64>, &Pair)>,
+    pair: &mut Pair,
+) {
     // In the first iteration the preceding point's answer is a start when that point is near.
-    let neighbour = || previous.filter(|(q, _)| (*q - p).norm() < WALK_REACH).map(|(_, prev)| prev);
+    let neighbour = || {
+        previous
+            .filter(|(q, _)| (*q - p).norm() < WALK_REACH)
+            .map(|(_, prev)| prev)
+    };
     // A start triangle near p: the last answer or, when the points moved far since (the
     // first steps of a cold start), the preceding scan point's fresh one if its centroid is
     // nearer; in the first iteration the neighbour's, or the kd-tree's.
     let start = |pair: &Pair| match (first, previous) {
         (false, Some((_, prev))) if pair.moved > START_SWITCH => {
             let (own, theirs) = (pair.tri as usize, prev.tri as usize);
-            if (target.centroid(theirs) - p).norm_squared() < (target.centroid(own) - p).norm_squared() { theirs } else { own }
+            if (target.centroid(theirs) - p).norm_squared()
+                < (target.centroid(own) - p).norm_squared()
+            {
+                theirs
+            } else {
+                own
+            }
         }
         (false, _) => pair.tri as usize,
-        (true, _) => neighbour().map_or_else(|| target.nearest_centroid(p).0, |prev| prev.tri as usize),
+        (true, _) => {
+            neighbour().map_or_else(|| target.nearest_centroid(p).0, |prev| prev.tri as usize)
+        }
     };
     let (q, tri) = match params.variant {
         Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
@@ -369,7 +445,12 @@ struct System {
     scale: f64,
 }
 
-fn accumulate(points: &[Vector3<f64>], pairs: &[Pair], c: &Vector3<f64>, variant: Variant) -> System {
+fn accumulate(
+    points: &[Vector3<f64>],
+    pairs: &[Pair],
+    c: &Vector3<f64>,
+    variant: Variant,
+) -> System {
     let mut a = Matrix6::zeros();
     let mut b = Vector6::zeros();
     let (mut count, mut sq, mut spread, mut wsum) = (0, 0.0, 0.0, 0.0);
@@ -391,13 +472,31 @@ fn accumulate(points: &[Vector3<f64>], pairs: &[Pair], c: &Vector3<f64>, variant
         }
         count += 1;
         wsum += pair.w;
-        sq += if variant == Variant::ExactPointToPoint { (pair.q - p).norm_squared() } else { r * r } * pair.w;
+        sq += if variant == Variant::ExactPointToPoint {
+            (pair.q - p).norm_squared()
+        } else {
+            r * r
+        } * pair.w;
         spread += rel.norm_squared();
     }
     a.fill_lower_triangle_with_upper_triangle();
-    let rms = if wsum > 0.0 { (sq / wsum).sqrt() } else { f64::NAN };
-    let scale = if count > 0 { (spread / count as f64).sqrt() } else { 0.0 };
-    System { a, b, count, rms, scale }
+    let rms = if wsum > 0.0 {
+        (sq / wsum).sqrt()
+    } else {
+        f64::NAN
+    };
+    let scale = if count > 0 {
+        (spread / count as f64).sqrt()
+    } else {
+        0.0
+    };
+    System {
+        a,
+        b,
+        count,
+        rms,
+        scale,
+    }
 }
 
 /// S A S with S = diag(1/L, 1/L, 1/L, 1, 1, 1): rotations scaled by the points' spread, so
@@ -423,13 +522,21 @@ fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> bool
     }
     out.length_scale = system.scale;
     let smallest = out.eigenvalues[0];
-    !out.eigenvalues.iter().all(|v| v.is_finite()) || !(smallest / top > params.degenerate_ratio) || !(out.eigenvalues[5] > 0.0)
+    !out.eigenvalues.iter().all(|v| v.is_finite())
+        || !(smallest / top > params.degenerate_ratio)
+        || !(out.eigenvalues[5] > 0.0)
 }
 
 /// (3.16) and (3.9): x from the scaled, damped normal equations by Cholesky (a truncated
 /// eigen-solution if that fails), the step as the exact rotation Rz Ry Rx about the
 /// centroid plus the translation.
-fn solve_point_to_plane(system: &System, c: &Vector3<f64>, damping: f64, prior: f64, accumulated: &mut Vector6<f64>) -> Isometry3<f64> {
+fn solve_point_to_plane(
+    system: &System,
+    c: &Vector3<f64>,
+    damping: f64,
+    prior: f64,
+    accumulated: &mut Vector6<f64>,
+) -> Isometry3<f64> {
     let (scaled, s) = scaled_matrix(system);
     // The trace bounds λ_max within a factor of 6: cheap, and enough for a damping scale.
     let lambda = damping * (system.rms / system.scale.max(1e-12)).powi(2) * scaled.trace();

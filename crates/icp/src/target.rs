@@ -10,7 +10,7 @@ use parry3d_f64::partitioning::TraversalAction;
 use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::TriMesh;
 
-use crate::closest::{closest_point_on_triangle, Feature};
+use crate::closest::{Feature, closest_point_on_triangle};
 use crate::error::{IcpError, Result};
 
 /// A triangle mesh prepared for registration: face normals and centroids (§3.2.3), a kd-tree
@@ -53,7 +53,10 @@ pub struct Target {
 
 impl std::fmt::Debug for Target {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Target").field("vertices", &self.vertices.len()).field("triangles", &self.triangles.len()).finish()
+        f.debug_struct("Target")
+            .field("vertices", &self.vertices.len())
+            .field("triangles", &self.triangles.len())
+            .finish()
     }
 }
 
@@ -67,7 +70,10 @@ impl Target {
         if triangles.is_empty() {
             return Err(IcpError::EmptyTarget);
         }
-        if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+        if let Some(i) = vertices
+            .iter()
+            .position(|v| !v.iter().all(|c| c.is_finite()))
+        {
             return Err(IcpError::NonFiniteVertex(i));
         }
         let count = vertices.len();
@@ -76,7 +82,11 @@ impl Target {
         let mut centroids = Vec::with_capacity(triangles.len());
         for (t, tri) in triangles.iter().enumerate() {
             if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
-                return Err(IcpError::IndexOutOfRange { triangle: t, vertex: bad as usize, count });
+                return Err(IcpError::IndexOutOfRange {
+                    triangle: t,
+                    vertex: bad as usize,
+                    count,
+                });
             }
             let [a, b, c] = tri.map(|i| vertices[i as usize]);
             let n = (b - a).cross(&(c - a));
@@ -88,7 +98,8 @@ impl Target {
             let m = (a + b + c) / 3.0; // (2.14)
             centroids.push([m.x, m.y, m.z]);
         }
-        let kdtree = ImmutableKdTree::new_from_slice(&centroids).map_err(|e| IcpError::Build(format!("{e:?}")))?;
+        let kdtree = ImmutableKdTree::new_from_slice(&centroids)
+            .map_err(|e| IcpError::Build(format!("{e:?}")))?;
         // Vertex -> triangles, in CSR form.
         let mut vertex_offsets = vec![0u32; count + 1];
         for tri in triangles {
@@ -127,7 +138,13 @@ impl Target {
         for (t, tri) in target.triangles.iter().enumerate() {
             around.clear();
             for &v in tri {
-                around.extend(target.faces_at(v).iter().copied().filter(|&o| o as usize != t));
+                around.extend(
+                    target
+                        .faces_at(v)
+                        .iter()
+                        .copied()
+                        .filter(|&o| o as usize != t),
+                );
             }
             around.sort_unstable();
             around.dedup();
@@ -140,7 +157,12 @@ impl Target {
                 let mut out = [NONE; 3];
                 for (k, slot) in out.iter_mut().enumerate() {
                     let (u, v) = (tri[k], tri[(k + 1) % 3]);
-                    *slot = target.faces_at(u).iter().copied().find(|&o| o as usize != t && target.triangles[o as usize].contains(&v)).unwrap_or(NONE);
+                    *slot = target
+                        .faces_at(u)
+                        .iter()
+                        .copied()
+                        .find(|&o| o as usize != t && target.triangles[o as usize].contains(&v))
+                        .unwrap_or(NONE);
                 }
                 out
             })
@@ -153,8 +175,13 @@ impl Target {
                     if o == NONE {
                         return 0;
                     }
-                    let far = target.triangles[o as usize].iter().copied().find(|v| !tri.contains(v));
-                    far.map_or(0, |v| n.dot(&(target.vertices[v as usize] - a)).signum() as i8)
+                    let far = target.triangles[o as usize]
+                        .iter()
+                        .copied()
+                        .find(|v| !tri.contains(v));
+                    far.map_or(0, |v| {
+                        n.dot(&(target.vertices[v as usize] - a)).signum() as i8
+                    })
                 })
             })
             .collect();
@@ -197,7 +224,8 @@ impl Target {
     }
     /// Triangles that share vertex `v`.
     pub fn faces_at(&self, v: u32) -> &[u32] {
-        &self.vertex_faces[self.vertex_offsets[v as usize] as usize..self.vertex_offsets[v as usize + 1] as usize]
+        &self.vertex_faces
+            [self.vertex_offsets[v as usize] as usize..self.vertex_offsets[v as usize + 1] as usize]
     }
     /// Neighbours across the three edges of triangle `t` (`u32::MAX` on a border).
     pub fn edge_neighbours(&self, t: usize) -> [u32; 3] {
@@ -208,7 +236,11 @@ impl Target {
     /// distance to that centroid.
     #[inline]
     pub fn nearest_centroid(&self, p: &Vector3<f64>) -> (usize, f64) {
-        let r = self.kdtree.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
+        let r = self
+            .kdtree
+            .query(&[p.x, p.y, p.z])
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute();
         (r.item as usize, r.distance)
     }
 
@@ -281,9 +313,15 @@ impl Target {
             // agree.
             let rel = p - Vector3::from(self.centroids[current]);
             let height = rel.dot(&self.normals[current]);
-            let slack = clearance - (best.1 - height * height).max(0.0).sqrt() - height.abs() * self.tilt[current];
+            let slack = clearance
+                - (best.1 - height * height).max(0.0).sqrt()
+                - height.abs() * self.tilt[current];
             if slack > 0.0 {
-                return (current, best.1, edge_min.min(best.1 + 4.0 * clearance * slack));
+                return (
+                    current,
+                    best.1,
+                    edge_min.min(best.1 + 4.0 * clearance * slack),
+                );
             }
             let mut second = f64::INFINITY;
             for &o in self.ring(current) {
@@ -306,7 +344,11 @@ impl Target {
     /// The parry mesh with its BVH, built on the first call.
     fn bvh(&self) -> &TriMesh {
         self.trimesh.get_or_init(|| {
-            let vertices = self.vertices.iter().map(|v| PVector::new(v.x, v.y, v.z)).collect();
+            let vertices = self
+                .vertices
+                .iter()
+                .map(|v| PVector::new(v.x, v.y, v.z))
+                .collect();
             // parry refuses only an empty index list (with the default flags, no topology
             // checks), and `new` refused that already.
             match TriMesh::new(vertices, self.triangles.clone()) {
@@ -319,8 +361,13 @@ impl Target {
     /// The exact closest point to `p` on the whole surface through the BVH, and its triangle.
     #[inline]
     pub fn closest_point_exact(&self, p: &Vector3<f64>) -> (Vector3<f64>, usize) {
-        let (proj, _) = self.bvh().project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
-        (Vector3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
+        let (proj, _) = self
+            .bvh()
+            .project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        (
+            Vector3::new(proj.point.x, proj.point.y, proj.point.z),
+            proj.subshape as usize,
+        )
     }
 
     /// As [`Target::closest_point_exact`], but the BVH search only visits nodes within
@@ -335,12 +382,20 @@ impl Target {
     /// less time. Every triangle within the bound is either tested or in a pruned box, so
     /// the answer is the global closest point.
     #[inline]
-    pub fn closest_point_exact_within(&self, p: &Vector3<f64>, bound: f64) -> (Vector3<f64>, usize) {
+    pub fn closest_point_exact_within(
+        &self,
+        p: &Vector3<f64>,
+        bound: f64,
+    ) -> (Vector3<f64>, usize) {
         let mut best = (bound * bound, None);
         self.bvh().bvh().traverse(|node| {
             let (lo, hi) = (node.mins(), node.maxs());
             let gap = |x: f64, lo: f64, hi: f64| (lo - x).max(x - hi).max(0.0);
-            let (gx, gy, gz) = (gap(p.x, lo.x, hi.x), gap(p.y, lo.y, hi.y), gap(p.z, lo.z, hi.z));
+            let (gx, gy, gz) = (
+                gap(p.x, lo.x, hi.x),
+                gap(p.y, lo.y, hi.y),
+                gap(p.z, lo.z, hi.z),
+            );
             if gx * gx + gy * gy + gz * gz > best.0 {
                 return TraversalAction::Prune;
             }
@@ -376,7 +431,11 @@ impl Target {
         let mut d2 = (q - p).norm_squared();
         for _ in 0..256 {
             let mut improved = false;
-            let try_face = |o: u32, q: &mut Vector3<f64>, feature: &mut Feature, t: &mut usize, d2: &mut f64| {
+            let try_face = |o: u32,
+                            q: &mut Vector3<f64>,
+                            feature: &mut Feature,
+                            t: &mut usize,
+                            d2: &mut f64| {
                 if o == NONE || o as usize == *t {
                     return false;
                 }

@@ -24,7 +24,11 @@ fn workpiece() -> (Mesh, Target) {
 fn sample_top(mesh: &Mesh, n: usize, seed: u64) -> Vec<Point3<f64>> {
     let mut r = Rng::seed_from_u64(seed);
     let candidates: Vec<usize> = (0..mesh.triangles().len())
-        .filter(|&t| mesh.normals()[t].z > 0.3 && mesh.centroids()[t].x.abs() < 0.045 && mesh.centroids()[t].y.abs() < 0.04)
+        .filter(|&t| {
+            mesh.normals()[t].z > 0.3
+                && mesh.centroids()[t].x.abs() < 0.045
+                && mesh.centroids()[t].y.abs() < 0.04
+        })
         .collect();
     (0..n)
         .map(|_| {
@@ -40,7 +44,12 @@ fn sample_top(mesh: &Mesh, n: usize, seed: u64) -> Vec<Point3<f64>> {
 }
 
 fn tight(variant: Variant) -> IcpParams {
-    IcpParams { max_iterations: 30, min_step_translation: 1e-13, min_step_rotation: 1e-13, ..IcpParams::with_variant(variant) }
+    IcpParams {
+        max_iterations: 30,
+        min_step_translation: 1e-13,
+        min_step_rotation: 1e-13,
+        ..IcpParams::with_variant(variant)
+    }
 }
 
 fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
@@ -52,10 +61,24 @@ fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
 fn exact_and_refined_recover_a_known_transform_to_1e_9() {
     let (mesh, target) = workpiece();
     let on_model = sample_top(&mesh, 600, 1);
-    let truth = Isometry3::new(Vector3::new(0.003, -0.002, 0.0015), Vector3::new(0.01, -0.015, 0.02));
+    let truth = Isometry3::new(
+        Vector3::new(0.003, -0.002, 0.0015),
+        Vector3::new(0.01, -0.015, 0.02),
+    );
     let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
-    for variant in [Variant::ExactPointToPlane, Variant::RefinedPointToPlane, Variant::ExactPointToPoint] {
-        let r = register(&target, &source, &Isometry3::identity(), &tight(variant), &mut Workspace::new()).unwrap();
+    for variant in [
+        Variant::ExactPointToPlane,
+        Variant::RefinedPointToPlane,
+        Variant::ExactPointToPoint,
+    ] {
+        let r = register(
+            &target,
+            &source,
+            &Isometry3::identity(),
+            &tight(variant),
+            &mut Workspace::new(),
+        )
+        .unwrap();
         let (dt, dr) = pose_error(&r.transform, &truth);
         if variant == Variant::ExactPointToPoint {
             // Point-to-point slides slowly along a smooth surface (the thesis's finding): it
@@ -63,13 +86,25 @@ fn exact_and_refined_recover_a_known_transform_to_1e_9() {
             let (t0, r0) = pose_error(&Isometry3::identity(), &truth);
             assert!(dt < t0 && dr < r0, "ExPzP {dt:e} {dr:e}");
         } else {
-            assert!(dt < 1e-9 && dr < 1e-7, "{variant:?}: {dt:e} m {dr:e} rad after {} it ({:?})", r.iterations, r.status);
+            assert!(
+                dt < 1e-9 && dr < 1e-7,
+                "{variant:?}: {dt:e} m {dr:e} rad after {} it ({:?})",
+                r.iterations,
+                r.status
+            );
             assert_eq!(r.status, Status::Converged);
             assert!(r.rms < 1e-9);
         }
     }
     // ApPzE: close but with its systematic error of a few µm.
-    let r = register(&target, &source, &Isometry3::identity(), &tight(Variant::ApproxPointToPlane), &mut Workspace::new()).unwrap();
+    let r = register(
+        &target,
+        &source,
+        &Isometry3::identity(),
+        &tight(Variant::ApproxPointToPlane),
+        &mut Workspace::new(),
+    )
+    .unwrap();
     let (dt, dr) = pose_error(&r.transform, &truth);
     assert!(dt < 50e-6 && dr < 1e-3, "ApPzE {dt:e} {dr:e}");
 }
@@ -85,16 +120,42 @@ fn walks_agree_with_kd_tree_and_bvh() {
         // Farther out (the first iterations from a large offset) a walk may stop in a local
         // minimum next to the true closest point; later iterations, closer in, correct it.
         let n = target.normals()[target.closest_point_exact(&p.coords).1];
-        let off = if r.random_range(0.0..1.0) < 0.5 { r.random_range(-3e-4..3e-4) } else { r.random_range(0.0..1e-3) };
-        let p = p.coords + n * off + Vector3::new(r.random_range(-1e-3..1e-3), r.random_range(-1e-3..1e-3), 0.0);
+        let off = if r.random_range(0.0..1.0) < 0.5 {
+            r.random_range(-3e-4..3e-4)
+        } else {
+            r.random_range(0.0..1e-3)
+        };
+        let p = p.coords
+            + n * off
+            + Vector3::new(
+                r.random_range(-1e-3..1e-3),
+                r.random_range(-1e-3..1e-3),
+                0.0,
+            );
         let (exact_q, _) = target.closest_point_exact(&p);
         let (t0, _) = target.nearest_centroid(&p);
         let (walk_q, _) = target.walk_closest_point(&p, t0);
-        assert!((walk_q - exact_q).norm() < 1e-12, "walk {walk_q} vs BVH {exact_q}: dist walk {:e} exact {:e} brute {:e}", (walk_q - p).norm(), (exact_q - p).norm(), (0..target.num_triangles()).map(|t| (target.closest_on(&p, t).0 - p).norm()).fold(f64::INFINITY, f64::min));
+        assert!(
+            (walk_q - exact_q).norm() < 1e-12,
+            "walk {walk_q} vs BVH {exact_q}: dist walk {:e} exact {:e} brute {:e}",
+            (walk_q - p).norm(),
+            (exact_q - p).norm(),
+            (0..target.num_triangles())
+                .map(|t| (target.closest_on(&p, t).0 - p).norm())
+                .fold(f64::INFINITY, f64::min)
+        );
         // From a start a few triangles away, as in later iterations.
-        let far_start = target.nearest_centroid(&(p + Vector3::new(0.002, -0.001, 0.0))).0;
+        let far_start = target
+            .nearest_centroid(&(p + Vector3::new(0.002, -0.001, 0.0)))
+            .0;
         let (walk_q, wt) = target.walk_closest_point(&p, far_start);
-        assert!((walk_q - exact_q).norm() < 1e-12, "far walk: dist walk {:e} exact {:e}, tri {wt} feature {:?}, start {far_start}", (walk_q - p).norm(), (exact_q - p).norm(), target.closest_on(&p, wt).1);
+        assert!(
+            (walk_q - exact_q).norm() < 1e-12,
+            "far walk: dist walk {:e} exact {:e}, tri {wt} feature {:?}, start {far_start}",
+            (walk_q - p).norm(),
+            (exact_q - p).norm(),
+            target.closest_on(&p, wt).1
+        );
         let (tw, dw, margin) = target.walk_nearest_centroid(&p, far_start);
         let (_, dk) = target.nearest_centroid(&p);
         if tw != t0 && (dw - dk).abs() > 1e-18 {
@@ -102,21 +163,46 @@ fn walks_agree_with_kd_tree_and_bvh() {
         }
         // The margin bounds the distance to every other centroid of the 1-ring from below
         // (the skip test of later iterations relies on it) and is not below the own one.
-        let ring_min = target.ring(tw).iter().map(|&o| (target.centroid(o as usize) - p).norm_squared()).fold(f64::INFINITY, f64::min);
-        assert!(margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12), "margin {margin:e}, ring {ring_min:e}, own {dw:e}");
+        let ring_min = target
+            .ring(tw)
+            .iter()
+            .map(|&o| (target.centroid(o as usize) - p).norm_squared())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12),
+            "margin {margin:e}, ring {ring_min:e}, own {dw:e}"
+        );
     }
-    assert_eq!(centroid_mismatch, 0, "centroid walk missed the kd-tree answer");
+    assert_eq!(
+        centroid_mismatch, 0,
+        "centroid walk missed the kd-tree answer"
+    );
     // Far off the surface (a cold start's first iterations: up to 5 mm above or below it,
     // anywhere along it) the walk may stop next to the kd-tree's answer, but its margin must
     // still bound every other 1-ring centroid's distance from below.
     for p in pts.iter().take(500) {
         let n = target.normals()[target.closest_point_exact(&p.coords).1];
-        let p = p.coords + n * r.random_range(-5e-3..5e-3) + Vector3::new(r.random_range(-2e-3..2e-3), r.random_range(-2e-3..2e-3), 0.0);
-        let start = target.nearest_centroid(&(p + Vector3::new(0.003, 0.002, 0.0))).0;
+        let p = p.coords
+            + n * r.random_range(-5e-3..5e-3)
+            + Vector3::new(
+                r.random_range(-2e-3..2e-3),
+                r.random_range(-2e-3..2e-3),
+                0.0,
+            );
+        let start = target
+            .nearest_centroid(&(p + Vector3::new(0.003, 0.002, 0.0)))
+            .0;
         let (tw, dw, margin) = target.walk_nearest_centroid(&p, start);
         assert!((dw - (target.centroid(tw) - p).norm_squared()).abs() <= 1e-15);
-        let ring_min = target.ring(tw).iter().map(|&o| (target.centroid(o as usize) - p).norm_squared()).fold(f64::INFINITY, f64::min);
-        assert!(margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12), "far: margin {margin:e}, ring {ring_min:e}, own {dw:e}");
+        let ring_min = target
+            .ring(tw)
+            .iter()
+            .map(|&o| (target.centroid(o as usize) - p).norm_squared())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            margin <= ring_min * (1.0 + 1e-12) && margin >= dw * (1.0 - 1e-12),
+            "far: margin {margin:e}, ring {ring_min:e}, own {dw:e}"
+        );
     }
 }
 
@@ -129,16 +215,33 @@ fn bounded_exact_query_is_the_global_closest_point() {
     let mut r = Rng::seed_from_u64(21);
     for p in sample_top(&mesh, 300, 22) {
         let n = target.normals()[target.closest_point_exact(&p.coords).1];
-        let p = p.coords + n * r.random_range(-1e-2..1e-2) + Vector3::new(r.random_range(-3e-3..3e-3), r.random_range(-3e-3..3e-3), 0.0);
-        let brute = (0..target.num_triangles()).map(|t| (target.closest_on(&p, t).0 - p).norm()).fold(f64::INFINITY, f64::min);
+        let p = p.coords
+            + n * r.random_range(-1e-2..1e-2)
+            + Vector3::new(
+                r.random_range(-3e-3..3e-3),
+                r.random_range(-3e-3..3e-3),
+                0.0,
+            );
+        let brute = (0..target.num_triangles())
+            .map(|t| (target.closest_on(&p, t).0 - p).norm())
+            .fold(f64::INFINITY, f64::min);
         let (parry_q, _) = target.closest_point_exact(&p);
         // A surface point's distance (a random triangle near p) bounds the true distance.
-        let some_tri = target.nearest_centroid(&(p + Vector3::new(r.random_range(-5e-3..5e-3), 0.004, 0.0))).0;
+        let some_tri = target
+            .nearest_centroid(&(p + Vector3::new(r.random_range(-5e-3..5e-3), 0.004, 0.0)))
+            .0;
         let loose = (target.closest_on(&p, some_tri).0 - p).norm();
         for bound in [brute * (1.0 + 1e-9) + 1e-12, loose, 1.0] {
             let (q, t) = target.closest_point_exact_within(&p, bound);
-            assert!(((q - p).norm() - brute).abs() < 1e-15, "bound {bound:e}: {:e} vs brute {brute:e}", (q - p).norm());
-            assert!((q - parry_q).norm() < 1e-12 && (target.closest_on(&p, t).0 - q).norm() < 1e-15, "bound {bound:e}: point or triangle differ");
+            assert!(
+                ((q - p).norm() - brute).abs() < 1e-15,
+                "bound {bound:e}: {:e} vs brute {brute:e}",
+                (q - p).norm()
+            );
+            assert!(
+                (q - parry_q).norm() < 1e-12 && (target.closest_on(&p, t).0 - q).norm() < 1e-15,
+                "bound {bound:e}: point or triangle differ"
+            );
         }
         // A bound below the true distance finds nothing within it and falls back.
         let (q, _) = target.closest_point_exact_within(&p, brute * 0.5);
@@ -150,7 +253,13 @@ fn bounded_exact_query_is_the_global_closest_point() {
 fn closest_point_on_triangle_matches_brute_force() {
     let mut r = Rng::seed_from_u64(4);
     for _ in 0..2000 {
-        let mut v = || Vector3::new(r.random_range(-1.0..1.0), r.random_range(-1.0..1.0), r.random_range(-1.0..1.0));
+        let mut v = || {
+            Vector3::new(
+                r.random_range(-1.0..1.0),
+                r.random_range(-1.0..1.0),
+                r.random_range(-1.0..1.0),
+            )
+        };
         let (a, b, c, p) = (v(), v(), v(), v() * 2.0);
         let (q, _) = closest_point_on_triangle(&p, &a, &b, &c);
         let mut best = f64::INFINITY;
@@ -175,34 +284,71 @@ fn termination_conditions_trigger_on_their_cases() {
     let shift = Isometry3::translation(0.0, 0.0, 0.06);
     let far: Vec<Point3<f64>> = on_model.iter().map(|p| shift * p).collect();
     // Plain Gauss-Newton (the thesis's step) jumps straight to the shift.
-    let plain = IcpParams { damping: 0.0, ..IcpParams::with_variant(Variant::ExactPointToPlane) };
+    let plain = IcpParams {
+        damping: 0.0,
+        ..IcpParams::with_variant(Variant::ExactPointToPlane)
+    };
     let r = register(&target, &far, &Isometry3::identity(), &plain, ws).unwrap();
     assert_eq!(r.status, Status::Rejected(RejectReason::Translation));
     assert_eq!(r.transform, Isometry3::identity());
     // (3.21) rotation: a tiny rotation limit rejects a 2 deg correction.
     let turn = Isometry3::rotation(Vector3::new(0.0, 2f64.to_radians(), 0.0));
     let turned: Vec<Point3<f64>> = on_model.iter().map(|p| turn * p).collect();
-    let p = IcpParams { max_rotation: 0.5f64.to_radians(), ..IcpParams::with_variant(Variant::ExactPointToPlane) };
+    let p = IcpParams {
+        max_rotation: 0.5f64.to_radians(),
+        ..IcpParams::with_variant(Variant::ExactPointToPlane)
+    };
     let r = register(&target, &turned, &Isometry3::identity(), &p, ws).unwrap();
     assert_eq!(r.status, Status::Rejected(RejectReason::Rotation));
     // (3.20) k_max: one iteration from 2 deg off cannot meet 0.1 deg / 100 µm steps.
-    let p = IcpParams { max_iterations: 1, ..IcpParams::with_variant(Variant::ExactPointToPlane) };
+    let p = IcpParams {
+        max_iterations: 1,
+        ..IcpParams::with_variant(Variant::ExactPointToPlane)
+    };
     let r = register(&target, &turned, &Isometry3::identity(), &p, ws).unwrap();
     assert_eq!((r.status, r.iterations), (Status::MaxIterations, 1));
     // (3.19) converged, and a warm start from the exact answer converges in one iteration.
-    let r = register(&target, &turned, &Isometry3::identity(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    let r = register(
+        &target,
+        &turned,
+        &Isometry3::identity(),
+        &IcpParams::with_variant(Variant::RefinedPointToPlane),
+        ws,
+    )
+    .unwrap();
     assert_eq!(r.status, Status::Converged);
-    let again = register(&target, &turned, &r.transform, &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    let again = register(
+        &target,
+        &turned,
+        &r.transform,
+        &IcpParams::with_variant(Variant::RefinedPointToPlane),
+        ws,
+    )
+    .unwrap();
     assert_eq!((again.status, again.iterations), (Status::Converged, 1));
-    let exact = register(&target, &turned, &turn.inverse(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    let exact = register(
+        &target,
+        &turned,
+        &turn.inverse(),
+        &IcpParams::with_variant(Variant::RefinedPointToPlane),
+        ws,
+    )
+    .unwrap();
     assert_eq!((exact.status, exact.iterations), (Status::Converged, 1));
     assert!(pose_error(&exact.transform, &turn.inverse()).0 < 1e-12);
 }
 
 fn flat_grid(n: usize) -> (Target, Vec<Point3<f64>>) {
-    let v = [[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]];
+    let v = [
+        [-1.0, -1.0, 0.0],
+        [1.0, -1.0, 0.0],
+        [1.0, 1.0, 0.0],
+        [-1.0, 1.0, 0.0],
+    ];
     let t = Target::new(&v, &[[0, 1, 2], [0, 2, 3]]).unwrap();
-    let pts = (0..n * n).map(|i| Point3::new((i % n) as f64 * 0.01, (i / n) as f64 * 0.01, 0.001)).collect();
+    let pts = (0..n * n)
+        .map(|i| Point3::new((i % n) as f64 * 0.01, (i / n) as f64 * 0.01, 0.001))
+        .collect();
     (t, pts)
 }
 
@@ -212,7 +358,14 @@ fn planes_spheres_and_lines_are_degenerate_and_name_their_free_directions() {
     // A plane: translation in x and y and rotation about z are free.
     let (plane, pts) = flat_grid(10);
     for variant in Variant::ALL {
-        let r = register(&plane, &pts, &Isometry3::identity(), &IcpParams::with_variant(variant), ws).unwrap();
+        let r = register(
+            &plane,
+            &pts,
+            &Isometry3::identity(),
+            &IcpParams::with_variant(variant),
+            ws,
+        )
+        .unwrap();
         assert_eq!(r.status, Status::Degenerate, "{variant:?}");
         assert_eq!(r.transform, Isometry3::identity());
         let free: Vec<Direction> = r.weak_directions().collect();
@@ -220,24 +373,57 @@ fn planes_spheres_and_lines_are_degenerate_and_name_their_free_directions() {
         assert!(free.iter().all(|d| d.relative_eigenvalue.is_finite()));
         // The free space is spanned by t_x, t_y and r_z.
         for d in &free {
-            assert!(d.translation.z.abs() < 1e-9 && d.rotation.x.abs() < 1e-9 && d.rotation.y.abs() < 1e-9, "{d:?}");
+            assert!(
+                d.translation.z.abs() < 1e-9
+                    && d.rotation.x.abs() < 1e-9
+                    && d.rotation.y.abs() < 1e-9,
+                "{d:?}"
+            );
         }
         let names: Vec<String> = free.iter().map(|d| d.to_string()).collect();
-        assert!(names.iter().any(|n| n.starts_with("rotation about z")), "{names:?}");
+        assert!(
+            names.iter().any(|n| n.starts_with("rotation about z")),
+            "{names:?}"
+        );
     }
     // A sphere: all three rotations are free.
     let sphere = Mesh::sphere(0.1, 100).unwrap();
     let st = target_of(&sphere);
-    let spts: Vec<Point3<f64>> = sphere.centroids().iter().step_by(7).map(|c| Point3::from(c.coords * 1.0001)).collect();
-    let r = register(&st, &spts, &Isometry3::identity(), &IcpParams::with_variant(Variant::RefinedPointToPlane), ws).unwrap();
+    let spts: Vec<Point3<f64>> = sphere
+        .centroids()
+        .iter()
+        .step_by(7)
+        .map(|c| Point3::from(c.coords * 1.0001))
+        .collect();
+    let r = register(
+        &st,
+        &spts,
+        &Isometry3::identity(),
+        &IcpParams::with_variant(Variant::RefinedPointToPlane),
+        ws,
+    )
+    .unwrap();
     // The facets pin the rotations only through their tiny tilts: flagged, not singular.
     assert!(r.is_poorly_constrained());
     let free: Vec<Direction> = r.weak_directions().collect();
     assert_eq!(free.len(), 3);
-    assert!(free.iter().all(|d| d.translation.norm() < 1e-2 && d.to_string().starts_with("rotation")), "{free:?}");
+    assert!(
+        free.iter()
+            .all(|d| d.translation.norm() < 1e-2 && d.to_string().starts_with("rotation")),
+        "{free:?}"
+    );
     // A straight line of points on a plane.
-    let line: Vec<Point3<f64>> = (0..50).map(|i| Point3::new(i as f64 * 0.002, 0.0, 0.0005)).collect();
-    let r = register(&plane, &line, &Isometry3::identity(), &IcpParams::default(), ws).unwrap();
+    let line: Vec<Point3<f64>> = (0..50)
+        .map(|i| Point3::new(i as f64 * 0.002, 0.0, 0.0005))
+        .collect();
+    let r = register(
+        &plane,
+        &line,
+        &Isometry3::identity(),
+        &IcpParams::default(),
+        ws,
+    )
+    .unwrap();
     assert_eq!(r.status, Status::Degenerate);
     assert!(r.weak_directions().count() >= 3);
     assert!(!r.transform.translation.vector.iter().any(|v| v.is_nan()));
@@ -247,26 +433,87 @@ fn planes_spheres_and_lines_are_degenerate_and_name_their_free_directions() {
 fn too_few_points_and_bad_input() {
     let (_, target) = workpiece();
     let ws = &mut Workspace::new();
-    let r = register(&target, &[], &Isometry3::identity(), &IcpParams::default(), ws).unwrap();
+    let r = register(
+        &target,
+        &[],
+        &Isometry3::identity(),
+        &IcpParams::default(),
+        ws,
+    )
+    .unwrap();
     assert_eq!(r.status, Status::TooFewPoints);
     let few = [Point3::new(0.0, 0.0, 0.1); 5];
-    assert_eq!(register(&target, &few, &Isometry3::identity(), &IcpParams::default(), ws).unwrap().status, Status::TooFewPoints);
+    assert_eq!(
+        register(
+            &target,
+            &few,
+            &Isometry3::identity(),
+            &IcpParams::default(),
+            ws
+        )
+        .unwrap()
+        .status,
+        Status::TooFewPoints
+    );
     let mut pts = vec![Point3::new(0.0, 0.0, 0.11); 20];
     pts[7].y = f64::NAN;
-    assert_eq!(register(&target, &pts, &Isometry3::identity(), &IcpParams::default(), ws).unwrap_err(), IcpError::NonFinitePoint(7));
-    let bad = IcpParams { max_iterations: 0, ..IcpParams::default() };
-    assert!(matches!(register(&target, &few, &Isometry3::identity(), &bad, ws), Err(IcpError::InvalidParameter { name: "max_iterations", .. })));
+    assert_eq!(
+        register(
+            &target,
+            &pts,
+            &Isometry3::identity(),
+            &IcpParams::default(),
+            ws
+        )
+        .unwrap_err(),
+        IcpError::NonFinitePoint(7)
+    );
+    let bad = IcpParams {
+        max_iterations: 0,
+        ..IcpParams::default()
+    };
+    assert!(matches!(
+        register(&target, &few, &Isometry3::identity(), &bad, ws),
+        Err(IcpError::InvalidParameter {
+            name: "max_iterations",
+            ..
+        })
+    ));
     let guess = Isometry3::translation(f64::INFINITY, 0.0, 0.0);
-    assert_eq!(register(&target, &few, &guess, &IcpParams::default(), ws).unwrap_err(), IcpError::NonFiniteGuess);
+    assert_eq!(
+        register(&target, &few, &guess, &IcpParams::default(), ws).unwrap_err(),
+        IcpError::NonFiniteGuess
+    );
     // Far-away points with a correspondence limit: none usable.
     let far = vec![Point3::new(0.0, 0.0, 0.5); 20];
-    let p = IcpParams { max_correspondence_distance: 0.01, ..IcpParams::default() };
-    assert_eq!(register(&target, &far, &Isometry3::identity(), &p, ws).unwrap().status, Status::TooFewPoints);
+    let p = IcpParams {
+        max_correspondence_distance: 0.01,
+        ..IcpParams::default()
+    };
+    assert_eq!(
+        register(&target, &far, &Isometry3::identity(), &p, ws)
+            .unwrap()
+            .status,
+        Status::TooFewPoints
+    );
     // Bad targets.
     assert_eq!(Target::new(&[], &[]).unwrap_err(), IcpError::EmptyTarget);
-    assert!(matches!(Target::new(&[[0.0; 3]; 3], &[[0, 1, 5]]), Err(IcpError::IndexOutOfRange { vertex: 5, .. })));
-    assert_eq!(Target::new(&[[0.0; 3]; 3], &[[0, 1, 2]]).unwrap_err(), IcpError::DegenerateTriangle(0));
-    assert_eq!(Target::new(&[[f64::NAN, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]]).unwrap_err(), IcpError::NonFiniteVertex(0));
+    assert!(matches!(
+        Target::new(&[[0.0; 3]; 3], &[[0, 1, 5]]),
+        Err(IcpError::IndexOutOfRange { vertex: 5, .. })
+    ));
+    assert_eq!(
+        Target::new(&[[0.0; 3]; 3], &[[0, 1, 2]]).unwrap_err(),
+        IcpError::DegenerateTriangle(0)
+    );
+    assert_eq!(
+        Target::new(
+            &[[f64::NAN, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            &[[0, 1, 2]]
+        )
+        .unwrap_err(),
+        IcpError::NonFiniteVertex(0)
+    );
 }
 
 #[test]
@@ -278,12 +525,26 @@ fn outliers_are_down_weighted() {
         *p += n * 0.004; // 10 % of the points 4 mm off the surface
     }
     let ws = &mut Workspace::new();
-    let plain = register(&target, &pts, &Isometry3::identity(), &tight(Variant::RefinedPointToPlane), ws).unwrap();
-    let robust = IcpParams { robust: RobustKernel::Tukey { c: 0.001 }, ..tight(Variant::RefinedPointToPlane) };
+    let plain = register(
+        &target,
+        &pts,
+        &Isometry3::identity(),
+        &tight(Variant::RefinedPointToPlane),
+        ws,
+    )
+    .unwrap();
+    let robust = IcpParams {
+        robust: RobustKernel::Tukey { c: 0.001 },
+        ..tight(Variant::RefinedPointToPlane)
+    };
     let r = register(&target, &pts, &Isometry3::identity(), &robust, ws).unwrap();
     let (dt_plain, _) = pose_error(&plain.transform, &Isometry3::identity());
     let (dt, _) = pose_error(&r.transform, &Isometry3::identity());
-    assert!(dt_plain > 1e-4, "outliers should bias plain least squares: {dt_plain} {:?}", plain.status);
+    assert!(
+        dt_plain > 1e-4,
+        "outliers should bias plain least squares: {dt_plain} {:?}",
+        plain.status
+    );
     assert!(dt < 1e-9, "Tukey should ignore them: {dt}");
 }
 
@@ -291,13 +552,36 @@ fn outliers_are_down_weighted() {
 fn serial_and_parallel_paths_give_identical_transforms() {
     let (mesh, target) = workpiece();
     let on_model = sample_top(&mesh, 3000, 7);
-    let truth = Isometry3::new(Vector3::new(0.002, 0.001, -0.003), Vector3::new(0.02, 0.01, -0.01));
+    let truth = Isometry3::new(
+        Vector3::new(0.002, 0.001, -0.003),
+        Vector3::new(0.02, 0.01, -0.01),
+    );
     let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
     for variant in Variant::ALL {
-        let serial = IcpParams { parallel_min_points: usize::MAX, ..IcpParams::with_variant(variant) };
-        let parallel = IcpParams { parallel_min_points: 1, ..IcpParams::with_variant(variant) };
-        let a = register(&target, &source, &Isometry3::identity(), &serial, &mut Workspace::new()).unwrap();
-        let b = register(&target, &source, &Isometry3::identity(), &parallel, &mut Workspace::new()).unwrap();
+        let serial = IcpParams {
+            parallel_min_points: usize::MAX,
+            ..IcpParams::with_variant(variant)
+        };
+        let parallel = IcpParams {
+            parallel_min_points: 1,
+            ..IcpParams::with_variant(variant)
+        };
+        let a = register(
+            &target,
+            &source,
+            &Isometry3::identity(),
+            &serial,
+            &mut Workspace::new(),
+        )
+        .unwrap();
+        let b = register(
+            &target,
+            &source,
+            &Isometry3::identity(),
+            &parallel,
+            &mut Workspace::new(),
+        )
+        .unwrap();
         assert_eq!(a.transform, b.transform, "{variant:?}");
         assert_eq!(a.iterations, b.iterations);
         assert_eq!(a.rms.to_bits(), b.rms.to_bits());
@@ -306,12 +590,26 @@ fn serial_and_parallel_paths_give_identical_transforms() {
 
 #[test]
 fn smaller_workpieces_work_too() {
-    let mesh = Mesh::workpiece_with(&WorkpieceParams { triangles: 5_000, ..Default::default() }).unwrap();
+    let mesh = Mesh::workpiece_with(&WorkpieceParams {
+        triangles: 5_000,
+        ..Default::default()
+    })
+    .unwrap();
     let target = target_of(&mesh);
     let on_model = sample_top(&mesh, 300, 8);
-    let truth = Isometry3::new(Vector3::new(-0.002, 0.001, 0.001), Vector3::new(0.0, 0.01, 0.01));
+    let truth = Isometry3::new(
+        Vector3::new(-0.002, 0.001, 0.001),
+        Vector3::new(0.0, 0.01, 0.01),
+    );
     let source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
-    let r = register(&target, &source, &Isometry3::identity(), &tight(Variant::RefinedPointToPlane), &mut Workspace::new()).unwrap();
+    let r = register(
+        &target,
+        &source,
+        &Isometry3::identity(),
+        &tight(Variant::RefinedPointToPlane),
+        &mut Workspace::new(),
+    )
+    .unwrap();
     assert!(pose_error(&r.transform, &truth).0 < 1e-9);
 }
 
@@ -330,13 +628,53 @@ fn prior_holds_weakly_constrained_directions_at_the_warm_start() {
         .step_by(5)
         .map(|(c, n)| c + n * r.random_range(-2e-5..2e-5) - shift)
         .collect();
-    let with = IcpParams { prior: 1e-3, max_iterations: 20, ..IcpParams::with_variant(Variant::RefinedPointToPlane) };
-    let reg = register(&target, &pts, &Isometry3::identity(), &with, &mut Workspace::new()).unwrap();
-    assert!((reg.transform.translation.vector - shift).norm() < 2e-5, "{}", reg.transform.translation.vector);
+    let with = IcpParams {
+        prior: 1e-3,
+        max_iterations: 20,
+        ..IcpParams::with_variant(Variant::RefinedPointToPlane)
+    };
+    let reg = register(
+        &target,
+        &pts,
+        &Isometry3::identity(),
+        &with,
+        &mut Workspace::new(),
+    )
+    .unwrap();
+    assert!(
+        (reg.transform.translation.vector - shift).norm() < 2e-5,
+        "{}",
+        reg.transform.translation.vector
+    );
     let without = IcpParams { prior: 0.0, ..with };
-    let free = register(&target, &pts, &Isometry3::identity(), &without, &mut Workspace::new()).unwrap();
-    let (held, drifted) = (reg.transform.rotation.angle(), free.transform.rotation.angle());
-    assert!(held < 0.5 * drifted, "rotation with prior {held}, without {drifted}");
-    let bad = IcpParams { prior: -1.0, ..IcpParams::default() };
-    assert!(register(&target, &pts, &Isometry3::identity(), &bad, &mut Workspace::new()).is_err());
+    let free = register(
+        &target,
+        &pts,
+        &Isometry3::identity(),
+        &without,
+        &mut Workspace::new(),
+    )
+    .unwrap();
+    let (held, drifted) = (
+        reg.transform.rotation.angle(),
+        free.transform.rotation.angle(),
+    );
+    assert!(
+        held < 0.5 * drifted,
+        "rotation with prior {held}, without {drifted}"
+    );
+    let bad = IcpParams {
+        prior: -1.0,
+        ..IcpParams::default()
+    };
+    assert!(
+        register(
+            &target,
+            &pts,
+            &Isometry3::identity(),
+            &bad,
+            &mut Workspace::new()
+        )
+        .is_err()
+    );
 }

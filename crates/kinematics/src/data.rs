@@ -77,7 +77,8 @@ impl Data {
     /// Makes room for frames added to the model after this `Data` was created.
     pub(crate) fn fit_frames(&mut self, model: &Model) {
         if self.iso_base_frame.len() != model.frames.len() {
-            self.iso_base_frame.resize(model.frames.len(), IsometryMatrix3::identity());
+            self.iso_base_frame
+                .resize(model.frames.len(), IsometryMatrix3::identity());
         }
     }
 }

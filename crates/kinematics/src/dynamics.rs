@@ -21,13 +21,28 @@ use crate::model::{JointType, Model};
 /// coordinates. `v` / `a` of `None` mean zero; `with_gravity` adds the base acceleration
 /// `-g` (gravity as a fictitious upward acceleration). Needs `data.iso_parent_body`.
 #[inline(always)]
-pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a: Option<&[f64]>, with_gravity: bool, count: usize) {
+pub(crate) fn forward_pass(
+    model: &Model,
+    data: &mut Data,
+    v: Option<&[f64]>,
+    a: Option<&[f64]>,
+    with_gravity: bool,
+    count: usize,
+) {
     let (joints, poses) = (&model.joints[..count], &data.iso_parent_body[..count]);
-    let (omega, omega_dot, acc) = (&mut data.omega[..count], &mut data.omega_dot[..count], &mut data.acc[..count]);
+    let (omega, omega_dot, acc) = (
+        &mut data.omega[..count],
+        &mut data.omega_dot[..count],
+        &mut data.acc[..count],
+    );
     let (v, a) = (v.map(|v| &v[..count]), a.map(|a| &a[..count]));
     let mut w_p = Vector3::zeros();
     let mut wd_p = Vector3::zeros();
-    let mut a_p = if with_gravity { -model.gravity } else { Vector3::zeros() };
+    let mut a_p = if with_gravity {
+        -model.gravity
+    } else {
+        Vector3::zeros()
+    };
     for i in 0..count {
         let joint = &joints[i];
         let iso = &poses[i];
@@ -40,7 +55,11 @@ pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a:
         let qd = v.map_or(0.0, |v| v[i]);
         let qdd = a.map_or(0.0, |a| a[i]);
         let (w, wd, acc_i) = match joint.kind {
-            JointType::Revolute => (w_in + s * qd, wd_in + s * qdd + w_in.cross(&(s * qd)), a_lin),
+            JointType::Revolute => (
+                w_in + s * qd,
+                wd_in + s * qdd + w_in.cross(&(s * qd)),
+                a_lin,
+            ),
             JointType::Prismatic => (w_in, wd_in, a_lin + w_in.cross(&(s * qd)) * 2.0 + s * qdd),
         };
         omega[i] = w;
@@ -54,9 +73,17 @@ pub(crate) fn forward_pass(model: &Model, data: &mut Data, v: Option<&[f64]>, a:
 #[inline(always)]
 fn backward_pass(model: &Model, data: &mut Data, out: &mut DVector<f64>) {
     let n = model.nq();
-    let (bodies, joints, poses) = (&model.body_origin[..n], &model.joints[..n], &data.iso_parent_body[..n]);
+    let (bodies, joints, poses) = (
+        &model.body_origin[..n],
+        &model.joints[..n],
+        &data.iso_parent_body[..n],
+    );
     let (omega, omega_dot, acc) = (&data.omega[..n], &data.omega_dot[..n], &data.acc[..n]);
-    let (force, moment, out) = (&mut data.force[..n], &mut data.moment[..n], &mut out.as_mut_slice()[..n]);
+    let (force, moment, out) = (
+        &mut data.force[..n],
+        &mut data.moment[..n],
+        &mut out.as_mut_slice()[..n],
+    );
     for i in 0..n {
         let b = &bodies[i];
         let (w, wd, a) = (omega[i], omega_dot[i], acc[i]);
@@ -81,7 +108,13 @@ fn backward_pass(model: &Model, data: &mut Data, out: &mut DVector<f64>) {
 
 /// Inverse dynamics by recursive Newton-Euler: `τ = M(q) a + C(q, v) v + g(q)` into
 /// `data.tau` (length nq). `q`, `v`, `a` have length nq. Allocates nothing.
-pub fn rnea<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], a: &[f64]) -> Result<&'d DVector<f64>> {
+pub fn rnea<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+    v: &[f64],
+    a: &[f64],
+) -> Result<&'d DVector<f64>> {
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     check(model, data, "a", a)?;
@@ -105,7 +138,12 @@ pub fn gravity<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d D
 }
 
 /// Nonlinear effects `C(q, v) v + g(q)` into `data.nle`. Allocates nothing.
-pub fn nonlinear_effects<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64]) -> Result<&'d DVector<f64>> {
+pub fn nonlinear_effects<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+    v: &[f64],
+) -> Result<&'d DVector<f64>> {
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     joint_transforms(model, data, q);
@@ -118,7 +156,11 @@ pub fn nonlinear_effects<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[
 
 /// Joint-space mass matrix by the composite rigid body algorithm into `data.mass_matrix`
 /// (nq x nq, both triangles filled). Allocates nothing.
-pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d nalgebra::DMatrix<f64>> {
+pub fn crba<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+) -> Result<&'d nalgebra::DMatrix<f64>> {
     check(model, data, "q", q)?;
     joint_transforms(model, data, q);
     compose_base_poses(data, model.nq());
@@ -136,7 +178,11 @@ pub fn crba_after_fk<'d>(model: &Model, data: &'d mut Data) -> Result<&'d nalgeb
 
 /// [`nonlinear_effects`] at the configuration of the last [`crate::forward_kinematics`] (its
 /// joint transforms are reused). Allocates nothing.
-pub fn nonlinear_effects_after_fk<'d>(model: &Model, data: &'d mut Data, v: &[f64]) -> Result<&'d DVector<f64>> {
+pub fn nonlinear_effects_after_fk<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    v: &[f64],
+) -> Result<&'d DVector<f64>> {
     check(model, data, "v", v)?;
     forward_pass(model, data, Some(v), None, true, model.nq());
     let mut nle = std::mem::take(&mut data.nle);
@@ -198,7 +244,11 @@ fn crba_sized(model: &Model, data: &mut Data, n: usize) {
 fn body_inertias_in_base(model: &Model, data: &mut Data, n: usize) {
     let (bodies, joints) = (&model.body_origin[..n], &model.joints[..n]);
     let poses = &data.iso_base_body[..n];
-    let (comp_mass, comp_h, comp_inertia) = (&mut data.comp_mass[..n], &mut data.comp_h[..n], &mut data.comp_inertia[..n]);
+    let (comp_mass, comp_h, comp_inertia) = (
+        &mut data.comp_mass[..n],
+        &mut data.comp_h[..n],
+        &mut data.comp_inertia[..n],
+    );
     let (ang, lin) = (&mut data.omega[..n], &mut data.acc[..n]);
     for i in 0..n {
         let b = &bodies[i];
@@ -211,7 +261,8 @@ fn body_inertias_in_base(model: &Model, data: &mut Data, n: usize) {
         let mut inertia = nalgebra::Matrix3::zeros();
         for (a, c) in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)] {
             let rir = r_i[(a, 0)] * r[(c, 0)] + r_i[(a, 1)] * r[(c, 1)] + r_i[(a, 2)] * r[(c, 2)];
-            let value = rir - (p[a] * h[c] + h[a] * p[c]) - b.mass * p[a] * p[c] + if a == c { diag } else { 0.0 };
+            let value = rir - (p[a] * h[c] + h[a] * p[c]) - b.mass * p[a] * p[c]
+                + if a == c { diag } else { 0.0 };
             inertia[(a, c)] = value;
             inertia[(c, a)] = value;
         }
@@ -230,7 +281,11 @@ fn body_inertias_in_base(model: &Model, data: &mut Data, n: usize) {
 /// (from [`body_inertias_in_base`]), plain sums from the tip, in place.
 #[inline(always)]
 fn composite_inertias(data: &mut Data, n: usize) {
-    let (comp_mass, comp_h, comp_inertia) = (&mut data.comp_mass[..n], &mut data.comp_h[..n], &mut data.comp_inertia[..n]);
+    let (comp_mass, comp_h, comp_inertia) = (
+        &mut data.comp_mass[..n],
+        &mut data.comp_h[..n],
+        &mut data.comp_inertia[..n],
+    );
     for i in (0..n.saturating_sub(1)).rev() {
         comp_mass[i] += comp_mass[i + 1];
         comp_h[i] += comp_h[i + 1];
@@ -242,7 +297,11 @@ fn composite_inertias(data: &mut Data, n: usize) {
 /// of [`body_inertias_in_base`] (no transform is carried down the chain).
 #[inline(always)]
 fn mass_matrix_from_composites(data: &mut Data, n: usize) {
-    let (comp_mass, comp_h, comp_inertia) = (&data.comp_mass[..n], &data.comp_h[..n], &data.comp_inertia[..n]);
+    let (comp_mass, comp_h, comp_inertia) = (
+        &data.comp_mass[..n],
+        &data.comp_h[..n],
+        &data.comp_inertia[..n],
+    );
     let (ang, lin) = (&data.omega[..n], &data.acc[..n]);
     let mm = &mut data.mass_matrix.as_mut_slice()[..n * n];
     for i in 0..n {
@@ -268,7 +327,11 @@ fn mass_matrix_from_composites(data: &mut Data, n: usize) {
 /// The spatial inertia acts on a motion (ω, v) as `(I_o ω + h × v, m v + ω × h)`.
 #[inline(always)]
 fn bias_forces_in_base(model: &Model, data: &mut Data, v: &[f64], out: &mut [f64], n: usize) {
-    let (comp_mass, comp_h, comp_inertia) = (&data.comp_mass[..n], &data.comp_h[..n], &data.comp_inertia[..n]);
+    let (comp_mass, comp_h, comp_inertia) = (
+        &data.comp_mass[..n],
+        &data.comp_h[..n],
+        &data.comp_inertia[..n],
+    );
     let (ang, lin) = (&data.omega[..n], &data.acc[..n]);
     let (force, moment) = (&mut data.force[..n], &mut data.moment[..n]);
     let (v, out) = (&v[..n], &mut out[..n]);
@@ -297,7 +360,13 @@ fn bias_forces_in_base(model: &Model, data: &mut Data, v: &[f64], out: &mut [f64
 /// Forward dynamics `q̈ = M(q)⁻¹ (τ - C(q, v) v - g(q))` into `data.qdd`, by CRBA,
 /// nonlinear effects and an in-place LDLᵀ solve. Also leaves `data.mass_matrix` and
 /// `data.nle` current. Allocates nothing.
-pub fn forward_dynamics<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f64]) -> Result<&'d DVector<f64>> {
+pub fn forward_dynamics<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+) -> Result<&'d DVector<f64>> {
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     check(model, data, "tau", tau)?;
@@ -309,23 +378,46 @@ pub fn forward_dynamics<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f
 
 /// Forward dynamics into `data.qdd` without the size checks; with `after_fk` the joint
 /// transforms and body poses of a [`crate::forward_kinematics`] at `q` are reused.
-fn forward_dynamics_unchecked(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], after_fk: bool) -> Result<()> {
+fn forward_dynamics_unchecked(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+    after_fk: bool,
+) -> Result<()> {
     let solved = match model.nq() {
         7 => forward_dynamics_sized(model, data, q, v, tau, 7, after_fk),
         6 => forward_dynamics_sized(model, data, q, v, tau, 6, after_fk),
         n => forward_dynamics_sized(model, data, q, v, tau, n, after_fk),
     };
-    if solved { Ok(()) } else { Err(KinematicsError::SingularMassMatrix) }
+    if solved {
+        Ok(())
+    } else {
+        Err(KinematicsError::SingularMassMatrix)
+    }
 }
 
 #[inline(always)]
-fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], n: usize, after_fk: bool) -> bool {
+fn forward_dynamics_sized(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+    n: usize,
+    after_fk: bool,
+) -> bool {
     if !after_fk {
         joint_transforms(model, data, &q[..n]);
         compose_base_poses(data, n);
     }
     mass_matrix_and_bias_sized(model, data, v, n);
-    let (m, chol, rhs) = (&data.mass_matrix.as_slice()[..n * n], &mut data.chol.as_mut_slice()[..n * n], &mut data.rhs.as_mut_slice()[..n]);
+    let (m, chol, rhs) = (
+        &data.mass_matrix.as_slice()[..n * n],
+        &mut data.chol.as_mut_slice()[..n * n],
+        &mut data.rhs.as_mut_slice()[..n],
+    );
     chol.copy_from_slice(m);
     for i in 0..n {
         rhs[i] = tau[i] - data.nle[i];
@@ -340,7 +432,14 @@ fn forward_dynamics_sized(model: &Model, data: &mut Data, q: &[f64], v: &[f64], 
 /// One classical Runge-Kutta (RK4) step of length `h` of the free motion
 /// `q̈ = M(q)⁻¹ (τ - C(q, q̇) q̇ - g(q))` with the torque held, in place on `q` and `v`
 /// (four [`forward_dynamics`]). Allocates nothing; on an error `q` and `v` are unchanged.
-pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+pub fn rk4_step(
+    model: &Model,
+    data: &mut Data,
+    q: &mut [f64],
+    v: &mut [f64],
+    tau: &[f64],
+    h: f64,
+) -> Result<()> {
     rk4(model, data, q, v, tau, h, false)
 }
 
@@ -348,11 +447,26 @@ pub fn rk4_step(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], ta
 /// data: the first stage reuses its joint transforms and body poses (a plant that needs the
 /// real poses every step anyway saves one seventh of the joint transforms). Bit-identical to
 /// [`rk4_step`] when that holds; wrong if anything changed `data`'s poses in between.
-pub fn rk4_step_after_fk(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64) -> Result<()> {
+pub fn rk4_step_after_fk(
+    model: &Model,
+    data: &mut Data,
+    q: &mut [f64],
+    v: &mut [f64],
+    tau: &[f64],
+    h: f64,
+) -> Result<()> {
     rk4(model, data, q, v, tau, h, true)
 }
 
-fn rk4(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64, after_fk: bool) -> Result<()> {
+fn rk4(
+    model: &Model,
+    data: &mut Data,
+    q: &mut [f64],
+    v: &mut [f64],
+    tau: &[f64],
+    h: f64,
+    after_fk: bool,
+) -> Result<()> {
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     check(model, data, "tau", tau)?;
@@ -365,7 +479,16 @@ fn rk4(model: &Model, data: &mut Data, q: &mut [f64], v: &mut [f64], tau: &[f64]
 /// The stages in `buf` (`data.rk4`, 8 nq long: [`Data::new`] sizes it from the same joint
 /// count that [`check`] compares, so the splits below always fit).
 #[allow(clippy::too_many_arguments)]
-fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v: &mut [f64], tau: &[f64], h: f64, after_fk: bool) -> Result<()> {
+fn rk4_stages(
+    model: &Model,
+    data: &mut Data,
+    buf: &mut [f64],
+    q: &mut [f64],
+    v: &mut [f64],
+    tau: &[f64],
+    h: f64,
+    after_fk: bool,
+) -> Result<()> {
     let n = model.nq();
     let (qs, rest) = buf.split_at_mut(n);
     let (a1, rest) = rest.split_at_mut(n);
@@ -374,11 +497,12 @@ fn rk4_stages(model: &Model, data: &mut Data, buf: &mut [f64], q: &mut [f64], v:
     let (a4, rest) = rest.split_at_mut(n);
     let (v2, rest) = rest.split_at_mut(n);
     let (v3, v4) = rest.split_at_mut(n);
-    let accel = |qs: &[f64], vs: &[f64], out: &mut [f64], data: &mut Data, after_fk: bool| -> Result<()> {
-        forward_dynamics_unchecked(model, data, qs, vs, tau, after_fk)?;
-        out.copy_from_slice(&data.qdd.as_slice()[..n]);
-        Ok(())
-    };
+    let accel =
+        |qs: &[f64], vs: &[f64], out: &mut [f64], data: &mut Data, after_fk: bool| -> Result<()> {
+            forward_dynamics_unchecked(model, data, qs, vs, tau, after_fk)?;
+            out.copy_from_slice(&data.qdd.as_slice()[..n]);
+            Ok(())
+        };
     accel(q, v, a1, data, after_fk)?;
     for i in 0..n {
         (qs[i], v2[i]) = (q[i] + v[i] * (h / 2.0), v[i] + a1[i] * (h / 2.0));

@@ -28,7 +28,9 @@ pub enum KinematicsError {
         reason: String,
     },
     /// A joint type that a serial chain model cannot represent (floating, planar, spherical).
-    #[error("joint `{joint}` has unsupported type {kind}; supported: revolute, continuous, prismatic, fixed")]
+    #[error(
+        "joint `{joint}` has unsupported type {kind}; supported: revolute, continuous, prismatic, fixed"
+    )]
     UnsupportedJoint {
         /// Joint name.
         joint: String,
@@ -44,7 +46,9 @@ pub enum KinematicsError {
         axis: [f64; 3],
     },
     /// A link with a mass that is negative, non-finite, or zero while its inertia is not.
-    #[error("link `{link}` has mass {mass} kg: masses must be positive (or zero with zero inertia for a massless frame)")]
+    #[error(
+        "link `{link}` has mass {mass} kg: masses must be positive (or zero with zero inertia for a massless frame)"
+    )]
     NonPositiveMass {
         /// Link name.
         link: String,
@@ -95,7 +99,9 @@ pub enum KinematicsError {
         tip: String,
     },
     /// Inverse kinematics did not reach the target.
-    #[error("inverse kinematics did not converge after {iterations} iterations: position error {position_error:.3e} m, rotation error {rotation_error:.3e} rad (target unreachable or blocked by joint limits?)")]
+    #[error(
+        "inverse kinematics did not converge after {iterations} iterations: position error {position_error:.3e} m, rotation error {rotation_error:.3e} rad (target unreachable or blocked by joint limits?)"
+    )]
     IkNotConverged {
         /// Iterations done.
         iterations: usize,

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::Data;
 use crate::error::{KinematicsError, Result};
-use crate::kinematics::{frame_jacobian, to_isometry, Reference};
+use crate::kinematics::{Reference, frame_jacobian, to_isometry};
 use crate::model::{FrameId, Model};
 
 /// Parameters of [`inverse_kinematics`].
@@ -29,7 +29,14 @@ pub struct IkParams {
 
 impl Default for IkParams {
     fn default() -> Self {
-        Self { max_iterations: 200, position_tolerance: 1e-10, rotation_tolerance: 1e-10, damping: 1e-4, null_space_gain: 0.1, max_step: 0.3 }
+        Self {
+            max_iterations: 200,
+            position_tolerance: 1e-10,
+            rotation_tolerance: 1e-10,
+            damping: 1e-4,
+            null_space_gain: 0.1,
+            max_step: 0.3,
+        }
     }
 }
 
@@ -57,9 +64,18 @@ pub fn inverse_kinematics(
     params: &IkParams,
 ) -> Result<DVector<f64>> {
     match solve(model, data, frame, target, q0, q_preferred, params) {
-        Err(KinematicsError::IkNotConverged { .. }) if params.null_space_gain != 0.0 => {
-            solve(model, data, frame, target, q0, q_preferred, &IkParams { null_space_gain: 0.0, ..*params })
-        }
+        Err(KinematicsError::IkNotConverged { .. }) if params.null_space_gain != 0.0 => solve(
+            model,
+            data,
+            frame,
+            target,
+            q0,
+            q_preferred,
+            &IkParams {
+                null_space_gain: 0.0,
+                ..*params
+            },
+        ),
         other => other,
     }
 }
@@ -79,7 +95,9 @@ fn solve(
     }
     let t = target.translation.vector;
     if !(t.iter().all(|v| v.is_finite()) && target.rotation.coords.iter().all(|v| v.is_finite())) {
-        return Err(KinematicsError::NonFinite { what: "IK target pose".into() });
+        return Err(KinematicsError::NonFinite {
+            what: "IK target pose".into(),
+        });
     }
     let mut q = DVector::from_column_slice(q0);
     model.clamp_to_limits(q.as_mut_slice());
@@ -90,7 +108,10 @@ fn solve(
         frame_jacobian(model, data, q.as_slice(), frame, Reference::BaseAligned)?;
         let current = to_isometry(&data.iso_base_frame[frame]);
         err = pose_error(target, &current);
-        let (ep, er) = (Vector3::new(err[0], err[1], err[2]).norm(), Vector3::new(err[3], err[4], err[5]).norm());
+        let (ep, er) = (
+            Vector3::new(err[0], err[1], err[2]).norm(),
+            Vector3::new(err[3], err[4], err[5]).norm(),
+        );
         if ep <= params.position_tolerance && er <= params.rotation_tolerance {
             return Ok(q);
         }
@@ -105,7 +126,11 @@ fn solve(
         // Damping shrinks as the error does, so the last steps are Gauss-Newton steps.
         let a: Matrix6<f64> = jjt + Matrix6::identity() * (lambda2 * (ep + er).min(1.0));
         let Some(chol) = a.cholesky() else {
-            return Err(KinematicsError::IkNotConverged { iterations: it, position_error: ep, rotation_error: er });
+            return Err(KinematicsError::IkNotConverged {
+                iterations: it,
+                position_error: ep,
+                rotation_error: er,
+            });
         };
         let mut dq = j.transpose() * chol.solve(&err);
         // Null space: z - J⁺ J z pulls toward the preferred posture without moving the frame.

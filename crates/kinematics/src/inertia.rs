@@ -25,19 +25,28 @@ impl Default for Inertia {
 impl Inertia {
     /// A massless body.
     pub fn zero() -> Self {
-        Self { mass: 0.0, com: Vector3::zeros(), inertia_com: Matrix3::zeros() }
+        Self {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia_com: Matrix3::zeros(),
+        }
     }
 
     /// A body from its mass, centre of mass and inertia about the centre of mass.
     pub fn new(mass: f64, com: Vector3<f64>, inertia_com: Matrix3<f64>) -> Self {
-        Self { mass, com, inertia_com }
+        Self {
+            mass,
+            com,
+            inertia_com,
+        }
     }
 
     /// Rotational inertia about the body frame's origin (parallel-axis theorem):
     /// `I_o = I_c + m (|c|² I - c cᵀ)`.
     pub fn inertia_origin(&self) -> Matrix3<f64> {
         self.inertia_com
-            + self.mass * (Matrix3::identity() * self.com.norm_squared() - self.com * self.com.transpose())
+            + self.mass
+                * (Matrix3::identity() * self.com.norm_squared() - self.com * self.com.transpose())
     }
 
     /// The same body seen from another frame A, given the pose of the body frame in A
@@ -61,14 +70,26 @@ impl Inertia {
             let d = b.com - com;
             b.inertia_com + b.mass * (Matrix3::identity() * d.norm_squared() - d * d.transpose())
         };
-        Self { mass, com, inertia_com: shift(self) + shift(other) }
+        Self {
+            mass,
+            com,
+            inertia_com: shift(self) + shift(other),
+        }
     }
 
     /// The inertia of a solid cuboid of the given full edge lengths centred at `com`.
     pub fn cuboid(mass: f64, com: Vector3<f64>, size: Vector3<f64>) -> Self {
         let (x2, y2, z2) = (size.x * size.x, size.y * size.y, size.z * size.z);
         let k = mass / 12.0;
-        Self { mass, com, inertia_com: Matrix3::from_diagonal(&Vector3::new(k * (y2 + z2), k * (x2 + z2), k * (x2 + y2))) }
+        Self {
+            mass,
+            com,
+            inertia_com: Matrix3::from_diagonal(&Vector3::new(
+                k * (y2 + z2),
+                k * (x2 + z2),
+                k * (x2 + y2),
+            )),
+        }
     }
 
     /// True when the inertia about the centre of mass is symmetric positive definite

@@ -27,7 +27,11 @@ pub(crate) fn check(model: &Model, data: &Data, what: &str, x: &[f64]) -> Result
 /// [`Data::new`] from the joint count, so one length tells).
 pub(crate) fn check_data(model: &Model, data: &Data) -> Result<()> {
     if data.tau.len() != model.nq() {
-        return Err(KinematicsError::SizeMismatch { what: "data (made for another model)".into(), got: data.tau.len(), expected: model.nq() });
+        return Err(KinematicsError::SizeMismatch {
+            what: "data (made for another model)".into(),
+            got: data.tau.len(),
+            expected: model.nq(),
+        });
     }
     Ok(())
 }
@@ -45,7 +49,11 @@ pub(crate) fn joint_transforms(model: &Model, data: &mut Data, q: &[f64]) {
 pub(crate) fn compose_base_poses(data: &mut Data, n: usize) {
     let (parent, base) = (&data.iso_parent_body[..n], &mut data.iso_base_body[..n]);
     for i in 0..n {
-        base[i] = if i == 0 { parent[0] } else { base[i - 1] * parent[i] };
+        base[i] = if i == 0 {
+            parent[0]
+        } else {
+            base[i - 1] * parent[i]
+        };
     }
 }
 
@@ -71,7 +79,10 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> Result<(
 
 /// Converts an internal rotation-matrix pose to the quaternion pose used at interfaces.
 pub fn to_isometry(iso: &IsometryMatrix3<f64>) -> Isometry3<f64> {
-    Isometry3::from_parts(iso.translation, UnitQuaternion::from_rotation_matrix(&iso.rotation))
+    Isometry3::from_parts(
+        iso.translation,
+        UnitQuaternion::from_rotation_matrix(&iso.rotation),
+    )
 }
 
 /// Pose of `frame` in the base after [`forward_kinematics`].
@@ -99,7 +110,14 @@ fn frame_check(model: &Model, frame: FrameId) -> Result<()> {
 /// m) for configuration `q`, into `data.jacobian` (6 x nq, rows `[linear; angular]`).
 /// Runs [`forward_kinematics`] first, so the poses in `data` are current afterwards.
 /// Joints that do not move the frame have zero columns. Allocates nothing.
-pub fn point_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameId, offset: &Vector3<f64>, reference: Reference) -> Result<()> {
+pub fn point_jacobian(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    frame: FrameId,
+    offset: &Vector3<f64>,
+    reference: Reference,
+) -> Result<()> {
     frame_check(model, frame)?;
     forward_kinematics(model, data, q)?;
     point_jacobian_after_fk(model, data, frame, offset, reference)
@@ -107,7 +125,13 @@ pub fn point_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameId,
 
 /// As [`point_jacobian`], for the configuration of the last [`forward_kinematics`] call:
 /// lets a caller that needs the poses and several Jacobians pay for FK once.
-pub fn point_jacobian_after_fk(model: &Model, data: &mut Data, frame: FrameId, offset: &Vector3<f64>, reference: Reference) -> Result<()> {
+pub fn point_jacobian_after_fk(
+    model: &Model,
+    data: &mut Data,
+    frame: FrameId,
+    offset: &Vector3<f64>,
+    reference: Reference,
+) -> Result<()> {
     frame_check(model, frame)?;
     let iso_b_f = data.iso_base_frame[frame];
     let point = iso_b_f * nalgebra::Point3::from(*offset);
@@ -123,7 +147,10 @@ pub fn point_jacobian_after_fk(model: &Model, data: &mut Data, frame: FrameId, o
             };
             let (lin, ang) = match reference {
                 Reference::BaseAligned => (lin, ang),
-                Reference::Local => (iso_b_f.rotation.inverse_transform_vector(&lin), iso_b_f.rotation.inverse_transform_vector(&ang)),
+                Reference::Local => (
+                    iso_b_f.rotation.inverse_transform_vector(&lin),
+                    iso_b_f.rotation.inverse_transform_vector(&ang),
+                ),
             };
             data.jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
             data.jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&ang);
@@ -133,20 +160,39 @@ pub fn point_jacobian_after_fk(model: &Model, data: &mut Data, frame: FrameId, o
 }
 
 /// Geometric Jacobian of `frame`'s origin; see [`point_jacobian`].
-pub fn frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameId, reference: Reference) -> Result<()> {
+pub fn frame_jacobian(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    frame: FrameId,
+    reference: Reference,
+) -> Result<()> {
     point_jacobian(model, data, q, frame, &Vector3::zeros(), reference)
 }
 
 /// Bias acceleration `J̇ q̇` of a point fixed to `frame` (at `offset` in frame coordinates):
 /// the classical linear and the angular acceleration `[p̈; ω̇]` at `q̈ = 0`, in base axes
 /// (m/s², rad/s²). Allocates nothing; overwrites the recursion scratch in `data`.
-pub fn point_bias_acceleration(model: &Model, data: &mut Data, q: &[f64], v: &[f64], frame: FrameId, offset: &Vector3<f64>) -> Result<Vector6<f64>> {
+pub fn point_bias_acceleration(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    v: &[f64],
+    frame: FrameId,
+    offset: &Vector3<f64>,
+) -> Result<Vector6<f64>> {
     forward_kinematics(model, data, q)?;
     point_bias_acceleration_after_fk(model, data, v, frame, offset)
 }
 
 /// As [`point_bias_acceleration`], for the configuration of the last [`forward_kinematics`].
-pub fn point_bias_acceleration_after_fk(model: &Model, data: &mut Data, v: &[f64], frame: FrameId, offset: &Vector3<f64>) -> Result<Vector6<f64>> {
+pub fn point_bias_acceleration_after_fk(
+    model: &Model,
+    data: &mut Data,
+    v: &[f64],
+    frame: FrameId,
+    offset: &Vector3<f64>,
+) -> Result<Vector6<f64>> {
     frame_check(model, frame)?;
     check(model, data, "v", v)?;
     let Some(last) = model.frames[frame].body else {
@@ -166,7 +212,14 @@ pub fn point_bias_acceleration_after_fk(model: &Model, data: &mut Data, v: &[f64
 }
 
 /// Spatial velocity `[ṗ; ω]` of a point fixed to `frame`, in base axes: `J q̇`.
-pub fn point_velocity(model: &Model, data: &mut Data, q: &[f64], v: &[f64], frame: FrameId, offset: &Vector3<f64>) -> Result<Vector6<f64>> {
+pub fn point_velocity(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    v: &[f64],
+    frame: FrameId,
+    offset: &Vector3<f64>,
+) -> Result<Vector6<f64>> {
     check(model, data, "v", v)?;
     point_jacobian(model, data, q, frame, offset, Reference::BaseAligned)?;
     let mut out = Vector6::zeros();

@@ -44,11 +44,19 @@ pub struct Joint {
 
 impl Joint {
     /// Creates a joint; the axis is normalised.
-    pub fn new(name: impl Into<String>, kind: JointType, axis: Vector3<f64>, placement: IsometryMatrix3<f64>) -> Result<Self> {
+    pub fn new(
+        name: impl Into<String>,
+        kind: JointType,
+        axis: Vector3<f64>,
+        placement: IsometryMatrix3<f64>,
+    ) -> Result<Self> {
         let name = name.into();
         let norm = axis.norm();
         if !norm.is_finite() || norm < 1e-12 {
-            return Err(KinematicsError::InvalidAxis { joint: name, axis: [axis.x, axis.y, axis.z] });
+            return Err(KinematicsError::InvalidAxis {
+                joint: name,
+                axis: [axis.x, axis.y, axis.z],
+            });
         }
         let axis = axis / norm;
         Ok(Self {
@@ -78,14 +86,21 @@ impl Joint {
                     // R_placement * Rz(q): only the first two columns change.
                     let c0 = r.column(0);
                     let c1 = r.column(1);
-                    Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, r.column(2).into_owned()])
+                    Matrix3::from_columns(&[
+                        c0 * c + c1 * s,
+                        c1 * c - c0 * s,
+                        r.column(2).into_owned(),
+                    ])
                 } else {
                     let a = self.axis;
                     let k = a.cross_matrix();
                     // Rodrigues: R = I + sin K + (1 - cos) K².
                     r * (Matrix3::identity() + k * s + k * k * (1.0 - c))
                 };
-                IsometryMatrix3::from_parts(self.placement.translation, nalgebra::Rotation3::from_matrix_unchecked(rot))
+                IsometryMatrix3::from_parts(
+                    self.placement.translation,
+                    nalgebra::Rotation3::from_matrix_unchecked(rot),
+                )
             }
             JointType::Prismatic => {
                 let mut iso = self.placement;
@@ -107,7 +122,11 @@ pub(crate) struct BodyAtOrigin {
 
 impl From<&Inertia> for BodyAtOrigin {
     fn from(i: &Inertia) -> Self {
-        Self { mass: i.mass, h: i.com * i.mass, inertia: i.inertia_origin() }
+        Self {
+            mass: i.mass,
+            h: i.com * i.mass,
+            inertia: i.inertia_origin(),
+        }
     }
 }
 
@@ -163,7 +182,13 @@ impl Model {
     }
 
     /// Assembles a model from its parts (the URDF loader uses this).
-    pub fn new(name: String, joints: Vec<Joint>, bodies: Vec<Inertia>, frames: Vec<Frame>, tip: FrameId) -> Self {
+    pub fn new(
+        name: String,
+        joints: Vec<Joint>,
+        bodies: Vec<Inertia>,
+        frames: Vec<Frame>,
+        tip: FrameId,
+    ) -> Self {
         Self {
             name,
             joints,
@@ -187,9 +212,22 @@ impl Model {
 
     /// Adds a frame fixed to the body that carries frame `parent`, at `placement` relative
     /// to `parent` (e.g. the workpiece frame O on the flange). Returns its id.
-    pub fn add_frame(&mut self, name: impl Into<String>, parent: FrameId, placement: IsometryMatrix3<f64>) -> Result<FrameId> {
-        let p = self.frames.get(parent).ok_or_else(|| KinematicsError::UnknownFrame(format!("#{parent}")))?.clone();
-        self.frames.push(Frame { name: name.into(), body: p.body, placement: p.placement * placement });
+    pub fn add_frame(
+        &mut self,
+        name: impl Into<String>,
+        parent: FrameId,
+        placement: IsometryMatrix3<f64>,
+    ) -> Result<FrameId> {
+        let p = self
+            .frames
+            .get(parent)
+            .ok_or_else(|| KinematicsError::UnknownFrame(format!("#{parent}")))?
+            .clone();
+        self.frames.push(Frame {
+            name: name.into(),
+            body: p.body,
+            placement: p.placement * placement,
+        });
         Ok(self.frames.len() - 1)
     }
 
@@ -208,12 +246,20 @@ impl Model {
     /// replaces any earlier payload. A zero mass removes it.
     pub fn with_payload(&self, payload: Inertia) -> Result<Self> {
         if !payload.mass.is_finite() || payload.mass < 0.0 {
-            return Err(KinematicsError::NonPositiveMass { link: "payload".into(), mass: payload.mass });
+            return Err(KinematicsError::NonPositiveMass {
+                link: "payload".into(),
+                mass: payload.mass,
+            });
         }
         if payload.mass > 0.0 && !payload.is_positive_definite() {
             return Err(KinematicsError::InertiaNotPositiveDefinite {
                 link: "payload".into(),
-                inertia: payload.inertia_com.transpose().as_slice().try_into().unwrap_or([f64::NAN; 9]),
+                inertia: payload
+                    .inertia_com
+                    .transpose()
+                    .as_slice()
+                    .try_into()
+                    .unwrap_or([f64::NAN; 9]),
             });
         }
         let mut m = self.clone();
@@ -221,7 +267,10 @@ impl Model {
         m.payload = None;
         let tip = &m.frames[m.tip];
         if let (Some(body), true) = (tip.body, payload.mass > 0.0) {
-            let in_body = payload.transformed(tip.placement.rotation.matrix(), &tip.placement.translation.vector);
+            let in_body = payload.transformed(
+                tip.placement.rotation.matrix(),
+                &tip.placement.translation.vector,
+            );
             m.bodies[body] = m.bodies[body].combined(&in_body);
             m.payload = Some(payload);
         }
@@ -248,10 +297,16 @@ impl Model {
         let n = self.nq();
         for (what, v) in [("d_y", d_y), ("q_offset", q_offset)] {
             if v.len() != n {
-                return Err(KinematicsError::SizeMismatch { what: what.into(), got: v.len(), expected: n });
+                return Err(KinematicsError::SizeMismatch {
+                    what: what.into(),
+                    got: v.len(),
+                    expected: n,
+                });
             }
             if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                return Err(KinematicsError::NonFinite { what: format!("{what}[{i}]") });
+                return Err(KinematicsError::NonFinite {
+                    what: format!("{what}[{i}]"),
+                });
             }
         }
         let mut m = self.clone();
@@ -265,10 +320,16 @@ impl Model {
     /// Checks that `x` has one finite entry per joint.
     pub(crate) fn check_vector(&self, what: &str, x: &[f64]) -> Result<()> {
         if x.len() != self.nq() {
-            return Err(KinematicsError::SizeMismatch { what: what.into(), got: x.len(), expected: self.nq() });
+            return Err(KinematicsError::SizeMismatch {
+                what: what.into(),
+                got: x.len(),
+                expected: self.nq(),
+            });
         }
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(KinematicsError::NonFinite { what: format!("{what}[{i}]") });
+            return Err(KinematicsError::NonFinite {
+                what: format!("{what}[{i}]"),
+            });
         }
         Ok(())
     }
@@ -283,7 +344,11 @@ impl Model {
 
 /// Frames for a link placed at `iso` in body `body` (used by the loader).
 pub(crate) fn link_frame(name: &str, body: Option<usize>, iso: IsometryMatrix3<f64>) -> Frame {
-    Frame { name: name.to_string(), body, placement: iso }
+    Frame {
+        name: name.to_string(),
+        body,
+        placement: iso,
+    }
 }
 
 /// `Matrix3` from a rotation with checks elided; used by the loader for rpy.

@@ -45,7 +45,8 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     let s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
     let hz = 0.5 * z;
     let w = 1.0 - hz;
-    let c = w + (((1.0 - w) - hz) + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6))))));
+    let c =
+        w + (((1.0 - w) - hz) + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6))))));
     match (k as i64).rem_euclid(4) {
         0 => (s, c),
         1 => (c, -s),
@@ -80,9 +81,15 @@ mod tests {
         for x in [1e-300, -1e-300, 0.0, -0.0, 99_999.9, 100_000.0, 1e7] {
             check(x);
         }
-        assert!(worst <= 2.3e-16, "worst absolute deviation from libm {worst:e}");
+        assert!(
+            worst <= 2.3e-16,
+            "worst absolute deviation from libm {worst:e}"
+        );
         let (s, c) = sin_cos(f64::NAN);
         assert!(s.is_nan() && c.is_nan());
-        assert_eq!(sin_cos(f64::INFINITY).0.is_nan(), f64::INFINITY.sin().is_nan());
+        assert_eq!(
+            sin_cos(f64::INFINITY).0.is_nan(),
+            f64::INFINITY.sin().is_nan()
+        );
     }
 }

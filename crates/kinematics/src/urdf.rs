@@ -12,14 +12,18 @@ use urdf_rs::{JointType as UJointType, Robot};
 
 use crate::error::{KinematicsError, Result};
 use crate::inertia::Inertia;
-use crate::model::{link_frame, rpy_matrix, Frame, Joint, JointType, Model};
+use crate::model::{Frame, Joint, JointType, Model, link_frame, rpy_matrix};
 
 /// The bundled iiwa 14 R820 URDF (Table 2.1 frames).
 pub const IIWA14_URDF: &str = include_str!("../data/iiwa14.urdf");
 
 impl Model {
     /// Loads the chain `base` → `tip` from a URDF file.
-    pub fn from_urdf_file(path: impl AsRef<std::path::Path>, base: &str, tip: &str) -> Result<Self> {
+    pub fn from_urdf_file(
+        path: impl AsRef<std::path::Path>,
+        base: &str,
+        tip: &str,
+    ) -> Result<Self> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| KinematicsError::Urdf {
             source_name: path.display().to_string(),
@@ -37,19 +41,24 @@ impl Model {
     /// tip (flange E) `iiwa_link_ee`.
     pub fn iiwa14() -> Self {
         // The bundled file is checked by the tests; failing here is a build defect.
-        Self::from_urdf_str(IIWA14_URDF, "iiwa_link_0", "iiwa_link_ee").expect("bundled iiwa14.urdf is valid")
+        Self::from_urdf_str(IIWA14_URDF, "iiwa_link_0", "iiwa_link_ee")
+            .expect("bundled iiwa14.urdf is valid")
     }
 }
 
 fn from_text(text: &str, source_name: &str, base: &str, tip: &str) -> Result<Model> {
-    let robot = urdf_rs::read_from_string(text)
-        .map_err(|e| KinematicsError::Urdf { source_name: source_name.to_string(), message: e.to_string() })?;
+    let robot = urdf_rs::read_from_string(text).map_err(|e| KinematicsError::Urdf {
+        source_name: source_name.to_string(),
+        message: e.to_string(),
+    })?;
     build(&robot, base, tip)
 }
 
 fn pose(what: &str, p: &urdf_rs::Pose) -> Result<IsometryMatrix3<f64>> {
     if p.xyz.iter().chain(p.rpy.iter()).any(|v| !v.is_finite()) {
-        return Err(KinematicsError::NonFinite { what: format!("origin of {what}") });
+        return Err(KinematicsError::NonFinite {
+            what: format!("origin of {what}"),
+        });
     }
     Ok(IsometryMatrix3::from_parts(
         Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
@@ -62,28 +71,39 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia> {
     let ui = &link.inertial;
     let m = ui.mass.value;
     let i = &ui.inertia;
-    let tensor = Matrix3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+    let tensor = Matrix3::new(
+        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+    );
     if !m.is_finite() || tensor.iter().any(|v| !v.is_finite()) {
-        return Err(KinematicsError::NonFinite { what: format!("inertial of link `{}`", link.name) });
+        return Err(KinematicsError::NonFinite {
+            what: format!("inertial of link `{}`", link.name),
+        });
     }
     if m == 0.0 && tensor.iter().all(|v| *v == 0.0) {
         return Ok(Inertia::zero()); // a massless frame (no <inertial> element)
     }
     if m <= 0.0 {
-        return Err(KinematicsError::NonPositiveMass { link: link.name.clone(), mass: m });
+        return Err(KinematicsError::NonPositiveMass {
+            link: link.name.clone(),
+            mass: m,
+        });
     }
     let origin = pose(&format!("inertial of link `{}`", link.name), &ui.origin)?;
     let local = Inertia::new(m, Vector3::zeros(), tensor);
     if !local.is_positive_definite() {
         let mut flat = [0.0; 9];
         flat.copy_from_slice(tensor.transpose().as_slice());
-        return Err(KinematicsError::InertiaNotPositiveDefinite { link: link.name.clone(), inertia: flat });
+        return Err(KinematicsError::InertiaNotPositiveDefinite {
+            link: link.name.clone(),
+            inertia: flat,
+        });
     }
     Ok(local.transformed(origin.rotation.matrix(), &origin.translation.vector))
 }
 
 fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
-    let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    let links: HashMap<&str, &urdf_rs::Link> =
+        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
     for name in [base, tip] {
         if !links.contains_key(name) {
             return Err(KinematicsError::MissingLink(name.to_string()));
@@ -104,7 +124,10 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
             return Err(KinematicsError::NotAChain {
                 base: base.into(),
                 tip: tip.into(),
-                reason: format!("link `{}` is the child of more than one joint", j.child.link),
+                reason: format!(
+                    "link `{}` is the child of more than one joint",
+                    j.child.link
+                ),
             });
         }
     }
@@ -112,15 +135,23 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
     let mut chain: Vec<&urdf_rs::Joint> = Vec::new();
     let mut link = tip;
     while link != base {
-        let j = parent_joint.get(link).ok_or_else(|| KinematicsError::NotAChain {
-            base: base.into(),
-            tip: tip.into(),
-            reason: format!("link `{link}` has no parent joint, and `{base}` is not above `{tip}`"),
-        })?;
+        let j = parent_joint
+            .get(link)
+            .ok_or_else(|| KinematicsError::NotAChain {
+                base: base.into(),
+                tip: tip.into(),
+                reason: format!(
+                    "link `{link}` has no parent joint, and `{base}` is not above `{tip}`"
+                ),
+            })?;
         chain.push(j);
         link = j.parent.link.as_str();
         if chain.len() > robot.joints.len() {
-            return Err(KinematicsError::NotAChain { base: base.into(), tip: tip.into(), reason: "the joints form a cycle".into() });
+            return Err(KinematicsError::NotAChain {
+                base: base.into(),
+                tip: tip.into(),
+                reason: "the joints form a cycle".into(),
+            });
         }
     }
     chain.reverse();
@@ -128,8 +159,11 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
     let mut joints = Vec::new();
     let mut bodies: Vec<Inertia> = Vec::new();
     let mut frames = vec![link_frame(base, None, IsometryMatrix3::identity())];
-    let on_chain: std::collections::HashSet<&str> =
-        chain.iter().map(|j| j.child.link.as_str()).chain(std::iter::once(base)).collect();
+    let on_chain: std::collections::HashSet<&str> = chain
+        .iter()
+        .map(|j| j.child.link.as_str())
+        .chain(std::iter::once(base))
+        .collect();
     // Pose of the current link in the current body frame (identity right after a movable joint).
     let mut link_in_body = IsometryMatrix3::identity();
     let mut body: Option<usize> = None;
@@ -140,7 +174,11 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
                 link_in_body *= origin;
             }
             UJointType::Revolute | UJointType::Continuous | UJointType::Prismatic => {
-                let kind = if j.joint_type == UJointType::Prismatic { JointType::Prismatic } else { JointType::Revolute };
+                let kind = if j.joint_type == UJointType::Prismatic {
+                    JointType::Prismatic
+                } else {
+                    JointType::Revolute
+                };
                 let axis = Vector3::from(*j.axis.xyz);
                 let mut joint = Joint::new(j.name.clone(), kind, axis, link_in_body * origin)?;
                 set_limits(&mut joint, j)?;
@@ -153,7 +191,7 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
                 return Err(KinematicsError::UnsupportedJoint {
                     joint: j.name.clone(),
                     kind: format!("{:?}", j.joint_type).to_lowercase(),
-                })
+                });
             }
         }
         let child = j.child.link.as_str();
@@ -165,18 +203,42 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
             link_inertia(links[child])?;
         }
         // Subtrees fixed to this link (off the chain, or beyond the tip) are lumped in.
-        lump_fixed_subtree(robot, &links, &on_chain, child, body, link_in_body, &mut bodies, &mut frames)?;
+        lump_fixed_subtree(
+            robot,
+            &links,
+            &on_chain,
+            child,
+            body,
+            link_in_body,
+            &mut bodies,
+            &mut frames,
+        )?;
     }
     if joints.is_empty() {
-        return Err(KinematicsError::NoJoints { base: base.into(), tip: tip.into() });
+        return Err(KinematicsError::NoJoints {
+            base: base.into(),
+            tip: tip.into(),
+        });
     }
-    let tip_id = frames.iter().position(|f| f.name == tip).unwrap_or(frames.len() - 1);
-    Ok(Model::new(robot.name.clone(), joints, bodies, frames, tip_id))
+    let tip_id = frames
+        .iter()
+        .position(|f| f.name == tip)
+        .unwrap_or(frames.len() - 1);
+    Ok(Model::new(
+        robot.name.clone(),
+        joints,
+        bodies,
+        frames,
+        tip_id,
+    ))
 }
 
 fn add_inertia(body: &mut Inertia, link: &Inertia, link_in_body: &IsometryMatrix3<f64>) {
     if link.mass > 0.0 {
-        let moved = link.transformed(link_in_body.rotation.matrix(), &link_in_body.translation.vector);
+        let moved = link.transformed(
+            link_in_body.rotation.matrix(),
+            &link_in_body.translation.vector,
+        );
         *body = body.combined(&moved);
     }
 }
@@ -192,7 +254,11 @@ fn lump_fixed_subtree(
     bodies: &mut [Inertia],
     frames: &mut Vec<Frame>,
 ) -> Result<()> {
-    for j in robot.joints.iter().filter(|j| j.parent.link == link && j.joint_type == UJointType::Fixed) {
+    for j in robot
+        .joints
+        .iter()
+        .filter(|j| j.parent.link == link && j.joint_type == UJointType::Fixed)
+    {
         let child = j.child.link.as_str();
         if on_chain.contains(child) {
             continue;
@@ -210,11 +276,19 @@ fn lump_fixed_subtree(
 
 fn set_limits(joint: &mut Joint, j: &urdf_rs::Joint) -> Result<()> {
     let l = &j.limit;
-    if [l.lower, l.upper, l.effort, l.velocity].iter().any(|v| v.is_nan()) {
-        return Err(KinematicsError::NonFinite { what: format!("limit of joint `{}`", j.name) });
+    if [l.lower, l.upper, l.effort, l.velocity]
+        .iter()
+        .any(|v| v.is_nan())
+    {
+        return Err(KinematicsError::NonFinite {
+            what: format!("limit of joint `{}`", j.name),
+        });
     }
     if l.effort < 0.0 || l.velocity < 0.0 {
-        return Err(KinematicsError::InvalidLimit { joint: j.name.clone(), reason: "negative effort or velocity limit".into() });
+        return Err(KinematicsError::InvalidLimit {
+            joint: j.name.clone(),
+            reason: "negative effort or velocity limit".into(),
+        });
     }
     let positive_or_inf = |v: f64| if v > 0.0 { v } else { f64::INFINITY };
     joint.effort_limit = positive_or_inf(l.effort);
@@ -226,11 +300,15 @@ fn set_limits(joint: &mut Joint, j: &urdf_rs::Joint) -> Result<()> {
     if missing {
         return Err(KinematicsError::InvalidLimit {
             joint: j.name.clone(),
-            reason: "revolute and prismatic joints need a <limit> element with lower < upper".into(),
+            reason: "revolute and prismatic joints need a <limit> element with lower < upper"
+                .into(),
         });
     }
     if l.lower > l.upper {
-        return Err(KinematicsError::InvalidLimit { joint: j.name.clone(), reason: format!("lower {} > upper {}", l.lower, l.upper) });
+        return Err(KinematicsError::InvalidLimit {
+            joint: j.name.clone(),
+            reason: format!("lower {} > upper {}", l.lower, l.upper),
+        });
     }
     joint.lower = l.lower;
     joint.upper = l.upper;

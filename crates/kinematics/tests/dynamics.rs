@@ -30,7 +30,10 @@ fn mass_matrix_is_symmetric_positive_definite_and_matches_rnea_columns() {
         let q = random_q(&m, &mut r);
         let mm = crba_matching_rnea(&m, &mut d, &q);
         assert!((&mm - mm.transpose()).amax() < 1e-14);
-        assert!(mm.clone().cholesky().is_some(), "M not positive definite at {q:?}");
+        assert!(
+            mm.clone().cholesky().is_some(),
+            "M not positive definite at {q:?}"
+        );
     }
 }
 
@@ -60,7 +63,13 @@ fn coriolis_term_matches_rnea_without_acceleration() {
 
 #[test]
 fn forward_dynamics_inverts_rnea() {
-    let m = Model::iiwa14().with_payload(Inertia::cuboid(2.0, Vector3::new(0.01, 0.02, 0.06), Vector3::new(0.25, 0.23, 0.11))).unwrap();
+    let m = Model::iiwa14()
+        .with_payload(Inertia::cuboid(
+            2.0,
+            Vector3::new(0.01, 0.02, 0.06),
+            Vector3::new(0.25, 0.23, 0.11),
+        ))
+        .unwrap();
     let mut d = Data::new(&m);
     let mut r = rng(5);
     for _ in 0..100 {
@@ -69,7 +78,10 @@ fn forward_dynamics_inverts_rnea() {
         let a = random_vec(7, 5.0, &mut r);
         let tau = rnea(&m, &mut d, &q, &v, &a).unwrap().clone();
         let qdd = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
-        assert!((qdd - DVector::from_column_slice(&a)).amax() < 1e-9, "{qdd} vs {a:?}");
+        assert!(
+            (qdd - DVector::from_column_slice(&a)).amax() < 1e-9,
+            "{qdd} vs {a:?}"
+        );
     }
 }
 
@@ -80,26 +92,64 @@ fn unactuated_motion_conserves_energy_under_rk4() {
     let mut q = DVector::from_column_slice(&[0.2, 0.5, -0.3, -1.0, 0.4, 0.8, 0.0]);
     let mut v = DVector::from_column_slice(&[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]);
     let energy = |q: &DVector<f64>, v: &DVector<f64>, d: &mut Data| {
-        kinetic_energy(&m, d, q.as_slice(), v.as_slice()).unwrap() + potential_energy(&m, d, q.as_slice()).unwrap()
+        kinetic_energy(&m, d, q.as_slice(), v.as_slice()).unwrap()
+            + potential_energy(&m, d, q.as_slice()).unwrap()
     };
     let e0 = energy(&q, &v, &mut d);
     let dt = 1e-4;
     for _ in 0..10_000 {
-        rk4_step(&m, &mut d, q.as_mut_slice(), v.as_mut_slice(), &[0.0; 7], dt).unwrap();
+        rk4_step(
+            &m,
+            &mut d,
+            q.as_mut_slice(),
+            v.as_mut_slice(),
+            &[0.0; 7],
+            dt,
+        )
+        .unwrap();
     }
     let (q_before, v_before) = (q.clone(), v.clone());
-    assert!(rk4_step(&m, &mut d, q.as_mut_slice(), v.as_mut_slice(), &[0.0; 6], dt).is_err());
-    assert_eq!((&q, &v), (&q_before, &v_before), "a failed step leaves the state alone");
+    assert!(
+        rk4_step(
+            &m,
+            &mut d,
+            q.as_mut_slice(),
+            v.as_mut_slice(),
+            &[0.0; 6],
+            dt
+        )
+        .is_err()
+    );
+    assert_eq!(
+        (&q, &v),
+        (&q_before, &v_before),
+        "a failed step leaves the state alone"
+    );
     let e1 = energy(&q, &v, &mut d);
-    let scale = kinetic_energy(&m, &mut d, &[0.0; 7], &[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]).unwrap().max(1.0);
-    assert!(((e1 - e0) / scale).abs() < 1e-6, "energy drift {} J (E0 {e0})", e1 - e0);
+    let scale = kinetic_energy(
+        &m,
+        &mut d,
+        &[0.0; 7],
+        &[0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0],
+    )
+    .unwrap()
+    .max(1.0);
+    assert!(
+        ((e1 - e0) / scale).abs() < 1e-6,
+        "energy drift {} J (E0 {e0})",
+        e1 - e0
+    );
 }
 
 #[test]
 fn payload_adds_the_weights_moment_to_gravity_at_q0() {
     let m0 = Model::iiwa14();
     let (mass, dx) = (3.0, 0.05);
-    let payload = Inertia::new(mass, Vector3::new(dx, 0.0, 0.1), Matrix3::from_diagonal(&Vector3::new(0.01, 0.02, 0.03)));
+    let payload = Inertia::new(
+        mass,
+        Vector3::new(dx, 0.0, 0.1),
+        Matrix3::from_diagonal(&Vector3::new(0.01, 0.02, 0.03)),
+    );
     let m1 = m0.with_payload(payload).unwrap();
     let mut d0 = Data::new(&m0);
     let mut d1 = Data::new(&m1);
@@ -110,13 +160,24 @@ fn payload_adds_the_weights_moment_to_gravity_at_q0() {
     let w = mass * STANDARD_GRAVITY * dx;
     let expected = [0.0, -w, 0.0, w, 0.0, -w, 0.0];
     for i in 0..7 {
-        assert!(((g1[i] - g0[i]) - expected[i]).abs() < 1e-12, "joint {i}: {} vs {}", g1[i] - g0[i], expected[i]);
+        assert!(
+            ((g1[i] - g0[i]) - expected[i]).abs() < 1e-12,
+            "joint {i}: {} vs {}",
+            g1[i] - g0[i],
+            expected[i]
+        );
     }
     // Replacing the payload does not stack it; a zero mass removes it.
     let again = m1.with_payload(payload).unwrap();
     assert_eq!(again.inertias(), m1.inertias());
-    assert_eq!(m1.with_payload(Inertia::zero()).unwrap().inertias(), m0.inertias());
-    assert!(m0.with_payload(Inertia::new(-1.0, Vector3::zeros(), Matrix3::identity())).is_err());
+    assert_eq!(
+        m1.with_payload(Inertia::zero()).unwrap().inertias(),
+        m0.inertias()
+    );
+    assert!(
+        m0.with_payload(Inertia::new(-1.0, Vector3::zeros(), Matrix3::identity()))
+            .is_err()
+    );
 }
 
 #[test]
@@ -158,7 +219,10 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
         assert!((crba_after_fk(&m, &mut d).unwrap() - &mm).amax() < 1e-15);
         assert!((nonlinear_effects_after_fk(&m, &mut d, &v).unwrap() - &nle).amax() < 1e-15);
         crba_and_nle_after_fk(&m, &mut d, &v).unwrap();
-        assert!((&d.mass_matrix - &mm).amax() < 1e-12 && (&d.nle - &nle).amax() < 1e-12, "base-frame terms");
+        assert!(
+            (&d.mass_matrix - &mm).amax() < 1e-12 && (&d.nle - &nle).amax() < 1e-12,
+            "base-frame terms"
+        );
         let tau = rnea(&m, &mut d, &q, &v, &[0.4, -0.2, 0.9]).unwrap().clone();
         let a = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
         assert!((a - DVector::from_column_slice(&[0.4, -0.2, 0.9])).amax() < 1e-10);
@@ -168,7 +232,13 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
 #[test]
 fn ldlt_solves_a_known_system() {
     // A = L Lᵀ with a known L; x known, b = A x.
-    let l = nalgebra::DMatrix::from_row_slice(4, 4, &[2.0, 0.0, 0.0, 0.0, 0.5, 1.5, 0.0, 0.0, -1.0, 0.25, 3.0, 0.0, 0.3, -0.7, 0.2, 0.9]);
+    let l = nalgebra::DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            2.0, 0.0, 0.0, 0.0, 0.5, 1.5, 0.0, 0.0, -1.0, 0.25, 3.0, 0.0, 0.3, -0.7, 0.2, 0.9,
+        ],
+    );
     let a0 = &l * l.transpose();
     let x = DVector::from_column_slice(&[1.0, -2.0, 0.5, 3.0]);
     let mut a = a0.clone();
@@ -187,9 +257,17 @@ fn ldlt_solves_a_known_system() {
 fn rk4_after_forward_kinematics_is_bit_identical() {
     // The model with kinematic errors has joint offsets and non-z placements: every part of
     // the reused poses matters.
-    let m = Model::iiwa14().with_kinematic_errors(&[0.002; 7], &[0.0, 0.0, 0.0, 0.5f64.to_radians(), 0.01, 0.01, 0.01]).unwrap();
+    let m = Model::iiwa14()
+        .with_kinematic_errors(
+            &[0.002; 7],
+            &[0.0, 0.0, 0.0, 0.5f64.to_radians(), 0.01, 0.01, 0.01],
+        )
+        .unwrap();
     let (mut d1, mut d2) = (Data::new(&m), Data::new(&m));
-    let (mut q1, mut v1) = (vec![0.2, 0.5, -0.3, -1.0, 0.4, 0.8, 0.1], vec![0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0]);
+    let (mut q1, mut v1) = (
+        vec![0.2, 0.5, -0.3, -1.0, 0.4, 0.8, 0.1],
+        vec![0.5, -0.3, 0.8, 0.2, -0.6, 0.4, 1.0],
+    );
     let (mut q2, mut v2) = (q1.clone(), v1.clone());
     let tau = [3.0, -20.0, 1.0, 5.0, 0.5, -0.2, 0.1];
     for _ in 0..50 {

@@ -14,7 +14,11 @@ fn ik_reaches_random_reachable_poses() {
         let q_true = random_q(&m, &mut r);
         let target = tip_pose(&m, &mut d, &q_true).unwrap();
         // Start some way off the answer.
-        let q0: Vec<f64> = q_true.iter().zip(random_vec(7, 0.3, &mut r)).map(|(a, b)| a + b).collect();
+        let q0: Vec<f64> = q_true
+            .iter()
+            .zip(random_vec(7, 0.3, &mut r))
+            .map(|(a, b)| a + b)
+            .collect();
         let q = inverse_kinematics(&m, &mut d, m.tip, &target, &q0, None, &params).unwrap();
         let got = tip_pose(&m, &mut d, q.as_slice()).unwrap();
         let dp = (got.translation.vector - target.translation.vector).norm();
@@ -31,8 +35,29 @@ fn ik_reports_unreachable_poses() {
     let m = Model::iiwa14();
     let mut d = Data::new(&m);
     let far = nalgebra::Isometry3::translation(2.0, 0.0, 0.5);
-    let e = inverse_kinematics(&m, &mut d, m.tip, &far, &[0.0; 7], None, &IkParams::default()).unwrap_err();
-    assert!(matches!(e, KinematicsError::IkNotConverged { position_error, .. } if position_error > 0.5));
-    assert!(matches!(inverse_kinematics(&m, &mut d, m.tip, &far, &[0.0; 5], None, &IkParams::default()), Err(KinematicsError::SizeMismatch { .. })));
+    let e = inverse_kinematics(
+        &m,
+        &mut d,
+        m.tip,
+        &far,
+        &[0.0; 7],
+        None,
+        &IkParams::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, KinematicsError::IkNotConverged { position_error, .. } if position_error > 0.5)
+    );
+    assert!(matches!(
+        inverse_kinematics(
+            &m,
+            &mut d,
+            m.tip,
+            &far,
+            &[0.0; 5],
+            None,
+            &IkParams::default()
+        ),
+        Err(KinematicsError::SizeMismatch { .. })
+    ));
 }
-

@@ -15,7 +15,10 @@ fn flange(model: &Model, q: &[f64]) -> Isometry3<f64> {
 fn assert_pose(iso: &Isometry3<f64>, p: [f64; 3], r: Matrix3<f64>, tol: f64) {
     let dp = (iso.translation.vector - Vector3::from(p)).norm();
     let dr = (iso.rotation.to_rotation_matrix().matrix() - r).abs().max();
-    assert!(dp < tol && dr < tol, "pose {iso} expected {p:?} / {r}: dp {dp:e} dr {dr:e}");
+    assert!(
+        dp < tol && dr < tol,
+        "pose {iso} expected {p:?} / {r}: dp {dp:e} dr {dr:e}"
+    );
 }
 
 fn ry(a: f64) -> Matrix3<f64> {
@@ -26,7 +29,12 @@ fn ry(a: f64) -> Matrix3<f64> {
 fn flange_at_q0_is_1332_mm_above_base_with_identity_orientation() {
     let m = Model::iiwa14();
     assert_eq!(m.nq(), 7);
-    assert_pose(&flange(&m, &[0.0; 7]), [0.0, 0.0, 1.332], Matrix3::identity(), 1e-12);
+    assert_pose(
+        &flange(&m, &[0.0; 7]),
+        [0.0, 0.0, 1.332],
+        Matrix3::identity(),
+        1e-12,
+    );
 }
 
 #[test]
@@ -43,12 +51,25 @@ fn table_2_1_frames_at_q0() {
     ];
     // Axes: L2, L4 and L6 are turned by Rx(-90), Rx(90), Rx(-90); the others are aligned.
     let rx = |a: f64| *nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), a).matrix();
-    let rots = [Matrix3::identity(), rx(-FRAC_PI_2), Matrix3::identity(), rx(FRAC_PI_2), Matrix3::identity(), rx(-FRAC_PI_2), Matrix3::identity()];
+    let rots = [
+        Matrix3::identity(),
+        rx(-FRAC_PI_2),
+        Matrix3::identity(),
+        rx(FRAC_PI_2),
+        Matrix3::identity(),
+        rx(-FRAC_PI_2),
+        Matrix3::identity(),
+    ];
     let m = Model::iiwa14();
     let mut d = Data::new(&m);
     forward_kinematics(&m, &mut d, &[0.0; 7]).unwrap();
     for i in 0..7 {
-        assert_pose(&to_isometry(&d.iso_base_body[i]), expected[i], rots[i], 1e-12);
+        assert_pose(
+            &to_isometry(&d.iso_base_body[i]),
+            expected[i],
+            rots[i],
+            1e-12,
+        );
     }
 }
 
@@ -57,33 +78,84 @@ fn hand_computed_configurations() {
     let m = Model::iiwa14();
     let deg = |x: f64| x.to_radians();
     // q2 = 90 deg: the arm above joint 2 (0.972 m) swings about +y onto +x.
-    assert_pose(&flange(&m, &[0.0, deg(90.0), 0.0, 0.0, 0.0, 0.0, 0.0]), [0.972, 0.0, 0.36], ry(FRAC_PI_2), 1e-12);
+    assert_pose(
+        &flange(&m, &[0.0, deg(90.0), 0.0, 0.0, 0.0, 0.0, 0.0]),
+        [0.972, 0.0, 0.36],
+        ry(FRAC_PI_2),
+        1e-12,
+    );
     // q4 = 90 deg: joint 4's axis is -y at 0.78 m; the 0.552 m above it swings onto -x.
-    assert_pose(&flange(&m, &[0.0, 0.0, 0.0, deg(90.0), 0.0, 0.0, 0.0]), [-0.552, 0.0, 0.78], ry(-FRAC_PI_2), 1e-12);
+    assert_pose(
+        &flange(&m, &[0.0, 0.0, 0.0, deg(90.0), 0.0, 0.0, 0.0]),
+        [-0.552, 0.0, 0.78],
+        ry(-FRAC_PI_2),
+        1e-12,
+    );
     // q1 = 90 deg then q2 = 90 deg: the swing of the first case turned onto +y.
     let rz = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2).matrix();
-    assert_pose(&flange(&m, &[deg(90.0), deg(90.0), 0.0, 0.0, 0.0, 0.0, 0.0]), [0.0, 0.972, 0.36], rz * ry(FRAC_PI_2), 1e-12);
+    assert_pose(
+        &flange(&m, &[deg(90.0), deg(90.0), 0.0, 0.0, 0.0, 0.0, 0.0]),
+        [0.0, 0.972, 0.36],
+        rz * ry(FRAC_PI_2),
+        1e-12,
+    );
     // q7 only turns the flange about its own z.
     let rz30 = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), deg(30.0)).matrix();
-    assert_pose(&flange(&m, &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, deg(30.0)]), [0.0, 0.0, 1.332], rz30, 1e-12);
+    assert_pose(
+        &flange(&m, &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, deg(30.0)]),
+        [0.0, 0.0, 1.332],
+        rz30,
+        1e-12,
+    );
 }
 
 #[test]
 fn table_5_1_model_error_displaces_flange_by_8_59_mm_at_q0() {
     let nominal = Model::iiwa14();
-    let real = nominal.with_kinematic_errors(&[0.002; 7], &[0.0, 0.0, 0.0, 0.5f64.to_radians(), 1f64.to_radians(), 1f64.to_radians(), 1f64.to_radians()]).unwrap();
-    let d = (flange(&real, &[0.0; 7]).translation.vector - flange(&nominal, &[0.0; 7]).translation.vector).norm();
-    assert!((d * 1e3 - 8.59).abs() < 0.005, "displacement {} mm", d * 1e3);
+    let real = nominal
+        .with_kinematic_errors(
+            &[0.002; 7],
+            &[
+                0.0,
+                0.0,
+                0.0,
+                0.5f64.to_radians(),
+                1f64.to_radians(),
+                1f64.to_radians(),
+                1f64.to_radians(),
+            ],
+        )
+        .unwrap();
+    let d = (flange(&real, &[0.0; 7]).translation.vector
+        - flange(&nominal, &[0.0; 7]).translation.vector)
+        .norm();
+    assert!(
+        (d * 1e3 - 8.59).abs() < 0.005,
+        "displacement {} mm",
+        d * 1e3
+    );
 }
 
 #[test]
 fn kinematic_errors_reject_wrong_sizes_and_nan() {
     let m = Model::iiwa14();
-    assert!(matches!(m.with_kinematic_errors(&[0.0; 6], &[0.0; 7]), Err(KinematicsError::SizeMismatch { .. })));
-    assert!(matches!(m.with_kinematic_errors(&[0.0; 7], &[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]), Err(KinematicsError::NonFinite { .. })));
+    assert!(matches!(
+        m.with_kinematic_errors(&[0.0; 6], &[0.0; 7]),
+        Err(KinematicsError::SizeMismatch { .. })
+    ));
+    assert!(matches!(
+        m.with_kinematic_errors(&[0.0; 7], &[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        Err(KinematicsError::NonFinite { .. })
+    ));
     let mut d = Data::new(&m);
-    assert!(matches!(forward_kinematics(&m, &mut d, &[0.0; 3]), Err(KinematicsError::SizeMismatch { .. })));
-    assert!(matches!(rnea(&m, &mut d, &[0.0; 7], &[f64::INFINITY; 7], &[0.0; 7]), Err(KinematicsError::NonFinite { .. })));
+    assert!(matches!(
+        forward_kinematics(&m, &mut d, &[0.0; 3]),
+        Err(KinematicsError::SizeMismatch { .. })
+    ));
+    assert!(matches!(
+        rnea(&m, &mut d, &[0.0; 7], &[f64::INFINITY; 7], &[0.0; 7]),
+        Err(KinematicsError::NonFinite { .. })
+    ));
 }
 
 /// Twist of a pose change as [dp; log(R1 R0ᵀ)] in base axes.
@@ -109,7 +181,10 @@ fn jacobian_matches_central_differences_of_fk() {
         let h = 1e-6;
         let point = |q: &[f64], d: &mut Data| {
             let iso = tip_pose(&m, d, q).unwrap();
-            Isometry3::from_parts((iso * nalgebra::Point3::from(offset)).coords.into(), iso.rotation)
+            Isometry3::from_parts(
+                (iso * nalgebra::Point3::from(offset)).coords.into(),
+                iso.rotation,
+            )
         };
         let rot = tip_pose(&m, &mut d, &q).unwrap().rotation;
         for i in 0..7 {
@@ -159,5 +234,8 @@ fn added_frame_moves_with_its_body() {
     let expected = d.iso_base_frame[m.tip] * place;
     assert!((d.iso_base_frame[o].translation.vector - expected.translation.vector).norm() < 1e-15);
     assert_eq!(m.frame_id("O").unwrap(), o);
-    assert!(matches!(m.frame_id("nope"), Err(KinematicsError::UnknownFrame(_))));
+    assert!(matches!(
+        m.frame_id("nope"),
+        Err(KinematicsError::UnknownFrame(_))
+    ));
 }

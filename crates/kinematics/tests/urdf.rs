@@ -54,16 +54,28 @@ fn planar_arm_matches_hand_derived_mass_matrix_and_gravity() {
         let e11 = m11 + I2B + M2 * (L1 * L1 + C2 * C2 + 2.0 * L1 * C2 * c2c);
         let e12 = I2B + M2 * (C2 * C2 + L1 * C2 * c2c);
         let e22 = I2B + M2 * C2 * C2;
-        assert!((mm[(0, 0)] - e11).abs() < 1e-12 && (mm[(0, 1)] - e12).abs() < 1e-12 && (mm[(1, 1)] - e22).abs() < 1e-12, "{mm}");
+        assert!(
+            (mm[(0, 0)] - e11).abs() < 1e-12
+                && (mm[(0, 1)] - e12).abs() < 1e-12
+                && (mm[(1, 1)] - e22).abs() < 1e-12,
+            "{mm}"
+        );
         let gv = gravity(&m, &mut d, &q).unwrap();
         let e1 = g * ((M1 * C1 + ME * L1 + M2 * L1) * q1.cos() + M2 * C2 * (q1 + q2).cos());
         let e2 = g * M2 * C2 * (q1 + q2).cos();
-        assert!((gv[0] - e1).abs() < 1e-12 && (gv[1] - e2).abs() < 1e-12, "{gv} vs {e1} {e2}");
+        assert!(
+            (gv[0] - e1).abs() < 1e-12 && (gv[1] - e2).abs() < 1e-12,
+            "{gv} vs {e1} {e2}"
+        );
         // The tool frame (fixed child of link 2) lies 0.3 m along link 2.
         let tip = tip_pose(&m, &mut d, &q).unwrap();
         let ex = L1 * q1.cos() + 0.3 * (q1 + q2).cos();
         let ez = 0.5 + L1 * q1.sin() + 0.3 * (q1 + q2).sin();
-        assert!((tip.translation.x - ex).abs() < 1e-12 && (tip.translation.z - ez).abs() < 1e-12 && tip.translation.y.abs() < 1e-12);
+        assert!(
+            (tip.translation.x - ex).abs() < 1e-12
+                && (tip.translation.z - ez).abs() < 1e-12
+                && tip.translation.y.abs() < 1e-12
+        );
     }
     // The merged links stay available as frames.
     assert!(m.frame_id("elbow").is_ok() && m.frame_id("base").is_ok());
@@ -75,7 +87,9 @@ fn bundled_iiwa_has_datasheet_limits() {
     let pos: [f64; 7] = [170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0];
     let eff = [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0];
     for (j, (p, e)) in m.joints.iter().zip(pos.iter().zip(eff)) {
-        assert!((j.upper - p.to_radians()).abs() < 1e-12 && (j.lower + p.to_radians()).abs() < 1e-12);
+        assert!(
+            (j.upper - p.to_radians()).abs() < 1e-12 && (j.lower + p.to_radians()).abs() < 1e-12
+        );
         assert_eq!(j.effort_limit, e);
     }
     let total: f64 = m.inertias().iter().map(|b| b.mass).sum();
@@ -99,28 +113,70 @@ const GOOD_INERTIA: &str = r#"ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1""#;
 
 #[test]
 fn malformed_urdfs_name_their_culprit() {
-    assert!(matches!(err("<robot", "a", "b"), KinematicsError::Urdf { .. }));
+    assert!(matches!(
+        err("<robot", "a", "b"),
+        KinematicsError::Urdf { .. }
+    ));
     let ok = two_links("revolute", "1", GOOD_INERTIA);
     assert!(Model::from_urdf_str(&ok, "a", "b").is_ok());
-    assert_eq!(err(&ok, "a", "zz"), KinematicsError::MissingLink("zz".into()));
-    assert!(matches!(err(&ok, "b", "a"), KinematicsError::NotAChain { .. }));
-    assert!(matches!(err(&two_links("floating", "1", GOOD_INERTIA), "a", "b"), KinematicsError::UnsupportedJoint { ref joint, .. } if joint == "j"));
-    assert!(matches!(err(&two_links("planar", "1", GOOD_INERTIA), "a", "b"), KinematicsError::UnsupportedJoint { .. }));
-    assert!(matches!(err(&two_links("revolute", "-1", GOOD_INERTIA), "a", "b"), KinematicsError::NonPositiveMass { ref link, .. } if link == "b"));
-    assert!(matches!(err(&two_links("revolute", "0", GOOD_INERTIA), "a", "b"), KinematicsError::NonPositiveMass { .. }));
+    assert_eq!(
+        err(&ok, "a", "zz"),
+        KinematicsError::MissingLink("zz".into())
+    );
+    assert!(matches!(
+        err(&ok, "b", "a"),
+        KinematicsError::NotAChain { .. }
+    ));
+    assert!(
+        matches!(err(&two_links("floating", "1", GOOD_INERTIA), "a", "b"), KinematicsError::UnsupportedJoint { ref joint, .. } if joint == "j")
+    );
+    assert!(matches!(
+        err(&two_links("planar", "1", GOOD_INERTIA), "a", "b"),
+        KinematicsError::UnsupportedJoint { .. }
+    ));
+    assert!(
+        matches!(err(&two_links("revolute", "-1", GOOD_INERTIA), "a", "b"), KinematicsError::NonPositiveMass { ref link, .. } if link == "b")
+    );
+    assert!(matches!(
+        err(&two_links("revolute", "0", GOOD_INERTIA), "a", "b"),
+        KinematicsError::NonPositiveMass { .. }
+    ));
     let bad = r#"ixx="1" ixy="0" ixz="0" iyy="-1" iyz="0" izz="1""#;
-    assert!(matches!(err(&two_links("revolute", "1", bad), "a", "b"), KinematicsError::InertiaNotPositiveDefinite { ref link, .. } if link == "b"));
+    assert!(
+        matches!(err(&two_links("revolute", "1", bad), "a", "b"), KinematicsError::InertiaNotPositiveDefinite { ref link, .. } if link == "b")
+    );
     let nan = r#"ixx="nan" ixy="0" ixz="0" iyy="1" iyz="0" izz="1""#;
-    assert!(matches!(err(&two_links("revolute", "1", nan), "a", "b"), KinematicsError::NonFinite { .. }));
+    assert!(matches!(
+        err(&two_links("revolute", "1", nan), "a", "b"),
+        KinematicsError::NonFinite { .. }
+    ));
     let fixed_only = two_links("fixed", "1", GOOD_INERTIA);
-    assert!(matches!(err(&fixed_only, "a", "b"), KinematicsError::NoJoints { .. }));
+    assert!(matches!(
+        err(&fixed_only, "a", "b"),
+        KinematicsError::NoJoints { .. }
+    ));
     let zero_axis = ok.replace(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 0 0"/>"#);
-    assert!(matches!(err(&zero_axis, "a", "b"), KinematicsError::InvalidAxis { .. }));
-    let no_limit = ok.replace(r#"<limit lower="-1" upper="1" effort="1" velocity="1"/>"#, "");
-    assert!(matches!(err(&no_limit, "a", "b"), KinematicsError::InvalidLimit { .. }));
+    assert!(matches!(
+        err(&zero_axis, "a", "b"),
+        KinematicsError::InvalidAxis { .. }
+    ));
+    let no_limit = ok.replace(
+        r#"<limit lower="-1" upper="1" effort="1" velocity="1"/>"#,
+        "",
+    );
+    assert!(matches!(
+        err(&no_limit, "a", "b"),
+        KinematicsError::InvalidLimit { .. }
+    ));
     let dangling = ok.replace(r#"<child link="b"/>"#, r#"<child link="c"/>"#);
-    assert!(matches!(err(&dangling, "a", "b"), KinematicsError::NotAChain { .. }));
-    assert!(matches!(Model::from_urdf_file("/nonexistent/robot.urdf", "a", "b"), Err(KinematicsError::Urdf { .. })));
+    assert!(matches!(
+        err(&dangling, "a", "b"),
+        KinematicsError::NotAChain { .. }
+    ));
+    assert!(matches!(
+        Model::from_urdf_file("/nonexistent/robot.urdf", "a", "b"),
+        Err(KinematicsError::Urdf { .. })
+    ));
 }
 
 #[test]

@@ -36,16 +36,28 @@ impl Mesh {
     pub fn load(path: impl AsRef<Path>, scale: f64) -> Result<Self> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
         let format = match ext.as_deref() {
             Some("stl") => MeshFormat::Stl,
             Some("obj") => MeshFormat::Obj,
             Some("ply") => MeshFormat::Ply,
             _ => return Err(ScannerError::UnknownFormat { path: name }),
         };
-        let bytes = std::fs::read(path).map_err(|source| ScannerError::Io { path: name.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| ScannerError::Io {
+            path: name.clone(),
+            source,
+        })?;
         Self::from_bytes(&bytes, format, scale).map_err(|e| match e {
-            ScannerError::Parse { format, message, .. } => ScannerError::Parse { path: name, format, message },
+            ScannerError::Parse {
+                format, message, ..
+            } => ScannerError::Parse {
+                path: name,
+                format,
+                message,
+            },
             other => other,
         })
     }
@@ -53,15 +65,26 @@ impl Mesh {
     /// Parses a mesh from bytes in the given format, scaled by `scale`.
     pub fn from_bytes(bytes: &[u8], format: MeshFormat, scale: f64) -> Result<Self> {
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(ScannerError::InvalidParameter { name: "scale", value: scale, reason: "must be positive and finite" });
+            return Err(ScannerError::InvalidParameter {
+                name: "scale",
+                value: scale,
+                reason: "must be positive and finite",
+            });
         }
-        let parse_err = |message: String| ScannerError::Parse { path: "<bytes>".into(), format: format.name(), message };
+        let parse_err = |message: String| ScannerError::Parse {
+            path: "<bytes>".into(),
+            format: format.name(),
+            message,
+        };
         let (vertices, triangles) = match format {
             MeshFormat::Stl => read_stl(bytes).map_err(parse_err)?,
             MeshFormat::Obj => read_obj(bytes).map_err(parse_err)?,
             MeshFormat::Ply => read_ply(bytes).map_err(parse_err)?,
         };
-        let vertices = vertices.into_iter().map(|p| Point3::from(p.coords * scale)).collect();
+        let vertices = vertices
+            .into_iter()
+            .map(|p| Point3::from(p.coords * scale))
+            .collect();
         Mesh::new(vertices, triangles)
     }
 
@@ -70,19 +93,35 @@ impl Mesh {
         let path = path.as_ref();
         let name = path.display().to_string();
         let mut buf = Vec::with_capacity(84 + 50 * self.triangles().len());
-        self.write_stl(&mut buf, scale).map_err(|source| ScannerError::Io { path: name.clone(), source })?;
+        self.write_stl(&mut buf, scale)
+            .map_err(|source| ScannerError::Io {
+                path: name.clone(),
+                source,
+            })?;
         // Write beside the target and rename, so an existing file is never left half written.
         let tmp = path.with_extension("stl.tmp");
-        std::fs::write(&tmp, &buf).and_then(|_| std::fs::rename(&tmp, path)).map_err(|source| ScannerError::Io { path: name, source })
+        std::fs::write(&tmp, &buf)
+            .and_then(|_| std::fs::rename(&tmp, path))
+            .map_err(|source| ScannerError::Io { path: name, source })
     }
 
     /// Writes the mesh as binary STL into `w`.
     pub fn write_stl(&self, w: &mut impl std::io::Write, scale: f64) -> std::io::Result<()> {
-        let f = |p: &Point3<f64>| stl_io::Vertex::new([(p.x * scale) as f32, (p.y * scale) as f32, (p.z * scale) as f32]);
-        let tris = self.triangles().iter().zip(self.normals()).map(|(t, n)| stl_io::Triangle {
-            normal: stl_io::Normal::new([n.x as f32, n.y as f32, n.z as f32]),
-            vertices: t.map(|i| f(&self.vertices()[i as usize])),
-        });
+        let f = |p: &Point3<f64>| {
+            stl_io::Vertex::new([
+                (p.x * scale) as f32,
+                (p.y * scale) as f32,
+                (p.z * scale) as f32,
+            ])
+        };
+        let tris = self
+            .triangles()
+            .iter()
+            .zip(self.normals())
+            .map(|(t, n)| stl_io::Triangle {
+                normal: stl_io::Normal::new([n.x as f32, n.y as f32, n.z as f32]),
+                vertices: t.map(|i| f(&self.vertices()[i as usize])),
+            });
         stl_io::write_stl(w, tris)
     }
 }
@@ -99,17 +138,39 @@ fn read_stl(bytes: &[u8]) -> std::result::Result<Raw, String> {
     let ascii = bytes.trim_ascii_start().starts_with(b"solid") && !looks_binary(bytes);
     if !ascii {
         if bytes.len() < 84 {
-            return Err(format!("{} bytes is shorter than a binary STL header (84)", bytes.len()));
+            return Err(format!(
+                "{} bytes is shorter than a binary STL header (84)",
+                bytes.len()
+            ));
         }
         let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
         if bytes.len() < 84 + 50 * n {
-            return Err(format!("header announces {n} triangles but the file holds {}", (bytes.len() - 84) / 50));
+            return Err(format!(
+                "header announces {n} triangles but the file holds {}",
+                (bytes.len() - 84) / 50
+            ));
         }
     }
     let mut cur = Cursor::new(bytes);
-    let mesh = std::panic::catch_unwind(move || stl_io::read_stl(&mut cur)).map_err(|_| "malformed STL".to_string())?.map_err(|e| e.to_string())?;
-    let vertices = mesh.vertices.iter().map(|v| Point3::new(v.0[0] as f64, v.0[1] as f64, v.0[2] as f64)).collect();
-    let triangles = mesh.faces.iter().map(|f| Ok([to_u32(f.vertices[0])?, to_u32(f.vertices[1])?, to_u32(f.vertices[2])?])).collect::<std::result::Result<_, String>>()?;
+    let mesh = std::panic::catch_unwind(move || stl_io::read_stl(&mut cur))
+        .map_err(|_| "malformed STL".to_string())?
+        .map_err(|e| e.to_string())?;
+    let vertices = mesh
+        .vertices
+        .iter()
+        .map(|v| Point3::new(v.0[0] as f64, v.0[1] as f64, v.0[2] as f64))
+        .collect();
+    let triangles = mesh
+        .faces
+        .iter()
+        .map(|f| {
+            Ok([
+                to_u32(f.vertices[0])?,
+                to_u32(f.vertices[1])?,
+                to_u32(f.vertices[2])?,
+            ])
+        })
+        .collect::<std::result::Result<_, String>>()?;
     Ok((vertices, triangles))
 }
 
@@ -124,8 +185,14 @@ fn looks_binary(bytes: &[u8]) -> bool {
 
 fn read_obj(bytes: &[u8]) -> std::result::Result<Raw, String> {
     let mut reader = std::io::BufReader::new(bytes);
-    let opts = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
-    let (models, _) = tobj::load_obj_buf(&mut reader, &opts, |_| Err(tobj::LoadError::OpenFileFailed)).map_err(|e| e.to_string())?;
+    let opts = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ..Default::default()
+    };
+    let (models, _) =
+        tobj::load_obj_buf(&mut reader, &opts, |_| Err(tobj::LoadError::OpenFileFailed))
+            .map_err(|e| e.to_string())?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     for m in models {
@@ -134,7 +201,11 @@ fn read_obj(bytes: &[u8]) -> std::result::Result<Raw, String> {
             vertices.push(Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
         }
         for t in m.mesh.indices.chunks_exact(3) {
-            triangles.push([to_u32(base + t[0] as usize)?, to_u32(base + t[1] as usize)?, to_u32(base + t[2] as usize)?]);
+            triangles.push([
+                to_u32(base + t[0] as usize)?,
+                to_u32(base + t[1] as usize)?,
+                to_u32(base + t[2] as usize)?,
+            ]);
         }
     }
     Ok((vertices, triangles))
@@ -208,10 +279,15 @@ impl PlyValues<'_> {
     fn next(&mut self, t: PlyType) -> std::result::Result<f64, String> {
         if self.format == PlyFormat::Ascii {
             let tok = self.tokens.next().ok_or("unexpected end of data")?;
-            return tok.parse::<f64>().map_err(|_| format!("`{tok}` is not a number"));
+            return tok
+                .parse::<f64>()
+                .map_err(|_| format!("`{tok}` is not a number"));
         }
         let n = t.size();
-        let raw = self.bytes.get(self.pos..self.pos + n).ok_or("unexpected end of data")?;
+        let raw = self
+            .bytes
+            .get(self.pos..self.pos + n)
+            .ok_or("unexpected end of data")?;
         self.pos += n;
         let mut b = [0u8; 8];
         b[..n].copy_from_slice(raw);
@@ -235,17 +311,24 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
     let mut reader = bytes;
     let mut line = String::new();
     let mut header_len = 0;
-    let mut next_line = |line: &mut String, header_len: &mut usize| -> std::result::Result<(), String> {
-        line.clear();
-        let mut raw = Vec::new();
-        let n = (&mut reader).take(4096).read_until(b'\n', &mut raw).map_err(|e| e.to_string())?;
-        if n == 0 {
-            return Err("header ends without `end_header`".into());
-        }
-        *header_len += n;
-        *line = String::from_utf8(raw).map_err(|_| "header is not text")?.trim().to_string();
-        Ok(())
-    };
+    let mut next_line =
+        |line: &mut String, header_len: &mut usize| -> std::result::Result<(), String> {
+            line.clear();
+            let mut raw = Vec::new();
+            let n = (&mut reader)
+                .take(4096)
+                .read_until(b'\n', &mut raw)
+                .map_err(|e| e.to_string())?;
+            if n == 0 {
+                return Err("header ends without `end_header`".into());
+            }
+            *header_len += n;
+            *line = String::from_utf8(raw)
+                .map_err(|_| "header is not text")?
+                .trim()
+                .to_string();
+            Ok(())
+        };
     next_line(&mut line, &mut header_len)?;
     if line != "ply" {
         return Err("missing `ply` magic".into());
@@ -266,14 +349,20 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
             }
             ["element", name, count] => elements.push(PlyElement {
                 name: name.to_string(),
-                count: count.parse().map_err(|_| format!("bad element count `{count}`"))?,
+                count: count
+                    .parse()
+                    .map_err(|_| format!("bad element count `{count}`"))?,
                 properties: Vec::new(),
             }),
             ["property", "list", ct, it, name] => elements
                 .last_mut()
                 .ok_or("property before any element")?
                 .properties
-                .push(PlyProperty::List(name.to_string(), PlyType::parse(ct)?, PlyType::parse(it)?)),
+                .push(PlyProperty::List(
+                    name.to_string(),
+                    PlyType::parse(ct)?,
+                    PlyType::parse(it)?,
+                )),
             ["property", t, name] => elements
                 .last_mut()
                 .ok_or("property before any element")?
@@ -286,8 +375,17 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
     }
     let format = format.ok_or("missing `format` line")?;
     let body = &bytes[header_len..];
-    let text = if format == PlyFormat::Ascii { std::str::from_utf8(body).map_err(|_| "ASCII body is not text")? } else { "" };
-    let mut values = PlyValues { format, bytes: body, pos: 0, tokens: text.split_ascii_whitespace() };
+    let text = if format == PlyFormat::Ascii {
+        std::str::from_utf8(body).map_err(|_| "ASCII body is not text")?
+    } else {
+        ""
+    };
+    let mut values = PlyValues {
+        format,
+        bytes: body,
+        pos: 0,
+        tokens: text.split_ascii_whitespace(),
+    };
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     for el in &elements {

@@ -47,17 +47,30 @@ impl Mesh {
     /// result are errors; zero-area triangles are dropped and an inward orientation (negative
     /// signed volume) is flipped, both recorded in [`Mesh::report`].
     pub fn new(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Result<Self> {
-        if let Some((index, v)) = vertices.iter().enumerate().find(|(_, v)| !v.iter().all(|c| c.is_finite())) {
-            return Err(ScannerError::NonFiniteVertex { index, value: [v.x, v.y, v.z] });
+        if let Some((index, v)) = vertices
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.iter().all(|c| c.is_finite()))
+        {
+            return Err(ScannerError::NonFiniteVertex {
+                index,
+                value: [v.x, v.y, v.z],
+            });
         }
         let count = vertices.len();
         for (t, tri) in triangles.iter().enumerate() {
             if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
-                return Err(ScannerError::IndexOutOfRange { triangle: t, vertex: bad as usize, count });
+                return Err(ScannerError::IndexOutOfRange {
+                    triangle: t,
+                    vertex: bad as usize,
+                    count,
+                });
             }
         }
         if triangles.is_empty() {
-            return Err(ScannerError::EmptyMesh { reason: "no triangles".into() });
+            return Err(ScannerError::EmptyMesh {
+                reason: "no triangles".into(),
+            });
         }
         let mut report = MeshReport::default();
         let before = triangles.len();
@@ -73,7 +86,9 @@ impl Mesh {
             .collect();
         report.dropped_degenerate = before - triangles.len();
         if triangles.is_empty() {
-            return Err(ScannerError::EmptyMesh { reason: format!("all {before} triangles have zero area") });
+            return Err(ScannerError::EmptyMesh {
+                reason: format!("all {before} triangles have zero area"),
+            });
         }
         // Orientation is only defined for a closed surface; an open patch is kept as given.
         if closed(&triangles) && signed_volume(&vertices, &triangles) < 0.0 {
@@ -82,9 +97,24 @@ impl Mesh {
             }
             report.flipped = true;
         }
-        let mut mesh = Self { vertices, triangles, normals: Vec::new(), centroids: Vec::new(), areas: Vec::new(), report };
-        mesh.normals = mesh.triangles.iter().map(|t| mesh.face_cross(t).normalize()).collect();
-        mesh.areas = mesh.triangles.iter().map(|t| 0.5 * mesh.face_cross(t).norm()).collect();
+        let mut mesh = Self {
+            vertices,
+            triangles,
+            normals: Vec::new(),
+            centroids: Vec::new(),
+            areas: Vec::new(),
+            report,
+        };
+        mesh.normals = mesh
+            .triangles
+            .iter()
+            .map(|t| mesh.face_cross(t).normalize())
+            .collect();
+        mesh.areas = mesh
+            .triangles
+            .iter()
+            .map(|t| 0.5 * mesh.face_cross(t).norm())
+            .collect();
         mesh.centroids = mesh
             .triangles
             .iter()
@@ -154,13 +184,16 @@ impl Mesh {
         closed(&self.triangles)
     }
 
-
     /// Volume, centre of mass and inertia about the centre of mass of the solid for a
     /// uniform density giving `mass`, from signed tetrahedra to the origin (divergence
     /// theorem). Only meaningful for a closed mesh.
     pub fn mass_properties(&self, mass: f64) -> Result<MassProperties> {
         if !(mass.is_finite() && mass > 0.0) {
-            return Err(ScannerError::InvalidParameter { name: "mass", value: mass, reason: "must be positive and finite" });
+            return Err(ScannerError::InvalidParameter {
+                name: "mass",
+                value: mass,
+                reason: "must be positive and finite",
+            });
         }
         let mut volume = 0.0;
         let mut first = Vector3::zeros();
@@ -172,17 +205,28 @@ impl Mesh {
             first += (a + b + c) * (det / 24.0);
             let s = a + b + c;
             // ∫ x xᵀ dV over the tetrahedron (0, a, b, c) = det/120 (Σ vᵢ vᵢᵀ + s sᵀ).
-            second += (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose()) * (det / 120.0);
+            second +=
+                (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose())
+                    * (det / 120.0);
         }
         if volume <= 0.0 {
-            return Err(ScannerError::InvalidParameter { name: "volume", value: volume, reason: "the mesh encloses no volume (not closed?)" });
+            return Err(ScannerError::InvalidParameter {
+                name: "volume",
+                value: volume,
+                reason: "the mesh encloses no volume (not closed?)",
+            });
         }
         let density = mass / volume;
         let com = first / volume;
         // Second moment about the COM, then I = tr(C) 1 - C.
         let c = (second - com * com.transpose() * volume) * density;
         let inertia_com = Matrix3::identity() * c.trace() - c;
-        Ok(MassProperties { volume, mass, com: Point3::from(com), inertia_com })
+        Ok(MassProperties {
+            volume,
+            mass,
+            com: Point3::from(com),
+            inertia_com,
+        })
     }
 
     /// A copy with every vertex mapped by `iso` (normals follow).
@@ -204,7 +248,10 @@ impl Mesh {
 fn closed(triangles: &[[u32; 3]]) -> bool {
     // Directed edge a -> b as one integer; its reverse b -> a is the halves swapped.
     let key = |a: u32, b: u32| (a as u64) << 32 | b as u64;
-    let mut edges: Vec<u64> = triangles.iter().flat_map(|t| [key(t[0], t[1]), key(t[1], t[2]), key(t[2], t[0])]).collect();
+    let mut edges: Vec<u64> = triangles
+        .iter()
+        .flat_map(|t| [key(t[0], t[1]), key(t[1], t[2]), key(t[2], t[0])])
+        .collect();
     edges.sort_unstable();
     if edges.windows(2).any(|w| w[0] == w[1]) {
         return false; // the same directed edge twice: inconsistent or non-manifold

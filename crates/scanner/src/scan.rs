@@ -45,16 +45,34 @@ pub struct ScannerParams {
 
 impl Default for ScannerParams {
     fn default() -> Self {
-        Self { opening_angle_deg: 21.4, beams: 640, l_min: 0.190, l_max: 0.290, period: 0.3e-3, noise_sigma: 65e-6, noise_mean: 0.0 }
+        Self {
+            opening_angle_deg: 21.4,
+            beams: 640,
+            l_min: 0.190,
+            l_max: 0.290,
+            period: 0.3e-3,
+            noise_sigma: 65e-6,
+            noise_mean: 0.0,
+        }
     }
 }
 
 impl ScannerParams {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name, value, reason| Err(ScannerError::InvalidParameter { name, value, reason });
+        let bad = |name, value, reason| {
+            Err(ScannerError::InvalidParameter {
+                name,
+                value,
+                reason,
+            })
+        };
         if !(self.opening_angle_deg > 0.0 && self.opening_angle_deg < 180.0) {
-            return bad("opening_angle_deg", self.opening_angle_deg, "must lie in (0, 180)");
+            return bad(
+                "opening_angle_deg",
+                self.opening_angle_deg,
+                "must lie in (0, 180)",
+            );
         }
         if self.beams < 2 {
             return bad("beams", self.beams as f64, "at least 2 beams");
@@ -102,16 +120,25 @@ pub struct ScanTarget {
 
 impl std::fmt::Debug for ScanTarget {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ScanTarget").field("triangles", &self.mesh.triangles().len()).finish()
+        f.debug_struct("ScanTarget")
+            .field("triangles", &self.mesh.triangles().len())
+            .finish()
     }
 }
 
 impl ScanTarget {
     /// Builds the BVH (a one-time cost, about linear in the triangle count).
     pub fn new(mesh: Mesh) -> Result<Self> {
-        let vertices = mesh.vertices().iter().map(|p| PVector::new(p.x, p.y, p.z)).collect();
-        let trimesh = TriMesh::new(vertices, mesh.triangles().to_vec())
-            .map_err(|e| ScannerError::EmptyMesh { reason: format!("the BVH could not be built: {e:?}") })?;
+        let vertices = mesh
+            .vertices()
+            .iter()
+            .map(|p| PVector::new(p.x, p.y, p.z))
+            .collect();
+        let trimesh = TriMesh::new(vertices, mesh.triangles().to_vec()).map_err(|e| {
+            ScannerError::EmptyMesh {
+                reason: format!("the BVH could not be built: {e:?}"),
+            }
+        })?;
         Ok(Self { mesh, trimesh })
     }
     /// The mesh.
@@ -122,8 +149,13 @@ impl ScanTarget {
     /// The closest point of the surface to `p` (object frame) and the triangle holding it,
     /// through the same BVH as the beams.
     pub fn closest_point(&self, p: &Point3<f64>) -> (Point3<f64>, usize) {
-        let (proj, _) = self.trimesh.project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
-        (Point3::new(proj.point.x, proj.point.y, proj.point.z), proj.subshape as usize)
+        let (proj, _) = self
+            .trimesh
+            .project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        (
+            Point3::new(proj.point.x, proj.point.y, proj.point.z),
+            proj.subshape as usize,
+        )
     }
 }
 
@@ -159,11 +191,18 @@ impl Profile {
     }
     /// Indices of the valid beams.
     pub fn valid_beams(&self) -> impl Iterator<Item = usize> + '_ {
-        self.status.iter().enumerate().filter(|(_, s)| **s == BeamStatus::Valid).map(|(i, _)| i)
+        self.status
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s == BeamStatus::Valid)
+            .map(|(i, _)| i)
     }
     /// Number of valid points.
     pub fn num_valid(&self) -> usize {
-        self.status.iter().filter(|s| **s == BeamStatus::Valid).count()
+        self.status
+            .iter()
+            .filter(|s| **s == BeamStatus::Valid)
+            .count()
     }
 }
 
@@ -181,9 +220,15 @@ impl LineScanner {
     pub fn new(params: ScannerParams) -> Result<Self> {
         params.validate()?;
         let ends = (0..params.beams).map(|i| params.beam_end(i).xy()).collect();
-        let noise = (params.noise_sigma > 0.0 || params.noise_mean != 0.0)
-            .then(|| Normal::new(params.noise_mean, params.noise_sigma).expect("sigma validated non-negative"));
-        Ok(Self { params, ends, noise })
+        let noise = (params.noise_sigma > 0.0 || params.noise_mean != 0.0).then(|| {
+            Normal::new(params.noise_mean, params.noise_sigma)
+                .expect("sigma validated non-negative")
+        });
+        Ok(Self {
+            params,
+            ends,
+            noise,
+        })
     }
 
     /// The parameters.
@@ -193,7 +238,12 @@ impl LineScanner {
 
     /// One profile of a single target at pose `iso_s_o` (object frame O in S); `rng`
     /// `None` gives the noise-free profile. Allocates the returned profile.
-    pub fn scan<R: Rng + ?Sized>(&self, target: &ScanTarget, iso_s_o: &Isometry3<f64>, rng: Option<&mut R>) -> Result<Profile> {
+    pub fn scan<R: Rng + ?Sized>(
+        &self,
+        target: &ScanTarget,
+        iso_s_o: &Isometry3<f64>,
+        rng: Option<&mut R>,
+    ) -> Result<Profile> {
         let mut profile = Profile::default();
         self.scan_into(&[(target, *iso_s_o)], rng, &mut profile)?;
         Ok(profile)
@@ -206,7 +256,12 @@ impl LineScanner {
 
     /// One profile of a scene of several targets (the workpiece, a tool, any occluder),
     /// each with its pose in S, into `profile` (reused: no allocation once it has the size).
-    pub fn scan_into<R: Rng + ?Sized>(&self, targets: &[(&ScanTarget, Isometry3<f64>)], rng: Option<&mut R>, profile: &mut Profile) -> Result<()> {
+    pub fn scan_into<R: Rng + ?Sized>(
+        &self,
+        targets: &[(&ScanTarget, Isometry3<f64>)],
+        rng: Option<&mut R>,
+        profile: &mut Profile,
+    ) -> Result<()> {
         let n = self.params.beams;
         profile.status.resize(n, BeamStatus::NoHit);
         profile.t.resize(n, f64::INFINITY);
@@ -214,7 +269,13 @@ impl LineScanner {
         profile.points.resize(n, None);
         profile.t.fill(f64::INFINITY);
         for (target, iso_s_o) in targets {
-            if !(iso_s_o.translation.vector.iter().chain(iso_s_o.rotation.coords.iter()).all(|v| v.is_finite())) {
+            if !(iso_s_o
+                .translation
+                .vector
+                .iter()
+                .chain(iso_s_o.rotation.coords.iter())
+                .all(|v| v.is_finite()))
+            {
                 return Err(ScannerError::NonFinitePose("iso_s_o"));
             }
             self.first_hits(target, iso_s_o, &mut profile.t);
@@ -267,7 +328,10 @@ impl LineScanner {
         let vertices = mesh.vertices();
         target.trimesh.bvh().traverse(|node| {
             let (lo, hi) = (node.mins(), node.maxs());
-            let (lo, hi) = (Vector3::new(lo.x, lo.y, lo.z), Vector3::new(hi.x, hi.y, hi.z));
+            let (lo, hi) = (
+                Vector3::new(lo.x, lo.y, lo.z),
+                Vector3::new(hi.x, hi.y, hi.z),
+            );
             // Node misses the fan's box, or lies wholly on one side of the fan plane.
             if (0..3).any(|k| lo[k] > fhi[k] || hi[k] < flo[k]) {
                 return TraversalAction::Prune;
@@ -280,7 +344,8 @@ impl LineScanner {
             let Some(tri) = node.leaf_data() else {
                 return TraversalAction::Continue;
             };
-            let [a, b, c] = mesh.triangles()[tri as usize].map(|k| vertices[k as usize].coords - origin);
+            let [a, b, c] =
+                mesh.triangles()[tri as usize].map(|k| vertices[k as usize].coords - origin);
             let d = [nz.dot(&a), nz.dot(&b), nz.dot(&c)];
             let v = [a, b, c];
             // The two edges whose ends lie on different sides (a vertex on the plane counts as
@@ -305,7 +370,15 @@ impl LineScanner {
 
     /// Intersects the segment P-Q in the fan plane with the beams whose angles it spans.
     #[inline]
-    fn cut_segment(&self, p: Vector2<f64>, q: Vector2<f64>, phi0: f64, dphi: f64, last: usize, t: &mut [f64]) {
+    fn cut_segment(
+        &self,
+        p: Vector2<f64>,
+        q: Vector2<f64>,
+        phi0: f64,
+        dphi: f64,
+        last: usize,
+        t: &mut [f64],
+    ) {
         if p.y <= 0.0 && q.y <= 0.0 {
             return; // behind the sensor: beams only go forward
         }

@@ -52,7 +52,11 @@ pub struct WorkpieceParams {
 
 impl Default for WorkpieceParams {
     fn default() -> Self {
-        Self { triangles: 100_000, size: [0.252, 0.230, 0.112], tessellation: Tessellation::Geodesic }
+        Self {
+            triangles: 100_000,
+            size: [0.252, 0.230, 0.112],
+            tessellation: Tessellation::Geodesic,
+        }
     }
 }
 
@@ -77,7 +81,8 @@ fn radius(d: &Vector3<f64>) -> f64 {
 impl Mesh {
     /// The default workpiece with the default parameters (about 1e5 triangles).
     pub fn workpiece() -> Self {
-        Self::workpiece_with(&WorkpieceParams::default()).expect("the default workpiece parameters are valid")
+        Self::workpiece_with(&WorkpieceParams::default())
+            .expect("the default workpiece parameters are valid")
     }
 
     /// Generates the workpiece deterministically from `params`.
@@ -90,15 +95,27 @@ impl Mesh {
             });
         }
         if params.size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(ScannerError::InvalidParameter { name: "size", value: params.size[0].min(params.size[1]).min(params.size[2]), reason: "edge lengths must be positive" });
+            return Err(ScannerError::InvalidParameter {
+                name: "size",
+                value: params.size[0].min(params.size[1]).min(params.size[2]),
+                reason: "edge lengths must be positive",
+            });
         }
         let (dirs, triangles) = match params.tessellation {
-            Tessellation::Geodesic => geodesic_sphere(((params.triangles as f64 / 20.0).sqrt().round() as usize).max(2)),
-            Tessellation::CubeSphere => cube_sphere(((params.triangles as f64 / 12.0).sqrt().round() as usize).max(2)),
+            Tessellation::Geodesic => {
+                geodesic_sphere(((params.triangles as f64 / 20.0).sqrt().round() as usize).max(2))
+            }
+            Tessellation::CubeSphere => {
+                cube_sphere(((params.triangles as f64 / 12.0).sqrt().round() as usize).max(2))
+            }
         };
-        let mut points: Vec<Point3<f64>> = dirs.iter().map(|d| Point3::from(d * radius(d))).collect();
+        let mut points: Vec<Point3<f64>> =
+            dirs.iter().map(|d| Point3::from(d * radius(d))).collect();
         // Stretch to the requested box, centred in x and y, resting on z = 0.
-        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+        let (mut lo, mut hi) = (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        );
         for p in &points {
             lo = lo.inf(&p.coords);
             hi = hi.sup(&p.coords);
@@ -117,21 +134,37 @@ impl Mesh {
     /// face (12 n² triangles), vertices exactly on the sphere.
     pub fn sphere(radius: f64, n: usize) -> Result<Self> {
         if !(radius.is_finite() && radius > 0.0) || n < 1 {
-            return Err(ScannerError::InvalidParameter { name: "radius", value: radius, reason: "radius must be positive, n >= 1" });
+            return Err(ScannerError::InvalidParameter {
+                name: "radius",
+                value: radius,
+                reason: "radius must be positive, n >= 1",
+            });
         }
         let (dirs, triangles) = cube_sphere(n);
-        Mesh::new(dirs.iter().map(|d| Point3::from(d * radius)).collect(), triangles)
+        Mesh::new(
+            dirs.iter().map(|d| Point3::from(d * radius)).collect(),
+            triangles,
+        )
     }
 
     /// An axis-aligned box with edge lengths `size`, centred at the origin (12 triangles).
     pub fn cuboid(size: [f64; 3]) -> Result<Self> {
         if size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(ScannerError::InvalidParameter { name: "size", value: size[0].min(size[1]).min(size[2]), reason: "edge lengths must be positive" });
+            return Err(ScannerError::InvalidParameter {
+                name: "size",
+                value: size[0].min(size[1]).min(size[2]),
+                reason: "edge lengths must be positive",
+            });
         }
         let (dirs, triangles) = cube_sphere(1);
         // With n = 1 the cube sphere is the cube itself, corners at (±1, ±1, ±1)/√3.
         let h = Vector3::from(size) * 0.5 * 3f64.sqrt();
-        Mesh::new(dirs.iter().map(|d| Point3::from(d.component_mul(&h))).collect(), triangles)
+        Mesh::new(
+            dirs.iter()
+                .map(|d| Point3::from(d.component_mul(&h)))
+                .collect(),
+            triangles,
+        )
     }
 }
 
@@ -142,15 +175,42 @@ impl Mesh {
 fn geodesic_sphere(nu: usize) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
     let g = (1.0 + 5f64.sqrt()) / 2.0;
     let corners = [
-        [-1.0, g, 0.0], [1.0, g, 0.0], [-1.0, -g, 0.0], [1.0, -g, 0.0],
-        [0.0, -1.0, g], [0.0, 1.0, g], [0.0, -1.0, -g], [0.0, 1.0, -g],
-        [g, 0.0, -1.0], [g, 0.0, 1.0], [-g, 0.0, -1.0], [-g, 0.0, 1.0],
+        [-1.0, g, 0.0],
+        [1.0, g, 0.0],
+        [-1.0, -g, 0.0],
+        [1.0, -g, 0.0],
+        [0.0, -1.0, g],
+        [0.0, 1.0, g],
+        [0.0, -1.0, -g],
+        [0.0, 1.0, -g],
+        [g, 0.0, -1.0],
+        [g, 0.0, 1.0],
+        [-g, 0.0, -1.0],
+        [-g, 0.0, 1.0],
     ]
     .map(Vector3::from);
     // Counter-clockwise seen from outside.
     const FACES: [[usize; 3]; 20] = [
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
     ];
     let mut index: HashMap<[(usize, usize); 3], u32> = HashMap::new();
     let mut dirs: Vec<Vector3<f64>> = Vec::new();
@@ -161,10 +221,15 @@ fn geodesic_sphere(nu: usize) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
             for j in 0..=nu - i {
                 // Weights on the face's corners; the key lists (corner, weight) sorted by
                 // corner with the zero weights as (usize::MAX, 0), the same on every face.
-                let mut key = [(face[0], nu - i - j), (face[1], i), (face[2], j)].map(|(c, w)| if w == 0 { (usize::MAX, 0) } else { (c, w) });
+                let mut key = [(face[0], nu - i - j), (face[1], i), (face[2], j)]
+                    .map(|(c, w)| if w == 0 { (usize::MAX, 0) } else { (c, w) });
                 key.sort_unstable();
                 grid[i * (nu + 1) + j] = *index.entry(key).or_insert_with(|| {
-                    let p = key.iter().filter(|(_, w)| *w > 0).map(|&(c, w)| corners[c] * w as f64).sum::<Vector3<f64>>();
+                    let p = key
+                        .iter()
+                        .filter(|(_, w)| *w > 0)
+                        .map(|&(c, w)| corners[c] * w as f64)
+                        .sum::<Vector3<f64>>();
                     dirs.push(p.normalize());
                     (dirs.len() - 1) as u32
                 });

@@ -20,22 +20,37 @@ fn default_workpiece_is_closed_outward_and_thesis_sized() {
     }
     assert!(lo.z.abs() < 1e-15 && (lo.x + hi.x).abs() < 1e-12 && (lo.y + hi.y).abs() < 1e-12);
     let area = m.surface_area();
-    assert!((0.09..0.13).contains(&area), "surface {area} m² (thesis 0.107)");
+    assert!(
+        (0.09..0.13).contains(&area),
+        "surface {area} m² (thesis 0.107)"
+    );
     // Normals point outward: away from the interior centroid on average, everywhere on the top.
     let com = m.mass_properties(1.0).unwrap().com;
-    let outward = m.normals().iter().zip(m.centroids()).filter(|(n, c)| n.dot(&(*c - com)) > 0.0).count();
+    let outward = m
+        .normals()
+        .iter()
+        .zip(m.centroids())
+        .filter(|(n, c)| n.dot(&(*c - com)) > 0.0)
+        .count();
     assert_eq!(outward, n);
 }
 
 #[test]
 fn workpiece_has_no_mirror_symmetry_about_its_principal_planes() {
-    let m = Mesh::workpiece_with(&WorkpieceParams { triangles: 20_000, ..Default::default() }).unwrap();
+    let m = Mesh::workpiece_with(&WorkpieceParams {
+        triangles: 20_000,
+        ..Default::default()
+    })
+    .unwrap();
     let props = m.mass_properties(1.0).unwrap();
     let eig = props.inertia_com.symmetric_eigen();
     // Distinct principal moments: no axis of rotational symmetry.
     let mut ev: Vec<f64> = eig.eigenvalues.iter().copied().collect();
     ev.sort_by(f64::total_cmp);
-    assert!(ev[1] - ev[0] > 0.02 * ev[2] && ev[2] - ev[1] > 0.02 * ev[2], "{ev:?}");
+    assert!(
+        ev[1] - ev[0] > 0.02 * ev[2] && ev[2] - ev[1] > 0.02 * ev[2],
+        "{ev:?}"
+    );
     // Mirroring the vertices about each principal plane through the centroid moves them off
     // the surface by millimetres on average.
     for k in 0..3 {
@@ -45,11 +60,17 @@ fn workpiece_has_no_mirror_symmetry_about_its_principal_planes() {
         for v in verts.iter().step_by(10) {
             let d = (v - props.com).dot(&axis);
             let mirrored = v - axis * (2.0 * d);
-            let nearest = verts.iter().map(|w| (w - mirrored).norm()).fold(f64::INFINITY, f64::min);
+            let nearest = verts
+                .iter()
+                .map(|w| (w - mirrored).norm())
+                .fold(f64::INFINITY, f64::min);
             mean += nearest;
         }
         mean /= (verts.len() / 10) as f64;
-        assert!(mean > 1e-3, "mirror about principal plane {k}: mean distance {mean}");
+        assert!(
+            mean > 1e-3,
+            "mirror about principal plane {k}: mean distance {mean}"
+        );
     }
 }
 
@@ -62,7 +83,11 @@ fn mass_properties_of_a_box_and_a_sphere_are_analytic() {
     assert!(p.com.coords.norm() < 1e-15);
     let expected = [0.2f64 * 0.2 + 0.01, 0.09 + 0.01, 0.09 + 0.04].map(|s| 6.0 / 12.0 * s);
     for i in 0..3 {
-        assert!((p.inertia_com[(i, i)] - expected[i]).abs() < 1e-14, "{}", p.inertia_com);
+        assert!(
+            (p.inertia_com[(i, i)] - expected[i]).abs() < 1e-14,
+            "{}",
+            p.inertia_com
+        );
     }
     assert!((b.surface_area() - 2.0 * (0.06 + 0.03 + 0.02)).abs() < 1e-15);
     let s = Mesh::sphere(0.1, 40).unwrap();
@@ -74,18 +99,38 @@ fn mass_properties_of_a_box_and_a_sphere_are_analytic() {
 
 #[test]
 fn validation_repairs_and_errors() {
-    let v = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
+    let v = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(1.0, 0.0, 0.0),
+        Point3::new(0.0, 1.0, 0.0),
+    ];
     let m = Mesh::new(v.clone(), vec![[0, 1, 2], [0, 0, 1], [0, 1, 1]]).unwrap();
     assert_eq!(m.report().dropped_degenerate, 2);
     assert_eq!(m.triangles().len(), 1);
     assert!((m.normals()[0] - Vector3::z()).norm() < 1e-15);
     assert!((m.centroids()[0] - Point3::new(1.0 / 3.0, 1.0 / 3.0, 0.0)).norm() < 1e-15);
-    assert!(matches!(Mesh::new(v.clone(), vec![[0, 1, 3]]), Err(ScannerError::IndexOutOfRange { triangle: 0, vertex: 3, count: 3 })));
-    assert!(matches!(Mesh::new(v.clone(), vec![]), Err(ScannerError::EmptyMesh { .. })));
-    assert!(matches!(Mesh::new(v.clone(), vec![[0, 0, 0]]), Err(ScannerError::EmptyMesh { .. })));
+    assert!(matches!(
+        Mesh::new(v.clone(), vec![[0, 1, 3]]),
+        Err(ScannerError::IndexOutOfRange {
+            triangle: 0,
+            vertex: 3,
+            count: 3
+        })
+    ));
+    assert!(matches!(
+        Mesh::new(v.clone(), vec![]),
+        Err(ScannerError::EmptyMesh { .. })
+    ));
+    assert!(matches!(
+        Mesh::new(v.clone(), vec![[0, 0, 0]]),
+        Err(ScannerError::EmptyMesh { .. })
+    ));
     let mut bad = v.clone();
     bad[1].y = f64::NAN;
-    assert!(matches!(Mesh::new(bad, vec![[0, 1, 2]]), Err(ScannerError::NonFiniteVertex { index: 1, .. })));
+    assert!(matches!(
+        Mesh::new(bad, vec![[0, 1, 2]]),
+        Err(ScannerError::NonFiniteVertex { index: 1, .. })
+    ));
     // An inward box is flipped and reported.
     let b = Mesh::cuboid([1.0, 1.0, 1.0]).unwrap();
     let inward: Vec<[u32; 3]> = b.triangles().iter().map(|t| [t[0], t[2], t[1]]).collect();
@@ -102,7 +147,11 @@ fn tmp(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn stl_written_loads_back_identical() {
-    let m = Mesh::workpiece_with(&WorkpieceParams { triangles: 3_000, ..Default::default() }).unwrap();
+    let m = Mesh::workpiece_with(&WorkpieceParams {
+        triangles: 3_000,
+        ..Default::default()
+    })
+    .unwrap();
     let path = tmp("round.stl");
     m.save_stl(&path, 1000.0).unwrap();
     let back = Mesh::load(&path, 1.0).unwrap();
@@ -151,21 +200,44 @@ fn ascii_stl_obj_and_ply_load_with_scale() {
 
 #[test]
 fn malformed_files_give_errors_naming_the_problem() {
-    assert!(matches!(Mesh::load("/nonexistent.stl", 1.0), Err(ScannerError::Io { .. })));
-    assert!(matches!(Mesh::load("model.step", 1.0), Err(ScannerError::UnknownFormat { .. })));
+    assert!(matches!(
+        Mesh::load("/nonexistent.stl", 1.0),
+        Err(ScannerError::Io { .. })
+    ));
+    assert!(matches!(
+        Mesh::load("model.step", 1.0),
+        Err(ScannerError::UnknownFormat { .. })
+    ));
     let truncated = [0u8; 90];
     let mut t = truncated.to_vec();
     t[80] = 200; // announces 200 triangles
-    assert!(matches!(Mesh::from_bytes(&t, MeshFormat::Stl, 1.0), Err(ScannerError::Parse { .. })));
+    assert!(matches!(
+        Mesh::from_bytes(&t, MeshFormat::Stl, 1.0),
+        Err(ScannerError::Parse { .. })
+    ));
     let bad_index = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n";
-    assert!(matches!(Mesh::from_bytes(bad_index.as_bytes(), MeshFormat::Ply, 1.0), Err(ScannerError::IndexOutOfRange { vertex: 7, .. })));
+    assert!(matches!(
+        Mesh::from_bytes(bad_index.as_bytes(), MeshFormat::Ply, 1.0),
+        Err(ScannerError::IndexOutOfRange { vertex: 7, .. })
+    ));
     let nan = "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n";
     assert!(Mesh::from_bytes(nan.as_bytes(), MeshFormat::Obj, 1.0).is_err());
-    assert!(matches!(Mesh::from_bytes(b"", MeshFormat::Obj, 1.0), Err(ScannerError::EmptyMesh { .. })));
-    assert!(matches!(Mesh::from_bytes(b"ply\nformat ascii 1.0\n", MeshFormat::Ply, 1.0), Err(ScannerError::Parse { .. })));
+    assert!(matches!(
+        Mesh::from_bytes(b"", MeshFormat::Obj, 1.0),
+        Err(ScannerError::EmptyMesh { .. })
+    ));
+    assert!(matches!(
+        Mesh::from_bytes(b"ply\nformat ascii 1.0\n", MeshFormat::Ply, 1.0),
+        Err(ScannerError::Parse { .. })
+    ));
     assert!(Mesh::from_bytes(b"x", MeshFormat::Stl, 0.0).is_err());
     // Saving never leaves a half-written file behind when the directory is missing.
-    assert!(Mesh::cuboid([1.0; 3]).unwrap().save_stl("/nonexistent-dir/x.stl", 1.0).is_err());
+    assert!(
+        Mesh::cuboid([1.0; 3])
+            .unwrap()
+            .save_stl("/nonexistent-dir/x.stl", 1.0)
+            .is_err()
+    );
 }
 
 proptest! {
@@ -205,8 +277,16 @@ fn edge_ratios(m: &Mesh) -> Vec<f64> {
 
 #[test]
 fn both_tessellations_are_closed_outward_with_the_expected_counts() {
-    for (tessellation, expected) in [(Tessellation::Geodesic, 20 * 22 * 22), (Tessellation::CubeSphere, 12 * 29 * 29)] {
-        let m = Mesh::workpiece_with(&WorkpieceParams { triangles: 10_000, tessellation, ..Default::default() }).unwrap();
+    for (tessellation, expected) in [
+        (Tessellation::Geodesic, 20 * 22 * 22),
+        (Tessellation::CubeSphere, 12 * 29 * 29),
+    ] {
+        let m = Mesh::workpiece_with(&WorkpieceParams {
+            triangles: 10_000,
+            tessellation,
+            ..Default::default()
+        })
+        .unwrap();
         assert_eq!(m.triangles().len(), expected, "{tessellation:?}");
         assert!(m.is_closed(), "{tessellation:?}");
         // Generated outward: nothing needed flipping, nothing was degenerate.
@@ -219,10 +299,32 @@ fn both_tessellations_are_closed_outward_with_the_expected_counts() {
 
 #[test]
 fn geodesic_triangles_are_near_equilateral_where_the_cube_sphere_has_right_triangles() {
-    let geo = edge_ratios(&Mesh::workpiece_with(&WorkpieceParams { triangles: 20_000, size: [0.2, 0.2, 0.2], ..Default::default() }).unwrap());
-    let cube = edge_ratios(&Mesh::workpiece_with(&WorkpieceParams { triangles: 20_000, size: [0.2, 0.2, 0.2], tessellation: Tessellation::CubeSphere }).unwrap());
+    let geo = edge_ratios(
+        &Mesh::workpiece_with(&WorkpieceParams {
+            triangles: 20_000,
+            size: [0.2, 0.2, 0.2],
+            ..Default::default()
+        })
+        .unwrap(),
+    );
+    let cube = edge_ratios(
+        &Mesh::workpiece_with(&WorkpieceParams {
+            triangles: 20_000,
+            size: [0.2, 0.2, 0.2],
+            tessellation: Tessellation::CubeSphere,
+        })
+        .unwrap(),
+    );
     let median = |r: &[f64]| r[r.len() / 2];
     // A right isosceles triangle has sqrt(2) = 1.41; an equilateral one 1.
-    assert!(median(&geo) < 1.25, "geodesic median edge ratio {}", median(&geo));
-    assert!(median(&cube) > 1.35, "cube-sphere median edge ratio {}", median(&cube));
+    assert!(
+        median(&geo) < 1.25,
+        "geodesic median edge ratio {}",
+        median(&geo)
+    );
+    assert!(
+        median(&cube) > 1.35,
+        "cube-sphere median edge ratio {}",
+        median(&cube)
+    );
 }

@@ -16,7 +16,12 @@ fn rng(seed: u64) -> Rng {
 /// A square of edge `size` in the x-y plane of its own frame, normal +z.
 fn square(size: f64) -> ScanTarget {
     let h = size / 2.0;
-    let v = vec![Point3::new(-h, -h, 0.0), Point3::new(h, -h, 0.0), Point3::new(h, h, 0.0), Point3::new(-h, h, 0.0)];
+    let v = vec![
+        Point3::new(-h, -h, 0.0),
+        Point3::new(h, -h, 0.0),
+        Point3::new(h, h, 0.0),
+        Point3::new(-h, h, 0.0),
+    ];
     ScanTarget::new(Mesh::new(v, vec![[0, 1, 2], [0, 2, 3]]).unwrap()).unwrap()
 }
 
@@ -24,7 +29,8 @@ fn square(size: f64) -> ScanTarget {
 /// pointing back at the sensor, then tilted by `tilt` about S's z and x.
 fn facing(distance: f64, tilt_z: f64, tilt_x: f64) -> Isometry3<f64> {
     let face = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2); // z -> -y
-    let tilt = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), tilt_z) * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_x);
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), tilt_z)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_x);
     Isometry3::from_parts(Translation3::new(0.0, distance, 0.0), tilt * face)
 }
 
@@ -44,7 +50,12 @@ fn beam_angles_at_the_ends_are_plus_minus_10_7_deg() {
 fn tilted_plane_gives_exact_beam_plane_intersections() {
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let plane = square(1.0);
-    for (d, tz, tx) in [(0.24, 0.0, 0.0), (0.25, 0.3, 0.0), (0.22, -0.2, 0.4), (0.27, 0.1, -0.5)] {
+    for (d, tz, tx) in [
+        (0.24, 0.0, 0.0),
+        (0.25, 0.3, 0.0),
+        (0.22, -0.2, 0.4),
+        (0.27, 0.1, -0.5),
+    ] {
         let iso = facing(d, tz, tx);
         let prof = noise_free(&scanner, &plane, &iso);
         let n = iso.rotation * Vector3::z();
@@ -56,7 +67,10 @@ fn tilted_plane_gives_exact_beam_plane_intersections() {
             let expected = u * t;
             if (0.19 / 0.29..=1.0).contains(&t) {
                 let p = prof.points[i].expect("beam should be valid");
-                assert!((p.coords - expected).norm() < 1e-12, "beam {i}: {p} vs {expected}");
+                assert!(
+                    (p.coords - expected).norm() < 1e-12,
+                    "beam {i}: {p} vs {expected}"
+                );
                 assert!((prof.distance[i] - expected.norm()).abs() < 1e-12);
                 valid += 1;
             } else {
@@ -84,18 +98,29 @@ fn occluder_nearer_than_l_min_shadows_exactly_the_beams_it_covers() {
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let plane = square(1.0);
     let occluder = square(0.02); // spans x in [-0.01, 0.01] at 0.1 m
-    let scene = [(&plane, facing(0.24, 0.0, 0.0)), (&occluder, facing(0.10, 0.0, 0.0))];
+    let scene = [
+        (&plane, facing(0.24, 0.0, 0.0)),
+        (&occluder, facing(0.10, 0.0, 0.0)),
+    ];
     let mut prof = Profile::default();
     scanner.scan_into::<Rng>(&scene, None, &mut prof).unwrap();
     for i in 0..640 {
         let u = scanner.params().beam_end(i);
         let x_at_occluder = u.x * 0.10 / u.y;
-        let expected = if x_at_occluder.abs() <= 0.01 { BeamStatus::Shadowed } else { BeamStatus::Valid };
+        let expected = if x_at_occluder.abs() <= 0.01 {
+            BeamStatus::Shadowed
+        } else {
+            BeamStatus::Valid
+        };
         if (x_at_occluder.abs() - 0.01).abs() > 1e-9 {
             assert_eq!(prof.status[i], expected, "beam {i}");
         }
     }
-    let shadowed = prof.status.iter().filter(|s| **s == BeamStatus::Shadowed).count();
+    let shadowed = prof
+        .status
+        .iter()
+        .filter(|s| **s == BeamStatus::Shadowed)
+        .count();
     assert!(shadowed > 50 && shadowed < 640, "{shadowed}");
 }
 
@@ -117,8 +142,14 @@ fn sphere_points_lie_on_the_sphere() {
 }
 
 /// The thesis's method: (2.39) for every beam and every triangle, in S.
-fn brute_force(scanner: &LineScanner, mesh: &Mesh, iso_s_o: &Isometry3<f64>) -> Vec<Option<Vector3<f64>>> {
-    let tris: Vec<[Vector3<f64>; 3]> = (0..mesh.triangles().len()).map(|j| mesh.triangle(j).map(|p| (iso_s_o * p).coords)).collect();
+fn brute_force(
+    scanner: &LineScanner,
+    mesh: &Mesh,
+    iso_s_o: &Isometry3<f64>,
+) -> Vec<Option<Vector3<f64>>> {
+    let tris: Vec<[Vector3<f64>; 3]> = (0..mesh.triangles().len())
+        .map(|j| mesh.triangle(j).map(|p| (iso_s_o * p).coords))
+        .collect();
     let t_g = scanner.params().t_g();
     (0..scanner.params().beams)
         .map(|i| {
@@ -144,9 +175,17 @@ fn workpiece_poses() -> Vec<Isometry3<f64>> {
     (0..10)
         .map(|k| {
             let k = k as f64;
-            let pos = Vector3::new(-0.045 + 0.01 * k, 0.02 * (k * 1.3).sin(), 0.112 + 0.225 + 0.003 * k);
+            let pos = Vector3::new(
+                -0.045 + 0.01 * k,
+                0.02 * (k * 1.3).sin(),
+                0.112 + 0.225 + 0.003 * k,
+            );
             let look = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -FRAC_PI_2);
-            let tilt = UnitQuaternion::from_euler_angles(0.08 * (k * 0.7).cos(), 0.1 * (k * 0.9).sin(), 0.5 * k);
+            let tilt = UnitQuaternion::from_euler_angles(
+                0.08 * (k * 0.7).cos(),
+                0.1 * (k * 0.9).sin(),
+                0.5 * k,
+            );
             Isometry3::from_parts(Translation3::from(pos), tilt * look).inverse()
         })
         .collect()
@@ -178,7 +217,10 @@ fn scan_matches_the_thesis_brute_force_method_on_the_workpiece() {
                                 (a, b) => panic!("beam {i}: ours {a:?}, oracle {b:?}"),
                             }
                         }
-                        assert!(valid > 200, "only {valid} valid beams: pose does not look at the workpiece");
+                        assert!(
+                            valid > 200,
+                            "only {valid} valid beams: pose does not look at the workpiece"
+                        );
                     }
                 })
             })
@@ -213,7 +255,10 @@ fn noise_lies_along_the_beam_with_the_stated_statistics() {
     let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     let sigma = 65e-6;
     assert!(mean.abs() < 5.0 * sigma / n.sqrt(), "mean {mean}");
-    assert!((std / sigma - 1.0).abs() < 5.0 / (2.0 * n).sqrt(), "std {std}");
+    assert!(
+        (std / sigma - 1.0).abs() < 5.0 / (2.0 * n).sqrt(),
+        "std {std}"
+    );
     // The same seed gives the same scan.
     let a = scanner.scan(&plane, &iso, Some(&mut rng(5))).unwrap();
     let b = scanner.scan(&plane, &iso, Some(&mut rng(5))).unwrap();
@@ -222,11 +267,38 @@ fn noise_lies_along_the_beam_with_the_stated_statistics() {
 
 #[test]
 fn bad_parameters_and_poses_are_errors() {
-    assert!(LineScanner::new(ScannerParams { beams: 1, ..Default::default() }).is_err());
-    assert!(LineScanner::new(ScannerParams { l_min: 0.3, ..Default::default() }).is_err());
-    assert!(LineScanner::new(ScannerParams { noise_sigma: -1.0, ..Default::default() }).is_err());
-    assert!(LineScanner::new(ScannerParams { opening_angle_deg: f64::NAN, ..Default::default() }).is_err());
+    assert!(
+        LineScanner::new(ScannerParams {
+            beams: 1,
+            ..Default::default()
+        })
+        .is_err()
+    );
+    assert!(
+        LineScanner::new(ScannerParams {
+            l_min: 0.3,
+            ..Default::default()
+        })
+        .is_err()
+    );
+    assert!(
+        LineScanner::new(ScannerParams {
+            noise_sigma: -1.0,
+            ..Default::default()
+        })
+        .is_err()
+    );
+    assert!(
+        LineScanner::new(ScannerParams {
+            opening_angle_deg: f64::NAN,
+            ..Default::default()
+        })
+        .is_err()
+    );
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let bad = Isometry3::translation(f64::NAN, 0.0, 0.0);
-    assert!(matches!(scanner.scan::<Rng>(&square(1.0), &bad, None), Err(ScannerError::NonFinitePose(_))));
+    assert!(matches!(
+        scanner.scan::<Rng>(&square(1.0), &bad, None),
+        Err(ScannerError::NonFinitePose(_))
+    ));
 }

@@ -11,8 +11,13 @@ mod sim;
 pub mod study;
 
 pub use error::{Result, SimError};
-pub use scenario::{LoopConfig, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig, PRESETS};
-pub use mcap_out::{base64, McapRecorder, Transform};
-pub use plot::{write_errors_plot, PLOT_SIZE};
-pub use sim::{simulate, simulate_with, IcpRecord, Recording, RunResult, Scene, Summary};
-pub use study::{beam_study, icp_study, sensor_poses, BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow};
+pub use mcap_out::{McapRecorder, Transform, base64};
+pub use plot::{PLOT_SIZE, write_errors_plot};
+pub use scenario::{
+    LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario,
+    WorkpieceConfig,
+};
+pub use sim::{IcpRecord, Recording, RunResult, Scene, Summary, simulate, simulate_with};
+pub use study::{
+    BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
+};

@@ -11,7 +11,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3};
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 
 use crate::error::{Result, SimError};
 
@@ -38,7 +38,11 @@ fn base64_into(out: &mut String, bytes: &[u8]) {
     if !rest.is_empty() {
         let n = (rest[0] as u32) << 16 | (*rest.get(1).unwrap_or(&0) as u32) << 8;
         for k in 0..4 {
-            out.push(if k <= rest.len() as u32 { sextet(n, k) } else { '=' });
+            out.push(if k <= rest.len() as u32 {
+                sextet(n, k)
+            } else {
+                '='
+            });
         }
     }
 }
@@ -49,7 +53,8 @@ fn nanos(t: f64) -> u64 {
 }
 
 /// Foxglove's identity `Pose`.
-const IDENTITY_POSE: &str = "{\"position\":{\"x\":0,\"y\":0,\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}}";
+const IDENTITY_POSE: &str =
+    "{\"position\":{\"x\":0,\"y\":0,\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}}";
 
 /// Appends `x` as a JSON number (`null` when not finite, as serde_json does), shortest
 /// round-trip form (zmij, what serde_json prints floats with; several times cheaper than
@@ -119,7 +124,10 @@ const TOPICS: [(&str, &str); 6] = [
 ];
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
-    SimError::Io { path: path.display().to_string(), message: e.to_string() }
+    SimError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 impl McapRecorder {
@@ -137,11 +145,23 @@ impl McapRecorder {
         for (topic, schema) in TOPICS {
             // A minimal JSON schema: Foxglove recognises the well-known types by name.
             let schema_text = json!({ "title": schema, "type": "object" }).to_string();
-            let sid = writer.add_schema(schema, "jsonschema", schema_text.as_bytes()).map_err(|e| io_err(&tmp, e))?;
-            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| io_err(&tmp, e))?;
+            let sid = writer
+                .add_schema(schema, "jsonschema", schema_text.as_bytes())
+                .map_err(|e| io_err(&tmp, e))?;
+            let cid = writer
+                .add_channel(sid, topic, "json", &BTreeMap::new())
+                .map_err(|e| io_err(&tmp, e))?;
             channels.insert(topic, cid);
         }
-        Ok(Self { writer: Some(writer), channels, sequence: 0, text: String::new(), bytes: Vec::new(), tmp, path: path.to_path_buf() })
+        Ok(Self {
+            writer: Some(writer),
+            channels,
+            sequence: 0,
+            text: String::new(),
+            bytes: Vec::new(),
+            tmp,
+            path: path.to_path_buf(),
+        })
     }
 
     fn write(&mut self, topic: &'static str, t: f64, message: &Value) -> Result<()> {
@@ -152,11 +172,19 @@ impl McapRecorder {
 
     /// Writes `self.text` as the message.
     fn write_text(&mut self, topic: &'static str, t: f64) -> Result<()> {
-        let Some(w) = self.writer.as_mut() else { return Ok(()) };
+        let Some(w) = self.writer.as_mut() else {
+            return Ok(());
+        };
         let ns = nanos(t);
         self.sequence += 1;
-        let header = mcap::records::MessageHeader { channel_id: self.channels[topic], sequence: self.sequence, log_time: ns, publish_time: ns };
-        w.write_to_known_channel(&header, self.text.as_bytes()).map_err(|e| io_err(&self.tmp, e))
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[topic],
+            sequence: self.sequence,
+            log_time: ns,
+            publish_time: ns,
+        };
+        w.write_to_known_channel(&header, self.text.as_bytes())
+            .map_err(|e| io_err(&self.tmp, e))
     }
 
     /// `/tf`: a set of transforms at time `t`.
@@ -166,10 +194,20 @@ impl McapRecorder {
         out.push_str("{\"transforms\":[");
         for (k, tr) in transforms.iter().enumerate() {
             let (p, q) = (tr.iso.translation.vector, tr.iso.rotation.quaternion());
-            out.push_str(if k == 0 { "{\"timestamp\":" } else { ",{\"timestamp\":" });
+            out.push_str(if k == 0 {
+                "{\"timestamp\":"
+            } else {
+                ",{\"timestamp\":"
+            });
             stamp_into(out, t);
             // Frame names are identifiers of ours (no characters JSON would need escaped).
-            for part in [",\"parent_frame_id\":\"", tr.parent, "\",\"child_frame_id\":\"", tr.child, "\",\"translation\":"] {
+            for part in [
+                ",\"parent_frame_id\":\"",
+                tr.parent,
+                "\",\"child_frame_id\":\"",
+                tr.child,
+                "\",\"translation\":",
+            ] {
                 out.push_str(part);
             }
             xyzw(out, [p.x, p.y, p.z], None);
@@ -209,7 +247,11 @@ impl McapRecorder {
         out.clear();
         out.push_str("{\"deletions\":[],\"entities\":[{\"timestamp\":");
         stamp_into(out, t);
-        for part in [",\"frame_id\":\"", frame, "\",\"id\":\"workpiece\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":true,"] {
+        for part in [
+            ",\"frame_id\":\"",
+            frame,
+            "\",\"id\":\"workpiece\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":true,",
+        ] {
             out.push_str(part);
         }
         out.push_str("\"metadata\":[],\"arrows\":[],\"cubes\":[],\"spheres\":[],\"cylinders\":[],\"lines\":[],\"triangles\":[],\"texts\":[],");
@@ -245,7 +287,12 @@ impl McapRecorder {
     }
 
     /// `/metrics`: named numbers and named arrays of numbers, one flat JSON object.
-    pub fn metrics(&mut self, t: f64, values: &[(&str, f64)], arrays: &[(&str, &[f64])]) -> Result<()> {
+    pub fn metrics(
+        &mut self,
+        t: f64,
+        values: &[(&str, f64)],
+        arrays: &[(&str, &[f64])],
+    ) -> Result<()> {
         let out = &mut self.text;
         out.clear();
         out.push('{');
@@ -256,7 +303,11 @@ impl McapRecorder {
             number(out, *v);
         }
         for (k, (name, vs)) in arrays.iter().enumerate() {
-            for part in [if k + values.len() == 0 { "\"" } else { ",\"" }, name, "\":["] {
+            for part in [
+                if k + values.len() == 0 { "\"" } else { ",\"" },
+                name,
+                "\":[",
+            ] {
                 out.push_str(part);
             }
             for (i, v) in vs.iter().enumerate() {

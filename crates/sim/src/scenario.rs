@@ -23,15 +23,24 @@ impl PoseConfig {
     /// The pose, with the rotation re-orthonormalised (the thesis gives 0.866 for √3/2).
     pub fn isometry(&self, name: &'static str) -> Result<Isometry3<f64>> {
         let m = Matrix3::from_row_slice(&self.rotation.concat());
-        if !m.iter().chain(self.translation.iter()).all(|v| v.is_finite()) {
+        if !m
+            .iter()
+            .chain(self.translation.iter())
+            .all(|v| v.is_finite())
+        {
             return Err(SimError::Config(format!("pose `{name}` is not finite")));
         }
         let det = m.determinant();
         if !(det > 0.9 && det < 1.1) || (m.transpose() * m - Matrix3::identity()).amax() > 0.01 {
-            return Err(SimError::Config(format!("pose `{name}`: the rotation is not a rotation matrix (det {det:.3})")));
+            return Err(SimError::Config(format!(
+                "pose `{name}`: the rotation is not a rotation matrix (det {det:.3})"
+            )));
         }
         let rot = Rotation3::from_matrix_eps(&m, 1e-12, 100, Rotation3::identity());
-        Ok(Isometry3::from_parts(Translation3::from(nalgebra::Vector3::from(self.translation)), UnitQuaternion::from_rotation_matrix(&rot)))
+        Ok(Isometry3::from_parts(
+            Translation3::from(nalgebra::Vector3::from(self.translation)),
+            UnitQuaternion::from_rotation_matrix(&rot),
+        ))
     }
 }
 
@@ -96,7 +105,10 @@ impl Default for WorkpieceConfig {
         Self {
             file: String::new(),
             scale: 1e-3,
-            generator: WorkpieceParams { tessellation: scanservo_scanner::Tessellation::CubeSphere, ..WorkpieceParams::default() },
+            generator: WorkpieceParams {
+                tessellation: scanservo_scanner::Tessellation::CubeSphere,
+                ..WorkpieceParams::default()
+            },
             offset: [0.0, 0.0, -0.087],
         }
     }
@@ -116,7 +128,11 @@ pub struct PathConfig {
 
 impl Default for PathConfig {
     fn default() -> Self {
-        Self { start: [-0.09, 0.0, 0.1], direction: [1.0, 0.0, 0.0], spacing: 0.002 }
+        Self {
+            start: [-0.09, 0.0, 0.1],
+            direction: [1.0, 0.0, 0.0],
+            spacing: 0.002,
+        }
     }
 }
 
@@ -135,9 +151,18 @@ pub struct PosesConfig {
 impl Default for PosesConfig {
     fn default() -> Self {
         Self {
-            base: PoseConfig { translation: [0.0, 0.0, 1.9], rotation: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]] },
-            tool: PoseConfig { translation: [-0.65, 0.0, 1.5], rotation: [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]] },
-            sensor: PoseConfig { translation: [-0.8578, 0.0, 1.635], rotation: [[0.0, 0.866, 0.5], [-1.0, 0.0, 0.0], [0.0, -0.5, 0.866]] },
+            base: PoseConfig {
+                translation: [0.0, 0.0, 1.9],
+                rotation: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
+            },
+            tool: PoseConfig {
+                translation: [-0.65, 0.0, 1.5],
+                rotation: [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]],
+            },
+            sensor: PoseConfig {
+                translation: [-0.8578, 0.0, 1.635],
+                rotation: [[0.0, 0.866, 0.5], [-1.0, 0.0, 0.0], [0.0, -0.5, 0.866]],
+            },
         }
     }
 }
@@ -176,7 +201,19 @@ pub struct LoopConfig {
 
 impl Default for LoopConfig {
     fn default() -> Self {
-        Self { controller_dt: 125e-6, scan_period: 0.05, plant_substeps: 1, estimation: true, noise: true, model_error: true, settle_time: 2.0, icp_latency: 0.0, icp_latency_measured: false, record_every: 80, null_space_to_initial: true }
+        Self {
+            controller_dt: 125e-6,
+            scan_period: 0.05,
+            plant_substeps: 1,
+            estimation: true,
+            noise: true,
+            model_error: true,
+            settle_time: 2.0,
+            icp_latency: 0.0,
+            icp_latency_measured: false,
+            record_every: 80,
+            null_space_to_initial: true,
+        }
     }
 }
 
@@ -212,13 +249,24 @@ pub struct Scenario {
 }
 
 /// The presets of the thesis's chapter 5.
-pub const PRESETS: [&str; 6] = ["estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only"];
+pub const PRESETS: [&str; 6] = [
+    "estimation",
+    "no-estimation",
+    "pd",
+    "ideal",
+    "noise-only",
+    "model-error-only",
+];
 
 impl Scenario {
     /// A preset: `estimation` (§5.3), `no-estimation` (§5.2), `pd` (§5.4, PD without
     /// estimation), `ideal` (§5.5.1), `noise-only` (§5.5.2), `model-error-only` (§5.5.3).
     pub fn preset(name: &str) -> Result<Self> {
-        let mut s = Self { preset: name.to_string(), seed: 1, ..Self::default() };
+        let mut s = Self {
+            preset: name.to_string(),
+            seed: 1,
+            ..Self::default()
+        };
         // Ours on top of the thesis's ApPzE: a weak prior toward the warm start keeps the
         // directions a profile barely constrains from following the noise (see IcpParams).
         s.icp.prior = 1e-3;
@@ -235,18 +283,31 @@ impl Scenario {
             }
             "noise-only" => s.run.model_error = false,
             "model-error-only" => s.run.noise = false,
-            _ => return Err(SimError::Config(format!("unknown preset `{name}`; one of {}", PRESETS.join(", ")))),
+            _ => {
+                return Err(SimError::Config(format!(
+                    "unknown preset `{name}`; one of {}",
+                    PRESETS.join(", ")
+                )));
+            }
         }
         Ok(s)
     }
 
     /// Parses TOML on top of a preset's defaults (`preset` key or `base`).
     pub fn from_toml(text: &str, base: &str) -> Result<Self> {
-        let value: toml::Table = toml::from_str(text).map_err(|e| SimError::Config(e.to_string()))?;
-        let preset = value.get("preset").and_then(|v| v.as_str()).unwrap_or(base).to_string();
-        let mut merged = toml::Table::try_from(Self::preset(&preset)?).map_err(|e| SimError::Config(e.to_string()))?;
+        let value: toml::Table =
+            toml::from_str(text).map_err(|e| SimError::Config(e.to_string()))?;
+        let preset = value
+            .get("preset")
+            .and_then(|v| v.as_str())
+            .unwrap_or(base)
+            .to_string();
+        let mut merged = toml::Table::try_from(Self::preset(&preset)?)
+            .map_err(|e| SimError::Config(e.to_string()))?;
         merge(&mut merged, value);
-        let s: Self = merged.try_into().map_err(|e: toml::de::Error| SimError::Config(e.to_string()))?;
+        let s: Self = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Config(e.to_string()))?;
         s.validate()?;
         Ok(s)
     }
@@ -267,13 +328,22 @@ impl Scenario {
             return bad("loop.scan_period", "must be at least one controller period");
         }
         if r.plant_substeps == 0 || r.record_every == 0 {
-            return bad("loop.plant_substeps / loop.record_every", "must be at least 1");
+            return bad(
+                "loop.plant_substeps / loop.record_every",
+                "must be at least 1",
+            );
         }
         if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
-            return bad("loop.settle_time / loop.icp_latency", "must be non-negative");
+            return bad(
+                "loop.settle_time / loop.icp_latency",
+                "must be non-negative",
+            );
         }
         if r.icp_latency >= r.scan_period {
-            return bad("loop.icp_latency", "must be shorter than loop.scan_period (one registration in flight)");
+            return bad(
+                "loop.icp_latency",
+                "must be shorter than loop.scan_period (one registration in flight)",
+            );
         }
         if !(self.robot.workpiece_mass > 0.0) {
             return bad("robot.workpiece_mass", "must be positive");
@@ -281,13 +351,29 @@ impl Scenario {
         if !(self.path.spacing > 0.0 && self.path.spacing < 0.02) {
             return bad("path.spacing", "must lie in (0, 0.02) m");
         }
-        if (self.filter.dt - r.controller_dt).abs() > 1e-15 || (self.trajectory.dt - r.controller_dt).abs() > 1e-15 || (self.controller.dt - r.controller_dt).abs() > 1e-15 {
-            return bad("filter.dt / trajectory.dt / controller.dt", "must equal loop.controller_dt");
+        if (self.filter.dt - r.controller_dt).abs() > 1e-15
+            || (self.trajectory.dt - r.controller_dt).abs() > 1e-15
+            || (self.controller.dt - r.controller_dt).abs() > 1e-15
+        {
+            return bad(
+                "filter.dt / trajectory.dt / controller.dt",
+                "must equal loop.controller_dt",
+            );
         }
-        self.scanner.validate().map_err(|e| SimError::Config(format!("`scanner`: {e}")))?;
-        self.icp.validate().map_err(|e| SimError::Config(format!("`icp`: {e}")))?;
-        for (name, p) in [("poses.base", &self.poses.base), ("poses.tool", &self.poses.tool), ("poses.sensor", &self.poses.sensor)] {
-            p.isometry(name).map(|_| ()).map_err(|e| SimError::Config(format!("`{name}`: {e}")))?;
+        self.scanner
+            .validate()
+            .map_err(|e| SimError::Config(format!("`scanner`: {e}")))?;
+        self.icp
+            .validate()
+            .map_err(|e| SimError::Config(format!("`icp`: {e}")))?;
+        for (name, p) in [
+            ("poses.base", &self.poses.base),
+            ("poses.tool", &self.poses.tool),
+            ("poses.sensor", &self.poses.sensor),
+        ] {
+            p.isometry(name)
+                .map(|_| ())
+                .map_err(|e| SimError::Config(format!("`{name}`: {e}")))?;
         }
         Ok(())
     }

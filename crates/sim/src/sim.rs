@@ -6,8 +6,11 @@ use std::time::Instant;
 use nalgebra::{DVector, Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use scanservo_control::{Controller, Desired, FilteredPose, Path, PoseFilter, Setup, Trajectory};
-use scanservo_icp::{register, Status, Target, Workspace};
-use scanservo_kinematics::{frame_pose, forward_kinematics, inverse_kinematics, rk4_step, rk4_step_after_fk, Data, IkParams, Inertia, Model};
+use scanservo_icp::{Status, Target, Workspace, register};
+use scanservo_kinematics::{
+    Data, IkParams, Inertia, Model, forward_kinematics, frame_pose, inverse_kinematics, rk4_step,
+    rk4_step_after_fk,
+};
 use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
 
@@ -59,27 +62,46 @@ impl Scene {
         scenario.validate()?;
         let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
         let r = &scenario.robot;
-        let mut nominal = if r.urdf.is_empty() { Model::iiwa14() } else { Model::from_urdf_file(&r.urdf, &r.base_link, &r.tip_link).map_err(|e| setup_err(&e))? };
+        let mut nominal = if r.urdf.is_empty() {
+            Model::iiwa14()
+        } else {
+            Model::from_urdf_file(&r.urdf, &r.base_link, &r.tip_link).map_err(|e| setup_err(&e))?
+        };
         if nominal.nq() != 7 {
-            return Err(SimError::Setup(format!("the controller is for 7 joints, the URDF chain has {}", nominal.nq())));
+            return Err(SimError::Setup(format!(
+                "the controller is for 7 joints, the URDF chain has {}",
+                nominal.nq()
+            )));
         }
         let iso_w_b = scenario.poses.base.isometry("poses.base")?;
         let iso_w_t = scenario.poses.tool.isometry("poses.tool")?;
         let iso_w_s = scenario.poses.sensor.isometry("poses.sensor")?;
-        nominal.set_gravity(iso_w_b.rotation.inverse() * Vector3::new(0.0, 0.0, -scanservo_kinematics::STANDARD_GRAVITY));
+        nominal.set_gravity(
+            iso_w_b.rotation.inverse()
+                * Vector3::new(0.0, 0.0, -scanservo_kinematics::STANDARD_GRAVITY),
+        );
         let mesh = if scenario.workpiece.file.is_empty() {
             Mesh::workpiece_with(&scenario.workpiece.generator).map_err(|e| setup_err(&e))?
         } else {
-            Mesh::load(&scenario.workpiece.file, scenario.workpiece.scale).map_err(|e| setup_err(&e))?
+            Mesh::load(&scenario.workpiece.file, scenario.workpiece.scale)
+                .map_err(|e| setup_err(&e))?
         };
-        let mesh = mesh.transformed(&Isometry3::translation(scenario.workpiece.offset[0], scenario.workpiece.offset[1], scenario.workpiece.offset[2]));
+        let mesh = mesh.transformed(&Isometry3::translation(
+            scenario.workpiece.offset[0],
+            scenario.workpiece.offset[1],
+            scenario.workpiece.offset[2],
+        ));
         // The workpiece is the payload (O = E).
-        let props = mesh.mass_properties(r.workpiece_mass).map_err(|e| setup_err(&e))?;
+        let props = mesh
+            .mass_properties(r.workpiece_mass)
+            .map_err(|e| setup_err(&e))?;
         let payload = Inertia::new(props.mass, props.com.coords, props.inertia_com);
         nominal = nominal.with_payload(payload).map_err(|e| setup_err(&e))?;
         let real = if scenario.run.model_error {
             let dq: Vec<f64> = r.model_error_q_deg.iter().map(|d| d.to_radians()).collect();
-            nominal.with_kinematic_errors(&r.model_error_d_y, &dq).map_err(|e| setup_err(&e))?
+            nominal
+                .with_kinematic_errors(&r.model_error_d_y, &dq)
+                .map_err(|e| setup_err(&e))?
         } else {
             nominal.clone()
         };
@@ -96,7 +118,10 @@ impl Scene {
             },
             || ScanTarget::new(mesh.clone()),
         );
-        let (target, scan_target) = (target.map_err(|e| setup_err(&e))?, scan_target.map_err(|e| setup_err(&e))?);
+        let (target, scan_target) = (
+            target.map_err(|e| setup_err(&e))?,
+            scan_target.map_err(|e| setup_err(&e))?,
+        );
         // The course: closest points on the mesh, normals interpolated from the vertices.
         let vn = vertex_normals(&mesh);
         let project = |p: &Point3<f64>| {
@@ -107,16 +132,35 @@ impl Scene {
             let tri = mesh.triangles()[t];
             // Barycentric weights of q in its triangle.
             let (v0, v1, v2) = (b - a, c - a, q - a.coords);
-            let (d00, d01, d11, d20, d21) = (v0.dot(&v0), v0.dot(&v1), v1.dot(&v1), v2.dot(&v0), v2.dot(&v1));
+            let (d00, d01, d11, d20, d21) = (
+                v0.dot(&v0),
+                v0.dot(&v1),
+                v1.dot(&v1),
+                v2.dot(&v0),
+                v2.dot(&v1),
+            );
             let den = d00 * d11 - d01 * d01;
             let (wb, wc) = ((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
-            let n = vn[tri[0] as usize] * (1.0 - wb - wc) + vn[tri[1] as usize] * wb + vn[tri[2] as usize] * wc;
+            let n = vn[tri[0] as usize] * (1.0 - wb - wc)
+                + vn[tri[1] as usize] * wb
+                + vn[tri[2] as usize] * wc;
             Some((Point3::from(q), n.normalize()))
         };
         let pc = &scenario.path;
-        let path = Path::on_surface(&Point3::from(Vector3::from(pc.start)), &Vector3::from(pc.direction), scenario.trajectory.length, pc.spacing, project)
-            .map_err(|e| setup_err(&e))?;
-        let setup = Setup { iso_w_b, iso_w_t, iso_e_o: Isometry3::identity(), flange: nominal.tip };
+        let path = Path::on_surface(
+            &Point3::from(Vector3::from(pc.start)),
+            &Vector3::from(pc.direction),
+            scenario.trajectory.length,
+            pc.spacing,
+            project,
+        )
+        .map_err(|e| setup_err(&e))?;
+        let setup = Setup {
+            iso_w_b,
+            iso_w_t,
+            iso_e_o: Isometry3::identity(),
+            flange: nominal.tip,
+        };
         // Initial configuration: the tool on the path start, null space pulled toward q = 0.
         // The arm's redundancy leaves several branches. Of those that can follow the whole
         // path (each distinct solution is followed by warm-started IK with the null space
@@ -126,54 +170,113 @@ impl Scene {
             let f = path.frame(p);
             let iso_o_k = Isometry3::from_parts(
                 nalgebra::Translation3::from(f.position),
-                nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(f.rotation)),
+                nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(f.rotation),
+                ),
             );
             iso_w_b.inverse() * iso_w_t * iso_o_k.inverse()
         };
-        let margin = |q: &[f64]| nominal.joints.iter().zip(q).map(|(j, q)| 1.0 - (q / j.upper).abs()).fold(f64::INFINITY, f64::min);
+        let margin = |q: &[f64]| {
+            nominal
+                .joints
+                .iter()
+                .zip(q)
+                .map(|(j, q)| 1.0 - (q / j.upper).abs())
+                .fold(f64::INFINITY, f64::min)
+        };
         let mut data = Data::new(&nominal);
-        let params = IkParams { max_iterations: 500, ..IkParams::default() };
+        let params = IkParams {
+            max_iterations: 500,
+            ..IkParams::default()
+        };
         let start = iso_b_e_at(0.0);
         let mut candidates: Vec<Vec<f64>> = Vec::new();
         for k in 0..48 {
-            let g: Vec<f64> = (0..7).map(|j| ((k * 7 + j * 3) % 11) as f64 / 10.0 * 2.4 - 1.2).collect();
-            let Ok(q) = inverse_kinematics(&nominal, &mut data, nominal.tip, &start, &g, Some(&[0.0; 7]), &params) else { continue };
+            let g: Vec<f64> = (0..7)
+                .map(|j| ((k * 7 + j * 3) % 11) as f64 / 10.0 * 2.4 - 1.2)
+                .collect();
+            let Ok(q) = inverse_kinematics(
+                &nominal,
+                &mut data,
+                nominal.tip,
+                &start,
+                &g,
+                Some(&[0.0; 7]),
+                &params,
+            ) else {
+                continue;
+            };
             let q = q.as_slice().to_vec();
-            if candidates.iter().all(|c| c.iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) > 1e-3) {
+            if candidates.iter().all(|c| {
+                c.iter()
+                    .zip(&q)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+                    > 1e-3
+            }) {
                 candidates.push(q);
             }
         }
         if candidates.is_empty() {
-            return Err(SimError::Setup("inverse kinematics found no configuration that puts the tool on the path start".into()));
+            return Err(SimError::Setup(
+                "inverse kinematics found no configuration that puts the tool on the path start"
+                    .into(),
+            ));
         }
         // Flange targets every 5 mm or so along the path, shared by all candidates.
         let length = path.length();
         let samples = ((length / 0.005).ceil() as usize).max(1);
-        let targets: Vec<Isometry3<f64>> = (1..=samples).map(|i| iso_b_e_at(length * i as f64 / samples as f64)).collect();
+        let targets: Vec<Isometry3<f64>> = (1..=samples)
+            .map(|i| iso_b_e_at(length * i as f64 / samples as f64))
+            .collect();
         // Largest start margin first (a stable sort keeps the search order among ties): the
         // first branch that follows the path is the one kept, and the rest need no check.
         candidates.sort_by(|a, b| margin(b).total_cmp(&margin(a)));
         let follows = |q_start: &[f64], data: &mut Data| {
             let mut q = q_start.to_vec();
-            targets.iter().all(|iso_b_e| match inverse_kinematics(&nominal, data, nominal.tip, iso_b_e, &q, Some(q_start), &params) {
-                Ok(next) if margin(next.as_slice()) > 0.05 => {
-                    q.copy_from_slice(next.as_slice());
-                    true
+            targets.iter().all(|iso_b_e| {
+                match inverse_kinematics(
+                    &nominal,
+                    data,
+                    nominal.tip,
+                    iso_b_e,
+                    &q,
+                    Some(q_start),
+                    &params,
+                ) {
+                    Ok(next) if margin(next.as_slice()) > 0.05 => {
+                        q.copy_from_slice(next.as_slice());
+                        true
+                    }
+                    _ => false,
                 }
-                _ => false,
             })
         };
         let q0 = candidates
             .into_iter()
             .find(|q_start| follows(q_start, &mut data))
             .ok_or_else(|| SimError::Setup("no inverse-kinematics branch from the path start follows the whole path within 95 % of the joint ranges".into()))?;
-        Ok(Self { scenario: scenario.clone(), nominal, real, mesh, target, scan_target, path, setup, iso_w_s, q0 })
+        Ok(Self {
+            scenario: scenario.clone(),
+            nominal,
+            real,
+            mesh,
+            target,
+            scan_target,
+            path,
+            setup,
+            iso_w_s,
+            q0,
+        })
     }
 }
 
 /// Translation (mm) and rotation (deg) between two frames.
 fn frame_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    ((a.translation.vector - b.translation.vector).norm() * 1e3, a.rotation.angle_to(&b.rotation).to_degrees())
+    (
+        (a.translation.vector - b.translation.vector).norm() * 1e3,
+        a.rotation.angle_to(&b.rotation).to_degrees(),
+    )
 }
 
 /// One ICP run.
@@ -321,7 +424,11 @@ impl Stat {
         self.n += 1;
     }
     fn rms(&self) -> f64 {
-        if self.n == 0 { 0.0 } else { (self.sum_sq / self.n as f64).sqrt() }
+        if self.n == 0 {
+            0.0
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
     }
 }
 
@@ -344,12 +451,28 @@ pub fn simulate(scene: &Scene, progress: impl FnMut(f64) -> bool) -> RunResult {
 
 /// As [`simulate`], also writing an MCAP file through `mcap` (finished even if the run
 /// fails, so it stays readable).
-pub fn simulate_with(scene: &Scene, mut mcap: Option<&mut McapRecorder>, mut progress: impl FnMut(f64) -> bool) -> RunResult {
+pub fn simulate_with(
+    scene: &Scene,
+    mut mcap: Option<&mut McapRecorder>,
+    mut progress: impl FnMut(f64) -> bool,
+) -> RunResult {
     let s = &scene.scenario;
     let start_wall = Instant::now();
     let mut rec = Recording::default();
-    let mut summary = Summary { preset: s.preset.clone(), seed: s.seed, ..Summary::default() };
-    let mut error = run_loop(scene, &mut rec, &mut summary, mcap.as_deref_mut(), &mut progress).err().map(|e| e.to_string());
+    let mut summary = Summary {
+        preset: s.preset.clone(),
+        seed: s.seed,
+        ..Summary::default()
+    };
+    let mut error = run_loop(
+        scene,
+        &mut rec,
+        &mut summary,
+        mcap.as_deref_mut(),
+        &mut progress,
+    )
+    .err()
+    .map(|e| e.to_string());
     if let Some(m) = mcap {
         if let Err(e) = m.finish() {
             error.get_or_insert_with(|| e.to_string());
@@ -357,21 +480,34 @@ pub fn simulate_with(scene: &Scene, mut mcap: Option<&mut McapRecorder>, mut pro
     }
     summary.wall_time_s = start_wall.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
-    RunResult { summary, recording: rec, error }
+    RunResult {
+        summary,
+        recording: rec,
+        error,
+    }
 }
 
-fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap: Option<&mut McapRecorder>, progress: &mut impl FnMut(f64) -> bool) -> Result<()> {
+fn run_loop(
+    scene: &Scene,
+    rec: &mut Recording,
+    summary: &mut Summary,
+    mut mcap: Option<&mut McapRecorder>,
+    progress: &mut impl FnMut(f64) -> bool,
+) -> Result<()> {
     let s = &scene.scenario;
     let dt = s.run.controller_dt;
     let steps = (s.duration() / dt).round() as usize;
     let scan_every = ((s.run.scan_period / dt).round() as usize).max(1);
     let (nominal, real) = (&scene.nominal, &scene.real);
     let (mut dn, mut dr) = (Data::new(nominal), Data::new(real));
-    let mut ctrl = Controller::<7>::new(s.controller).map_err(|e| SimError::Setup(e.to_string()))?;
+    let mut ctrl =
+        Controller::<7>::new(s.controller).map_err(|e| SimError::Setup(e.to_string()))?;
     if s.run.null_space_to_initial {
-        ctrl.set_null_space_target(&scene.q0).map_err(|e| SimError::Setup(e.to_string()))?;
+        ctrl.set_null_space_target(&scene.q0)
+            .map_err(|e| SimError::Setup(e.to_string()))?;
     }
-    let mut traj = Trajectory::new(s.trajectory, &scene.path).map_err(|e| SimError::Setup(e.to_string()))?;
+    let mut traj =
+        Trajectory::new(s.trajectory, &scene.path).map_err(|e| SimError::Setup(e.to_string()))?;
     let mut filter = PoseFilter::new(&s.filter, &Isometry3::identity());
     let scanner = LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?;
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed);
@@ -393,7 +529,12 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
     let mut q = DVector::from_column_slice(&scene.q0);
     let mut v = DVector::zeros(7);
     let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
-    let (mut st_model, mut st_est, mut st_ctrl, mut st_total) = (Stat::default(), Stat::default(), Stat::default(), Stat::default());
+    let (mut st_model, mut st_est, mut st_ctrl, mut st_total) = (
+        Stat::default(),
+        Stat::default(),
+        Stat::default(),
+        Stat::default(),
+    );
     let mut latencies = Vec::with_capacity(steps / scan_every + 1);
     rec.reserve(steps / s.run.record_every + 1, steps / scan_every + 1);
     let mut ap = 0.0f64;
@@ -403,7 +544,13 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
     let mut last_contact: Option<Vector3<f64>> = None;
     if let Some(m) = mcap.as_deref_mut() {
         let mut stl = Vec::new();
-        scene.mesh.write_stl(&mut stl, 1.0).map_err(|e| SimError::Io { path: "workpiece".into(), message: e.to_string() })?;
+        scene
+            .mesh
+            .write_stl(&mut stl, 1.0)
+            .map_err(|e| SimError::Io {
+                path: "workpiece".into(),
+                message: e.to_string(),
+            })?;
         m.workpiece(0.0, "O_real", &stl)?;
     }
     let mut scan_points_s: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
@@ -424,20 +571,33 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
             let iso_s_o = scene.iso_w_s.inverse() * iso_w_o_real;
             let scene_targets = [(&scene.scan_target, iso_s_o)];
             let noise = if s.run.noise { Some(&mut rng) } else { None };
-            scanner.scan_into(&scene_targets, noise, &mut profile).map_err(|e| fail(t, e))?;
+            scanner
+                .scan_into(&scene_targets, noise, &mut profile)
+                .map_err(|e| fail(t, e))?;
             let iso_o_s_nom = iso_w_o_nom.inverse() * scene.iso_w_s;
             points.clear();
             points.extend(profile.valid_points().map(|p| iso_o_s_nom * p));
             let started = Instant::now();
-            let reg = register(&scene.target, &points, &h_icp, &s.icp, &mut ws).map_err(|e| fail(t, e))?;
+            let reg = register(&scene.target, &points, &h_icp, &s.icp, &mut ws)
+                .map_err(|e| fail(t, e))?;
             let latency = started.elapsed().as_secs_f64() * 1e6;
             latencies.push(latency);
-            let record = IcpRecord { time_s: t, points: points.len(), iterations: reg.iterations, status: reg.status.name().into(), latency_us: latency };
+            let record = IcpRecord {
+                time_s: t,
+                points: points.len(),
+                iterations: reg.iterations,
+                status: reg.status.name().into(),
+                latency_us: latency,
+            };
             if let Some(m) = mcap.as_deref_mut() {
                 scan_points_s.clear();
                 scan_points_s.extend(profile.valid_points());
                 m.scan(t, &scan_points_s)?;
-                m.json("/icp", t, &serde_json::to_value(&record).unwrap_or_default())?;
+                m.json(
+                    "/icp",
+                    t,
+                    &serde_json::to_value(&record).unwrap_or_default(),
+                )?;
             }
             rec.icp.push(record);
             if reg.status.has_estimate() {
@@ -446,9 +606,17 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
                 if let Some((_, older)) = pending.take() {
                     apply(&mut filter, &mut filter_started, &older);
                 }
-                let delay = s.run.icp_latency + if s.run.icp_latency_measured { latency * 1e-6 } else { 0.0 };
+                let delay = s.run.icp_latency
+                    + if s.run.icp_latency_measured {
+                        latency * 1e-6
+                    } else {
+                        0.0
+                    };
                 pending = Some((t + delay, reg.transform));
-            } else if matches!(reg.status, Status::Rejected(_) | Status::Degenerate | Status::TooFewPoints) {
+            } else if matches!(
+                reg.status,
+                Status::Rejected(_) | Status::Degenerate | Status::TooFewPoints
+            ) {
                 summary.icp_rejected += 1;
             }
         }
@@ -464,7 +632,15 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         traj.step();
         let desired: Desired = traj.desired(&scene.path);
         let out = ctrl
-            .step_after_fk(nominal, &mut dn, &scene.setup, q.as_slice(), v.as_slice(), &desired, s.run.estimation.then_some(&estimate))
+            .step_after_fk(
+                nominal,
+                &mut dn,
+                &scene.setup,
+                q.as_slice(),
+                v.as_slice(),
+                &desired,
+                s.run.estimation.then_some(&estimate),
+            )
             .map_err(|e| fail(t, e))?;
         let mut clamped = false;
         for i in 0..7 {
@@ -480,7 +656,11 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         let t_w = scene.setup.iso_w_t;
         let e_model = frame_error(&k_real, &k_nom);
         let e_est = frame_error(&k_real, &k_est);
-        let e_ctrl = if s.run.estimation { frame_error(&k_est, &t_w) } else { frame_error(&k_nom, &t_w) };
+        let e_ctrl = if s.run.estimation {
+            frame_error(&k_est, &t_w)
+        } else {
+            frame_error(&k_nom, &t_w)
+        };
         let e_total = frame_error(&k_real, &t_w);
         // The maxima and RMS cover the motion and the final rest (t >= T_init): the rest
         // before it is where the controller pulls the tool from the nominal start onto the
@@ -502,13 +682,17 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         }
         if k % s.run.record_every == 0 {
             let contact = k_real.translation.vector;
-            let speed = last_contact.map_or(0.0, |c| (contact - c).norm() / (dt * s.run.record_every as f64) * 1e3);
+            let speed = last_contact.map_or(0.0, |c| {
+                (contact - c).norm() / (dt * s.run.record_every as f64) * 1e3
+            });
             last_contact = Some(contact);
             rec.time_s.push(t);
             rec.model_error_mm.push(e_model.0);
             rec.model_error_deg.push(e_model.1);
-            rec.pose_estimation_error_mm.push(if s.run.estimation { e_est.0 } else { f64::NAN });
-            rec.pose_estimation_error_deg.push(if s.run.estimation { e_est.1 } else { f64::NAN });
+            rec.pose_estimation_error_mm
+                .push(if s.run.estimation { e_est.0 } else { f64::NAN });
+            rec.pose_estimation_error_deg
+                .push(if s.run.estimation { e_est.1 } else { f64::NAN });
             rec.control_error_mm.push(e_ctrl.0);
             rec.control_error_deg.push(e_ctrl.1);
             rec.total_error_mm.push(e_total.0);
@@ -521,21 +705,57 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
                 let iso_b_e_real = iso_w_b.inverse() * iso_w_o_real;
                 tf.clear();
                 tf.extend([
-                    Transform { parent: "W", child: "B", iso: iso_w_b },
-                    Transform { parent: "B", child: "E", iso: iso_b_e_real },
-                    Transform { parent: "E", child: "O_real", iso: scene.setup.iso_e_o },
-                    Transform { parent: "W", child: "O", iso: iso_w_o_nom },
-                    Transform { parent: "O", child: "O_est", iso: estimate.pose.inverse() },
-                    Transform { parent: "O_real", child: "K", iso: iso_o_k },
-                    Transform { parent: "W", child: "T", iso: t_w },
-                    Transform { parent: "W", child: "S", iso: scene.iso_w_s },
+                    Transform {
+                        parent: "W",
+                        child: "B",
+                        iso: iso_w_b,
+                    },
+                    Transform {
+                        parent: "B",
+                        child: "E",
+                        iso: iso_b_e_real,
+                    },
+                    Transform {
+                        parent: "E",
+                        child: "O_real",
+                        iso: scene.setup.iso_e_o,
+                    },
+                    Transform {
+                        parent: "W",
+                        child: "O",
+                        iso: iso_w_o_nom,
+                    },
+                    Transform {
+                        parent: "O",
+                        child: "O_est",
+                        iso: estimate.pose.inverse(),
+                    },
+                    Transform {
+                        parent: "O_real",
+                        child: "K",
+                        iso: iso_o_k,
+                    },
+                    Transform {
+                        parent: "W",
+                        child: "T",
+                        iso: t_w,
+                    },
+                    Transform {
+                        parent: "W",
+                        child: "S",
+                        iso: scene.iso_w_s,
+                    },
                 ]);
                 origins.clear();
                 origins.push(Point3::origin());
                 for (i, name) in LINK_NAMES.iter().enumerate() {
                     let iso = scanservo_kinematics::to_isometry(&dr.iso_base_body[i]);
                     origins.push(Point3::from(iso.translation.vector));
-                    tf.push(Transform { parent: "B", child: name, iso });
+                    tf.push(Transform {
+                        parent: "B",
+                        child: name,
+                        iso,
+                    });
                 }
                 origins.push(Point3::from(iso_b_e_real.translation.vector));
                 m.transforms(t, &tf)?;
@@ -557,16 +777,28 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
             }
             if !progress(k as f64 / steps as f64) {
                 summary.sim_time_s = t;
-                finish(summary, &st_model, &st_est, &st_ctrl, &st_total, &rec.icp, &mut latencies, ap, k);
+                finish(
+                    summary,
+                    &st_model,
+                    &st_est,
+                    &st_ctrl,
+                    &st_total,
+                    &rec.icp,
+                    &mut latencies,
+                    ap,
+                    k,
+                );
                 return Err(SimError::Interrupted(t));
             }
         }
         // Plant: the real model, RK4 with the torque held (sub-steps configurable).
         // The first sub-step reuses the real FK of this step's start (only read since).
         let h = dt / s.run.plant_substeps as f64;
-        rk4_step_after_fk(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h).map_err(|e| fail(t, e))?;
+        rk4_step_after_fk(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h)
+            .map_err(|e| fail(t, e))?;
         for _ in 1..s.run.plant_substeps {
-            rk4_step(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h).map_err(|e| fail(t, e))?;
+            rk4_step(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h)
+                .map_err(|e| fail(t, e))?;
         }
         if !q.iter().chain(v.iter()).all(|x| x.is_finite()) {
             return Err(fail(t, "the joint state became non-finite"));
@@ -574,38 +806,105 @@ fn run_loop(scene: &Scene, rec: &mut Recording, summary: &mut Summary, mut mcap:
         for (i, j) in real.joints.iter().enumerate() {
             if q[i] < j.lower || q[i] > j.upper {
                 summary.sim_time_s = t;
-                finish(summary, &st_model, &st_est, &st_ctrl, &st_total, &rec.icp, &mut latencies, ap, k);
-                return Err(fail(t, format!("joint {} left its limits: {:.3} rad", i + 1, q[i])));
+                finish(
+                    summary,
+                    &st_model,
+                    &st_est,
+                    &st_ctrl,
+                    &st_total,
+                    &rec.icp,
+                    &mut latencies,
+                    ap,
+                    k,
+                );
+                return Err(fail(
+                    t,
+                    format!("joint {} left its limits: {:.3} rad", i + 1, q[i]),
+                ));
             }
         }
         if e_ctrl.0 > 100.0 {
             summary.sim_time_s = t;
-            finish(summary, &st_model, &st_est, &st_ctrl, &st_total, &rec.icp, &mut latencies, ap, k);
-            return Err(fail(t, format!("the controller diverged: control error {:.1} mm", e_ctrl.0)));
+            finish(
+                summary,
+                &st_model,
+                &st_est,
+                &st_ctrl,
+                &st_total,
+                &rec.icp,
+                &mut latencies,
+                ap,
+                k,
+            );
+            return Err(fail(
+                t,
+                format!("the controller diverged: control error {:.1} mm", e_ctrl.0),
+            ));
         }
     }
     summary.sim_time_s = steps as f64 * dt;
-    finish(summary, &st_model, &st_est, &st_ctrl, &st_total, &rec.icp, &mut latencies, ap, steps);
+    finish(
+        summary,
+        &st_model,
+        &st_est,
+        &st_ctrl,
+        &st_total,
+        &rec.icp,
+        &mut latencies,
+        ap,
+        steps,
+    );
     Ok(())
 }
 
 fn fail(time: f64, e: impl std::fmt::Display) -> SimError {
-    SimError::Failed { time, reason: e.to_string() }
+    SimError::Failed {
+        time,
+        reason: e.to_string(),
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn finish(summary: &mut Summary, m: &Stat, e: &Stat, c: &Stat, t: &Stat, icp: &[IcpRecord], latencies: &mut [f64], ap: f64, steps: usize) {
+fn finish(
+    summary: &mut Summary,
+    m: &Stat,
+    e: &Stat,
+    c: &Stat,
+    t: &Stat,
+    icp: &[IcpRecord],
+    latencies: &mut [f64],
+    ap: f64,
+    steps: usize,
+) {
     summary.controller_steps = steps;
     summary.icp_runs = icp.len();
     if !icp.is_empty() {
-        summary.icp_mean_iterations = icp.iter().map(|r| r.iterations as f64).sum::<f64>() / icp.len() as f64;
-        summary.icp_mean_points = icp.iter().map(|r| r.points as f64).sum::<f64>() / icp.len() as f64;
+        summary.icp_mean_iterations =
+            icp.iter().map(|r| r.iterations as f64).sum::<f64>() / icp.len() as f64;
+        summary.icp_mean_points =
+            icp.iter().map(|r| r.points as f64).sum::<f64>() / icp.len() as f64;
         latencies.sort_by(f64::total_cmp);
         summary.icp_median_latency_us = latencies[latencies.len() / 2];
     }
-    (summary.max_model_error_mm, summary.max_model_error_deg, summary.rms_model_error_mm) = (m.max_mm, m.max_deg, m.rms());
-    (summary.max_pose_estimation_error_mm, summary.max_pose_estimation_error_deg, summary.rms_pose_estimation_error_mm) = (e.max_mm, e.max_deg, e.rms());
-    (summary.max_control_error_mm, summary.max_control_error_deg, summary.rms_control_error_mm) = (c.max_mm, c.max_deg, c.rms());
-    (summary.max_total_error_mm, summary.max_total_error_deg, summary.rms_total_error_mm) = (t.max_mm, t.max_deg, t.rms());
+    (
+        summary.max_model_error_mm,
+        summary.max_model_error_deg,
+        summary.rms_model_error_mm,
+    ) = (m.max_mm, m.max_deg, m.rms());
+    (
+        summary.max_pose_estimation_error_mm,
+        summary.max_pose_estimation_error_deg,
+        summary.rms_pose_estimation_error_mm,
+    ) = (e.max_mm, e.max_deg, e.rms());
+    (
+        summary.max_control_error_mm,
+        summary.max_control_error_deg,
+        summary.rms_control_error_mm,
+    ) = (c.max_mm, c.max_deg, c.rms());
+    (
+        summary.max_total_error_mm,
+        summary.max_total_error_deg,
+        summary.rms_total_error_mm,
+    ) = (t.max_mm, t.max_deg, t.rms());
     summary.path_accuracy_mm = ap;
 }

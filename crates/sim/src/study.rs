@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use scanservo_icp::{register, IcpParams, Status, Target, Variant, Workspace};
+use scanservo_icp::{IcpParams, Status, Target, Variant, Workspace, register};
 use scanservo_scanner::{LineScanner, Mesh, ScanTarget, ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
@@ -90,8 +90,13 @@ pub fn sensor_poses(count: usize) -> Vec<Isometry3<f64>> {
         .map(|k| {
             let u = k as f64 / count.max(2) as f64;
             let pos = Vector3::new(-0.07 + 0.14 * u, 0.03 * (7.0 * u).sin(), 0.112 + 0.232);
-            let look = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
-            let tilt = UnitQuaternion::from_euler_angles(0.12 * (5.0 * u).cos(), 0.15 * (9.0 * u).sin(), std::f64::consts::PI * u);
+            let look =
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
+            let tilt = UnitQuaternion::from_euler_angles(
+                0.12 * (5.0 * u).cos(),
+                0.15 * (9.0 * u).sin(),
+                std::f64::consts::PI * u,
+            );
             Isometry3::from_parts(Translation3::from(pos), tilt * look).inverse()
         })
         .collect()
@@ -107,13 +112,22 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
     target.prepare_exact();
     let triangles = mesh.triangles().len();
     let scan_target = ScanTarget::new(mesh).map_err(|e| setup(&e))?;
-    let scanner = LineScanner::new(ScannerParams { noise_sigma: 0.0, ..config.scanner }).map_err(|e| setup(&e))?;
+    let scanner = LineScanner::new(ScannerParams {
+        noise_sigma: 0.0,
+        ..config.scanner
+    })
+    .map_err(|e| setup(&e))?;
     // Profiles in S, noise-free.
     let poses = sensor_poses(config.poses);
     let mut scans = Vec::new();
     for iso_s_o in &poses {
-        let profile = scanner.scan_exact(&scan_target, iso_s_o).map_err(|e| setup(&e))?;
-        scans.push((iso_s_o, profile.valid_points().collect::<Vec<Point3<f64>>>()));
+        let profile = scanner
+            .scan_exact(&scan_target, iso_s_o)
+            .map_err(|e| setup(&e))?;
+        scans.push((
+            iso_s_o,
+            profile.valid_points().collect::<Vec<Point3<f64>>>(),
+        ));
     }
     let h_v = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, config.offset_translation),
@@ -123,17 +137,23 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
     let mut ws = Workspace::new();
     for offset in [false, true] {
         for &variant in &config.variants {
-            let params = IcpParams { variant, ..config.icp };
-            let (mut rt, mut rr, mut times, mut its, mut points) = (Vec::new(), Vec::new(), 0.0, 0.0, 0.0);
+            let params = IcpParams {
+                variant,
+                ..config.icp
+            };
+            let (mut rt, mut rr, mut times, mut its, mut points) =
+                (Vec::new(), Vec::new(), 0.0, 0.0, 0.0);
             let mut rejected = 0;
             for (iso_s_o, p_s) in &scans {
                 let iso_o_s = iso_s_o.inverse();
                 let h = if offset { h_v } else { Isometry3::identity() };
                 let o_p_v: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * (h * p)).collect(); // (3.30), (3.31)
                 let start = Instant::now();
-                let mut reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?;
+                let mut reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws)
+                    .map_err(|e| setup(&e))?;
                 for _ in 1..config.timing_repeats {
-                    reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws).map_err(|e| setup(&e))?;
+                    reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws)
+                        .map_err(|e| setup(&e))?;
                 }
                 times += start.elapsed().as_secs_f64() / config.timing_repeats.max(1) as f64;
                 its += reg.iterations as f64;
@@ -145,7 +165,9 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
                 // (3.34): H_E maps O P_S onto O P̂_S.
                 let h_e = reg.transform * iso_o_s * h * *iso_s_o;
                 let o_p_s: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * p).collect();
-                let m = Point3::from(o_p_s.iter().map(|p| p.coords).sum::<Vector3<f64>>() / o_p_s.len() as f64);
+                let m = Point3::from(
+                    o_p_s.iter().map(|p| p.coords).sum::<Vector3<f64>>() / o_p_s.len() as f64,
+                );
                 rt.push(scanservo_icp::translation_metric(&h_e, &m)); // (3.33), (3.17)
                 rr.push(scanservo_icp::rotation_metric(&h_e).to_degrees()); // (3.18)
             }
@@ -176,23 +198,53 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     }
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
-    let s = if v.len() > 1 { (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
+    let s = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
     (m, s)
 }
-
 
 impl IcpStudy {
     /// The table in the layout of Tables 3.4 and 3.5.
     pub fn table(&self) -> String {
         let mut s = String::new();
         for offset in [false, true] {
-            s += if offset { "Table 3.5: with offset Tz(-5 mm) Ry(2 deg)\n" } else { "Table 3.4: without offset\n" };
-            s += &format!("{:<7} {:>11} {:>6} {:>12} {:>12} {:>12} {:>12} {:>9} {:>7}\n", "name", "time", "iter", "mean r_T", "std r_T", "mean r_R", "std r_R", "rejected", "points");
-            s += &format!("{:<7} {:>11} {:>6} {:>12} {:>12} {:>12} {:>12} {:>9} {:>7}\n", "", "ms", "1", "m", "m", "deg", "deg", "", "");
+            s += if offset {
+                "Table 3.5: with offset Tz(-5 mm) Ry(2 deg)\n"
+            } else {
+                "Table 3.4: without offset\n"
+            };
+            s += &format!(
+                "{:<7} {:>11} {:>6} {:>12} {:>12} {:>12} {:>12} {:>9} {:>7}\n",
+                "name",
+                "time",
+                "iter",
+                "mean r_T",
+                "std r_T",
+                "mean r_R",
+                "std r_R",
+                "rejected",
+                "points"
+            );
+            s += &format!(
+                "{:<7} {:>11} {:>6} {:>12} {:>12} {:>12} {:>12} {:>9} {:>7}\n",
+                "", "ms", "1", "m", "m", "deg", "deg", "", ""
+            );
             for r in self.rows.iter().filter(|r| r.offset == offset) {
                 s += &format!(
                     "{:<7} {:>11.4} {:>6.2} {:>12.2e} {:>12.2e} {:>12.2e} {:>12.2e} {:>5}/{:<3} {:>7.0}\n",
-                    r.variant, r.mean_time_s * 1e3, r.mean_iterations, r.mean_r_t_m, r.std_r_t_m, r.mean_r_r_deg, r.std_r_r_deg, r.rejected, r.runs, r.mean_points
+                    r.variant,
+                    r.mean_time_s * 1e3,
+                    r.mean_iterations,
+                    r.mean_r_t_m,
+                    r.std_r_t_m,
+                    r.mean_r_r_deg,
+                    r.std_r_r_deg,
+                    r.rejected,
+                    r.runs,
+                    r.mean_points
                 );
             }
             s += "\n";
@@ -237,7 +289,10 @@ pub fn beam_study(base: &crate::Scenario, beams: &[usize]) -> crate::Result<Vec<
             let scene = crate::Scene::new(&s)?;
             let r = crate::simulate(&scene, |_| true);
             if let Some(e) = r.error {
-                return Err(crate::SimError::Failed { time: r.summary.sim_time_s, reason: format!("{n} beams: {e}") });
+                return Err(crate::SimError::Failed {
+                    time: r.summary.sim_time_s,
+                    reason: format!("{n} beams: {e}"),
+                });
             }
             let icp = &r.recording.icp;
             let runs = icp.len().max(1) as f64;
