@@ -46,8 +46,10 @@ fn control(c: &mut Criterion) {
                 &model,
                 &mut data,
                 &setup,
-                black_box(&q),
-                black_box(&qd),
+                JointState {
+                    q: black_box(&q),
+                    qd: black_box(&qd),
+                },
                 &desired,
                 None,
             )
@@ -61,8 +63,10 @@ fn control(c: &mut Criterion) {
                 &model,
                 &mut data,
                 &setup,
-                black_box(&q),
-                black_box(&qd),
+                JointState {
+                    q: black_box(&q),
+                    qd: black_box(&qd),
+                },
                 &desired,
                 Some(&estimate),
             )

@@ -1,20 +1,23 @@
 #!/usr/bin/env bash
-# Runs every test of scanservo: the Rust workspace (unit, integration and doc tests) and,
-# once the Python package exists, its pytest suite against a freshly built wheel.
+# Runs every check and test of scanservo: formatting, clippy and rustdoc (fail in seconds on
+# a slip), the Rust workspace (unit, integration and doc tests), then the Python package's
+# pytest suite against a freshly built wheel.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo test --workspace
-# The benches must still build (no timing is checked in tests).
-cargo bench --workspace --no-run
+cargo fmt --all --check
+cargo clippy --workspace --all-targets --locked -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 
-if [ -f py/pyproject.toml ]; then
-  venv=target/test-venv
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --upgrade pip
-  "$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib
-  # Share the Rust build with the workspace.
-  CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
-  # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
-  SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests
-fi
+cargo test --locked
+# The benches must still build (no timing is checked in tests).
+cargo bench --locked --no-run
+
+venv=target/test-venv
+python3 -m venv "$venv"
+"$venv/bin/pip" install --quiet --upgrade pip
+"$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib
+# Share the Rust build (and the one Cargo.lock) with the workspace.
+CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
+# The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
+SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests

@@ -12,3 +12,12 @@ pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
 pub use scanservo_scanner as scanner;
 pub use scanservo_sim as sim;
+
+// The Rust examples of the README and the docs compile as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeExamples;
+
+#[cfg(doctest)]
+#[doc = include_str!("../docs/icp.md")]
+struct IcpDocExamples;

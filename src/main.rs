@@ -82,20 +82,6 @@ fn write_json(
     Ok(path)
 }
 
-/// CPU time the hypervisor has withheld from this (virtual) machine since boot, in seconds:
-/// the `steal` field of the `cpu` line of `/proc/stat` (all CPUs together), which Linux
-/// counts in USER_HZ ticks of 1/100 s. `None` where there is no such file or field.
-fn cpu_steal_s() -> Option<f64> {
-    steal_from_proc_stat(&std::fs::read_to_string("/proc/stat").ok()?)
-}
-
-fn steal_from_proc_stat(stat: &str) -> Option<f64> {
-    // cpu user nice system idle iowait irq softirq steal ...
-    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
-    let ticks: f64 = line.split_whitespace().nth(8)?.parse().ok()?;
-    Some(ticks / 100.0)
-}
-
 fn print_summary(s: &Summary) {
     println!(
         "preset {}  seed {}  simulated {:.2} s in {:.2} s ({:.1}x real time)",
@@ -196,7 +182,6 @@ fn main() -> anyhow::Result<()> {
                 Some(McapRecorder::create(&out.join("run.mcap"))?)
             };
             let started = Instant::now();
-            let steal_before = cpu_steal_s();
             let result = simulate_with(&scene, mcap.as_mut(), |f| {
                 let pct = (f * 100.0) as i64;
                 if bar && pct != last {
@@ -218,9 +203,6 @@ fn main() -> anyhow::Result<()> {
                 }
                 !interrupted.load(Ordering::Relaxed)
             });
-            let steal = steal_before
-                .zip(cpu_steal_s())
-                .map(|(before, after)| after - before);
             if bar {
                 eprintln!();
             }
@@ -233,15 +215,6 @@ fn main() -> anyhow::Result<()> {
             scanservo::sim::write_errors_plot(&result.recording, &title, &out.join("errors.png"))?;
             if !quiet {
                 print_summary(&result.summary);
-                // On a shared virtual machine the wall time includes waiting for a physical
-                // CPU; say so when it was more than a little.
-                if let Some(steal) =
-                    steal.filter(|&st| st > 0.02 * result.summary.wall_time_s.max(1.0))
-                {
-                    eprintln!(
-                        "note: during the run the hypervisor withheld {steal:.2} s of CPU time from this machine (`steal` in /proc/stat, all CPUs together): the wall time is longer than the code's own cost"
-                    );
-                }
                 eprintln!(
                     "written {}, recording.json, errors.png{}",
                     summary_path.display(),
@@ -311,18 +284,4 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::steal_from_proc_stat;
-
-    #[test]
-    fn steal_is_the_eighth_number_of_the_cpu_line() {
-        let stat = "cpu  4834875 24229 164057 2286903 22515 0 4797 150586 0 0\ncpu0 1 2 3 4 5 6 7 8 0 0\nintr 1\n";
-        assert_eq!(steal_from_proc_stat(stat), Some(1505.86));
-        // An older kernel without the field, and no cpu line at all.
-        assert_eq!(steal_from_proc_stat("cpu  1 2 3 4 5 6 7\n"), None);
-        assert_eq!(steal_from_proc_stat("intr 1\n"), None);
-    }
 }

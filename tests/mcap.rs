@@ -69,7 +69,7 @@ fn recording_has_every_topic_with_the_configured_counts() {
         topics["/workpiece"],
         ("foxglove.SceneUpdate".to_string(), 1)
     );
-    assert_eq!(samples, (r.summary.controller_steps + 79) / 80);
+    assert_eq!(samples, r.summary.controller_steps.div_ceil(80));
 }
 
 #[test]
@@ -142,7 +142,10 @@ fn messages_carry_the_recorded_values() {
                 let data = v["data"].as_str().unwrap();
                 let bytes =
                     data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
-                assert!(bytes > 0 && bytes % 12 == 0, "{bytes} bytes of points");
+                assert!(
+                    bytes > 0 && bytes.is_multiple_of(12),
+                    "{bytes} bytes of points"
+                );
                 assert_eq!(v["fields"].as_array().unwrap().len(), 3);
             }
             "/workpiece" => {
@@ -158,7 +161,10 @@ fn messages_carry_the_recorded_values() {
                 let data = model["data"].as_str().unwrap();
                 let bytes =
                     data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
-                assert!(bytes > 84 && (bytes - 84) % 50 == 0, "{bytes} bytes of STL");
+                assert!(
+                    bytes > 84 && (bytes - 84).is_multiple_of(50),
+                    "{bytes} bytes of STL"
+                );
             }
             _ => {}
         }

@@ -10,7 +10,7 @@ use numpy::ndarray::{Dimension, Ix1, Ix2};
 use numpy::{AllowTypeChange, Element, IntoPyArray, PyArray1, PyArray2, PyArrayLike};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::types::PyDict;
 
 use rand::SeedableRng;
 
@@ -99,7 +99,7 @@ fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {
 }
 
 /// A 4x4 homogeneous transform into an isometry (rotation re-orthonormalised).
-fn pose(a: &F2<'_>, name: &str) -> PyResult<Isometry3<f64>> {
+fn isometry(a: &F2<'_>, name: &str) -> PyResult<Isometry3<f64>> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
         return Err(value_err(format!(
@@ -264,6 +264,9 @@ impl Mesh {
     }
 }
 
+/// The points (N, 3) of a profile and the indices of the beams they came from.
+type PointsAndBeams<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>);
+
 /// The 2D laser line scanner (Table 2.2 defaults).
 #[pyclass(module = "scanservo._native", frozen)]
 struct LineScanner {
@@ -304,8 +307,8 @@ impl LineScanner {
         mesh: &Mesh,
         pose_sensor_object: F2<'py>,
         seed: Option<u64>,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
-        let iso = pose(&pose_sensor_object, "pose_sensor_object")?;
+    ) -> PyResult<PointsAndBeams<'py>> {
+        let iso = isometry(&pose_sensor_object, "pose_sensor_object")?;
         let target = mesh.scan_target()?;
         let profile = py
             .detach(|| match seed {
@@ -330,7 +333,7 @@ impl LineScanner {
 struct Registration {
     transform: Py<PyArray2<f64>>,
     iterations: usize,
-    status: String,
+    status: &'static str,
     rms: f64,
     num_correspondences: usize,
     eigenvalues: Py<PyArray1<f64>>,
@@ -354,18 +357,26 @@ struct IcpTarget {
     target: Arc<icp::Target>,
 }
 
-fn parse_variant(name: &str) -> PyResult<icp::Variant> {
-    Ok(match name {
-        "approx_point_to_plane" => icp::Variant::ApproxPointToPlane,
-        "exact_point_to_plane" => icp::Variant::ExactPointToPlane,
-        "exact_point_to_point" => icp::Variant::ExactPointToPoint,
-        "refined_point_to_plane" => icp::Variant::RefinedPointToPlane,
-        _ => {
-            return Err(value_err(format!(
-                "`variant` {name:?}: one of approx_point_to_plane, exact_point_to_plane, exact_point_to_point, refined_point_to_plane"
+/// `IcpParams` from keyword arguments: the keys are the Rust field names, anything not given
+/// keeps the Rust default (serde's `default`), an unknown key is a TypeError as for any
+/// unexpected keyword.
+fn icp_params(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<icp::IcpParams> {
+    let Some(kwargs) = kwargs else {
+        return Ok(icp::IcpParams::default());
+    };
+    let known = pythonize::pythonize(kwargs.py(), &icp::IcpParams::default())?;
+    for key in kwargs.keys() {
+        if !known.contains(&key)? {
+            return Err(PyTypeError::new_err(format!(
+                "register() got an unexpected keyword argument {key}; the ICP parameters are {}",
+                known.cast::<PyDict>()?.keys()
             )));
         }
-    })
+    }
+    let params: icp::IcpParams = pythonize::depythonize(kwargs.as_any())
+        .map_err(|e| value_err(format!("ICP parameters: {e}")))?;
+    params.validate().map_err(value_err)?;
+    Ok(params)
 }
 
 #[pymethods]
@@ -402,39 +413,25 @@ impl IcpTarget {
     }
 
     /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
-    #[pyo3(signature = (points, initial = None, variant = "approx_point_to_plane", max_iterations = 6, min_step_translation = 100e-6, min_step_rotation_deg = 0.1, max_translation = 0.05, max_rotation_deg = 5.0, max_correspondence_distance = f64::INFINITY))]
-    #[allow(clippy::too_many_arguments)]
+    /// `params` are the fields of the Rust `IcpParams` (angles in radians), each defaulting
+    /// to the Rust default.
+    #[pyo3(signature = (points, initial = None, **params))]
     fn register(
         &self,
         py: Python<'_>,
         points: F2<'_>,
         initial: Option<F2<'_>>,
-        variant: &str,
-        max_iterations: usize,
-        min_step_translation: f64,
-        min_step_rotation_deg: f64,
-        max_translation: f64,
-        max_rotation_deg: f64,
-        max_correspondence_distance: f64,
+        params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Registration> {
         let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?
             .into_iter()
             .map(Point3::from)
             .collect();
         let init = match &initial {
-            Some(a) => pose(a, "initial")?,
+            Some(a) => isometry(a, "initial")?,
             None => Isometry3::identity(),
         };
-        let params = icp::IcpParams {
-            variant: parse_variant(variant)?,
-            max_iterations,
-            min_step_translation,
-            min_step_rotation: min_step_rotation_deg.to_radians(),
-            max_translation,
-            max_rotation: max_rotation_deg.to_radians(),
-            max_correspondence_distance,
-            ..icp::IcpParams::default()
-        };
+        let params = icp_params(params)?;
         let target = self.target.clone();
         // One workspace per calling thread, reused: no allocation per call once warm, and
         // threads registering at once never wait for each other.
@@ -450,7 +447,7 @@ impl IcpTarget {
         Ok(Registration {
             transform: matrix4(py, &r.transform).unbind(),
             iterations: r.iterations,
-            status: r.status.name().to_string(),
+            status: r.status.name(),
             rms: r.rms,
             num_correspondences: r.num_correspondences,
             eigenvalues: r.eigenvalues.to_vec().into_pyarray(py).unbind(),
@@ -471,26 +468,55 @@ fn kin_err(e: kin::KinematicsError) -> PyErr {
 }
 
 impl Robot {
-    fn data(&self) -> kin::Data {
-        kin::Data::new(&self.model)
-    }
     fn q(&self, a: &F1<'_>, name: &str) -> PyResult<Vec<f64>> {
         vector(a, name, self.model.nq())
     }
+    /// Runs `f` on a fresh `Data` with the GIL released.
+    fn compute<R: Send>(
+        &self,
+        py: Python<'_>,
+        f: impl FnOnce(&kin::Model, &mut kin::Data) -> kin::Result<R> + Send,
+    ) -> PyResult<R> {
+        let model = &*self.model;
+        py.detach(|| f(model, &mut kin::Data::new(model)))
+            .map_err(kin_err)
+    }
+}
+
+fn vector_out<'py>(py: Python<'py>, v: &nalgebra::DVector<f64>) -> Bound<'py, PyArray1<f64>> {
+    v.as_slice().to_vec().into_pyarray(py)
+}
+
+fn matrix_out<'py, R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>>(
+    py: Python<'py>,
+    m: &nalgebra::Matrix<f64, R, C, S>,
+) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
 }
 
 #[pymethods]
 impl Robot {
+    /// The KUKA LBR iiwa 14 R820 of the thesis's Table 2.1 (Rust: `Model::iiwa14`).
     #[staticmethod]
     fn iiwa14() -> Self {
         Self {
             model: Arc::new(kin::Model::iiwa14()),
         }
     }
+    /// The serial chain from link `base` to link `tip` of a URDF file (Rust:
+    /// `Model::from_urdf_file`).
     #[staticmethod]
-    fn from_urdf(path: std::path::PathBuf, base: &str, tip: &str) -> PyResult<Self> {
+    fn from_urdf(
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        base: &str,
+        tip: &str,
+    ) -> PyResult<Self> {
+        let model = py
+            .detach(|| kin::Model::from_urdf_file(&path, base, tip))
+            .map_err(kin_err)?;
         Ok(Self {
-            model: Arc::new(kin::Model::from_urdf_file(&path, base, tip).map_err(kin_err)?),
+            model: Arc::new(model),
         })
     }
     /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
@@ -504,33 +530,28 @@ impl Robot {
             ),
         })
     }
+    /// Number of joints.
     #[getter]
     fn nq(&self) -> usize {
         self.model.nq()
     }
-    /// Flange pose (4x4) in the base.
+    /// Flange pose (4x4) in the base (Rust: `tip_pose`).
     fn fk<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
-        let iso = kin::tip_pose(&self.model, &mut self.data(), &q).map_err(kin_err)?;
+        let iso = self.compute(py, |m, d| kin::tip_pose(m, d, &q))?;
         Ok(matrix4(py, &iso))
     }
-    /// Geometric Jacobian (6 x n, rows [linear; angular], base axes) of the flange.
+    /// Geometric Jacobian (6 x n, rows [linear; angular], base axes) of the flange (Rust:
+    /// `frame_jacobian` of the tip, `Reference::BaseAligned`).
     fn jacobian<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
-        let mut d = self.data();
-        kin::frame_jacobian(
-            &self.model,
-            &mut d,
-            &q,
-            self.model.tip,
-            kin::Reference::BaseAligned,
-        )
-        .map_err(kin_err)?;
-        Ok(
-            Array2::from_shape_fn((6, self.model.nq()), |(i, j)| d.jacobian[(i, j)])
-                .into_pyarray(py),
-        )
+        let j = self.compute(py, |m, d| {
+            kin::frame_jacobian(m, d, &q, m.tip, kin::Reference::BaseAligned)?;
+            Ok(d.jacobian.clone())
+        })?;
+        Ok(matrix_out(py, &j))
     }
+    /// Inverse dynamics: the torques for accelerations `qdd` at (q, qd).
     fn rnea<'py>(
         &self,
         py: Python<'py>,
@@ -539,26 +560,22 @@ impl Robot {
         qdd: F1<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, qdd) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&qdd, "qdd")?);
-        Ok(kin::rnea(&self.model, &mut self.data(), &q, &qd, &qdd)
-            .map_err(kin_err)?
-            .as_slice()
-            .to_vec()
-            .into_pyarray(py))
+        let tau = self.compute(py, |m, d| kin::rnea(m, d, &q, &qd, &qdd).cloned())?;
+        Ok(vector_out(py, &tau))
     }
+    /// Joint-space mass matrix M(q) (Rust: `crba`).
     fn mass_matrix<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
-        let mut d = self.data();
-        let m = kin::crba(&self.model, &mut d, &q).map_err(kin_err)?;
-        Ok(Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py))
+        let mass = self.compute(py, |m, d| kin::crba(m, d, &q).cloned())?;
+        Ok(matrix_out(py, &mass))
     }
+    /// Gravity torques g(q).
     fn gravity<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let q = self.q(&q, "q")?;
-        Ok(kin::gravity(&self.model, &mut self.data(), &q)
-            .map_err(kin_err)?
-            .as_slice()
-            .to_vec()
-            .into_pyarray(py))
+        let g = self.compute(py, |m, d| kin::gravity(m, d, &q).cloned())?;
+        Ok(vector_out(py, &g))
     }
+    /// Coriolis, centrifugal and gravity torques C(q, qd) qd + g(q).
     fn nonlinear_effects<'py>(
         &self,
         py: Python<'py>,
@@ -566,14 +583,10 @@ impl Robot {
         qd: F1<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd) = (self.q(&q, "q")?, self.q(&qd, "qd")?);
-        Ok(
-            kin::nonlinear_effects(&self.model, &mut self.data(), &q, &qd)
-                .map_err(kin_err)?
-                .as_slice()
-                .to_vec()
-                .into_pyarray(py),
-        )
+        let h = self.compute(py, |m, d| kin::nonlinear_effects(m, d, &q, &qd).cloned())?;
+        Ok(vector_out(py, &h))
     }
+    /// Joint accelerations for torques `tau` at (q, qd).
     fn forward_dynamics<'py>(
         &self,
         py: Python<'py>,
@@ -582,60 +595,60 @@ impl Robot {
         tau: F1<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let (q, qd, tau) = (self.q(&q, "q")?, self.q(&qd, "qd")?, self.q(&tau, "tau")?);
-        Ok(
-            kin::forward_dynamics(&self.model, &mut self.data(), &q, &qd, &tau)
-                .map_err(kin_err)?
-                .as_slice()
-                .to_vec()
-                .into_pyarray(py),
-        )
+        let qdd = self.compute(py, |m, d| {
+            kin::forward_dynamics(m, d, &q, &qd, &tau).cloned()
+        })?;
+        Ok(vector_out(py, &qdd))
     }
-    /// Joint positions putting the flange at `pose` (4x4), from `q0`.
+    /// Joint positions putting the flange at `pose` (4x4), from `q0` (Rust:
+    /// `inverse_kinematics` with the default `IkParams`, null space toward q = 0).
     fn ik<'py>(
         &self,
         py: Python<'py>,
-        pose_: F2<'py>,
+        pose: F2<'py>,
         q0: F1<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let target = pose(&pose_, "pose")?;
+        let target = isometry(&pose, "pose")?;
         let q0 = self.q(&q0, "q0")?;
-        let model = self.model.clone();
-        let q = py
-            .detach(|| {
-                kin::inverse_kinematics(
-                    &model,
-                    &mut kin::Data::new(&model),
-                    model.tip,
-                    &target,
-                    &q0,
-                    None,
-                    &kin::IkParams::default(),
-                )
-            })
-            .map_err(kin_err)?;
-        Ok(q.as_slice().to_vec().into_pyarray(py))
+        let q = self.compute(py, |m, d| {
+            kin::inverse_kinematics(m, d, m.tip, &target, &q0, None, &kin::IkParams::default())
+        })?;
+        Ok(vector_out(py, &q))
     }
 }
 
-/// The default scenario of a preset as TOML text.
+/// The scenario of a preset as a nested dict (the CLI's `scanservo config`).
 #[pyfunction]
 #[pyo3(signature = (preset = "estimation"))]
-fn default_config_toml(preset: &str) -> PyResult<String> {
-    Ok(sim::Scenario::preset(preset).map_err(value_err)?.to_toml())
+fn default_config<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'py, PyAny>> {
+    let scenario = sim::Scenario::preset(preset).map_err(value_err)?;
+    Ok(pythonize::pythonize(py, &scenario)?)
 }
 
-/// Runs the closed loop; returns (summary JSON, dict of the recorded series as numpy arrays
-/// handed over without copying, list of per-ICP-run dicts). Interruptible.
+/// The Rust defaults of the ICP parameters (`IcpParams::default()`, thesis Table 3.3) as a
+/// dict: the keyword arguments of `IcpTarget.register`.
 #[pyfunction]
-#[pyo3(signature = (config_toml = None, preset = "estimation", mcap = None))]
+fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    Ok(pythonize::pythonize(py, &icp::IcpParams::default())?)
+}
+
+/// Runs the closed loop; returns (summary dict, dict of the recorded series as numpy arrays
+/// handed over without copying, list of per-ICP-run dicts). `config` holds keys on top of
+/// the preset, as plain Python values. Interruptible.
+#[pyfunction]
+#[pyo3(signature = (config = None, preset = "estimation", mcap = None))]
 fn simulate_native<'py>(
     py: Python<'py>,
-    config_toml: Option<&str>,
+    config: Option<&Bound<'py, PyDict>>,
     preset: &str,
     mcap: Option<std::path::PathBuf>,
-) -> PyResult<(String, Bound<'py, PyDict>, Bound<'py, PyList>)> {
-    let scenario = match config_toml {
-        Some(t) => sim::Scenario::from_toml(t, preset),
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>, Bound<'py, PyAny>)> {
+    let scenario = match config {
+        Some(c) => {
+            let table: toml::Table = pythonize::depythonize(c.as_any())
+                .map_err(|e| value_err(format!("`config`: {e}")))?;
+            sim::Scenario::from_table(table, preset)
+        }
         None => sim::Scenario::preset(preset),
     }
     .map_err(value_err)?;
@@ -665,7 +678,7 @@ fn simulate_native<'py>(
     if let Some(e) = &result.error {
         return Err(PyRuntimeError::new_err(e.clone()));
     }
-    let summary = serde_json::to_string(&result.summary).map_err(value_err)?;
+    let summary = pythonize::pythonize(py, &result.summary)?;
     let r = result.recording;
     let series = PyDict::new(py);
     let columns = [
@@ -690,16 +703,7 @@ fn simulate_native<'py>(
         let array = Array2::from_shape_vec((n, 7), flat).map_err(value_err)?;
         series.set_item(name, array.into_pyarray(py))?;
     }
-    let icp = PyList::empty(py);
-    for run in r.icp {
-        let d = PyDict::new(py);
-        d.set_item("time_s", run.time_s)?;
-        d.set_item("points", run.points)?;
-        d.set_item("iterations", run.iterations)?;
-        d.set_item("status", run.status)?;
-        d.set_item("latency_us", run.latency_us)?;
-        icp.append(d)?;
-    }
+    let icp = pythonize::pythonize(py, &r.icp)?;
     Ok((summary, series, icp))
 }
 
@@ -720,24 +724,25 @@ fn sensor_poses<'py>(py: Python<'py>, count: usize) -> PyResult<Bound<'py, numpy
         .into_pyarray(py))
 }
 
-/// The §3.4 study as JSON.
+/// The §3.4 study (Tables 3.4 and 3.5) as a dict (the CLI's icp_study.json).
 #[pyfunction]
-fn icp_study_json(py: Python<'_>) -> PyResult<String> {
+fn icp_study(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     let study = py
         .detach(|| sim::icp_study(&sim::IcpStudyConfig::default()))
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    serde_json::to_string(&study).map_err(value_err)
+    Ok(pythonize::pythonize(py, &study)?)
 }
 
-/// The §5.6 beam study (640, 320, 160, 80 beams) as JSON.
+/// The §5.6 beam study (640, 320, 160, 80 beams): one dict per row (the CLI's
+/// beam_study.json).
 #[pyfunction]
 #[pyo3(signature = (preset = "estimation"))]
-fn beam_study_json(py: Python<'_>, preset: &str) -> PyResult<String> {
+fn beam_study<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'py, PyAny>> {
     let base = sim::Scenario::preset(preset).map_err(value_err)?;
     let rows = py
         .detach(|| sim::beam_study(&base, &[640, 320, 160, 80]))
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    serde_json::to_string(&rows).map_err(value_err)
+    Ok(pythonize::pythonize(py, &rows)?)
 }
 
 #[pymodule]
@@ -747,10 +752,14 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<IcpTarget>()?;
     m.add_class::<Registration>()?;
     m.add_class::<Robot>()?;
-    m.add_function(wrap_pyfunction!(default_config_toml, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("PRESETS", sim::PRESETS.to_vec())?;
+    m.add("ICP_STATUSES", icp::Status::ALL.map(|s| s.name()).to_vec())?;
+    m.add_function(wrap_pyfunction!(default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(icp_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_native, m)?)?;
-    m.add_function(wrap_pyfunction!(icp_study_json, m)?)?;
+    m.add_function(wrap_pyfunction!(icp_study, m)?)?;
     m.add_function(wrap_pyfunction!(sensor_poses, m)?)?;
-    m.add_function(wrap_pyfunction!(beam_study_json, m)?)?;
+    m.add_function(wrap_pyfunction!(beam_study, m)?)?;
     Ok(())
 }

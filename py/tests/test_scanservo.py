@@ -1,6 +1,10 @@
 """The Python package against the Rust side on fixed cases, and its error handling."""
 
+import ast
 import json
+import pathlib
+import sys
+import threading
 
 import numpy as np
 import pytest
@@ -49,7 +53,7 @@ def test_icp_recovers_a_known_transform_with_exact_and_refined_variants():
     inv = np.linalg.inv(truth)
     src = pts @ inv[:3, :3].T + inv[:3, 3]
     for variant in ["exact_point_to_plane", "refined_point_to_plane"]:
-        r = target.register(src, variant=variant, max_iterations=30, min_step_translation=1e-13, min_step_rotation_deg=1e-12)
+        r = target.register(src, variant=variant, max_iterations=30, min_step_translation=1e-13, min_step_rotation=1e-14)
         assert r.status == "converged", r
         assert np.allclose(r.transform, truth, atol=1e-9)
     r = target.register(src)
@@ -218,3 +222,115 @@ def test_two_threads_register_at_once():
         sys.setswitchinterval(old)
     switches = sum(a != b for a, b in zip(log, log[1:]))
     assert len(log) == 40 and switches >= 5, "".join(log)
+
+
+def _profile_in_o(mesh, shift):
+    """A noisy profile of the workpiece from the §3.4 study's fourth sensor pose, in O, and a
+    guess `shift` (m along x) off the truth."""
+    pose_s_o = scanservo.sensor_poses(10)[3]
+    pts, _ = scanservo.LineScanner().scan(mesh, pose_s_o, seed=7)
+    pose_o_s = np.linalg.inv(pose_s_o)
+    guess = np.eye(4)
+    guess[0, 3] = shift
+    return pts @ pose_o_s[:3, :3].T + pose_o_s[:3, 3], guess
+
+
+def test_register_takes_every_icp_parameter_with_the_rust_defaults():
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    target = scanservo.IcpTarget(mesh)
+    src, guess = _profile_in_o(mesh, 0.0004)
+    scenario_icp = scanservo.default_config("estimation")["icp"]
+    defaults = scanservo.icp_defaults()
+    assert set(scenario_icp) == set(defaults)
+    # The scenario's ICP is the default one with the prior (and its damping) of the presets.
+    assert {k for k in defaults if defaults[k] != scenario_icp[k]} == {"prior"}
+    assert scenario_icp["prior"] == 1e-3 and scenario_icp["damping"] == 3.0
+    ours = target.register(src, guess, prior=1e-3, damping=3)
+    scenarios = target.register(src, guess, **scenario_icp)
+    assert ours.status == scenarios.status == "converged"
+    assert np.array_equal(ours.transform, scenarios.transform) and ours.rms == scenarios.rms
+    # The keywords reach Rust: without the prior, or with another kernel, the answer moves.
+    plain = target.register(src, guess, damping=3)
+    assert np.array_equal(plain.transform, target.register(src, guess).transform)
+    assert not np.array_equal(plain.transform, ours.transform)
+    huber = target.register(src, guess, robust={"kind": "huber", "k": 2e-5})
+    assert not np.array_equal(huber.transform, plain.transform)
+    # Angles in radians, as in Rust: a 1e-3 deg cap on the rotation rejects a 0.4 mm guess.
+    capped = target.register(src, guess, max_rotation=np.radians(1e-3), max_translation=1e-5)
+    assert capped.status in ("rejected_rotation", "rejected_translation")
+    assert target.register(src, guess, min_points=10_000).status == "too_few_points"
+    with pytest.raises(TypeError, match="max_rotation_deg"):
+        target.register(src, guess, max_rotation_deg=5.0)
+    with pytest.raises(ValueError, match="variant"):
+        target.register(src, guess, variant="nearest")
+    with pytest.raises(ValueError):
+        target.register(src, guess, max_iterations=0)
+
+
+def test_stub_literals_match_the_native_module():
+    stub = pathlib.Path(scanservo.__file__).with_name("_native.pyi").read_text()
+    literals = {}
+    for node in ast.parse(stub).body:
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Subscript):
+            name = node.targets[0].id
+            elts = node.value.slice.elts if isinstance(node.value.slice, ast.Tuple) else [node.value.slice]
+            literals[name] = [e.value for e in elts]
+    assert literals["Status"] == scanservo.ICP_STATUSES
+    assert literals["Preset"] == list(scanservo.PRESETS)
+    target = scanservo.IcpTarget(np.eye(3), np.array([[0, 1, 2]]))
+    for variant in literals["Variant"]:
+        assert target.register(np.eye(3), variant=variant).status == "too_few_points"
+    for tessellation in literals["Tessellation"]:
+        assert len(scanservo.Mesh.workpiece(triangles=1000, tessellation=tessellation)) > 500
+
+
+def test_version_is_the_crates_version():
+    cargo = (pathlib.Path(__file__).resolve().parents[2] / "Cargo.toml").read_text()
+    assert f'version = "{scanservo.__version__}"' in cargo
+
+
+def test_paths_may_be_pathlib(tmp_path):
+    mesh = scanservo.Mesh.workpiece(triangles=2_000)
+    path = tmp_path / "part.stl"
+    mesh.save_stl(path, scale=1e3)
+    back = scanservo.Mesh.load(path, scale=1e-3)
+    assert len(back) == len(mesh)
+    assert np.allclose(np.sort(back.vertices, axis=0), np.sort(mesh.vertices, axis=0), atol=1e-9)
+    urdf = pathlib.Path(__file__).resolve().parents[2] / "crates" / "kinematics" / "data" / "iiwa14.urdf"
+    robot = scanservo.Robot.from_urdf(urdf, "iiwa_link_0", "iiwa_link_ee")
+    assert robot.nq == 7
+
+
+def test_two_threads_call_fk_at_once():
+    robot = scanservo.Robot.iiwa14()
+    log = []
+    qs = np.random.default_rng(3).uniform(-1, 1, (2000, 7))
+
+    def work(name):
+        for q in qs:
+            robot.fk(q)
+            log.append(name)
+
+    # As in the register test below: with a huge switch interval the GIL changes hands only
+    # where a call releases it.
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)
+    try:
+        threads = [threading.Thread(target=work, args=(n,)) for n in "AB"]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(old)
+    switches = sum(a != b for a, b in zip(log, log[1:]))
+    assert len(log) == 4000 and switches >= 5, switches
+
+
+def test_config_takes_numpy_values_and_names_bad_ones():
+    short = {"trajectory": {"length": np.float64(0.01)}, "loop": {"settle_time": 0.1}}
+    short["robot"] = {"model_error_d_y": np.full(7, 0.001)}
+    r = scanservo.simulate(short, preset="no-estimation")
+    assert 1.0 < r.summary["max_model_error_mm"] < 20.0
+    with pytest.raises(TypeError, match="robot.model_error_d_y"):
+        scanservo.simulate({"robot": {"model_error_d_y": object()}}, preset="no-estimation")

@@ -27,6 +27,16 @@ pub struct Setup {
     pub flange: FrameId,
 }
 
+/// The measured joint state the controller acts on: positions q and velocities q̇ (rad,
+/// rad/s; m, m/s for prismatic joints).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointState<'a> {
+    /// Joint positions q.
+    pub q: &'a [f64],
+    /// Joint velocities q̇.
+    pub qd: &'a [f64],
+}
+
 /// The system output y: pose of T in O and its derivatives (4.9)-(4.10).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ToolOutput<const N: usize> {
@@ -334,29 +344,27 @@ impl<const N: usize> Controller<N> {
         model: &Model,
         data: &mut Data,
         setup: &Setup,
-        q: &[f64],
-        qd: &[f64],
+        state: JointState<'_>,
         desired: &Desired,
         estimate: Option<&FilteredPose>,
     ) -> Result<&SVector<f64, N>> {
-        scanservo_kinematics::forward_kinematics(model, data, q)?;
-        self.step_after_fk(model, data, setup, q, qd, desired, estimate)
+        scanservo_kinematics::forward_kinematics(model, data, state.q)?;
+        self.step_after_fk(model, data, setup, state, desired, estimate)
     }
 
     /// [`Controller::step`] when `data` already holds
     /// [`scanservo_kinematics::forward_kinematics`] at `q` (the loop needs the nominal
     /// flange pose for the scan anyway; one FK then serves both).
-    #[allow(clippy::too_many_arguments)]
     pub fn step_after_fk(
         &mut self,
         model: &Model,
         data: &mut Data,
         setup: &Setup,
-        q: &[f64],
-        qd: &[f64],
+        state: JointState<'_>,
         desired: &Desired,
         estimate: Option<&FilteredPose>,
     ) -> Result<&SVector<f64, N>> {
+        let JointState { q, qd } = state;
         if q.len() != N {
             return Err(ControlError::JointCount {
                 got: q.len(),

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// What can go wrong building or running the control chain.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ControlError {
     /// The path could not be built.
     #[error("path: {0}")]

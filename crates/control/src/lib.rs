@@ -21,12 +21,12 @@ mod trajectory;
 mod zoh;
 
 pub use controller::{
-    ControlErrors, ControlLaw, Controller, ControllerParams, Gains, Setup, ToolOutput, fuse,
-    orientation_error, tool_output, tool_output_after_fk,
+    ControlErrors, ControlLaw, Controller, ControllerParams, Gains, JointState, Setup, ToolOutput,
+    fuse, orientation_error, tool_output, tool_output_after_fk,
 };
 pub use error::{ControlError, Result};
 pub use filter::{FilteredPose, PoseFilter, PoseFilterParams};
 pub use jet::{Jet, Jet3};
 pub use path::{Path, PathFrame};
 pub use trajectory::{Desired, Trajectory, TrajectoryParams, linear_speed};
-pub use zoh::{DiscreteLti, matrix_exponential};
+pub use zoh::DiscreteLti;

@@ -13,6 +13,9 @@ const MARGIN: usize = 3;
 /// Binomial coefficients C(6, k).
 const C6: [f64; 7] = [1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0];
 
+/// Course points and their surface normals, as `Path::on_surface` marches them.
+type PointsAndNormals = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
+
 /// m-th derivative (m = 0..=5) of the centred uniform quintic B-spline (support [-3, 3]) at
 /// `t`, from its truncated-power form `(1/120) Σ (-1)ᵏ C(6,k) (t + 3 - k)₊⁵`; right-continuous.
 fn bspline5(t: f64, m: usize) -> f64 {
@@ -52,14 +55,13 @@ impl Spline3 {
                 rhs[(i as usize, k)] = values[i as usize][k];
             }
         }
-        let mut row = n;
-        for (knot, m) in [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)] {
+        let end_conditions = [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)];
+        for (row, (knot, m)) in (n..).zip(end_conditions) {
             for j in knot - 3..=knot + 3 {
                 if (-2..=n as i64 + 1).contains(&j) {
                     a[(row, col(j))] = bspline5((knot - j) as f64, m);
                 }
             }
-            row += 1;
         }
         let c = a
             .lu()
@@ -155,7 +157,7 @@ pub struct PathFrame {
     pub d_rotation: Matrix3<f64>,
     /// ∂²R/∂p².
     pub dd_rotation: Matrix3<f64>,
-    /// ω_p with ∂R/∂p = [ω_p]× R (rad/m).
+    /// ω_p with ∂R/∂p = `[ω_p]× R` (rad/m).
     pub omega: Vector3<f64>,
     /// ∂ω_p/∂p (rad/m²).
     pub d_omega: Vector3<f64>,
@@ -256,7 +258,7 @@ impl Path {
                          dir0: Vector3<f64>,
                          count: Option<usize>,
                          reach: f64|
-         -> Result<(Vec<Point3<f64>>, Vec<Vector3<f64>>)> {
+         -> Result<PointsAndNormals> {
             let (mut points, mut normals) = (Vec::new(), Vec::new());
             let (mut last, mut dir, mut covered) = (from, dir0, 0.0);
             while count.map_or(covered < reach, |c| points.len() < c) {

@@ -1,34 +1,9 @@
 //! Zero-order-hold discretisation of continuous LTI systems `ẋ = A x + b u`:
 //! `Φ = exp(A T)`, `Γ = ∫₀ᵀ exp(A t) dt b` (3.26, 4.5), both read off the matrix exponential
-//! of the augmented matrix `[[A, b], [0, 0]] T`.
+//! of the augmented matrix `[[A, b], [0, 0]] T` (nalgebra's `exp`: scaling and squaring
+//! with a Padé approximant).
 
 use nalgebra::{DMatrix, SMatrix, SVector};
-
-/// `exp(m)` by scaling and squaring with a Taylor series (the matrices here are small and
-/// well scaled; the series is run to machine precision after scaling to norm < 0.5).
-pub fn matrix_exponential(m: &DMatrix<f64>) -> DMatrix<f64> {
-    let n = m.nrows();
-    let norm = m.abs().row_sum().max();
-    let squarings = if norm > 0.5 {
-        (norm / 0.5).log2().ceil() as i32
-    } else {
-        0
-    };
-    let scaled = m / 2f64.powi(squarings);
-    let mut result = DMatrix::identity(n, n);
-    let mut term = DMatrix::identity(n, n);
-    for k in 1..40 {
-        term = &term * &scaled / k as f64;
-        result += &term;
-        if term.abs().max() < 1e-18 * result.abs().max() {
-            break;
-        }
-    }
-    for _ in 0..squarings {
-        result = &result * &result;
-    }
-    result
-}
 
 /// A discretised single-input LTI system of order `N`: `x_{k+1} = Φ x_k + Γ u_k`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,7 +26,7 @@ impl<const N: usize> DiscreteLti<N> {
         let mut aug = DMatrix::zeros(N + 1, N + 1);
         aug.view_mut((0, 0), (N, N)).copy_from(&(a * dt));
         aug.view_mut((0, N), (N, 1)).copy_from(&(b * dt));
-        let e = matrix_exponential(&aug);
+        let e = aug.exp();
         let phi = SMatrix::<f64, N, N>::from_fn(|i, j| e[(i, j)]);
         let gamma = SVector::<f64, N>::from_fn(|i, _| e[(i, N)]);
         Self {

@@ -66,8 +66,10 @@ fn run(
                 nominal,
                 &mut dn,
                 &s,
-                q.as_slice(),
-                v.as_slice(),
+                JointState {
+                    q: q.as_slice(),
+                    qd: v.as_slice(),
+                },
                 desired,
                 None,
             )
@@ -148,7 +150,14 @@ fn null_space_torque_adds_no_task_acceleration() {
     let desired = hold(Translation3::new(0.001, 0.0, 0.0) * y.pose);
     let with = *Controller::<7>::new(ControllerParams::pid())
         .unwrap()
-        .step(&m, &mut d, &s, &q, &qd, &desired, None)
+        .step(
+            &m,
+            &mut d,
+            &s,
+            JointState { q: &q, qd: &qd },
+            &desired,
+            None,
+        )
         .unwrap();
     let without = *Controller::<7>::new(ControllerParams {
         null_kd: 0.0,
@@ -156,7 +165,14 @@ fn null_space_torque_adds_no_task_acceleration() {
         ..ControllerParams::pid()
     })
     .unwrap()
-    .step(&m, &mut d, &s, &q, &qd, &desired, None)
+    .step(
+        &m,
+        &mut d,
+        &s,
+        JointState { q: &q, qd: &qd },
+        &desired,
+        None,
+    )
     .unwrap();
     let tau_n = with - without;
     assert!(tau_n.norm() > 1.0, "{tau_n}");

@@ -1,7 +1,7 @@
 //! Zero-order hold against analytic continuous responses, unit DC gain, and the pose filter:
 //! unit quaternions, hemisphere handling and the angular velocity of a constant-rate turn.
 
-use nalgebra::{Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector3};
 use scanservo_control::*;
 
 #[test]
@@ -43,20 +43,6 @@ fn third_order_path_filter_has_unit_dc_gain_and_a_triple_pole_at_minus_10() {
         assert!((x[0] - exact).abs() < 1e-9);
     }
     assert!((x[0] - 1.0).abs() < 1e-6);
-}
-
-#[test]
-fn matrix_exponential_of_a_rotation_generator() {
-    let w = 0.7;
-    let a = nalgebra::DMatrix::from_row_slice(2, 2, &[0.0, -w, w, 0.0]);
-    let e = matrix_exponential(&(a * 3.0));
-    let (s, c) = (3.0 * w as f64).sin_cos();
-    let want = SMatrix::<f64, 2, 2>::new(c, -s, s, c);
-    for i in 0..2 {
-        for j in 0..2 {
-            assert!((e[(i, j)] - want[(i, j)]).abs() < 1e-14);
-        }
-    }
 }
 
 #[test]

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// Invalid input to [`crate::Target::new`] or [`crate::register`].
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum IcpError {
     /// The target has no triangle.
     #[error("the target mesh is empty")]

@@ -18,11 +18,21 @@
 //! let truth = Isometry3::new(Vector3::new(0.002, -0.001, 0.001), Vector3::new(0.01, 0.0, -0.01));
 //! let pts: Vec<Point3<f64>> = (0..200).map(|i| {
 //!     let (a, b) = ((i % 14) as f64 / 15.0, (i / 14) as f64 / 15.0);
-//!     let on = match i % 3 { 0 => Point3::new(a * (1.0 - b), b, 0.0), 1 => Point3::new(0.0, a * (1.0 - b), b), _ => Point3::new(b, 0.0, a * (1.0 - b)) };
+//!     let on = match i % 3 {
+//!         0 => Point3::new(a * (1.0 - b), b, 0.0),
+//!         1 => Point3::new(0.0, a * (1.0 - b), b),
+//!         _ => Point3::new(b, 0.0, a * (1.0 - b)),
+//!     };
 //!     truth.inverse() * on
 //! }).collect();
-//! let params = IcpParams { max_iterations: 20, min_step_translation: 1e-12, min_step_rotation: 1e-12, ..IcpParams::with_variant(Variant::ExactPointToPlane) };
-//! let r = register(&target, &pts, &Isometry3::identity(), &params, &mut Workspace::new()).unwrap();
+//! let params = IcpParams {
+//!     max_iterations: 20,
+//!     min_step_translation: 1e-12,
+//!     min_step_rotation: 1e-12,
+//!     ..IcpParams::with_variant(Variant::ExactPointToPlane)
+//! };
+//! let mut ws = Workspace::new();
+//! let r = register(&target, &pts, &Isometry3::identity(), &params, &mut ws).unwrap();
 //! assert!((r.transform.translation.vector - truth.translation.vector).norm() < 1e-9);
 //! ```
 #![warn(missing_docs)]

@@ -189,7 +189,7 @@ impl IcpParams {
             ("damping", self.damping),
             ("prior", self.prior),
         ] {
-            if !(v >= 0.0) {
+            if v.is_nan() || v < 0.0 {
                 return bad(name, v, "must be non-negative");
             }
         }

@@ -17,6 +17,19 @@ use crate::error::{IcpError, Result};
 use crate::params::{IcpParams, Variant};
 use crate::target::Target;
 
+impl From<Status> for &'static str {
+    fn from(status: Status) -> Self {
+        status.name()
+    }
+}
+
+impl TryFrom<String> for Status {
+    type Error = String;
+    fn try_from(name: String) -> std::result::Result<Self, String> {
+        Self::from_name(&name).ok_or_else(|| format!("unknown ICP status `{name}`"))
+    }
+}
+
 /// Why a registration was rejected (3.21).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum RejectReason {
@@ -26,8 +39,9 @@ pub enum RejectReason {
     Rotation,
 }
 
-/// How a registration ended.
+/// How a registration ended. Serialised as its [`Status::name`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum Status {
     /// A step fell below both minimum tolerances (3.19).
     Converged,
@@ -53,6 +67,19 @@ impl Status {
             Self::TooFewPoints => "too_few_points",
             Self::Degenerate => "degenerate",
         }
+    }
+    /// Every status, in the order of [`Status::name`]'s list.
+    pub const ALL: [Status; 6] = [
+        Self::Converged,
+        Self::MaxIterations,
+        Self::Rejected(RejectReason::Translation),
+        Self::Rejected(RejectReason::Rotation),
+        Self::TooFewPoints,
+        Self::Degenerate,
+    ];
+    /// The status of a [`Status::name`], `None` for any other text.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
     }
     /// True for `Converged` and `MaxIterations`: the transform is an estimate.
     pub fn has_estimate(&self) -> bool {
@@ -332,7 +359,7 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
             let p = &points[i];
             // The preceding scan point and its pair of this iteration (already updated).
             let (before, rest) = pairs.split_at_mut(i);
-            let previous = before.last().map(|prev| (&points[i - 1], &*prev));
+            let previous = before.last().map(|prev| (&points[i - 1], prev));
             let pair = &mut rest[0];
             search(target, params, p, first, previous, pair);
             let r = pair.n.dot(&(pair.q - p));
@@ -517,14 +544,16 @@ fn diagnose(system: &System, params: &IcpParams, out: &mut Registration) -> bool
     let top = eig.eigenvalues[order[5]].max(f64::MIN_POSITIVE);
     for (k, &i) in order.iter().enumerate() {
         out.eigenvalues[k] = eig.eigenvalues[i];
-        out.weak[k] = !(eig.eigenvalues[i] / top >= params.weak_ratio);
+        let ratio = eig.eigenvalues[i] / top;
+        out.weak[k] = ratio.is_nan() || ratio < params.weak_ratio;
         out.eigenvectors.set_column(k, &eig.eigenvectors.column(i));
     }
     out.length_scale = system.scale;
-    let smallest = out.eigenvalues[0];
+    let ratio = out.eigenvalues[0] / top;
     !out.eigenvalues.iter().all(|v| v.is_finite())
-        || !(smallest / top > params.degenerate_ratio)
-        || !(out.eigenvalues[5] > 0.0)
+        || ratio.is_nan()
+        || ratio <= params.degenerate_ratio
+        || out.eigenvalues[5] <= 0.0
 }
 
 /// (3.16) and (3.9): x from the scaled, damped normal equations by Cholesky (a truncated

@@ -91,7 +91,7 @@ impl Target {
             let [a, b, c] = tri.map(|i| vertices[i as usize]);
             let n = (b - a).cross(&(c - a));
             let len = n.norm();
-            if !(len > 0.0) {
+            if len.is_nan() || len == 0.0 {
                 return Err(IcpError::DegenerateTriangle(t));
             }
             normals.push(n / len); // (2.13)
@@ -422,8 +422,9 @@ impl Target {
     /// point to `p`: while the closest point on the current triangle lies on an edge, step to
     /// the neighbour across it; on a vertex, try every triangle around it; inside the face,
     /// try the three edge neighbours. Stops when no candidate is strictly closer, a local
-    /// minimum of the distance, which is the global one for points near a smooth surface. Returns the closest point and its triangle; falls back
-    /// to the BVH after 256 steps (never seen on smooth meshes).
+    /// minimum of the distance, which is the global one for points near a smooth surface.
+    /// Returns the closest point and its triangle; falls back to the BVH after 256 steps
+    /// (never seen on smooth meshes).
     #[inline]
     pub fn walk_closest_point(&self, p: &Vector3<f64>, start: usize) -> (Vector3<f64>, usize) {
         let (mut q, mut feature) = self.closest_on(p, start);

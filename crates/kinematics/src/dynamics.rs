@@ -478,6 +478,8 @@ fn rk4(
 
 /// The stages in `buf` (`data.rk4`, 8 nq long: [`Data::new`] sizes it from the same joint
 /// count that [`check`] compares, so the splits below always fit).
+// The stage buffers are split borrows of `data.rk4` taken out of `data`: a struct for them
+// would only rename the same eight arguments.
 #[allow(clippy::too_many_arguments)]
 fn rk4_stages(
     model: &Model,
@@ -532,23 +534,9 @@ fn rk4_stages(
 /// of dependent operations per column at one division and one multiply-add: for the 7 x 7
 /// mass matrix it is latency, not arithmetic, that costs (about 1.7x faster than a
 /// left-looking Cholesky here).
-pub fn ldlt_solve_in_place(a: &mut nalgebra::DMatrix<f64>, b: &mut DVector<f64>) -> bool {
-    let n = a.nrows();
-    if a.ncols() != n || b.len() != n {
-        return false;
-    }
-    let (a, b) = (a.as_mut_slice(), b.as_mut_slice());
-    // The same code with the size as a constant for the common arms: unrolled, no bounds
-    // checks (about 5x fewer instructions for the iiwa's 7 joints than with a runtime n).
-    match n {
-        7 => ldlt_sized(a, b, 7),
-        6 => ldlt_sized(a, b, 6),
-        _ => ldlt_sized(a, b, n),
-    }
-}
-
-/// [`ldlt_solve_in_place`] on a column-major `n x n` slice; inlined into each call site so
-/// that a constant `n` specialises it.
+///
+/// On a column-major `n x n` slice; inlined into each call site so that a constant `n`
+/// specialises it.
 #[inline(always)]
 fn ldlt_sized(a: &mut [f64], b: &mut [f64], n: usize) -> bool {
     let (a, b) = (&mut a[..n * n], &mut b[..n]);
@@ -612,4 +600,46 @@ pub fn potential_energy(model: &Model, data: &mut Data, q: &[f64]) -> Result<f64
         e -= b.mass * model.gravity.dot(&c.coords);
     }
     Ok(e)
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{DMatrix, DVector};
+
+    use super::ldlt_sized;
+
+    fn solve(a: &mut DMatrix<f64>, b: &mut DVector<f64>) -> bool {
+        let n = a.nrows();
+        assert!(a.ncols() == n && b.len() == n);
+        ldlt_sized(a.as_mut_slice(), b.as_mut_slice(), n)
+    }
+
+    #[test]
+    fn ldlt_rejects_indefinite_matrices() {
+        let mut a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let mut b = DVector::from_column_slice(&[1.0, 1.0]);
+        assert!(!solve(&mut a, &mut b));
+    }
+
+    #[test]
+    fn ldlt_solves_a_known_system() {
+        // A = L Lᵀ with a known L; x known, b = A x.
+        #[rustfmt::skip]
+        let l = DMatrix::from_row_slice(4, 4, &[
+            2.0, 0.0, 0.0, 0.0,
+            0.5, 1.5, 0.0, 0.0,
+            -1.0, 0.25, 3.0, 0.0,
+            0.3, -0.7, 0.2, 0.9,
+        ]);
+        let a0 = &l * l.transpose();
+        let x = DVector::from_column_slice(&[1.0, -2.0, 0.5, 3.0]);
+        let mut a = a0.clone();
+        let mut b = &a0 * &x;
+        assert!(solve(&mut a, &mut b));
+        assert!((b - x).amax() < 1e-13);
+        // L D Lᵀ from the overwritten matrix reproduces A.
+        let d = DMatrix::from_diagonal(&a.diagonal());
+        let unit_l = a.lower_triangle() - &d + DMatrix::identity(4, 4);
+        assert!((&unit_l * d * unit_l.transpose() - a0).amax() < 1e-12);
+    }
 }

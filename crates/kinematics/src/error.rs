@@ -5,6 +5,7 @@ use thiserror::Error;
 /// Everything that can go wrong while building a [`crate::Model`] or calling an algorithm
 /// with inputs of the wrong size.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum KinematicsError {
     /// The URDF text or file could not be parsed.
     #[error("URDF could not be read ({source_name}): {message}")]

@@ -35,8 +35,8 @@ mod urdf;
 pub use data::Data;
 pub use dynamics::{
     crba, crba_after_fk, crba_and_nle_after_fk, forward_dynamics, gravity, kinetic_energy,
-    ldlt_solve_in_place, nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step,
-    rk4_step_after_fk, rnea,
+    nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step, rk4_step_after_fk,
+    rnea,
 };
 pub use error::{KinematicsError, Result};
 pub use ik::{IkParams, inverse_kinematics};

@@ -1,7 +1,7 @@
 //! `sin` and `cos` of a joint angle together, for the joint transforms that the plant and the
 //! controller evaluate about 35 times per 125 µs step (7 joints; three RK4 stages, the fourth
-//! reuses the step's FK; two forward kinematics). libm's `sincos` handles every double and costs about as much as the rest of
-//! a joint transform; joint angles are small, so a short Cody-Waite reduction by π/2 and the
+//! reuses the step's FK; two forward kinematics). libm's `sincos` handles every double and
+//! costs about as much as the rest of a joint transform; joint angles are small, so a short Cody-Waite reduction by π/2 and the
 //! minimax kernels of fdlibm (Sun Microsystems, `k_sin.c` / `k_cos.c`, whose coefficients
 //! are used here) do the same to within an ulp. Larger or non-finite arguments go to libm.
 
@@ -32,6 +32,8 @@ const C6: f64 = -1.135_964_755_778_819_482_65e-11;
 /// `(sin x, cos x)`.
 #[inline]
 pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
+    // One comparison sends NaN and ±inf to libm too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(x.abs() < REDUCE_LIMIT) {
         return x.sin_cos();
     }

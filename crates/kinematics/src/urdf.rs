@@ -203,16 +203,12 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
             link_inertia(links[child])?;
         }
         // Subtrees fixed to this link (off the chain, or beyond the tip) are lumped in.
-        lump_fixed_subtree(
+        let tree = Tree {
             robot,
-            &links,
-            &on_chain,
-            child,
-            body,
-            link_in_body,
-            &mut bodies,
-            &mut frames,
-        )?;
+            links: &links,
+            on_chain: &on_chain,
+        };
+        lump_fixed_subtree(&tree, child, body, link_in_body, &mut bodies, &mut frames)?;
     }
     if joints.is_empty() {
         return Err(KinematicsError::NoJoints {
@@ -243,33 +239,38 @@ fn add_inertia(body: &mut Inertia, link: &Inertia, link_in_body: &IsometryMatrix
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The URDF's links by name and the links on the base-tip chain.
+struct Tree<'a> {
+    robot: &'a Robot,
+    links: &'a HashMap<&'a str, &'a urdf_rs::Link>,
+    on_chain: &'a std::collections::HashSet<&'a str>,
+}
+
 fn lump_fixed_subtree(
-    robot: &Robot,
-    links: &HashMap<&str, &urdf_rs::Link>,
-    on_chain: &std::collections::HashSet<&str>,
+    tree: &Tree<'_>,
     link: &str,
     body: Option<usize>,
     link_in_body: IsometryMatrix3<f64>,
     bodies: &mut [Inertia],
     frames: &mut Vec<Frame>,
 ) -> Result<()> {
-    for j in robot
+    for j in tree
+        .robot
         .joints
         .iter()
         .filter(|j| j.parent.link == link && j.joint_type == UJointType::Fixed)
     {
         let child = j.child.link.as_str();
-        if on_chain.contains(child) {
+        if tree.on_chain.contains(child) {
             continue;
         }
         let iso = link_in_body * pose(&format!("joint `{}`", j.name), &j.origin)?;
         frames.push(link_frame(child, body, iso));
-        let inertia = link_inertia(links[child])?;
+        let inertia = link_inertia(tree.links[child])?;
         if let Some(b) = body {
             add_inertia(&mut bodies[b], &inertia, &iso);
         }
-        lump_fixed_subtree(robot, links, on_chain, child, body, iso, bodies, frames)?;
+        lump_fixed_subtree(tree, child, body, iso, bodies, frames)?;
     }
     Ok(())
 }

@@ -180,13 +180,6 @@ fn payload_adds_the_weights_moment_to_gravity_at_q0() {
     );
 }
 
-#[test]
-fn cholesky_rejects_indefinite_matrices() {
-    let mut a = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-    let mut b = DVector::from_column_slice(&[1.0, 1.0]);
-    assert!(!ldlt_solve_in_place(&mut a, &mut b));
-}
-
 /// A revolute-prismatic-revolute chain with oblique axes and offset, rotated inertias.
 const MIXED: &str = r#"<robot name="mixed">
   <link name="base"/>
@@ -227,30 +220,6 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
         let a = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
         assert!((a - DVector::from_column_slice(&[0.4, -0.2, 0.9])).amax() < 1e-10);
     }
-}
-
-#[test]
-fn ldlt_solves_a_known_system() {
-    // A = L Lᵀ with a known L; x known, b = A x.
-    let l = nalgebra::DMatrix::from_row_slice(
-        4,
-        4,
-        &[
-            2.0, 0.0, 0.0, 0.0, 0.5, 1.5, 0.0, 0.0, -1.0, 0.25, 3.0, 0.0, 0.3, -0.7, 0.2, 0.9,
-        ],
-    );
-    let a0 = &l * l.transpose();
-    let x = DVector::from_column_slice(&[1.0, -2.0, 0.5, 3.0]);
-    let mut a = a0.clone();
-    let mut b = &a0 * &x;
-    assert!(ldlt_solve_in_place(&mut a, &mut b));
-    assert!((b - x).amax() < 1e-13);
-    // L D Lᵀ from the overwritten matrix reproduces A.
-    let d = nalgebra::DMatrix::from_diagonal(&a.diagonal());
-    let unit_l = a.lower_triangle() - &d + nalgebra::DMatrix::identity(4, 4);
-    assert!((&unit_l * d * unit_l.transpose() - a0).amax() < 1e-12);
-    let (mut wrong, mut b3) = (nalgebra::DMatrix::identity(3, 3), DVector::zeros(4));
-    assert!(!ldlt_solve_in_place(&mut wrong, &mut b3));
 }
 
 #[test]

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// Everything that can go wrong loading, validating or scanning a mesh.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum ScannerError {
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]

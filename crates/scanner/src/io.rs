@@ -403,11 +403,10 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
                 match p {
                     PlyProperty::Scalar(name, t) => {
                         let v = values.next(*t)?;
-                        if is_vertex {
-                            if let Some(k) = ["x", "y", "z"].iter().position(|c| c == name) {
-                                xyz[k] = v;
-                                seen[k] = true;
-                            }
+                        if is_vertex && let Some(k) = ["x", "y", "z"].iter().position(|c| c == name)
+                        {
+                            xyz[k] = v;
+                            seen[k] = true;
                         }
                     }
                     PlyProperty::List(name, ct, it) => {

@@ -10,12 +10,16 @@
 //! ```
 //! use scanservo_scanner::{LineScanner, Mesh, ScanTarget, ScannerParams, WorkpieceParams};
 //! use nalgebra::{Isometry3, Vector3};
-//! let mesh = Mesh::workpiece_with(&WorkpieceParams { triangles: 5_000, ..Default::default() }).unwrap();
+//! let params = WorkpieceParams { triangles: 5_000, ..Default::default() };
+//! let mesh = Mesh::workpiece_with(&params).unwrap();
 //! let target = ScanTarget::new(mesh).unwrap();
 //! let scanner = LineScanner::new(ScannerParams::default()).unwrap();
 //! // Sensor 240 mm above the top, looking down: S's y axis is -z of O (Rx(-90 deg)).
-//! let iso_o_s = Isometry3::new(Vector3::new(0.0, 0.0, 0.112 + 0.24), Vector3::x() * -std::f64::consts::FRAC_PI_2);
-//! let profile = scanner.scan::<rand::rngs::Xoshiro256PlusPlus>(&target, &iso_o_s.inverse(), None).unwrap();
+//! let iso_o_s = Isometry3::new(
+//!     Vector3::new(0.0, 0.0, 0.112 + 0.24),
+//!     Vector3::x() * -std::f64::consts::FRAC_PI_2,
+//! );
+//! let profile = scanner.scan_exact(&target, &iso_o_s.inverse()).unwrap();
 //! assert!(profile.num_valid() > 500);
 //! ```
 #![warn(missing_docs)]

@@ -395,17 +395,16 @@ impl LineScanner {
             (0, last) // the segment passes beside the sensor: test every beam
         };
         let dseg = q - p;
-        for i in lo..=hi {
-            let u = self.ends[i];
+        for (u, t_i) in self.ends[lo..=hi].iter().zip(&mut t[lo..=hi]) {
             let den = u.perp(&dseg);
             if den == 0.0 {
                 continue;
             }
             // t u = p + s (q - p)
             let ti = p.perp(&dseg) / den;
-            let si = p.perp(&u) / den;
-            if (0.0..=1.0).contains(&si) && (0.0..=1.0).contains(&ti) && ti < t[i] {
-                t[i] = ti;
+            let si = p.perp(u) / den;
+            if (0.0..=1.0).contains(&si) && (0.0..=1.0).contains(&ti) && ti < *t_i {
+                *t_i = ti;
             }
         }
     }

@@ -82,9 +82,9 @@ fn mass_properties_of_a_box_and_a_sphere_are_analytic() {
     assert!((p.volume - 0.006).abs() < 1e-15);
     assert!(p.com.coords.norm() < 1e-15);
     let expected = [0.2f64 * 0.2 + 0.01, 0.09 + 0.01, 0.09 + 0.04].map(|s| 6.0 / 12.0 * s);
-    for i in 0..3 {
+    for (i, want) in expected.iter().enumerate() {
         assert!(
-            (p.inertia_com[(i, i)] - expected[i]).abs() < 1e-14,
+            (p.inertia_com[(i, i)] - want).abs() < 1e-14,
             "{}",
             p.inertia_com
         );

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// What can stop a run.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum SimError {
     /// The scenario is invalid; the message names the key.
     #[error("config: {0}")]

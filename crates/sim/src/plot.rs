@@ -26,7 +26,7 @@ fn nice_max(values: &[f64], skip: usize) -> f64 {
         .skip(skip)
         .filter(|v| v.is_finite())
         .fold(0.0f64, |a, b| a.max(*b));
-    if !(v > 0.0) {
+    if v <= 0.0 {
         return 1.0;
     }
     let e = 10f64.powf(v.log10().floor());

@@ -1,4 +1,4 @@
-//! [`Scenario`]: every parameter of a closed-loop run (DESIGN.md §3, thesis Tables 2.1-5.1),
+//! [`Scenario`]: every parameter of a closed-loop run (docs/scenario.md, thesis Tables 2.1-5.1),
 //! read from TOML with the thesis's values as defaults. Unknown keys are errors.
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
@@ -297,6 +297,11 @@ impl Scenario {
     pub fn from_toml(text: &str, base: &str) -> Result<Self> {
         let value: toml::Table =
             toml::from_str(text).map_err(|e| SimError::Config(e.to_string()))?;
+        Self::from_table(value, base)
+    }
+
+    /// As [`Scenario::from_toml`], from keys already parsed (the Python layer's dicts).
+    pub fn from_table(value: toml::Table, base: &str) -> Result<Self> {
         let preset = value
             .get("preset")
             .and_then(|v| v.as_str())
@@ -324,7 +329,7 @@ impl Scenario {
         if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
             return bad("loop.controller_dt", "must lie in (0, 0.01] s");
         }
-        if !(r.scan_period >= r.controller_dt) {
+        if r.scan_period.is_nan() || r.scan_period < r.controller_dt {
             return bad("loop.scan_period", "must be at least one controller period");
         }
         if r.plant_substeps == 0 || r.record_every == 0 {
@@ -345,7 +350,7 @@ impl Scenario {
                 "must be shorter than loop.scan_period (one registration in flight)",
             );
         }
-        if !(self.robot.workpiece_mass > 0.0) {
+        if self.robot.workpiece_mass.is_nan() || self.robot.workpiece_mass <= 0.0 {
             return bad("robot.workpiece_mass", "must be positive");
         }
         if !(self.path.spacing > 0.0 && self.path.spacing < 0.02) {

@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use nalgebra::{DVector, Isometry3, Point3, Vector3};
 use rand::SeedableRng;
-use scanservo_control::{Controller, Desired, FilteredPose, Path, PoseFilter, Setup, Trajectory};
+use scanservo_control::{
+    Controller, Desired, FilteredPose, JointState, Path, PoseFilter, Setup, Trajectory,
+};
 use scanservo_icp::{Status, Target, Workspace, register};
 use scanservo_kinematics::{
     Data, IkParams, Inertia, Model, forward_kinematics, frame_pose, inverse_kinematics, rk4_step,
@@ -288,8 +290,8 @@ pub struct IcpRecord {
     pub points: usize,
     /// ICP iterations.
     pub iterations: usize,
-    /// ICP status name.
-    pub status: String,
+    /// How the registration ended (serialised as its name, e.g. `converged`).
+    pub status: Status,
     /// Compute time of the registration (µs, wall clock).
     pub latency_us: f64,
 }
@@ -408,7 +410,7 @@ pub struct Summary {
     pub path_accuracy_mm: f64,
 }
 
-#[derive(Default)]
+#[derive(Debug, Default)]
 struct Stat {
     max_mm: f64,
     max_deg: f64,
@@ -430,6 +432,19 @@ impl Stat {
             (self.sum_sq / self.n as f64).sqrt()
         }
     }
+    /// (max mm, max deg, RMS mm).
+    fn summary(&self) -> (f64, f64, f64) {
+        (self.max_mm, self.max_deg, self.rms())
+    }
+}
+
+/// The statistics of the four errors of §5.1.3 over t >= T_init.
+#[derive(Debug, Default)]
+struct ErrorStats {
+    model: Stat,
+    estimation: Stat,
+    control: Stat,
+    total: Stat,
 }
 
 /// The result of a run: summary and recording (kept when the run fails: see `error`).
@@ -473,10 +488,10 @@ pub fn simulate_with(
     )
     .err()
     .map(|e| e.to_string());
-    if let Some(m) = mcap {
-        if let Err(e) = m.finish() {
-            error.get_or_insert_with(|| e.to_string());
-        }
+    if let Some(m) = mcap
+        && let Err(e) = m.finish()
+    {
+        error.get_or_insert_with(|| e.to_string());
     }
     summary.wall_time_s = start_wall.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
@@ -529,12 +544,7 @@ fn run_loop(
     let mut q = DVector::from_column_slice(&scene.q0);
     let mut v = DVector::zeros(7);
     let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
-    let (mut st_model, mut st_est, mut st_ctrl, mut st_total) = (
-        Stat::default(),
-        Stat::default(),
-        Stat::default(),
-        Stat::default(),
-    );
+    let mut stats = ErrorStats::default();
     let mut latencies = Vec::with_capacity(steps / scan_every + 1);
     rec.reserve(steps / s.run.record_every + 1, steps / scan_every + 1);
     let mut ap = 0.0f64;
@@ -586,7 +596,7 @@ fn run_loop(
                 time_s: t,
                 points: points.len(),
                 iterations: reg.iterations,
-                status: reg.status.name().into(),
+                status: reg.status,
                 latency_us: latency,
             };
             if let Some(m) = mcap.as_deref_mut() {
@@ -620,11 +630,11 @@ fn run_loop(
                 summary.icp_rejected += 1;
             }
         }
-        if let Some((when, pose)) = pending {
-            if t >= when {
-                apply(&mut filter, &mut filter_started, &pose);
-                pending = None;
-            }
+        if let Some((when, pose)) = pending
+            && t >= when
+        {
+            apply(&mut filter, &mut filter_started, &pose);
+            pending = None;
         }
         filter.step();
         let estimate: FilteredPose = filter.output();
@@ -636,8 +646,10 @@ fn run_loop(
                 nominal,
                 &mut dn,
                 &scene.setup,
-                q.as_slice(),
-                v.as_slice(),
+                JointState {
+                    q: q.as_slice(),
+                    qd: v.as_slice(),
+                },
                 &desired,
                 s.run.estimation.then_some(&estimate),
             )
@@ -666,12 +678,12 @@ fn run_loop(
         // before it is where the controller pulls the tool from the nominal start onto the
         // estimated path.
         if t >= s.trajectory.t_init {
-            st_model.add(e_model);
+            stats.model.add(e_model);
             if s.run.estimation {
-                st_est.add(e_est);
+                stats.estimation.add(e_est);
             }
-            st_ctrl.add(e_ctrl);
-            st_total.add(e_total);
+            stats.control.add(e_ctrl);
+            stats.total.add(e_total);
         }
         let moving = desired.p_dot > 0.5 * s.trajectory.speed;
         if moving {
@@ -777,17 +789,7 @@ fn run_loop(
             }
             if !progress(k as f64 / steps as f64) {
                 summary.sim_time_s = t;
-                finish(
-                    summary,
-                    &st_model,
-                    &st_est,
-                    &st_ctrl,
-                    &st_total,
-                    &rec.icp,
-                    &mut latencies,
-                    ap,
-                    k,
-                );
+                finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
                 return Err(SimError::Interrupted(t));
             }
         }
@@ -806,17 +808,7 @@ fn run_loop(
         for (i, j) in real.joints.iter().enumerate() {
             if q[i] < j.lower || q[i] > j.upper {
                 summary.sim_time_s = t;
-                finish(
-                    summary,
-                    &st_model,
-                    &st_est,
-                    &st_ctrl,
-                    &st_total,
-                    &rec.icp,
-                    &mut latencies,
-                    ap,
-                    k,
-                );
+                finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
                 return Err(fail(
                     t,
                     format!("joint {} left its limits: {:.3} rad", i + 1, q[i]),
@@ -825,17 +817,7 @@ fn run_loop(
         }
         if e_ctrl.0 > 100.0 {
             summary.sim_time_s = t;
-            finish(
-                summary,
-                &st_model,
-                &st_est,
-                &st_ctrl,
-                &st_total,
-                &rec.icp,
-                &mut latencies,
-                ap,
-                k,
-            );
+            finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
             return Err(fail(
                 t,
                 format!("the controller diverged: control error {:.1} mm", e_ctrl.0),
@@ -843,17 +825,7 @@ fn run_loop(
         }
     }
     summary.sim_time_s = steps as f64 * dt;
-    finish(
-        summary,
-        &st_model,
-        &st_est,
-        &st_ctrl,
-        &st_total,
-        &rec.icp,
-        &mut latencies,
-        ap,
-        steps,
-    );
+    finish(summary, &stats, &rec.icp, &mut latencies, ap, steps);
     Ok(())
 }
 
@@ -864,13 +836,9 @@ fn fail(time: f64, e: impl std::fmt::Display) -> SimError {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn finish(
     summary: &mut Summary,
-    m: &Stat,
-    e: &Stat,
-    c: &Stat,
-    t: &Stat,
+    stats: &ErrorStats,
     icp: &[IcpRecord],
     latencies: &mut [f64],
     ap: f64,
@@ -890,21 +858,21 @@ fn finish(
         summary.max_model_error_mm,
         summary.max_model_error_deg,
         summary.rms_model_error_mm,
-    ) = (m.max_mm, m.max_deg, m.rms());
+    ) = stats.model.summary();
     (
         summary.max_pose_estimation_error_mm,
         summary.max_pose_estimation_error_deg,
         summary.rms_pose_estimation_error_mm,
-    ) = (e.max_mm, e.max_deg, e.rms());
+    ) = stats.estimation.summary();
     (
         summary.max_control_error_mm,
         summary.max_control_error_deg,
         summary.rms_control_error_mm,
-    ) = (c.max_mm, c.max_deg, c.rms());
+    ) = stats.control.summary();
     (
         summary.max_total_error_mm,
         summary.max_total_error_deg,
         summary.rms_total_error_mm,
-    ) = (t.max_mm, t.max_deg, t.rms());
+    ) = stats.total.summary();
     summary.path_accuracy_mm = ap;
 }

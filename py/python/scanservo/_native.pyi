@@ -1,69 +1,197 @@
-from typing import Any, Dict, List, Optional, Tuple
+"""Type stubs of the native module `scanservo._native` (Rust, pyo3). Units are SI (m, rad,
+s) unless a name says otherwise; poses are 4x4 homogeneous matrices, `pose_a_b` = pose of
+frame B in frame A."""
+
+import os
+from typing import Any, Dict, List, Literal, Optional, Tuple, TypedDict, Union
+
 import numpy as np
 import numpy.typing as npt
 
 ArrayLike = npt.ArrayLike
+PathLike = Union[str, "os.PathLike[str]"]
+Array = npt.NDArray[np.float64]
+
+Tessellation = Literal["geodesic", "cube_sphere"]
+Variant = Literal["approx_point_to_plane", "exact_point_to_plane", "exact_point_to_point", "refined_point_to_plane"]
+Status = Literal["converged", "max_iterations", "rejected_translation", "rejected_rotation", "too_few_points", "degenerate"]
+Preset = Literal["estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only"]
+
+__version__: str
+"""The version of the Rust crates this module was built from."""
+PRESETS: List[str]
+"""The presets of the thesis's chapter 5, for `simulate` and `default_config`."""
+ICP_STATUSES: List[str]
+"""Every value `Registration.status` can take."""
+
+class RobustKernel(TypedDict, total=False):
+    """Down-weighting of large residuals: `{"kind": "none"}`, `{"kind": "huber", "k": m}` or
+    `{"kind": "tukey", "c": m}`."""
+
+    kind: Literal["none", "huber", "tukey"]
+    k: float
+    c: float
 
 class Mesh:
-    def __init__(self, vertices: ArrayLike, faces: ArrayLike) -> None: ...
+    """A validated triangle mesh (m). Non-finite vertices, out-of-range indices and empty
+    meshes raise ValueError; zero-area faces are dropped and an inward mesh is flipped."""
+
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike) -> None:
+        """`vertices` (N, 3) floats, `faces` (M, 3) vertex indices."""
     @staticmethod
-    def load(path: str, scale: float = 1.0) -> "Mesh": ...
+    def load(path: PathLike, scale: float = 1.0) -> "Mesh":
+        """Loads binary or ASCII STL, OBJ or PLY, coordinates multiplied by `scale` (1e-3 for
+        a part in mm). A missing file raises OSError, a malformed one ValueError."""
     @staticmethod
-    def workpiece(triangles: int = 100_000, tessellation: str = "geodesic") -> "Mesh": ...
+    def workpiece(triangles: int = 100_000, tessellation: Tessellation = "geodesic") -> "Mesh":
+        """The generated default workpiece (252 x 230 x 112 mm, no symmetry), with about
+        `triangles` triangles: near-equilateral ("geodesic") or quads split into right
+        triangles ("cube_sphere", the closed-loop scenario's)."""
     @property
-    def vertices(self) -> npt.NDArray[np.float64]: ...
+    def vertices(self) -> Array:
+        """(N, 3) vertex positions."""
     @property
-    def faces(self) -> npt.NDArray[np.int64]: ...
+    def faces(self) -> npt.NDArray[np.int64]:
+        """(M, 3) vertex indices, counter-clockwise seen from outside."""
     @property
-    def normals(self) -> npt.NDArray[np.float64]: ...
+    def normals(self) -> Array:
+        """(M, 3) outward unit normals (2.13)."""
     @property
-    def centroids(self) -> npt.NDArray[np.float64]: ...
-    def surface_area(self) -> float: ...
-    def is_closed(self) -> bool: ...
-    def save_stl(self, path: str, scale: float = 1.0) -> None: ...
-    def __len__(self) -> int: ...
+    def centroids(self) -> Array:
+        """(M, 3) face centroids (2.14)."""
+    def surface_area(self) -> float:
+        """Surface area (m²)."""
+    def is_closed(self) -> bool:
+        """True when closed and consistently oriented."""
+    def save_stl(self, path: PathLike, scale: float = 1.0) -> None:
+        """Writes binary STL atomically, coordinates multiplied by `scale`."""
+    def __len__(self) -> int:
+        """Number of triangles."""
 
 class LineScanner:
-    def __init__(self, opening_angle_deg: float = 21.4, beams: int = 640, l_min: float = 0.19, l_max: float = 0.29,
-                 period: float = 0.3e-3, noise_sigma: float = 65e-6, noise_mean: float = 0.0) -> None: ...
-    def scan(self, mesh: Mesh, pose_sensor_object: ArrayLike, seed: Optional[int] = None) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]: ...
+    """The 2D laser line scanner of Table 2.2: a fan of `beams` beams in the sensor's x-y
+    plane, centred on +y, measuring between `l_min` and `l_max` with Gaussian noise."""
+
+    def __init__(
+        self,
+        opening_angle_deg: float = 21.4,
+        beams: int = 640,
+        l_min: float = 0.19,
+        l_max: float = 0.29,
+        period: float = 0.3e-3,
+        noise_sigma: float = 65e-6,
+        noise_mean: float = 0.0,
+    ) -> None: ...
+    def scan(
+        self, mesh: Mesh, pose_sensor_object: ArrayLike, seed: Optional[int] = None
+    ) -> Tuple[Array, npt.NDArray[np.int64]]:
+        """(points (N, 3) in the sensor frame S, beam indices (N,)) of the beams that hit
+        `mesh` placed at `pose_sensor_object` (O in S). `seed` None: noise-free."""
 
 class Registration:
-    transform: npt.NDArray[np.float64]
+    """The result of `IcpTarget.register`."""
+
+    transform: Array
+    """H_icp (4x4): maps the points onto the model (3.6). The initial guess unless the status
+    is "converged" or "max_iterations"."""
     iterations: int
-    status: str
+    status: Status
     rms: float
+    """RMS point-to-plane residual (m) at the end."""
     num_correspondences: int
-    eigenvalues: npt.NDArray[np.float64]
+    eigenvalues: Array
+    """The 6 eigenvalues of the scaled normal matrix, ascending."""
     degenerate: bool
     weak_directions: List[str]
+    """The weakly constrained directions, e.g. "rotation about x (...)"."""
 
 class IcpTarget:
-    def __init__(self, mesh_or_vertices: "Mesh | ArrayLike", faces: Optional[ArrayLike] = None) -> None: ...
-    def register(self, points: ArrayLike, initial: Optional[ArrayLike] = None, variant: str = "approx_point_to_plane",
-                 max_iterations: int = 6, min_step_translation: float = 100e-6, min_step_rotation_deg: float = 0.1,
-                 max_translation: float = 0.05, max_rotation_deg: float = 5.0,
-                 max_correspondence_distance: float = ...) -> Registration: ...
+    """A mesh prepared for model-based ICP (normals, centroids, kd-tree, 1-rings; the BVH of
+    the exact variants on their first registration)."""
+
+    def __init__(self, mesh_or_vertices: Union[Mesh, ArrayLike], faces: Optional[ArrayLike] = None) -> None:
+        """`IcpTarget(mesh)` or `IcpTarget(vertices (N, 3), faces (M, 3))`."""
+    def register(
+        self,
+        points: ArrayLike,
+        initial: Optional[ArrayLike] = None,
+        *,
+        variant: Variant = ...,
+        max_iterations: int = ...,
+        min_step_translation: float = ...,
+        min_step_rotation: float = ...,
+        max_translation: float = ...,
+        max_rotation: float = ...,
+        max_correspondence_distance: float = ...,
+        robust: RobustKernel = ...,
+        min_points: int = ...,
+        weak_ratio: float = ...,
+        degenerate_ratio: float = ...,
+        damping: float = ...,
+        prior: float = ...,
+        parallel_min_points: int = ...,
+    ) -> Registration:
+        """Registers `points` (N, 3), given in the object's nominal frame, to the mesh,
+        starting from `initial` (4x4, default identity). The keywords are the fields of the
+        Rust `IcpParams` with their names and units (angles in radians); each one left out
+        keeps the Rust default, which `icp_defaults()` lists (thesis Table 3.3). The
+        scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
+        the GIL; each thread keeps its own workspace."""
 
 class Robot:
-    @staticmethod
-    def iiwa14() -> "Robot": ...
-    @staticmethod
-    def from_urdf(path: str, base: str, tip: str) -> "Robot": ...
-    def with_kinematic_errors(self, d_y: ArrayLike, q_offset: ArrayLike) -> "Robot": ...
-    @property
-    def nq(self) -> int: ...
-    def fk(self, q: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def jacobian(self, q: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def rnea(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def mass_matrix(self, q: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def gravity(self, q: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def nonlinear_effects(self, q: ArrayLike, qd: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> npt.NDArray[np.float64]: ...
-    def ik(self, pose_: ArrayLike, q0: ArrayLike) -> npt.NDArray[np.float64]: ...
+    """A serial arm (Rust `Model`). Every method takes joint vectors of length `nq` and
+    releases the GIL while it computes."""
 
-def default_config_toml(preset: str = "estimation") -> str: ...
-def sensor_poses(count: int = 10) -> np.ndarray: ...
-def simulate_native(config_toml: Optional[str] = None, preset: str = "estimation", mcap: Optional[str] = None) -> Tuple[str, Dict[str, np.ndarray], List[Dict[str, Any]]]: ...
-def icp_study_json() -> str: ...
-def beam_study_json(preset: str = "estimation") -> str: ...
+    @staticmethod
+    def iiwa14() -> "Robot":
+        """The KUKA LBR iiwa 14 R820 of the thesis's Table 2.1."""
+    @staticmethod
+    def from_urdf(path: PathLike, base: str, tip: str) -> "Robot":
+        """The serial chain from link `base` to link `tip` of a URDF file (fixed joints
+        merged). A malformed file raises ValueError naming the element."""
+    def with_kinematic_errors(self, d_y: ArrayLike, q_offset: ArrayLike) -> "Robot":
+        """A copy with the thesis's model error (2.25): per joint an offset `d_y` (m) along
+        y of the joint frame and a joint-angle offset `q_offset` (rad)."""
+    @property
+    def nq(self) -> int:
+        """Number of joints."""
+    def fk(self, q: ArrayLike) -> Array:
+        """Flange pose (4x4) in the base."""
+    def jacobian(self, q: ArrayLike) -> Array:
+        """Geometric Jacobian of the flange (6 x nq, rows [linear; angular], base axes)."""
+    def rnea(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> Array:
+        """Inverse dynamics: the torques for accelerations `qdd` at (q, qd)."""
+    def mass_matrix(self, q: ArrayLike) -> Array:
+        """Joint-space mass matrix M(q) (nq x nq)."""
+    def gravity(self, q: ArrayLike) -> Array:
+        """Gravity torques g(q)."""
+    def nonlinear_effects(self, q: ArrayLike, qd: ArrayLike) -> Array:
+        """C(q, qd) qd + g(q)."""
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> Array:
+        """Joint accelerations for torques `tau` at (q, qd)."""
+    def ik(self, pose: ArrayLike, q0: ArrayLike) -> Array:
+        """Joint positions that put the flange at `pose` (4x4), from `q0` (damped least
+        squares within the joint limits, null space toward q = 0). ValueError if it does not
+        converge."""
+
+def default_config(preset: Preset = "estimation") -> Dict[str, Any]:
+    """The full scenario of a preset as a nested dict (the CLI's `scanservo config`)."""
+
+def icp_defaults() -> Dict[str, Any]:
+    """The Rust defaults of `IcpTarget.register`'s keywords (thesis Table 3.3)."""
+
+def sensor_poses(count: int = 10) -> npt.NDArray[np.float64]:
+    """The sensor poses of the thesis's §3.4 study as `pose_sensor_object` (O in S), shape
+    (count, 4, 4)."""
+
+def icp_study() -> Dict[str, Any]:
+    """Thesis §3.4 (Tables 3.4 and 3.5): the CLI's icp_study.json as a dict."""
+
+def beam_study(preset: Preset = "estimation") -> List[Dict[str, Any]]:
+    """Thesis §5.6 / Table 5.2: the closed loop with 640, 320, 160 and 80 beams, one dict per
+    row (the CLI's beam_study.json)."""
+
+def simulate_native(
+    config: Optional[Dict[str, Any]] = None, preset: str = "estimation", mcap: Optional[PathLike] = None
+) -> Tuple[Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]]]:
+    """The closed loop; use `scanservo.simulate`."""

@@ -1,0 +1,32 @@
+//! The closed loop's steps allocate nothing: a run allocates the same number of times
+//! whatever its length (its buffers are sized before the first step), with pose estimation
+//! (scans and ICP every 50 ms) and without, and with the plant's sub-steps.
+
+use scanservo_sim::{Scenario, Scene, simulate};
+
+/// Allocations (count, on the loop's thread) of a run of `length` m of course.
+fn allocations(preset: &str, length: f64, substeps: usize) -> u64 {
+    let mut scenario = Scenario::preset(preset).unwrap();
+    scenario.trajectory.length = length;
+    scenario.run.settle_time = 0.05;
+    scenario.run.plant_substeps = substeps;
+    let scene = Scene::new(&scenario).unwrap();
+    let mut steps = 0;
+    let info = allocation_counter::measure(|| {
+        let r = simulate(&scene, |_| true);
+        assert!(r.error.is_none(), "{:?}", r.error);
+        steps = r.summary.controller_steps;
+    });
+    assert!(steps > 8_000, "{steps} steps");
+    info.count_total
+}
+
+#[test]
+fn a_closed_loop_step_allocates_nothing() {
+    for (preset, substeps) in [("estimation", 1), ("no-estimation", 2)] {
+        // 1.0 s of rest + 1.4 s or 4.3 s of motion at 7 mm/s: twice the steps and scans.
+        let short = allocations(preset, 0.01, substeps);
+        let long = allocations(preset, 0.03, substeps);
+        assert_eq!(short, long, "{preset}: {short} allocations vs {long}");
+    }
+}
