@@ -271,7 +271,8 @@ def test_stub_literals_match_the_native_module():
     stub = pathlib.Path(scanservo.__file__).with_name("_native.pyi").read_text()
     literals = {}
     for node in ast.parse(stub).body:
-        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Subscript):
+        value = getattr(node, "value", None)
+        if isinstance(node, ast.Assign) and isinstance(value, ast.Subscript) and getattr(value.value, "id", "") == "Literal":
             name = node.targets[0].id
             elts = node.value.slice.elts if isinstance(node.value.slice, ast.Tuple) else [node.value.slice]
             literals[name] = [e.value for e in elts]
@@ -303,28 +304,39 @@ def test_paths_may_be_pathlib(tmp_path):
 
 def test_two_threads_call_fk_at_once():
     robot = scanservo.Robot.iiwa14()
-    log = []
     qs = np.random.default_rng(3).uniform(-1, 1, (2000, 7))
 
-    def work(name):
-        for q in qs:
-            robot.fk(q)
-            log.append(name)
+    def switches():
+        log = []
 
-    # As in the register test below: with a huge switch interval the GIL changes hands only
-    # where a call releases it.
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(100.0)
-    try:
+        def work(name):
+            for q in qs:
+                robot.fk(q)
+                log.append(name)
+
         threads = [threading.Thread(target=work, args=(n,)) for n in "AB"]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
+        assert len(log) == 4000
+        return sum(a != b for a, b in zip(log, log[1:]))
+
+    # As in the register test below: with a huge switch interval the GIL changes hands only
+    # where a call releases it. An fk call is so short that the waiting thread often wakes
+    # too late to take the GIL, so a trial may show few switches; if `fk` kept the GIL,
+    # every trial would show at most the one or two of the threads' start and end.
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)
+    try:
+        counts = []
+        for _ in range(20):
+            counts.append(switches())
+            if counts[-1] >= 20:
+                break
     finally:
         sys.setswitchinterval(old)
-    switches = sum(a != b for a, b in zip(log, log[1:]))
-    assert len(log) == 4000 and switches >= 5, switches
+    assert max(counts) >= 20, counts
 
 
 def test_config_takes_numpy_values_and_names_bad_ones():
