@@ -225,6 +225,7 @@ impl Mesh {
     fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         points_array(py, self.mesh.vertices().iter().map(|p| [p.x, p.y, p.z]))
     }
+    /// (M, 3) vertex indices per triangle (Rust: `Mesh::triangles`).
     #[getter]
     fn faces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
         let t = self.mesh.triangles();
@@ -271,33 +272,26 @@ type PointsAndBeams<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>
 #[pyclass(module = "scanservo._native", frozen)]
 struct LineScanner {
     scanner: sc::LineScanner,
+    params: sc::ScannerParams,
 }
 
 #[pymethods]
 impl LineScanner {
+    /// LineScanner(**params): the fields of the Rust `ScannerParams` by keyword, each
+    /// defaulting to Table 2.2.
     #[new]
-    #[pyo3(signature = (opening_angle_deg = 21.4, beams = 640, l_min = 0.19, l_max = 0.29, period = 0.3e-3, noise_sigma = 65e-6, noise_mean = 0.0))]
-    fn new(
-        opening_angle_deg: f64,
-        beams: usize,
-        l_min: f64,
-        l_max: f64,
-        period: f64,
-        noise_sigma: f64,
-        noise_mean: f64,
-    ) -> PyResult<Self> {
-        let p = sc::ScannerParams {
-            opening_angle_deg,
-            beams,
-            l_min,
-            l_max,
-            period,
-            noise_sigma,
-            noise_mean,
-        };
+    #[pyo3(signature = (**params))]
+    fn new(params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let params: sc::ScannerParams = params_from_kwargs("LineScanner", params)?;
         Ok(Self {
-            scanner: sc::LineScanner::new(p).map_err(value_err)?,
+            scanner: sc::LineScanner::new(params).map_err(value_err)?,
+            params,
         })
+    }
+    /// The parameters in use, as a dict.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(pythonize::pythonize(py, &self.params)?)
     }
     /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
     #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
@@ -328,7 +322,8 @@ impl LineScanner {
     }
 }
 
-/// The result of IcpTarget.register.
+/// The result of IcpTarget.register (Rust: `icp::Registration`; `status` is
+/// `Status::name`, `degenerate` is status "degenerate").
 #[pyclass(module = "scanservo._native", frozen, get_all)]
 struct Registration {
     transform: Py<PyArray2<f64>>,
@@ -351,32 +346,32 @@ impl Registration {
     }
 }
 
-/// A mesh prepared for model-based ICP.
+/// A mesh prepared for model-based ICP (Rust: `icp::Target`).
 #[pyclass(module = "scanservo._native", frozen)]
 struct IcpTarget {
     target: Arc<icp::Target>,
 }
 
-/// `IcpParams` from keyword arguments: the keys are the Rust field names, anything not given
-/// keeps the Rust default (serde's `default`), an unknown key is a TypeError as for any
-/// unexpected keyword.
-fn icp_params(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<icp::IcpParams> {
+/// Rust parameters (`IcpParams`, `ScannerParams`) from keyword arguments: the keys are the
+/// Rust field names, anything not given keeps the Rust default (serde's `default`), and an
+/// unknown key is a TypeError as for any unexpected keyword of `function`.
+fn params_from_kwargs<T>(function: &str, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<T>
+where
+    T: Default + serde::Serialize + serde::de::DeserializeOwned,
+{
     let Some(kwargs) = kwargs else {
-        return Ok(icp::IcpParams::default());
+        return Ok(T::default());
     };
-    let known = pythonize::pythonize(kwargs.py(), &icp::IcpParams::default())?;
+    let known = pythonize::pythonize(kwargs.py(), &T::default())?;
     for key in kwargs.keys() {
         if !known.contains(&key)? {
             return Err(PyTypeError::new_err(format!(
-                "register() got an unexpected keyword argument {key}; the ICP parameters are {}",
+                "{function}() got an unexpected keyword argument {key}; its parameters are {}",
                 known.cast::<PyDict>()?.keys()
             )));
         }
     }
-    let params: icp::IcpParams = pythonize::depythonize(kwargs.as_any())
-        .map_err(|e| value_err(format!("ICP parameters: {e}")))?;
-    params.validate().map_err(value_err)?;
-    Ok(params)
+    pythonize::depythonize(kwargs.as_any()).map_err(|e| value_err(format!("{function}(): {e}")))
 }
 
 #[pymethods]
@@ -431,7 +426,8 @@ impl IcpTarget {
             Some(a) => isometry(a, "initial")?,
             None => Isometry3::identity(),
         };
-        let params = icp_params(params)?;
+        let params: icp::IcpParams = params_from_kwargs("register", params)?;
+        params.validate().map_err(value_err)?;
         let target = self.target.clone();
         // One workspace per calling thread, reused: no allocation per call once warm, and
         // threads registering at once never wait for each other.

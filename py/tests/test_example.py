@@ -28,3 +28,12 @@ def test_closed_loop_example_runs_headless(tmp_path):
         png = tmp_path / name
         assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert "640 beams" in done.stdout and "estimation" in done.stdout
+
+
+def test_scene_still_renders(tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "scene.png"
+    done = subprocess.run([sys.executable, str(EXAMPLES / "scene_still.py"), str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "converged" in done.stdout

@@ -117,6 +117,12 @@ def test_bad_input_raises_with_the_argument_named(tmp_path):
         target.register(np.zeros((10, 3)), initial=np.zeros((3, 3)))
     with pytest.raises(ValueError, match="beams"):
         scanservo.LineScanner(beams=1)
+    with pytest.raises(TypeError, match="opening_angle"):
+        scanservo.LineScanner(opening_angle=20.0)
+    with pytest.raises(TypeError):
+        scanservo.LineScanner(640)
+    assert scanservo.LineScanner().params == scanservo.default_config()["scanner"]
+    assert scanservo.LineScanner(beams=80).params["beams"] == 80
 
 
 def _cli_summary(preset, tmp_path):

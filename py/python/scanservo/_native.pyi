@@ -52,7 +52,7 @@ class Mesh:
         """(N, 3) vertex positions."""
     @property
     def faces(self) -> npt.NDArray[np.int64]:
-        """(M, 3) vertex indices, counter-clockwise seen from outside."""
+        """(M, 3) vertex indices, counter-clockwise seen from outside (Rust `triangles`)."""
     @property
     def normals(self) -> Array:
         """(M, 3) outward unit normals (2.13)."""
@@ -74,14 +74,20 @@ class LineScanner:
 
     def __init__(
         self,
-        opening_angle_deg: float = 21.4,
-        beams: int = 640,
-        l_min: float = 0.19,
-        l_max: float = 0.29,
-        period: float = 0.3e-3,
-        noise_sigma: float = 65e-6,
-        noise_mean: float = 0.0,
-    ) -> None: ...
+        *,
+        opening_angle_deg: float = ...,
+        beams: int = ...,
+        l_min: float = ...,
+        l_max: float = ...,
+        period: float = ...,
+        noise_sigma: float = ...,
+        noise_mean: float = ...,
+    ) -> None:
+        """The fields of the Rust `ScannerParams` by keyword (angle in deg, lengths in m),
+        each defaulting to Table 2.2: 21.4 deg, 640 beams, 0.19-0.29 m, 0.3 ms, σ = 65 µm."""
+    @property
+    def params(self) -> Dict[str, Any]:
+        """The parameters in use."""
     def scan(
         self, mesh: Mesh, pose_sensor_object: ArrayLike, seed: Optional[int] = None
     ) -> Tuple[Array, npt.NDArray[np.int64]]:
@@ -89,7 +95,7 @@ class LineScanner:
         `mesh` placed at `pose_sensor_object` (O in S). `seed` None: noise-free."""
 
 class Registration:
-    """The result of `IcpTarget.register`."""
+    """The result of `IcpTarget.register` (Rust `icp::Registration`)."""
 
     transform: Array
     """H_icp (4x4): maps the points onto the model (3.6). The initial guess unless the status
@@ -106,7 +112,7 @@ class Registration:
     """The weakly constrained directions, e.g. "rotation about x (...)"."""
 
 class IcpTarget:
-    """A mesh prepared for model-based ICP (normals, centroids, kd-tree, 1-rings; the BVH of
+    """A mesh prepared for model-based ICP (Rust `icp::Target`: normals, centroids, kd-tree, 1-rings; the BVH of
     the exact variants on their first registration)."""
 
     def __init__(self, mesh_or_vertices: Union[Mesh, ArrayLike], faces: Optional[ArrayLike] = None) -> None:
