@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use scanservo::sim::{McapRecorder, PRESETS, Scenario, Scene, Summary, simulate_with};
+use scanservo::sim::{McapRecorder, PRESETS, Recorder, Scenario, Scene, Summary, simulate_with};
 
 #[derive(Parser)]
 #[command(
@@ -182,7 +182,8 @@ fn main() -> anyhow::Result<()> {
                 Some(McapRecorder::create(&out.join("run.mcap"))?)
             };
             let started = Instant::now();
-            let result = simulate_with(&scene, mcap.as_mut(), |f| {
+            let recorder = mcap.as_mut().map(|m| m as &mut dyn Recorder);
+            let result = simulate_with(&scene, recorder, |f| {
                 let pct = (f * 100.0) as i64;
                 if bar && pct != last {
                     last = pct;

@@ -3,7 +3,7 @@
 //! (§5.3); PD leaves a larger control error than PID (§5.4); runs are deterministic; bad
 //! configuration is rejected with a message naming the key.
 
-use scanservo::sim::{RunResult, Scenario, Scene, simulate};
+use scanservo::sim::{RunResult, Scenario, Scene, SimError, simulate};
 
 fn run(preset: &str) -> RunResult {
     let scenario = Scenario::preset(preset).unwrap();
@@ -108,9 +108,9 @@ fn interrupting_keeps_what_was_recorded() {
     let scene = Scene::new(&Scenario::preset("no-estimation").unwrap()).unwrap();
     let r = simulate(&scene, |f| f < 0.1);
     assert!(
+        matches!(r.error, Some(SimError::Interrupted(t)) if t > 2.0),
+        "{:?}",
         r.error
-            .as_deref()
-            .is_some_and(|e| e.contains("interrupted"))
     );
     assert!(r.recording.time_s.len() > 100);
     assert!(r.summary.sim_time_s > 2.0 && r.summary.sim_time_s < 4.0);

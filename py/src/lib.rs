@@ -658,7 +658,8 @@ fn simulate_native<'py>(
             None => None,
         };
         let mut last = 0.0;
-        Ok(sim::simulate_with(&scene, rec.as_mut(), |f| {
+        let recorder = rec.as_mut().map(|m| m as &mut dyn sim::Recorder);
+        Ok(sim::simulate_with(&scene, recorder, |f| {
             if f - last < 0.002 {
                 return true;
             }
@@ -672,7 +673,7 @@ fn simulate_native<'py>(
         return Err(PyKeyboardInterrupt::new_err("simulation interrupted"));
     }
     if let Some(e) = &result.error {
-        return Err(PyRuntimeError::new_err(e.clone()));
+        return Err(PyRuntimeError::new_err(e.to_string()));
     }
     let summary = pythonize::pythonize(py, &result.summary)?;
     let r = result.recording;

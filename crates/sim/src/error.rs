@@ -3,7 +3,7 @@
 use thiserror::Error;
 
 /// What can stop a run.
-#[derive(Debug, Error)]
+#[derive(Debug, Clone, Error)]
 #[non_exhaustive]
 pub enum SimError {
     /// The scenario is invalid; the message names the key.
@@ -23,6 +23,35 @@ pub enum SimError {
     /// Interrupted by the caller.
     #[error("interrupted at t = {0:.3} s")]
     Interrupted(f64),
+    /// A quantity of the loop became NaN or infinite (the plant's joint state, the
+    /// controller's torque or one of its matrices).
+    #[error("run failed at t = {time:.4} s: {what} is not finite")]
+    NonFinite {
+        /// Simulated time (s).
+        time: f64,
+        /// What is not finite.
+        what: String,
+    },
+    /// A joint of the plant left its range.
+    #[error("run failed at t = {time:.4} s: joint {joint} left its limits: {position:.3} rad")]
+    JointLimit {
+        /// Simulated time (s).
+        time: f64,
+        /// The joint, counted from 1 at the base.
+        joint: usize,
+        /// Its position (rad, or m for a prismatic joint).
+        position: f64,
+    },
+    /// The control error exceeded 100 mm: the controller no longer follows the path.
+    #[error(
+        "run failed at t = {time:.4} s: the controller diverged: control error {control_error_mm:.1} mm"
+    )]
+    Diverged {
+        /// Simulated time (s).
+        time: f64,
+        /// The control error then (mm).
+        control_error_mm: f64,
+    },
     /// Writing output failed.
     #[error("{path}: {message}")]
     Io {

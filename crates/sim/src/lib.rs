@@ -4,20 +4,28 @@
 #![warn(missing_docs)]
 
 mod error;
+mod estimator;
 mod mcap_out;
+mod metrics;
+mod plant;
 mod plot;
+mod recorder;
 mod scenario;
 mod sim;
 pub mod study;
 
 pub use error::{Result, SimError};
+pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
 pub use mcap_out::{McapRecorder, Transform, base64};
+pub use metrics::{Errors, Frames, Metrics, frame_error};
+pub use plant::Plant;
 pub use plot::{PLOT_SIZE, write_errors_plot};
+pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
     LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario,
     WorkpieceConfig,
 };
-pub use sim::{IcpRecord, Recording, RunResult, Scene, Summary, simulate, simulate_with};
+pub use sim::{RunResult, Scene, Summary, run, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };

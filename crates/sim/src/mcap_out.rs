@@ -11,6 +11,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3};
+use scanservo_control::Setup;
 use serde_json::{Value, json};
 
 use crate::error::{Result, SimError};
@@ -112,6 +113,12 @@ pub struct McapRecorder {
     bytes: Vec<u8>,
     tmp: PathBuf,
     path: PathBuf,
+    /// The scene's fixed frames (setup, pose of S in W), from `Recorder::begin`.
+    pub(crate) frames: Option<(Setup, Isometry3<f64>)>,
+    /// Scratch of the recorder: a profile's points, the transforms and link origins.
+    pub(crate) scan_points: Vec<Point3<f64>>,
+    pub(crate) tf: Vec<Transform<'static>>,
+    pub(crate) origins: Vec<Point3<f64>>,
 }
 
 const TOPICS: [(&str, &str); 6] = [
@@ -161,6 +168,10 @@ impl McapRecorder {
             bytes: Vec::new(),
             tmp,
             path: path.to_path_buf(),
+            frames: None,
+            scan_points: Vec::new(),
+            tf: Vec::new(),
+            origins: Vec::new(),
         })
     }
 

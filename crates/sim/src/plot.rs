@@ -10,7 +10,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::error::{Result, SimError};
-use crate::sim::Recording;
+use crate::recorder::Recording;
 
 const FONT: &str = "scanservo-sans";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");

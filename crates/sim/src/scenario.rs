@@ -387,6 +387,21 @@ impl Scenario {
     pub fn duration(&self) -> f64 {
         self.trajectory.t_end() + self.run.settle_time
     }
+
+    /// Controller periods of a run: the duration in steps of `loop.controller_dt`.
+    pub fn controller_steps(&self) -> usize {
+        (self.duration() / self.run.controller_dt).round() as usize
+    }
+
+    /// Controller periods between two profiles.
+    pub fn scan_every(&self) -> usize {
+        ((self.run.scan_period / self.run.controller_dt).round() as usize).max(1)
+    }
+
+    /// Profiles a run with estimation takes.
+    pub fn scans(&self) -> usize {
+        self.controller_steps() / self.scan_every()
+    }
 }
 
 fn merge(into: &mut toml::Table, from: toml::Table) {

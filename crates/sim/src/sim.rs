@@ -1,27 +1,26 @@
-//! The closed loop of Fig. 5.1: plant (real model), sensors, estimation, fusion, trajectory,
-//! controller, metrics, every 125 µs; scanner and ICP every 50 ms.
+//! The closed loop of Fig. 5.1, every 125 µs: sensors (the real and the nominal forward
+//! kinematics of the joint readings), the scanner and the estimator (every 50 ms), the
+//! trajectory, the controller on the nominal model, the metrics, the recorders and the
+//! plant. Each part lives in its own module; [`run`] wires them.
 
 use std::time::Instant;
 
-use nalgebra::{DVector, Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
-use scanservo_control::{
-    Controller, Desired, FilteredPose, JointState, Path, PoseFilter, Setup, Trajectory,
-};
-use scanservo_icp::{Status, Target, Workspace, register};
+use scanservo_control::{ControlError, Controller, JointState, Path, Setup, Trajectory};
+use scanservo_icp::Target;
 use scanservo_kinematics::{
-    Data, IkParams, Inertia, Model, forward_kinematics, frame_pose, inverse_kinematics, rk4_step,
-    rk4_step_after_fk,
+    Data, IkParams, Inertia, Model, forward_kinematics, frame_pose, inverse_kinematics,
 };
 use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::mcap_out::{McapRecorder, Transform};
+use crate::estimator::{Estimator, ProfileMeasurement, ThesisEstimator};
+use crate::metrics::{Frames, Metrics};
+use crate::plant::Plant;
+use crate::recorder::{Recorder, Recording, Sample};
 use crate::scenario::Scenario;
-
-/// Frame names of the links in `/tf`.
-const LINK_NAMES: [&str; 7] = ["L1", "L2", "L3", "L4", "L5", "L6", "L7"];
 
 /// Everything built once for a run.
 pub struct Scene {
@@ -273,86 +272,6 @@ impl Scene {
     }
 }
 
-/// Translation (mm) and rotation (deg) between two frames.
-fn frame_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    (
-        (a.translation.vector - b.translation.vector).norm() * 1e3,
-        a.rotation.angle_to(&b.rotation).to_degrees(),
-    )
-}
-
-/// One ICP run.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct IcpRecord {
-    /// Simulated time (s).
-    pub time_s: f64,
-    /// Valid points of the profile.
-    pub points: usize,
-    /// ICP iterations.
-    pub iterations: usize,
-    /// How the registration ended (serialised as its name, e.g. `converged`).
-    pub status: Status,
-    /// Compute time of the registration (µs, wall clock).
-    pub latency_us: f64,
-}
-
-/// The series recorded every `record_every` steps (the in-memory recorder).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct Recording {
-    /// Time (s).
-    pub time_s: Vec<f64>,
-    /// Model error K̃ vs K (mm, deg).
-    pub model_error_mm: Vec<f64>,
-    /// Model error rotation (deg).
-    pub model_error_deg: Vec<f64>,
-    /// Pose-estimation error K̃ vs K̂, filtered (mm).
-    pub pose_estimation_error_mm: Vec<f64>,
-    /// Pose-estimation error rotation (deg).
-    pub pose_estimation_error_deg: Vec<f64>,
-    /// Control error K̂ vs T (mm) (K vs T without estimation).
-    pub control_error_mm: Vec<f64>,
-    /// Control error rotation (deg).
-    pub control_error_deg: Vec<f64>,
-    /// Total error K̃ vs T (mm).
-    pub total_error_mm: Vec<f64>,
-    /// Total error rotation (deg).
-    pub total_error_deg: Vec<f64>,
-    /// Path speed on the real object (mm/s) and the desired one.
-    pub path_speed_mm_s: Vec<f64>,
-    /// Desired path speed (mm/s).
-    pub desired_speed_mm_s: Vec<f64>,
-    /// Joint torques (N m), 7 per sample.
-    pub torques: Vec<[f64; 7]>,
-    /// Joint positions (rad), 7 per sample.
-    pub q: Vec<[f64; 7]>,
-    /// Per ICP run.
-    pub icp: Vec<IcpRecord>,
-}
-
-impl Recording {
-    /// Room for `samples` recorded steps and `scans` ICP runs (no growth during a run).
-    pub fn reserve(&mut self, samples: usize, scans: usize) {
-        for series in [
-            &mut self.time_s,
-            &mut self.model_error_mm,
-            &mut self.model_error_deg,
-            &mut self.pose_estimation_error_mm,
-            &mut self.pose_estimation_error_deg,
-            &mut self.control_error_mm,
-            &mut self.control_error_deg,
-            &mut self.total_error_mm,
-            &mut self.total_error_deg,
-            &mut self.path_speed_mm_s,
-            &mut self.desired_speed_mm_s,
-        ] {
-            series.reserve(samples);
-        }
-        self.torques.reserve(samples);
-        self.q.reserve(samples);
-        self.icp.reserve(scans);
-    }
-}
-
 /// The numbers of `summary.json`. Error maxima and RMS values are taken over t >= T_init
 /// (the motion and the final rest); the series in [`Recording`] cover the whole run.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
@@ -410,469 +329,264 @@ pub struct Summary {
     pub path_accuracy_mm: f64,
 }
 
-#[derive(Debug, Default)]
-struct Stat {
-    max_mm: f64,
-    max_deg: f64,
-    sum_sq: f64,
-    n: usize,
-}
-
-impl Stat {
-    fn add(&mut self, (mm, deg): (f64, f64)) {
-        self.max_mm = self.max_mm.max(mm);
-        self.max_deg = self.max_deg.max(deg);
-        self.sum_sq += mm * mm;
-        self.n += 1;
-    }
-    fn rms(&self) -> f64 {
-        if self.n == 0 {
-            0.0
-        } else {
-            (self.sum_sq / self.n as f64).sqrt()
-        }
-    }
-    /// (max mm, max deg, RMS mm).
-    fn summary(&self) -> (f64, f64, f64) {
-        (self.max_mm, self.max_deg, self.rms())
-    }
-}
-
-/// The statistics of the four errors of §5.1.3 over t >= T_init.
-#[derive(Debug, Default)]
-struct ErrorStats {
-    model: Stat,
-    estimation: Stat,
-    control: Stat,
-    total: Stat,
-}
-
-/// The result of a run: summary and recording (kept when the run fails: see `error`).
+/// The result of a run: the summary and recording of what ran, also when it failed.
 #[derive(Debug, Clone)]
 pub struct RunResult {
-    /// The summary numbers.
+    /// The summary numbers (of the part that ran, if the run stopped early).
     pub summary: Summary,
     /// The recorded series.
     pub recording: Recording,
     /// Why the run stopped early, if it did.
-    pub error: Option<String>,
+    pub error: Option<SimError>,
 }
 
-/// Runs the scenario. `progress` is called now and then with the simulated fraction done and
-/// may return false to interrupt the run.
+/// Runs the scenario with the thesis's estimator. `progress` is called now and then with the
+/// simulated fraction done and may return false to interrupt the run.
 pub fn simulate(scene: &Scene, progress: impl FnMut(f64) -> bool) -> RunResult {
     simulate_with(scene, None, progress)
 }
 
-/// As [`simulate`], also writing an MCAP file through `mcap` (finished even if the run
-/// fails, so it stays readable).
+/// As [`simulate`], also recording through `recorder` (e.g. a [`crate::McapRecorder`],
+/// finished even if the run fails, so it stays readable).
 pub fn simulate_with(
     scene: &Scene,
-    mut mcap: Option<&mut McapRecorder>,
+    recorder: Option<&mut dyn Recorder>,
+    progress: impl FnMut(f64) -> bool,
+) -> RunResult {
+    run(scene, &mut ThesisEstimator::new(scene), recorder, progress)
+}
+
+/// Runs the scenario with any estimator. Every exit (the end, an interrupt, a failure of a
+/// part, a state the plant cannot reach) returns the summary of the periods that ran.
+pub fn run(
+    scene: &Scene,
+    estimator: &mut dyn Estimator,
+    recorder: Option<&mut dyn Recorder>,
     mut progress: impl FnMut(f64) -> bool,
 ) -> RunResult {
     let s = &scene.scenario;
-    let start_wall = Instant::now();
-    let mut rec = Recording::default();
+    let started = Instant::now();
+    let mut recording = Recording::default();
+    let mut metrics = Metrics::new(s);
+    let mut steps = 0;
+    let mut recorders = Recorders {
+        memory: &mut recording,
+        extra: recorder,
+    };
+    let mut error = run_loop(
+        scene,
+        estimator,
+        &mut recorders,
+        &mut metrics,
+        &mut steps,
+        &mut progress,
+    )
+    .err();
+    if let Err(e) = recorders.finish() {
+        error.get_or_insert(e);
+    }
     let mut summary = Summary {
         preset: s.preset.clone(),
         seed: s.seed,
         ..Summary::default()
     };
-    let mut error = run_loop(
-        scene,
-        &mut rec,
-        &mut summary,
-        mcap.as_deref_mut(),
-        &mut progress,
-    )
-    .err()
-    .map(|e| e.to_string());
-    if let Some(m) = mcap
-        && let Err(e) = m.finish()
-    {
-        error.get_or_insert_with(|| e.to_string());
-    }
-    summary.wall_time_s = start_wall.elapsed().as_secs_f64();
+    metrics.finish(&mut summary, steps, s.run.controller_dt);
+    summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
     RunResult {
         summary,
-        recording: rec,
+        recording,
         error,
     }
 }
 
+/// The in-memory recording and the caller's recorder, told the same things.
+struct Recorders<'a, 'r> {
+    memory: &'a mut Recording,
+    extra: Option<&'a mut (dyn Recorder + 'r)>,
+}
+
+impl Recorder for Recorders<'_, '_> {
+    fn begin(&mut self, scene: &Scene) -> Result<()> {
+        self.memory.begin(scene)?;
+        self.extra.as_mut().map_or(Ok(()), |r| r.begin(scene))
+    }
+    fn profile(&mut self, profile: &Profile, record: &crate::IcpRecord) -> Result<()> {
+        self.memory.profile(profile, record)?;
+        self.extra
+            .as_mut()
+            .map_or(Ok(()), |r| r.profile(profile, record))
+    }
+    fn sample(&mut self, sample: &Sample<'_>) -> Result<()> {
+        self.memory.sample(sample)?;
+        self.extra.as_mut().map_or(Ok(()), |r| r.sample(sample))
+    }
+    fn finish(&mut self) -> Result<()> {
+        self.memory.finish()?;
+        self.extra.as_mut().map_or(Ok(()), |r| r.finish())
+    }
+}
+
+/// The scanner in the loop: its model, the noise generator and the profile buffer.
+struct ScannerStage {
+    scanner: LineScanner,
+    rng: rand::rngs::Xoshiro256PlusPlus,
+    noise: bool,
+    profile: Profile,
+}
+
+impl ScannerStage {
+    fn new(scene: &Scene) -> Result<Self> {
+        let s = &scene.scenario;
+        Ok(Self {
+            scanner: LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?,
+            rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed),
+            noise: s.run.noise,
+            profile: Profile::default(),
+        })
+    }
+
+    /// A profile of the real workpiece at `iso_s_o` (O_real in S).
+    fn scan(&mut self, scene: &Scene, iso_s_o: Isometry3<f64>, time: f64) -> Result<&Profile> {
+        let noise = if self.noise {
+            Some(&mut self.rng)
+        } else {
+            None
+        };
+        self.scanner
+            .scan_into(&[(&scene.scan_target, iso_s_o)], noise, &mut self.profile)
+            .map_err(|e| fail(time, e))?;
+        Ok(&self.profile)
+    }
+}
+
+/// Fig. 5.1, one controller period after the other; `steps` counts the periods done.
 fn run_loop(
     scene: &Scene,
-    rec: &mut Recording,
-    summary: &mut Summary,
-    mut mcap: Option<&mut McapRecorder>,
+    estimator: &mut dyn Estimator,
+    recorder: &mut dyn Recorder,
+    metrics: &mut Metrics,
+    steps: &mut usize,
     progress: &mut impl FnMut(f64) -> bool,
 ) -> Result<()> {
     let s = &scene.scenario;
     let dt = s.run.controller_dt;
-    let steps = (s.duration() / dt).round() as usize;
-    let scan_every = ((s.run.scan_period / dt).round() as usize).max(1);
-    let (nominal, real) = (&scene.nominal, &scene.real);
-    let (mut dn, mut dr) = (Data::new(nominal), Data::new(real));
-    let mut ctrl =
-        Controller::<7>::new(s.controller).map_err(|e| SimError::Setup(e.to_string()))?;
+    let (total, scan_every, record_every) =
+        (s.controller_steps(), s.scan_every(), s.run.record_every);
+    let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
+    let nominal = &scene.nominal;
+    let mut data = Data::new(nominal);
+    let mut plant = Plant::new(&scene.real, &scene.q0, s.run.plant_substeps);
+    let mut scanner = ScannerStage::new(scene)?;
+    let mut ctrl = Controller::<7>::new(s.controller).map_err(|e| setup_err(&e))?;
     if s.run.null_space_to_initial {
         ctrl.set_null_space_target(&scene.q0)
-            .map_err(|e| SimError::Setup(e.to_string()))?;
+            .map_err(|e| setup_err(&e))?;
     }
-    let mut traj =
-        Trajectory::new(s.trajectory, &scene.path).map_err(|e| SimError::Setup(e.to_string()))?;
-    let mut filter = PoseFilter::new(&s.filter, &Isometry3::identity());
-    let scanner = LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?;
-    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed);
-    let mut ws = Workspace::with_capacity(s.scanner.beams);
-    let mut profile = Profile::default();
-    let mut points: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
-    let mut h_icp = Isometry3::identity();
-    let mut pending: Option<(f64, Isometry3<f64>)> = None;
-    let mut filter_started = false;
-    // (3.23d): the filter starts at rest at its first input; later inputs are steps.
-    let apply = |filter: &mut PoseFilter, started: &mut bool, pose: &Isometry3<f64>| {
-        if *started {
-            filter.set_input(pose);
-        } else {
-            *filter = PoseFilter::new(&s.filter, pose);
-            *started = true;
-        }
-    };
-    let mut q = DVector::from_column_slice(&scene.q0);
-    let mut v = DVector::zeros(7);
+    let mut traj = Trajectory::new(s.trajectory, &scene.path).map_err(|e| setup_err(&e))?;
     let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
-    let mut stats = ErrorStats::default();
-    let mut latencies = Vec::with_capacity(steps / scan_every + 1);
-    rec.reserve(steps / s.run.record_every + 1, steps / scan_every + 1);
-    let mut ap = 0.0f64;
-    let mut tau = [0.0; 7];
-    let flange = nominal.tip;
-    let iso_w_b = scene.setup.iso_w_b;
-    let mut last_contact: Option<Vector3<f64>> = None;
-    if let Some(m) = mcap.as_deref_mut() {
-        let mut stl = Vec::new();
-        scene
-            .mesh
-            .write_stl(&mut stl, 1.0)
-            .map_err(|e| SimError::Io {
-                path: "workpiece".into(),
-                message: e.to_string(),
-            })?;
-        m.workpiece(0.0, "O_real", &stl)?;
-    }
-    let mut scan_points_s: Vec<Point3<f64>> = Vec::with_capacity(s.scanner.beams);
-    // Recording buffers, reused.
-    let mut tf: Vec<Transform> = Vec::with_capacity(8 + LINK_NAMES.len());
-    let mut origins: Vec<Point3<f64>> = Vec::with_capacity(LINK_NAMES.len() + 2);
-    for k in 0..steps {
+    let mut tau = vec![0.0; nominal.nq()];
+    let mut bodies = Vec::with_capacity(nominal.nq());
+    let (iso_w_b, flange) = (scene.setup.iso_w_b, nominal.tip);
+    recorder.begin(scene)?;
+    for k in 0..total {
         let t = k as f64 * dt;
-        // Sensors: real and nominal flange poses from the joint readings.
-        forward_kinematics(real, &mut dr, q.as_slice()).map_err(|e| fail(t, e))?;
-        let iso_w_o_real = iso_w_b * frame_pose(real, &dr, flange).map_err(|e| fail(t, e))?;
-        // The nominal FK also serves the controller below (`step_after_fk`); nothing in
-        // between touches `dn`.
-        forward_kinematics(nominal, &mut dn, q.as_slice()).map_err(|e| fail(t, e))?;
-        let iso_w_o_nom = iso_w_b * frame_pose(nominal, &dn, flange).map_err(|e| fail(t, e))?;
-        // Scanner and ICP every 50 ms (3.22, 3.27-3.28).
+        // Sensors: the real and the nominal flange from the joint readings. The nominal FK
+        // in `data` also serves the controller below (nothing in between touches it).
+        let iso_b_e_real = plant.sense(flange, t)?;
+        let iso_w_o_real = iso_w_b * iso_b_e_real;
+        forward_kinematics(nominal, &mut data, plant.q()).map_err(|e| fail(t, e))?;
+        let iso_w_o_nom = iso_w_b * frame_pose(nominal, &data, flange).map_err(|e| fail(t, e))?;
+        // Scanner and estimator (3.22, 3.27-3.28).
         if s.run.estimation && k % scan_every == 0 {
-            let iso_s_o = scene.iso_w_s.inverse() * iso_w_o_real;
-            let scene_targets = [(&scene.scan_target, iso_s_o)];
-            let noise = if s.run.noise { Some(&mut rng) } else { None };
-            scanner
-                .scan_into(&scene_targets, noise, &mut profile)
-                .map_err(|e| fail(t, e))?;
-            let iso_o_s_nom = iso_w_o_nom.inverse() * scene.iso_w_s;
-            points.clear();
-            points.extend(profile.valid_points().map(|p| iso_o_s_nom * p));
-            let started = Instant::now();
-            let reg = register(&scene.target, &points, &h_icp, &s.icp, &mut ws)
-                .map_err(|e| fail(t, e))?;
-            let latency = started.elapsed().as_secs_f64() * 1e6;
-            latencies.push(latency);
-            let record = IcpRecord {
-                time_s: t,
-                points: points.len(),
-                iterations: reg.iterations,
-                status: reg.status,
-                latency_us: latency,
+            let profile = scanner.scan(scene, scene.iso_w_s.inverse() * iso_w_o_real, t)?;
+            let measurement = ProfileMeasurement {
+                time: t,
+                profile,
+                iso_o_s: iso_w_o_nom.inverse() * scene.iso_w_s,
             };
-            if let Some(m) = mcap.as_deref_mut() {
-                scan_points_s.clear();
-                scan_points_s.extend(profile.valid_points());
-                m.scan(t, &scan_points_s)?;
-                m.json(
-                    "/icp",
-                    t,
-                    &serde_json::to_value(&record).unwrap_or_default(),
-                )?;
-            }
-            rec.icp.push(record);
-            if reg.status.has_estimate() {
-                h_icp = reg.transform;
-                // A result still waiting (latency longer than the scan period) goes in first.
-                if let Some((_, older)) = pending.take() {
-                    apply(&mut filter, &mut filter_started, &older);
-                }
-                let delay = s.run.icp_latency
-                    + if s.run.icp_latency_measured {
-                        latency * 1e-6
-                    } else {
-                        0.0
-                    };
-                pending = Some((t + delay, reg.transform));
-            } else if matches!(
-                reg.status,
-                Status::Rejected(_) | Status::Degenerate | Status::TooFewPoints
-            ) {
-                summary.icp_rejected += 1;
-            }
+            let record = estimator.measure(&measurement)?;
+            metrics.icp(&record);
+            recorder.profile(profile, &record)?;
         }
-        if let Some((when, pose)) = pending
-            && t >= when
-        {
-            apply(&mut filter, &mut filter_started, &pose);
-            pending = None;
-        }
-        filter.step();
-        let estimate: FilteredPose = filter.output();
-        // Trajectory and controller (nominal model, readings q).
+        let estimate = estimator.tick(t);
+        // Trajectory and controller (nominal model, joint readings), torques clamped.
         traj.step();
-        let desired: Desired = traj.desired(&scene.path);
-        let out = ctrl
-            .step_after_fk(
-                nominal,
-                &mut dn,
-                &scene.setup,
-                JointState {
-                    q: q.as_slice(),
-                    qd: v.as_slice(),
-                },
-                &desired,
-                s.run.estimation.then_some(&estimate),
-            )
-            .map_err(|e| fail(t, e))?;
-        let mut clamped = false;
-        for i in 0..7 {
-            tau[i] = out[i].clamp(-limits[i], limits[i]);
-            clamped |= tau[i] != out[i];
-        }
-        summary.torque_clamped_steps += clamped as usize;
-        // Metrics (5.1)-(5.2): K on the nominal, real and estimated object; T fixed.
-        let iso_o_k = desired.pose;
-        let k_nom = iso_w_o_nom * iso_o_k;
-        let k_real = iso_w_o_real * iso_o_k;
-        let k_est = iso_w_o_nom * estimate.pose.inverse() * iso_o_k;
-        let t_w = scene.setup.iso_w_t;
-        let e_model = frame_error(&k_real, &k_nom);
-        let e_est = frame_error(&k_real, &k_est);
-        let e_ctrl = if s.run.estimation {
-            frame_error(&k_est, &t_w)
-        } else {
-            frame_error(&k_nom, &t_w)
+        let desired = traj.desired(&scene.path);
+        let state = JointState {
+            q: plant.q(),
+            qd: plant.v(),
         };
-        let e_total = frame_error(&k_real, &t_w);
-        // The maxima and RMS cover the motion and the final rest (t >= T_init): the rest
-        // before it is where the controller pulls the tool from the nominal start onto the
-        // estimated path.
-        if t >= s.trajectory.t_init {
-            stats.model.add(e_model);
-            if s.run.estimation {
-                stats.estimation.add(e_est);
-            }
-            stats.control.add(e_ctrl);
-            stats.total.add(e_total);
+        let fused = s.run.estimation.then_some(&estimate.correction);
+        let out = ctrl
+            .step_after_fk(nominal, &mut data, &scene.setup, state, &desired, fused)
+            .map_err(|e| match e {
+                ControlError::NonFinite(what) => SimError::NonFinite {
+                    time: t,
+                    what: what.into(),
+                },
+                other => fail(t, other),
+            })?;
+        if clamp(out.as_slice(), &limits, &mut tau) {
+            metrics.torque_clamped();
         }
-        let moving = desired.p_dot > 0.5 * s.trajectory.speed;
-        if moving {
-            // Across the path: remove the component along the path tangent.
-            let d = k_real.translation.vector - t_w.translation.vector;
-            let tangent = k_real.rotation * Vector3::x();
-            ap = ap.max((d - tangent * tangent.dot(&d)).norm() * 1e3);
-        }
-        if k % s.run.record_every == 0 {
-            let contact = k_real.translation.vector;
-            let speed = last_contact.map_or(0.0, |c| {
-                (contact - c).norm() / (dt * s.run.record_every as f64) * 1e3
-            });
-            last_contact = Some(contact);
-            rec.time_s.push(t);
-            rec.model_error_mm.push(e_model.0);
-            rec.model_error_deg.push(e_model.1);
-            rec.pose_estimation_error_mm
-                .push(if s.run.estimation { e_est.0 } else { f64::NAN });
-            rec.pose_estimation_error_deg
-                .push(if s.run.estimation { e_est.1 } else { f64::NAN });
-            rec.control_error_mm.push(e_ctrl.0);
-            rec.control_error_deg.push(e_ctrl.1);
-            rec.total_error_mm.push(e_total.0);
-            rec.total_error_deg.push(e_total.1);
-            rec.path_speed_mm_s.push(speed);
-            rec.desired_speed_mm_s.push(desired.p_dot * 1e3);
-            rec.torques.push(tau);
-            rec.q.push(std::array::from_fn(|i| q[i]));
-            if let Some(m) = mcap.as_deref_mut() {
-                let iso_b_e_real = iso_w_b.inverse() * iso_w_o_real;
-                tf.clear();
-                tf.extend([
-                    Transform {
-                        parent: "W",
-                        child: "B",
-                        iso: iso_w_b,
-                    },
-                    Transform {
-                        parent: "B",
-                        child: "E",
-                        iso: iso_b_e_real,
-                    },
-                    Transform {
-                        parent: "E",
-                        child: "O_real",
-                        iso: scene.setup.iso_e_o,
-                    },
-                    Transform {
-                        parent: "W",
-                        child: "O",
-                        iso: iso_w_o_nom,
-                    },
-                    Transform {
-                        parent: "O",
-                        child: "O_est",
-                        iso: estimate.pose.inverse(),
-                    },
-                    Transform {
-                        parent: "O_real",
-                        child: "K",
-                        iso: iso_o_k,
-                    },
-                    Transform {
-                        parent: "W",
-                        child: "T",
-                        iso: t_w,
-                    },
-                    Transform {
-                        parent: "W",
-                        child: "S",
-                        iso: scene.iso_w_s,
-                    },
-                ]);
-                origins.clear();
-                origins.push(Point3::origin());
-                for (i, name) in LINK_NAMES.iter().enumerate() {
-                    let iso = scanservo_kinematics::to_isometry(&dr.iso_base_body[i]);
-                    origins.push(Point3::from(iso.translation.vector));
-                    tf.push(Transform {
-                        parent: "B",
-                        child: name,
-                        iso,
-                    });
-                }
-                origins.push(Point3::from(iso_b_e_real.translation.vector));
-                m.transforms(t, &tf)?;
-                m.robot(t, &origins)?;
-                let values = [
-                    ("time_s", t),
-                    ("model_error_mm", e_model.0),
-                    ("model_error_deg", e_model.1),
-                    ("pose_estimation_error_mm", e_est.0),
-                    ("pose_estimation_error_deg", e_est.1),
-                    ("control_error_mm", e_ctrl.0),
-                    ("control_error_deg", e_ctrl.1),
-                    ("total_error_mm", e_total.0),
-                    ("total_error_deg", e_total.1),
-                    ("path_speed_mm_s", speed),
-                    ("desired_speed_mm_s", desired.p_dot * 1e3),
-                ];
-                m.metrics(t, &values, &[("torques_nm", &tau)])?;
-            }
-            if !progress(k as f64 / steps as f64) {
-                summary.sim_time_s = t;
-                finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
+        // Metrics (5.1)-(5.2).
+        let correction = estimate.correction.pose;
+        let frames = Frames::new(
+            &iso_w_o_real,
+            &iso_w_o_nom,
+            &correction,
+            &desired.pose,
+            &scene.setup.iso_w_t,
+        );
+        let errors = metrics.update(t, &frames, &desired);
+        if k % record_every == 0 {
+            plant.body_poses(&mut bodies);
+            recorder.sample(&Sample {
+                time: t,
+                estimating: s.run.estimation,
+                errors,
+                path_speed_mm_s: metrics.contact_speed(&frames, dt * record_every as f64),
+                desired_speed_mm_s: desired.p_dot * 1e3,
+                tau: &tau,
+                q: plant.q(),
+                iso_b_e_real,
+                iso_w_o_nominal: iso_w_o_nom,
+                correction,
+                iso_o_k: desired.pose,
+                bodies_b: &bodies,
+            })?;
+            if !progress(k as f64 / total as f64) {
                 return Err(SimError::Interrupted(t));
             }
         }
-        // Plant: the real model, RK4 with the torque held (sub-steps configurable).
-        // The first sub-step reuses the real FK of this step's start (only read since).
-        let h = dt / s.run.plant_substeps as f64;
-        rk4_step_after_fk(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h)
-            .map_err(|e| fail(t, e))?;
-        for _ in 1..s.run.plant_substeps {
-            rk4_step(real, &mut dr, q.as_mut_slice(), v.as_mut_slice(), &tau, h)
-                .map_err(|e| fail(t, e))?;
+        // Plant: the real model, RK4 with the torques held.
+        plant.step(&tau, dt, t)?;
+        if errors.control.0 > 100.0 {
+            return Err(SimError::Diverged {
+                time: t,
+                control_error_mm: errors.control.0,
+            });
         }
-        if !q.iter().chain(v.iter()).all(|x| x.is_finite()) {
-            return Err(fail(t, "the joint state became non-finite"));
-        }
-        for (i, j) in real.joints.iter().enumerate() {
-            if q[i] < j.lower || q[i] > j.upper {
-                summary.sim_time_s = t;
-                finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
-                return Err(fail(
-                    t,
-                    format!("joint {} left its limits: {:.3} rad", i + 1, q[i]),
-                ));
-            }
-        }
-        if e_ctrl.0 > 100.0 {
-            summary.sim_time_s = t;
-            finish(summary, &stats, &rec.icp, &mut latencies, ap, k);
-            return Err(fail(
-                t,
-                format!("the controller diverged: control error {:.1} mm", e_ctrl.0),
-            ));
-        }
+        *steps = k + 1;
     }
-    summary.sim_time_s = steps as f64 * dt;
-    finish(summary, &stats, &rec.icp, &mut latencies, ap, steps);
     Ok(())
 }
 
-fn fail(time: f64, e: impl std::fmt::Display) -> SimError {
+/// `tau` = `out` clamped to ± `limits`; true if any was clamped.
+fn clamp(out: &[f64], limits: &[f64], tau: &mut [f64]) -> bool {
+    let mut clamped = false;
+    for ((t, &o), &l) in tau.iter_mut().zip(out).zip(limits) {
+        *t = o.clamp(-l, l);
+        clamped |= *t != o;
+    }
+    clamped
+}
+
+/// A part's error at simulated `time`.
+pub(crate) fn fail(time: f64, e: impl std::fmt::Display) -> SimError {
     SimError::Failed {
         time,
         reason: e.to_string(),
     }
-}
-
-fn finish(
-    summary: &mut Summary,
-    stats: &ErrorStats,
-    icp: &[IcpRecord],
-    latencies: &mut [f64],
-    ap: f64,
-    steps: usize,
-) {
-    summary.controller_steps = steps;
-    summary.icp_runs = icp.len();
-    if !icp.is_empty() {
-        summary.icp_mean_iterations =
-            icp.iter().map(|r| r.iterations as f64).sum::<f64>() / icp.len() as f64;
-        summary.icp_mean_points =
-            icp.iter().map(|r| r.points as f64).sum::<f64>() / icp.len() as f64;
-        latencies.sort_by(f64::total_cmp);
-        summary.icp_median_latency_us = latencies[latencies.len() / 2];
-    }
-    (
-        summary.max_model_error_mm,
-        summary.max_model_error_deg,
-        summary.rms_model_error_mm,
-    ) = stats.model.summary();
-    (
-        summary.max_pose_estimation_error_mm,
-        summary.max_pose_estimation_error_deg,
-        summary.rms_pose_estimation_error_mm,
-    ) = stats.estimation.summary();
-    (
-        summary.max_control_error_mm,
-        summary.max_control_error_deg,
-        summary.rms_control_error_mm,
-    ) = stats.control.summary();
-    (
-        summary.max_total_error_mm,
-        summary.max_total_error_deg,
-        summary.rms_total_error_mm,
-    ) = stats.total.summary();
-    summary.path_accuracy_mm = ap;
 }

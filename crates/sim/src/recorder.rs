@@ -1,0 +1,249 @@
+//! What a run records: [`Recorder`] is told about the scene once, every registration and
+//! every `loop.record_every`-th period; [`Recording`] keeps the series in memory (what
+//! `recording.json`, the plot and Python get), [`McapRecorder`] writes them for Foxglove.
+
+use nalgebra::{Isometry3, Point3};
+use scanservo_scanner::Profile;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+use crate::estimator::IcpRecord;
+use crate::mcap_out::{McapRecorder, Transform};
+use crate::metrics::Errors;
+use crate::sim::Scene;
+
+/// Frame names of the links in `/tf`.
+const LINK_NAMES: [&str; 7] = ["L1", "L2", "L3", "L4", "L5", "L6", "L7"];
+
+/// One recorded instant.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    /// Simulated time (s).
+    pub time: f64,
+    /// Whether the run estimates the pose (else `errors.estimation` means nothing).
+    pub estimating: bool,
+    /// The errors of §5.1.3.
+    pub errors: Errors,
+    /// Speed of the real contact point since the last sample (mm/s).
+    pub path_speed_mm_s: f64,
+    /// The trajectory's path speed ṗ (mm/s).
+    pub desired_speed_mm_s: f64,
+    /// Joint torques (N·m) applied.
+    pub tau: &'a [f64],
+    /// Joint positions (rad).
+    pub q: &'a [f64],
+    /// Pose of the real flange E in the base B.
+    pub iso_b_e_real: Isometry3<f64>,
+    /// Pose of the nominal object O in W.
+    pub iso_w_o_nominal: Isometry3<f64>,
+    /// The estimate H̄_icp.
+    pub correction: Isometry3<f64>,
+    /// The desired contact frame K in O.
+    pub iso_o_k: Isometry3<f64>,
+    /// The real bodies' poses in B.
+    pub bodies_b: &'a [Isometry3<f64>],
+}
+
+/// Something that records a run.
+pub trait Recorder {
+    /// Before the first period.
+    fn begin(&mut self, scene: &Scene) -> Result<()>;
+    /// A profile (in S) and its registration.
+    fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()>;
+    /// Every `loop.record_every`-th period.
+    fn sample(&mut self, sample: &Sample<'_>) -> Result<()>;
+    /// After the last period, also when the run failed.
+    fn finish(&mut self) -> Result<()>;
+}
+
+/// The series recorded every `record_every` steps (the in-memory recorder).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Recording {
+    /// Time (s).
+    pub time_s: Vec<f64>,
+    /// Model error K̃ vs K (mm).
+    pub model_error_mm: Vec<f64>,
+    /// Model error (deg).
+    pub model_error_deg: Vec<f64>,
+    /// Pose-estimation error K̃ vs K̂ (mm; NaN without estimation).
+    pub pose_estimation_error_mm: Vec<f64>,
+    /// Pose-estimation error (deg).
+    pub pose_estimation_error_deg: Vec<f64>,
+    /// Control error K̂ vs T (mm).
+    pub control_error_mm: Vec<f64>,
+    /// Control error (deg).
+    pub control_error_deg: Vec<f64>,
+    /// Total error K̃ vs T (mm).
+    pub total_error_mm: Vec<f64>,
+    /// Total error (deg).
+    pub total_error_deg: Vec<f64>,
+    /// Speed of the real contact point along the workpiece (mm/s).
+    pub path_speed_mm_s: Vec<f64>,
+    /// Desired path speed (mm/s).
+    pub desired_speed_mm_s: Vec<f64>,
+    /// Joint torques (N·m), 7 per sample.
+    pub torques: Vec<[f64; 7]>,
+    /// Joint positions (rad), 7 per sample.
+    pub q: Vec<[f64; 7]>,
+    /// Per ICP run.
+    pub icp: Vec<IcpRecord>,
+}
+
+impl Recording {
+    /// Reserves room for `samples` samples and `scans` ICP records.
+    pub fn reserve(&mut self, samples: usize, scans: usize) {
+        for v in [
+            &mut self.time_s,
+            &mut self.model_error_mm,
+            &mut self.model_error_deg,
+            &mut self.pose_estimation_error_mm,
+            &mut self.pose_estimation_error_deg,
+            &mut self.control_error_mm,
+            &mut self.control_error_deg,
+            &mut self.total_error_mm,
+            &mut self.total_error_deg,
+            &mut self.path_speed_mm_s,
+            &mut self.desired_speed_mm_s,
+        ] {
+            v.reserve(samples);
+        }
+        self.torques.reserve(samples);
+        self.q.reserve(samples);
+        self.icp.reserve(scans);
+    }
+}
+
+impl Recorder for Recording {
+    fn begin(&mut self, scene: &Scene) -> Result<()> {
+        let s = &scene.scenario;
+        self.reserve(s.controller_steps() / s.run.record_every + 1, s.scans() + 1);
+        Ok(())
+    }
+
+    fn profile(&mut self, _profile: &Profile, record: &IcpRecord) -> Result<()> {
+        self.icp.push(*record);
+        Ok(())
+    }
+
+    fn sample(&mut self, s: &Sample<'_>) -> Result<()> {
+        let e = &s.errors;
+        let estimation = if s.estimating {
+            e.estimation
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        self.time_s.push(s.time);
+        self.model_error_mm.push(e.model.0);
+        self.model_error_deg.push(e.model.1);
+        self.pose_estimation_error_mm.push(estimation.0);
+        self.pose_estimation_error_deg.push(estimation.1);
+        self.control_error_mm.push(e.control.0);
+        self.control_error_deg.push(e.control.1);
+        self.total_error_mm.push(e.total.0);
+        self.total_error_deg.push(e.total.1);
+        self.path_speed_mm_s.push(s.path_speed_mm_s);
+        self.desired_speed_mm_s.push(s.desired_speed_mm_s);
+        self.torques.push(seven(s.tau)?);
+        self.q.push(seven(s.q)?);
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
+}
+
+fn seven(values: &[f64]) -> Result<[f64; 7]> {
+    values.try_into().map_err(|_| {
+        SimError::Setup(format!(
+            "the recording holds 7 joints, the arm has {}",
+            values.len()
+        ))
+    })
+}
+
+impl Recorder for McapRecorder {
+    fn begin(&mut self, scene: &Scene) -> Result<()> {
+        self.frames = Some((scene.setup, scene.iso_w_s));
+        let mut stl = Vec::new();
+        scene
+            .mesh
+            .write_stl(&mut stl, 1.0)
+            .map_err(|e| SimError::Io {
+                path: "workpiece".into(),
+                message: e.to_string(),
+            })?;
+        self.workpiece(0.0, "O_real", &stl)
+    }
+
+    fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
+        let mut points = std::mem::take(&mut self.scan_points);
+        points.clear();
+        points.extend(profile.valid_points());
+        let written = self.scan(record.time_s, &points);
+        self.scan_points = points;
+        written?;
+        self.json(
+            "/icp",
+            record.time_s,
+            &serde_json::to_value(record).unwrap_or_default(),
+        )
+    }
+
+    fn sample(&mut self, s: &Sample<'_>) -> Result<()> {
+        let Some((setup, iso_w_s)) = self.frames else {
+            return Err(SimError::Setup(
+                "the MCAP recorder got a sample before `begin`".into(),
+            ));
+        };
+        let t = s.time;
+        let mut tf = std::mem::take(&mut self.tf);
+        tf.clear();
+        tf.extend([
+            transform("W", "B", setup.iso_w_b),
+            transform("B", "E", s.iso_b_e_real),
+            transform("E", "O_real", setup.iso_e_o),
+            transform("W", "O", s.iso_w_o_nominal),
+            transform("O", "O_est", s.correction.inverse()),
+            transform("O_real", "K", s.iso_o_k),
+            transform("W", "T", setup.iso_w_t),
+            transform("W", "S", iso_w_s),
+        ]);
+        let mut origins = std::mem::take(&mut self.origins);
+        origins.clear();
+        origins.push(Point3::origin());
+        for (name, iso) in LINK_NAMES.iter().zip(s.bodies_b) {
+            origins.push(Point3::from(iso.translation.vector));
+            tf.push(transform("B", name, *iso));
+        }
+        origins.push(Point3::from(s.iso_b_e_real.translation.vector));
+        let written = self
+            .transforms(t, &tf)
+            .and_then(|()| self.robot(t, &origins));
+        (self.tf, self.origins) = (tf, origins);
+        written?;
+        let e = &s.errors;
+        let values = [
+            ("time_s", t),
+            ("model_error_mm", e.model.0),
+            ("model_error_deg", e.model.1),
+            ("pose_estimation_error_mm", e.estimation.0),
+            ("pose_estimation_error_deg", e.estimation.1),
+            ("control_error_mm", e.control.0),
+            ("control_error_deg", e.control.1),
+            ("total_error_mm", e.total.0),
+            ("total_error_deg", e.total.1),
+            ("path_speed_mm_s", s.path_speed_mm_s),
+            ("desired_speed_mm_s", s.desired_speed_mm_s),
+        ];
+        self.metrics(t, &values, &[("torques_nm", s.tau)])
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        McapRecorder::finish(self).map(|_| ())
+    }
+}
+
+fn transform(parent: &'static str, child: &'static str, iso: Isometry3<f64>) -> Transform<'static> {
+    Transform { parent, child, iso }
+}
