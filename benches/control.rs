@@ -21,7 +21,7 @@ fn control(c: &mut Criterion) {
             UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f64::consts::FRAC_PI_2),
         ),
         iso_e_o: Isometry3::identity(),
-        flange: model.tip,
+        flange: model.tip(),
     };
     let q = [0.1, 0.6, -0.1, -1.3, 0.2, 0.8, 0.3];
     let qd = [0.01, -0.02, 0.03, 0.01, -0.01, 0.02, 0.04];

@@ -13,7 +13,9 @@ fn dynamics(c: &mut Criterion) {
     let a = [1.0, 2.0, -1.5, 0.5, -2.0, 3.0, 0.7];
     let mut g = c.benchmark_group("iiwa14");
     g.bench_function("forward_kinematics", |b| {
-        b.iter(|| forward_kinematics(&model, &mut data, black_box(&q)).unwrap())
+        b.iter(|| {
+            forward_kinematics(&model, &mut data, black_box(&q)).unwrap();
+        })
     });
     g.bench_function("fk_jacobian", |b| {
         b.iter(|| {
@@ -21,7 +23,7 @@ fn dynamics(c: &mut Criterion) {
                 &model,
                 &mut data,
                 black_box(&q),
-                model.tip,
+                model.tip(),
                 Reference::BaseAligned,
             )
             .unwrap()

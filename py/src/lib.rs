@@ -542,7 +542,7 @@ impl Robot {
     fn jacobian<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let j = self.compute(py, |m, d| {
-            kin::frame_jacobian(m, d, &q, m.tip, kin::Reference::BaseAligned)?;
+            kin::frame_jacobian(m, d, &q, m.tip(), kin::Reference::BaseAligned)?;
             Ok(d.jacobian.clone())
         })?;
         Ok(matrix_out(py, &j))
@@ -607,7 +607,7 @@ impl Robot {
         let target = isometry(&pose, "pose")?;
         let q0 = self.q(&q0, "q0")?;
         let q = self.compute(py, |m, d| {
-            kin::inverse_kinematics(m, d, m.tip, &target, &q0, None, &kin::IkParams::default())
+            kin::inverse_kinematics(m, d, m.tip(), &target, &q0, None, &kin::IkParams::default())
         })?;
         Ok(vector_out(py, &q))
     }

@@ -4,10 +4,7 @@
 //! error (4.20c) and a forward-Euler integrator (4.27), and null-space control (4.28)-(4.29).
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use scanservo_kinematics::{
-    Data, FrameId, Model, Reference, crba_and_nle_after_fk, point_bias_acceleration_after_fk,
-    point_jacobian_after_fk,
-};
+use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Reference, forward_kinematics};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ControlError, Result};
@@ -79,18 +76,16 @@ pub fn tool_output<const N: usize>(
     q: &[f64],
     qd: &[f64],
 ) -> Result<ToolOutput<N>> {
-    scanservo_kinematics::forward_kinematics(model, data, q)?;
-    tool_output_after_fk(model, data, setup, qd)
+    tool_output_at(&mut forward_kinematics(model, data, q)?, setup, qd)
 }
 
-/// [`tool_output`] at the configuration of the last
-/// [`scanservo_kinematics::forward_kinematics`] in `data` (its poses are reused).
-pub fn tool_output_after_fk<const N: usize>(
-    model: &Model,
-    data: &mut Data,
+/// [`tool_output`] at the configuration of `fk` (its poses are reused).
+pub fn tool_output_at<const N: usize>(
+    fk: &mut Kinematics<'_>,
     setup: &Setup,
     qd: &[f64],
 ) -> Result<ToolOutput<N>> {
+    let model = fk.model();
     if model.nq() != N || qd.len() != N {
         return Err(ControlError::JointCount {
             got: if model.nq() != N {
@@ -102,12 +97,12 @@ pub fn tool_output_after_fk<const N: usize>(
         });
     }
     let iso_b_t = setup.iso_w_b.inverse() * setup.iso_w_t;
-    let iso_b_e = scanservo_kinematics::frame_pose(model, data, setup.flange)?;
+    let iso_b_e = fk.frame_pose(setup.flange)?;
     let offset = (iso_b_e.inverse() * nalgebra::Point3::from(iso_b_t.translation.vector)).coords;
     // One FK serves the pose, the Jacobian and the bias acceleration.
-    point_jacobian_after_fk(model, data, setup.flange, &offset, Reference::BaseAligned)?;
-    let jp = SMatrix::<f64, 6, N>::from_fn(|i, j| data.jacobian[(i, j)]);
-    let bias_p = point_bias_acceleration_after_fk(model, data, qd, setup.flange, &offset)?;
+    fk.point_jacobian(setup.flange, &offset, Reference::BaseAligned)?;
+    let jp = SMatrix::<f64, 6, N>::from_fn(|i, j| fk.data().jacobian[(i, j)]);
+    let bias_p = fk.point_bias_acceleration(qd, setup.flange, &offset)?;
     let iso_b_o = iso_b_e * setup.iso_e_o;
     let rt = iso_b_o.rotation.inverse().to_rotation_matrix().into_inner();
     let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
@@ -348,30 +343,27 @@ impl<const N: usize> Controller<N> {
         desired: &Desired,
         estimate: Option<&FilteredPose>,
     ) -> Result<&SVector<f64, N>> {
-        scanservo_kinematics::forward_kinematics(model, data, state.q)?;
-        self.step_after_fk(model, data, setup, state, desired, estimate)
+        let mut fk = forward_kinematics(model, data, state.q)?;
+        self.step_at(&mut fk, setup, state.qd, desired, estimate)
     }
 
-    /// [`Controller::step`] when `data` already holds
-    /// [`scanservo_kinematics::forward_kinematics`] at `q` (the loop needs the nominal
-    /// flange pose for the scan anyway; one FK then serves both).
-    pub fn step_after_fk(
+    /// [`Controller::step`] at the configuration of `fk`, with joint velocities `qd` (the
+    /// loop needs the nominal flange pose for the scan anyway; one FK then serves both).
+    pub fn step_at(
         &mut self,
-        model: &Model,
-        data: &mut Data,
+        fk: &mut Kinematics<'_>,
         setup: &Setup,
-        state: JointState<'_>,
+        qd: &[f64],
         desired: &Desired,
         estimate: Option<&FilteredPose>,
     ) -> Result<&SVector<f64, N>> {
-        let JointState { q, qd } = state;
-        if q.len() != N {
+        if fk.q().len() != N {
             return Err(ControlError::JointCount {
-                got: q.len(),
+                got: fk.q().len(),
                 expected: N,
             });
         }
-        let nominal = tool_output_after_fk::<N>(model, data, setup, qd)?;
+        let nominal = tool_output_at::<N>(fk, setup, qd)?;
         let y = match estimate {
             Some(e) => fuse(&nominal, e),
             None => nominal,
@@ -406,10 +398,11 @@ impl<const N: usize> Controller<N> {
             orientation: e_o,
         };
         // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
-        // The forward kinematics at q is in `data`: NLE and CRBA reuse its transforms.
-        crba_and_nle_after_fk(model, data, qd)?;
-        let nle = SVector::<f64, N>::from_fn(|i, _| data.nle[i]);
-        let m = SMatrix::<f64, N, N>::from_fn(|i, j| data.mass_matrix[(i, j)]);
+        // NLE and CRBA reuse the transforms of the forward kinematics.
+        fk.crba_and_nle(qd)?;
+        let (nle, m) = (&fk.data().nle, &fk.data().mass_matrix);
+        let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
+        let m = SMatrix::<f64, N, N>::from_fn(|i, j| m[(i, j)]);
         let j = &y.jacobian;
         let jt: SMatrix<f64, N, 6> = j.transpose();
         // Damped pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² 1)⁻¹ applied to a vector by one Cholesky
@@ -434,6 +427,7 @@ impl<const N: usize> Controller<N> {
         // (1 - Jᵀ J̄ᵀ), J̄ = M⁻¹ Jᵀ Λ, Λ = (J M⁻¹ Jᵀ)⁻¹, so τ_N adds no task-space acceleration
         // (the kinematic projector of (4.28) would leak into it through M⁻¹). With M
         // symmetric, J̄ᵀ u_N = Λ J M⁻¹ u_N: two Cholesky solves, no inverse.
+        let q = fk.q();
         let q_v = SVector::<f64, N>::from_fn(|i, _| q[i]);
         let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
         let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;

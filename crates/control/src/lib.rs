@@ -22,7 +22,7 @@ mod zoh;
 
 pub use controller::{
     ControlErrors, ControlLaw, Controller, ControllerParams, Gains, JointState, Setup, ToolOutput,
-    fuse, orientation_error, tool_output, tool_output_after_fk,
+    fuse, orientation_error, tool_output, tool_output_at,
 };
 pub use error::{ControlError, Result};
 pub use filter::{FilteredPose, PoseFilter, PoseFilterParams};

@@ -25,7 +25,7 @@ fn setup(model: &Model) -> Setup {
             rot([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
         ),
         iso_e_o: Isometry3::identity(),
-        flange: model.tip,
+        flange: model.tip(),
     }
 }
 

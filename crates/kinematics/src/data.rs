@@ -42,6 +42,8 @@ pub struct Data {
     pub(crate) rhs: DVector<f64>,
     /// Stages of [`crate::rk4_step`]: 8 vectors of length nq.
     pub(crate) rk4: Vec<f64>,
+    /// The configuration of the last [`crate::forward_kinematics`].
+    pub(crate) q_fk: Vec<f64>,
 }
 
 impl Data {
@@ -71,6 +73,7 @@ impl Data {
             chol: DMatrix::zeros(n, n),
             rhs: DVector::zeros(n),
             rk4: vec![0.0; 8 * n],
+            q_fk: vec![0.0; n],
         }
     }
 

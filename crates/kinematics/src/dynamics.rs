@@ -6,14 +6,14 @@
 //! [`rnea`], [`gravity`] and [`nonlinear_effects`] work in body coordinates (every quantity
 //! of body `i` in its own axes, moments about its origin). The mass matrix, and the bias
 //! forces where they are needed together with it ([`forward_dynamics`],
-//! [`crba_and_nle_after_fk`]), work in base coordinates about the base origin: every body's
+//! [`Kinematics::crba_and_nle`]), work in base coordinates about the base origin: every body's
 //! inertia is moved there once and shared by both.
 
 use nalgebra::{DVector, Vector3};
 
 use crate::data::Data;
 use crate::error::{KinematicsError, Result};
-use crate::kinematics::{check, check_data, compose_base_poses, joint_transforms};
+use crate::kinematics::{Kinematics, check, check_data, compose_base_poses, joint_transforms};
 use crate::model::{JointType, Model};
 
 /// Forward pass of RNEA over bodies `0..count`: angular velocity, angular acceleration and
@@ -168,40 +168,61 @@ pub fn crba<'d>(
     Ok(&data.mass_matrix)
 }
 
-/// [`crba`] at the configuration of the last [`crate::forward_kinematics`] (its body poses
-/// are reused). Allocates nothing.
-pub fn crba_after_fk<'d>(model: &Model, data: &'d mut Data) -> Result<&'d nalgebra::DMatrix<f64>> {
-    check_data(model, data)?;
-    crba_from_base_poses(model, data);
-    Ok(&data.mass_matrix)
-}
-
-/// [`nonlinear_effects`] at the configuration of the last [`crate::forward_kinematics`] (its
-/// joint transforms are reused). Allocates nothing.
-pub fn nonlinear_effects_after_fk<'d>(
-    model: &Model,
-    data: &'d mut Data,
-    v: &[f64],
-) -> Result<&'d DVector<f64>> {
-    check(model, data, "v", v)?;
-    forward_pass(model, data, Some(v), None, true, model.nq());
-    let mut nle = std::mem::take(&mut data.nle);
-    backward_pass(model, data, &mut nle);
-    data.nle = nle;
-    Ok(&data.nle)
-}
-
-/// [`crba_after_fk`] and [`nonlinear_effects_after_fk`] together into `data.mass_matrix`
-/// and `data.nle`: both from the body inertias moved to the base once (cheaper than the two
-/// calls; equal to them to rounding). Allocates nothing.
-pub fn crba_and_nle_after_fk(model: &Model, data: &mut Data, v: &[f64]) -> Result<()> {
-    check(model, data, "v", v)?;
-    match model.nq() {
-        7 => mass_matrix_and_bias_sized(model, data, v, 7),
-        6 => mass_matrix_and_bias_sized(model, data, v, 6),
-        n => mass_matrix_and_bias_sized(model, data, v, n),
+impl<'a> Kinematics<'a> {
+    /// [`crba`] of this configuration (its body poses are reused), into
+    /// `data().mass_matrix`. Allocates nothing.
+    pub fn crba(&mut self) -> Result<&nalgebra::DMatrix<f64>> {
+        let (model, data) = self.parts();
+        check_data(model, data)?;
+        crba_from_base_poses(model, data);
+        Ok(&data.mass_matrix)
     }
-    Ok(())
+
+    /// [`nonlinear_effects`] of this configuration at joint velocities `v` (its joint
+    /// transforms are reused), into `data().nle`. Allocates nothing.
+    pub fn nonlinear_effects(&mut self, v: &[f64]) -> Result<&DVector<f64>> {
+        let (model, data) = self.parts();
+        check(model, data, "v", v)?;
+        forward_pass(model, data, Some(v), None, true, model.nq());
+        let mut nle = std::mem::take(&mut data.nle);
+        backward_pass(model, data, &mut nle);
+        data.nle = nle;
+        Ok(&data.nle)
+    }
+
+    /// [`Kinematics::crba`] and [`Kinematics::nonlinear_effects`] together into
+    /// `data().mass_matrix` and `data().nle`: both from the body inertias moved to the base
+    /// once (cheaper than the two calls; equal to them to rounding). Allocates nothing.
+    pub fn crba_and_nle(&mut self, v: &[f64]) -> Result<()> {
+        let (model, data) = self.parts();
+        check(model, data, "v", v)?;
+        match model.nq() {
+            7 => mass_matrix_and_bias_sized(model, data, v, 7),
+            6 => mass_matrix_and_bias_sized(model, data, v, 6),
+            n => mass_matrix_and_bias_sized(model, data, v, n),
+        }
+        Ok(())
+    }
+
+    /// [`rk4_step`] from this configuration: its first stage reuses the joint transforms
+    /// and body poses (a plant that needs the real poses every step anyway saves one
+    /// seventh of the joint transforms); bit-identical to [`rk4_step`]. `q` must be the
+    /// configuration of this FK (an error otherwise). Afterwards `data` holds other poses,
+    /// so the `Kinematics` is used up and hands the `Data` back.
+    pub fn rk4_step(
+        self,
+        q: &mut [f64],
+        v: &mut [f64],
+        tau: &[f64],
+        h: f64,
+    ) -> Result<&'a mut Data> {
+        let (model, data) = self.into_parts();
+        if q != data.q_fk.as_slice() {
+            return Err(KinematicsError::NotTheFkConfiguration { what: "rk4_step" });
+        }
+        rk4(model, data, q, v, tau, h, true)?;
+        Ok(data)
+    }
 }
 
 /// Mass matrix and bias forces sharing the body inertias moved to the base once. Needs
@@ -441,21 +462,6 @@ pub fn rk4_step(
     h: f64,
 ) -> Result<()> {
     rk4(model, data, q, v, tau, h, false)
-}
-
-/// [`rk4_step`] right after [`crate::forward_kinematics`] at `q` with the same model and
-/// data: the first stage reuses its joint transforms and body poses (a plant that needs the
-/// real poses every step anyway saves one seventh of the joint transforms). Bit-identical to
-/// [`rk4_step`] when that holds; wrong if anything changed `data`'s poses in between.
-pub fn rk4_step_after_fk(
-    model: &Model,
-    data: &mut Data,
-    q: &mut [f64],
-    v: &mut [f64],
-    tau: &[f64],
-    h: f64,
-) -> Result<()> {
-    rk4(model, data, q, v, tau, h, true)
 }
 
 fn rk4(

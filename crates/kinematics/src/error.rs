@@ -114,6 +114,12 @@ pub enum KinematicsError {
     /// The mass matrix is not positive definite (a chain whose bodies have no inertia).
     #[error("the joint-space mass matrix is singular at this configuration (massless bodies?)")]
     SingularMassMatrix,
+    /// A computation that reuses a forward kinematics got another configuration than it.
+    #[error("{what}: the joint positions are not those of the forward kinematics it reuses")]
+    NotTheFkConfiguration {
+        /// The computation.
+        what: &'static str,
+    },
 }
 
 /// Shorthand for results of this crate.

@@ -57,11 +57,25 @@ pub(crate) fn compose_base_poses(data: &mut Data, n: usize) {
     }
 }
 
+/// The forward kinematics of one configuration, held in a [`Data`]: what the Jacobian, the
+/// bias acceleration J̇ q̇, the mass matrix, the bias forces and the plant's first RK4 stage
+/// of that configuration are computed through, so that one FK serves them all. It borrows
+/// the `Data` mutably, so nothing can change the poses while it lives.
+pub struct Kinematics<'a> {
+    model: &'a Model,
+    data: &'a mut Data,
+}
+
 /// Forward kinematics: fills `data.iso_base_body` (every body) and `data.iso_base_frame`
-/// (every frame, the flange among them) for joint positions `q` (length nq, rad or m).
-/// Allocates nothing.
-pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> Result<()> {
+/// (every frame, the flange among them) for joint positions `q` (length nq, rad or m), and
+/// returns the [`Kinematics`] of `q` for the quantities that reuse them. Allocates nothing.
+pub fn forward_kinematics<'a>(
+    model: &'a Model,
+    data: &'a mut Data,
+    q: &[f64],
+) -> Result<Kinematics<'a>> {
     check(model, data, "q", q)?;
+    data.q_fk.copy_from_slice(q);
     data.fit_frames(model);
     joint_transforms(model, data, q);
     compose_base_poses(data, model.nq());
@@ -74,7 +88,57 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> Result<(
             None => f.placement,
         };
     }
-    Ok(())
+    Ok(Kinematics { model, data })
+}
+
+impl<'a> Kinematics<'a> {
+    /// The model.
+    pub fn model(&self) -> &'a Model {
+        self.model
+    }
+
+    /// The data: the poses of this configuration and what the methods computed last.
+    pub fn data(&self) -> &Data {
+        self.data
+    }
+
+    /// The configuration.
+    pub fn q(&self) -> &[f64] {
+        &self.data.q_fk
+    }
+
+    /// Pose of `frame` in the base.
+    pub fn frame_pose(&self, frame: FrameId) -> Result<Isometry3<f64>> {
+        frame_pose(self.model, self.data, frame)
+    }
+
+    /// [`point_jacobian`] of this configuration, into `data().jacobian`.
+    pub fn point_jacobian(
+        &mut self,
+        frame: FrameId,
+        offset: &Vector3<f64>,
+        reference: Reference,
+    ) -> Result<()> {
+        point_jacobian_at_fk(self.model, self.data, frame, offset, reference)
+    }
+
+    /// [`point_bias_acceleration`] of this configuration at joint velocities `v`.
+    pub fn point_bias_acceleration(
+        &mut self,
+        v: &[f64],
+        frame: FrameId,
+        offset: &Vector3<f64>,
+    ) -> Result<Vector6<f64>> {
+        point_bias_acceleration_at_fk(self.model, self.data, v, frame, offset)
+    }
+
+    pub(crate) fn parts(&mut self) -> (&'a Model, &mut Data) {
+        (self.model, self.data)
+    }
+
+    pub(crate) fn into_parts(self) -> (&'a Model, &'a mut Data) {
+        (self.model, self.data)
+    }
 }
 
 /// Converts an internal rotation-matrix pose to the quaternion pose used at interfaces.
@@ -120,12 +184,11 @@ pub fn point_jacobian(
 ) -> Result<()> {
     frame_check(model, frame)?;
     forward_kinematics(model, data, q)?;
-    point_jacobian_after_fk(model, data, frame, offset, reference)
+    point_jacobian_at_fk(model, data, frame, offset, reference)
 }
 
-/// As [`point_jacobian`], for the configuration of the last [`forward_kinematics`] call:
-/// lets a caller that needs the poses and several Jacobians pay for FK once.
-pub fn point_jacobian_after_fk(
+/// [`point_jacobian`] from the poses in `data` (only through [`Kinematics`]).
+fn point_jacobian_at_fk(
     model: &Model,
     data: &mut Data,
     frame: FrameId,
@@ -182,11 +245,11 @@ pub fn point_bias_acceleration(
     offset: &Vector3<f64>,
 ) -> Result<Vector6<f64>> {
     forward_kinematics(model, data, q)?;
-    point_bias_acceleration_after_fk(model, data, v, frame, offset)
+    point_bias_acceleration_at_fk(model, data, v, frame, offset)
 }
 
-/// As [`point_bias_acceleration`], for the configuration of the last [`forward_kinematics`].
-pub fn point_bias_acceleration_after_fk(
+/// [`point_bias_acceleration`] from the poses in `data` (only through [`Kinematics`]).
+fn point_bias_acceleration_at_fk(
     model: &Model,
     data: &mut Data,
     v: &[f64],

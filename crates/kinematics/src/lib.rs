@@ -34,17 +34,15 @@ mod urdf;
 
 pub use data::Data;
 pub use dynamics::{
-    crba, crba_after_fk, crba_and_nle_after_fk, forward_dynamics, gravity, kinetic_energy,
-    nonlinear_effects, nonlinear_effects_after_fk, potential_energy, rk4_step, rk4_step_after_fk,
+    crba, forward_dynamics, gravity, kinetic_energy, nonlinear_effects, potential_energy, rk4_step,
     rnea,
 };
 pub use error::{KinematicsError, Result};
 pub use ik::{IkParams, inverse_kinematics};
 pub use inertia::Inertia;
 pub use kinematics::{
-    Reference, forward_kinematics, frame_jacobian, frame_pose, point_bias_acceleration,
-    point_bias_acceleration_after_fk, point_jacobian, point_jacobian_after_fk, point_velocity,
-    tip_pose, to_isometry,
+    Kinematics, Reference, forward_kinematics, frame_jacobian, frame_pose, point_bias_acceleration,
+    point_jacobian, point_velocity, tip_pose, to_isometry,
 };
 pub use model::{Frame, FrameId, Joint, JointType, Model, STANDARD_GRAVITY};
 pub use urdf::IIWA14_URDF;

@@ -21,8 +21,9 @@ pub struct Joint {
     pub name: String,
     /// Revolute or prismatic.
     pub kind: JointType,
-    /// Unit axis in the joint frame (which is also the child body frame).
-    pub axis: Vector3<f64>,
+    /// Unit axis in the joint frame (which is also the child body frame); see
+    /// [`Joint::axis`].
+    pub(crate) axis: Vector3<f64>,
     /// Pose of the joint frame at `q = 0` in the parent body frame (the URDF origin,
     /// with any fixed joints in between folded in).
     pub placement: IsometryMatrix3<f64>,
@@ -71,6 +72,12 @@ impl Joint {
             effort_limit: f64::INFINITY,
             axis_is_z: axis == Vector3::z(),
         })
+    }
+
+    /// Unit axis in the joint frame (fixed at construction: the transform caches whether it
+    /// is +z).
+    pub fn axis(&self) -> &Vector3<f64> {
+        &self.axis
     }
 
     /// Pose of the child body in the parent body for joint coordinate `q`:
@@ -154,16 +161,16 @@ pub struct Model {
     /// Robot name from the URDF.
     pub name: String,
     /// The movable joints, base to tip.
-    pub joints: Vec<Joint>,
+    pub(crate) joints: Vec<Joint>,
     /// Inertia of each body in its own frame, fixed children and payload lumped in.
     pub(crate) bodies: Vec<Inertia>,
     /// The same bodies as (mass, first moment `m c`, rotational inertia about the body
     /// origin), the form the recursions use.
     pub(crate) body_origin: Vec<BodyAtOrigin>,
     /// Frames: index 0 is the base link, then every link of the chain, then added frames.
-    pub frames: Vec<Frame>,
+    pub(crate) frames: Vec<Frame>,
     /// The tip link's frame (the flange for the iiwa).
-    pub tip: FrameId,
+    pub(crate) tip: FrameId,
     /// Gravity in the base frame (m/s²); default `[0, 0, -9.81]`.
     pub gravity: Vector3<f64>,
     /// Inertias without the payload, so a payload can be replaced.
@@ -179,6 +186,23 @@ impl Model {
     /// Number of joints (= number of generalised coordinates and velocities).
     pub fn nq(&self) -> usize {
         self.joints.len()
+    }
+
+    /// The movable joints, base to tip (changed only through the model's methods, which
+    /// keep the bodies and frames consistent with them).
+    pub fn joints(&self) -> &[Joint] {
+        &self.joints
+    }
+
+    /// The frames: index 0 is the base link, then every link of the chain, then the frames
+    /// added by [`Model::add_frame`].
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+
+    /// The tip link's frame (the flange for the iiwa).
+    pub fn tip(&self) -> FrameId {
+        self.tip
     }
 
     /// Assembles a model from its parts (the URDF loader uses this).

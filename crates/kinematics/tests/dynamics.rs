@@ -198,9 +198,9 @@ const MIXED: &str = r#"<robot name="mixed">
 </robot>"#;
 
 #[test]
-fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
+fn mixed_chain_mass_matrix_matches_rnea_and_the_reused_kinematics_agree() {
     let m = Model::from_urdf_str(MIXED, "base", "l3").unwrap();
-    assert_eq!(m.joints[1].kind, JointType::Prismatic);
+    assert_eq!(m.joints()[1].kind, JointType::Prismatic);
     let mut d = Data::new(&m);
     let mut r = rng(11);
     for _ in 0..50 {
@@ -208,14 +208,16 @@ fn mixed_chain_mass_matrix_matches_rnea_and_after_fk_variants_agree() {
         let v: Vec<f64> = random_q(&m, &mut r).iter().map(|x| x * 0.7).collect();
         let mm = crba_matching_rnea(&m, &mut d, &q);
         let nle = nonlinear_effects(&m, &mut d, &q, &v).unwrap().clone();
-        forward_kinematics(&m, &mut d, &q).unwrap();
-        assert!((crba_after_fk(&m, &mut d).unwrap() - &mm).amax() < 1e-15);
-        assert!((nonlinear_effects_after_fk(&m, &mut d, &v).unwrap() - &nle).amax() < 1e-15);
-        crba_and_nle_after_fk(&m, &mut d, &v).unwrap();
+        let mut fk = forward_kinematics(&m, &mut d, &q).unwrap();
+        assert!((fk.crba().unwrap() - &mm).amax() < 1e-15);
+        assert!((fk.nonlinear_effects(&v).unwrap() - &nle).amax() < 1e-15);
+        fk.crba_and_nle(&v).unwrap();
+        let d = fk.data();
         assert!(
             (&d.mass_matrix - &mm).amax() < 1e-12 && (&d.nle - &nle).amax() < 1e-12,
             "base-frame terms"
         );
+        let mut d = Data::new(&m);
         let tau = rnea(&m, &mut d, &q, &v, &[0.4, -0.2, 0.9]).unwrap().clone();
         let a = forward_dynamics(&m, &mut d, &q, &v, tau.as_slice()).unwrap();
         assert!((a - DVector::from_column_slice(&[0.4, -0.2, 0.9])).amax() < 1e-10);
@@ -241,8 +243,17 @@ fn rk4_after_forward_kinematics_is_bit_identical() {
     let tau = [3.0, -20.0, 1.0, 5.0, 0.5, -0.2, 0.1];
     for _ in 0..50 {
         rk4_step(&m, &mut d1, &mut q1, &mut v1, &tau, 1e-3).unwrap();
-        forward_kinematics(&m, &mut d2, &q2).unwrap();
-        rk4_step_after_fk(&m, &mut d2, &mut q2, &mut v2, &tau, 1e-3).unwrap();
+        let fk = forward_kinematics(&m, &mut d2, &q2).unwrap();
+        fk.rk4_step(&mut q2, &mut v2, &tau, 1e-3).unwrap();
     }
-    assert_eq!((q1, v1), (q2, v2));
+    assert_eq!((&q1, &v1), (&q2, &v2));
+    // Another configuration than the forward kinematics' is refused, and nothing moves.
+    let fk = forward_kinematics(&m, &mut d2, &q1).unwrap();
+    q2[3] += 1e-9;
+    let (q_changed, v_before) = (q2.clone(), v2.clone());
+    assert!(matches!(
+        fk.rk4_step(&mut q2, &mut v2, &tau, 1e-3),
+        Err(KinematicsError::NotTheFkConfiguration { .. })
+    ));
+    assert_eq!((q2, v2), (q_changed, v_before));
 }

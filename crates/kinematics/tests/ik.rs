@@ -19,12 +19,12 @@ fn ik_reaches_random_reachable_poses() {
             .zip(random_vec(7, 0.3, &mut r))
             .map(|(a, b)| a + b)
             .collect();
-        let q = inverse_kinematics(&m, &mut d, m.tip, &target, &q0, None, &params).unwrap();
+        let q = inverse_kinematics(&m, &mut d, m.tip(), &target, &q0, None, &params).unwrap();
         let got = tip_pose(&m, &mut d, q.as_slice()).unwrap();
         let dp = (got.translation.vector - target.translation.vector).norm();
         let dr = got.rotation.angle_to(&target.rotation);
         assert!(dp < 1e-9 && dr < 1e-9, "dp {dp:e} dr {dr:e}");
-        for (qi, j) in q.iter().zip(&m.joints) {
+        for (qi, j) in q.iter().zip(m.joints()) {
             assert!(*qi >= j.lower && *qi <= j.upper);
         }
     }
@@ -38,7 +38,7 @@ fn ik_reports_unreachable_poses() {
     let e = inverse_kinematics(
         &m,
         &mut d,
-        m.tip,
+        m.tip(),
         &far,
         &[0.0; 7],
         None,
@@ -52,7 +52,7 @@ fn ik_reports_unreachable_poses() {
         inverse_kinematics(
             &m,
             &mut d,
-            m.tip,
+            m.tip(),
             &far,
             &[0.0; 5],
             None,

@@ -171,7 +171,7 @@ fn jacobian_matches_central_differences_of_fk() {
     let mut d = Data::new(&m);
     let mut r = rng(1);
     let offset = Vector3::new(0.03, -0.02, 0.1);
-    let o = m.tip;
+    let o = m.tip();
     for _ in 0..20 {
         let q = random_q(&m, &mut r);
         point_jacobian(&m, &mut d, &q, o, &offset, Reference::BaseAligned).unwrap();
@@ -212,12 +212,12 @@ fn bias_acceleration_matches_finite_differences_of_jacobian() {
     for _ in 0..20 {
         let q = random_q(&m, &mut r);
         let v = random_vec(7, 1.0, &mut r);
-        let bias = point_bias_acceleration(&m, &mut d, &q, &v, m.tip, &offset).unwrap();
+        let bias = point_bias_acceleration(&m, &mut d, &q, &v, m.tip(), &offset).unwrap();
         // d/dt (J(q) v) at fixed v = (J(q + h v) - J(q - h v)) v / 2h
         let h = 1e-6;
         let jv = |s: f64, d: &mut Data| {
             let qs: Vec<f64> = q.iter().zip(&v).map(|(q, v)| q + s * v).collect();
-            point_velocity(&m, d, &qs, &v, m.tip, &offset).unwrap()
+            point_velocity(&m, d, &qs, &v, m.tip(), &offset).unwrap()
         };
         let fd = (jv(h, &mut d) - jv(-h, &mut d)) / (2.0 * h);
         assert!((fd - bias).amax() < 1e-7, "fd {fd} vs bias {bias}");
@@ -228,10 +228,10 @@ fn bias_acceleration_matches_finite_differences_of_jacobian() {
 fn added_frame_moves_with_its_body() {
     let mut m = Model::iiwa14();
     let place = nalgebra::IsometryMatrix3::translation(0.0, 0.0, 0.1);
-    let o = m.add_frame("O", m.tip, place).unwrap();
+    let o = m.add_frame("O", m.tip(), place).unwrap();
     let mut d = Data::new(&m);
     forward_kinematics(&m, &mut d, &[0.3, -0.5, 0.2, 1.0, -0.4, 0.7, 0.1]).unwrap();
-    let expected = d.iso_base_frame[m.tip] * place;
+    let expected = d.iso_base_frame[m.tip()] * place;
     assert!((d.iso_base_frame[o].translation.vector - expected.translation.vector).norm() < 1e-15);
     assert_eq!(m.frame_id("O").unwrap(), o);
     assert!(matches!(

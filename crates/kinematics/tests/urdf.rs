@@ -86,7 +86,7 @@ fn bundled_iiwa_has_datasheet_limits() {
     let m = Model::iiwa14();
     let pos: [f64; 7] = [170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0];
     let eff = [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0];
-    for (j, (p, e)) in m.joints.iter().zip(pos.iter().zip(eff)) {
+    for (j, (p, e)) in m.joints().iter().zip(pos.iter().zip(eff)) {
         assert!(
             (j.upper - p.to_radians()).abs() < 1e-12 && (j.lower + p.to_radians()).abs() < 1e-12
         );
@@ -183,10 +183,10 @@ fn malformed_urdfs_name_their_culprit() {
 fn continuous_and_prismatic_joints_load() {
     let cont = two_links("continuous", "1", GOOD_INERTIA);
     let m = Model::from_urdf_str(&cont, "a", "b").unwrap();
-    assert!(m.joints[0].upper.is_infinite());
+    assert!(m.joints()[0].upper.is_infinite());
     let pri = two_links("prismatic", "1", GOOD_INERTIA);
     let m = Model::from_urdf_str(&pri, "a", "b").unwrap();
-    assert_eq!(m.joints[0].kind, JointType::Prismatic);
+    assert_eq!(m.joints()[0].kind, JointType::Prismatic);
     let mut d = Data::new(&m);
     // A prismatic joint pushing 1 kg straight up holds it with exactly m g.
     assert!((gravity(&m, &mut d, &[0.3]).unwrap()[0] - STANDARD_GRAVITY).abs() < 1e-12);

@@ -18,7 +18,7 @@ pub use error::{Result, SimError};
 pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
 pub use mcap_out::{McapRecorder, Transform, base64};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
-pub use plant::Plant;
+pub use plant::{Plant, Sensed};
 pub use plot::{PLOT_SIZE, write_errors_plot};
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{

@@ -4,7 +4,7 @@
 
 use nalgebra::{DVector, Isometry3};
 use scanservo_kinematics::{
-    Data, FrameId, Model, forward_kinematics, frame_pose, rk4_step, rk4_step_after_fk, to_isometry,
+    Data, FrameId, Kinematics, Model, forward_kinematics, rk4_step, to_isometry,
 };
 
 use crate::error::{Result, SimError};
@@ -17,9 +17,6 @@ pub struct Plant<'m> {
     q: DVector<f64>,
     v: DVector<f64>,
     substeps: usize,
-    /// `data` holds the forward kinematics of the current `q` (from [`Plant::sense`]): the
-    /// first RK4 stage of [`Plant::step`] reuses it.
-    sensed: bool,
 }
 
 impl<'m> Plant<'m> {
@@ -31,7 +28,6 @@ impl<'m> Plant<'m> {
             q: DVector::from_column_slice(q0),
             v: DVector::zeros(q0.len()),
             substeps: substeps.max(1),
-            sensed: false,
         }
     }
 
@@ -45,33 +41,63 @@ impl<'m> Plant<'m> {
         self.v.as_slice()
     }
 
-    /// The real pose of `frame` in the base, by forward kinematics of the current state.
-    pub fn sense(&mut self, frame: FrameId, time: f64) -> Result<Isometry3<f64>> {
-        forward_kinematics(self.model, &mut self.data, self.q.as_slice())
+    /// The forward kinematics of the current state: the real poses, and the first stage of
+    /// the next [`Sensed::step`].
+    pub fn sense(&mut self, time: f64) -> Result<Sensed<'_>> {
+        let fk = forward_kinematics(self.model, &mut self.data, self.q.as_slice())
             .map_err(|e| fail(time, e))?;
-        self.sensed = true;
-        frame_pose(self.model, &self.data, frame).map_err(|e| fail(time, e))
+        Ok(Sensed {
+            fk,
+            q: &mut self.q,
+            v: &mut self.v,
+            substeps: self.substeps,
+        })
     }
 
-    /// The real body poses in the base from the last [`Plant::sense`], into `out`.
+    /// One controller period with the torques `tau` held (see [`Sensed::step`]).
+    pub fn step(&mut self, tau: &[f64], dt: f64, time: f64) -> Result<()> {
+        self.sense(time)?.step(tau, dt, time)
+    }
+}
+
+/// The plant at one instant: its state and the real poses of that state.
+pub struct Sensed<'p> {
+    fk: Kinematics<'p>,
+    q: &'p mut DVector<f64>,
+    v: &'p mut DVector<f64>,
+    substeps: usize,
+}
+
+impl Sensed<'_> {
+    /// Joint positions.
+    pub fn q(&self) -> &[f64] {
+        self.q.as_slice()
+    }
+
+    /// Joint velocities.
+    pub fn v(&self) -> &[f64] {
+        self.v.as_slice()
+    }
+
+    /// The real pose of `frame` in the base.
+    pub fn frame_pose(&self, frame: FrameId, time: f64) -> Result<Isometry3<f64>> {
+        self.fk.frame_pose(frame).map_err(|e| fail(time, e))
+    }
+
+    /// The real body poses in the base, into `out`.
     pub fn body_poses(&self, out: &mut Vec<Isometry3<f64>>) {
         out.clear();
-        out.extend(self.data.iso_base_body.iter().map(to_isometry));
+        out.extend(self.fk.data().iso_base_body.iter().map(to_isometry));
     }
 
     /// Integrates one controller period `dt` with the torques `tau` held; `time` is the
-    /// period's start. Fails with [`SimError::NonFinite`] or [`SimError::JointLimit`].
-    pub fn step(&mut self, tau: &[f64], dt: f64, time: f64) -> Result<()> {
+    /// period's start. The first RK4 stage reuses these poses. Fails with
+    /// [`SimError::NonFinite`] or [`SimError::JointLimit`].
+    pub fn step(self, tau: &[f64], dt: f64, time: f64) -> Result<()> {
+        let model = self.fk.model();
         let h = dt / self.substeps as f64;
-        let (model, data) = (self.model, &mut self.data);
         let (q, v) = (self.q.as_mut_slice(), self.v.as_mut_slice());
-        if self.sensed {
-            rk4_step_after_fk(model, data, q, v, tau, h)
-        } else {
-            rk4_step(model, data, q, v, tau, h)
-        }
-        .map_err(|e| fail(time, e))?;
-        self.sensed = false;
+        let data = self.fk.rk4_step(q, v, tau, h).map_err(|e| fail(time, e))?;
         for _ in 1..self.substeps {
             rk4_step(model, data, q, v, tau, h).map_err(|e| fail(time, e))?;
         }
@@ -81,7 +107,7 @@ impl<'m> Plant<'m> {
                 what: "the joint state".into(),
             });
         }
-        for (i, j) in model.joints.iter().enumerate() {
+        for (i, j) in model.joints().iter().enumerate() {
             if q[i] < j.lower || q[i] > j.upper {
                 return Err(SimError::JointLimit {
                     time,

@@ -7,10 +7,10 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
-use scanservo_control::{ControlError, Controller, JointState, Path, Setup, Trajectory};
+use scanservo_control::{ControlError, Controller, Path, Setup, Trajectory};
 use scanservo_icp::Target;
 use scanservo_kinematics::{
-    Data, IkParams, Inertia, Model, forward_kinematics, frame_pose, inverse_kinematics,
+    Data, IkParams, Inertia, Model, forward_kinematics, inverse_kinematics,
 };
 use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
 use serde::{Deserialize, Serialize};
@@ -160,7 +160,7 @@ impl Scene {
             iso_w_b,
             iso_w_t,
             iso_e_o: Isometry3::identity(),
-            flange: nominal.tip,
+            flange: nominal.tip(),
         };
         // Initial configuration: the tool on the path start, null space pulled toward q = 0.
         // The arm's redundancy leaves several branches. Of those that can follow the whole
@@ -179,7 +179,7 @@ impl Scene {
         };
         let margin = |q: &[f64]| {
             nominal
-                .joints
+                .joints()
                 .iter()
                 .zip(q)
                 .map(|(j, q)| 1.0 - (q / j.upper).abs())
@@ -199,7 +199,7 @@ impl Scene {
             let Ok(q) = inverse_kinematics(
                 &nominal,
                 &mut data,
-                nominal.tip,
+                nominal.tip(),
                 &start,
                 &g,
                 Some(&[0.0; 7]),
@@ -239,7 +239,7 @@ impl Scene {
                 match inverse_kinematics(
                     &nominal,
                     data,
-                    nominal.tip,
+                    nominal.tip(),
                     iso_b_e,
                     &q,
                     Some(q_start),
@@ -484,19 +484,20 @@ fn run_loop(
             .map_err(|e| setup_err(&e))?;
     }
     let mut traj = Trajectory::new(s.trajectory, &scene.path).map_err(|e| setup_err(&e))?;
-    let limits: Vec<f64> = nominal.joints.iter().map(|j| j.effort_limit).collect();
+    let limits: Vec<f64> = nominal.joints().iter().map(|j| j.effort_limit).collect();
     let mut tau = vec![0.0; nominal.nq()];
     let mut bodies = Vec::with_capacity(nominal.nq());
-    let (iso_w_b, flange) = (scene.setup.iso_w_b, nominal.tip);
+    let (iso_w_b, flange) = (scene.setup.iso_w_b, nominal.tip());
     recorder.begin(scene)?;
     for k in 0..total {
         let t = k as f64 * dt;
-        // Sensors: the real and the nominal flange from the joint readings. The nominal FK
-        // in `data` also serves the controller below (nothing in between touches it).
-        let iso_b_e_real = plant.sense(flange, t)?;
+        // Sensors: the real and the nominal flange from the joint readings. The nominal
+        // forward kinematics also serves the controller below.
+        let sensed = plant.sense(t)?;
+        let iso_b_e_real = sensed.frame_pose(flange, t)?;
         let iso_w_o_real = iso_w_b * iso_b_e_real;
-        forward_kinematics(nominal, &mut data, plant.q()).map_err(|e| fail(t, e))?;
-        let iso_w_o_nom = iso_w_b * frame_pose(nominal, &data, flange).map_err(|e| fail(t, e))?;
+        let mut fk = forward_kinematics(nominal, &mut data, sensed.q()).map_err(|e| fail(t, e))?;
+        let iso_w_o_nom = iso_w_b * fk.frame_pose(flange).map_err(|e| fail(t, e))?;
         // Scanner and estimator (3.22, 3.27-3.28).
         if s.run.estimation && k % scan_every == 0 {
             let profile = scanner.scan(scene, scene.iso_w_s.inverse() * iso_w_o_real, t)?;
@@ -513,13 +514,9 @@ fn run_loop(
         // Trajectory and controller (nominal model, joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);
-        let state = JointState {
-            q: plant.q(),
-            qd: plant.v(),
-        };
         let fused = s.run.estimation.then_some(&estimate.correction);
         let out = ctrl
-            .step_after_fk(nominal, &mut data, &scene.setup, state, &desired, fused)
+            .step_at(&mut fk, &scene.setup, sensed.v(), &desired, fused)
             .map_err(|e| match e {
                 ControlError::NonFinite(what) => SimError::NonFinite {
                     time: t,
@@ -541,7 +538,7 @@ fn run_loop(
         );
         let errors = metrics.update(t, &frames, &desired);
         if k % record_every == 0 {
-            plant.body_poses(&mut bodies);
+            sensed.body_poses(&mut bodies);
             recorder.sample(&Sample {
                 time: t,
                 estimating: s.run.estimation,
@@ -549,7 +546,7 @@ fn run_loop(
                 path_speed_mm_s: metrics.contact_speed(&frames, dt * record_every as f64),
                 desired_speed_mm_s: desired.p_dot * 1e3,
                 tau: &tau,
-                q: plant.q(),
+                q: sensed.q(),
                 iso_b_e_real,
                 iso_w_o_nominal: iso_w_o_nom,
                 correction,
@@ -561,7 +558,7 @@ fn run_loop(
             }
         }
         // Plant: the real model, RK4 with the torques held.
-        plant.step(&tau, dt, t)?;
+        sensed.step(&tau, dt, t)?;
         if errors.control.0 > 100.0 {
             return Err(SimError::Diverged {
                 time: t,

@@ -9,7 +9,7 @@ pub fn rng(seed: u64) -> rand::rngs::Xoshiro256PlusPlus {
 /// A random configuration inside 90 % of the joint limits.
 pub fn random_q(model: &Model, rng: &mut impl rand::Rng) -> Vec<f64> {
     model
-        .joints
+        .joints()
         .iter()
         .map(|j| {
             let (lo, hi) = if j.lower.is_finite() {
