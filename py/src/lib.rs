@@ -694,10 +694,11 @@ fn simulate_native<'py>(
     for (name, values) in columns {
         series.set_item(name, values.into_pyarray(py))?;
     }
-    for (name, rows) in [("torques", r.torques), ("q", r.q)] {
-        let n = rows.len();
-        let flat: Vec<f64> = rows.into_iter().flatten().collect();
-        let array = Array2::from_shape_vec((n, 7), flat).map_err(value_err)?;
+    let joints = r.joints.max(1);
+    for (name, flat) in [("torques", r.torques), ("q", r.q)] {
+        // The Rust buffer reshaped (rows, joints), handed over without a copy.
+        let array =
+            Array2::from_shape_vec((flat.len() / joints, joints), flat).map_err(value_err)?;
         series.set_item(name, array.into_pyarray(py))?;
     }
     let icp = pythonize::pythonize(py, &r.icp)?;

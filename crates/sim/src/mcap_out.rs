@@ -117,8 +117,9 @@ pub struct McapRecorder {
     pub(crate) frames: Option<(Setup, Isometry3<f64>)>,
     /// Scratch of the recorder: a profile's points, the transforms and link origins.
     pub(crate) scan_points: Vec<Point3<f64>>,
-    pub(crate) tf: Vec<Transform<'static>>,
     pub(crate) origins: Vec<Point3<f64>>,
+    /// The URDF link names of the bodies, for `/tf`.
+    pub(crate) link_names: Vec<String>,
 }
 
 const TOPICS: [(&str, &str); 6] = [
@@ -170,8 +171,8 @@ impl McapRecorder {
             path: path.to_path_buf(),
             frames: None,
             scan_points: Vec::new(),
-            tf: Vec::new(),
             origins: Vec::new(),
+            link_names: Vec::new(),
         })
     }
 
@@ -199,11 +200,15 @@ impl McapRecorder {
     }
 
     /// `/tf`: a set of transforms at time `t`.
-    pub fn transforms(&mut self, t: f64, transforms: &[Transform]) -> Result<()> {
+    pub fn transforms<'a>(
+        &mut self,
+        t: f64,
+        transforms: impl IntoIterator<Item = Transform<'a>>,
+    ) -> Result<()> {
         let out = &mut self.text;
         out.clear();
         out.push_str("{\"transforms\":[");
-        for (k, tr) in transforms.iter().enumerate() {
+        for (k, tr) in transforms.into_iter().enumerate() {
             let (p, q) = (tr.iso.translation.vector, tr.iso.rotation.quaternion());
             out.push_str(if k == 0 {
                 "{\"timestamp\":"

@@ -12,9 +12,6 @@ use crate::mcap_out::{McapRecorder, Transform};
 use crate::metrics::Errors;
 use crate::sim::Scene;
 
-/// Frame names of the links in `/tf`.
-const LINK_NAMES: [&str; 7] = ["L1", "L2", "L3", "L4", "L5", "L6", "L7"];
-
 /// One recorded instant.
 #[derive(Debug, Clone, Copy)]
 pub struct Sample<'a> {
@@ -81,10 +78,12 @@ pub struct Recording {
     pub path_speed_mm_s: Vec<f64>,
     /// Desired path speed (mm/s).
     pub desired_speed_mm_s: Vec<f64>,
-    /// Joint torques (N·m), 7 per sample.
-    pub torques: Vec<[f64; 7]>,
-    /// Joint positions (rad), 7 per sample.
-    pub q: Vec<[f64; 7]>,
+    /// Joints of the arm: the row length of `torques` and `q`.
+    pub joints: usize,
+    /// Joint torques (N·m), `joints` per sample, sample after sample.
+    pub torques: Vec<f64>,
+    /// Joint positions (rad, or m for prismatic joints), `joints` per sample.
+    pub q: Vec<f64>,
     /// Per ICP run.
     pub icp: Vec<IcpRecord>,
 }
@@ -107,8 +106,8 @@ impl Recording {
         ] {
             v.reserve(samples);
         }
-        self.torques.reserve(samples);
-        self.q.reserve(samples);
+        self.torques.reserve(samples * self.joints);
+        self.q.reserve(samples * self.joints);
         self.icp.reserve(scans);
     }
 }
@@ -116,6 +115,7 @@ impl Recording {
 impl Recorder for Recording {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
         let s = &scene.scenario;
+        self.joints = scene.nominal.nq();
         self.reserve(s.controller_steps() / s.run.record_every + 1, s.scans() + 1);
         Ok(())
     }
@@ -143,8 +143,15 @@ impl Recorder for Recording {
         self.total_error_deg.push(e.total.1);
         self.path_speed_mm_s.push(s.path_speed_mm_s);
         self.desired_speed_mm_s.push(s.desired_speed_mm_s);
-        self.torques.push(seven(s.tau)?);
-        self.q.push(seven(s.q)?);
+        if s.tau.len() != self.joints || s.q.len() != self.joints {
+            return Err(SimError::Setup(format!(
+                "the recording holds {} joints, the sample {}",
+                self.joints,
+                s.q.len()
+            )));
+        }
+        self.torques.extend_from_slice(s.tau);
+        self.q.extend_from_slice(s.q);
         Ok(())
     }
 
@@ -153,18 +160,19 @@ impl Recorder for Recording {
     }
 }
 
-fn seven(values: &[f64]) -> Result<[f64; 7]> {
-    values.try_into().map_err(|_| {
-        SimError::Setup(format!(
-            "the recording holds 7 joints, the arm has {}",
-            values.len()
-        ))
-    })
-}
-
 impl Recorder for McapRecorder {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
         self.frames = Some((scene.setup, scene.iso_w_s));
+        // The bodies in /tf by the names of their URDF links.
+        let frames = scene.nominal.frames();
+        self.link_names = (0..scene.nominal.nq())
+            .map(|b| {
+                frames
+                    .iter()
+                    .find(|f| f.body == Some(b))
+                    .map_or_else(|| format!("body{}", b + 1), |f| f.name.clone())
+            })
+            .collect();
         let mut stl = Vec::new();
         scene
             .mesh
@@ -197,9 +205,8 @@ impl Recorder for McapRecorder {
             ));
         };
         let t = s.time;
-        let mut tf = std::mem::take(&mut self.tf);
-        tf.clear();
-        tf.extend([
+        let names = std::mem::take(&mut self.link_names);
+        let fixed = [
             transform("W", "B", setup.iso_w_b),
             transform("B", "E", s.iso_b_e_real),
             transform("E", "O_real", setup.iso_e_o),
@@ -208,19 +215,26 @@ impl Recorder for McapRecorder {
             transform("O_real", "K", s.iso_o_k),
             transform("W", "T", setup.iso_w_t),
             transform("W", "S", iso_w_s),
-        ]);
+        ];
+        let links = names.iter().zip(s.bodies_b).map(|(name, iso)| Transform {
+            parent: "B",
+            child: name,
+            iso: *iso,
+        });
+        let written = self.transforms(t, fixed.into_iter().chain(links));
+        self.link_names = names;
+        written?;
         let mut origins = std::mem::take(&mut self.origins);
         origins.clear();
         origins.push(Point3::origin());
-        for (name, iso) in LINK_NAMES.iter().zip(s.bodies_b) {
-            origins.push(Point3::from(iso.translation.vector));
-            tf.push(transform("B", name, *iso));
-        }
+        origins.extend(
+            s.bodies_b
+                .iter()
+                .map(|iso| Point3::from(iso.translation.vector)),
+        );
         origins.push(Point3::from(s.iso_b_e_real.translation.vector));
-        let written = self
-            .transforms(t, &tf)
-            .and_then(|()| self.robot(t, &origins));
-        (self.tf, self.origins) = (tf, origins);
+        let written = self.robot(t, &origins);
+        self.origins = origins;
         written?;
         let e = &s.errors;
         let values = [

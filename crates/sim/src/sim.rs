@@ -68,11 +68,24 @@ impl Scene {
         } else {
             Model::from_urdf_file(&r.urdf, &r.base_link, &r.tip_link).map_err(|e| setup_err(&e))?
         };
-        if nominal.nq() != 7 {
+        let nq = nominal.nq();
+        if !SUPPORTED_JOINTS.contains(&nq) {
             return Err(SimError::Setup(format!(
-                "the controller is for 7 joints, the URDF chain has {}",
-                nominal.nq()
+                "the task-space controller runs arms of {SUPPORTED_JOINTS:?} joints; the chain \
+                 `{}` -> `{}` has {nq}",
+                r.base_link, r.tip_link
             )));
+        }
+        for (key, values) in [
+            ("robot.model_error_d_y", &r.model_error_d_y),
+            ("robot.model_error_q_deg", &r.model_error_q_deg),
+        ] {
+            if values.len() != nq {
+                return Err(SimError::Config(format!(
+                    "`{key}` has {} values, the arm has {nq} joints",
+                    values.len()
+                )));
+            }
         }
         let iso_w_b = scenario.poses.base.isometry("poses.base")?;
         let iso_w_t = scenario.poses.tool.isometry("poses.tool")?;
@@ -193,7 +206,7 @@ impl Scene {
         let start = iso_b_e_at(0.0);
         let mut candidates: Vec<Vec<f64>> = Vec::new();
         for k in 0..48 {
-            let g: Vec<f64> = (0..7)
+            let g: Vec<f64> = (0..nq)
                 .map(|j| ((k * 7 + j * 3) % 11) as f64 / 10.0 * 2.4 - 1.2)
                 .collect();
             let Ok(q) = inverse_kinematics(
@@ -202,7 +215,7 @@ impl Scene {
                 nominal.tip(),
                 &start,
                 &g,
-                Some(&[0.0; 7]),
+                Some(&vec![0.0; nq]),
                 &params,
             ) else {
                 continue;
@@ -373,7 +386,7 @@ pub fn run(
         memory: &mut recording,
         extra: recorder,
     };
-    let mut error = run_loop(
+    let mut error = run_loop_for_arm(
         scene,
         estimator,
         &mut recorders,
@@ -460,8 +473,29 @@ impl ScannerStage {
     }
 }
 
+/// The joint counts the loop runs (the controller's matrices are sized at compile time).
+const SUPPORTED_JOINTS: [usize; 2] = [6, 7];
+
+/// [`run_loop`] for the arm's joint count.
+fn run_loop_for_arm(
+    scene: &Scene,
+    estimator: &mut dyn Estimator,
+    recorder: &mut dyn Recorder,
+    metrics: &mut Metrics,
+    steps: &mut usize,
+    progress: &mut impl FnMut(f64) -> bool,
+) -> Result<()> {
+    match scene.nominal.nq() {
+        6 => run_loop::<6>(scene, estimator, recorder, metrics, steps, progress),
+        7 => run_loop::<7>(scene, estimator, recorder, metrics, steps, progress),
+        n => Err(SimError::Setup(format!(
+            "the task-space controller runs arms of {SUPPORTED_JOINTS:?} joints, not {n}"
+        ))),
+    }
+}
+
 /// Fig. 5.1, one controller period after the other; `steps` counts the periods done.
-fn run_loop(
+fn run_loop<const N: usize>(
     scene: &Scene,
     estimator: &mut dyn Estimator,
     recorder: &mut dyn Recorder,
@@ -478,7 +512,7 @@ fn run_loop(
     let mut data = Data::new(nominal);
     let mut plant = Plant::new(&scene.real, &scene.q0, s.run.plant_substeps);
     let mut scanner = ScannerStage::new(scene)?;
-    let mut ctrl = Controller::<7>::new(s.controller).map_err(|e| setup_err(&e))?;
+    let mut ctrl = Controller::<N>::new(s.controller).map_err(|e| setup_err(&e))?;
     if s.run.null_space_to_initial {
         ctrl.set_null_space_target(&scene.q0)
             .map_err(|e| setup_err(&e))?;
