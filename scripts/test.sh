@@ -16,7 +16,8 @@ cargo bench --locked --no-run
 venv=target/test-venv
 python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --upgrade pip
-"$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib
+# pin (Pinocchio) is the independent dynamics oracle of py/tests/test_pinocchio.py.
+"$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib "pin>=3"
 # Share the Rust build (and the one Cargo.lock) with the workspace.
 CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.

@@ -71,7 +71,7 @@ def _plain(value: Any, key: str) -> Any:
 
 @dataclass
 class SimResult:
-    """A run: `time` and one array per metric (mm / deg), `torques` (N, 7), `q` (N, 7),
+    """A run: `time` and one array per metric (mm / deg), `torques` and `q` (N, joints),
     `icp` (one dict per ICP run) and `summary` (the CLI's summary.json)."""
 
     summary: Dict[str, Any]
