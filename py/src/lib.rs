@@ -629,8 +629,9 @@ fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 }
 
 /// Runs the closed loop; returns (summary dict, dict of the recorded series as numpy arrays
-/// handed over without copying, list of per-ICP-run dicts). `config` holds keys on top of
-/// the preset, as plain Python values. Interruptible.
+/// handed over without copying, list of per-ICP-run dicts, why the run stopped early or
+/// None), all of what ran also when it stopped early. `config` holds keys on top of the
+/// preset, as plain Python values. Interruptible (KeyboardInterrupt).
 #[pyfunction]
 #[pyo3(signature = (config = None, preset = "estimation", mcap = None))]
 fn simulate_native<'py>(
@@ -638,7 +639,7 @@ fn simulate_native<'py>(
     config: Option<&Bound<'py, PyDict>>,
     preset: &str,
     mcap: Option<std::path::PathBuf>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>, Bound<'py, PyAny>)> {
+) -> PyResult<RunTuple<'py>> {
     let scenario = match config {
         Some(c) => {
             let table: toml::Table = pythonize::depythonize(c.as_any())
@@ -672,9 +673,6 @@ fn simulate_native<'py>(
     if interrupted {
         return Err(PyKeyboardInterrupt::new_err("simulation interrupted"));
     }
-    if let Some(e) = &result.error {
-        return Err(PyRuntimeError::new_err(e.to_string()));
-    }
     let summary = pythonize::pythonize(py, &result.summary)?;
     let r = result.recording;
     let series = PyDict::new(py);
@@ -702,8 +700,16 @@ fn simulate_native<'py>(
         series.set_item(name, array.into_pyarray(py))?;
     }
     let icp = pythonize::pythonize(py, &r.icp)?;
-    Ok((summary, series, icp))
+    Ok((summary, series, icp, result.error.map(|e| e.to_string())))
 }
+
+/// What `simulate_native` returns.
+type RunTuple<'py> = (
+    Bound<'py, PyAny>,
+    Bound<'py, PyDict>,
+    Bound<'py, PyAny>,
+    Option<String>,
+);
 
 /// The sensor poses of the §3.4 study, `pose_sensor_object` (O in S), as (count, 4, 4).
 #[pyfunction]

@@ -352,3 +352,14 @@ def test_config_takes_numpy_values_and_names_bad_ones():
     assert 1.0 < r.summary["max_model_error_mm"] < 20.0
     with pytest.raises(TypeError, match="robot.model_error_d_y"):
         scanservo.simulate({"robot": {"model_error_d_y": object()}}, preset="no-estimation")
+
+
+def test_a_run_that_stops_early_raises_with_what_ran():
+    # An integral gain a thousand times too large drives the arm into a joint limit.
+    unstable = {"controller": {"translation": {"ki": [1e9, 1e9, 1e9]}}}
+    with pytest.raises(scanservo.SimulationError, match="joint 7 left its limits") as info:
+        scanservo.simulate(unstable, preset="no-estimation")
+    r = info.value.result
+    assert 0.0 < r.summary["sim_time_s"] < 0.5
+    assert r.summary["controller_steps"] == round(r.summary["sim_time_s"] / 125e-6)
+    assert len(r.time) == r.q.shape[0] > 0 and r.q.shape[1] == 7

@@ -331,6 +331,26 @@ impl<const N: usize> Controller<N> {
         &self.errors
     }
 
+    /// The null-space torque (4.29) of a redundant arm at (q, q̇): the PD pull toward the
+    /// null-space target through the dynamically consistent projector.
+    fn null_space_torque(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        m: &SMatrix<f64, N, N>,
+        jt: &SMatrix<f64, N, 6>,
+    ) -> Result<SVector<f64, N>> {
+        let q_v = SVector::<f64, N>::from_fn(|i, _| q[i]);
+        let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
+        let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;
+        let m_chol = m.cholesky().ok_or(ControlError::NonFinite("mass matrix"))?;
+        let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(jt);
+        let lambda_chol = (jt.transpose() * minv_jt)
+            .cholesky()
+            .ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
+        Ok(u_n - jt * lambda_chol.solve(&(minv_jt.transpose() * u_n)))
+    }
+
     /// One controller period: joint torques for the state (q, q̇), the desired output and,
     /// with pose estimation, the filtered ICP estimate (fusion 4.15-4.17). Uses the model
     /// (nominal) for everything. Allocates nothing.
@@ -427,17 +447,12 @@ impl<const N: usize> Controller<N> {
         // (1 - Jᵀ J̄ᵀ), J̄ = M⁻¹ Jᵀ Λ, Λ = (J M⁻¹ Jᵀ)⁻¹, so τ_N adds no task-space acceleration
         // (the kinematic projector of (4.28) would leak into it through M⁻¹). With M
         // symmetric, J̄ᵀ u_N = Λ J M⁻¹ u_N: two Cholesky solves, no inverse.
-        let q = fk.q();
-        let q_v = SVector::<f64, N>::from_fn(|i, _| q[i]);
-        let qd_v = SVector::<f64, N>::from_fn(|i, _| qd[i]);
-        let u_n = -(qd_v * self.params.null_kd) - (q_v - self.q_ref) * self.params.null_kp;
-        let m_chol = m.cholesky().ok_or(ControlError::NonFinite("mass matrix"))?;
-        let minv_jt: SMatrix<f64, N, 6> = m_chol.solve(&jt);
-        let lambda_chol = (j * minv_jt)
-            .cholesky()
-            .ok_or(ControlError::NonFinite("J M⁻¹ Jᵀ"))?;
-        let tau_n = u_n - jt * lambda_chol.solve(&(minv_jt.transpose() * u_n));
-        self.tau = tau_r + tau_n;
+        // A 6-joint arm has no null space: its projector is zero, the term is skipped.
+        self.tau = if N > 6 {
+            tau_r + self.null_space_torque(fk.q(), qd, &m, &jt)?
+        } else {
+            tau_r
+        };
         if !self.tau.iter().all(|t| t.is_finite()) {
             return Err(ControlError::NonFinite("controller torque"));
         }

@@ -371,11 +371,11 @@ pub fn simulate_with(
 
 /// Runs the scenario with any estimator. Every exit (the end, an interrupt, a failure of a
 /// part, a state the plant cannot reach) returns the summary of the periods that ran.
-pub fn run(
+pub fn run<P: FnMut(f64) -> bool>(
     scene: &Scene,
     estimator: &mut dyn Estimator,
     recorder: Option<&mut dyn Recorder>,
-    mut progress: impl FnMut(f64) -> bool,
+    mut progress: P,
 ) -> RunResult {
     let s = &scene.scenario;
     let started = Instant::now();
@@ -386,15 +386,27 @@ pub fn run(
         memory: &mut recording,
         extra: recorder,
     };
-    let mut error = run_loop_for_arm(
-        scene,
-        estimator,
-        &mut recorders,
-        &mut metrics,
-        &mut steps,
-        &mut progress,
-    )
-    .err();
+    // The controller's matrices are sized at compile time: one loop per joint count.
+    let looped: Option<LoopFn<P>> = match scene.nominal.nq() {
+        6 => Some(run_loop::<6, P>),
+        7 => Some(run_loop::<7, P>),
+        _ => None,
+    };
+    let mut error = match looped {
+        Some(looped) => looped(
+            scene,
+            estimator,
+            &mut recorders,
+            &mut metrics,
+            &mut steps,
+            &mut progress,
+        )
+        .err(),
+        None => Some(SimError::Setup(format!(
+            "the task-space controller runs arms of {SUPPORTED_JOINTS:?} joints, not {}",
+            scene.nominal.nq()
+        ))),
+    };
     if let Err(e) = recorders.finish() {
         error.get_or_insert(e);
     }
@@ -476,32 +488,24 @@ impl ScannerStage {
 /// The joint counts the loop runs (the controller's matrices are sized at compile time).
 const SUPPORTED_JOINTS: [usize; 2] = [6, 7];
 
-/// [`run_loop`] for the arm's joint count.
-fn run_loop_for_arm(
-    scene: &Scene,
-    estimator: &mut dyn Estimator,
-    recorder: &mut dyn Recorder,
-    metrics: &mut Metrics,
-    steps: &mut usize,
-    progress: &mut impl FnMut(f64) -> bool,
-) -> Result<()> {
-    match scene.nominal.nq() {
-        6 => run_loop::<6>(scene, estimator, recorder, metrics, steps, progress),
-        7 => run_loop::<7>(scene, estimator, recorder, metrics, steps, progress),
-        n => Err(SimError::Setup(format!(
-            "the task-space controller runs arms of {SUPPORTED_JOINTS:?} joints, not {n}"
-        ))),
-    }
-}
+/// [`run_loop`] for one joint count.
+type LoopFn<P> = fn(
+    &Scene,
+    &mut dyn Estimator,
+    &mut dyn Recorder,
+    &mut Metrics,
+    &mut usize,
+    &mut P,
+) -> Result<()>;
 
 /// Fig. 5.1, one controller period after the other; `steps` counts the periods done.
-fn run_loop<const N: usize>(
+fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     scene: &Scene,
     estimator: &mut dyn Estimator,
     recorder: &mut dyn Recorder,
     metrics: &mut Metrics,
     steps: &mut usize,
-    progress: &mut impl FnMut(f64) -> bool,
+    progress: &mut P,
 ) -> Result<()> {
     let s = &scene.scenario;
     let dt = s.run.controller_dt;

@@ -46,6 +46,7 @@ __all__ = [
     "beam_study",
     "sensor_poses",
     "SimResult",
+    "SimulationError",
     "PRESETS",
     "ICP_STATUSES",
     "__version__",
@@ -100,9 +101,23 @@ def simulate(
 
     `config` holds keys on top of the preset, nested as in `default_config()` (numpy values
     are fine); an unknown key or a bad value raises ValueError naming it. `mcap` is a path
-    for the Foxglove recording. Ctrl-C interrupts with KeyboardInterrupt."""
+    for the Foxglove recording. Ctrl-C interrupts with KeyboardInterrupt; a run that stops
+    early raises `SimulationError`, whose `result` holds what ran."""
     if config is not None and not isinstance(config, dict):
         raise TypeError("`config` must be a dict (see scanservo.default_config())")
     plain = _plain(config, "") if config else None
-    summary, series, icp = _native.simulate_native(plain, preset, None if mcap is None else os.fspath(mcap))
-    return SimResult(summary=summary, icp=icp, **series)
+    summary, series, icp, error = _native.simulate_native(plain, preset, None if mcap is None else os.fspath(mcap))
+    result = SimResult(summary=summary, icp=icp, **series)
+    if error is not None:
+        raise SimulationError(error, result)
+    return result
+
+
+class SimulationError(RuntimeError):
+    """A run that stopped early: a failing part, a non-finite state, a joint leaving its
+    range or a diverging controller (the message says which and when). `result` is the
+    `SimResult` of what ran up to then."""
+
+    def __init__(self, message: str, result: SimResult) -> None:
+        super().__init__(message)
+        self.result = result
