@@ -362,6 +362,11 @@ where
     let Some(kwargs) = kwargs else {
         return Ok(T::default());
     };
+    let error = match pythonize::depythonize(kwargs.as_any()) {
+        Ok(params) => return Ok(params),
+        Err(e) => e,
+    };
+    // Only on failure: an unknown key is a TypeError naming it, anything else a ValueError.
     let known = pythonize::pythonize(kwargs.py(), &T::default())?;
     for key in kwargs.keys() {
         if !known.contains(&key)? {
@@ -371,7 +376,7 @@ where
             )));
         }
     }
-    pythonize::depythonize(kwargs.as_any()).map_err(|e| value_err(format!("{function}(): {e}")))
+    Err(value_err(format!("{function}(): {error}")))
 }
 
 #[pymethods]

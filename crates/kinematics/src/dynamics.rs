@@ -147,11 +147,17 @@ pub fn nonlinear_effects<'d>(
     check(model, data, "q", q)?;
     check(model, data, "v", v)?;
     joint_transforms(model, data, q);
+    Ok(nle_from_joint_transforms(model, data, v))
+}
+
+/// `C(q, v) v + g(q)` into `data.nle` by body-frame Newton-Euler, from the joint transforms
+/// already in `data`.
+fn nle_from_joint_transforms<'d>(model: &Model, data: &'d mut Data, v: &[f64]) -> &'d DVector<f64> {
     forward_pass(model, data, Some(v), None, true, model.nq());
     let mut nle = std::mem::take(&mut data.nle);
     backward_pass(model, data, &mut nle);
     data.nle = nle;
-    Ok(&data.nle)
+    &data.nle
 }
 
 /// Joint-space mass matrix by the composite rigid body algorithm into `data.mass_matrix`
@@ -183,11 +189,7 @@ impl<'a> Kinematics<'a> {
     pub fn nonlinear_effects(&mut self, v: &[f64]) -> Result<&DVector<f64>> {
         let (model, data) = self.parts();
         check(model, data, "v", v)?;
-        forward_pass(model, data, Some(v), None, true, model.nq());
-        let mut nle = std::mem::take(&mut data.nle);
-        backward_pass(model, data, &mut nle);
-        data.nle = nle;
-        Ok(&data.nle)
+        Ok(nle_from_joint_transforms(model, data, v))
     }
 
     /// [`Kinematics::crba`] and [`Kinematics::nonlinear_effects`] together into

@@ -53,11 +53,6 @@ impl<'m> Plant<'m> {
             substeps: self.substeps,
         })
     }
-
-    /// One controller period with the torques `tau` held (see [`Sensed::step`]).
-    pub fn step(&mut self, tau: &[f64], dt: f64, time: f64) -> Result<()> {
-        self.sense(time)?.step(tau, dt, time)
-    }
 }
 
 /// The plant at one instant: its state and the real poses of that state.
