@@ -3,7 +3,7 @@
 //! all threads: cold from the 5 mm / 2 deg offset (3.29), and warm-started from the answer
 //! of a profile taken 50 ms earlier along the path (0.35 mm at 7 mm/s). Target prebuilt.
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use scanservo::icp::*;
 use scanservo::scanner::*;
@@ -11,10 +11,8 @@ use std::hint::black_box;
 
 fn icp(c: &mut Criterion) {
     let mesh = Mesh::workpiece();
-    let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-    let target = Target::new(&verts, mesh.triangles()).unwrap();
+    let target = Target::new(mesh.clone()).unwrap();
     target.prepare_exact();
-    let scan_target = ScanTarget::new(mesh).unwrap();
     let iso_s_o = scanservo::sim::sensor_poses(10)[3];
     let h_v = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, -0.005),
@@ -27,14 +25,14 @@ fn icp(c: &mut Criterion) {
             ..Default::default()
         })
         .unwrap();
-        let profile = scanner.scan_exact(&scan_target, &iso_s_o).unwrap();
+        let profile = scanner.scan_exact(target.mesh(), &iso_s_o).unwrap();
         let cold: Vec<Point3<f64>> = profile
             .valid_points()
             .map(|p| iso_s_o.inverse() * (h_v * p))
             .collect();
         // The answer of the profile before, 0.35 mm away: the warm start.
         let earlier = scanner
-            .scan_exact(&scan_target, &(iso_s_o * warm_offset))
+            .scan_exact(target.mesh(), &(iso_s_o * warm_offset))
             .unwrap();
         let earlier_pts: Vec<Point3<f64>> = earlier
             .valid_points()
@@ -104,16 +102,25 @@ fn icp(c: &mut Criterion) {
     }
     let mut g = c.benchmark_group("target_build");
     g.sample_size(10);
-    let triangles = Mesh::workpiece().triangles().to_vec();
+    // From a validated mesh without topology or BVH (a fresh `Mesh::new`, not timed).
+    let fresh = || Mesh::new(mesh.vertices().to_vec(), mesh.triangles().to_vec()).unwrap();
     g.bench_function("1e5_triangles", |b| {
-        b.iter(|| Target::new(black_box(&verts), &triangles).unwrap())
+        b.iter_batched(
+            fresh,
+            |m| Target::new(black_box(m)).unwrap(),
+            BatchSize::LargeInput,
+        )
     });
     g.bench_function("1e5_triangles_with_bvh", |b| {
-        b.iter(|| {
-            let target = Target::new(black_box(&verts), &triangles).unwrap();
-            target.prepare_exact();
-            target
-        })
+        b.iter_batched(
+            fresh,
+            |m| {
+                let target = Target::new(black_box(m)).unwrap();
+                target.prepare_exact();
+                target
+            },
+            BatchSize::LargeInput,
+        )
     });
     g.finish();
 }

@@ -1,7 +1,7 @@
 //! One 640-beam profile of the generated workpiece, single thread, from pose to points;
 //! BVH build time and scan time against mesh size (1e4, 1e5, 1e6 triangles).
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Vector3};
 use scanservo::scanner::*;
 use std::hint::black_box;
@@ -25,9 +25,9 @@ fn scanner(c: &mut Criterion) {
             ..Default::default()
         })
         .unwrap();
-        let target = ScanTarget::new(mesh.clone()).unwrap();
+        mesh.prepare();
         let pose = iso_s_o();
-        let scene = [(&target, pose)];
+        let scene = [(&mesh, pose)];
         scanner
             .scan_into::<rand::rngs::Xoshiro256PlusPlus>(&scene, None, &mut profile)
             .unwrap();
@@ -54,7 +54,15 @@ fn scanner(c: &mut Criterion) {
         })
         .unwrap();
         g.bench_with_input(BenchmarkId::from_parameter(tris), &tris, |b, _| {
-            b.iter(|| ScanTarget::new(black_box(mesh.clone())).unwrap())
+            // A copy without its BVH (not timed), then the build.
+            b.iter_batched(
+                || mesh.transformed(&Isometry3::identity()),
+                |m| {
+                    black_box(m.bvh());
+                    m
+                },
+                BatchSize::LargeInput,
+            )
         });
     }
     g.finish();

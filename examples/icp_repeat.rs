@@ -8,7 +8,7 @@
 use anyhow::{Context, bail};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use scanservo::icp::{IcpParams, Target, Variant, Workspace, register};
-use scanservo::scanner::{LineScanner, Mesh, ScanTarget, ScannerParams};
+use scanservo::scanner::{LineScanner, Mesh, ScannerParams};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
@@ -30,16 +30,15 @@ fn main() -> anyhow::Result<()> {
         Some(other) => bail!("variant {other:?}: approx, refined or exact"),
     };
     let mesh = Mesh::workpiece();
-    let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-    let target = Target::new(&verts, mesh.triangles())?;
+    let target = Target::new(mesh)?;
     target.prepare_exact();
-    let scan_target = ScanTarget::new(mesh)?;
     let iso_s_o = scanservo::sim::sensor_poses(10)[3];
     let offset = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, -0.005),
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 2f64.to_radians()),
     );
-    let profile = LineScanner::new(ScannerParams::default())?.scan_exact(&scan_target, &iso_s_o)?;
+    let profile =
+        LineScanner::new(ScannerParams::default())?.scan_exact(target.mesh(), &iso_s_o)?;
     let points: Vec<Point3<f64>> = profile
         .valid_points()
         .map(|p| iso_s_o.inverse() * (offset * p))

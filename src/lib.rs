@@ -2,7 +2,8 @@
 //! model-based ICP and task-space control of a KUKA LBR iiwa 14 R820.
 //!
 //! This facade re-exports the workspace crates:
-//! [`kinematics`] (robot model and dynamics), [`scanner`] (meshes and the line scanner),
+//! [`kinematics`] (robot model and dynamics), [`mesh`] (the triangle mesh scanner and ICP
+//! share, its loaders and the generated workpiece), [`scanner`] (the line scanner),
 //! [`icp`] (model-based registration), [`control`] (path, trajectory, filter, controller)
 //! and [`sim`] (studies and the closed loop).
 #![warn(missing_docs)]
@@ -10,6 +11,7 @@
 pub use scanservo_control as control;
 pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
+pub use scanservo_mesh as mesh;
 pub use scanservo_scanner as scanner;
 pub use scanservo_sim as sim;
 

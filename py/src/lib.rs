@@ -2,7 +2,7 @@
 //! out, the GIL released in every call that computes, errors as ValueError / TypeError /
 //! OSError naming the argument.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use numpy::ndarray::Array2;
@@ -139,23 +139,15 @@ fn points_array<'py>(
 /// A validated triangle mesh.
 #[pyclass(module = "scanservo._native", frozen)]
 struct Mesh {
+    /// Shared with every `IcpTarget` made from it: one BVH and one topology for both.
     mesh: Arc<sc::Mesh>,
-    scan_target: OnceLock<Arc<sc::ScanTarget>>,
 }
 
 impl Mesh {
     fn wrap(mesh: sc::Mesh) -> Self {
         Self {
             mesh: Arc::new(mesh),
-            scan_target: OnceLock::new(),
         }
-    }
-    fn scan_target(&self) -> PyResult<Arc<sc::ScanTarget>> {
-        if let Some(t) = self.scan_target.get() {
-            return Ok(t.clone());
-        }
-        let t = Arc::new(sc::ScanTarget::new((*self.mesh).clone()).map_err(value_err)?);
-        Ok(self.scan_target.get_or_init(|| t).clone())
     }
 }
 
@@ -191,7 +183,7 @@ impl Mesh {
         let mesh = py
             .detach(|| sc::Mesh::load(&path, scale))
             .map_err(|e| match e {
-                sc::ScannerError::Io { .. } => PyOSError::new_err(e.to_string()),
+                sc::MeshError::Io { .. } => PyOSError::new_err(e.to_string()),
                 other => value_err(other),
             })?;
         Ok(Self::wrap(mesh))
@@ -303,15 +295,15 @@ impl LineScanner {
         seed: Option<u64>,
     ) -> PyResult<PointsAndBeams<'py>> {
         let iso = isometry(&pose_sensor_object, "pose_sensor_object")?;
-        let target = mesh.scan_target()?;
+        let target = &*mesh.mesh;
         let profile = py
             .detach(|| match seed {
                 Some(s) => self.scanner.scan(
-                    &target,
+                    target,
                     &iso,
                     Some(&mut rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s)),
                 ),
-                None => self.scanner.scan_exact(&target, &iso),
+                None => self.scanner.scan_exact(target, &iso),
             })
             .map_err(value_err)?;
         let beams: Vec<i64> = profile.valid_beams().map(|b| b as i64).collect();
@@ -381,8 +373,8 @@ where
 
 #[pymethods]
 impl IcpTarget {
-    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)). The BVH of the exact
-    /// variants is built on their first registration.
+    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)). From a `Mesh` it shares
+    /// that mesh (and its BVH, built on the first scan or exact registration) with scans.
     #[new]
     #[pyo3(signature = (mesh_or_vertices, faces = None))]
     fn new(
@@ -403,10 +395,7 @@ impl IcpTarget {
                 ));
             }
         };
-        let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-        let target = py
-            .detach(|| icp::Target::new(&verts, mesh.triangles()))
-            .map_err(value_err)?;
+        let target = py.detach(|| icp::Target::new(mesh)).map_err(value_err)?;
         Ok(Self {
             target: Arc::new(target),
         })

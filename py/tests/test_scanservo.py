@@ -199,35 +199,52 @@ def test_sensor_poses_see_the_workpiece():
     assert np.all((pts[:, 1] > 0.18) & (np.linalg.norm(pts, axis=1) < 0.30))
 
 
-def test_two_threads_register_at_once():
-    import sys
-    import threading
+def most_gil_switches(call, calls, trials, enough):
+    """Runs `call` `calls` times in each of two threads, `trials` times (stopping once a trial
+    shows `enough` switches), and returns the most hand-overs between the threads' completed
+    calls. With a huge switch interval the GIL changes hands only where a call releases it:
+    if `call` kept it, every trial would show at most the one or two of the threads' start
+    and end. When the call is short, the waiting thread often wakes too late to take the GIL
+    (and rayon's pool serialises some work), so a single trial may show few switches."""
+    def switches():
+        log = []
 
-    mesh = scanservo.Mesh.workpiece(triangles=20_000)
-    target = scanservo.IcpTarget(mesh)
-    pts, _ = scanservo.LineScanner().scan(mesh, scanservo.sensor_poses(10)[3])
-    src = pts @ scanservo.sensor_poses(10)[3][:3, :3] - scanservo.sensor_poses(10)[3][:3, 3] @ scanservo.sensor_poses(10)[3][:3, :3]
-    log = []
+        def work(name):
+            for _ in range(calls):
+                call()
+                log.append(name)
 
-    def work(name):
-        for i in range(20):
-            target.register(src, variant="exact_point_to_plane")
-            log.append(name)
-
-    # With a huge switch interval the interpreter hands the GIL over only when a call releases
-    # it: if `register` kept it, one thread would finish all its calls before the other ran.
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(100.0)
-    try:
         threads = [threading.Thread(target=work, args=(n,)) for n in "AB"]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
+        assert len(log) == 2 * calls
+        return sum(a != b for a, b in zip(log, log[1:]))
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(100.0)
+    try:
+        counts = []
+        for _ in range(trials):
+            counts.append(switches())
+            if counts[-1] >= enough:
+                break
     finally:
         sys.setswitchinterval(old)
-    switches = sum(a != b for a, b in zip(log, log[1:]))
-    assert len(log) == 40 and switches >= 5, "".join(log)
+    return max(counts)
+
+
+def test_two_threads_register_at_once():
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    target = scanservo.IcpTarget(mesh)
+    pose = scanservo.sensor_poses(10)[3]
+    pts, _ = scanservo.LineScanner().scan(mesh, pose)
+    src = (pts - pose[:3, 3]) @ pose[:3, :3]
+    most = most_gil_switches(
+        lambda: target.register(src, variant="exact_point_to_plane"), 20, 10, 5
+    )
+    assert most >= 5
 
 
 def _profile_in_o(mesh, shift):
@@ -310,39 +327,8 @@ def test_paths_may_be_pathlib(tmp_path):
 
 def test_two_threads_call_fk_at_once():
     robot = scanservo.Robot.iiwa14()
-    qs = np.random.default_rng(3).uniform(-1, 1, (2000, 7))
-
-    def switches():
-        log = []
-
-        def work(name):
-            for q in qs:
-                robot.fk(q)
-                log.append(name)
-
-        threads = [threading.Thread(target=work, args=(n,)) for n in "AB"]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        assert len(log) == 4000
-        return sum(a != b for a, b in zip(log, log[1:]))
-
-    # As in the register test below: with a huge switch interval the GIL changes hands only
-    # where a call releases it. An fk call is so short that the waiting thread often wakes
-    # too late to take the GIL, so a trial may show few switches; if `fk` kept the GIL,
-    # every trial would show at most the one or two of the threads' start and end.
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(100.0)
-    try:
-        counts = []
-        for _ in range(20):
-            counts.append(switches())
-            if counts[-1] >= 20:
-                break
-    finally:
-        sys.setswitchinterval(old)
-    assert max(counts) >= 20, counts
+    qs = iter(np.random.default_rng(3).uniform(-1, 1, (80_000, 7)))
+    assert most_gil_switches(lambda: robot.fk(next(qs)), 2000, 20, 20) >= 20
 
 
 def test_config_takes_numpy_values_and_names_bad_ones():

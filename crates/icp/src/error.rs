@@ -2,29 +2,11 @@
 
 use thiserror::Error;
 
-/// Invalid input to [`crate::Target::new`] or [`crate::register`].
+/// Invalid input to [`crate::register`], or a [`crate::Target`] that could not be built
+/// (the mesh itself is validated by [`crate::Mesh::new`]).
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
 pub enum IcpError {
-    /// The target has no triangle.
-    #[error("the target mesh is empty")]
-    EmptyTarget,
-    /// A vertex coordinate is NaN or infinite.
-    #[error("target vertex {0} is not finite")]
-    NonFiniteVertex(usize),
-    /// A triangle refers to a missing vertex.
-    #[error("target triangle {triangle} refers to vertex {vertex}, but there are {count} vertices")]
-    IndexOutOfRange {
-        /// Triangle index.
-        triangle: usize,
-        /// Bad vertex index.
-        vertex: usize,
-        /// Number of vertices.
-        count: usize,
-    },
-    /// A triangle with zero area (its normal is undefined).
-    #[error("target triangle {0} has zero area")]
-    DegenerateTriangle(usize),
     /// A source point is NaN or infinite.
     #[error("source point {0} is not finite")]
     NonFinitePoint(usize),

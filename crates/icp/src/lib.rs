@@ -1,9 +1,10 @@
 //! Model-based ICP for registering 2D line-scanner profiles (or any point set) to a
-//! triangle mesh, after thesis chapter 3. Depends on no other scanservo crate: give it
-//! vertices, triangles and points.
+//! triangle mesh, after thesis chapter 3. Needs only the mesh crate (re-exported: [`Mesh`]):
+//! give it vertices, triangles and points.
 //!
-//! - [`Target::new`]: normals, centroids, kd-tree (kiddo), adjacency; built once (the BVH of
-//!   the exact variants on their first use, or by [`Target::prepare_exact`]).
+//! - [`Target::new`]: a kd-tree (kiddo) over the centroids and walking bounds on top of a
+//!   shared [`Mesh`] (normals, centroids, adjacency, and the BVH of the exact variants on
+//!   their first use or by [`Target::prepare_exact`]).
 //! - [`register`]: the iteration of §3.2.5 with the variants of §3.4 ([`Variant`]) and ours,
 //!   termination (3.19)-(3.21), warm start (3.27)-(3.28), optional outlier handling, and a
 //!   [`Registration`] with status, residual and the conditioning of the problem.
@@ -12,9 +13,11 @@
 //! use nalgebra::{Isometry3, Point3, Vector3};
 //! use scanservo_icp::{register, IcpParams, Target, Variant, Workspace};
 //! // A unit tetrahedron-like target: the four faces of a simplex.
+//! use scanservo_icp::Mesh;
 //! let v = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-//! let t = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
-//! let target = Target::new(&v, &t).unwrap();
+//! let t = vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
+//! let mesh = Mesh::new(v.map(Point3::from).to_vec(), t).unwrap();
+//! let target = Target::new(mesh).unwrap();
 //! let truth = Isometry3::new(Vector3::new(0.002, -0.001, 0.001), Vector3::new(0.01, 0.0, -0.01));
 //! let pts: Vec<Point3<f64>> = (0..200).map(|i| {
 //!     let (a, b) = ((i % 14) as f64 / 15.0, (i / 14) as f64 / 15.0);
@@ -50,4 +53,5 @@ pub use register::{
     Direction, Registration, RejectReason, Status, Workspace, register, rotation_metric,
     translation_metric,
 };
+pub use scanservo_mesh::{Mesh, MeshError};
 pub use target::Target;

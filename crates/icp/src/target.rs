@@ -1,42 +1,28 @@
 //! [`Target`]: the model surface the scans are registered to, with every acceleration
 //! structure built once.
 
-use std::sync::OnceLock;
+use std::sync::Arc;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use nalgebra::Vector3;
-use parry3d_f64::math::Vector as PVector;
+use nalgebra::{Point3, Vector3};
 use parry3d_f64::partitioning::TraversalAction;
-use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::TriMesh;
+use scanservo_mesh::{Mesh, NO_NEIGHBOUR, Topology};
 
 use crate::closest::{Feature, closest_point_on_triangle};
 use crate::error::{IcpError, Result};
 
-/// A triangle mesh prepared for registration: face normals and centroids (§3.2.3), a kd-tree
-/// over the centroids, the triangles around each vertex for walking across the surface, and
-/// a parry BVH for exact closest points. Immutable; share it between threads.
+/// A triangle mesh prepared for registration: a kd-tree over the face centroids (§3.2.3)
+/// and the bounds that let a walk across the mesh stop early, on top of the [`Mesh`]'s own
+/// normals, centroids and [`Topology`]. Immutable; share it between threads.
 ///
-/// The BVH serves only the exact variants (`ExPzP`, `ExPzE`), so it is built on their first
-/// use (about as long as everything else together for 1e5 triangles); call
-/// [`Target::prepare_exact`] to build it up front.
+/// The mesh is shared, not copied: a scanner scanning the same `Arc<Mesh>` uses the same
+/// BVH, which the exact variants (`ExPzP`, `ExPzE`) need too. It is built on its first use
+/// (about as long as everything else together for 1e5 triangles); call
+/// [`Target::prepare_exact`] (or [`Mesh::prepare`]) to build it up front.
 pub struct Target {
-    vertices: Vec<Vector3<f64>>,
-    triangles: Vec<[u32; 3]>,
-    normals: Vec<Vector3<f64>>,
-    centroids: Vec<[f64; 3]>,
+    mesh: Arc<Mesh>,
+    topology: Arc<Topology>,
     kdtree: ImmutableKdTree<f64, 3>,
-    /// Built on first use by [`Target::bvh`].
-    trimesh: OnceLock<TriMesh>,
-    /// Triangles around vertex v: `vertex_faces[vertex_offsets[v]..vertex_offsets[v + 1]]`.
-    vertex_offsets: Vec<u32>,
-    vertex_faces: Vec<u32>,
-    /// Neighbour across edge k (a-b, b-c, c-a) of each triangle, `u32::MAX` on a border.
-    edge_neighbours: Vec<[u32; 3]>,
-    /// The 1-ring of triangle t (every other triangle sharing a vertex with it):
-    /// `ring[ring_offsets[t]..ring_offsets[t + 1]]`.
-    ring_offsets: Vec<u32>,
-    ring: Vec<u32>,
     /// Half the smallest distance from each triangle's centroid to the centroid of a 1-ring
     /// triangle that is not an edge neighbour (infinite if there is none): a point nearer
     /// than that to the centroid is nearer to it than to all of those (triangle inequality).
@@ -54,144 +40,46 @@ pub struct Target {
 impl std::fmt::Debug for Target {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Target")
-            .field("vertices", &self.vertices.len())
-            .field("triangles", &self.triangles.len())
+            .field("vertices", &self.mesh.vertices().len())
+            .field("triangles", &self.mesh.triangles().len())
             .finish()
     }
 }
 
-/// No neighbour across this edge.
-pub(crate) const NONE: u32 = u32::MAX;
-
 impl Target {
-    /// Builds the target from vertices (model frame, m) and counter-clockwise triangles
-    /// (outward normals). Errors name the offending vertex or triangle.
-    pub fn new(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> Result<Self> {
-        if triangles.is_empty() {
-            return Err(IcpError::EmptyTarget);
-        }
-        if let Some(i) = vertices
-            .iter()
-            .position(|v| !v.iter().all(|c| c.is_finite()))
-        {
-            return Err(IcpError::NonFiniteVertex(i));
-        }
-        let count = vertices.len();
-        let vertices: Vec<Vector3<f64>> = vertices.iter().map(|v| Vector3::from(*v)).collect();
-        let mut normals = Vec::with_capacity(triangles.len());
-        let mut centroids = Vec::with_capacity(triangles.len());
-        for (t, tri) in triangles.iter().enumerate() {
-            if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
-                return Err(IcpError::IndexOutOfRange {
-                    triangle: t,
-                    vertex: bad as usize,
-                    count,
-                });
-            }
-            let [a, b, c] = tri.map(|i| vertices[i as usize]);
-            let n = (b - a).cross(&(c - a));
-            let len = n.norm();
-            if len.is_nan() || len == 0.0 {
-                return Err(IcpError::DegenerateTriangle(t));
-            }
-            normals.push(n / len); // (2.13)
-            let m = (a + b + c) / 3.0; // (2.14)
-            centroids.push([m.x, m.y, m.z]);
-        }
+    /// Prepares `mesh` (model frame, m; any validated [`Mesh`], e.g. from
+    /// [`Mesh::new`] or [`Mesh::load`]) for registration. Builds the mesh's topology if
+    /// nothing has yet.
+    pub fn new(mesh: impl Into<Arc<Mesh>>) -> Result<Self> {
+        let mesh: Arc<Mesh> = mesh.into();
+        let topology = mesh.topology().clone();
+        let centroids: Vec<[f64; 3]> = mesh.centroids().iter().map(|c| [c.x, c.y, c.z]).collect();
         let kdtree = ImmutableKdTree::new_from_slice(&centroids)
             .map_err(|e| IcpError::Build(format!("{e:?}")))?;
-        // Vertex -> triangles, in CSR form.
-        let mut vertex_offsets = vec![0u32; count + 1];
-        for tri in triangles {
-            for &v in tri {
-                vertex_offsets[v as usize + 1] += 1;
-            }
-        }
-        for v in 0..count {
-            vertex_offsets[v + 1] += vertex_offsets[v];
-        }
-        let mut fill = vertex_offsets.clone();
-        let mut vertex_faces = vec![0u32; 3 * triangles.len()];
-        for (t, tri) in triangles.iter().enumerate() {
-            for &v in tri {
-                vertex_faces[fill[v as usize] as usize] = t as u32;
-                fill[v as usize] += 1;
-            }
-        }
-        let mut target = Self {
-            vertices,
-            triangles: triangles.to_vec(),
-            normals,
-            centroids,
-            kdtree,
-            trimesh: OnceLock::new(),
-            vertex_offsets,
-            vertex_faces,
-            edge_neighbours: Vec::new(),
-            ring_offsets: vec![0],
-            ring: Vec::new(),
-            clearance: Vec::new(),
-            tilt: Vec::new(),
-            bend: Vec::new(),
-        };
-        let mut around: Vec<u32> = Vec::new();
-        for (t, tri) in target.triangles.iter().enumerate() {
-            around.clear();
-            for &v in tri {
-                around.extend(
-                    target
-                        .faces_at(v)
-                        .iter()
-                        .copied()
-                        .filter(|&o| o as usize != t),
-                );
-            }
-            around.sort_unstable();
-            around.dedup();
-            target.ring.extend_from_slice(&around);
-            target.ring_offsets.push(target.ring.len() as u32);
-        }
-        target.edge_neighbours = (0..target.triangles.len())
+        let (vertices, triangles, normals) = (mesh.vertices(), mesh.triangles(), mesh.normals());
+        let bend = (0..triangles.len())
             .map(|t| {
-                let tri = target.triangles[t];
-                let mut out = [NONE; 3];
-                for (k, slot) in out.iter_mut().enumerate() {
-                    let (u, v) = (tri[k], tri[(k + 1) % 3]);
-                    *slot = target
-                        .faces_at(u)
-                        .iter()
-                        .copied()
-                        .find(|&o| o as usize != t && target.triangles[o as usize].contains(&v))
-                        .unwrap_or(NONE);
-                }
-                out
-            })
-            .collect();
-        target.bend = (0..target.triangles.len())
-            .map(|t| {
-                let tri = target.triangles[t];
-                let (n, a) = (target.normals[t], target.vertices[tri[0] as usize]);
-                target.edge_neighbours[t].map(|o| {
-                    if o == NONE {
+                let tri = triangles[t];
+                let (n, a) = (normals[t], vertices[tri[0] as usize]);
+                topology.edge_neighbours(t).map(|o| {
+                    if o == NO_NEIGHBOUR {
                         return 0;
                     }
-                    let far = target.triangles[o as usize]
+                    let far = triangles[o as usize]
                         .iter()
                         .copied()
                         .find(|v| !tri.contains(v));
-                    far.map_or(0, |v| {
-                        n.dot(&(target.vertices[v as usize] - a)).signum() as i8
-                    })
+                    far.map_or(0, |v| n.dot(&(vertices[v as usize] - a)).signum() as i8)
                 })
             })
             .collect();
-        (target.clearance, target.tilt) = (0..target.triangles.len())
+        let (clearance, tilt) = (0..triangles.len())
             .map(|t| {
-                let (c, n) = (Vector3::from(target.centroids[t]), target.normals[t]);
-                let edge = target.edge_neighbours[t];
+                let (c, n) = (mesh.centroids()[t], normals[t]);
+                let edge = topology.edge_neighbours(t);
                 let (mut nearest, mut tilt) = (f64::INFINITY, 0.0f64);
-                for &o in target.ring(t).iter().filter(|o| !edge.contains(o)) {
-                    let e = target.centroid(o as usize) - c;
+                for &o in topology.ring(t).iter().filter(|o| !edge.contains(o)) {
+                    let e = mesh.centroids()[o as usize] - c;
                     let len = e.norm();
                     nearest = nearest.min(len);
                     tilt = tilt.max(e.dot(&n).abs() / len);
@@ -199,37 +87,31 @@ impl Target {
                 (0.5 * nearest, tilt)
             })
             .unzip();
-        Ok(target)
+        Ok(Self {
+            mesh,
+            topology,
+            kdtree,
+            clearance,
+            tilt,
+            bend,
+        })
     }
 
+    /// The mesh.
+    pub fn mesh(&self) -> &Arc<Mesh> {
+        &self.mesh
+    }
     /// Number of triangles.
     pub fn num_triangles(&self) -> usize {
-        self.triangles.len()
-    }
-    /// Vertices (model frame).
-    pub fn vertices(&self) -> &[Vector3<f64>] {
-        &self.vertices
-    }
-    /// Triangles.
-    pub fn triangles(&self) -> &[[u32; 3]] {
-        &self.triangles
+        self.mesh.triangles().len()
     }
     /// Unit face normals (2.13).
     pub fn normals(&self) -> &[Vector3<f64>] {
-        &self.normals
+        self.mesh.normals()
     }
     /// Face centroid of triangle `t` (2.14).
     pub fn centroid(&self, t: usize) -> Vector3<f64> {
-        Vector3::from(self.centroids[t])
-    }
-    /// Triangles that share vertex `v`.
-    pub fn faces_at(&self, v: u32) -> &[u32] {
-        &self.vertex_faces
-            [self.vertex_offsets[v as usize] as usize..self.vertex_offsets[v as usize + 1] as usize]
-    }
-    /// Neighbours across the three edges of triangle `t` (`u32::MAX` on a border).
-    pub fn edge_neighbours(&self, t: usize) -> [u32; 3] {
-        self.edge_neighbours[t]
+        self.mesh.centroids()[t].coords
     }
 
     /// The triangle whose centroid is nearest to `p` (kd-tree query), and the squared
@@ -244,15 +126,10 @@ impl Target {
         (r.item as usize, r.distance)
     }
 
-    /// The 1-ring of triangle `t`: every other triangle that shares a vertex with it.
-    pub fn ring(&self, t: usize) -> &[u32] {
-        &self.ring[self.ring_offsets[t] as usize..self.ring_offsets[t + 1] as usize]
-    }
-
     #[inline]
     fn centroid_d2(&self, t: usize, p: &Vector3<f64>) -> f64 {
-        let c = &self.centroids[t];
-        let (dx, dy, dz) = (c[0] - p.x, c[1] - p.y, c[2] - p.z);
+        let c = &self.mesh.centroids()[t];
+        let (dx, dy, dz) = (c.x - p.x, c.y - p.y, c.z - p.z);
         dx * dx + dy * dy + dz * dz
     }
 
@@ -287,8 +164,8 @@ impl Target {
             for _ in 0..256 {
                 let current = best.0;
                 edge_min = f64::INFINITY;
-                for o in self.edge_neighbours[current] {
-                    if o != NONE {
+                for o in self.topology.edge_neighbours(current) {
+                    if o != NO_NEIGHBOUR {
                         self.try_centroid(p, o, &mut best, &mut edge_min);
                     }
                 }
@@ -311,8 +188,8 @@ impl Target {
             // which exceeds |p - c|² by at least 4 a s when s = a - |t| - |δ| b > 0: the height
             // barely counts (b is small on a fine mesh). On the surface (δ = 0) the two tests
             // agree.
-            let rel = p - Vector3::from(self.centroids[current]);
-            let height = rel.dot(&self.normals[current]);
+            let rel = p - self.centroid(current);
+            let height = rel.dot(&self.mesh.normals()[current]);
             let slack = clearance
                 - (best.1 - height * height).max(0.0).sqrt()
                 - height.abs() * self.tilt[current];
@@ -324,7 +201,7 @@ impl Target {
                 );
             }
             let mut second = f64::INFINITY;
-            for &o in self.ring(current) {
+            for &o in self.topology.ring(current) {
                 self.try_centroid(p, o, &mut best, &mut second);
             }
             if best.0 == current {
@@ -338,36 +215,14 @@ impl Target {
     /// Builds the BVH of the exact closest-point queries now rather than on their first use
     /// (for timing the queries alone, or to keep the cost out of a real-time loop).
     pub fn prepare_exact(&self) {
-        self.bvh();
-    }
-
-    /// The parry mesh with its BVH, built on the first call.
-    fn bvh(&self) -> &TriMesh {
-        self.trimesh.get_or_init(|| {
-            let vertices = self
-                .vertices
-                .iter()
-                .map(|v| PVector::new(v.x, v.y, v.z))
-                .collect();
-            // parry refuses only an empty index list (with the default flags, no topology
-            // checks), and `new` refused that already.
-            match TriMesh::new(vertices, self.triangles.clone()) {
-                Ok(mesh) => mesh,
-                Err(e) => unreachable!("parry rejected a non-empty triangle list: {e:?}"),
-            }
-        })
+        self.mesh.bvh();
     }
 
     /// The exact closest point to `p` on the whole surface through the BVH, and its triangle.
     #[inline]
     pub fn closest_point_exact(&self, p: &Vector3<f64>) -> (Vector3<f64>, usize) {
-        let (proj, _) = self
-            .bvh()
-            .project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
-        (
-            Vector3::new(proj.point.x, proj.point.y, proj.point.z),
-            proj.subshape as usize,
-        )
+        let (q, t) = self.mesh.closest_point(&Point3::from(*p));
+        (q.coords, t)
     }
 
     /// As [`Target::closest_point_exact`], but the BVH search only visits nodes within
@@ -388,7 +243,7 @@ impl Target {
         bound: f64,
     ) -> (Vector3<f64>, usize) {
         let mut best = (bound * bound, None);
-        self.bvh().bvh().traverse(|node| {
+        self.mesh.bvh().bvh().traverse(|node| {
             let (lo, hi) = (node.mins(), node.maxs());
             let gap = |x: f64, lo: f64, hi: f64| (lo - x).max(x - hi).max(0.0);
             let (gx, gy, gz) = (
@@ -414,7 +269,8 @@ impl Target {
     /// Closest point to `p` on triangle `t` and its feature.
     #[inline]
     pub fn closest_on(&self, p: &Vector3<f64>, t: usize) -> (Vector3<f64>, Feature) {
-        let [a, b, c] = self.triangles[t].map(|i| &self.vertices[i as usize]);
+        let vertices = self.mesh.vertices();
+        let [a, b, c] = self.mesh.triangles()[t].map(|i| &vertices[i as usize].coords);
         closest_point_on_triangle(p, a, b, c)
     }
 
@@ -437,7 +293,7 @@ impl Target {
                             feature: &mut Feature,
                             t: &mut usize,
                             d2: &mut f64| {
-                if o == NONE || o as usize == *t {
+                if o == NO_NEIGHBOUR || o as usize == *t {
                     return false;
                 }
                 let (qo, fo) = self.closest_on(p, o as usize);
@@ -455,8 +311,9 @@ impl Target {
                 // closer point (all of it is at least the plane distance away): skipped.
                 Feature::Face => {
                     let (mut bq, mut bf, mut bt, mut bd) = (q, feature, t, d2);
-                    let side = self.normals[t].dot(&(p - q));
-                    for (o, bend) in self.edge_neighbours[t].into_iter().zip(self.bend[t]) {
+                    let side = self.mesh.normals()[t].dot(&(p - q));
+                    let across = self.topology.edge_neighbours(t);
+                    for (o, bend) in across.into_iter().zip(self.bend[t]) {
                         let beyond = if side >= 0.0 { bend <= 0 } else { bend >= 0 };
                         if !beyond {
                             improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
@@ -465,13 +322,13 @@ impl Target {
                     (q, feature, t, d2) = (bq, bf, bt, bd);
                 }
                 Feature::Edge(k) => {
-                    let o = self.edge_neighbours[t][k as usize];
+                    let o = self.topology.edge_neighbours(t)[k as usize];
                     improved |= try_face(o, &mut q, &mut feature, &mut t, &mut d2);
                 }
                 Feature::Vertex(k) => {
-                    let v = self.triangles[t][k as usize];
+                    let v = self.mesh.triangles()[t][k as usize];
                     let (mut bq, mut bf, mut bt, mut bd) = (q, feature, t, d2);
-                    for &o in self.faces_at(v) {
+                    for &o in self.topology.faces_at(v) {
                         improved |= try_face(o, &mut bq, &mut bf, &mut bt, &mut bd);
                     }
                     (q, feature, t, d2) = (bq, bf, bt, bd);

@@ -5,13 +5,19 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use scanservo_icp::*;
-use scanservo_scanner::{Mesh, WorkpieceParams};
+use scanservo_mesh::WorkpieceParams;
 
 type Rng = rand::rngs::Xoshiro256PlusPlus;
 
 fn target_of(mesh: &Mesh) -> Target {
-    let v: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-    Target::new(&v, mesh.triangles()).unwrap()
+    Target::new(mesh.clone()).unwrap()
+}
+
+fn mesh_of(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> std::result::Result<Mesh, MeshError> {
+    Mesh::new(
+        vertices.iter().map(|v| Point3::from(*v)).collect(),
+        triangles.to_vec(),
+    )
 }
 
 fn workpiece() -> (Mesh, Target) {
@@ -164,6 +170,8 @@ fn walks_agree_with_kd_tree_and_bvh() {
         // The margin bounds the distance to every other centroid of the 1-ring from below
         // (the skip test of later iterations relies on it) and is not below the own one.
         let ring_min = target
+            .mesh()
+            .topology()
             .ring(tw)
             .iter()
             .map(|&o| (target.centroid(o as usize) - p).norm_squared())
@@ -195,6 +203,8 @@ fn walks_agree_with_kd_tree_and_bvh() {
         let (tw, dw, margin) = target.walk_nearest_centroid(&p, start);
         assert!((dw - (target.centroid(tw) - p).norm_squared()).abs() <= 1e-15);
         let ring_min = target
+            .mesh()
+            .topology()
             .ring(tw)
             .iter()
             .map(|&o| (target.centroid(o as usize) - p).norm_squared())
@@ -345,7 +355,7 @@ fn flat_grid(n: usize) -> (Target, Vec<Point3<f64>>) {
         [1.0, 1.0, 0.0],
         [-1.0, 1.0, 0.0],
     ];
-    let t = Target::new(&v, &[[0, 1, 2], [0, 2, 3]]).unwrap();
+    let t = Target::new(mesh_of(&v, &[[0, 1, 2], [0, 2, 3]]).unwrap()).unwrap();
     let pts = (0..n * n)
         .map(|i| Point3::new((i % n) as f64 * 0.01, (i / n) as f64 * 0.01, 0.001))
         .collect();
@@ -496,24 +506,27 @@ fn too_few_points_and_bad_input() {
             .status,
         Status::TooFewPoints
     );
-    // Bad targets.
-    assert_eq!(Target::new(&[], &[]).unwrap_err(), IcpError::EmptyTarget);
+    // Bad meshes are refused before a target exists (the mesh crate's one policy), naming
+    // the culprit; a zero-area triangle is dropped, and with it the last one here.
     assert!(matches!(
-        Target::new(&[[0.0; 3]; 3], &[[0, 1, 5]]),
-        Err(IcpError::IndexOutOfRange { vertex: 5, .. })
+        mesh_of(&[], &[]),
+        Err(MeshError::EmptyMesh { .. })
     ));
-    assert_eq!(
-        Target::new(&[[0.0; 3]; 3], &[[0, 1, 2]]).unwrap_err(),
-        IcpError::DegenerateTriangle(0)
-    );
-    assert_eq!(
-        Target::new(
+    assert!(matches!(
+        mesh_of(&[[0.0; 3]; 3], &[[0, 1, 5]]),
+        Err(MeshError::IndexOutOfRange { vertex: 5, .. })
+    ));
+    assert!(matches!(
+        mesh_of(&[[0.0; 3]; 3], &[[0, 1, 2]]),
+        Err(MeshError::EmptyMesh { .. })
+    ));
+    assert!(matches!(
+        mesh_of(
             &[[f64::NAN, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             &[[0, 1, 2]]
-        )
-        .unwrap_err(),
-        IcpError::NonFiniteVertex(0)
-    );
+        ),
+        Err(MeshError::NonFiniteVertex { index: 0, .. })
+    ));
 }
 
 #[test]

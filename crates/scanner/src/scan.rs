@@ -12,16 +12,13 @@
 //! whose angles it spans. The result is the exact beam-triangle intersection of (2.38)-(2.42).
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
-use parry3d_f64::math::Vector as PVector;
 use parry3d_f64::partitioning::TraversalAction;
-use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::TriMesh;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, ScannerError};
-use crate::mesh::Mesh;
+use scanservo_mesh::Mesh;
 
 /// Scanner parameters; defaults are Table 2.2 (MICRO-EPSILON scanCONTROL 2600-100).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -112,53 +109,6 @@ impl ScannerParams {
     }
 }
 
-/// A mesh prepared for scanning: the mesh and a parry BVH over it, both in the object frame.
-pub struct ScanTarget {
-    mesh: Mesh,
-    trimesh: TriMesh,
-}
-
-impl std::fmt::Debug for ScanTarget {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ScanTarget")
-            .field("triangles", &self.mesh.triangles().len())
-            .finish()
-    }
-}
-
-impl ScanTarget {
-    /// Builds the BVH (a one-time cost, about linear in the triangle count).
-    pub fn new(mesh: Mesh) -> Result<Self> {
-        let vertices = mesh
-            .vertices()
-            .iter()
-            .map(|p| PVector::new(p.x, p.y, p.z))
-            .collect();
-        let trimesh = TriMesh::new(vertices, mesh.triangles().to_vec()).map_err(|e| {
-            ScannerError::EmptyMesh {
-                reason: format!("the BVH could not be built: {e:?}"),
-            }
-        })?;
-        Ok(Self { mesh, trimesh })
-    }
-    /// The mesh.
-    pub fn mesh(&self) -> &Mesh {
-        &self.mesh
-    }
-
-    /// The closest point of the surface to `p` (object frame) and the triangle holding it,
-    /// through the same BVH as the beams.
-    pub fn closest_point(&self, p: &Point3<f64>) -> (Point3<f64>, usize) {
-        let (proj, _) = self
-            .trimesh
-            .project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
-        (
-            Point3::new(proj.point.x, proj.point.y, proj.point.z),
-            proj.subshape as usize,
-        )
-    }
-}
-
 /// What happened to a beam.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum BeamStatus {
@@ -240,7 +190,7 @@ impl LineScanner {
     /// `None` gives the noise-free profile. Allocates the returned profile.
     pub fn scan<R: Rng + ?Sized>(
         &self,
-        target: &ScanTarget,
+        target: &Mesh,
         iso_s_o: &Isometry3<f64>,
         rng: Option<&mut R>,
     ) -> Result<Profile> {
@@ -250,7 +200,7 @@ impl LineScanner {
     }
 
     /// The noise-free profile of a single target (as [`LineScanner::scan`] without an RNG).
-    pub fn scan_exact(&self, target: &ScanTarget, iso_s_o: &Isometry3<f64>) -> Result<Profile> {
+    pub fn scan_exact(&self, target: &Mesh, iso_s_o: &Isometry3<f64>) -> Result<Profile> {
         self.scan::<rand::rngs::Xoshiro256PlusPlus>(target, iso_s_o, None)
     }
 
@@ -258,7 +208,7 @@ impl LineScanner {
     /// each with its pose in S, into `profile` (reused: no allocation once it has the size).
     pub fn scan_into<R: Rng + ?Sized>(
         &self,
-        targets: &[(&ScanTarget, Isometry3<f64>)],
+        targets: &[(&Mesh, Isometry3<f64>)],
         rng: Option<&mut R>,
         profile: &mut Profile,
     ) -> Result<()> {
@@ -305,7 +255,7 @@ impl LineScanner {
     }
 
     /// Lowers `t[i]` to the first hit of beam i on `target` (noise-free).
-    fn first_hits(&self, target: &ScanTarget, iso_s_o: &Isometry3<f64>, t: &mut [f64]) {
+    fn first_hits(&self, mesh: &Mesh, iso_s_o: &Isometry3<f64>, t: &mut [f64]) {
         // The fan plane in O: origin, in-plane axes ex (S's x) and ey (S's y, the beams'
         // forward direction), normal nz.
         let iso_o_s = iso_s_o.inverse();
@@ -324,9 +274,8 @@ impl LineScanner {
         let phi0 = self.params.beam_angle(0);
         let dphi = self.params.beam_angle(1) - phi0;
         let last = self.params.beams - 1;
-        let mesh = &target.mesh;
         let vertices = mesh.vertices();
-        target.trimesh.bvh().traverse(|node| {
+        mesh.bvh().bvh().traverse(|node| {
             let (lo, hi) = (node.mins(), node.maxs());
             let (lo, hi) = (
                 Vector3::new(lo.x, lo.y, lo.z),

@@ -14,7 +14,7 @@ fn rng(seed: u64) -> Rng {
 }
 
 /// A square of edge `size` in the x-y plane of its own frame, normal +z.
-fn square(size: f64) -> ScanTarget {
+fn square(size: f64) -> Mesh {
     let h = size / 2.0;
     let v = vec![
         Point3::new(-h, -h, 0.0),
@@ -22,7 +22,7 @@ fn square(size: f64) -> ScanTarget {
         Point3::new(h, h, 0.0),
         Point3::new(-h, h, 0.0),
     ];
-    ScanTarget::new(Mesh::new(v, vec![[0, 1, 2], [0, 2, 3]]).unwrap()).unwrap()
+    Mesh::new(v, vec![[0, 1, 2], [0, 2, 3]]).unwrap()
 }
 
 /// Pose in S of a frame whose origin is `distance` ahead along S's y axis, its z axis
@@ -34,7 +34,7 @@ fn facing(distance: f64, tilt_z: f64, tilt_x: f64) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(0.0, distance, 0.0), tilt * face)
 }
 
-fn noise_free(scanner: &LineScanner, target: &ScanTarget, iso: &Isometry3<f64>) -> Profile {
+fn noise_free(scanner: &LineScanner, target: &Mesh, iso: &Isometry3<f64>) -> Profile {
     scanner.scan::<Rng>(target, iso, None).unwrap()
 }
 
@@ -128,7 +128,7 @@ fn occluder_nearer_than_l_min_shadows_exactly_the_beams_it_covers() {
 fn sphere_points_lie_on_the_sphere() {
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let (r, n) = (0.05, 60);
-    let sphere = ScanTarget::new(Mesh::sphere(r, n).unwrap()).unwrap();
+    let sphere = Mesh::sphere(r, n).unwrap();
     let iso = Isometry3::translation(0.004, 0.25, 0.01);
     let prof = noise_free(&scanner, &sphere, &iso);
     // Facets deviate from the sphere by at most the sagitta of the longest edge.
@@ -194,17 +194,17 @@ fn workpiece_poses() -> Vec<Isometry3<f64>> {
 #[test]
 fn scan_matches_the_thesis_brute_force_method_on_the_workpiece() {
     let mesh = Mesh::workpiece();
-    let target = ScanTarget::new(mesh.clone()).unwrap();
+    mesh.prepare(); // one BVH for all threads, not built by whichever scans first
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let poses = workpiece_poses();
     std::thread::scope(|s| {
         let handles: Vec<_> = poses
             .chunks(5)
             .map(|chunk| {
-                let (scanner, mesh, target) = (&scanner, &mesh, &target);
+                let (scanner, mesh) = (&scanner, &mesh);
                 s.spawn(move || {
                     for iso in chunk {
-                        let ours = noise_free(scanner, target, iso);
+                        let ours = noise_free(scanner, mesh, iso);
                         let oracle = brute_force(scanner, mesh, iso);
                         let mut valid = 0;
                         for (i, o) in oracle.iter().enumerate() {

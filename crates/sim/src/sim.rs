@@ -3,6 +3,7 @@
 //! trajectory, the controller on the nominal model, the metrics, the recorders and the
 //! plant. Each part lives in its own module; [`run`] wires them.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -12,7 +13,7 @@ use scanservo_icp::Target;
 use scanservo_kinematics::{
     Data, IkParams, Inertia, Model, forward_kinematics, inverse_kinematics,
 };
-use scanservo_scanner::{LineScanner, Mesh, Profile, ScanTarget};
+use scanservo_scanner::{LineScanner, Mesh, Profile};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
@@ -30,12 +31,10 @@ pub struct Scene {
     pub nominal: Model,
     /// Plant model (real: model error applied when enabled).
     pub real: Model,
-    /// The workpiece mesh in O.
-    pub mesh: Mesh,
+    /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
+    pub mesh: Arc<Mesh>,
     /// ICP target of the workpiece.
     pub target: Target,
-    /// Scan target of the workpiece.
-    pub scan_target: ScanTarget,
     /// The path on the workpiece.
     pub path: Path,
     /// Poses of base, tool and sensor in W.
@@ -119,28 +118,16 @@ impl Scene {
         } else {
             nominal.clone()
         };
-        let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-        // The ICP target and the scanner's BVH are independent: built side by side.
-        let (target, scan_target) = rayon::join(
-            || {
-                let target = Target::new(&verts, mesh.triangles())?;
-                if scenario.icp.variant.uses_bvh() {
-                    // Not inside the first registration of the loop, whose latency is measured.
-                    target.prepare_exact();
-                }
-                Ok::<_, scanservo_icp::IcpError>(target)
-            },
-            || ScanTarget::new(mesh.clone()),
-        );
-        let (target, scan_target) = (
-            target.map_err(|e| setup_err(&e))?,
-            scan_target.map_err(|e| setup_err(&e))?,
-        );
+        let mesh = Arc::new(mesh);
+        // One mesh for scanner and ICP: its BVH (the scanner's, and the exact ICP variants')
+        // and the ICP's kd-tree over its topology are independent, built side by side, not
+        // inside the first scan or registration of the loop.
+        let (target, _) = rayon::join(|| Target::new(mesh.clone()), || mesh.bvh());
+        let target = target.map_err(|e| setup_err(&e))?;
         // The course: closest points on the mesh, normals interpolated from the vertices.
         let vn = vertex_normals(&mesh);
         let project = |p: &Point3<f64>| {
-            // The scanner's BVH: the ICP target builds its own only for the exact variants.
-            let (q, t) = scan_target.closest_point(p);
+            let (q, t) = mesh.closest_point(p);
             let q = q.coords;
             let [a, b, c] = mesh.triangle(t);
             let tri = mesh.triangles()[t];
@@ -276,7 +263,6 @@ impl Scene {
             real,
             mesh,
             target,
-            scan_target,
             path,
             setup,
             iso_w_s,
@@ -479,7 +465,7 @@ impl ScannerStage {
             None
         };
         self.scanner
-            .scan_into(&[(&scene.scan_target, iso_s_o)], noise, &mut self.profile)
+            .scan_into(&[(&*scene.mesh, iso_s_o)], noise, &mut self.profile)
             .map_err(|e| fail(time, e))?;
         Ok(&self.profile)
     }

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use scanservo_icp::{IcpParams, Status, Target, Variant, Workspace, register};
-use scanservo_scanner::{LineScanner, Mesh, ScanTarget, ScannerParams, WorkpieceParams};
+use scanservo_scanner::{LineScanner, Mesh, ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
 /// Settings of the study; defaults are Table 3.3.
@@ -106,12 +106,10 @@ pub fn sensor_poses(count: usize) -> Vec<Isometry3<f64>> {
 pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
     let setup = |e: &dyn std::fmt::Display| crate::SimError::Setup(e.to_string());
     let mesh = Mesh::workpiece_with(&config.workpiece).map_err(|e| setup(&e))?;
-    let verts: Vec<[f64; 3]> = mesh.vertices().iter().map(|p| [p.x, p.y, p.z]).collect();
-    let target = Target::new(&verts, mesh.triangles()).map_err(|e| setup(&e))?;
+    let triangles = mesh.triangles().len();
+    let target = Target::new(mesh).map_err(|e| setup(&e))?;
     // The exact variants are timed: their BVH must not be built inside the first run.
     target.prepare_exact();
-    let triangles = mesh.triangles().len();
-    let scan_target = ScanTarget::new(mesh).map_err(|e| setup(&e))?;
     let scanner = LineScanner::new(ScannerParams {
         noise_sigma: 0.0,
         ..config.scanner
@@ -122,7 +120,7 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
     let mut scans = Vec::new();
     for iso_s_o in &poses {
         let profile = scanner
-            .scan_exact(&scan_target, iso_s_o)
+            .scan_exact(target.mesh(), iso_s_o)
             .map_err(|e| setup(&e))?;
         scans.push((
             iso_s_o,

@@ -112,8 +112,9 @@ class Registration:
     """The weakly constrained directions, e.g. "rotation about x (...)"."""
 
 class IcpTarget:
-    """A mesh prepared for model-based ICP (Rust `icp::Target`: normals, centroids, kd-tree, 1-rings; the BVH of
-    the exact variants on their first registration)."""
+    """A mesh prepared for model-based ICP (Rust `icp::Target`: a kd-tree over the centroids on top of the
+    Mesh's normals and 1-rings). Made from a `Mesh`, it shares that mesh with the scanner: one BVH (built on
+    the first scan or exact registration) serves both."""
 
     def __init__(self, mesh_or_vertices: Union[Mesh, ArrayLike], faces: Optional[ArrayLike] = None) -> None:
         """`IcpTarget(mesh)` or `IcpTarget(vertices (N, 3), faces (M, 3))`."""

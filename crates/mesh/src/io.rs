@@ -6,7 +6,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 
-use crate::error::{Result, ScannerError};
+use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
 
 /// Mesh file formats.
@@ -44,16 +44,16 @@ impl Mesh {
             Some("stl") => MeshFormat::Stl,
             Some("obj") => MeshFormat::Obj,
             Some("ply") => MeshFormat::Ply,
-            _ => return Err(ScannerError::UnknownFormat { path: name }),
+            _ => return Err(MeshError::UnknownFormat { path: name }),
         };
-        let bytes = std::fs::read(path).map_err(|source| ScannerError::Io {
+        let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
             path: name.clone(),
             source,
         })?;
         Self::from_bytes(&bytes, format, scale).map_err(|e| match e {
-            ScannerError::Parse {
+            MeshError::Parse {
                 format, message, ..
-            } => ScannerError::Parse {
+            } => MeshError::Parse {
                 path: name,
                 format,
                 message,
@@ -65,13 +65,13 @@ impl Mesh {
     /// Parses a mesh from bytes in the given format, scaled by `scale`.
     pub fn from_bytes(bytes: &[u8], format: MeshFormat, scale: f64) -> Result<Self> {
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "scale",
                 value: scale,
                 reason: "must be positive and finite",
             });
         }
-        let parse_err = |message: String| ScannerError::Parse {
+        let parse_err = |message: String| MeshError::Parse {
             path: "<bytes>".into(),
             format: format.name(),
             message,
@@ -94,7 +94,7 @@ impl Mesh {
         let name = path.display().to_string();
         let mut buf = Vec::with_capacity(84 + 50 * self.triangles().len());
         self.write_stl(&mut buf, scale)
-            .map_err(|source| ScannerError::Io {
+            .map_err(|source| MeshError::Io {
                 path: name.clone(),
                 source,
             })?;
@@ -102,7 +102,7 @@ impl Mesh {
         let tmp = path.with_extension("stl.tmp");
         std::fs::write(&tmp, &buf)
             .and_then(|_| std::fs::rename(&tmp, path))
-            .map_err(|source| ScannerError::Io { path: name, source })
+            .map_err(|source| MeshError::Io { path: name, source })
     }
 
     /// Writes the mesh as binary STL into `w`.

@@ -1,9 +1,15 @@
-//! [`Mesh`]: a validated triangle mesh with normals (2.13), centroids (2.14), areas and the
-//! mass properties of the solid it bounds.
+//! [`Mesh`]: a validated triangle mesh with normals (2.13), centroids (2.14), areas, the
+//! mass properties of the solid it bounds, and its adjacency and BVH built once on demand.
+
+use std::sync::{Arc, OnceLock};
 
 use nalgebra::{Matrix3, Point3, Vector3};
+use parry3d_f64::math::Vector as PVector;
+use parry3d_f64::query::PointQuery;
+use parry3d_f64::shape::TriMesh;
 
-use crate::error::{Result, ScannerError};
+use crate::error::{MeshError, Result};
+use crate::topology::Topology;
 
 /// What [`Mesh::new`] repaired while validating.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -19,7 +25,12 @@ pub struct MeshReport {
 /// Normals are outward unit face normals `(d2 - d1) × (d3 - d1)`, normalised (2.13);
 /// centroids are the vertex means (2.14). Built only through [`Mesh::new`], so every mesh
 /// is valid: finite vertices, indices in range, no zero-area triangle, non-empty.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// The scanner and the ICP share one mesh (wrap it in an [`Arc`]): what both need is
+/// computed once, the [`Topology`] and the parry BVH on their first use (each about as long
+/// as validation for 1e5 triangles), so a mesh that is only loaded and saved never pays
+/// for them. Call [`Mesh::prepare`] to build both up front, outside a timed loop.
+#[derive(Debug, Clone)]
 pub struct Mesh {
     vertices: Vec<Point3<f64>>,
     triangles: Vec<[u32; 3]>,
@@ -27,6 +38,15 @@ pub struct Mesh {
     centroids: Vec<Point3<f64>>,
     areas: Vec<f64>,
     report: MeshReport,
+    topology: OnceLock<Arc<Topology>>,
+    bvh: OnceLock<TriMesh>,
+}
+
+/// Equal geometry (the derived tables follow from it).
+impl PartialEq for Mesh {
+    fn eq(&self, other: &Self) -> bool {
+        self.vertices == other.vertices && self.triangles == other.triangles
+    }
 }
 
 /// Mass properties of the solid a closed mesh bounds, for a uniform density.
@@ -52,7 +72,7 @@ impl Mesh {
             .enumerate()
             .find(|(_, v)| !v.iter().all(|c| c.is_finite()))
         {
-            return Err(ScannerError::NonFiniteVertex {
+            return Err(MeshError::NonFiniteVertex {
                 index,
                 value: [v.x, v.y, v.z],
             });
@@ -60,7 +80,7 @@ impl Mesh {
         let count = vertices.len();
         for (t, tri) in triangles.iter().enumerate() {
             if let Some(&bad) = tri.iter().find(|&&i| i as usize >= count) {
-                return Err(ScannerError::IndexOutOfRange {
+                return Err(MeshError::IndexOutOfRange {
                     triangle: t,
                     vertex: bad as usize,
                     count,
@@ -68,7 +88,7 @@ impl Mesh {
             }
         }
         if triangles.is_empty() {
-            return Err(ScannerError::EmptyMesh {
+            return Err(MeshError::EmptyMesh {
                 reason: "no triangles".into(),
             });
         }
@@ -86,7 +106,7 @@ impl Mesh {
             .collect();
         report.dropped_degenerate = before - triangles.len();
         if triangles.is_empty() {
-            return Err(ScannerError::EmptyMesh {
+            return Err(MeshError::EmptyMesh {
                 reason: format!("all {before} triangles have zero area"),
             });
         }
@@ -104,26 +124,27 @@ impl Mesh {
             centroids: Vec::new(),
             areas: Vec::new(),
             report,
+            topology: OnceLock::new(),
+            bvh: OnceLock::new(),
         };
-        mesh.normals = mesh
-            .triangles
-            .iter()
-            .map(|t| mesh.face_cross(t).normalize())
-            .collect();
-        mesh.areas = mesh
-            .triangles
-            .iter()
-            .map(|t| 0.5 * mesh.face_cross(t).norm())
-            .collect();
-        mesh.centroids = mesh
+        mesh.derive();
+        Ok(mesh)
+    }
+
+    /// Normals (2.13), areas and centroids (2.14) from the vertices, the one place they are
+    /// computed.
+    fn derive(&mut self) {
+        let cross: Vec<Vector3<f64>> = self.triangles.iter().map(|t| self.face_cross(t)).collect();
+        self.normals = cross.iter().map(|c| c.normalize()).collect();
+        self.areas = cross.iter().map(|c| 0.5 * c.norm()).collect();
+        self.centroids = self
             .triangles
             .iter()
             .map(|t| {
-                let [a, b, c] = t.map(|i| mesh.vertices[i as usize].coords);
+                let [a, b, c] = t.map(|i| self.vertices[i as usize].coords);
                 Point3::from((a + b + c) / 3.0)
             })
             .collect();
-        Ok(mesh)
     }
 
     fn face_cross(&self, t: &[u32; 3]) -> Vector3<f64> {
@@ -189,7 +210,7 @@ impl Mesh {
     /// theorem). Only meaningful for a closed mesh.
     pub fn mass_properties(&self, mass: f64) -> Result<MassProperties> {
         if !(mass.is_finite() && mass > 0.0) {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "mass",
                 value: mass,
                 reason: "must be positive and finite",
@@ -210,7 +231,7 @@ impl Mesh {
                     * (det / 120.0);
         }
         if volume <= 0.0 {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "volume",
                 value: volume,
                 reason: "the mesh encloses no volume (not closed?)",
@@ -229,18 +250,58 @@ impl Mesh {
         })
     }
 
-    /// A copy with every vertex mapped by `iso` (normals follow).
+    /// Which triangles meet at each vertex, across each edge and around each triangle;
+    /// built on the first call, shared by every clone made after it.
+    pub fn topology(&self) -> &Arc<Topology> {
+        self.topology
+            .get_or_init(|| Arc::new(Topology::new(&self.triangles, self.vertices.len())))
+    }
+
+    /// The parry mesh with its bounding-volume hierarchy over the triangles (same indices),
+    /// built on the first call.
+    pub fn bvh(&self) -> &TriMesh {
+        self.bvh.get_or_init(|| {
+            let vertices = self
+                .vertices
+                .iter()
+                .map(|p| PVector::new(p.x, p.y, p.z))
+                .collect();
+            // parry refuses only an empty index list (with the default flags, no topology
+            // checks), and `new` refused that already.
+            match TriMesh::new(vertices, self.triangles.clone()) {
+                Ok(mesh) => mesh,
+                Err(e) => unreachable!("parry rejected a non-empty triangle list: {e:?}"),
+            }
+        })
+    }
+
+    /// Builds the topology and the BVH now rather than on their first use.
+    pub fn prepare(&self) {
+        self.topology();
+        self.bvh();
+    }
+
+    /// The closest point of the surface to `p` and the triangle holding it (BVH query).
+    pub fn closest_point(&self, p: &Point3<f64>) -> (Point3<f64>, usize) {
+        let (proj, _) = self
+            .bvh()
+            .project_local_point_and_get_feature(PVector::new(p.x, p.y, p.z));
+        (
+            Point3::new(proj.point.x, proj.point.y, proj.point.z),
+            proj.subshape as usize,
+        )
+    }
+
+    /// A copy with every vertex mapped by `iso`; normals, areas and centroids recomputed
+    /// from the moved vertices (so they stay exactly what [`Mesh::new`] would give), the
+    /// topology kept, the BVH rebuilt on demand.
     pub fn transformed(&self, iso: &nalgebra::Isometry3<f64>) -> Self {
         let mut m = self.clone();
+        m.bvh = OnceLock::new();
         for v in &mut m.vertices {
             *v = iso * *v;
         }
-        for n in &mut m.normals {
-            *n = iso * *n;
-        }
-        for c in &mut m.centroids {
-            *c = iso * *c;
-        }
+        m.derive();
         m
     }
 }

@@ -3,7 +3,7 @@
 
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
-use scanservo_scanner::*;
+use scanservo_mesh::*;
 
 #[test]
 fn default_workpiece_is_closed_outward_and_thesis_sized() {
@@ -111,7 +111,7 @@ fn validation_repairs_and_errors() {
     assert!((m.centroids()[0] - Point3::new(1.0 / 3.0, 1.0 / 3.0, 0.0)).norm() < 1e-15);
     assert!(matches!(
         Mesh::new(v.clone(), vec![[0, 1, 3]]),
-        Err(ScannerError::IndexOutOfRange {
+        Err(MeshError::IndexOutOfRange {
             triangle: 0,
             vertex: 3,
             count: 3
@@ -119,17 +119,17 @@ fn validation_repairs_and_errors() {
     ));
     assert!(matches!(
         Mesh::new(v.clone(), vec![]),
-        Err(ScannerError::EmptyMesh { .. })
+        Err(MeshError::EmptyMesh { .. })
     ));
     assert!(matches!(
         Mesh::new(v.clone(), vec![[0, 0, 0]]),
-        Err(ScannerError::EmptyMesh { .. })
+        Err(MeshError::EmptyMesh { .. })
     ));
     let mut bad = v.clone();
     bad[1].y = f64::NAN;
     assert!(matches!(
         Mesh::new(bad, vec![[0, 1, 2]]),
-        Err(ScannerError::NonFiniteVertex { index: 1, .. })
+        Err(MeshError::NonFiniteVertex { index: 1, .. })
     ));
     // An inward box is flipped and reported.
     let b = Mesh::cuboid([1.0, 1.0, 1.0]).unwrap();
@@ -137,6 +137,115 @@ fn validation_repairs_and_errors() {
     let f = Mesh::new(b.vertices().to_vec(), inward).unwrap();
     assert!(f.report().flipped);
     assert!((f.volume() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn topology_of_closed_meshes_is_symmetric_and_matches_brute_force() {
+    for mesh in [
+        Mesh::cuboid([0.3, 0.2, 0.1]).unwrap(),
+        Mesh::sphere(0.1, 12).unwrap(),
+        Mesh::workpiece_with(&WorkpieceParams {
+            triangles: 2_000,
+            ..Default::default()
+        })
+        .unwrap(),
+    ] {
+        let (tris, topo) = (mesh.triangles(), mesh.topology());
+        for (t, tri) in tris.iter().enumerate() {
+            // Brute force: the triangles sharing a vertex, and the one sharing each edge.
+            let ring: Vec<u32> = (0..tris.len() as u32)
+                .filter(|&o| o as usize != t && tris[o as usize].iter().any(|v| tri.contains(v)))
+                .collect();
+            assert_eq!(topo.ring(t), &ring[..], "1-ring of {t}");
+            for (k, &o) in topo.edge_neighbours(t).iter().enumerate() {
+                // Closed: every edge has a neighbour, which has this triangle across it.
+                assert_ne!(o, NO_NEIGHBOUR, "triangle {t} edge {k}");
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                let other = tris[o as usize];
+                assert!(other.contains(&a) && other.contains(&b));
+                assert!(topo.edge_neighbours(o as usize).contains(&(t as u32)));
+            }
+            for &v in tri {
+                assert!(topo.faces_at(v).contains(&(t as u32)));
+            }
+        }
+        let faces: usize = (0..mesh.vertices().len() as u32)
+            .map(|v| topo.faces_at(v).len())
+            .sum();
+        assert_eq!(faces, 3 * tris.len());
+    }
+    // An open patch: the border edges have no neighbour.
+    let v = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(1.0, 0.0, 0.0),
+        Point3::new(1.0, 1.0, 0.0),
+        Point3::new(0.0, 1.0, 0.0),
+    ];
+    let square = Mesh::new(v, vec![[0, 1, 2], [0, 2, 3]]).unwrap();
+    assert_eq!(
+        square.topology().edge_neighbours(0),
+        [NO_NEIGHBOUR, NO_NEIGHBOUR, 1]
+    );
+    assert_eq!(
+        square.topology().edge_neighbours(1),
+        [0, NO_NEIGHBOUR, NO_NEIGHBOUR]
+    );
+}
+
+#[test]
+fn closest_point_agrees_with_brute_force_and_moves_with_the_mesh() {
+    let mesh = Mesh::sphere(0.1, 16).unwrap();
+    let topology = mesh.topology().clone();
+    let brute = |mesh: &Mesh, p: &Point3<f64>| {
+        (0..mesh.triangles().len())
+            .map(|t| {
+                // Dense barycentric sampling is not exact; project onto the plane and clamp
+                // through the three edges instead: the minimum over vertices, edges and
+                // interior projections.
+                let [a, b, c] = mesh.triangle(t);
+                let mut best = f64::INFINITY;
+                let n = mesh.normals()[t];
+                let q = p - n * n.dot(&(p - a));
+                let inside = [(a, b), (b, c), (c, a)]
+                    .iter()
+                    .all(|(u, w)| (w - u).cross(&(q - u)).dot(&n) >= 0.0);
+                if inside {
+                    best = (q - p).norm();
+                }
+                for (u, w) in [(a, b), (b, c), (c, a)] {
+                    let e = w - u;
+                    let s = ((p - u).dot(&e) / e.norm_squared()).clamp(0.0, 1.0);
+                    best = best.min((u + e * s - p).norm());
+                }
+                best
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let moved = mesh.transformed(&nalgebra::Isometry3::new(
+        Vector3::new(0.3, -0.2, 0.1),
+        Vector3::new(0.4, -0.7, 1.1),
+    ));
+    for (i, m) in [&mesh, &moved].into_iter().enumerate() {
+        for k in 0..40 {
+            let f = k as f64;
+            let p = Point3::new((1.3 * f).sin(), (0.7 * f).cos(), (2.1 * f).sin()) * 0.2
+                + if i == 1 {
+                    Vector3::new(0.3, -0.2, 0.1)
+                } else {
+                    Vector3::zeros()
+                };
+            let (q, t) = m.closest_point(&p);
+            assert!(((q - p).norm() - brute(m, &p)).abs() < 1e-12, "point {k}");
+            // The point lies in its triangle's plane.
+            assert!(m.normals()[t].dot(&(q - m.triangle(t)[0])).abs() < 1e-12);
+        }
+    }
+    // Moved meshes keep the invariants of a new one exactly, and their topology.
+    let again = Mesh::new(moved.vertices().to_vec(), moved.triangles().to_vec()).unwrap();
+    assert_eq!(moved.normals(), again.normals());
+    assert_eq!(moved.centroids(), again.centroids());
+    assert_eq!(moved.areas(), again.areas());
+    assert!(std::sync::Arc::ptr_eq(moved.topology(), &topology));
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
@@ -202,33 +311,33 @@ fn ascii_stl_obj_and_ply_load_with_scale() {
 fn malformed_files_give_errors_naming_the_problem() {
     assert!(matches!(
         Mesh::load("/nonexistent.stl", 1.0),
-        Err(ScannerError::Io { .. })
+        Err(MeshError::Io { .. })
     ));
     assert!(matches!(
         Mesh::load("model.step", 1.0),
-        Err(ScannerError::UnknownFormat { .. })
+        Err(MeshError::UnknownFormat { .. })
     ));
     let truncated = [0u8; 90];
     let mut t = truncated.to_vec();
     t[80] = 200; // announces 200 triangles
     assert!(matches!(
         Mesh::from_bytes(&t, MeshFormat::Stl, 1.0),
-        Err(ScannerError::Parse { .. })
+        Err(MeshError::Parse { .. })
     ));
     let bad_index = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n";
     assert!(matches!(
         Mesh::from_bytes(bad_index.as_bytes(), MeshFormat::Ply, 1.0),
-        Err(ScannerError::IndexOutOfRange { vertex: 7, .. })
+        Err(MeshError::IndexOutOfRange { vertex: 7, .. })
     ));
     let nan = "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n";
     assert!(Mesh::from_bytes(nan.as_bytes(), MeshFormat::Obj, 1.0).is_err());
     assert!(matches!(
         Mesh::from_bytes(b"", MeshFormat::Obj, 1.0),
-        Err(ScannerError::EmptyMesh { .. })
+        Err(MeshError::EmptyMesh { .. })
     ));
     assert!(matches!(
         Mesh::from_bytes(b"ply\nformat ascii 1.0\n", MeshFormat::Ply, 1.0),
-        Err(ScannerError::Parse { .. })
+        Err(MeshError::Parse { .. })
     ));
     assert!(Mesh::from_bytes(b"x", MeshFormat::Stl, 0.0).is_err());
     // Saving never leaves a half-written file behind when the directory is missing.

@@ -22,7 +22,7 @@ use std::collections::HashMap;
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, ScannerError};
+use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
 
 /// How the generated surface is cut into triangles.
@@ -88,14 +88,14 @@ impl Mesh {
     /// Generates the workpiece deterministically from `params`.
     pub fn workpiece_with(params: &WorkpieceParams) -> Result<Self> {
         if !(1_000..=1_000_000).contains(&params.triangles) {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "triangles",
                 value: params.triangles as f64,
                 reason: "must lie in 1000 ..= 1000000",
             });
         }
         if params.size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "size",
                 value: params.size[0].min(params.size[1]).min(params.size[2]),
                 reason: "edge lengths must be positive",
@@ -134,7 +134,7 @@ impl Mesh {
     /// face (12 n² triangles), vertices exactly on the sphere.
     pub fn sphere(radius: f64, n: usize) -> Result<Self> {
         if !(radius.is_finite() && radius > 0.0) || n < 1 {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "radius",
                 value: radius,
                 reason: "radius must be positive, n >= 1",
@@ -150,7 +150,7 @@ impl Mesh {
     /// An axis-aligned box with edge lengths `size`, centred at the origin (12 triangles).
     pub fn cuboid(size: [f64; 3]) -> Result<Self> {
         if size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(ScannerError::InvalidParameter {
+            return Err(MeshError::InvalidParameter {
                 name: "size",
                 value: size[0].min(size[1]).min(size[2]),
                 reason: "edge lengths must be positive",
