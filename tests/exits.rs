@@ -4,6 +4,7 @@
 //! wraps the thesis's one and corrupts its input or output from a given time on.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use scanservo::kinematics::Kinematics;
 use scanservo::sim::{
     Estimate, Estimator, IcpRecord, ProfileMeasurement, RunResult, Scenario, Scene, SimError,
     ThesisEstimator, run,
@@ -34,8 +35,8 @@ impl Estimator for Sabotage<'_> {
         }
         self.inner.measure(&m)
     }
-    fn tick(&mut self, time: f64) -> Estimate {
-        let mut e = self.inner.tick(time);
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+        let mut e = self.inner.tick(time, nominal);
         if time >= self.from {
             match self.kind {
                 Kind::NanPoints => {}

@@ -138,6 +138,14 @@ pub struct Registration {
     pub weak: [bool; 6],
     /// RMS distance of the points from their centroid (m), the scale of the rotations.
     pub length_scale: f64,
+    /// The unscaled point-to-plane normal matrix Σ wᵢ jᵢ jᵢᵀ of the last iteration (3.15),
+    /// `jᵢ = [(pᵢ - c) × nᵢ; nᵢ]`: the information of a small correction
+    /// `p ↦ p + ω × (p - c) + t` applied after `transform` (c = `centroid`), per unit residual
+    /// variance. `rms²` times its inverse is the correction's covariance for independent
+    /// point noise. Zero when nothing was registered.
+    pub normal_matrix: Matrix6<f64>,
+    /// The centroid c of the points in the model frame at the last iteration (m).
+    pub centroid: Point3<f64>,
 }
 
 impl Registration {
@@ -168,6 +176,8 @@ impl Registration {
             eigenvectors: Matrix6::identity(),
             weak: [false; 6],
             length_scale: 0.0,
+            normal_matrix: Matrix6::zeros(),
+            centroid: Point3::origin(),
         }
     }
 }
@@ -288,6 +298,8 @@ pub fn register(
         last.iterations = k;
         last.num_correspondences = system.count;
         last.rms = system.rms;
+        last.normal_matrix = system.a;
+        last.centroid = Point3::from(c);
         if system.count < params.min_points {
             return Ok(Registration {
                 status: Status::TooFewPoints,

@@ -9,6 +9,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Matrix6, Point3};
 use scanservo_control::{FilteredPose, PoseFilter, PoseFilterParams};
 use scanservo_icp::{IcpParams, Status, Target, Workspace, register};
+use scanservo_kinematics::Kinematics;
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
@@ -16,7 +17,7 @@ use crate::error::Result;
 use crate::sim::{Scene, fail};
 
 /// A profile as the estimator gets it.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct ProfileMeasurement<'a> {
     /// Capture time (s).
     pub time: f64,
@@ -25,6 +26,10 @@ pub struct ProfileMeasurement<'a> {
     /// Pose of S in the nominal object frame O at the capture time (from the nominal
     /// kinematics and the joint readings then): the profile in O is `iso_o_s * p` (3.22).
     pub iso_o_s: Isometry3<f64>,
+    /// The nominal model's forward kinematics of the joint readings at the capture time
+    /// (body poses in the robot base B), for estimators that model the correction as a
+    /// function of the configuration.
+    pub nominal: &'a Kinematics<'a>,
 }
 
 /// What an estimator gives the controller every period.
@@ -56,9 +61,9 @@ pub struct IcpRecord {
 pub trait Estimator {
     /// A profile was taken: register it (or queue it) and say how that went.
     fn measure(&mut self, measurement: &ProfileMeasurement<'_>) -> Result<IcpRecord>;
-    /// One controller period starting at `time` (after any `measure` of the same time): the
-    /// correction to use now.
-    fn tick(&mut self, time: f64) -> Estimate;
+    /// One controller period starting at `time` (after any `measure` of the same time), with
+    /// the nominal forward kinematics of the joint readings now: the correction to use now.
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
 }
 
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, the
@@ -148,7 +153,7 @@ impl Estimator for ThesisEstimator<'_> {
         })
     }
 
-    fn tick(&mut self, time: f64) -> Estimate {
+    fn tick(&mut self, time: f64, _nominal: &Kinematics<'_>) -> Estimate {
         if let Some((when, pose)) = self.pending
             && time >= when
         {

@@ -3,6 +3,7 @@
 //! ([`icp_study`]: §3.4, Tables 3.4 and 3.5).
 #![warn(missing_docs)]
 
+mod calibration;
 mod error;
 mod estimator;
 mod mcap_out;
@@ -14,6 +15,7 @@ mod scenario;
 mod sim;
 pub mod study;
 
+pub use calibration::{CalibratingEstimator, CalibrationParams};
 pub use error::{Result, SimError};
 pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
 pub use mcap_out::{McapRecorder, Transform, base64};
@@ -22,8 +24,8 @@ pub use plant::{Plant, Sensed};
 pub use plot::{PLOT_SIZE, write_errors_plot};
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
-    LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario,
-    WorkpieceConfig,
+    EstimatorConfig, EstimatorKind, LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig,
+    RobotConfig, Scenario, WorkpieceConfig,
 };
 pub use sim::{RunResult, Scene, Summary, run, simulate, simulate_with};
 pub use study::{

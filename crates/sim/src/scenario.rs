@@ -7,6 +7,8 @@ use scanservo_icp::IcpParams;
 use scanservo_scanner::{ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
+use crate::calibration::CalibrationParams;
+
 use crate::error::{Result, SimError};
 
 /// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
@@ -217,6 +219,28 @@ impl Default for LoopConfig {
     }
 }
 
+/// Which pose estimator the loop runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// The thesis's: ICP per profile, latency, the pose filter (3.23)-(3.26).
+    #[default]
+    Thesis,
+    /// Ours: the kinematic error learnt online, the correction predicted from q
+    /// ([`crate::CalibratingEstimator`]).
+    Calibrating,
+}
+
+/// The estimator and its settings (`[estimator]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Which estimator. Default `thesis`.
+    pub kind: EstimatorKind,
+    /// Settings of the calibrating estimator (`[estimator.calibration]`).
+    pub calibration: CalibrationParams,
+}
+
 /// Everything a run needs. `Scenario::default()` is the thesis's §5.3 (estimation) run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -243,6 +267,8 @@ pub struct Scenario {
     pub trajectory: TrajectoryParams,
     /// Controller (Table 5.1).
     pub controller: ControllerParams,
+    /// The pose estimator.
+    pub estimator: EstimatorConfig,
     /// Loop rates and switches.
     #[serde(rename = "loop")]
     pub run: LoopConfig,
@@ -325,6 +351,7 @@ impl Scenario {
     /// Checks values that serde cannot; the error names the key.
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
+        self.estimator.calibration.validate()?;
         let r = &self.run;
         if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
             return bad("loop.controller_dt", "must lie in (0, 0.01] s");

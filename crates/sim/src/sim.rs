@@ -16,12 +16,13 @@ use scanservo_kinematics::{
 use scanservo_scanner::{LineScanner, Mesh, Profile};
 use serde::{Deserialize, Serialize};
 
+use crate::calibration::CalibratingEstimator;
 use crate::error::{Result, SimError};
 use crate::estimator::{Estimator, ProfileMeasurement, ThesisEstimator};
 use crate::metrics::{Frames, Metrics};
 use crate::plant::Plant;
 use crate::recorder::{Recorder, Recording, Sample};
-use crate::scenario::Scenario;
+use crate::scenario::{EstimatorKind, Scenario};
 
 /// Everything built once for a run.
 pub struct Scene {
@@ -339,8 +340,8 @@ pub struct RunResult {
     pub error: Option<SimError>,
 }
 
-/// Runs the scenario with the thesis's estimator. `progress` is called now and then with the
-/// simulated fraction done and may return false to interrupt the run.
+/// Runs the scenario with its estimator (`[estimator] kind`). `progress` is called now and
+/// then with the simulated fraction done and may return false to interrupt the run.
 pub fn simulate(scene: &Scene, progress: impl FnMut(f64) -> bool) -> RunResult {
     simulate_with(scene, None, progress)
 }
@@ -352,7 +353,15 @@ pub fn simulate_with(
     recorder: Option<&mut dyn Recorder>,
     progress: impl FnMut(f64) -> bool,
 ) -> RunResult {
-    run(scene, &mut ThesisEstimator::new(scene), recorder, progress)
+    match scene.scenario.estimator.kind {
+        EstimatorKind::Thesis => run(scene, &mut ThesisEstimator::new(scene), recorder, progress),
+        EstimatorKind::Calibrating => run(
+            scene,
+            &mut CalibratingEstimator::new(scene),
+            recorder,
+            progress,
+        ),
+    }
 }
 
 /// Runs the scenario with any estimator. Every exit (the end, an interrupt, a failure of a
@@ -529,12 +538,13 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
                 time: t,
                 profile,
                 iso_o_s: iso_w_o_nom.inverse() * scene.iso_w_s,
+                nominal: &fk,
             };
             let record = estimator.measure(&measurement)?;
             metrics.icp(&record);
             recorder.profile(profile, &record)?;
         }
-        let estimate = estimator.tick(t);
+        let estimate = estimator.tick(t, &fk);
         // Trajectory and controller (nominal model, joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);

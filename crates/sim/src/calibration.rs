@@ -1,0 +1,544 @@
+//! [`CalibratingEstimator`]: the correction as a function of the configuration. It learns
+//! the arm's kinematic error from the registrations along the course and predicts the
+//! correction for the current joint readings, instead of filtering the last results.
+//!
+//! The model: an error twist θᵢ = [ωᵢ; vᵢ] after the base (i = 0) and after every joint's
+//! motion (i = 1..N), `X_θ(q) = E₀ Π (Pᵢ Mᵢ(qᵢ) Eᵢ) P_tip` with `Eᵢ = exp(θᵢ)`. Every static
+//! geometric error of a serial chain is of this form (the thesis's (2.25) among them), most
+//! of its 6 (N + 1) parameters are redundant or unobservable along one course; a Gaussian
+//! prior keeps those at zero, so rank-deficient combinations never fail.
+//!
+//! The correction of the object pose (3.6) at q is `C(q; θ) = (X_θ O)⁻¹ (X_nom O)`, O the
+//! object on the flange. A registration H of a profile captured at q measures C(q; θ_true),
+//! with the information of the ICP's normal matrix (3.15) over the squared residual:
+//! directions a profile constrains weakly count little, well-constrained ones at once. Each
+//! registration updates θ by an iterated extended information filter (Gauss-Newton on the
+//! prior and the new measurement); the estimate of every controller period is C(q; θ̂) of
+//! that period's joint readings, so it does not lag the moving arm.
+//!
+//! Acquisition: until a registration locks on, profiles are registered from the current
+//! prediction with many iterations and wide gates (a real arm may be 25 mm and 3° off);
+//! once locked, the scenario's ICP gates (3.21) apply to the deviation from the prediction.
+
+use std::time::Instant;
+
+use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6xX, Point3};
+use nalgebra::{Vector3, Vector6};
+use scanservo_control::FilteredPose;
+use scanservo_icp::{IcpParams, Registration, Target, Workspace, register};
+use scanservo_kinematics::{FrameId, Kinematics, Result as KinResult, to_isometry};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+use crate::estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement};
+use crate::sim::{Scene, fail};
+
+/// Settings of the [`CalibratingEstimator`] (`[estimator]` in a scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationParams {
+    /// Prior standard deviation of the translation of the error twists at the base and the
+    /// joints (m). Default 2e-3.
+    pub prior_translation: f64,
+    /// Prior standard deviation of their rotation (rad). Default 1 deg.
+    pub prior_rotation: f64,
+    /// Prior standard deviation of the translation of the last twist, after the flange's
+    /// joint: a constant correction of the object pose (mounting, tool), where the part of
+    /// the error that does not change with q goes (m). Default 0.05.
+    pub prior_object_translation: f64,
+    /// Its rotation (rad). Default 10 deg.
+    pub prior_object_rotation: f64,
+    /// Floor of a registration's residual standard deviation when weighting it (m), so a
+    /// noise-free profile does not count infinitely. Default 5e-6.
+    pub min_sigma: f64,
+    /// A registration locks on when it converged with an RMS residual below this (m).
+    /// Default 3e-4.
+    pub lock_rms: f64,
+    /// ICP iterations before lock-on. Default 100.
+    pub acquisition_iterations: usize,
+    /// Translation gate (3.21) before lock-on (m). Default 0.1.
+    pub acquisition_max_translation: f64,
+    /// Rotation gate (3.21) before lock-on (rad). Default 12 deg.
+    pub acquisition_max_rotation: f64,
+    /// Gauss-Newton passes of one update. Default 3.
+    pub update_iterations: usize,
+    /// Memory of the calibration (s): the information of past registrations fades toward
+    /// the prior's with this time constant, so what the linearisation and correlated
+    /// errors (the same surface patch seen again and again) got wrong does not set.
+    /// Infinite (the default): keep everything; a finite memory lets partly identified
+    /// combinations wander (see docs/estimation.md).
+    pub memory: f64,
+    /// After this many registrations in a row without an estimate the lock is lost and
+    /// acquisition starts again. Default 40.
+    pub lose_lock_after: usize,
+}
+
+impl Default for CalibrationParams {
+    fn default() -> Self {
+        Self {
+            prior_translation: 2e-3,
+            prior_rotation: 1f64.to_radians(),
+            prior_object_translation: 0.05,
+            prior_object_rotation: 10f64.to_radians(),
+            min_sigma: 5e-6,
+            lock_rms: 3e-4,
+            acquisition_iterations: 100,
+            acquisition_max_translation: 0.1,
+            acquisition_max_rotation: 12f64.to_radians(),
+            update_iterations: 3,
+            lose_lock_after: 40,
+            memory: f64::INFINITY,
+        }
+    }
+}
+
+impl CalibrationParams {
+    /// Checks every field; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("estimator.prior_translation", self.prior_translation),
+            ("estimator.prior_rotation", self.prior_rotation),
+            (
+                "estimator.prior_object_translation",
+                self.prior_object_translation,
+            ),
+            (
+                "estimator.prior_object_rotation",
+                self.prior_object_rotation,
+            ),
+            ("estimator.min_sigma", self.min_sigma),
+            ("estimator.lock_rms", self.lock_rms),
+            (
+                "estimator.acquisition_max_translation",
+                self.acquisition_max_translation,
+            ),
+            (
+                "estimator.acquisition_max_rotation",
+                self.acquisition_max_rotation,
+            ),
+        ];
+        if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(SimError::Config(format!(
+                "`{key}` = {v}: must be positive and finite"
+            )));
+        }
+        for (key, v) in [
+            (
+                "estimator.acquisition_iterations",
+                self.acquisition_iterations,
+            ),
+            ("estimator.update_iterations", self.update_iterations),
+            ("estimator.lose_lock_after", self.lose_lock_after),
+        ] {
+            if v == 0 {
+                return Err(SimError::Config(format!("`{key}`: must be at least 1")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The skew matrix [a]× with [a]× b = a × b.
+fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// The adjoint of `t` on twists [ω; v]: [R ω; p × R ω + R v].
+fn adjoint(t: &Isometry3<f64>) -> Matrix6<f64> {
+    let r = t.rotation.to_rotation_matrix().into_inner();
+    let p = skew(&t.translation.vector) * r;
+    let mut ad = Matrix6::zeros();
+    ad.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    ad.fixed_view_mut::<3, 3>(3, 0).copy_from(&p);
+    ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+    ad
+}
+
+/// The twist [ω; v] of a small transform (first order: `p ↦ p + ω × p + v`).
+fn log_small(t: &Isometry3<f64>) -> Vector6<f64> {
+    let w = t.rotation.scaled_axis();
+    let v = t.translation.vector;
+    Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z)
+}
+
+/// The registration's information about a left correction of its transform, as a twist
+/// about the origin: the ICP's chart turns about the centroid c, `v = t + c × ω`.
+fn information_at_origin(reg: &Registration, sigma: f64) -> Matrix6<f64> {
+    let mut m_inv = Matrix6::identity();
+    m_inv
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-skew(&reg.centroid.coords)));
+    m_inv.transpose() * reg.normal_matrix * m_inv / (sigma * sigma)
+}
+
+/// The calibrating estimator; see the module documentation.
+pub struct CalibratingEstimator<'s> {
+    target: &'s Target,
+    icp: IcpParams,
+    acquire: IcpParams,
+    params: CalibrationParams,
+    iso_e_o: Isometry3<f64>,
+    flange: FrameId,
+    /// The bodies up to the one the flange frame is fixed to, and its placement there.
+    bodies: usize,
+    tip_placement: Isometry3<f64>,
+    /// θ̂ (6 per error twist, [ω; v]) and its information Λ; θ̂ before the current update.
+    theta: DVector<f64>,
+    theta_prior: DVector<f64>,
+    info: DMatrix<f64>,
+    /// The prior's information (diagonal), which the fading tends to.
+    info_floor: DVector<f64>,
+    /// Time of the last update, for the fading.
+    updated_at: Option<f64>,
+    /// Buffers of the update (no allocation in the loop).
+    work: DMatrix<f64>,
+    rhs: DVector<f64>,
+    jac: Matrix6xX<f64>,
+    weighted_jac: Matrix6xX<f64>,
+    errors: Vec<Isometry3<f64>>,
+    chain: Vec<Isometry3<f64>>,
+    ws: Workspace,
+    points: Vec<Point3<f64>>,
+    /// First lock-on time; whether registrations are tracked (else acquired); the
+    /// acquisition's warm start; failures in a row.
+    locked_at: Option<f64>,
+    tracking: bool,
+    acquisition_guess: Isometry3<f64>,
+    misses: usize,
+    /// The last output and its time, for the rates; whether θ̂ changed since.
+    last: Option<(f64, Isometry3<f64>)>,
+    rates: (Vector3<f64>, Vector3<f64>),
+    updated: bool,
+}
+
+impl<'s> CalibratingEstimator<'s> {
+    /// The estimator of `scene`'s scenario (its `icp` and `estimator` settings).
+    pub fn new(scene: &'s Scene) -> Self {
+        let s = &scene.scenario;
+        let p = s.estimator.calibration;
+        let model = &scene.nominal;
+        let frame = &model.frames()[scene.setup.flange];
+        let twists = model.nq() + 1;
+        let dim = 6 * twists;
+        let mut info_prior = DMatrix::zeros(dim, dim);
+        let bodies = frame.body.map_or(0, |b| b + 1);
+        for k in 0..dim {
+            let (rotation, translation) = if k / 6 == bodies {
+                (p.prior_object_rotation, p.prior_object_translation)
+            } else {
+                (p.prior_rotation, p.prior_translation)
+            };
+            let sd = if k % 6 < 3 { rotation } else { translation };
+            info_prior[(k, k)] = 1.0 / (sd * sd);
+        }
+        Self {
+            target: &scene.target,
+            icp: s.icp,
+            acquire: IcpParams {
+                max_iterations: p.acquisition_iterations,
+                max_translation: p.acquisition_max_translation,
+                max_rotation: p.acquisition_max_rotation,
+                ..s.icp
+            },
+            params: p,
+            iso_e_o: scene.setup.iso_e_o,
+            flange: scene.setup.flange,
+            bodies,
+            tip_placement: to_isometry(&frame.placement),
+            theta: DVector::zeros(dim),
+            theta_prior: DVector::zeros(dim),
+            info_floor: info_prior.diagonal(),
+            info: info_prior,
+            updated_at: None,
+            work: DMatrix::zeros(dim, dim),
+            rhs: DVector::zeros(dim),
+            jac: Matrix6xX::zeros(dim),
+            weighted_jac: Matrix6xX::zeros(dim),
+            errors: vec![Isometry3::identity(); twists],
+            chain: vec![Isometry3::identity(); twists],
+            ws: Workspace::with_capacity(s.scanner.beams),
+            points: Vec::with_capacity(s.scanner.beams),
+            locked_at: None,
+            tracking: false,
+            acquisition_guess: Isometry3::identity(),
+            misses: 0,
+            last: None,
+            rates: (Vector3::zeros(), Vector3::zeros()),
+            updated: false,
+        }
+    }
+
+    /// When the estimate locked on (s), if it has.
+    pub fn locked_at(&self) -> Option<f64> {
+        self.locked_at
+    }
+
+    /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
+    /// (first), and their standard deviations (the prior's where the course says nothing).
+    pub fn identified(&mut self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+        let dim = self.theta.len();
+        let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
+        let sd = match Cholesky::new(self.info.clone()) {
+            Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
+            None => DVector::from_element(dim, f64::NAN),
+        };
+        let n = self.errors.len();
+        (
+            (0..n).map(|i| twist(&self.theta, i)).collect(),
+            (0..n).map(|i| twist(&sd, i)).collect(),
+        )
+    }
+
+    /// The correction C(q; θ̂) for the nominal kinematics `nominal`, and (if `jacobian`) its
+    /// derivative with respect to θ as a left twist in `self.jac`.
+    fn predict(&mut self, nominal: &Kinematics<'_>, jacobian: bool) -> KinResult<Isometry3<f64>> {
+        let parent = &nominal.data().iso_parent_body;
+        for (i, e) in self.errors.iter_mut().enumerate() {
+            let t = self.theta.fixed_rows::<6>(6 * i);
+            *e = Isometry3::new(
+                Vector3::new(t[3], t[4], t[5]),
+                Vector3::new(t[0], t[1], t[2]),
+            );
+        }
+        // X_θ: the frame after each error twist, then the flange and the object.
+        let mut x = self.errors[0];
+        self.chain[0] = x;
+        for (body, iso_parent_body) in parent.iter().take(self.bodies).enumerate() {
+            x = x * to_isometry(iso_parent_body) * self.errors[body + 1];
+            self.chain[body + 1] = x;
+        }
+        let object = x * self.tip_placement * self.iso_e_o;
+        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
+        if jacobian {
+            self.jac.fill(0.0);
+            // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = chain_i⁻¹
+            // object; the correction C = object⁻¹ nominal by exp(-Ad_{G⁻¹} δ) on the left.
+            for i in 0..=self.bodies {
+                let g_inv = object.inverse() * self.chain[i];
+                let block = -adjoint(&g_inv);
+                self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
+            }
+        }
+        Ok(object.inverse() * nominal_object)
+    }
+}
+
+impl CalibratingEstimator<'_> {
+    /// One iterated information update with the registration `reg` of a profile whose
+    /// nominal kinematics is `nominal`: θ̂ and Λ from the prior (the state before it) and
+    /// the new measurement.
+    fn update(&mut self, reg: &Registration, nominal: &Kinematics<'_>, time: f64) -> Result<()> {
+        let sigma = reg.rms.max(self.params.min_sigma);
+        let w = information_at_origin(reg, sigma);
+        // The prior of this update is the state before it, its information faded toward the
+        // prior's by the time since the last update.
+        self.theta_prior.copy_from(&self.theta);
+        if let Some(t0) = self.updated_at {
+            let keep = (-(time - t0).max(0.0) / self.params.memory).exp();
+            self.info *= keep;
+            for k in 0..self.info_floor.len() {
+                self.info[(k, k)] += (1.0 - keep) * self.info_floor[k];
+            }
+        }
+        self.updated_at = Some(time);
+        for _ in 0..self.params.update_iterations {
+            let predicted = self.predict(nominal, true).map_err(|e| fail(time, e))?;
+            // r = log(H C⁻¹); r(θ + δ) ≈ r - J δ.
+            let r = log_small(&(reg.transform * predicted.inverse()));
+            self.weighted_jac.gemm(1.0, &w, &self.jac, 0.0);
+            // Λ = Λ_prior + Jᵀ W J; rhs = Jᵀ W r - Λ_prior (θ - θ_prior).
+            self.work.copy_from(&self.info);
+            self.work.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
+            let wr = w * r;
+            self.rhs.gemv_tr(1.0, &self.jac, &wr, 0.0);
+            self.theta_prior.axpy(-1.0, &self.theta, 1.0); // θ_prior - θ (restored below)
+            self.rhs.gemv(1.0, &self.info, &self.theta_prior, 1.0);
+            self.theta_prior.axpy(1.0, &self.theta, 1.0);
+            let step = self.solve_work()?;
+            self.theta += &self.rhs;
+            if step < 1e-12 {
+                break;
+            }
+        }
+        // The posterior information at the last linearisation.
+        self.info.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
+        self.updated = true;
+        Ok(())
+    }
+
+    /// Solves `work · x = rhs` in place (x in `rhs`, `work` overwritten by its Cholesky
+    /// factor; nalgebra's decomposition allocates); returns the step's largest entry.
+    fn solve_work(&mut self) -> Result<f64> {
+        let n = self.rhs.len();
+        let (a, b) = (&mut self.work, &mut self.rhs);
+        for j in 0..n {
+            let mut d = a[(j, j)];
+            for k in 0..j {
+                d -= a[(j, k)] * a[(j, k)];
+            }
+            if d.is_nan() || d <= 0.0 {
+                return Err(SimError::Setup(
+                    "the calibration's information matrix is not positive definite".into(),
+                ));
+            }
+            let d = d.sqrt();
+            a[(j, j)] = d;
+            for i in j + 1..n {
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= a[(i, k)] * a[(j, k)];
+                }
+                a[(i, j)] = s / d;
+            }
+        }
+        // L y = b, then Lᵀ x = y.
+        for i in 0..n {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= a[(i, k)] * b[k];
+            }
+            b[i] = s / a[(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut s = b[i];
+            for k in i + 1..n {
+                s -= a[(k, i)] * b[k];
+            }
+            b[i] = s / a[(i, i)];
+        }
+        Ok(b.amax())
+    }
+}
+
+impl Estimator for CalibratingEstimator<'_> {
+    fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
+        self.points.clear();
+        self.points
+            .extend(m.profile.valid_points().map(|p| m.iso_o_s * p));
+        let started = Instant::now();
+        let locked = self.tracking;
+        let guess = if locked {
+            self.predict(m.nominal, false)
+                .map_err(|e| fail(m.time, e))?
+        } else {
+            self.acquisition_guess
+        };
+        let params = if locked { &self.icp } else { &self.acquire };
+        let reg = register(self.target, &self.points, &guess, params, &mut self.ws)
+            .map_err(|e| fail(m.time, e))?;
+        let good = reg.status.has_estimate();
+        if locked && good {
+            self.update(&reg, m.nominal, m.time)?;
+            self.misses = 0;
+        } else if locked {
+            self.misses += 1;
+            if self.misses >= self.params.lose_lock_after {
+                // Acquire again from the prediction; the model learnt so far stays.
+                self.tracking = false;
+                self.acquisition_guess = guess;
+            }
+        } else if good {
+            self.acquisition_guess = reg.transform;
+            let converged = reg.status == scanservo_icp::Status::Converged;
+            if converged && reg.rms < self.params.lock_rms {
+                self.update(&reg, m.nominal, m.time)?;
+                self.locked_at.get_or_insert(m.time);
+                self.tracking = true;
+                self.misses = 0;
+            }
+        }
+        Ok(IcpRecord {
+            time_s: m.time,
+            points: self.points.len(),
+            iterations: reg.iterations,
+            status: reg.status,
+            latency_us: started.elapsed().as_secs_f64() * 1e6,
+        })
+    }
+
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+        // Before the first lock-on nothing is known: no correction.
+        if self.locked_at.is_none() {
+            return Estimate {
+                correction: FilteredPose {
+                    pose: Isometry3::identity(),
+                    velocity: Vector3::zeros(),
+                    angular_velocity: Vector3::zeros(),
+                },
+                covariance: None,
+            };
+        }
+        // A prediction that fails (a non-finite reading) keeps the last one: the plant's
+        // state checks end the run with the culprit.
+        let pose = match self.predict(nominal, false) {
+            Ok(p) => p,
+            Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
+        };
+        // Rates of C(q(t); θ̂) at fixed θ̂; across an update the last rates are kept.
+        if let Some((t0, p0)) = self.last
+            && !self.updated
+            && time > t0
+        {
+            let dt = time - t0;
+            let velocity = (pose.translation.vector - p0.translation.vector) / dt;
+            let angular = (pose.rotation * p0.rotation.inverse()).scaled_axis() / dt;
+            self.rates = (velocity, angular);
+        }
+        self.updated = false;
+        self.last = Some((time, pose));
+        Estimate {
+            correction: FilteredPose {
+                pose,
+                velocity: self.rates.0,
+                angular_velocity: self.rates.1,
+            },
+            covariance: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use scanservo_kinematics::{Data, forward_kinematics};
+
+    /// The Jacobian of the correction with respect to the error twists agrees with central
+    /// differences of the prediction, at a random configuration and random errors.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
+        let mut est = CalibratingEstimator::new(&scene);
+        let q: Vec<f64> = scene
+            .q0
+            .iter()
+            .enumerate()
+            .map(|(i, q)| q + 0.1 * (i as f64).sin())
+            .collect();
+        let mut data = Data::new(&scene.nominal);
+        let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
+        for k in 0..est.theta.len() {
+            est.theta[k] = 1e-3 * ((k * 7 % 11) as f64 - 5.0);
+        }
+        let c0 = est.predict(&fk, true).unwrap();
+        let jac = est.jac.clone();
+        let h = 1e-6;
+        for k in 0..est.theta.len() {
+            let base = est.theta[k];
+            est.theta[k] = base + h;
+            let plus = est.predict(&fk, false).unwrap();
+            est.theta[k] = base - h;
+            let minus = est.predict(&fk, false).unwrap();
+            est.theta[k] = base;
+            // Left twists of the two predictions relative to C(θ).
+            let d = (log_small(&(plus * c0.inverse())) - log_small(&(minus * c0.inverse())))
+                / (2.0 * h);
+            let col = jac.column(k);
+            // First order in θ (|θ| ~ 5e-3): the right-perturbation Jacobian of exp(θ).
+            assert!(
+                (d - col).norm() <= 2e-2 * col.norm().max(1e-3),
+                "column {k}: {d} vs {col}"
+            );
+        }
+    }
+}
