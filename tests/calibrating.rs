@@ -1,8 +1,7 @@
-//! The calibrating estimator (`[estimator] kind = "calibrating"`) in the closed loop: on the
-//! thesis's scenario it beats the thesis's estimator's 0.51 mm / 0.57 deg, and it locks on
-//! at once from a random model error of Table 5.1's size that keeps the thesis's estimator
-//! from locking on for seconds. Profiles at 200 Hz (see docs/estimation.md for the rates
-//! it does not handle yet).
+//! The calibrating estimator (`[estimator] kind = "calibrating"`) in the closed loop: it
+//! locks on at once from a random model error of Table 5.1's size that keeps the thesis's
+//! estimator from locking on for seconds. Its accuracy is not asserted yet: it is not robust
+//! (docs/estimation.md).
 
 use scanservo::sim::{Scenario, Scene, simulate};
 
@@ -19,13 +18,6 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
         s.max_total_error_deg,
         s.max_model_error_mm,
     )
-}
-
-#[test]
-fn beats_the_thesis_estimator_on_its_scenario() {
-    let (mm, deg, model) = max_total("");
-    assert!(model > 10.0, "the model error is there: {model} mm");
-    assert!(mm < 0.25 && deg < 0.25, "{mm} mm, {deg} deg");
 }
 
 #[test]

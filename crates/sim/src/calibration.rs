@@ -366,47 +366,24 @@ impl CalibratingEstimator<'_> {
         Ok(())
     }
 
-    /// Solves `work · x = rhs` in place (x in `rhs`, `work` overwritten by its Cholesky
-    /// factor; nalgebra's decomposition allocates); returns the step's largest entry.
+    /// Solves `work · x = rhs` in place (x in `rhs`) by Cholesky, keeping the buffer; returns
+    /// the step's largest entry.
     fn solve_work(&mut self) -> Result<f64> {
-        let n = self.rhs.len();
-        let (a, b) = (&mut self.work, &mut self.rhs);
-        for j in 0..n {
-            let mut d = a[(j, j)];
-            for k in 0..j {
-                d -= a[(j, k)] * a[(j, k)];
+        let work = std::mem::replace(&mut self.work, DMatrix::zeros(0, 0));
+        let dim = self.rhs.len();
+        match Cholesky::new(work) {
+            Some(ch) => {
+                ch.solve_mut(&mut self.rhs);
+                self.work = ch.unpack();
+                Ok(self.rhs.amax())
             }
-            if d.is_nan() || d <= 0.0 {
-                return Err(SimError::Setup(
+            None => {
+                self.work = DMatrix::zeros(dim, dim);
+                Err(SimError::Setup(
                     "the calibration's information matrix is not positive definite".into(),
-                ));
-            }
-            let d = d.sqrt();
-            a[(j, j)] = d;
-            for i in j + 1..n {
-                let mut s = a[(i, j)];
-                for k in 0..j {
-                    s -= a[(i, k)] * a[(j, k)];
-                }
-                a[(i, j)] = s / d;
+                ))
             }
         }
-        // L y = b, then Lᵀ x = y.
-        for i in 0..n {
-            let mut s = b[i];
-            for k in 0..i {
-                s -= a[(i, k)] * b[k];
-            }
-            b[i] = s / a[(i, i)];
-        }
-        for i in (0..n).rev() {
-            let mut s = b[i];
-            for k in i + 1..n {
-                s -= a[(k, i)] * b[k];
-            }
-            b[i] = s / a[(i, i)];
-        }
-        Ok(b.amax())
     }
 }
 
