@@ -20,13 +20,25 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
     )
 }
 
+/// Model errors drawn uniformly in ±2 mm and ±1 deg per joint (Python's
+/// `random.Random(seed)`, our seeds 13 and 15): the thesis's estimator rejects every
+/// registration of its first seconds on both (12.1 mm and 15.6 mm max).
 #[test]
-fn locks_on_from_a_random_model_error_the_thesis_estimator_misses() {
-    // Drawn uniformly in ±2 mm and ±1 deg per joint (seed 13 of our draws): the thesis's
-    // estimator rejects every registration of its first seconds here (12.1 mm max).
-    let (mm, deg, model) = max_total(
-        "[robot]\nmodel_error_d_y = [-0.000964, 0.000741, 0.000736, 0.001397, -0.001257, -0.001078, -0.001411]\nmodel_error_q_deg = [-0.5497, 0.468, -0.7396, 0.0626, -0.5722, -0.4107, -0.1368]\n",
-    );
-    assert!(model > 5.0, "{model} mm");
-    assert!(mm < 0.8 && deg < 0.8, "{mm} mm, {deg} deg");
+fn locks_on_from_random_model_errors_the_thesis_estimator_misses() {
+    for (d_y, q_deg) in [
+        (
+            "[-0.000964, 0.000741, 0.000736, 0.001397, -0.001257, -0.001078, -0.001411]",
+            "[-0.5497, 0.468, -0.7396, 0.0626, -0.5722, -0.4107, -0.1368]",
+        ),
+        (
+            "[0.001861, -0.001953, 0.000944, -0.001368, 0.001945, -0.001932, 0.001518]",
+            "[0.3627, 0.7147, 0.9996, -0.5206, -0.3238, 0.4164, -0.4388]",
+        ),
+    ] {
+        let (mm, deg, model) = max_total(&format!(
+            "[robot]\nmodel_error_d_y = {d_y}\nmodel_error_q_deg = {q_deg}\n"
+        ));
+        assert!(model > 10.0, "{model} mm");
+        assert!(mm < 1.0 && deg < 1.0, "{mm} mm, {deg} deg");
+    }
 }

@@ -25,7 +25,7 @@ use std::time::Instant;
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6xX, Point3};
 use nalgebra::{Vector3, Vector6};
 use scanservo_control::FilteredPose;
-use scanservo_icp::{IcpParams, Registration, Target, Workspace, register};
+use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
 use scanservo_kinematics::{FrameId, Kinematics, Result as KinResult, to_isometry};
 use serde::{Deserialize, Serialize};
 
@@ -58,8 +58,12 @@ pub struct CalibrationParams {
     pub acquisition_iterations: usize,
     /// Translation gate (3.21) before lock-on (m). Default 0.1.
     pub acquisition_max_translation: f64,
-    /// Rotation gate (3.21) before lock-on (rad). Default 12 deg.
+    /// Rotation gate (3.21) before lock-on (rad). Default π (none): from a large offset the
+    /// iteration passes rotations far beyond the answer on its way (the thesis's 5° gate
+    /// rejects those runs); the lock-on test judges the result instead.
     pub acquisition_max_rotation: f64,
+    /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
+    pub acquisition_prior: f64,
     /// Gauss-Newton passes of one update. Default 3.
     pub update_iterations: usize,
     /// Memory of the calibration (s): the information of past registrations fades toward
@@ -84,7 +88,8 @@ impl Default for CalibrationParams {
             lock_rms: 3e-4,
             acquisition_iterations: 100,
             acquisition_max_translation: 0.1,
-            acquisition_max_rotation: 12f64.to_radians(),
+            acquisition_max_rotation: std::f64::consts::PI,
+            acquisition_prior: 1e-3,
             update_iterations: 3,
             lose_lock_after: 40,
             memory: f64::INFINITY,
@@ -182,10 +187,16 @@ pub struct CalibratingEstimator<'s> {
     /// The bodies up to the one the flange frame is fixed to, and its placement there.
     bodies: usize,
     tip_placement: Isometry3<f64>,
-    /// θ̂ (6 per error twist, [ω; v]) and its information Λ; θ̂ before the current update.
-    theta: DVector<f64>,
-    theta_prior: DVector<f64>,
+    /// The information Λ of the error state: a twist δᵢ per error, applied on the right
+    /// (`Eᵢ ← Eᵢ exp(δᵢ)`), so the Jacobian is exact at the current estimate and what the
+    /// information says stays true as the estimate moves (an additive θ would give a
+    /// Jacobian off by |θ|, about 1 %, which on a 14 mm correction sets 0.1 mm of
+    /// contradiction into thousands of measurements).
     info: DMatrix<f64>,
+    /// The step δ of the current update (6 per error twist, [ω; v]).
+    delta: DVector<f64>,
+    /// The errors before the current update.
+    errors_prior: Vec<Isometry3<f64>>,
     /// The prior's information (diagonal), which the fading tends to.
     info_floor: DVector<f64>,
     /// Time of the last update, for the fading.
@@ -238,6 +249,10 @@ impl<'s> CalibratingEstimator<'s> {
                 max_iterations: p.acquisition_iterations,
                 max_translation: p.acquisition_max_translation,
                 max_rotation: p.acquisition_max_rotation,
+                // Far from the answer the correspondences are wrong and a weakly constrained
+                // rotation can run off in one step: a prior toward the last attempt keeps
+                // each step modest, the resting arm's next profiles continue from there.
+                prior: p.acquisition_prior,
                 ..s.icp
             },
             params: p,
@@ -245,8 +260,8 @@ impl<'s> CalibratingEstimator<'s> {
             flange: scene.setup.flange,
             bodies,
             tip_placement: to_isometry(&frame.placement),
-            theta: DVector::zeros(dim),
-            theta_prior: DVector::zeros(dim),
+            delta: DVector::zeros(dim),
+            errors_prior: vec![Isometry3::identity(); twists],
             info_floor: info_prior.diagonal(),
             info: info_prior,
             updated_at: None,
@@ -276,15 +291,23 @@ impl<'s> CalibratingEstimator<'s> {
     /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
     /// (first), and their standard deviations (the prior's where the course says nothing).
     pub fn identified(&mut self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
-        let dim = self.theta.len();
+        let dim = self.delta.len();
         let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
+        let theta = DVector::from_iterator(
+            dim,
+            self.errors.iter().flat_map(|e| {
+                let w = e.rotation.scaled_axis();
+                let v = e.translation.vector;
+                [w.x, w.y, w.z, v.x, v.y, v.z]
+            }),
+        );
         let sd = match Cholesky::new(self.info.clone()) {
             Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
             None => DVector::from_element(dim, f64::NAN),
         };
         let n = self.errors.len();
         (
-            (0..n).map(|i| twist(&self.theta, i)).collect(),
+            (0..n).map(|i| twist(&theta, i)).collect(),
             (0..n).map(|i| twist(&sd, i)).collect(),
         )
     }
@@ -293,13 +316,6 @@ impl<'s> CalibratingEstimator<'s> {
     /// derivative with respect to θ as a left twist in `self.jac`.
     fn predict(&mut self, nominal: &Kinematics<'_>, jacobian: bool) -> KinResult<Isometry3<f64>> {
         let parent = &nominal.data().iso_parent_body;
-        for (i, e) in self.errors.iter_mut().enumerate() {
-            let t = self.theta.fixed_rows::<6>(6 * i);
-            *e = Isometry3::new(
-                Vector3::new(t[3], t[4], t[5]),
-                Vector3::new(t[0], t[1], t[2]),
-            );
-        }
         // X_θ: the frame after each error twist, then the flange and the object.
         let mut x = self.errors[0];
         self.chain[0] = x;
@@ -332,7 +348,8 @@ impl CalibratingEstimator<'_> {
         let w = information_at_origin(reg, sigma);
         // The prior of this update is the state before it, its information faded toward the
         // prior's by the time since the last update.
-        self.theta_prior.copy_from(&self.theta);
+        self.errors_prior.copy_from_slice(&self.errors);
+        self.delta.fill(0.0);
         if let Some(t0) = self.updated_at {
             let keep = (-(time - t0).max(0.0) / self.params.memory).exp();
             self.info *= keep;
@@ -351,11 +368,17 @@ impl CalibratingEstimator<'_> {
             self.work.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
             let wr = w * r;
             self.rhs.gemv_tr(1.0, &self.jac, &wr, 0.0);
-            self.theta_prior.axpy(-1.0, &self.theta, 1.0); // θ_prior - θ (restored below)
-            self.rhs.gemv(1.0, &self.info, &self.theta_prior, 1.0);
-            self.theta_prior.axpy(1.0, &self.theta, 1.0);
+            self.rhs.gemv(-1.0, &self.info, &self.delta, 1.0);
             let step = self.solve_work()?;
-            self.theta += &self.rhs;
+            self.delta += &self.rhs;
+            for (i, e) in self.errors.iter_mut().enumerate() {
+                let d = self.delta.fixed_rows::<6>(6 * i);
+                let step = Isometry3::new(
+                    Vector3::new(d[3], d[4], d[5]),
+                    Vector3::new(d[0], d[1], d[2]),
+                );
+                *e = self.errors_prior[i] * step;
+            }
             if step < 1e-12 {
                 break;
             }
@@ -387,6 +410,36 @@ impl CalibratingEstimator<'_> {
     }
 }
 
+impl CalibratingEstimator<'_> {
+    /// A registration far from the answer: exact point-to-point ICP first (closest points
+    /// and Kabsch, which cannot slide off along a weakly constrained direction the way a
+    /// point-to-plane step from wrong correspondences can), then the scenario's variant
+    /// from its result; both with the acquisition's wide gates.
+    fn acquire(&mut self, guess: &Isometry3<f64>) -> scanservo_icp::Result<Registration> {
+        let coarse = IcpParams {
+            variant: Variant::ExactPointToPoint,
+            ..self.acquire
+        };
+        let first = register(self.target, &self.points, guess, &coarse, &mut self.ws)?;
+        let start = if first.status.has_estimate() {
+            first.transform
+        } else {
+            *guess
+        };
+        let fine = register(
+            self.target,
+            &self.points,
+            &start,
+            &self.acquire,
+            &mut self.ws,
+        )?;
+        Ok(Registration {
+            iterations: first.iterations + fine.iterations,
+            ..fine
+        })
+    }
+}
+
 impl Estimator for CalibratingEstimator<'_> {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
         self.points.clear();
@@ -400,9 +453,12 @@ impl Estimator for CalibratingEstimator<'_> {
         } else {
             self.acquisition_guess
         };
-        let params = if locked { &self.icp } else { &self.acquire };
-        let reg = register(self.target, &self.points, &guess, params, &mut self.ws)
-            .map_err(|e| fail(m.time, e))?;
+        let reg = if locked {
+            register(self.target, &self.points, &guess, &self.icp, &mut self.ws)
+        } else {
+            self.acquire(&guess)
+        }
+        .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
         if locked && good {
             self.update(&reg, m.nominal, m.time)?;
@@ -494,26 +550,38 @@ mod tests {
             .collect();
         let mut data = Data::new(&scene.nominal);
         let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
-        for k in 0..est.theta.len() {
-            est.theta[k] = 1e-3 * ((k * 7 % 11) as f64 - 5.0);
+        // Errors of a real arm's size (mm, about a degree) at every twist.
+        for (i, e) in est.errors.iter_mut().enumerate() {
+            let f = i as f64;
+            *e = Isometry3::new(
+                Vector3::new(1e-3 * f.sin(), -2e-3 * f.cos(), 1.5e-3),
+                Vector3::new(0.01 * f.cos(), 0.015, -0.012 * f.sin()),
+            );
         }
         let c0 = est.predict(&fk, true).unwrap();
         let jac = est.jac.clone();
         let h = 1e-6;
-        for k in 0..est.theta.len() {
-            let base = est.theta[k];
-            est.theta[k] = base + h;
-            let plus = est.predict(&fk, false).unwrap();
-            est.theta[k] = base - h;
-            let minus = est.predict(&fk, false).unwrap();
-            est.theta[k] = base;
-            // Left twists of the two predictions relative to C(θ).
-            let d = (log_small(&(plus * c0.inverse())) - log_small(&(minus * c0.inverse())))
-                / (2.0 * h);
+        for k in 0..jac.ncols() {
+            let (i, axis) = (k / 6, k % 6);
+            let base = est.errors[i];
+            let mut moved = |sign: f64| {
+                let mut d = Vector6::zeros();
+                d[axis] = sign * h;
+                let step = Isometry3::new(
+                    Vector3::new(d[3], d[4], d[5]),
+                    Vector3::new(d[0], d[1], d[2]),
+                );
+                est.errors[i] = base * step;
+                let c = est.predict(&fk, false).unwrap();
+                est.errors[i] = base;
+                log_small(&(c * c0.inverse()))
+            };
+            let d = (moved(1.0) - moved(-1.0)) / (2.0 * h);
             let col = jac.column(k);
-            // First order in θ (|θ| ~ 5e-3): the right-perturbation Jacobian of exp(θ).
+            // Exact at the current errors (a right perturbation): only the differences'
+            // truncation and the small-angle log remain.
             assert!(
-                (d - col).norm() <= 2e-2 * col.norm().max(1e-3),
+                (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
                 "column {k}: {d} vs {col}"
             );
         }
