@@ -66,12 +66,20 @@ pub struct CalibrationParams {
     pub acquisition_prior: f64,
     /// Gauss-Newton passes of one update. Default 3.
     pub update_iterations: usize,
-    /// Memory of the calibration (s): the information of past registrations fades toward
-    /// the prior's with this time constant, so what the linearisation and correlated
-    /// errors (the same surface patch seen again and again) got wrong does not set.
-    /// Infinite (the default): keep everything; a finite memory lets partly identified
-    /// combinations wander (see docs/estimation.md).
-    pub memory: f64,
+    /// A random walk of the last (object) twist, per square root of time: what slowly
+    /// changes and the joint model does not explain, and a finite memory for the part of
+    /// the correction that does not vary with q: translation (m/√s). Default 1e-5.
+    pub object_drift_translation: f64,
+    /// Rotation (rad/√s). Default 1e-5.
+    pub object_drift_rotation: f64,
+    /// A bias every registration of the same patch shares (mesh faceting, correspondence
+    /// approximations): translation (m). Default 5e-6.
+    pub bias_sigma_translation: f64,
+    /// Rotation (rad). Default 1e-4.
+    pub bias_sigma_rotation: f64,
+    /// How far a profile must move across the part to be a new, independent measurement
+    /// (m); nearer ones count in proportion. Default 1e-3.
+    pub correlation_length: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
     pub lose_lock_after: usize,
@@ -92,7 +100,11 @@ impl Default for CalibrationParams {
             acquisition_prior: 1e-3,
             update_iterations: 3,
             lose_lock_after: 40,
-            memory: f64::INFINITY,
+            object_drift_translation: 1e-5,
+            object_drift_rotation: 1e-5,
+            bias_sigma_translation: 5e-6,
+            bias_sigma_rotation: 1e-4,
+            correlation_length: 1e-3,
         }
     }
 }
@@ -112,6 +124,20 @@ impl CalibrationParams {
                 self.prior_object_rotation,
             ),
             ("estimator.min_sigma", self.min_sigma),
+            (
+                "estimator.object_drift_translation",
+                self.object_drift_translation,
+            ),
+            (
+                "estimator.object_drift_rotation",
+                self.object_drift_rotation,
+            ),
+            (
+                "estimator.bias_sigma_translation",
+                self.bias_sigma_translation,
+            ),
+            ("estimator.bias_sigma_rotation", self.bias_sigma_rotation),
+            ("estimator.correlation_length", self.correlation_length),
             ("estimator.lock_rms", self.lock_rms),
             (
                 "estimator.acquisition_max_translation",
@@ -197,10 +223,14 @@ pub struct CalibratingEstimator<'s> {
     delta: DVector<f64>,
     /// The errors before the current update.
     errors_prior: Vec<Isometry3<f64>>,
-    /// The prior's information (diagonal), which the fading tends to.
-    info_floor: DVector<f64>,
-    /// Time of the last update, for the fading.
+    /// Time of the last update, for the object twist's random walk.
     updated_at: Option<f64>,
+    /// Rows of the information of the object twist, and their product with the walk's
+    /// gain (buffers of its update).
+    object_rows: Matrix6xX<f64>,
+    object_gain: Matrix6xX<f64>,
+    /// Where on the part (centroid in O) the last counted registration was.
+    last_centroid: Option<Point3<f64>>,
     /// Buffers of the update (no allocation in the loop).
     work: DMatrix<f64>,
     rhs: DVector<f64>,
@@ -262,9 +292,11 @@ impl<'s> CalibratingEstimator<'s> {
             tip_placement: to_isometry(&frame.placement),
             delta: DVector::zeros(dim),
             errors_prior: vec![Isometry3::identity(); twists],
-            info_floor: info_prior.diagonal(),
             info: info_prior,
             updated_at: None,
+            object_rows: Matrix6xX::zeros(dim),
+            object_gain: Matrix6xX::zeros(dim),
+            last_centroid: None,
             work: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
             jac: Matrix6xX::zeros(dim),
@@ -340,22 +372,75 @@ impl<'s> CalibratingEstimator<'s> {
 }
 
 impl CalibratingEstimator<'_> {
+    /// The object twist's random walk over `dt` in information form: Λ ← (Λ⁻¹ + Q)⁻¹ with
+    /// Q on its block only, `Λ - Bᵀ (Q⁻¹ + Λ_oo)⁻¹ B` with B its rows of Λ (rank 6).
+    fn object_walk(&mut self, dt: f64) {
+        let p = &self.params;
+        let (qr, qt) = (
+            p.object_drift_rotation.powi(2) * dt,
+            p.object_drift_translation.powi(2) * dt,
+        );
+        if !(qr > 0.0 && qt > 0.0) {
+            return;
+        }
+        let o = 6 * self.bodies;
+        self.object_rows.copy_from(&self.info.rows(o, 6));
+        let q_inv = Matrix6::from_diagonal(&Vector6::new(
+            1.0 / qr,
+            1.0 / qr,
+            1.0 / qr,
+            1.0 / qt,
+            1.0 / qt,
+            1.0 / qt,
+        ));
+        let block: Matrix6<f64> = self.info.fixed_view::<6, 6>(o, o).into_owned();
+        let Some(s) = (q_inv + block).cholesky() else {
+            return;
+        };
+        self.object_gain.copy_from(&self.object_rows);
+        s.solve_mut(&mut self.object_gain);
+        self.info
+            .gemm_tr(-1.0, &self.object_rows, &self.object_gain, 1.0);
+    }
+
+    /// What a registration tells the filter: its normal-matrix information (noise of the
+    /// points, independent from profile to profile) with a bias floor on top (the mesh's
+    /// faceting and the ICP's approximations err alike for profiles of the same patch),
+    /// scaled by how far the profile moved across the part since the last one counted,
+    /// relative to `correlation_length`: a profile of the same patch brings nothing new,
+    /// so resting or fast profiles count no more than the course's new surface warrants.
+    fn effective_information(&mut self, reg: &Registration) -> Matrix6<f64> {
+        let p = &self.params;
+        let w = information_at_origin(reg, reg.rms.max(p.min_sigma));
+        let (br, bt) = (
+            p.bias_sigma_rotation.powi(2),
+            p.bias_sigma_translation.powi(2),
+        );
+        let bias = Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt));
+        // (W⁻¹ + Σ_b)⁻¹ = W (1 + Σ_b W)⁻¹, also for a singular W.
+        let capped = (Matrix6::identity() + bias * w)
+            .try_inverse()
+            .map_or(Matrix6::zeros(), |m| w * m);
+        let fraction = self.last_centroid.map_or(1.0, |c: Point3<f64>| {
+            ((reg.centroid - c).norm() / p.correlation_length).min(1.0)
+        });
+        if fraction > 0.0 || self.last_centroid.is_none() {
+            self.last_centroid = Some(reg.centroid);
+        }
+        (capped + capped.transpose()) * (0.5 * fraction)
+    }
+
     /// One iterated information update with the registration `reg` of a profile whose
     /// nominal kinematics is `nominal`: θ̂ and Λ from the prior (the state before it) and
     /// the new measurement.
     fn update(&mut self, reg: &Registration, nominal: &Kinematics<'_>, time: f64) -> Result<()> {
-        let sigma = reg.rms.max(self.params.min_sigma);
-        let w = information_at_origin(reg, sigma);
-        // The prior of this update is the state before it, its information faded toward the
-        // prior's by the time since the last update.
+        let w = self.effective_information(reg);
+        // The prior of this update is the state before it, the object twist's information
+        // loosened by its random walk since the last update.
         self.errors_prior.copy_from_slice(&self.errors);
         self.delta.fill(0.0);
         if let Some(t0) = self.updated_at {
-            let keep = (-(time - t0).max(0.0) / self.params.memory).exp();
-            self.info *= keep;
-            for k in 0..self.info_floor.len() {
-                self.info[(k, k)] += (1.0 - keep) * self.info_floor[k];
-            }
+            self.object_walk((time - t0).max(0.0));
         }
         self.updated_at = Some(time);
         for _ in 0..self.params.update_iterations {
@@ -474,6 +559,8 @@ impl Estimator for CalibratingEstimator<'_> {
             self.acquisition_guess = reg.transform;
             let converged = reg.status == scanservo_icp::Status::Converged;
             if converged && reg.rms < self.params.lock_rms {
+                // A lock-on counts in full, wherever the last registration was.
+                self.last_centroid = None;
                 self.update(&reg, m.nominal, m.time)?;
                 self.locked_at.get_or_insert(m.time);
                 self.tracking = true;
