@@ -51,8 +51,9 @@ pub struct CalibrationParams {
     /// Floor of a registration's residual standard deviation when weighting it (m), so a
     /// noise-free profile does not count infinitely. Default 5e-6.
     pub min_sigma: f64,
-    /// A registration locks on when it converged with an RMS residual below this (m).
-    /// Default 3e-4.
+    /// A registration locks on when it converged with an RMS residual below this (m): about
+    /// three times the scanner's noise (σ = 65 µm gives an RMS near 51 µm), so a profile
+    /// that slid to a wrong minimum (RMS of 0.2 mm and more) does not. Default 1.5e-4.
     pub lock_rms: f64,
     /// ICP iterations before lock-on. Default 100.
     pub acquisition_iterations: usize,
@@ -93,7 +94,7 @@ impl Default for CalibrationParams {
             prior_object_translation: 0.05,
             prior_object_rotation: 10f64.to_radians(),
             min_sigma: 5e-6,
-            lock_rms: 3e-4,
+            lock_rms: 1.5e-4,
             acquisition_iterations: 100,
             acquisition_max_translation: 0.1,
             acquisition_max_rotation: std::f64::consts::PI,
@@ -245,6 +246,9 @@ pub struct CalibratingEstimator<'s> {
     locked_at: Option<f64>,
     tracking: bool,
     acquisition_guess: Isometry3<f64>,
+    /// The acquisition's best registration so far (RMS, transform) and its attempts.
+    acquisition_best: Option<(f64, Isometry3<f64>)>,
+    attempts: usize,
     misses: usize,
     /// The last output and its time, for the rates; whether θ̂ changed since.
     last: Option<(f64, Isometry3<f64>)>,
@@ -308,6 +312,8 @@ impl<'s> CalibratingEstimator<'s> {
             locked_at: None,
             tracking: false,
             acquisition_guess: Isometry3::identity(),
+            acquisition_best: None,
+            attempts: 0,
             misses: 0,
             last: None,
             rates: (Vector3::zeros(), Vector3::zeros()),
@@ -525,6 +531,38 @@ impl CalibratingEstimator<'_> {
     }
 }
 
+/// Translations (m, in O) tried around the acquisition's best guess in turn, one per
+/// profile: a cold start 15-25 mm off may converge to a wrong minimum (the profile slid
+/// along the surface, RMS far above the noise), from which warm starts never leave.
+const HYPOTHESES: [[f64; 3]; 13] = [
+    [0.0, 0.0, 0.0],
+    [0.01, 0.0, 0.0],
+    [-0.01, 0.0, 0.0],
+    [0.0, 0.01, 0.0],
+    [0.0, -0.01, 0.0],
+    [0.0, 0.0, 0.01],
+    [0.0, 0.0, -0.01],
+    [0.02, 0.0, 0.0],
+    [-0.02, 0.0, 0.0],
+    [0.0, 0.02, 0.0],
+    [0.0, -0.02, 0.0],
+    [0.0, 0.0, 0.02],
+    [0.0, 0.0, -0.02],
+];
+
+impl CalibratingEstimator<'_> {
+    /// The start of the next acquisition attempt: the best registration so far (or the
+    /// initial guess) moved by the next of [`HYPOTHESES`].
+    fn hypothesis(&mut self) -> Isometry3<f64> {
+        let base = self
+            .acquisition_best
+            .map_or(self.acquisition_guess, |(_, t)| t);
+        let [x, y, z] = HYPOTHESES[self.attempts % HYPOTHESES.len()];
+        self.attempts += 1;
+        Isometry3::translation(x, y, z) * base
+    }
+}
+
 impl Estimator for CalibratingEstimator<'_> {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
         self.points.clear();
@@ -536,7 +574,7 @@ impl Estimator for CalibratingEstimator<'_> {
             self.predict(m.nominal, false)
                 .map_err(|e| fail(m.time, e))?
         } else {
-            self.acquisition_guess
+            self.hypothesis()
         };
         let reg = if locked {
             register(self.target, &self.points, &guess, &self.icp, &mut self.ws)
@@ -554,9 +592,13 @@ impl Estimator for CalibratingEstimator<'_> {
                 // Acquire again from the prediction; the model learnt so far stays.
                 self.tracking = false;
                 self.acquisition_guess = guess;
+                self.acquisition_best = None;
+                self.attempts = 0;
             }
         } else if good {
-            self.acquisition_guess = reg.transform;
+            if self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
+                self.acquisition_best = Some((reg.rms, reg.transform));
+            }
             let converged = reg.status == scanservo_icp::Status::Converged;
             if converged && reg.rms < self.params.lock_rms {
                 // A lock-on counts in full, wherever the last registration was.
