@@ -11,14 +11,19 @@
 //! The correction of the object pose (3.6) at q is `C(q; θ) = (X_θ O)⁻¹ (X_nom O)`, O the
 //! object on the flange. A registration H of a profile captured at q measures C(q; θ_true),
 //! with the information of the ICP's normal matrix (3.15) over the squared residual:
-//! directions a profile constrains weakly count little, well-constrained ones at once. Each
+//! directions a profile constrains weakly count little, well-constrained ones at once. As
+//! registrations of the same patch share a bias, each counts by the new surface it shows
+//! (its displacement over a correlation length) and no more than a bias floor allows. Each
 //! registration updates θ by an iterated extended information filter (Gauss-Newton on the
-//! prior and the new measurement); the estimate of every controller period is C(q; θ̂) of
-//! that period's joint readings, so it does not lag the moving arm.
+//! information so far and the new measurement, the error state on the right of each
+//! twist); the last twist, the q-independent part, walks randomly. The estimate of every
+//! controller period is C(q; θ̂) of that period's joint readings, so it does not lag the
+//! moving arm.
 //!
-//! Acquisition: until a registration locks on, profiles are registered from the current
-//! prediction with many iterations and wide gates (a real arm may be 25 mm and 3° off);
-//! once locked, the scenario's ICP gates (3.21) apply to the deviation from the prediction.
+//! Acquisition: until a registration locks on, profiles are registered with many
+//! iterations, wide gates (a real arm may be 25 mm and 3° off) and starting hypotheses
+//! around the best attempt so far; once locked, the scenario's ICP gates (3.21) apply to
+//! the deviation from the prediction. docs/estimation.md has the measurements.
 
 use std::time::Instant;
 
@@ -33,7 +38,7 @@ use crate::error::{Result, SimError};
 use crate::estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement};
 use crate::sim::{Scene, fail};
 
-/// Settings of the [`CalibratingEstimator`] (`[estimator]` in a scenario).
+/// Settings of the [`CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CalibrationParams {
@@ -664,6 +669,34 @@ mod tests {
     use super::*;
     use crate::scenario::Scenario;
     use scanservo_kinematics::{Data, forward_kinematics};
+
+    /// Before any registration the estimator knows nothing: no error, the prior's spread,
+    /// one twist for the base and one per joint.
+    #[test]
+    fn nothing_is_identified_before_a_registration() {
+        let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
+        let mut est = CalibratingEstimator::new(&scene);
+        assert_eq!(est.locked_at(), None);
+        let (twists, sd) = est.identified();
+        assert_eq!(twists.len(), scene.nominal.nq() + 1);
+        let p = CalibrationParams::default();
+        for (i, (t, s)) in twists.iter().zip(&sd).enumerate() {
+            assert_eq!(t, &[0.0; 6]);
+            let (r, v) = if i == scene.nominal.nq() {
+                (p.prior_object_rotation, p.prior_object_translation)
+            } else {
+                (p.prior_rotation, p.prior_translation)
+            };
+            for k in 0..6 {
+                let want = if k < 3 { r } else { v };
+                assert!(
+                    (s[k] - want).abs() < 1e-12 * want,
+                    "twist {i}[{k}]: {}",
+                    s[k]
+                );
+            }
+        }
+    }
 
     /// The Jacobian of the correction with respect to the error twists agrees with central
     /// differences of the prediction, at a random configuration and random errors.
