@@ -687,13 +687,9 @@ mod tests {
             } else {
                 (p.prior_rotation, p.prior_translation)
             };
-            for k in 0..6 {
+            for (k, got) in s.iter().enumerate() {
                 let want = if k < 3 { r } else { v };
-                assert!(
-                    (s[k] - want).abs() < 1e-12 * want,
-                    "twist {i}[{k}]: {}",
-                    s[k]
-                );
+                assert!((got - want).abs() < 1e-12 * want, "twist {i}[{k}]: {got}");
             }
         }
     }
