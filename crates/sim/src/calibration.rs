@@ -333,7 +333,7 @@ impl<'s> CalibratingEstimator<'s> {
 
     /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
     /// (first), and their standard deviations (the prior's where the course says nothing).
-    pub fn identified(&mut self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+    pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
         let dim = self.delta.len();
         let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
         let theta = DVector::from_iterator(
@@ -570,9 +570,7 @@ impl CalibratingEstimator<'_> {
 
 impl Estimator for CalibratingEstimator<'_> {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
-        self.points.clear();
-        self.points
-            .extend(m.profile.valid_points().map(|p| m.iso_o_s * p));
+        m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
         let guess = if locked {
@@ -675,7 +673,7 @@ mod tests {
     #[test]
     fn nothing_is_identified_before_a_registration() {
         let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
-        let mut est = CalibratingEstimator::new(&scene);
+        let est = CalibratingEstimator::new(&scene);
         assert_eq!(est.locked_at(), None);
         let (twists, sd) = est.identified();
         assert_eq!(twists.len(), scene.nominal.nq() + 1);

@@ -32,6 +32,15 @@ pub struct ProfileMeasurement<'a> {
     pub nominal: &'a Kinematics<'a>,
 }
 
+impl ProfileMeasurement<'_> {
+    /// The profile's valid points in the nominal object frame (3.22), into `out` (cleared
+    /// first; no allocation once it has the capacity).
+    pub fn points_in_o(&self, out: &mut Vec<Point3<f64>>) {
+        out.clear();
+        out.extend(self.profile.valid_points().map(|p| self.iso_o_s * p));
+    }
+}
+
 /// What an estimator gives the controller every period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
@@ -118,9 +127,7 @@ impl<'s> ThesisEstimator<'s> {
 
 impl Estimator for ThesisEstimator<'_> {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
-        self.points.clear();
-        self.points
-            .extend(m.profile.valid_points().map(|p| m.iso_o_s * p));
+        m.points_in_o(&mut self.points);
         let started = Instant::now();
         let reg = register(
             self.target,
