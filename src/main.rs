@@ -120,6 +120,21 @@ fn print_summary(s: &Summary) {
         println!("{name:<24} {mm:>10.4} {deg:>10.4} {rms:>10.4}");
     }
     println!("path accuracy AP_p {:.4} mm", s.path_accuracy_mm);
+    match s.lock_time_s {
+        Some(t) => println!("locked on (pose estimation within 1 mm from then on) at {t:.3} s"),
+        None if s.max_pose_estimation_error_mm > 0.0 => {
+            println!("not locked on: the pose estimation error exceeds 1 mm at the end")
+        }
+        None => {}
+    }
+    if let Some(c) = &s.calibration {
+        println!(
+            "calibration: {} error twists; the final model predicts the real object to {:.4} mm / {:.4} deg over the run's configurations",
+            c.twists.len(),
+            c.course_error_mm,
+            c.course_error_deg
+        );
+    }
     println!(
         "ICP: {} runs, {} rejected, {:.2} iterations, {:.0} points, median {:.0} us; torque clamped in {} of {} steps",
         s.icp_runs,
@@ -209,6 +224,9 @@ fn main() -> anyhow::Result<()> {
             }
             let summary_path = write_json(&out, "summary.json", &result.summary)?;
             write_json(&out, "recording.json", &result.recording)?;
+            if let Some(calibration) = &result.calibration {
+                write_json(&out, "calibration.json", calibration)?;
+            }
             let title = format!(
                 "scanservo: preset {}, seed {}",
                 scenario.preset, scenario.seed
@@ -217,8 +235,13 @@ fn main() -> anyhow::Result<()> {
             if !quiet {
                 print_summary(&result.summary);
                 eprintln!(
-                    "written {}, recording.json, errors.png{}",
+                    "written {}, recording.json, errors.png{}{}",
                     summary_path.display(),
+                    if result.calibration.is_some() {
+                        ", calibration.json"
+                    } else {
+                        ""
+                    },
                     if no_mcap {
                         ""
                     } else {

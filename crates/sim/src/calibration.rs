@@ -31,7 +31,8 @@ use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6x
 use nalgebra::{Vector3, Vector6};
 use scanservo_control::FilteredPose;
 use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
-use scanservo_kinematics::{FrameId, Kinematics, Result as KinResult, to_isometry};
+use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
+use scanservo_kinematics::{forward_kinematics, to_isometry};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
@@ -175,6 +176,130 @@ impl CalibrationParams {
     }
 }
 
+/// A calibrated arm: what a run writes to `calibration.json` and `[estimator] start_from`
+/// reads, so a later run starts from what an earlier one learnt.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// The error twists `[ωx, ωy, ωz, vx, vy, vz]` (rotation vector in rad, translation in
+    /// m): after the base, then after each joint's motion up to the flange; the last also
+    /// holds the object's mounting error.
+    pub twists: Vec<[f64; 6]>,
+    /// The information matrix of the error state (a twist applied on the right of each
+    /// error), row by row, 6 per twist.
+    pub information: Vec<Vec<f64>>,
+}
+
+impl Calibration {
+    /// Reads a `calibration.json`; the error names the file.
+    pub fn load(path: &str) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))?;
+        serde_json::from_str(&text)
+            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
+    }
+
+    /// Checks that it fits an arm with `twists` error twists: the sizes, finite values, a
+    /// symmetric positive definite information matrix.
+    pub fn check(&self, twists: usize) -> Result<()> {
+        let bad = |why: String| Err(SimError::Config(format!("`estimator.start_from`: {why}")));
+        let dim = 6 * twists;
+        if self.twists.len() != twists {
+            return bad(format!(
+                "{} error twists, the arm has {twists} (the base and each joint)",
+                self.twists.len()
+            ));
+        }
+        if self.information.len() != dim || self.information.iter().any(|r| r.len() != dim) {
+            return bad(format!("the information matrix must be {dim} x {dim}"));
+        }
+        if let Some(i) = self.twists.iter().position(|t| !t.iter().all(|v| v.is_finite())) {
+            return bad(format!("error twist {i} is not finite"));
+        }
+        let m = self.information_matrix();
+        if !m.iter().all(|v| v.is_finite()) {
+            return bad("the information matrix is not finite".into());
+        }
+        let asym = (&m - m.transpose()).amax();
+        if asym > 1e-9 * m.amax() {
+            return bad("the information matrix is not symmetric".into());
+        }
+        if Cholesky::new(m).is_none() {
+            return bad("the information matrix is not positive definite".into());
+        }
+        Ok(())
+    }
+
+    fn information_matrix(&self) -> DMatrix<f64> {
+        let dim = self.information.len();
+        DMatrix::from_fn(dim, dim, |i, j| self.information[i][j])
+    }
+}
+
+/// What the calibrating estimator identified (`summary.json`'s `calibration`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct CalibrationReport {
+    /// When the estimator locked on (s).
+    pub locked_at_s: Option<f64>,
+    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
+    /// [`Calibration`].
+    pub twists: Vec<[f64; 6]>,
+    /// Their standard deviations (the prior's where the course says nothing).
+    pub sd: Vec<[f64; 6]>,
+    /// The real arm's error in the same form (simulation only). Most combinations of the
+    /// twists are redundant along one course, so the identified twists may differ from
+    /// these and still predict the same correction: the course errors below are what
+    /// counts.
+    pub truth: Vec<[f64; 6]>,
+    /// The largest error of the real object pose as the final model predicts it, over the
+    /// configurations of the run (recorded samples), at the workpiece's centre (mm).
+    pub course_error_mm: f64,
+    /// The same, rotation (deg).
+    pub course_error_deg: f64,
+}
+
+/// The twist `[ω; v]` of an error transform, as the calibration stores it.
+fn twist_of(e: &Isometry3<f64>) -> [f64; 6] {
+    let w = e.rotation.scaled_axis();
+    let v = e.translation.vector;
+    [w.x, w.y, w.z, v.x, v.y, v.z]
+}
+
+/// The error transform of a stored twist.
+fn transform_of(t: &[f64; 6]) -> Isometry3<f64> {
+    Isometry3::new(Vector3::new(t[3], t[4], t[5]), Vector3::new(t[0], t[1], t[2]))
+}
+
+/// A part's error after the run.
+fn setup(e: impl std::fmt::Display) -> SimError {
+    SimError::Setup(e.to_string())
+}
+
+/// The error twists that turn `nominal` into `real` (kinematic errors of the joints'
+/// placements and offsets), for the first `bodies` joints: a placement error of joint j
+/// goes to the twist before it, `P'ⱼ Pⱼ⁻¹`, an offset δⱼ to the twist after its motion,
+/// `Mⱼ(δⱼ)`.
+fn true_twists(nominal: &Model, real: &Model, bodies: usize) -> Vec<[f64; 6]> {
+    let (jn, jr) = (nominal.joints(), real.joints());
+    let placement_error = |j: usize| {
+        if j < bodies {
+            to_isometry(&jr[j].placement) * to_isometry(&jn[j].placement).inverse()
+        } else {
+            Isometry3::identity()
+        }
+    };
+    let motion = |j: usize| {
+        // transform(q) = placement · motion(q + offset): the motion by δ alone.
+        let delta = jr[j].q_offset - jn[j].q_offset;
+        to_isometry(&jn[j].placement).inverse()
+            * to_isometry(&jn[j].transform(delta - jn[j].q_offset))
+    };
+    std::iter::once(placement_error(0))
+        .chain((0..bodies).map(|j| motion(j) * placement_error(j + 1)))
+        .map(|e| twist_of(&e))
+        .collect()
+}
+
 /// The skew matrix [a]× with [a]× b = a × b.
 fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
@@ -246,11 +371,10 @@ pub struct CalibratingEstimator<'s> {
     chain: Vec<Isometry3<f64>>,
     ws: Workspace,
     points: Vec<Point3<f64>>,
-    /// First lock-on time; whether registrations are tracked (else acquired); the
-    /// acquisition's warm start; failures in a row.
+    /// First lock-on time; whether registrations are tracked (else acquired); failures in
+    /// a row.
     locked_at: Option<f64>,
     tracking: bool,
-    acquisition_guess: Isometry3<f64>,
     /// The acquisition's best registration so far (RMS, transform) and its attempts.
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
@@ -281,6 +405,13 @@ impl<'s> CalibratingEstimator<'s> {
             let sd = if k % 6 < 3 { rotation } else { translation };
             info_prior[(k, k)] = 1.0 / (sd * sd);
         }
+        let (errors, info) = match &scene.calibration {
+            Some(c) => (
+                c.twists.iter().map(transform_of).collect(),
+                c.information_matrix(),
+            ),
+            None => (vec![Isometry3::identity(); twists], info_prior),
+        };
         Self {
             target: &scene.target,
             icp: s.icp,
@@ -300,8 +431,8 @@ impl<'s> CalibratingEstimator<'s> {
             bodies,
             tip_placement: to_isometry(&frame.placement),
             delta: DVector::zeros(dim),
-            errors_prior: vec![Isometry3::identity(); twists],
-            info: info_prior,
+            errors_prior: errors.clone(),
+            info,
             updated_at: None,
             object_rows: Matrix6xX::zeros(dim),
             object_gain: Matrix6xX::zeros(dim),
@@ -310,13 +441,12 @@ impl<'s> CalibratingEstimator<'s> {
             rhs: DVector::zeros(dim),
             jac: Matrix6xX::zeros(dim),
             weighted_jac: Matrix6xX::zeros(dim),
-            errors: vec![Isometry3::identity(); twists],
+            errors,
             chain: vec![Isometry3::identity(); twists],
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
             locked_at: None,
             tracking: false,
-            acquisition_guess: Isometry3::identity(),
             acquisition_best: None,
             attempts: 0,
             misses: 0,
@@ -336,14 +466,7 @@ impl<'s> CalibratingEstimator<'s> {
     pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
         let dim = self.delta.len();
         let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
-        let theta = DVector::from_iterator(
-            dim,
-            self.errors.iter().flat_map(|e| {
-                let w = e.rotation.scaled_axis();
-                let v = e.translation.vector;
-                [w.x, w.y, w.z, v.x, v.y, v.z]
-            }),
-        );
+        let theta = DVector::from_iterator(dim, self.errors.iter().flat_map(twist_of));
         let sd = match Cholesky::new(self.info.clone()) {
             Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
             None => DVector::from_element(dim, f64::NAN),
@@ -353,6 +476,47 @@ impl<'s> CalibratingEstimator<'s> {
             (0..n).map(|i| twist(&theta, i)).collect(),
             (0..n).map(|i| twist(&sd, i)).collect(),
         )
+    }
+
+    /// What it learnt, to start a later run from (`[estimator] start_from`).
+    pub fn calibration(&self) -> Calibration {
+        Calibration {
+            twists: self.errors.iter().map(twist_of).collect(),
+            information: self
+                .info
+                .row_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect(),
+        }
+    }
+
+    /// The report of `summary.json`: the identified twists, their spread, the truth of
+    /// `scene`, and how well the model predicts the real object pose at the joint readings
+    /// `course` (one configuration after the other, `nq` values each).
+    pub fn report(&mut self, scene: &Scene, course: &[f64]) -> Result<CalibrationReport> {
+        let (twists, sd) = self.identified();
+        let (lo, hi) = scene.mesh.bounding_box();
+        let centre = nalgebra::center(&lo, &hi);
+        let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
+        let (mut worst_mm, mut worst_deg) = (0.0f64, 0.0f64);
+        for q in course.chunks_exact(scene.nominal.nq()) {
+            let fk = forward_kinematics(&scene.nominal, &mut nominal, q).map_err(setup)?;
+            let predicted = self.predict(&fk, false).map_err(setup)?;
+            let iso_b_o_nominal = fk.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
+            let fk_real = forward_kinematics(&scene.real, &mut real, q).map_err(setup)?;
+            let iso_b_o_real = fk_real.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
+            let estimated = iso_b_o_nominal * predicted.inverse();
+            worst_mm = worst_mm.max((estimated * centre - iso_b_o_real * centre).norm() * 1e3);
+            worst_deg = worst_deg.max(estimated.rotation.angle_to(&iso_b_o_real.rotation));
+        }
+        Ok(CalibrationReport {
+            locked_at_s: self.locked_at,
+            twists,
+            sd,
+            truth: true_twists(&scene.nominal, &scene.real, self.bodies),
+            course_error_mm: worst_mm,
+            course_error_deg: worst_deg.to_degrees(),
+        })
     }
 
     /// The correction C(q; θ̂) for the nominal kinematics `nominal`, and (if `jacobian`) its
@@ -557,11 +721,9 @@ const HYPOTHESES: [[f64; 3]; 13] = [
 
 impl CalibratingEstimator<'_> {
     /// The start of the next acquisition attempt: the best registration so far (or the
-    /// initial guess) moved by the next of [`HYPOTHESES`].
-    fn hypothesis(&mut self) -> Isometry3<f64> {
-        let base = self
-            .acquisition_best
-            .map_or(self.acquisition_guess, |(_, t)| t);
+    /// model's prediction `predicted`) moved by the next of [`HYPOTHESES`].
+    fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
+        let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
         let [x, y, z] = HYPOTHESES[self.attempts % HYPOTHESES.len()];
         self.attempts += 1;
         Isometry3::translation(x, y, z) * base
@@ -573,11 +735,13 @@ impl Estimator for CalibratingEstimator<'_> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
+        let predicted = self
+            .predict(m.nominal, false)
+            .map_err(|e| fail(m.time, e))?;
         let guess = if locked {
-            self.predict(m.nominal, false)
-                .map_err(|e| fail(m.time, e))?
+            predicted
         } else {
-            self.hypothesis()
+            self.hypothesis(predicted)
         };
         let reg = if locked {
             register(self.target, &self.points, &guess, &self.icp, &mut self.ws)
@@ -594,7 +758,6 @@ impl Estimator for CalibratingEstimator<'_> {
             if self.misses >= self.params.lose_lock_after {
                 // Acquire again from the prediction; the model learnt so far stays.
                 self.tracking = false;
-                self.acquisition_guess = guess;
                 self.acquisition_best = None;
                 self.attempts = 0;
             }
@@ -619,6 +782,14 @@ impl Estimator for CalibratingEstimator<'_> {
             status: reg.status,
             latency_us: started.elapsed().as_secs_f64() * 1e6,
         })
+    }
+
+    fn finish(
+        &mut self,
+        scene: &Scene,
+        course: &[f64],
+    ) -> Result<Option<(CalibrationReport, Calibration)>> {
+        Ok(Some((self.report(scene, course)?, self.calibration())))
     }
 
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
@@ -666,7 +837,6 @@ impl Estimator for CalibratingEstimator<'_> {
 mod tests {
     use super::*;
     use crate::scenario::Scenario;
-    use scanservo_kinematics::{Data, forward_kinematics};
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
     /// one twist for the base and one per joint.
@@ -689,6 +859,40 @@ mod tests {
                 let want = if k < 3 { r } else { v };
                 assert!((got - want).abs() < 1e-12 * want, "twist {i}[{k}]: {got}");
             }
+        }
+    }
+
+    /// The true twists of a scene's kinematic errors predict its true correction exactly,
+    /// at configurations far from the start: the model covers (2.25) and the truth in the
+    /// report is right.
+    #[test]
+    fn true_twists_predict_the_true_correction() {
+        let mut scenario = Scenario::preset("estimation").unwrap();
+        // Errors at every joint, placements and offsets.
+        scenario.robot.model_error_d_y = vec![1e-3, -2e-3, 1.5e-3, 2e-3, -1e-3, 0.5e-3, -1.5e-3];
+        scenario.robot.model_error_q_deg = vec![0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0];
+        let scene = Scene::new(&scenario).unwrap();
+        let mut est = CalibratingEstimator::new(&scene);
+        let truth = true_twists(&scene.nominal, &scene.real, est.bodies);
+        est.errors = truth.iter().map(transform_of).collect();
+        let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
+        for k in 0..5 {
+            let q: Vec<f64> = scene
+                .q0
+                .iter()
+                .enumerate()
+                .map(|(i, q)| q + 0.5 * ((3 * k + i) as f64).sin())
+                .collect();
+            let fk = forward_kinematics(&scene.nominal, &mut nominal, &q).unwrap();
+            let predicted = est.predict(&fk, false).unwrap();
+            let o_nominal = fk.frame_pose(est.flange).unwrap() * est.iso_e_o;
+            let fk_real = forward_kinematics(&scene.real, &mut real, &q).unwrap();
+            let o_real = fk_real.frame_pose(est.flange).unwrap() * est.iso_e_o;
+            let truth = o_real.inverse() * o_nominal;
+            let e = log_small(&(truth * predicted.inverse()));
+            assert!(e.norm() < 1e-12, "q #{k}: {e}");
+            // ... and the model error there is of the size the twists must explain.
+            assert!(truth.translation.vector.norm() > 1e-3);
         }
     }
 

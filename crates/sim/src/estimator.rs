@@ -13,6 +13,7 @@ use scanservo_kinematics::Kinematics;
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
+use crate::calibration::{Calibration, CalibrationReport};
 use crate::error::Result;
 use crate::sim::{Scene, fail};
 
@@ -73,6 +74,16 @@ pub trait Estimator {
     /// One controller period starting at `time` (after any `measure` of the same time), with
     /// the nominal forward kinematics of the joint readings now: the correction to use now.
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
+    /// After the run, with the joint readings of its recorded samples (`nq` values each):
+    /// what a calibrating estimator learnt, its report and the calibration to start a later
+    /// run from. None for estimators that learn nothing.
+    fn finish(
+        &mut self,
+        _scene: &Scene,
+        _course: &[f64],
+    ) -> Result<Option<(CalibrationReport, Calibration)>> {
+        Ok(None)
+    }
 }
 
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, the

@@ -15,7 +15,7 @@ mod scenario;
 mod sim;
 pub mod study;
 
-pub use calibration::{CalibratingEstimator, CalibrationParams};
+pub use calibration::{CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport};
 pub use error::{Result, SimError};
 pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
 pub use mcap_out::{McapRecorder, Transform, base64};

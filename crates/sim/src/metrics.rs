@@ -108,7 +108,12 @@ pub struct Metrics {
     /// Registration times (µs), sized for every scan of the run.
     latencies: Vec<f64>,
     last_contact: Option<Vector3<f64>>,
+    /// Since when the pose-estimation error has stayed within [`LOCKED_MM`].
+    locked_since: Option<f64>,
 }
+
+/// The pose-estimation error within which the estimate counts as locked on (mm).
+pub const LOCKED_MM: f64 = 1.0;
 
 impl Metrics {
     /// For a run of `scenario`.
@@ -129,6 +134,7 @@ impl Metrics {
             icp_points: 0.0,
             latencies: Vec::with_capacity(scenario.scans() + 1),
             last_contact: None,
+            locked_since: None,
         }
     }
 
@@ -147,6 +153,13 @@ impl Metrics {
             control: frame_error(control_frame, &frames.tool),
             total: frame_error(&frames.contact_real, &frames.tool),
         };
+        if self.estimating {
+            if errors.estimation.0 > LOCKED_MM {
+                self.locked_since = None;
+            } else {
+                self.locked_since.get_or_insert(time);
+            }
+        }
         if time >= self.t_init {
             self.model.add(errors.model);
             if self.estimating {
@@ -226,5 +239,6 @@ impl Metrics {
             summary.rms_total_error_mm,
         ) = self.total.summary();
         summary.path_accuracy_mm = self.path_accuracy_mm;
+        summary.lock_time_s = self.locked_since;
     }
 }

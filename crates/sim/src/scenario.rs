@@ -232,13 +232,17 @@ pub enum EstimatorKind {
 }
 
 /// The estimator and its settings (`[estimator]`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Which estimator. Default `thesis`.
     pub kind: EstimatorKind,
     /// Settings of the calibrating estimator (`[estimator.calibration]`).
     pub calibration: CalibrationParams,
+    /// A `calibration.json` of an earlier run for the calibrating estimator to start from
+    /// (what it learnt becomes the prior). Empty (the default): start from the nominal
+    /// model.
+    pub start_from: String,
 }
 
 /// Everything a run needs. `Scenario::default()` is the thesis's §5.3 (estimation) run.
@@ -352,6 +356,13 @@ impl Scenario {
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
         self.estimator.calibration.validate()?;
+        if !self.estimator.start_from.is_empty() && self.estimator.kind != EstimatorKind::Calibrating
+        {
+            return bad(
+                "estimator.start_from",
+                "only the calibrating estimator (`kind = \"calibrating\"`) starts from a calibration",
+            );
+        }
         let r = &self.run;
         if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
             return bad("loop.controller_dt", "must lie in (0, 0.01] s");

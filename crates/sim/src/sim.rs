@@ -17,6 +17,7 @@ use scanservo_scanner::{LineScanner, Mesh, Profile};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::CalibratingEstimator;
+use crate::calibration::{Calibration, CalibrationReport};
 use crate::error::{Result, SimError};
 use crate::estimator::{Estimator, ProfileMeasurement, ThesisEstimator};
 use crate::metrics::{Frames, Metrics};
@@ -44,6 +45,8 @@ pub struct Scene {
     pub iso_w_s: Isometry3<f64>,
     /// The initial joint configuration (IK onto the path start).
     pub q0: Vec<f64>,
+    /// The calibration the calibrating estimator starts from (`[estimator] start_from`).
+    pub calibration: Option<Calibration>,
 }
 
 /// Smooth normals at mesh vertices (area-weighted face normals), for the path's frames.
@@ -87,6 +90,14 @@ impl Scene {
                 )));
             }
         }
+        let calibration = match scenario.estimator.start_from.as_str() {
+            "" => None,
+            path => {
+                let c = Calibration::load(path)?;
+                c.check(nq + 1)?;
+                Some(c)
+            }
+        };
         let iso_w_b = scenario.poses.base.isometry("poses.base")?;
         let iso_w_t = scenario.poses.tool.isometry("poses.tool")?;
         let iso_w_s = scenario.poses.sensor.isometry("poses.sensor")?;
@@ -268,6 +279,7 @@ impl Scene {
             setup,
             iso_w_s,
             q0,
+            calibration,
         })
     }
 }
@@ -327,6 +339,11 @@ pub struct Summary {
     /// ISO 9283 path accuracy AP_p of the contact point: the largest deviation across the
     /// path (the along-path component removed) while moving (mm).
     pub path_accuracy_mm: f64,
+    /// Time to lock on: from this time on the pose-estimation error stayed within 1 mm
+    /// (s; None if it did not at the end, or without estimation).
+    pub lock_time_s: Option<f64>,
+    /// What the calibrating estimator identified (None for the others).
+    pub calibration: Option<CalibrationReport>,
 }
 
 /// The result of a run: the summary and recording of what ran, also when it failed.
@@ -338,6 +355,8 @@ pub struct RunResult {
     pub recording: Recording,
     /// Why the run stopped early, if it did.
     pub error: Option<SimError>,
+    /// What a calibrating estimator learnt, to start a later run from.
+    pub calibration: Option<Calibration>,
 }
 
 /// Runs the scenario with its estimator (`[estimator] kind`). `progress` is called now and
@@ -413,10 +432,22 @@ pub fn run<P: FnMut(f64) -> bool>(
     metrics.finish(&mut summary, steps, s.run.controller_dt);
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
+    let calibration = match estimator.finish(scene, &recording.q) {
+        Ok(Some((report, calibration))) => {
+            summary.calibration = Some(report);
+            Some(calibration)
+        }
+        Ok(None) => None,
+        Err(e) => {
+            error.get_or_insert(e);
+            None
+        }
+    };
     RunResult {
         summary,
         recording,
         error,
+        calibration,
     }
 }
 
