@@ -129,7 +129,7 @@ fn print_summary(s: &Summary) {
     }
     if let Some(c) = &s.calibration {
         println!(
-            "calibration: {} error twists; the final model predicts the real object to {:.4} mm / {:.4} deg over the run's configurations",
+            "calibration: {} error twists; the final model predicts the real contact frame to {:.4} mm / {:.4} deg over the whole run",
             c.twists.len(),
             c.course_error_mm,
             c.course_error_deg

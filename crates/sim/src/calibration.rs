@@ -29,7 +29,7 @@ use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6xX, Point3};
 use nalgebra::{Vector3, Vector6};
-use scanservo_control::FilteredPose;
+use scanservo_control::{FilteredPose, Trajectory};
 use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
 use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
 use scanservo_kinematics::{forward_kinematics, to_isometry};
@@ -37,6 +37,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement};
+use crate::metrics::frame_error;
+use crate::recorder::Recording;
 use crate::sim::{Scene, fail};
 
 /// Settings of the [`CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
@@ -251,8 +253,10 @@ pub struct CalibrationReport {
     /// these and still predict the same correction: the course errors below are what
     /// counts.
     pub truth: Vec<[f64; 6]>,
-    /// The largest error of the real object pose as the final model predicts it, over the
-    /// configurations of the run (recorded samples), at the workpiece's centre (mm).
+    /// The largest error of the real contact frame as the final model predicts it from the
+    /// joint readings, over the recorded samples of the run (mm): whether the identified
+    /// model reproduces the true correction over the whole course, not only where the arm
+    /// is now.
     pub course_error_mm: f64,
     /// The same, rotation (deg).
     pub course_error_deg: f64,
@@ -491,23 +495,35 @@ impl<'s> CalibratingEstimator<'s> {
     }
 
     /// The report of `summary.json`: the identified twists, their spread, the truth of
-    /// `scene`, and how well the model predicts the real object pose at the joint readings
-    /// `course` (one configuration after the other, `nq` values each).
-    pub fn report(&mut self, scene: &Scene, course: &[f64]) -> Result<CalibrationReport> {
+    /// `scene`, and how well the final model predicts the real contact frame over the run
+    /// `recording` (its joint readings, the contact frames of the course replayed).
+    pub fn report(&mut self, scene: &Scene, recording: &Recording) -> Result<CalibrationReport> {
         let (twists, sd) = self.identified();
-        let (lo, hi) = scene.mesh.bounding_box();
-        let centre = nalgebra::center(&lo, &hi);
+        let s = &scene.scenario;
+        let mut course = Trajectory::new(s.trajectory, &scene.path).map_err(setup)?;
+        let mut steps = 0;
         let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
         let (mut worst_mm, mut worst_deg) = (0.0f64, 0.0f64);
-        for q in course.chunks_exact(scene.nominal.nq()) {
+        let samples = recording.q.chunks_exact(scene.nominal.nq());
+        for (time, q) in recording.time_s.iter().zip(samples) {
+            // The loop's period k has stepped the trajectory k + 1 times.
+            let k = (time / s.run.controller_dt).round() as usize;
+            while steps <= k {
+                course.step();
+                steps += 1;
+            }
+            let iso_o_k = course.desired(&scene.path).pose;
             let fk = forward_kinematics(&scene.nominal, &mut nominal, q).map_err(setup)?;
             let predicted = self.predict(&fk, false).map_err(setup)?;
             let iso_b_o_nominal = fk.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
             let fk_real = forward_kinematics(&scene.real, &mut real, q).map_err(setup)?;
             let iso_b_o_real = fk_real.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
-            let estimated = iso_b_o_nominal * predicted.inverse();
-            worst_mm = worst_mm.max((estimated * centre - iso_b_o_real * centre).norm() * 1e3);
-            worst_deg = worst_deg.max(estimated.rotation.angle_to(&iso_b_o_real.rotation));
+            let (mm, deg) = frame_error(
+                &(iso_b_o_nominal * predicted.inverse() * iso_o_k),
+                &(iso_b_o_real * iso_o_k),
+            );
+            worst_mm = worst_mm.max(mm);
+            worst_deg = worst_deg.max(deg);
         }
         Ok(CalibrationReport {
             locked_at_s: self.locked_at,
@@ -515,23 +531,34 @@ impl<'s> CalibratingEstimator<'s> {
             sd,
             truth: true_twists(&scene.nominal, &scene.real, self.bodies),
             course_error_mm: worst_mm,
-            course_error_deg: worst_deg.to_degrees(),
+            course_error_deg: worst_deg,
         })
     }
 
     /// The correction C(q; θ̂) for the nominal kinematics `nominal`, and (if `jacobian`) its
     /// derivative with respect to θ as a left twist in `self.jac`.
     fn predict(&mut self, nominal: &Kinematics<'_>, jacobian: bool) -> KinResult<Isometry3<f64>> {
-        let parent = &nominal.data().iso_parent_body;
+        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
+        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
+        Ok(self.predict_chain(parents.map(to_isometry), &nominal_object, jacobian))
+    }
+
+    /// [`Self::predict`] from the nominal body placements `parents` (each in its parent)
+    /// and the nominal object pose.
+    fn predict_chain(
+        &mut self,
+        parents: impl Iterator<Item = Isometry3<f64>>,
+        nominal_object: &Isometry3<f64>,
+        jacobian: bool,
+    ) -> Isometry3<f64> {
         // X_θ: the frame after each error twist, then the flange and the object.
         let mut x = self.errors[0];
         self.chain[0] = x;
-        for (body, iso_parent_body) in parent.iter().take(self.bodies).enumerate() {
-            x = x * to_isometry(iso_parent_body) * self.errors[body + 1];
+        for (body, iso_parent_body) in parents.enumerate() {
+            x = x * iso_parent_body * self.errors[body + 1];
             self.chain[body + 1] = x;
         }
         let object = x * self.tip_placement * self.iso_e_o;
-        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
         if jacobian {
             self.jac.fill(0.0);
             // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = chain_i⁻¹
@@ -542,7 +569,7 @@ impl<'s> CalibratingEstimator<'s> {
                 self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
             }
         }
-        Ok(object.inverse() * nominal_object)
+        object.inverse() * nominal_object
     }
 }
 
@@ -787,9 +814,9 @@ impl Estimator for CalibratingEstimator<'_> {
     fn finish(
         &mut self,
         scene: &Scene,
-        course: &[f64],
+        recording: &Recording,
     ) -> Result<Option<(CalibrationReport, Calibration)>> {
-        Ok(Some((self.report(scene, course)?, self.calibration())))
+        Ok(Some((self.report(scene, recording)?, self.calibration())))
     }
 
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {

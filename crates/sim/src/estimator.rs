@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationReport};
 use crate::error::Result;
+use crate::recorder::Recording;
 use crate::sim::{Scene, fail};
 
 /// A profile as the estimator gets it.
@@ -74,13 +75,13 @@ pub trait Estimator {
     /// One controller period starting at `time` (after any `measure` of the same time), with
     /// the nominal forward kinematics of the joint readings now: the correction to use now.
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
-    /// After the run, with the joint readings of its recorded samples (`nq` values each):
-    /// what a calibrating estimator learnt, its report and the calibration to start a later
-    /// run from. None for estimators that learn nothing.
+    /// After the run, with its recorded samples: what a calibrating estimator learnt, its
+    /// report and the calibration to start a later run from. None for estimators that learn
+    /// nothing.
     fn finish(
         &mut self,
         _scene: &Scene,
-        _course: &[f64],
+        _recording: &Recording,
     ) -> Result<Option<(CalibrationReport, Calibration)>> {
         Ok(None)
     }

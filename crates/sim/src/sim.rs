@@ -432,7 +432,7 @@ pub fn run<P: FnMut(f64) -> bool>(
     metrics.finish(&mut summary, steps, s.run.controller_dt);
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
-    let calibration = match estimator.finish(scene, &recording.q) {
+    let calibration = match estimator.finish(scene, &recording) {
         Ok(Some((report, calibration))) => {
             summary.calibration = Some(report);
             Some(calibration)
