@@ -89,6 +89,21 @@ pub struct CalibrationParams {
     /// How far a profile must move across the part to be a new, independent measurement
     /// (m); nearer ones count in proportion. Default 1e-3.
     pub correlation_length: f64,
+    /// A registration whose χ² against the prediction (its own covariance and the
+    /// prediction's, six degrees of freedom) exceeds this is not used, and counts as a
+    /// failure. The registrations' covariances are somewhat optimistic (a median χ² near 7
+    /// against the truth where 5.3 is expected), a wrong minimum is in the thousands.
+    /// Default 100.
+    pub gate_chi2: f64,
+    /// How far the model may move a registration to its keyframe's configuration, the
+    /// predicted change of the correction between the two (m; a rotation counts by its
+    /// effect over `correlation_length`). Default 2e-5: the model's error on such a move is
+    /// far below the bias floor.
+    pub max_transport: f64,
+    /// The closed keyframes' normal equations are kept at one linearisation point and
+    /// rebuilt at the estimate when it has moved from there by more than this (largest
+    /// entry of the difference, rad or m). Default 1e-2.
+    pub relinearise_after: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
     pub lose_lock_after: usize,
@@ -109,6 +124,9 @@ impl Default for CalibrationParams {
             acquisition_prior: 1e-3,
             update_iterations: 3,
             lose_lock_after: 40,
+            gate_chi2: 100.0,
+            max_transport: 2e-5,
+            relinearise_after: 1e-2,
             object_drift_translation: 1e-5,
             object_drift_rotation: 1e-5,
             bias_sigma_translation: 5e-6,
@@ -148,6 +166,9 @@ impl CalibrationParams {
             ("estimator.bias_sigma_rotation", self.bias_sigma_rotation),
             ("estimator.correlation_length", self.correlation_length),
             ("estimator.lock_rms", self.lock_rms),
+            ("estimator.gate_chi2", self.gate_chi2),
+            ("estimator.max_transport", self.max_transport),
+            ("estimator.relinearise_after", self.relinearise_after),
             (
                 "estimator.acquisition_max_translation",
                 self.acquisition_max_translation,
@@ -215,7 +236,11 @@ impl Calibration {
         if self.information.len() != dim || self.information.iter().any(|r| r.len() != dim) {
             return bad(format!("the information matrix must be {dim} x {dim}"));
         }
-        if let Some(i) = self.twists.iter().position(|t| !t.iter().all(|v| v.is_finite())) {
+        if let Some(i) = self
+            .twists
+            .iter()
+            .position(|t| !t.iter().all(|v| v.is_finite()))
+        {
             return bad(format!("error twist {i} is not finite"));
         }
         let m = self.information_matrix();
@@ -271,7 +296,10 @@ fn twist_of(e: &Isometry3<f64>) -> [f64; 6] {
 
 /// The error transform of a stored twist.
 fn transform_of(t: &[f64; 6]) -> Isometry3<f64> {
-    Isometry3::new(Vector3::new(t[3], t[4], t[5]), Vector3::new(t[0], t[1], t[2]))
+    Isometry3::new(
+        Vector3::new(t[3], t[4], t[5]),
+        Vector3::new(t[0], t[1], t[2]),
+    )
 }
 
 /// A part's error after the run.
@@ -337,6 +365,53 @@ fn information_at_origin(reg: &Registration, sigma: f64) -> Matrix6<f64> {
     m_inv.transpose() * reg.normal_matrix * m_inv / (sigma * sigma)
 }
 
+/// A patch of the part: the registrations of one stretch of the course shorter than the
+/// correlation length, merged into one measurement of the correction at the configuration
+/// of its first (their noise averages, their shared bias does not).
+#[derive(Debug, Clone, Copy)]
+struct Keyframe {
+    /// The nominal object pose at the first registration (the body placements are kept
+    /// beside, in `CalibratingEstimator::placements`).
+    nominal_object: Isometry3<f64>,
+    /// The first registration.
+    reference: Isometry3<f64>,
+    /// Where on the part it was (centroid in O).
+    centroid: Point3<f64>,
+    /// Σ W_j and Σ W_j d_j of the registrations j, d_j = log(H_j' H_ref⁻¹) with H_j' moved
+    /// to the first configuration by the model.
+    info_sum: Matrix6<f64>,
+    weighted_sum: Vector6<f64>,
+}
+
+impl Keyframe {
+    fn new(reg: &Registration, nominal_object: Isometry3<f64>, info: Matrix6<f64>) -> Self {
+        Self {
+            nominal_object,
+            reference: reg.transform,
+            centroid: reg.centroid,
+            info_sum: info,
+            weighted_sum: Vector6::zeros(),
+        }
+    }
+
+    /// The merged measurement: its cost ½ Σ |r + d_j|²_{W_j} with r = log(H_ref C⁻¹) is,
+    /// up to a constant, ½ rᵀ W r + rᵀ b with W = Σ W_j, b = Σ W_j d_j. With the bias floor
+    /// `bias` (a covariance) W becomes (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
+    /// (the same mean W⁻¹ b), both also for a singular W. Returns (H_ref, W, b) capped.
+    fn measurement(&self, bias: &Matrix6<f64>) -> (Isometry3<f64>, Matrix6<f64>, Vector6<f64>) {
+        let w = self.info_sum;
+        let Some(gain) = (Matrix6::identity() + w * bias).try_inverse() else {
+            return (self.reference, Matrix6::zeros(), Vector6::zeros());
+        };
+        let capped = gain * w;
+        (
+            self.reference,
+            (capped + capped.transpose()) * 0.5,
+            gain * self.weighted_sum,
+        )
+    }
+}
+
 /// The calibrating estimator; see the module documentation.
 pub struct CalibratingEstimator<'s> {
     target: &'s Target,
@@ -348,30 +423,34 @@ pub struct CalibratingEstimator<'s> {
     /// The bodies up to the one the flange frame is fixed to, and its placement there.
     bodies: usize,
     tip_placement: Isometry3<f64>,
-    /// The information Λ of the error state: a twist δᵢ per error, applied on the right
-    /// (`Eᵢ ← Eᵢ exp(δᵢ)`), so the Jacobian is exact at the current estimate and what the
-    /// information says stays true as the estimate moves (an additive θ would give a
-    /// Jacobian off by |θ|, about 1 %, which on a 14 mm correction sets 0.1 mm of
-    /// contradiction into thousands of measurements).
+    /// The estimated errors Eᵢ = exp(θᵢ), base first.
+    errors: Vec<Isometry3<f64>>,
+    /// The prior: its errors and the information of a twist applied on their right.
+    prior_errors: Vec<Isometry3<f64>>,
+    prior_info: DMatrix<f64>,
+    /// The information of the estimate (the last solve's normal matrix), for its spread.
     info: DMatrix<f64>,
-    /// The step δ of the current update (6 per error twist, [ω; v]).
-    delta: DVector<f64>,
-    /// The errors before the current update.
-    errors_prior: Vec<Isometry3<f64>>,
-    /// Time of the last update, for the object twist's random walk.
-    updated_at: Option<f64>,
-    /// Rows of the information of the object twist, and their product with the walk's
-    /// gain (buffers of its update).
-    object_rows: Matrix6xX<f64>,
-    object_gain: Matrix6xX<f64>,
-    /// Where on the part (centroid in O) the last counted registration was.
-    last_centroid: Option<Point3<f64>>,
-    /// Buffers of the update (no allocation in the loop).
+    /// The closed keyframes and their body placements (`bodies` each, in a row), and the
+    /// open one, which the current registrations join.
+    keyframes: Vec<Keyframe>,
+    placements: Vec<Isometry3<f64>>,
+    open: Option<Keyframe>,
+    open_placements: Vec<Isometry3<f64>>,
+    /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
+    /// at every keyframe, so the linearisation never lags far behind the estimate (a
+    /// recursive filter that keeps each measurement's linearisation lets the redundant
+    /// combinations of the twists wander off and its information turn inconsistent).
+    lin_matrix: DMatrix<f64>,
+    lin_rhs: DVector<f64>,
+    linearised_at: Vec<Isometry3<f64>>,
+    bias: Matrix6<f64>,
+    /// Buffers of the solve (no allocation per profile).
     work: DMatrix<f64>,
     rhs: DVector<f64>,
+    shift: DVector<f64>,
     jac: Matrix6xX<f64>,
     weighted_jac: Matrix6xX<f64>,
-    errors: Vec<Isometry3<f64>>,
+    gate: DMatrix<f64>,
     chain: Vec<Isometry3<f64>>,
     ws: Workspace,
     points: Vec<Point3<f64>>,
@@ -398,24 +477,23 @@ impl<'s> CalibratingEstimator<'s> {
         let frame = &model.frames()[scene.setup.flange];
         let twists = model.nq() + 1;
         let dim = 6 * twists;
-        let mut info_prior = DMatrix::zeros(dim, dim);
         let bodies = frame.body.map_or(0, |b| b + 1);
-        for k in 0..dim {
-            let (rotation, translation) = if k / 6 == bodies {
-                (p.prior_object_rotation, p.prior_object_translation)
-            } else {
-                (p.prior_rotation, p.prior_translation)
-            };
-            let sd = if k % 6 < 3 { rotation } else { translation };
-            info_prior[(k, k)] = 1.0 / (sd * sd);
-        }
-        let (errors, info) = match &scene.calibration {
+        let (prior_errors, prior_info) = match &scene.calibration {
             Some(c) => (
                 c.twists.iter().map(transform_of).collect(),
                 c.information_matrix(),
             ),
-            None => (vec![Isometry3::identity(); twists], info_prior),
+            None => (
+                vec![Isometry3::identity(); twists],
+                default_prior(&p, model, bodies),
+            ),
         };
+        let (br, bt) = (
+            p.bias_sigma_rotation.powi(2),
+            p.bias_sigma_translation.powi(2),
+        );
+        // A keyframe per correlation length of the course: reserved for a long course.
+        let reserve = 4096;
         Self {
             target: &scene.target,
             icp: s.icp,
@@ -434,18 +512,24 @@ impl<'s> CalibratingEstimator<'s> {
             flange: scene.setup.flange,
             bodies,
             tip_placement: to_isometry(&frame.placement),
-            delta: DVector::zeros(dim),
-            errors_prior: errors.clone(),
-            info,
-            updated_at: None,
-            object_rows: Matrix6xX::zeros(dim),
-            object_gain: Matrix6xX::zeros(dim),
-            last_centroid: None,
+            errors: prior_errors.clone(),
+            linearised_at: prior_errors.clone(),
+            prior_errors,
+            info: prior_info.clone(),
+            prior_info,
+            keyframes: Vec::with_capacity(reserve),
+            placements: Vec::with_capacity(reserve * bodies),
+            open: None,
+            open_placements: Vec::with_capacity(bodies),
+            lin_matrix: DMatrix::zeros(dim, dim),
+            lin_rhs: DVector::zeros(dim),
+            bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
             work: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
+            shift: DVector::zeros(dim),
             jac: Matrix6xX::zeros(dim),
             weighted_jac: Matrix6xX::zeros(dim),
-            errors,
+            gate: DMatrix::zeros(dim, 6),
             chain: vec![Isometry3::identity(); twists],
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
@@ -468,7 +552,7 @@ impl<'s> CalibratingEstimator<'s> {
     /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
     /// (first), and their standard deviations (the prior's where the course says nothing).
     pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
-        let dim = self.delta.len();
+        let dim = self.rhs.len();
         let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
         let theta = DVector::from_iterator(dim, self.errors.iter().flat_map(twist_of));
         let sd = match Cholesky::new(self.info.clone()) {
@@ -574,106 +658,185 @@ impl<'s> CalibratingEstimator<'s> {
 }
 
 impl CalibratingEstimator<'_> {
-    /// The object twist's random walk over `dt` in information form: Λ ← (Λ⁻¹ + Q)⁻¹ with
-    /// Q on its block only, `Λ - Bᵀ (Q⁻¹ + Λ_oo)⁻¹ B` with B its rows of Λ (rank 6).
-    fn object_walk(&mut self, dt: f64) {
-        let p = &self.params;
-        let (qr, qt) = (
-            p.object_drift_rotation.powi(2) * dt,
-            p.object_drift_translation.powi(2) * dt,
-        );
-        if !(qr > 0.0 && qt > 0.0) {
-            return;
+    /// A registration `reg` of a profile with the nominal kinematics `nominal` and the
+    /// model's prediction `predicted` for it: it joins the open keyframe, or closes it and
+    /// opens the next one when it shows new surface; then the estimate is solved again.
+    fn update(
+        &mut self,
+        reg: &Registration,
+        nominal: &Kinematics<'_>,
+        predicted: &Isometry3<f64>,
+        time: f64,
+    ) -> Result<()> {
+        let p = self.params;
+        let info = information_at_origin(reg, reg.rms.max(p.min_sigma));
+        let nominal_object =
+            nominal.frame_pose(self.flange).map_err(|e| fail(time, e))? * self.iso_e_o;
+        // Joins the open keyframe if it shows the same patch and the model moves it there
+        // by little (H' = H C(q)⁻¹ C(q_ref)): a transport the model would get wrong by more
+        // than a fraction of the bias floor would feed the estimate back into its data.
+        let transport = self.open.map(|k| {
+            let c_ref = self.predict_placements(&k.nominal_object, false, Placements::Open);
+            (k, predicted.inverse() * c_ref)
+        });
+        let joins = transport.filter(|(k, moved)| {
+            let (dw, dv) = (moved.rotation.angle(), moved.translation.vector.norm());
+            (reg.centroid - k.centroid).norm() < p.correlation_length
+                && dv < p.max_transport
+                && dw * p.correlation_length < p.max_transport
+        });
+        if let Some((open, moved)) = joins {
+            let d = log_small(&(reg.transform * moved * open.reference.inverse()));
+            let open = self.open.as_mut().expect("joins the open keyframe");
+            open.info_sum += info;
+            open.weighted_sum += info * d;
+        } else {
+            self.close_keyframe();
+            self.open = Some(Keyframe::new(reg, nominal_object, info));
+            self.open_placements.clear();
+            let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
+            self.open_placements.extend(parents.map(to_isometry));
         }
-        let o = 6 * self.bodies;
-        self.object_rows.copy_from(&self.info.rows(o, 6));
-        let q_inv = Matrix6::from_diagonal(&Vector6::new(
-            1.0 / qr,
-            1.0 / qr,
-            1.0 / qr,
-            1.0 / qt,
-            1.0 / qt,
-            1.0 / qt,
-        ));
-        let block: Matrix6<f64> = self.info.fixed_view::<6, 6>(o, o).into_owned();
-        let Some(s) = (q_inv + block).cholesky() else {
+        let iterations = if self.tracking {
+            p.update_iterations
+        } else {
+            // The lock-on: from the prior, which may be far.
+            4 * p.update_iterations.max(5)
+        };
+        self.solve(iterations)?;
+        self.updated = true;
+        Ok(())
+    }
+
+    /// The χ² of a registration against the prediction: its innovation r = log(H C⁻¹) over
+    /// the registration's covariance (bias floor included) plus the prediction's,
+    /// `rᵀ (W⁻¹ + J Λ⁻¹ Jᵀ)⁻¹ r = rᵀ W (1 + S W)⁻¹ r`, S = J Λ⁻¹ Jᵀ from the last solve's
+    /// Cholesky factor. A registration that slid to a wrong minimum within the gates
+    /// (3.21) is far out.
+    fn innovation_chi2(
+        &mut self,
+        reg: &Registration,
+        nominal: &Kinematics<'_>,
+        predicted: &Isometry3<f64>,
+    ) -> KinResult<f64> {
+        let p = &self.params;
+        let info = information_at_origin(reg, reg.rms.max(p.min_sigma));
+        let w = (Matrix6::identity() + info * self.bias)
+            .try_inverse()
+            .map_or(Matrix6::zeros(), |g| g * info);
+        self.predict(nominal, true)?;
+        // X = L⁻¹ Jᵀ with Λ = L Lᵀ (the factor `work` holds after a solve): S = Xᵀ X.
+        self.gate.copy_from(&self.jac.transpose());
+        if self.open.is_none() || !self.work.solve_lower_triangular_mut(&mut self.gate) {
+            return Ok(0.0);
+        }
+        let s: Matrix6<f64> = self
+            .gate
+            .tr_mul(&self.gate)
+            .fixed_view::<6, 6>(0, 0)
+            .into_owned();
+        let r = log_small(&(reg.transform * predicted.inverse()));
+        let m = (Matrix6::identity() + s * w)
+            .try_inverse()
+            .map_or(Matrix6::zeros(), |g| w * g);
+        Ok(r.dot(&(m * r)))
+    }
+
+    /// Moves the open keyframe to the closed ones and relinearises them all at the current
+    /// estimate.
+    fn close_keyframe(&mut self) {
+        let Some(open) = self.open.take() else {
             return;
         };
-        self.object_gain.copy_from(&self.object_rows);
-        s.solve_mut(&mut self.object_gain);
-        self.info
-            .gemm_tr(-1.0, &self.object_rows, &self.object_gain, 1.0);
+        self.keyframes.push(open);
+        self.placements.extend_from_slice(&self.open_placements);
+        difference(&self.errors, &self.linearised_at, &mut self.shift);
+        if self.shift.amax() > self.params.relinearise_after {
+            self.lin_matrix.fill(0.0);
+            self.lin_rhs.fill(0.0);
+            self.linearised_at.copy_from_slice(&self.errors);
+            self.shift.fill(0.0);
+            for k in 0..self.keyframes.len() {
+                self.linearise(k);
+            }
+        } else {
+            self.linearise(self.keyframes.len() - 1);
+        }
     }
 
-    /// What a registration tells the filter: its normal-matrix information (noise of the
-    /// points, independent from profile to profile) with a bias floor on top (the mesh's
-    /// faceting and the ICP's approximations err alike for profiles of the same patch),
-    /// scaled by how far the profile moved across the part since the last one counted,
-    /// relative to `correlation_length`: a profile of the same patch brings nothing new,
-    /// so resting or fast profiles count no more than the course's new surface warrants.
-    fn effective_information(&mut self, reg: &Registration) -> Matrix6<f64> {
-        let p = &self.params;
-        let w = information_at_origin(reg, reg.rms.max(p.min_sigma));
-        let (br, bt) = (
-            p.bias_sigma_rotation.powi(2),
-            p.bias_sigma_translation.powi(2),
-        );
-        let bias = Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt));
-        // (W⁻¹ + Σ_b)⁻¹ = W (1 + Σ_b W)⁻¹, also for a singular W.
-        let capped = (Matrix6::identity() + bias * w)
-            .try_inverse()
-            .map_or(Matrix6::zeros(), |m| w * m);
-        let fraction = self.last_centroid.map_or(1.0, |c: Point3<f64>| {
-            ((reg.centroid - c).norm() / p.correlation_length).min(1.0)
-        });
-        if fraction > 0.0 || self.last_centroid.is_none() {
-            self.last_centroid = Some(reg.centroid);
-        }
-        (capped + capped.transpose()) * (0.5 * fraction)
+    /// Adds closed keyframe `k`, linearised at the current estimate θ, to the normal
+    /// equations kept at θ_lin (`shift` = θ ⊖ θ_lin): its gradient there is
+    /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
+    fn linearise(&mut self, k: usize) {
+        let keyframe = self.keyframes[k];
+        let (h, w, b) = keyframe.measurement(&self.bias);
+        let c = self.predict_placements(&keyframe.nominal_object, true, Placements::Closed(k));
+        let r = log_small(&(h * c.inverse()));
+        let moved = &self.jac * &self.shift;
+        self.weighted_jac.gemm(1.0, &w, &self.jac, 0.0);
+        self.lin_matrix
+            .gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
+        self.lin_rhs
+            .gemv_tr(1.0, &self.jac, &(w * (r + moved) + b), 1.0);
     }
 
-    /// One iterated information update with the registration `reg` of a profile whose
-    /// nominal kinematics is `nominal`: θ̂ and Λ from the prior (the state before it) and
-    /// the new measurement.
-    fn update(&mut self, reg: &Registration, nominal: &Kinematics<'_>, time: f64) -> Result<()> {
-        let w = self.effective_information(reg);
-        // The prior of this update is the state before it, the object twist's information
-        // loosened by its random walk since the last update.
-        self.errors_prior.copy_from_slice(&self.errors);
-        self.delta.fill(0.0);
-        if let Some(t0) = self.updated_at {
-            self.object_walk((time - t0).max(0.0));
-        }
-        self.updated_at = Some(time);
-        for _ in 0..self.params.update_iterations {
-            let predicted = self.predict(nominal, true).map_err(|e| fail(time, e))?;
-            // r = log(H C⁻¹); r(θ + δ) ≈ r - J δ.
-            let r = log_small(&(reg.transform * predicted.inverse()));
+    /// Gauss-Newton on the prior, the closed keyframes (linearised at `linearised_at`) and
+    /// the open keyframe (exactly, at each iterate): `iterations` passes at most.
+    fn solve(&mut self, iterations: usize) -> Result<()> {
+        let Some(open) = self.open else {
+            return Ok(());
+        };
+        let (h, w, b) = open.measurement(&self.bias);
+        for _ in 0..iterations {
+            // The prior's and the closed keyframes' gradient at the iterate, from their
+            // quadratic models: -Λ₀ (θ ⊖ θ₀) and g_lin - A_lin (θ ⊖ θ_lin).
+            difference(&self.errors, &self.prior_errors, &mut self.shift);
+            self.rhs.gemv(-1.0, &self.prior_info, &self.shift, 0.0);
+            difference(&self.errors, &self.linearised_at, &mut self.shift);
+            self.rhs += &self.lin_rhs;
+            self.rhs.gemv(-1.0, &self.lin_matrix, &self.shift, 1.0);
+            self.work.copy_from(&self.prior_info);
+            self.work += &self.lin_matrix;
+            // The open keyframe: r = log(H C⁻¹), r(θ + δ) ≈ r - J δ.
+            let c = self.predict_placements(&open.nominal_object, true, Placements::Open);
+            let r = log_small(&(h * c.inverse()));
             self.weighted_jac.gemm(1.0, &w, &self.jac, 0.0);
-            // Λ = Λ_prior + Jᵀ W J; rhs = Jᵀ W r - Λ_prior (θ - θ_prior).
-            self.work.copy_from(&self.info);
             self.work.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
-            let wr = w * r;
-            self.rhs.gemv_tr(1.0, &self.jac, &wr, 0.0);
-            self.rhs.gemv(-1.0, &self.info, &self.delta, 1.0);
+            self.rhs.gemv_tr(1.0, &self.jac, &(w * r + b), 1.0);
+            self.info.copy_from(&self.work);
             let step = self.solve_work()?;
-            self.delta += &self.rhs;
             for (i, e) in self.errors.iter_mut().enumerate() {
-                let d = self.delta.fixed_rows::<6>(6 * i);
-                let step = Isometry3::new(
-                    Vector3::new(d[3], d[4], d[5]),
-                    Vector3::new(d[0], d[1], d[2]),
-                );
-                *e = self.errors_prior[i] * step;
+                let d = self.rhs.fixed_rows::<6>(6 * i).into_owned();
+                *e *= exp_small(&d);
             }
             if step < 1e-12 {
                 break;
             }
         }
-        // The posterior information at the last linearisation.
-        self.info.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
-        self.updated = true;
         Ok(())
+    }
+
+    /// [`Self::predict_chain`] at a keyframe's configuration.
+    fn predict_placements(
+        &mut self,
+        nominal_object: &Isometry3<f64>,
+        jacobian: bool,
+        which: Placements,
+    ) -> Isometry3<f64> {
+        // Taken out for the call (no allocation), put back after.
+        let (store, range) = match which {
+            Placements::Open => (std::mem::take(&mut self.open_placements), 0..self.bodies),
+            Placements::Closed(k) => (
+                std::mem::take(&mut self.placements),
+                k * self.bodies..(k + 1) * self.bodies,
+            ),
+        };
+        let c = self.predict_chain(store[range].iter().copied(), nominal_object, jacobian);
+        match which {
+            Placements::Open => self.open_placements = store,
+            Placements::Closed(_) => self.placements = store,
+        }
+        c
     }
 
     /// Solves `work · x = rhs` in place (x in `rhs`) by Cholesky, keeping the buffer; returns
@@ -695,6 +858,62 @@ impl CalibratingEstimator<'_> {
             }
         }
     }
+}
+
+/// Which keyframe's body placements.
+#[derive(Clone, Copy)]
+enum Placements {
+    Open,
+    Closed(usize),
+}
+
+/// The prior of a calibration from nothing: 2 mm / 1° (by default) per twist at the base
+/// and the joints, wider for the last, the object's mounting. A rotation about a joint's
+/// axis and a translation along it commute with the joint's motion: in the twist after the
+/// motion they equal the same in the twist before it, so they are held at zero there
+/// (σ = 1e-6): otherwise the estimate wanders along these exact redundancies, which only
+/// the prior bounds, and its linearisation with it.
+fn default_prior(p: &CalibrationParams, model: &Model, bodies: usize) -> DMatrix<f64> {
+    let dim = 6 * (model.nq() + 1);
+    let mut info = DMatrix::from_fn(dim, dim, |i, j| {
+        if i != j {
+            return 0.0;
+        }
+        let (rotation, translation) = if i / 6 == bodies {
+            (p.prior_object_rotation, p.prior_object_translation)
+        } else {
+            (p.prior_rotation, p.prior_translation)
+        };
+        let sd = if i % 6 < 3 { rotation } else { translation };
+        1.0 / (sd * sd)
+    });
+    let held = 1.0 / (1e-6f64 * 1e-6);
+    for (j, joint) in model.joints().iter().take(bodies).enumerate() {
+        let a = joint.axis();
+        let block = a * a.transpose() * held;
+        let o = 6 * (j + 1);
+        for start in [o, o + 3] {
+            let mut view = info.fixed_view_mut::<3, 3>(start, start);
+            view += block;
+        }
+    }
+    info
+}
+
+/// `out` = θ ⊖ θ₀: per twist the right difference log(E₀⁻¹ E) (first order).
+fn difference(errors: &[Isometry3<f64>], from: &[Isometry3<f64>], out: &mut DVector<f64>) {
+    for (i, (e, e0)) in errors.iter().zip(from).enumerate() {
+        out.fixed_rows_mut::<6>(6 * i)
+            .copy_from(&log_small(&(e0.inverse() * e)));
+    }
+}
+
+/// The small transform of a twist [ω; v] (the inverse of [`log_small`] to first order).
+fn exp_small(d: &Vector6<f64>) -> Isometry3<f64> {
+    Isometry3::new(
+        Vector3::new(d[3], d[4], d[5]),
+        Vector3::new(d[0], d[1], d[2]),
+    )
 }
 
 impl CalibratingEstimator<'_> {
@@ -777,8 +996,14 @@ impl Estimator for CalibratingEstimator<'_> {
         }
         .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
-        if locked && good {
-            self.update(&reg, m.nominal, m.time)?;
+        let consistent = !(locked && good) || {
+            let chi2 = self
+                .innovation_chi2(&reg, m.nominal, &predicted)
+                .map_err(|e| fail(m.time, e))?;
+            chi2 <= self.params.gate_chi2
+        };
+        if locked && good && consistent {
+            self.update(&reg, m.nominal, &predicted, m.time)?;
             self.misses = 0;
         } else if locked {
             self.misses += 1;
@@ -794,9 +1019,7 @@ impl Estimator for CalibratingEstimator<'_> {
             }
             let converged = reg.status == scanservo_icp::Status::Converged;
             if converged && reg.rms < self.params.lock_rms {
-                // A lock-on counts in full, wherever the last registration was.
-                self.last_centroid = None;
-                self.update(&reg, m.nominal, m.time)?;
+                self.update(&reg, m.nominal, &predicted, m.time)?;
                 self.locked_at.get_or_insert(m.time);
                 self.tracking = true;
                 self.misses = 0;
@@ -866,7 +1089,8 @@ mod tests {
     use crate::scenario::Scenario;
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
-    /// one twist for the base and one per joint.
+    /// one twist for the base and one per joint; a rotation about a joint's axis and a
+    /// translation along it are held in the twist after its motion.
     #[test]
     fn nothing_is_identified_before_a_registration() {
         let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
@@ -882,9 +1106,15 @@ mod tests {
             } else {
                 (p.prior_rotation, p.prior_translation)
             };
+            // The iiwa's axes are the joint frames' z.
+            let held = i > 0 && scene.nominal.joints()[i - 1].axis().z.abs() == 1.0;
             for (k, got) in s.iter().enumerate() {
                 let want = if k < 3 { r } else { v };
-                assert!((got - want).abs() < 1e-12 * want, "twist {i}[{k}]: {got}");
+                if held && k % 3 == 2 {
+                    assert!(*got < 1.001e-6, "twist {i}[{k}]: {got}");
+                } else {
+                    assert!((got - want).abs() < 1e-9 * want, "twist {i}[{k}]: {got}");
+                }
             }
         }
     }

@@ -356,7 +356,8 @@ impl Scenario {
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
         self.estimator.calibration.validate()?;
-        if !self.estimator.start_from.is_empty() && self.estimator.kind != EstimatorKind::Calibrating
+        if !self.estimator.start_from.is_empty()
+            && self.estimator.kind != EstimatorKind::Calibrating
         {
             return bad(
                 "estimator.start_from",
