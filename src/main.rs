@@ -29,7 +29,7 @@ enum Command {
         /// Scenario TOML (keys on top of the preset; see `scanservo config`).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Preset: estimation, no-estimation, pd, ideal, noise-only, model-error-only.
+        /// Preset: estimation, no-estimation, pd, ideal, noise-only, model-error-only, precision.
         #[arg(long, default_value = "estimation")]
         preset: String,
         /// Output directory.

@@ -1,19 +1,28 @@
-//! The calibrating estimator (`[estimator] kind = "calibrating"`) in the closed loop: on the
-//! thesis's scenario it is ten times as accurate as the thesis's estimator (0.51 mm /
-//! 0.57 deg) for every noise seed tried, and it locks on at once from random model errors
-//! of Table 5.1's size that keep the thesis's estimator from locking on for seconds.
+//! The calibrating estimator (`[estimator] kind = "calibrating"`, preset `precision`) in the
+//! closed loop: on the
+//! thesis's scenario it is twenty times as accurate as the thesis's estimator (0.51 mm /
+//! 0.57 deg) for every noise seed tried, it locks on at once from random model errors of
+//! Table 5.1's size that keep the thesis's estimator from locking on for seconds, its model
+//! learnt from noise-free profiles reproduces the true correction over the whole course,
+//! and a later run starts from what it learnt.
 
-use scanservo::sim::{Scenario, Scene, simulate};
+use scanservo::sim::{CalibratingEstimator, RunResult, Scenario, Scene, simulate};
 
-/// The bundled example the README runs.
-const CALIBRATING: &str = include_str!("../examples/calibrating.toml");
-
-fn max_total(extra: &str) -> (f64, f64, f64) {
-    // `extra` first: top-level keys, or tables of their own.
-    let scenario = Scenario::from_toml(&format!("{extra}\n{CALIBRATING}"), "estimation").unwrap();
+fn run(extra: &str) -> RunResult {
+    let scenario = Scenario::from_toml(extra, "precision").unwrap();
     let run = simulate(&Scene::new(&scenario).unwrap(), |_| true);
     assert!(run.error.is_none(), "{:?}", run.error);
-    let s = run.summary;
+    run
+}
+
+fn max_total(extra: &str) -> (f64, f64, f64) {
+    let s = run(extra).summary;
+    // Locked on (within 1 mm from then on) before the path starts at T_init = 1 s.
+    assert!(
+        s.lock_time_s.is_some_and(|t| t < 1.0),
+        "{:?}",
+        s.lock_time_s
+    );
     (
         s.max_total_error_mm,
         s.max_total_error_deg,
@@ -22,13 +31,80 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 }
 
 #[test]
-fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
-    // Seeds 1-5 gave 0.040-0.061 mm and 0.057-0.152 deg (docs/estimation.md): two here.
+fn is_twenty_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
+    // Seeds 1-5 gave 0.018-0.028 mm and 0.039-0.054 deg (docs/estimation.md): two here.
     for seed in [2, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
-        assert!(mm < 0.1 && deg < 0.25, "seed {seed}: {mm} mm, {deg} deg");
+        assert!(mm < 0.05 && deg < 0.075, "seed {seed}: {mm} mm, {deg} deg");
     }
+}
+
+/// Noise-free profiles: the final model predicts the real contact frame at every recorded
+/// configuration of the run to 10 µm (it gave 0.2 µm / 0.0001 deg), and the report has the
+/// identified twists, their spread and the truth, one per joint and the base.
+#[test]
+fn noise_free_calibration_reproduces_the_true_correction_over_the_course() {
+    let run = run("[loop]\nnoise = false\n");
+    let c = run
+        .summary
+        .calibration
+        .expect("the calibrating estimator reports");
+    assert!(
+        c.course_error_mm < 0.01 && c.course_error_deg < 0.01,
+        "{} mm, {} deg",
+        c.course_error_mm,
+        c.course_error_deg
+    );
+    assert_eq!(c.locked_at_s, Some(0.0));
+    assert_eq!((c.twists.len(), c.sd.len(), c.truth.len()), (8, 8, 8));
+    // The truth has the thesis's errors (2.25): 2 mm d_y at each joint.
+    assert!(
+        c.truth
+            .iter()
+            .any(|t| t[3..].iter().any(|v| v.abs() > 1e-3))
+    );
+    assert!(run.calibration.is_some());
+}
+
+/// A run writes its calibration, a later one starts from it: the starting model is the
+/// learnt one. Files that do not fit are errors naming the key.
+#[test]
+fn a_later_run_starts_from_the_calibration() {
+    let short = "[trajectory]\nlength = 0.02\n";
+    let first = run(short);
+    let calibration = first.calibration.expect("written");
+    let dir = std::env::temp_dir().join(format!("scanservo-calibration-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("calibration.json");
+    std::fs::write(&path, serde_json::to_string(&calibration).unwrap()).unwrap();
+    let start = format!("[estimator]\nstart_from = {:?}\n", path.to_str().unwrap());
+    let later = Scenario::from_toml(&format!("{short}\n{start}"), "precision").unwrap();
+    let scene = Scene::new(&later).unwrap();
+    let (twists, _) = CalibratingEstimator::new(&scene).identified();
+    for (got, want) in twists.iter().zip(&calibration.twists) {
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+    }
+    let again = simulate(&scene, |_| true);
+    assert!(again.error.is_none(), "{:?}", again.error);
+    // Wrong sizes and missing files.
+    let mut wrong = calibration.clone();
+    wrong.twists.pop();
+    std::fs::write(&path, serde_json::to_string(&wrong).unwrap()).unwrap();
+    let err = Scene::new(&later)
+        .err()
+        .expect("7 twists for 8")
+        .to_string();
+    assert!(
+        err.contains("estimator.start_from") && err.contains("error twists"),
+        "{err}"
+    );
+    std::fs::remove_file(&path).unwrap();
+    let err = Scene::new(&later).err().expect("no file").to_string();
+    assert!(err.contains("estimator.start_from"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// Model errors drawn uniformly in ±2 mm and ±1 deg per joint (Python's
@@ -56,6 +132,6 @@ fn locks_on_from_random_model_errors_the_thesis_estimator_misses() {
             "[robot]\nmodel_error_d_y = {d_y}\nmodel_error_q_deg = {q_deg}\n"
         ));
         assert!(model > 10.0, "{model} mm");
-        assert!(mm < 1.0 && deg < 1.0, "{mm} mm, {deg} deg");
+        assert!(mm < 0.1 && deg < 0.1, "{mm} mm, {deg} deg");
     }
 }

@@ -28,7 +28,7 @@
 use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6xX, Point3};
-use nalgebra::{Vector3, Vector6};
+use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use scanservo_control::{FilteredPose, Trajectory};
 use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
 use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
@@ -91,9 +91,10 @@ pub struct CalibrationParams {
     pub correlation_length: f64,
     /// A registration whose χ² against the prediction (its own covariance and the
     /// prediction's, six degrees of freedom) exceeds this is not used, and counts as a
-    /// failure. The registrations' covariances are somewhat optimistic (a median χ² near 7
-    /// against the truth where 5.3 is expected), a wrong minimum is in the thousands.
-    /// Default 100.
+    /// failure: against gross outliers (a profile slid to a wrong minimum within the gates
+    /// (3.21)). The covariances are optimistic (a registration's median χ² against the truth
+    /// is near 7 where 5.3 is expected, and the prediction's spread assumes the bias floor),
+    /// so a tight gate rejects good registrations of noise-free profiles. Default 1000.
     pub gate_chi2: f64,
     /// How far the model may move a registration to its keyframe's configuration, the
     /// predicted change of the correction between the two (m; a rotation counts by its
@@ -102,8 +103,12 @@ pub struct CalibrationParams {
     pub max_transport: f64,
     /// The closed keyframes' normal equations are kept at one linearisation point and
     /// rebuilt at the estimate when it has moved from there by more than this (largest
-    /// entry of the difference, rad or m). Default 1e-2.
+    /// entry of the difference, rad or m). Default 1e-3.
     pub relinearise_after: f64,
+    /// A change of the estimate reaches the output with this time constant (s): a step of
+    /// the correction where θ̂ changed would be a step of the controller's target. 0: at
+    /// once. Default 0.02.
+    pub output_time_constant: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
     pub lose_lock_after: usize,
@@ -124,9 +129,10 @@ impl Default for CalibrationParams {
             acquisition_prior: 1e-3,
             update_iterations: 3,
             lose_lock_after: 40,
-            gate_chi2: 100.0,
+            gate_chi2: 1000.0,
             max_transport: 2e-5,
-            relinearise_after: 1e-2,
+            relinearise_after: 1e-3,
+            output_time_constant: 0.02,
             object_drift_translation: 1e-5,
             object_drift_rotation: 1e-5,
             bias_sigma_translation: 5e-6,
@@ -181,6 +187,12 @@ impl CalibrationParams {
         if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return Err(SimError::Config(format!(
                 "`{key}` = {v}: must be positive and finite"
+            )));
+        }
+        let tau = self.output_time_constant;
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(SimError::Config(format!(
+                "`estimator.output_time_constant` = {tau}: must be finite and at least 0"
             )));
         }
         for (key, v) in [
@@ -462,8 +474,10 @@ pub struct CalibratingEstimator<'s> {
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
     misses: usize,
-    /// The last output and its time, for the rates; whether θ̂ changed since.
+    /// The model's last prediction and its time, for the rates; whether θ̂ changed since;
+    /// the part of a change of θ̂ not yet blended into the output (a left twist).
     last: Option<(f64, Isometry3<f64>)>,
+    offset: Vector6<f64>,
     rates: (Vector3<f64>, Vector3<f64>),
     updated: bool,
 }
@@ -539,6 +553,7 @@ impl<'s> CalibratingEstimator<'s> {
             attempts: 0,
             misses: 0,
             last: None,
+            offset: Vector6::zeros(),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
         }
@@ -1056,27 +1071,45 @@ impl Estimator for CalibratingEstimator<'_> {
         }
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
         // state checks end the run with the culprit.
-        let pose = match self.predict(nominal, false) {
+        let model = match self.predict(nominal, false) {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
-        // Rates of C(q(t); θ̂) at fixed θ̂; across an update the last rates are kept.
-        if let Some((t0, p0)) = self.last
-            && !self.updated
+        if let Some((t0, m0)) = self.last
             && time > t0
         {
             let dt = time - t0;
-            let velocity = (pose.translation.vector - p0.translation.vector) / dt;
-            let angular = (pose.rotation * p0.rotation.inverse()).scaled_axis() / dt;
-            self.rates = (velocity, angular);
+            if self.updated {
+                // θ̂ changed: the output continues from where the old model would be now
+                // (its last pose moved by its rates), the step is blended in.
+                let (v, w) = self.rates;
+                let old_here = Isometry3::from_parts(
+                    (m0.translation.vector + v * dt).into(),
+                    UnitQuaternion::from_scaled_axis(w * dt) * m0.rotation,
+                );
+                self.offset = log_small(&(exp_small(&self.offset) * old_here * model.inverse()));
+            } else {
+                // Rates of C(q(t); θ̂) at fixed θ̂.
+                let velocity = (model.translation.vector - m0.translation.vector) / dt;
+                let angular = (model.rotation * m0.rotation.inverse()).scaled_axis() / dt;
+                self.rates = (velocity, angular);
+            }
+            let tau = self.params.output_time_constant;
+            self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
         }
+        let pose = exp_small(&self.offset) * model;
+        let decay = if self.params.output_time_constant > 0.0 {
+            -self.offset / self.params.output_time_constant
+        } else {
+            Vector6::zeros()
+        };
         self.updated = false;
-        self.last = Some((time, pose));
+        self.last = Some((time, model));
         Estimate {
             correction: FilteredPose {
                 pose,
-                velocity: self.rates.0,
-                angular_velocity: self.rates.1,
+                velocity: self.rates.0 + decay.fixed_rows::<3>(3),
+                angular_velocity: self.rates.1 + decay.fixed_rows::<3>(0),
             },
             covariance: None,
         }

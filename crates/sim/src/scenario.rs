@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use scanservo_control::{ControllerParams, PoseFilterParams, TrajectoryParams};
-use scanservo_icp::IcpParams;
+use scanservo_icp::{IcpParams, Variant};
 use scanservo_scanner::{ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
@@ -279,18 +279,21 @@ pub struct Scenario {
 }
 
 /// The presets of the thesis's chapter 5.
-pub const PRESETS: [&str; 6] = [
+pub const PRESETS: [&str; 7] = [
     "estimation",
     "no-estimation",
     "pd",
     "ideal",
     "noise-only",
     "model-error-only",
+    "precision",
 ];
 
 impl Scenario {
     /// A preset: `estimation` (§5.3), `no-estimation` (§5.2), `pd` (§5.4, PD without
-    /// estimation), `ideal` (§5.5.1), `noise-only` (§5.5.2), `model-error-only` (§5.5.3).
+    /// estimation), `ideal` (§5.5.1), `noise-only` (§5.5.2), `model-error-only` (§5.5.3);
+    /// ours: `precision`, the thesis's scenario with the calibrating estimator
+    /// (docs/estimation.md).
     pub fn preset(name: &str) -> Result<Self> {
         let mut s = Self {
             preset: name.to_string(),
@@ -313,6 +316,23 @@ impl Scenario {
             }
             "noise-only" => s.run.model_error = false,
             "model-error-only" => s.run.noise = false,
+            "precision" => {
+                s.estimator.kind = EstimatorKind::Calibrating;
+                // Exact correspondences, no prior toward the prediction (it would bias each
+                // registration), tolerances below the noise, (3.21) gates on the deviation
+                // from the prediction, a profile every 5 ms.
+                s.icp = IcpParams {
+                    variant: Variant::RefinedPointToPlane,
+                    prior: 0.0,
+                    max_iterations: 10,
+                    min_step_translation: 1e-7,
+                    min_step_rotation: 1e-6,
+                    max_translation: 2e-3,
+                    max_rotation: 0.05,
+                    ..s.icp
+                };
+                s.run.scan_period = 0.005;
+            }
             _ => {
                 return Err(SimError::Config(format!(
                     "unknown preset `{name}`; one of {}",

@@ -15,7 +15,9 @@ Array = npt.NDArray[np.float64]
 Tessellation = Literal["geodesic", "cube_sphere"]
 Variant = Literal["approx_point_to_plane", "exact_point_to_plane", "exact_point_to_point", "refined_point_to_plane"]
 Status = Literal["converged", "max_iterations", "rejected_translation", "rejected_rotation", "too_few_points", "degenerate"]
-Preset = Literal["estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only"]
+Preset = Literal[
+    "estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only", "precision"
+]
 
 __version__: str
 """The version of the Rust crates this module was built from."""
