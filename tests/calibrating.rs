@@ -32,11 +32,11 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 
 #[test]
 fn is_twenty_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
-    // Seeds 1-5 gave 0.018-0.028 mm and 0.039-0.054 deg (docs/estimation.md): two here.
+    // Seeds 1-3 gave 0.015-0.018 mm and 0.043-0.047 deg (docs/estimation.md): two here.
     for seed in [2, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
-        assert!(mm < 0.05 && deg < 0.075, "seed {seed}: {mm} mm, {deg} deg");
+        assert!(mm < 0.05 && deg < 0.06, "seed {seed}: {mm} mm, {deg} deg");
     }
 }
 

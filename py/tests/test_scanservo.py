@@ -349,3 +349,16 @@ def test_a_run_that_stops_early_raises_with_what_ran():
     assert 0.0 < r.summary["sim_time_s"] < 0.5
     assert r.summary["controller_steps"] == round(r.summary["sim_time_s"] / 125e-6)
     assert len(r.time) == r.q.shape[0] > 0 and r.q.shape[1] == 7
+
+
+def test_the_precision_preset_reports_what_it_learnt():
+    short = {"trajectory": {"length": 0.01}, "loop": {"settle_time": 0.1, "scan_period": 0.005}}
+    r = scanservo.simulate(short, preset="precision")
+    s = r.summary
+    assert s["lock_time_s"] is not None and s["lock_time_s"] < 1.0
+    c = s["calibration"]
+    assert c["locked_at_s"] == 0.0
+    assert len(c["twists"]) == len(c["sd"]) == len(c["truth"]) == 8
+    # The real arm's model error is 14 mm; the learnt model predicts it within 0.1 mm.
+    assert s["max_model_error_mm"] > 10.0 and c["course_error_mm"] < 0.1
+    assert scanservo.simulate(short, preset="estimation").summary["calibration"] is None

@@ -320,7 +320,7 @@ impl Scenario {
                 s.estimator.kind = EstimatorKind::Calibrating;
                 // Exact correspondences, no prior toward the prediction (it would bias each
                 // registration), tolerances below the noise, (3.21) gates on the deviation
-                // from the prediction, a profile every 5 ms.
+                // from the prediction, a profile every millisecond.
                 s.icp = IcpParams {
                     variant: Variant::RefinedPointToPlane,
                     prior: 0.0,
@@ -331,7 +331,7 @@ impl Scenario {
                     max_rotation: 0.05,
                     ..s.icp
                 };
-                s.run.scan_period = 0.005;
+                s.run.scan_period = 0.001;
             }
             _ => {
                 return Err(SimError::Config(format!(

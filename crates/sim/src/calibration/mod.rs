@@ -11,14 +11,13 @@
 //! The correction of the object pose (3.6) at q is `C(q; θ) = (X_θ O)⁻¹ (X_nom O)`, O the
 //! object on the flange. A registration H of a profile captured at q measures C(q; θ_true),
 //! with the information of the ICP's normal matrix (3.15) over the squared residual:
-//! directions a profile constrains weakly count little, well-constrained ones at once. As
-//! registrations of the same patch share a bias, each counts by the new surface it shows
-//! (its displacement over a correlation length) and no more than a bias floor allows. Each
-//! registration updates θ by an iterated extended information filter (Gauss-Newton on the
-//! information so far and the new measurement, the error state on the right of each
-//! twist); the last twist, the q-independent part, walks randomly. The estimate of every
-//! controller period is C(q; θ̂) of that period's joint readings, so it does not lag the
-//! moving arm.
+//! directions a profile constrains weakly count little, well-constrained ones at once.
+//! Registrations of the same patch share a bias, so they are merged into keyframes (one
+//! per correlation length of the course), each capped by a bias floor. θ̂ is the
+//! Gauss-Newton solution over the prior and every keyframe, the closed ones relinearised
+//! when the estimate has moved (a recursive filter that kept each measurement's
+//! linearisation turned inconsistent: docs/estimation.md). The estimate of every controller
+//! period is C(q; θ̂) of that period's joint readings, so it does not lag the moving arm.
 //!
 //! Acquisition: until a registration locks on, profiles are registered with many
 //! iterations, wide gates (a real arm may be 25 mm and 3° off) and starting hypotheses
@@ -27,13 +26,21 @@
 
 use std::time::Instant;
 
-use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix3, Matrix6, Matrix6xX, Point3};
+use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use scanservo_control::{FilteredPose, Trajectory};
 use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
 use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
 use scanservo_kinematics::{forward_kinematics, to_isometry};
-use serde::{Deserialize, Serialize};
+
+mod params;
+mod twist;
+
+pub use params::{Calibration, CalibrationParams, CalibrationReport};
+use twist::{
+    adjoint, difference, exp_small, information_at_origin, log_small, transform_of, true_twists,
+    twist_of,
+};
 
 use crate::error::{Result, SimError};
 use crate::estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement};
@@ -41,340 +48,9 @@ use crate::metrics::frame_error;
 use crate::recorder::Recording;
 use crate::sim::{Scene, fail};
 
-/// Settings of the [`CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CalibrationParams {
-    /// Prior standard deviation of the translation of the error twists at the base and the
-    /// joints (m). Default 2e-3.
-    pub prior_translation: f64,
-    /// Prior standard deviation of their rotation (rad). Default 1 deg.
-    pub prior_rotation: f64,
-    /// Prior standard deviation of the translation of the last twist, after the flange's
-    /// joint: a constant correction of the object pose (mounting, tool), where the part of
-    /// the error that does not change with q goes (m). Default 0.05.
-    pub prior_object_translation: f64,
-    /// Its rotation (rad). Default 10 deg.
-    pub prior_object_rotation: f64,
-    /// Floor of a registration's residual standard deviation when weighting it (m), so a
-    /// noise-free profile does not count infinitely. Default 5e-6.
-    pub min_sigma: f64,
-    /// A registration locks on when it converged with an RMS residual below this (m): about
-    /// three times the scanner's noise (σ = 65 µm gives an RMS near 51 µm), so a profile
-    /// that slid to a wrong minimum (RMS of 0.2 mm and more) does not. Default 1.5e-4.
-    pub lock_rms: f64,
-    /// ICP iterations before lock-on. Default 100.
-    pub acquisition_iterations: usize,
-    /// Translation gate (3.21) before lock-on (m). Default 0.1.
-    pub acquisition_max_translation: f64,
-    /// Rotation gate (3.21) before lock-on (rad). Default π (none): from a large offset the
-    /// iteration passes rotations far beyond the answer on its way (the thesis's 5° gate
-    /// rejects those runs); the lock-on test judges the result instead.
-    pub acquisition_max_rotation: f64,
-    /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
-    pub acquisition_prior: f64,
-    /// Gauss-Newton passes of one update. Default 3.
-    pub update_iterations: usize,
-    /// A random walk of the last (object) twist, per square root of time: what slowly
-    /// changes and the joint model does not explain, and a finite memory for the part of
-    /// the correction that does not vary with q: translation (m/√s). Default 1e-5.
-    pub object_drift_translation: f64,
-    /// Rotation (rad/√s). Default 1e-5.
-    pub object_drift_rotation: f64,
-    /// A bias every registration of the same patch shares (mesh faceting, correspondence
-    /// approximations): translation (m). Default 5e-6.
-    pub bias_sigma_translation: f64,
-    /// Rotation (rad). Default 1e-4.
-    pub bias_sigma_rotation: f64,
-    /// How far a profile must move across the part to be a new, independent measurement
-    /// (m); nearer ones count in proportion. Default 1e-3.
-    pub correlation_length: f64,
-    /// A registration whose χ² against the prediction (its own covariance and the
-    /// prediction's, six degrees of freedom) exceeds this is not used, and counts as a
-    /// failure: against gross outliers (a profile slid to a wrong minimum within the gates
-    /// (3.21)). The covariances are optimistic (a registration's median χ² against the truth
-    /// is near 7 where 5.3 is expected, and the prediction's spread assumes the bias floor),
-    /// so a tight gate rejects good registrations of noise-free profiles. Default 1000.
-    pub gate_chi2: f64,
-    /// How far the model may move a registration to its keyframe's configuration, the
-    /// predicted change of the correction between the two (m; a rotation counts by its
-    /// effect over `correlation_length`). Default 2e-5: the model's error on such a move is
-    /// far below the bias floor.
-    pub max_transport: f64,
-    /// The closed keyframes' normal equations are kept at one linearisation point and
-    /// rebuilt at the estimate when it has moved from there by more than this (largest
-    /// entry of the difference, rad or m). Default 1e-3.
-    pub relinearise_after: f64,
-    /// A change of the estimate reaches the output with this time constant (s): a step of
-    /// the correction where θ̂ changed would be a step of the controller's target. 0: at
-    /// once. Default 0.02.
-    pub output_time_constant: f64,
-    /// After this many registrations in a row without an estimate the lock is lost and
-    /// acquisition starts again. Default 40.
-    pub lose_lock_after: usize,
-}
-
-impl Default for CalibrationParams {
-    fn default() -> Self {
-        Self {
-            prior_translation: 2e-3,
-            prior_rotation: 1f64.to_radians(),
-            prior_object_translation: 0.05,
-            prior_object_rotation: 10f64.to_radians(),
-            min_sigma: 5e-6,
-            lock_rms: 1.5e-4,
-            acquisition_iterations: 100,
-            acquisition_max_translation: 0.1,
-            acquisition_max_rotation: std::f64::consts::PI,
-            acquisition_prior: 1e-3,
-            update_iterations: 3,
-            lose_lock_after: 40,
-            gate_chi2: 1000.0,
-            max_transport: 2e-5,
-            relinearise_after: 1e-3,
-            output_time_constant: 0.02,
-            object_drift_translation: 1e-5,
-            object_drift_rotation: 1e-5,
-            bias_sigma_translation: 5e-6,
-            bias_sigma_rotation: 1e-4,
-            correlation_length: 1e-3,
-        }
-    }
-}
-
-impl CalibrationParams {
-    /// Checks every field; the error names the key.
-    pub fn validate(&self) -> Result<()> {
-        let positive = [
-            ("estimator.prior_translation", self.prior_translation),
-            ("estimator.prior_rotation", self.prior_rotation),
-            (
-                "estimator.prior_object_translation",
-                self.prior_object_translation,
-            ),
-            (
-                "estimator.prior_object_rotation",
-                self.prior_object_rotation,
-            ),
-            ("estimator.min_sigma", self.min_sigma),
-            (
-                "estimator.object_drift_translation",
-                self.object_drift_translation,
-            ),
-            (
-                "estimator.object_drift_rotation",
-                self.object_drift_rotation,
-            ),
-            (
-                "estimator.bias_sigma_translation",
-                self.bias_sigma_translation,
-            ),
-            ("estimator.bias_sigma_rotation", self.bias_sigma_rotation),
-            ("estimator.correlation_length", self.correlation_length),
-            ("estimator.lock_rms", self.lock_rms),
-            ("estimator.gate_chi2", self.gate_chi2),
-            ("estimator.max_transport", self.max_transport),
-            ("estimator.relinearise_after", self.relinearise_after),
-            (
-                "estimator.acquisition_max_translation",
-                self.acquisition_max_translation,
-            ),
-            (
-                "estimator.acquisition_max_rotation",
-                self.acquisition_max_rotation,
-            ),
-        ];
-        if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return Err(SimError::Config(format!(
-                "`{key}` = {v}: must be positive and finite"
-            )));
-        }
-        let tau = self.output_time_constant;
-        if !(tau.is_finite() && tau >= 0.0) {
-            return Err(SimError::Config(format!(
-                "`estimator.output_time_constant` = {tau}: must be finite and at least 0"
-            )));
-        }
-        for (key, v) in [
-            (
-                "estimator.acquisition_iterations",
-                self.acquisition_iterations,
-            ),
-            ("estimator.update_iterations", self.update_iterations),
-            ("estimator.lose_lock_after", self.lose_lock_after),
-        ] {
-            if v == 0 {
-                return Err(SimError::Config(format!("`{key}`: must be at least 1")));
-            }
-        }
-        Ok(())
-    }
-}
-
-/// A calibrated arm: what a run writes to `calibration.json` and `[estimator] start_from`
-/// reads, so a later run starts from what an earlier one learnt.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Calibration {
-    /// The error twists `[ωx, ωy, ωz, vx, vy, vz]` (rotation vector in rad, translation in
-    /// m): after the base, then after each joint's motion up to the flange; the last also
-    /// holds the object's mounting error.
-    pub twists: Vec<[f64; 6]>,
-    /// The information matrix of the error state (a twist applied on the right of each
-    /// error), row by row, 6 per twist.
-    pub information: Vec<Vec<f64>>,
-}
-
-impl Calibration {
-    /// Reads a `calibration.json`; the error names the file.
-    pub fn load(path: &str) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))?;
-        serde_json::from_str(&text)
-            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
-    }
-
-    /// Checks that it fits an arm with `twists` error twists: the sizes, finite values, a
-    /// symmetric positive definite information matrix.
-    pub fn check(&self, twists: usize) -> Result<()> {
-        let bad = |why: String| Err(SimError::Config(format!("`estimator.start_from`: {why}")));
-        let dim = 6 * twists;
-        if self.twists.len() != twists {
-            return bad(format!(
-                "{} error twists, the arm has {twists} (the base and each joint)",
-                self.twists.len()
-            ));
-        }
-        if self.information.len() != dim || self.information.iter().any(|r| r.len() != dim) {
-            return bad(format!("the information matrix must be {dim} x {dim}"));
-        }
-        if let Some(i) = self
-            .twists
-            .iter()
-            .position(|t| !t.iter().all(|v| v.is_finite()))
-        {
-            return bad(format!("error twist {i} is not finite"));
-        }
-        let m = self.information_matrix();
-        if !m.iter().all(|v| v.is_finite()) {
-            return bad("the information matrix is not finite".into());
-        }
-        let asym = (&m - m.transpose()).amax();
-        if asym > 1e-9 * m.amax() {
-            return bad("the information matrix is not symmetric".into());
-        }
-        if Cholesky::new(m).is_none() {
-            return bad("the information matrix is not positive definite".into());
-        }
-        Ok(())
-    }
-
-    fn information_matrix(&self) -> DMatrix<f64> {
-        let dim = self.information.len();
-        DMatrix::from_fn(dim, dim, |i, j| self.information[i][j])
-    }
-}
-
-/// What the calibrating estimator identified (`summary.json`'s `calibration`).
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct CalibrationReport {
-    /// When the estimator locked on (s).
-    pub locked_at_s: Option<f64>,
-    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
-    /// [`Calibration`].
-    pub twists: Vec<[f64; 6]>,
-    /// Their standard deviations (the prior's where the course says nothing).
-    pub sd: Vec<[f64; 6]>,
-    /// The real arm's error in the same form (simulation only). Most combinations of the
-    /// twists are redundant along one course, so the identified twists may differ from
-    /// these and still predict the same correction: the course errors below are what
-    /// counts.
-    pub truth: Vec<[f64; 6]>,
-    /// The largest error of the real contact frame as the final model predicts it from the
-    /// joint readings, over the recorded samples of the run (mm): whether the identified
-    /// model reproduces the true correction over the whole course, not only where the arm
-    /// is now.
-    pub course_error_mm: f64,
-    /// The same, rotation (deg).
-    pub course_error_deg: f64,
-}
-
-/// The twist `[ω; v]` of an error transform, as the calibration stores it.
-fn twist_of(e: &Isometry3<f64>) -> [f64; 6] {
-    let w = e.rotation.scaled_axis();
-    let v = e.translation.vector;
-    [w.x, w.y, w.z, v.x, v.y, v.z]
-}
-
-/// The error transform of a stored twist.
-fn transform_of(t: &[f64; 6]) -> Isometry3<f64> {
-    Isometry3::new(
-        Vector3::new(t[3], t[4], t[5]),
-        Vector3::new(t[0], t[1], t[2]),
-    )
-}
-
 /// A part's error after the run.
 fn setup(e: impl std::fmt::Display) -> SimError {
     SimError::Setup(e.to_string())
-}
-
-/// The error twists that turn `nominal` into `real` (kinematic errors of the joints'
-/// placements and offsets), for the first `bodies` joints: a placement error of joint j
-/// goes to the twist before it, `P'ⱼ Pⱼ⁻¹`, an offset δⱼ to the twist after its motion,
-/// `Mⱼ(δⱼ)`.
-fn true_twists(nominal: &Model, real: &Model, bodies: usize) -> Vec<[f64; 6]> {
-    let (jn, jr) = (nominal.joints(), real.joints());
-    let placement_error = |j: usize| {
-        if j < bodies {
-            to_isometry(&jr[j].placement) * to_isometry(&jn[j].placement).inverse()
-        } else {
-            Isometry3::identity()
-        }
-    };
-    let motion = |j: usize| {
-        // transform(q) = placement · motion(q + offset): the motion by δ alone.
-        let delta = jr[j].q_offset - jn[j].q_offset;
-        to_isometry(&jn[j].placement).inverse()
-            * to_isometry(&jn[j].transform(delta - jn[j].q_offset))
-    };
-    std::iter::once(placement_error(0))
-        .chain((0..bodies).map(|j| motion(j) * placement_error(j + 1)))
-        .map(|e| twist_of(&e))
-        .collect()
-}
-
-/// The skew matrix [a]× with [a]× b = a × b.
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
-}
-
-/// The adjoint of `t` on twists [ω; v]: [R ω; p × R ω + R v].
-fn adjoint(t: &Isometry3<f64>) -> Matrix6<f64> {
-    let r = t.rotation.to_rotation_matrix().into_inner();
-    let p = skew(&t.translation.vector) * r;
-    let mut ad = Matrix6::zeros();
-    ad.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    ad.fixed_view_mut::<3, 3>(3, 0).copy_from(&p);
-    ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
-    ad
-}
-
-/// The twist [ω; v] of a small transform (first order: `p ↦ p + ω × p + v`).
-fn log_small(t: &Isometry3<f64>) -> Vector6<f64> {
-    let w = t.rotation.scaled_axis();
-    let v = t.translation.vector;
-    Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z)
-}
-
-/// The registration's information about a left correction of its transform, as a twist
-/// about the origin: the ICP's chart turns about the centroid c, `v = t + c × ω`.
-fn information_at_origin(reg: &Registration, sigma: f64) -> Matrix6<f64> {
-    let mut m_inv = Matrix6::identity();
-    m_inv
-        .fixed_view_mut::<3, 3>(3, 0)
-        .copy_from(&(-skew(&reg.centroid.coords)));
-    m_inv.transpose() * reg.normal_matrix * m_inv / (sigma * sigma)
 }
 
 /// A patch of the part: the registrations of one stretch of the course shorter than the
@@ -913,22 +589,6 @@ fn default_prior(p: &CalibrationParams, model: &Model, bodies: usize) -> DMatrix
         }
     }
     info
-}
-
-/// `out` = θ ⊖ θ₀: per twist the right difference log(E₀⁻¹ E) (first order).
-fn difference(errors: &[Isometry3<f64>], from: &[Isometry3<f64>], out: &mut DVector<f64>) {
-    for (i, (e, e0)) in errors.iter().zip(from).enumerate() {
-        out.fixed_rows_mut::<6>(6 * i)
-            .copy_from(&log_small(&(e0.inverse() * e)));
-    }
-}
-
-/// The small transform of a twist [ω; v] (the inverse of [`log_small`] to first order).
-fn exp_small(d: &Vector6<f64>) -> Isometry3<f64> {
-    Isometry3::new(
-        Vector3::new(d[3], d[4], d[5]),
-        Vector3::new(d[0], d[1], d[2]),
-    )
 }
 
 impl CalibratingEstimator<'_> {

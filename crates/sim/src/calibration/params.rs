@@ -1,0 +1,249 @@
+//! The settings of the calibrating estimator, the calibration it writes and reads, and the
+//! report of what it identified.
+
+use nalgebra::{Cholesky, DMatrix};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+
+/// Settings of the [`super::CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationParams {
+    /// Prior standard deviation of the translation of the error twists at the base and the
+    /// joints (m). Default 2e-3.
+    pub prior_translation: f64,
+    /// Prior standard deviation of their rotation (rad). Default 1 deg.
+    pub prior_rotation: f64,
+    /// Prior standard deviation of the translation of the last twist, after the flange's
+    /// joint: a constant correction of the object pose (mounting, tool), where the part of
+    /// the error that does not change with q goes (m). Default 0.05.
+    pub prior_object_translation: f64,
+    /// Its rotation (rad). Default 10 deg.
+    pub prior_object_rotation: f64,
+    /// Floor of a registration's residual standard deviation when weighting it (m), so a
+    /// noise-free profile does not count infinitely. Default 5e-6.
+    pub min_sigma: f64,
+    /// A registration locks on when it converged with an RMS residual below this (m): about
+    /// three times the scanner's noise (σ = 65 µm gives an RMS near 51 µm), so a profile
+    /// that slid to a wrong minimum (RMS of 0.2 mm and more) does not. Default 1.5e-4.
+    pub lock_rms: f64,
+    /// ICP iterations before lock-on. Default 100.
+    pub acquisition_iterations: usize,
+    /// Translation gate (3.21) before lock-on (m). Default 0.1.
+    pub acquisition_max_translation: f64,
+    /// Rotation gate (3.21) before lock-on (rad). Default π (none): from a large offset the
+    /// iteration passes rotations far beyond the answer on its way (the thesis's 5° gate
+    /// rejects those runs); the lock-on test judges the result instead.
+    pub acquisition_max_rotation: f64,
+    /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
+    pub acquisition_prior: f64,
+    /// Gauss-Newton passes of one update. Default 3.
+    pub update_iterations: usize,
+    /// A bias every registration of the same patch shares (mesh faceting, correspondence
+    /// approximations): translation (m). Default 5e-6.
+    pub bias_sigma_translation: f64,
+    /// Rotation (rad). Default 1e-4.
+    pub bias_sigma_rotation: f64,
+    /// How far a profile must move across the part to be a new, independent measurement
+    /// (m); nearer ones count in proportion. Default 1e-3.
+    pub correlation_length: f64,
+    /// A registration whose χ² against the prediction (its own covariance and the
+    /// prediction's, six degrees of freedom) exceeds this is not used, and counts as a
+    /// failure: against gross outliers (a profile slid to a wrong minimum within the gates
+    /// (3.21)). The covariances are optimistic (a registration's median χ² against the truth
+    /// is near 7 where 5.3 is expected, and the prediction's spread assumes the bias floor),
+    /// so a tight gate rejects good registrations of noise-free profiles. Default 1000.
+    pub gate_chi2: f64,
+    /// How far the model may move a registration to its keyframe's configuration, the
+    /// predicted change of the correction between the two (m; a rotation counts by its
+    /// effect over `correlation_length`). Default 2e-5: the model's error on such a move is
+    /// far below the bias floor.
+    pub max_transport: f64,
+    /// The closed keyframes' normal equations are kept at one linearisation point and
+    /// rebuilt at the estimate when it has moved from there by more than this (largest
+    /// entry of the difference, rad or m). Default 1e-3.
+    pub relinearise_after: f64,
+    /// A change of the estimate reaches the output with this time constant (s): a step of
+    /// the correction where θ̂ changed would be a step of the controller's target. 0: at
+    /// once. Default 0.02.
+    pub output_time_constant: f64,
+    /// After this many registrations in a row without an estimate the lock is lost and
+    /// acquisition starts again. Default 40.
+    pub lose_lock_after: usize,
+}
+
+impl Default for CalibrationParams {
+    fn default() -> Self {
+        Self {
+            prior_translation: 2e-3,
+            prior_rotation: 1f64.to_radians(),
+            prior_object_translation: 0.05,
+            prior_object_rotation: 10f64.to_radians(),
+            min_sigma: 5e-6,
+            lock_rms: 1.5e-4,
+            acquisition_iterations: 100,
+            acquisition_max_translation: 0.1,
+            acquisition_max_rotation: std::f64::consts::PI,
+            acquisition_prior: 1e-3,
+            update_iterations: 3,
+            lose_lock_after: 40,
+            gate_chi2: 1000.0,
+            max_transport: 2e-5,
+            relinearise_after: 1e-3,
+            output_time_constant: 0.02,
+            bias_sigma_translation: 5e-6,
+            bias_sigma_rotation: 1e-4,
+            correlation_length: 1e-3,
+        }
+    }
+}
+
+impl CalibrationParams {
+    /// Checks every field; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("estimator.prior_translation", self.prior_translation),
+            ("estimator.prior_rotation", self.prior_rotation),
+            (
+                "estimator.prior_object_translation",
+                self.prior_object_translation,
+            ),
+            (
+                "estimator.prior_object_rotation",
+                self.prior_object_rotation,
+            ),
+            ("estimator.min_sigma", self.min_sigma),
+            (
+                "estimator.bias_sigma_translation",
+                self.bias_sigma_translation,
+            ),
+            ("estimator.bias_sigma_rotation", self.bias_sigma_rotation),
+            ("estimator.correlation_length", self.correlation_length),
+            ("estimator.lock_rms", self.lock_rms),
+            ("estimator.gate_chi2", self.gate_chi2),
+            ("estimator.max_transport", self.max_transport),
+            ("estimator.relinearise_after", self.relinearise_after),
+            (
+                "estimator.acquisition_max_translation",
+                self.acquisition_max_translation,
+            ),
+            (
+                "estimator.acquisition_max_rotation",
+                self.acquisition_max_rotation,
+            ),
+        ];
+        if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(SimError::Config(format!(
+                "`{key}` = {v}: must be positive and finite"
+            )));
+        }
+        let tau = self.output_time_constant;
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(SimError::Config(format!(
+                "`estimator.output_time_constant` = {tau}: must be finite and at least 0"
+            )));
+        }
+        for (key, v) in [
+            (
+                "estimator.acquisition_iterations",
+                self.acquisition_iterations,
+            ),
+            ("estimator.update_iterations", self.update_iterations),
+            ("estimator.lose_lock_after", self.lose_lock_after),
+        ] {
+            if v == 0 {
+                return Err(SimError::Config(format!("`{key}`: must be at least 1")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A calibrated arm: what a run writes to `calibration.json` and `[estimator] start_from`
+/// reads, so a later run starts from what an earlier one learnt.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// The error twists `[ωx, ωy, ωz, vx, vy, vz]` (rotation vector in rad, translation in
+    /// m): after the base, then after each joint's motion up to the flange; the last also
+    /// holds the object's mounting error.
+    pub twists: Vec<[f64; 6]>,
+    /// The information matrix of the error state (a twist applied on the right of each
+    /// error), row by row, 6 per twist.
+    pub information: Vec<Vec<f64>>,
+}
+
+impl Calibration {
+    /// Reads a `calibration.json`; the error names the file.
+    pub fn load(path: &str) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))?;
+        serde_json::from_str(&text)
+            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
+    }
+
+    /// Checks that it fits an arm with `twists` error twists: the sizes, finite values, a
+    /// symmetric positive definite information matrix.
+    pub fn check(&self, twists: usize) -> Result<()> {
+        let bad = |why: String| Err(SimError::Config(format!("`estimator.start_from`: {why}")));
+        let dim = 6 * twists;
+        if self.twists.len() != twists {
+            return bad(format!(
+                "{} error twists, the arm has {twists} (the base and each joint)",
+                self.twists.len()
+            ));
+        }
+        if self.information.len() != dim || self.information.iter().any(|r| r.len() != dim) {
+            return bad(format!("the information matrix must be {dim} x {dim}"));
+        }
+        if let Some(i) = self
+            .twists
+            .iter()
+            .position(|t| !t.iter().all(|v| v.is_finite()))
+        {
+            return bad(format!("error twist {i} is not finite"));
+        }
+        let m = self.information_matrix();
+        if !m.iter().all(|v| v.is_finite()) {
+            return bad("the information matrix is not finite".into());
+        }
+        let asym = (&m - m.transpose()).amax();
+        if asym > 1e-9 * m.amax() {
+            return bad("the information matrix is not symmetric".into());
+        }
+        if Cholesky::new(m).is_none() {
+            return bad("the information matrix is not positive definite".into());
+        }
+        Ok(())
+    }
+
+    pub(super) fn information_matrix(&self) -> DMatrix<f64> {
+        let dim = self.information.len();
+        DMatrix::from_fn(dim, dim, |i, j| self.information[i][j])
+    }
+}
+
+/// What the calibrating estimator identified (`summary.json`'s `calibration`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct CalibrationReport {
+    /// When the estimator locked on (s).
+    pub locked_at_s: Option<f64>,
+    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
+    /// [`Calibration`].
+    pub twists: Vec<[f64; 6]>,
+    /// Their standard deviations (the prior's where the course says nothing).
+    pub sd: Vec<[f64; 6]>,
+    /// The real arm's error in the same form (simulation only). Most combinations of the
+    /// twists are redundant along one course, so the identified twists may differ from
+    /// these and still predict the same correction: the course errors below are what
+    /// counts.
+    pub truth: Vec<[f64; 6]>,
+    /// The largest error of the real contact frame as the final model predicts it from the
+    /// joint readings, over the recorded samples of the run (mm): whether the identified
+    /// model reproduces the true correction over the whole course, not only where the arm
+    /// is now.
+    pub course_error_mm: f64,
+    /// The same, rotation (deg).
+    pub course_error_deg: f64,
+}
