@@ -624,7 +624,8 @@ fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 
 /// Runs the closed loop; returns (summary dict, dict of the recorded series as numpy arrays
 /// handed over without copying, list of per-ICP-run dicts, why the run stopped early or
-/// None), all of what ran also when it stopped early. `config` holds keys on top of the
+/// None, what a calibrating estimator learnt (the `calibration.json` dict) or None), all of
+/// what ran also when it stopped early. `config` holds keys on top of the
 /// preset, as plain Python values. Interruptible (KeyboardInterrupt).
 #[pyfunction]
 #[pyo3(signature = (config = None, preset = "estimation", mcap = None))]
@@ -694,7 +695,14 @@ fn simulate_native<'py>(
         series.set_item(name, array.into_pyarray(py))?;
     }
     let icp = pythonize::pythonize(py, &r.icp)?;
-    Ok((summary, series, icp, result.error.map(|e| e.to_string())))
+    let calibration = pythonize::pythonize(py, &result.calibration)?;
+    Ok((
+        summary,
+        series,
+        icp,
+        result.error.map(|e| e.to_string()),
+        calibration,
+    ))
 }
 
 /// What `simulate_native` returns.
@@ -703,6 +711,7 @@ type RunTuple<'py> = (
     Bound<'py, PyDict>,
     Bound<'py, PyAny>,
     Option<String>,
+    Bound<'py, PyAny>,
 );
 
 /// The sensor poses of the §3.4 study, `pose_sensor_object` (O in S), as (count, 4, 4).

@@ -351,7 +351,7 @@ def test_a_run_that_stops_early_raises_with_what_ran():
     assert len(r.time) == r.q.shape[0] > 0 and r.q.shape[1] == 7
 
 
-def test_the_precision_preset_reports_what_it_learnt():
+def test_the_precision_preset_reports_what_it_learnt(tmp_path):
     short = {"trajectory": {"length": 0.01}, "loop": {"settle_time": 0.1, "scan_period": 0.005}}
     r = scanservo.simulate(short, preset="precision")
     s = r.summary
@@ -361,4 +361,10 @@ def test_the_precision_preset_reports_what_it_learnt():
     assert len(c["twists"]) == len(c["sd"]) == len(c["truth"]) == 8
     # The real arm's model error is 14 mm; the learnt model predicts it within 0.1 mm.
     assert s["max_model_error_mm"] > 10.0 and c["course_error_mm"] < 0.1
-    assert scanservo.simulate(short, preset="estimation").summary["calibration"] is None
+    assert len(r.calibration["twists"]) == 8 and len(r.calibration["information"]) == 48
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps(r.calibration))
+    later = scanservo.simulate({**short, "estimator": {"start_from": str(path)}}, preset="precision")
+    assert later.summary["calibration"]["course_error_mm"] < 0.1
+    thesis = scanservo.simulate(short, preset="estimation")
+    assert thesis.summary["calibration"] is None and thesis.calibration is None

@@ -73,7 +73,10 @@ def _plain(value: Any, key: str) -> Any:
 @dataclass
 class SimResult:
     """A run: `time` and one array per metric (mm / deg), `torques` and `q` (N, joints),
-    `icp` (one dict per ICP run) and `summary` (the CLI's summary.json)."""
+    `icp` (one dict per ICP run), `summary` (the CLI's summary.json) and, for the
+    calibrating estimator, `calibration` (the CLI's calibration.json: write it with
+    `json.dump` and pass its path as `{"estimator": {"start_from": path}}` to start a later
+    run from what this one learnt)."""
 
     summary: Dict[str, Any]
     time: np.ndarray
@@ -90,6 +93,7 @@ class SimResult:
     torques: np.ndarray
     q: np.ndarray
     icp: List[Dict[str, Any]] = field(default_factory=list)
+    calibration: Optional[Dict[str, Any]] = None
 
 
 def simulate(
@@ -106,8 +110,10 @@ def simulate(
     if config is not None and not isinstance(config, dict):
         raise TypeError("`config` must be a dict (see scanservo.default_config())")
     plain = _plain(config, "") if config else None
-    summary, series, icp, error = _native.simulate_native(plain, preset, None if mcap is None else os.fspath(mcap))
-    result = SimResult(summary=summary, icp=icp, **series)
+    summary, series, icp, error, calibration = _native.simulate_native(
+        plain, preset, None if mcap is None else os.fspath(mcap)
+    )
+    result = SimResult(summary=summary, icp=icp, calibration=calibration, **series)
     if error is not None:
         raise SimulationError(error, result)
     return result

@@ -202,5 +202,7 @@ def beam_study(preset: Preset = "estimation") -> List[Dict[str, Any]]:
 
 def simulate_native(
     config: Optional[Dict[str, Any]] = None, preset: str = "estimation", mcap: Optional[PathLike] = None
-) -> Tuple[Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]], Optional[str]]:
+) -> Tuple[
+    Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]], Optional[str], Optional[Dict[str, Any]]
+]:
     """The closed loop; use `scanservo.simulate`."""
