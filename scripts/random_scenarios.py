@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Random closed-loop scenarios for the estimator (docs/estimation.md): per seed, each
+joint's model error d_y uniform in +-2 mm and q in +-1 deg, the path speed uniform in
+7-35 mm/s, the workpiece drawn from the cube-sphere and geodesic tessellations and an STL
+file, the noise seed = seed. Runs the CLI two at a time, prints a line per run and the
+distribution.
+
+  cargo build --release && cargo run --release --example workpiece -- out/wp60k.stl 60000
+  python3 scripts/random_scenarios.py 300 350 --preset precision --stl out/wp60k.stl
+"""
+
+import argparse
+import concurrent.futures
+import json
+import os
+import random
+import statistics
+import subprocess
+
+
+def scenario(seed, stl):
+    r = random.Random(seed)
+    d_y = [r.uniform(-2e-3, 2e-3) for _ in range(7)]
+    q_deg = [r.uniform(-1.0, 1.0) for _ in range(7)]
+    speed = r.uniform(0.007, 0.035)
+    workpiece = r.choice(["cube_sphere", "geodesic", "stl"])
+    text = (
+        f"seed = {seed}\n[robot]\nmodel_error_d_y = {d_y}\nmodel_error_q_deg = {q_deg}\n"
+        f"[trajectory]\nspeed = {speed}\n"
+    )
+    if workpiece == "stl":
+        text += f"[workpiece]\nfile = {json.dumps(os.path.abspath(stl))}\n"
+    else:
+        text += f'[workpiece.generator]\ntessellation = "{workpiece}"\n'
+    return text, speed, workpiece
+
+
+def run(args, seed):
+    text, speed, workpiece = scenario(seed, args.stl)
+    out = os.path.join(args.out, str(seed))
+    os.makedirs(out, exist_ok=True)
+    config = os.path.join(out, "scenario.toml")
+    with open(config, "w") as f:
+        f.write(text)
+    cmd = [args.cli, "run", "--preset", args.preset, "--config", config, "--quiet", "--no-mcap", "--out", out]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        return seed, speed, workpiece, None, done.stderr.strip()[-200:]
+    with open(os.path.join(out, "summary.json")) as f:
+        return seed, speed, workpiece, json.load(f), ""
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("first", type=int)
+    p.add_argument("end", type=int, help="seeds first..end-1")
+    p.add_argument("--preset", default="precision")
+    p.add_argument("--stl", required=True, help="the STL workpiece (mm)")
+    p.add_argument("--cli", default="target/release/scanservo")
+    p.add_argument("--out", default="out/random")
+    p.add_argument("--t-init", type=float, default=1.0, help="T_init of the preset (s)")
+    args = p.parse_args()
+    locked = []
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        for seed, speed, workpiece, s, err in pool.map(lambda k: run(args, k), range(args.first, args.end)):
+            if s is None:
+                print(f"{seed:4d} failed: {err}", flush=True)
+                continue
+            lock = s["lock_time_s"]
+            print(
+                f"{seed:4d} {speed * 1e3:5.1f} mm/s {workpiece:11s} lock {lock}  "
+                f"estimation {s['max_pose_estimation_error_mm']:.4f} mm {s['max_pose_estimation_error_deg']:.4f} deg  "
+                f"total {s['max_total_error_mm']:.4f} mm {s['max_total_error_deg']:.4f} deg",
+                flush=True,
+            )
+            if lock is not None and lock < args.t_init:
+                locked.append(s)
+    print(f"locked on before T_init: {len(locked)} of {args.end - args.first}")
+    for what in ["pose_estimation", "total"]:
+        for unit in ["mm", "deg"]:
+            v = sorted(s[f"max_{what}_error_{unit}"] for s in locked)
+            if v:
+                print(f"max {what} error ({unit}): median {statistics.median(v):.4f}, "
+                      f"90th percentile {v[int(0.9 * len(v))]:.4f}, worst {v[-1]:.4f}")
+    within = sum(1 for s in locked if s["max_total_error_mm"] <= 0.1 and s["max_total_error_deg"] <= 0.1)
+    print(f"total within 0.1 mm / 0.1 deg: {within} of {len(locked)}")
+
+
+if __name__ == "__main__":
+    main()
