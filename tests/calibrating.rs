@@ -1,6 +1,6 @@
 //! The calibrating estimator (`[estimator] kind = "calibrating"`, preset `precision`) in the
 //! closed loop: on the
-//! thesis's scenario it is twenty times as accurate as the thesis's estimator (0.51 mm /
+//! thesis's scenario it is ten times as accurate as the thesis's estimator (0.51 mm /
 //! 0.57 deg) for every noise seed tried, it locks on at once from random model errors of
 //! Table 5.1's size that keep the thesis's estimator from locking on for seconds, its model
 //! learnt from noise-free profiles reproduces the true correction over the whole course,
@@ -31,7 +31,7 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 }
 
 #[test]
-fn is_twenty_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
+fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
     // Seeds 1-3 gave 0.015-0.018 mm and 0.043-0.047 deg (docs/estimation.md): two here.
     for seed in [2, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));

@@ -87,16 +87,21 @@ impl Keyframe {
     /// `bias` (a covariance) W becomes (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
     /// (the same mean W⁻¹ b), both also for a singular W. Returns (H_ref, W, b) capped.
     fn measurement(&self, bias: &Matrix6<f64>) -> (Isometry3<f64>, Matrix6<f64>, Vector6<f64>) {
-        let w = self.info_sum;
-        let Some(gain) = (Matrix6::identity() + w * bias).try_inverse() else {
-            return (self.reference, Matrix6::zeros(), Vector6::zeros());
-        };
-        let capped = gain * w;
-        (
-            self.reference,
-            (capped + capped.transpose()) * 0.5,
-            gain * self.weighted_sum,
-        )
+        let (gain, w) = capped(&self.info_sum, bias);
+        (self.reference, w, gain * self.weighted_sum)
+    }
+}
+
+/// Information `w` capped by a bias floor `bias` (a covariance): (W⁻¹ + Σ_b)⁻¹ =
+/// (1 + W Σ_b)⁻¹ W, also for a singular W; returns the gain (1 + W Σ_b)⁻¹ and the capped
+/// information (symmetrised), zeros if the gain does not exist.
+fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>) {
+    match (Matrix6::identity() + w * bias).try_inverse() {
+        Some(gain) => {
+            let c = gain * w;
+            (gain, (c + c.transpose()) * 0.5)
+        }
+        None => (Matrix6::zeros(), Matrix6::zeros()),
     }
 }
 
@@ -376,9 +381,8 @@ impl CalibratingEstimator<'_> {
                 && dv < p.max_transport
                 && dw * p.correlation_length < p.max_transport
         });
-        if let Some((open, moved)) = joins {
+        if let (Some((_, moved)), Some(open)) = (joins, self.open.as_mut()) {
             let d = log_small(&(reg.transform * moved * open.reference.inverse()));
-            let open = self.open.as_mut().expect("joins the open keyframe");
             open.info_sum += info;
             open.weighted_sum += info * d;
         } else {
@@ -402,35 +406,23 @@ impl CalibratingEstimator<'_> {
     /// The χ² of a registration against the prediction: its innovation r = log(H C⁻¹) over
     /// the registration's covariance (bias floor included) plus the prediction's,
     /// `rᵀ (W⁻¹ + J Λ⁻¹ Jᵀ)⁻¹ r = rᵀ W (1 + S W)⁻¹ r`, S = J Λ⁻¹ Jᵀ from the last solve's
-    /// Cholesky factor. A registration that slid to a wrong minimum within the gates
+    /// Cholesky factor and the prediction's Jacobian in `jac` (both left by the last solve
+    /// and prediction). A registration that slid to a wrong minimum within the gates
     /// (3.21) is far out.
-    fn innovation_chi2(
-        &mut self,
-        reg: &Registration,
-        nominal: &Kinematics<'_>,
-        predicted: &Isometry3<f64>,
-    ) -> KinResult<f64> {
-        let p = &self.params;
-        let info = information_at_origin(reg, reg.rms.max(p.min_sigma));
-        let w = (Matrix6::identity() + info * self.bias)
-            .try_inverse()
-            .map_or(Matrix6::zeros(), |g| g * info);
-        self.predict(nominal, true)?;
+    fn innovation_chi2(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> f64 {
+        let info = information_at_origin(reg, reg.rms.max(self.params.min_sigma));
+        let (_, w) = capped(&info, &self.bias);
         // X = L⁻¹ Jᵀ with Λ = L Lᵀ (the factor `work` holds after a solve): S = Xᵀ X.
-        self.gate.copy_from(&self.jac.transpose());
+        self.gate.tr_copy_from(&self.jac);
         if self.open.is_none() || !self.work.solve_lower_triangular_mut(&mut self.gate) {
-            return Ok(0.0);
+            return 0.0;
         }
-        let s: Matrix6<f64> = self
-            .gate
-            .tr_mul(&self.gate)
-            .fixed_view::<6, 6>(0, 0)
-            .into_owned();
+        let s = Matrix6::from_fn(|i, j| self.gate.column(i).dot(&self.gate.column(j)));
         let r = log_small(&(reg.transform * predicted.inverse()));
         let m = (Matrix6::identity() + s * w)
             .try_inverse()
             .map_or(Matrix6::zeros(), |g| w * g);
-        Ok(r.dot(&(m * r)))
+        r.dot(&(m * r))
     }
 
     /// Moves the open keyframe to the closed ones and relinearises them all at the current
@@ -656,8 +648,9 @@ impl Estimator for CalibratingEstimator<'_> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
+        // With its Jacobian when tracking: the gate below uses it.
         let predicted = self
-            .predict(m.nominal, false)
+            .predict(m.nominal, locked)
             .map_err(|e| fail(m.time, e))?;
         let guess = if locked {
             predicted
@@ -671,12 +664,8 @@ impl Estimator for CalibratingEstimator<'_> {
         }
         .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
-        let consistent = !(locked && good) || {
-            let chi2 = self
-                .innovation_chi2(&reg, m.nominal, &predicted)
-                .map_err(|e| fail(m.time, e))?;
-            chi2 <= self.params.gate_chi2
-        };
+        let consistent =
+            !(locked && good) || self.innovation_chi2(&reg, &predicted) <= self.params.gate_chi2;
         if locked && good && consistent {
             self.update(&reg, m.nominal, &predicted, m.time)?;
             self.misses = 0;

@@ -103,33 +103,45 @@ impl CalibrationParams {
     /// Checks every field; the error names the key.
     pub fn validate(&self) -> Result<()> {
         let positive = [
-            ("estimator.prior_translation", self.prior_translation),
-            ("estimator.prior_rotation", self.prior_rotation),
             (
-                "estimator.prior_object_translation",
+                "estimator.calibration.prior_translation",
+                self.prior_translation,
+            ),
+            ("estimator.calibration.prior_rotation", self.prior_rotation),
+            (
+                "estimator.calibration.prior_object_translation",
                 self.prior_object_translation,
             ),
             (
-                "estimator.prior_object_rotation",
+                "estimator.calibration.prior_object_rotation",
                 self.prior_object_rotation,
             ),
-            ("estimator.min_sigma", self.min_sigma),
+            ("estimator.calibration.min_sigma", self.min_sigma),
             (
-                "estimator.bias_sigma_translation",
+                "estimator.calibration.bias_sigma_translation",
                 self.bias_sigma_translation,
             ),
-            ("estimator.bias_sigma_rotation", self.bias_sigma_rotation),
-            ("estimator.correlation_length", self.correlation_length),
-            ("estimator.lock_rms", self.lock_rms),
-            ("estimator.gate_chi2", self.gate_chi2),
-            ("estimator.max_transport", self.max_transport),
-            ("estimator.relinearise_after", self.relinearise_after),
             (
-                "estimator.acquisition_max_translation",
+                "estimator.calibration.bias_sigma_rotation",
+                self.bias_sigma_rotation,
+            ),
+            (
+                "estimator.calibration.correlation_length",
+                self.correlation_length,
+            ),
+            ("estimator.calibration.lock_rms", self.lock_rms),
+            ("estimator.calibration.gate_chi2", self.gate_chi2),
+            ("estimator.calibration.max_transport", self.max_transport),
+            (
+                "estimator.calibration.relinearise_after",
+                self.relinearise_after,
+            ),
+            (
+                "estimator.calibration.acquisition_max_translation",
                 self.acquisition_max_translation,
             ),
             (
-                "estimator.acquisition_max_rotation",
+                "estimator.calibration.acquisition_max_rotation",
                 self.acquisition_max_rotation,
             ),
         ];
@@ -141,16 +153,22 @@ impl CalibrationParams {
         let tau = self.output_time_constant;
         if !(tau.is_finite() && tau >= 0.0) {
             return Err(SimError::Config(format!(
-                "`estimator.output_time_constant` = {tau}: must be finite and at least 0"
+                "`estimator.calibration.output_time_constant` = {tau}: must be finite and at least 0"
             )));
         }
         for (key, v) in [
             (
-                "estimator.acquisition_iterations",
+                "estimator.calibration.acquisition_iterations",
                 self.acquisition_iterations,
             ),
-            ("estimator.update_iterations", self.update_iterations),
-            ("estimator.lose_lock_after", self.lose_lock_after),
+            (
+                "estimator.calibration.update_iterations",
+                self.update_iterations,
+            ),
+            (
+                "estimator.calibration.lose_lock_after",
+                self.lose_lock_after,
+            ),
         ] {
             if v == 0 {
                 return Err(SimError::Config(format!("`{key}`: must be at least 1")));
