@@ -43,7 +43,10 @@ def run(args, seed):
     with open(config, "w") as f:
         f.write(text)
     cmd = [args.cli, "run", "--preset", args.preset, "--config", config, "--quiet", "--no-mcap", "--out", out]
-    done = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+        return seed, speed, workpiece, None, f"timed out after {args.timeout} s"
     if done.returncode != 0:
         return seed, speed, workpiece, None, done.stderr.strip()[-200:]
     with open(os.path.join(out, "summary.json")) as f:
@@ -59,6 +62,7 @@ def main():
     p.add_argument("--cli", default="target/release/scanservo")
     p.add_argument("--out", default="out/random")
     p.add_argument("--t-init", type=float, default=1.0, help="T_init of the preset (s)")
+    p.add_argument("--timeout", type=float, default=None, help="wall-clock limit of a run (s)")
     args = p.parse_args()
     locked = []
     with concurrent.futures.ThreadPoolExecutor(2) as pool:

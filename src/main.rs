@@ -57,6 +57,23 @@ enum Command {
         #[arg(long, default_value = "estimation")]
         preset: String,
     },
+    /// Every estimator on the scenarios of docs/estimation.md (the thesis's, noise only, 5x
+    /// speed, the geodesic mesh, random model errors): max and RMS total error, time to
+    /// lock, rejections, compute time per profile.
+    EstimatorStudy {
+        /// Output directory for estimator_study.json.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Scenarios with model errors drawn at random (±2 mm, ±1 deg per joint).
+        #[arg(long, default_value_t = 3)]
+        draws: usize,
+        /// Seed of the draws.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Course length (m) instead of the thesis's 0.1 (0.02 for a quick look).
+        #[arg(long)]
+        length: Option<f64>,
+    },
     /// The ICP comparison of thesis §3.4 (Tables 3.4 and 3.5).
     IcpStudy {
         /// Output directory for icp_study.json.
@@ -291,6 +308,31 @@ fn main() -> anyhow::Result<()> {
                 );
             }
             let path = write_json(&out, "beam_study.json", &rows)?;
+            eprintln!("written {}", path.display());
+        }
+        Command::EstimatorStudy {
+            out,
+            draws,
+            seed,
+            length,
+        } => {
+            let config = scanservo::sim::EstimatorStudyConfig {
+                random_draws: draws,
+                seed,
+                course_length: length,
+            };
+            let runs = scanservo::sim::ESTIMATORS.len() * (4 + draws);
+            eprintln!("estimator study: {runs} closed-loop runs in parallel ...");
+            let started = Instant::now();
+            let rows = scanservo::sim::estimator_study(&config, |done, total| {
+                eprint!(
+                    "\r  {done}/{total} runs, {:.0} s",
+                    started.elapsed().as_secs_f64()
+                );
+            })?;
+            eprintln!();
+            print!("{}", scanservo::sim::estimator_study_table(&rows));
+            let path = write_json(&out, "estimator_study.json", &rows)?;
             eprintln!("written {}", path.display());
         }
         Command::Config { preset } => print!("{}", Scenario::preset(&preset)?.to_toml()),

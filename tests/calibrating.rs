@@ -32,7 +32,7 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 
 #[test]
 fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
-    // Seeds 1-3 gave 0.015-0.018 mm and 0.043-0.047 deg (docs/estimation.md): two here.
+    // Seeds 1-5 gave 0.014-0.021 mm and 0.049-0.058 deg (docs/estimation.md): two here.
     for seed in [2, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
@@ -134,4 +134,25 @@ fn locks_on_from_random_model_errors_the_thesis_estimator_misses() {
         assert!(model > 10.0, "{model} mm");
         assert!(mm < 0.1 && deg < 0.1, "{mm} mm, {deg} deg");
     }
+}
+
+/// Five times the thesis's path speed (35 mm/s): the controller on the calibrated model,
+/// whose Jacobian and J̇ q̇ include how the correction changes with q, stays within
+/// 0.05 mm / 0.05 deg (it gave 0.018 mm / 0.037 deg); fusing the same estimate as an
+/// exogenous correction of the nominal model's output (4.14)-(4.17) follows late (it gave
+/// 0.11 mm).
+#[test]
+fn the_calibrated_model_follows_the_course_at_five_times_the_speed() {
+    let fast = "[trajectory]\nspeed = 0.035\n";
+    let (mm, deg, _) = max_total(fast);
+    assert!(mm < 0.05 && deg < 0.05, "{mm} mm, {deg} deg");
+    let fused = run(&format!(
+        "{fast}[estimator.calibration]\ncalibrated_control = false\n"
+    ))
+    .summary;
+    assert!(
+        fused.max_control_error_mm > 2.0 * mm,
+        "fused {} mm, calibrated {mm} mm",
+        fused.max_control_error_mm
+    );
 }

@@ -752,6 +752,31 @@ fn beam_study<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'py, PyAny>>
     Ok(pythonize::pythonize(py, &rows)?)
 }
 
+/// The estimator study (docs/estimation.md): every estimator on the thesis's scenario,
+/// noise only, 5x speed, the geodesic mesh and `random_draws` random model errors; one dict
+/// per run (the CLI's estimator_study.json).
+#[pyfunction]
+#[pyo3(signature = (random_draws = 3, seed = 1, course_length = None))]
+fn estimator_study(
+    py: Python<'_>,
+    random_draws: usize,
+    seed: u64,
+    course_length: Option<f64>,
+) -> PyResult<Bound<'_, PyAny>> {
+    let config = sim::EstimatorStudyConfig {
+        random_draws,
+        seed,
+        course_length,
+    };
+    let rows = py
+        .detach(|| sim::estimator_study(&config, |_, _| {}))
+        .map_err(|e| match e {
+            sim::SimError::Config(_) => value_err(e),
+            other => PyRuntimeError::new_err(other.to_string()),
+        })?;
+    Ok(pythonize::pythonize(py, &rows)?)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Mesh>()?;
@@ -768,5 +793,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(icp_study, m)?)?;
     m.add_function(wrap_pyfunction!(sensor_poses, m)?)?;
     m.add_function(wrap_pyfunction!(beam_study, m)?)?;
+    m.add_function(wrap_pyfunction!(estimator_study, m)?)?;
     Ok(())
 }

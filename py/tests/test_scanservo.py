@@ -368,3 +368,17 @@ def test_the_precision_preset_reports_what_it_learnt(tmp_path):
     assert later.summary["calibration"]["course_error_mm"] < 0.1
     thesis = scanservo.simulate(short, preset="estimation")
     assert thesis.summary["calibration"] is None and thesis.calibration is None
+
+
+def test_estimator_study_rows_are_the_runs_of_their_keys():
+    import tomllib
+
+    rows = scanservo.estimator_study(random_draws=1, seed=3, course_length=0.003)
+    assert len(rows) == 3 * 5
+    assert {r["estimator"] for r in rows} == {"thesis", "precision", "precision, fused control"}
+    assert all(r["error"] is None and r["profiles"] > 0 for r in rows)
+    row = next(r for r in rows if r["estimator"] == "precision" and r["scenario"] == "5x speed")
+    again = scanservo.simulate(tomllib.loads(row["keys"]), preset="precision")
+    assert again.summary["max_total_error_mm"] == row["max_total_error_mm"]
+    with pytest.raises(ValueError, match="course_length"):
+        scanservo.estimator_study(course_length=-1.0)

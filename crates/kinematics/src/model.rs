@@ -1,6 +1,6 @@
 //! The immutable robot [`Model`]: a serial chain of joints and rigid bodies.
 
-use nalgebra::{IsometryMatrix3, Matrix3, Vector3};
+use nalgebra::{Isometry3, IsometryMatrix3, Matrix3, Vector3};
 
 use crate::error::{KinematicsError, Result};
 use crate::inertia::Inertia;
@@ -339,6 +339,59 @@ impl Model {
             j.q_offset += dq;
         }
         Ok(m)
+    }
+
+    /// Sets the placements to `nominal`'s with error transforms applied, the model of a
+    /// kinematic calibration: `errors[0]` before joint 0's placement (an error of the base
+    /// mounting), `errors[i + 1]` after body i's motion, before the placement of joint i + 1
+    /// and of every frame fixed to body i. One error per joint plus one; `nominal` is the
+    /// model this one was cloned from (same joints and frames). Inertias stay in their
+    /// bodies. No allocation.
+    pub fn set_placement_errors(
+        &mut self,
+        nominal: &Model,
+        errors: &[Isometry3<f64>],
+    ) -> Result<()> {
+        let n = self.nq();
+        let mismatch = |what: &str, got: usize, expected: usize| KinematicsError::SizeMismatch {
+            what: what.into(),
+            got,
+            expected,
+        };
+        if errors.len() != n + 1 {
+            return Err(mismatch("placement errors", errors.len(), n + 1));
+        }
+        if nominal.nq() != n {
+            return Err(mismatch("nominal model's joints", nominal.nq(), n));
+        }
+        if nominal.frames.len() != self.frames.len() {
+            return Err(mismatch(
+                "nominal model's frames",
+                nominal.frames.len(),
+                self.frames.len(),
+            ));
+        }
+        if let Some(i) = errors.iter().position(|e| {
+            !(e.translation.vector.iter().all(|x| x.is_finite())
+                && e.rotation.coords.iter().all(|x| x.is_finite()))
+        }) {
+            return Err(KinematicsError::NonFinite {
+                what: format!("placement error {i}"),
+            });
+        }
+        let with_error = |e: &Isometry3<f64>, placement: &IsometryMatrix3<f64>| {
+            let e = IsometryMatrix3::from_parts(e.translation, e.rotation.to_rotation_matrix());
+            e * placement
+        };
+        for (i, (joint, nominal_joint)) in self.joints.iter_mut().zip(&nominal.joints).enumerate() {
+            joint.placement = with_error(&errors[i], &nominal_joint.placement);
+        }
+        for (frame, nominal_frame) in self.frames.iter_mut().zip(&nominal.frames) {
+            if let Some(body) = frame.body {
+                frame.placement = with_error(&errors[body + 1], &nominal_frame.placement);
+            }
+        }
+        Ok(())
     }
 
     /// Checks that `x` has one finite entry per joint.

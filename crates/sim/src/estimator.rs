@@ -9,7 +9,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Matrix6, Point3};
 use scanservo_control::{FilteredPose, PoseFilter, PoseFilterParams};
 use scanservo_icp::{IcpParams, Status, Target, Workspace, register};
-use scanservo_kinematics::Kinematics;
+use scanservo_kinematics::{Kinematics, Model};
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
@@ -51,6 +51,11 @@ pub struct Estimate {
     pub correction: FilteredPose,
     /// Its covariance (translation m², rotation rad², in O), where the estimator has one.
     pub covariance: Option<Matrix6<f64>>,
+    /// For an estimator with a calibrated model ([`Estimator::calibrated_model`]): the part
+    /// of `correction` on top of that model's object frame (`correction` = residual ·
+    /// C(q; θ̂)), which the controller fuses with the calibrated model's output. None: the
+    /// controller fuses `correction` with the nominal model's.
+    pub residual: Option<FilteredPose>,
 }
 
 /// One registration of a profile.
@@ -75,6 +80,14 @@ pub trait Estimator {
     /// One controller period starting at `time` (after any `measure` of the same time), with
     /// the nominal forward kinematics of the joint readings now: the correction to use now.
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
+    /// The model the controller should use (kinematics and dynamics) with
+    /// [`Estimate::residual`], once the estimator has one (a calibrating estimator's: the
+    /// nominal model with the identified errors): its Jacobian and J̇ q̇ then include how
+    /// the correction changes with q, which fusing a correction as an exogenous pose
+    /// (4.14)-(4.17) leaves out.
+    fn calibrated_model(&self) -> Option<&Model> {
+        None
+    }
     /// After the run, with its recorded samples: what a calibrating estimator learnt, its
     /// report and the calibration to start a later run from. None for estimators that learn
     /// nothing.
@@ -183,6 +196,7 @@ impl Estimator for ThesisEstimator<'_> {
         Estimate {
             correction: self.filter.output(),
             covariance: None,
+            residual: None,
         }
     }
 }

@@ -1,11 +1,13 @@
 //! The scanservo simulation layer: the [`Scenario`] (TOML), the closed loop of Fig. 5.1
 //! ([`Scene`], [`simulate`]) with its metrics (§5.1.3) and the thesis's studies
-//! ([`icp_study`]: §3.4, Tables 3.4 and 3.5).
+//! ([`icp_study`]: §3.4, Tables 3.4 and 3.5) and the estimator comparison
+//! ([`estimator_study`]).
 #![warn(missing_docs)]
 
 mod calibration;
 mod error;
 mod estimator;
+mod estimator_study;
 mod mcap_out;
 mod metrics;
 mod plant;
@@ -18,6 +20,10 @@ pub mod study;
 pub use calibration::{CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport};
 pub use error::{Result, SimError};
 pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
+pub use estimator_study::{
+    ESTIMATORS, EstimatorStudyConfig, EstimatorStudyRow, estimator_study, estimator_study_table,
+    study_scenarios,
+};
 pub use mcap_out::{McapRecorder, Transform, base64};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
 pub use plant::{Plant, Sensed};

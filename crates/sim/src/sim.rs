@@ -540,6 +540,7 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
     let nominal = &scene.nominal;
     let mut data = Data::new(nominal);
+    let mut data_calibrated = Data::new(nominal);
     let mut plant = Plant::new(&scene.real, &scene.q0, s.run.plant_substeps);
     let mut scanner = ScannerStage::new(scene)?;
     let mut ctrl = Controller::<N>::new(s.controller).map_err(|e| setup_err(&e))?;
@@ -576,19 +577,35 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
             recorder.profile(profile, &record)?;
         }
         let estimate = estimator.tick(t, &fk);
-        // Trajectory and controller (nominal model, joint readings), torques clamped.
+        // Trajectory and controller (the nominal model or the estimator's calibrated one,
+        // joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);
-        let fused = s.run.estimation.then_some(&estimate.correction);
-        let out = ctrl
-            .step_at(&mut fk, &scene.setup, sensed.v(), &desired, fused)
-            .map_err(|e| match e {
-                ControlError::NonFinite(what) => SimError::NonFinite {
-                    time: t,
-                    what: what.into(),
-                },
-                other => fail(t, other),
-            })?;
+        let calibrated = estimator.calibrated_model().zip(estimate.residual.as_ref());
+        let out = match calibrated {
+            Some((model, residual)) if s.run.estimation => {
+                let mut fk_calibrated = forward_kinematics(model, &mut data_calibrated, sensed.q())
+                    .map_err(|e| fail(t, e))?;
+                ctrl.step_at(
+                    &mut fk_calibrated,
+                    &scene.setup,
+                    sensed.v(),
+                    &desired,
+                    Some(residual),
+                )
+            }
+            _ => {
+                let fused = s.run.estimation.then_some(&estimate.correction);
+                ctrl.step_at(&mut fk, &scene.setup, sensed.v(), &desired, fused)
+            }
+        }
+        .map_err(|e| match e {
+            ControlError::NonFinite(what) => SimError::NonFinite {
+                time: t,
+                what: what.into(),
+            },
+            other => fail(t, other),
+        })?;
         if clamp(out.as_slice(), &limits, &mut tau) {
             metrics.torque_clamped();
         }

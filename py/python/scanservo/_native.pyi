@@ -200,6 +200,14 @@ def beam_study(preset: Preset = "estimation") -> List[Dict[str, Any]]:
     """Thesis §5.6 / Table 5.2: the closed loop with 640, 320, 160 and 80 beams, one dict per
     row (the CLI's beam_study.json)."""
 
+def estimator_study(
+    random_draws: int = 3, seed: int = 1, course_length: Optional[float] = None
+) -> List[Dict[str, Any]]:
+    """Every estimator (thesis, precision, precision with fused control) on the thesis's
+    scenario, noise only, 5x speed, the geodesic mesh and `random_draws` scenarios with
+    random model errors: one dict per run (the CLI's estimator_study.json), with
+    `max_total_error_mm`, `lock_time_s`, `median_us_per_profile`, ... Runs in parallel."""
+
 def simulate_native(
     config: Optional[Dict[str, Any]] = None, preset: str = "estimation", mcap: Optional[PathLike] = None
 ) -> Tuple[

@@ -38,8 +38,8 @@ mod twist;
 
 pub use params::{Calibration, CalibrationParams, CalibrationReport};
 use twist::{
-    adjoint, difference, exp_small, information_at_origin, log_small, transform_of, true_twists,
-    twist_of,
+    adjoint, covariance_at_origin, difference, exp_small, information_at_origin, log_small,
+    transform_of, true_twists, twist_of,
 };
 
 use crate::error::{Result, SimError};
@@ -84,10 +84,11 @@ impl Keyframe {
 
     /// The merged measurement: its cost ½ Σ |r + d_j|²_{W_j} with r = log(H_ref C⁻¹) is,
     /// up to a constant, ½ rᵀ W r + rᵀ b with W = Σ W_j, b = Σ W_j d_j. With the bias floor
-    /// `bias` (a covariance) W becomes (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
+    /// `bias` (a covariance about the patch's centroid, moved to the origin) W becomes
+    /// (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
     /// (the same mean W⁻¹ b), both also for a singular W. Returns (H_ref, W, b) capped.
     fn measurement(&self, bias: &Matrix6<f64>) -> (Isometry3<f64>, Matrix6<f64>, Vector6<f64>) {
-        let (gain, w) = capped(&self.info_sum, bias);
+        let (gain, w) = capped(&self.info_sum, &covariance_at_origin(bias, &self.centroid));
         (self.reference, w, gain * self.weighted_sum)
     }
 }
@@ -136,6 +137,7 @@ pub struct CalibratingEstimator<'s> {
     lin_matrix: DMatrix<f64>,
     lin_rhs: DVector<f64>,
     linearised_at: Vec<Isometry3<f64>>,
+    /// The bias floor, a covariance in the chart about a patch's centroid.
     bias: Matrix6<f64>,
     /// Buffers of the solve (no allocation per profile).
     work: DMatrix<f64>,
@@ -155,12 +157,24 @@ pub struct CalibratingEstimator<'s> {
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
     misses: usize,
+    /// The current lock's start and the estimate before it, to forget a lock that does not
+    /// hold.
+    lock: Option<LockStart>,
+    errors_at_lock: Vec<Isometry3<f64>>,
     /// The model's last prediction and its time, for the rates; whether θ̂ changed since;
     /// the part of a change of θ̂ not yet blended into the output (a left twist).
     last: Option<(f64, Isometry3<f64>)>,
     offset: Vector6<f64>,
     rates: (Vector3<f64>, Vector3<f64>),
     updated: bool,
+    /// The nominal model, and the calibrated one (the nominal with the errors Eᵢ, as of the
+    /// last tick) for the controller.
+    nominal: &'s Model,
+    model: Model,
+    /// The errors of `model`, following θ̂ (`model_time_constant`); the residual of the
+    /// correction on top of it and its time, for its rates.
+    model_errors: Vec<Isometry3<f64>>,
+    last_residual: Option<(f64, Isometry3<f64>)>,
 }
 
 impl<'s> CalibratingEstimator<'s> {
@@ -233,10 +247,16 @@ impl<'s> CalibratingEstimator<'s> {
             acquisition_best: None,
             attempts: 0,
             misses: 0,
+            lock: None,
+            errors_at_lock: vec![Isometry3::identity(); twists],
             last: None,
             offset: Vector6::zeros(),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
+            nominal: model,
+            model: model.clone(),
+            model_errors: vec![Isometry3::identity(); twists],
+            last_residual: None,
         }
     }
 
@@ -411,7 +431,7 @@ impl CalibratingEstimator<'_> {
     /// (3.21) is far out.
     fn innovation_chi2(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> f64 {
         let info = information_at_origin(reg, reg.rms.max(self.params.min_sigma));
-        let (_, w) = capped(&info, &self.bias);
+        let (_, w) = capped(&info, &covariance_at_origin(&self.bias, &reg.centroid));
         // X = L⁻¹ Jᵀ with Λ = L Lᵀ (the factor `work` holds after a solve): S = Xᵀ X.
         self.gate.tr_copy_from(&self.jac);
         if self.open.is_none() || !self.work.solve_lower_triangular_mut(&mut self.gate) {
@@ -433,18 +453,30 @@ impl CalibratingEstimator<'_> {
         };
         self.keyframes.push(open);
         self.placements.extend_from_slice(&self.open_placements);
-        difference(&self.errors, &self.linearised_at, &mut self.shift);
-        if self.shift.amax() > self.params.relinearise_after {
-            self.lin_matrix.fill(0.0);
-            self.lin_rhs.fill(0.0);
-            self.linearised_at.copy_from_slice(&self.errors);
-            self.shift.fill(0.0);
-            for k in 0..self.keyframes.len() {
-                self.linearise(k);
-            }
-        } else {
+        if !self.relinearise_if_moved() {
             self.linearise(self.keyframes.len() - 1);
         }
+    }
+
+    /// Rebuilds the closed keyframes' normal equations at the current estimate if it has
+    /// moved from their linearisation point by more than `relinearise_after` (true if it
+    /// did); otherwise leaves that difference in `shift`. Checked after every Gauss-Newton
+    /// step: along the weakly observed combinations a few steps can take the estimate far
+    /// (0.05 at a time, seen at the start of a course), where the kept normal equations no
+    /// longer describe the keyframes and the iteration diverged.
+    fn relinearise_if_moved(&mut self) -> bool {
+        difference(&self.errors, &self.linearised_at, &mut self.shift);
+        if self.shift.amax() <= self.params.relinearise_after {
+            return false;
+        }
+        self.lin_matrix.fill(0.0);
+        self.lin_rhs.fill(0.0);
+        self.linearised_at.copy_from_slice(&self.errors);
+        self.shift.fill(0.0);
+        for k in 0..self.keyframes.len() {
+            self.linearise(k);
+        }
+        true
     }
 
     /// Adds closed keyframe `k`, linearised at the current estimate θ, to the normal
@@ -488,10 +520,14 @@ impl CalibratingEstimator<'_> {
             self.rhs.gemv_tr(1.0, &self.jac, &(w * r + b), 1.0);
             self.info.copy_from(&self.work);
             let step = self.solve_work()?;
+            // A trust region: no real arm's error moves by more in one step, and a step
+            // beyond the linearisation's reach can only diverge.
+            let scale = (MAX_STEP / step).min(1.0);
             for (i, e) in self.errors.iter_mut().enumerate() {
-                let d = self.rhs.fixed_rows::<6>(6 * i).into_owned();
+                let d = self.rhs.fixed_rows::<6>(6 * i).into_owned() * scale;
                 *e *= exp_small(&d);
             }
+            self.relinearise_if_moved();
             if step < 1e-12 {
                 break;
             }
@@ -542,6 +578,53 @@ impl CalibratingEstimator<'_> {
         }
     }
 }
+
+/// Where a lock-on started: its time, the closed keyframes before it, the first lock-on
+/// time before it.
+#[derive(Clone, Copy)]
+struct LockStart {
+    time: f64,
+    keyframes: usize,
+    locked_at: Option<f64>,
+}
+
+impl CalibratingEstimator<'_> {
+    /// `lose_lock_after` registrations in a row failed: acquire again from the prediction.
+    /// A lock that held for less than `confirm_lock` was most likely a wrong minimum that
+    /// passed the lock-on test: its keyframes and its estimate are forgotten (kept, they
+    /// pull every later solve toward it; on one random scenario the estimate then ran off
+    /// by metres). A lock that held longer keeps what it learnt.
+    fn lose_lock(&mut self, time: f64) {
+        self.tracking = false;
+        self.acquisition_best = None;
+        self.attempts = 0;
+        let Some(lock) = self.lock.take() else {
+            return;
+        };
+        if time - lock.time >= self.params.confirm_lock {
+            return;
+        }
+        self.open = None;
+        self.keyframes.truncate(lock.keyframes);
+        self.placements.truncate(lock.keyframes * self.bodies);
+        self.errors.copy_from_slice(&self.errors_at_lock);
+        self.locked_at = lock.locked_at;
+        self.last = None;
+        self.last_residual = None;
+        self.offset = Vector6::zeros();
+        // Rebuilt at the restored estimate.
+        self.linearised_at.copy_from_slice(&self.errors);
+        self.lin_matrix.fill(0.0);
+        self.lin_rhs.fill(0.0);
+        self.shift.fill(0.0);
+        for k in 0..self.keyframes.len() {
+            self.linearise(k);
+        }
+    }
+}
+
+/// The largest entry of one Gauss-Newton step (rad or m).
+const MAX_STEP: f64 = 0.05;
 
 /// Which keyframe's body placements.
 #[derive(Clone, Copy)]
@@ -672,10 +755,7 @@ impl Estimator for CalibratingEstimator<'_> {
         } else if locked {
             self.misses += 1;
             if self.misses >= self.params.lose_lock_after {
-                // Acquire again from the prediction; the model learnt so far stays.
-                self.tracking = false;
-                self.acquisition_best = None;
-                self.attempts = 0;
+                self.lose_lock(m.time);
             }
         } else if good {
             if self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
@@ -683,6 +763,12 @@ impl Estimator for CalibratingEstimator<'_> {
             }
             let converged = reg.status == scanservo_icp::Status::Converged;
             if converged && reg.rms < self.params.lock_rms {
+                self.lock = Some(LockStart {
+                    time: m.time,
+                    keyframes: self.keyframes.len(),
+                    locked_at: self.locked_at,
+                });
+                self.errors_at_lock.copy_from_slice(&self.errors);
                 self.update(&reg, m.nominal, &predicted, m.time)?;
                 self.locked_at.get_or_insert(m.time);
                 self.tracking = true;
@@ -696,6 +782,10 @@ impl Estimator for CalibratingEstimator<'_> {
             status: reg.status,
             latency_us: started.elapsed().as_secs_f64() * 1e6,
         })
+    }
+
+    fn calibrated_model(&self) -> Option<&Model> {
+        (self.params.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
     }
 
     fn finish(
@@ -716,6 +806,7 @@ impl Estimator for CalibratingEstimator<'_> {
                     angular_velocity: Vector3::zeros(),
                 },
                 covariance: None,
+                residual: None,
             };
         }
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
@@ -754,14 +845,80 @@ impl Estimator for CalibratingEstimator<'_> {
         };
         self.updated = false;
         self.last = Some((time, model));
+        let correction = FilteredPose {
+            pose,
+            velocity: self.rates.0 + decay.fixed_rows::<3>(3),
+            angular_velocity: self.rates.1 + decay.fixed_rows::<3>(0),
+        };
         Estimate {
-            correction: FilteredPose {
-                pose,
-                velocity: self.rates.0 + decay.fixed_rows::<3>(3),
-                angular_velocity: self.rates.1 + decay.fixed_rows::<3>(0),
-            },
+            correction,
             covariance: None,
+            residual: if self.params.calibrated_control {
+                self.follow_model(time, nominal, &pose).ok()
+            } else {
+                None
+            },
         }
+    }
+}
+
+impl CalibratingEstimator<'_> {
+    /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
+    /// `model_time_constant` on each error twist): its dynamics are the controller's, and a
+    /// step of them would be a step of the torques. Returns the correction `pose` on top of
+    /// it, `pose · C(q; θ_model)⁻¹`, with its rates by difference.
+    fn follow_model(
+        &mut self,
+        time: f64,
+        nominal: &Kinematics<'_>,
+        pose: &Isometry3<f64>,
+    ) -> KinResult<FilteredPose> {
+        let dt = self
+            .last_residual
+            .map_or(0.0, |(t0, _)| (time - t0).max(0.0));
+        let tau = self.params.model_time_constant;
+        let step = if tau > 0.0 {
+            1.0 - (-dt / tau).exp()
+        } else {
+            1.0
+        };
+        // Before the first tick the model jumps to θ̂ (the lock-on's).
+        let step = if self.last_residual.is_none() {
+            1.0
+        } else {
+            step
+        };
+        for (m, e) in self.model_errors.iter_mut().zip(&self.errors) {
+            *m *= exp_small(&(log_small(&(m.inverse() * e)) * step));
+        }
+        self.model
+            .set_placement_errors(self.nominal, &self.model_errors)?;
+        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
+        let mut x = self.model_errors[0];
+        for (body, iso_parent_body) in nominal
+            .data()
+            .iso_parent_body
+            .iter()
+            .take(self.bodies)
+            .enumerate()
+        {
+            x = x * to_isometry(iso_parent_body) * self.model_errors[body + 1];
+        }
+        let c_model = (x * self.tip_placement * self.iso_e_o).inverse() * nominal_object;
+        let residual = pose * c_model.inverse();
+        let (velocity, angular_velocity) = match self.last_residual {
+            Some((t0, r0)) if time > t0 => (
+                (residual.translation.vector - r0.translation.vector) / (time - t0),
+                (residual.rotation * r0.rotation.inverse()).scaled_axis() / (time - t0),
+            ),
+            _ => (Vector3::zeros(), Vector3::zeros()),
+        };
+        self.last_residual = Some((time, residual));
+        Ok(FilteredPose {
+            pose: residual,
+            velocity,
+            angular_velocity,
+        })
     }
 }
 
@@ -769,6 +926,7 @@ impl Estimator for CalibratingEstimator<'_> {
 mod tests {
     use super::*;
     use crate::scenario::Scenario;
+    use scanservo_control::tool_output;
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
     /// one twist for the base and one per joint; a rotation about a joint's axis and a
@@ -837,6 +995,51 @@ mod tests {
 
     /// The Jacobian of the correction with respect to the error twists agrees with central
     /// differences of the prediction, at a random configuration and random errors.
+    /// The calibrated model with the true errors is the real arm for the controller: the
+    /// same tool output, Jacobian and J̇ q̇ (4.9)-(4.10), although its body frames differ
+    /// from the real model's where the errors are redundant.
+    #[test]
+    fn calibrated_model_with_the_true_errors_moves_as_the_real_arm() {
+        let mut scenario = Scenario::preset("estimation").unwrap();
+        scenario.robot.model_error_d_y = vec![1e-3, -2e-3, 1.5e-3, 2e-3, -1e-3, 0.5e-3, -1.5e-3];
+        scenario.robot.model_error_q_deg = vec![0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0];
+        let scene = Scene::new(&scenario).unwrap();
+        let bodies = scene.nominal.nq();
+        let errors: Vec<_> = true_twists(&scene.nominal, &scene.real, bodies)
+            .iter()
+            .map(transform_of)
+            .collect();
+        let mut calibrated = scene.nominal.clone();
+        calibrated
+            .set_placement_errors(&scene.nominal, &errors)
+            .unwrap();
+        let (mut dc, mut dr) = (Data::new(&calibrated), Data::new(&scene.real));
+        for k in 0..5 {
+            let q: Vec<f64> = (0..7)
+                .map(|i| scene.q0[i] + 0.5 * ((3 * k + i) as f64).sin())
+                .collect();
+            let qd: Vec<f64> = (0..7)
+                .map(|i| 0.3 * ((5 * k + 2 * i) as f64).cos())
+                .collect();
+            let c = tool_output::<7>(&calibrated, &mut dc, &scene.setup, &q, &qd).unwrap();
+            let r = tool_output::<7>(&scene.real, &mut dr, &scene.setup, &q, &qd).unwrap();
+            let pose = log_small(&(c.pose * r.pose.inverse())).norm();
+            assert!(pose < 1e-12, "q #{k}: pose {pose}");
+            assert!((c.jacobian - r.jacobian).amax() < 1e-12, "q #{k}: J");
+            assert!((c.bias - r.bias).amax() < 1e-10, "q #{k}: J̇ q̇");
+        }
+        // Wrong sizes and non-finite errors are refused, naming them.
+        let mut m = scene.nominal.clone();
+        let e = m
+            .set_placement_errors(&scene.nominal, &errors[..7])
+            .unwrap_err();
+        assert!(e.to_string().contains("placement errors"), "{e}");
+        let mut bad = errors.clone();
+        bad[3].translation.vector.x = f64::NAN;
+        let e = m.set_placement_errors(&scene.nominal, &bad).unwrap_err();
+        assert!(e.to_string().contains("placement error 3"), "{e}");
+    }
+
     #[test]
     fn jacobian_matches_finite_differences() {
         let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();

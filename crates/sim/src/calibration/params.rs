@@ -71,6 +71,20 @@ pub struct CalibrationParams {
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
     pub lose_lock_after: usize,
+    /// A lock lost within this time (s) of its lock-on is forgotten (its keyframes and
+    /// estimate): it was a wrong minimum that passed the lock-on test. Default 1.
+    pub confirm_lock: f64,
+    /// The controller uses the calibrated model (the nominal one with the identified
+    /// errors) once locked on, so its Jacobian and J̇ q̇ include how the correction changes
+    /// with q; false: it fuses the correction with the nominal model's output (4.14)-(4.17)
+    /// as for the thesis's estimator. Default true.
+    pub calibrated_control: bool,
+    /// The calibrated model follows θ̂ with this time constant (s). Its dynamics are the
+    /// controller's too: a change of them is a step of the torques that the PID's
+    /// integrator had settled, so it must be slow against the integrator (poles at 30/s);
+    /// the residual carries what the lagging kinematics miss. Default 0.3
+    /// (docs/estimation.md has the measurements).
+    pub model_time_constant: f64,
 }
 
 impl Default for CalibrationParams {
@@ -88,6 +102,7 @@ impl Default for CalibrationParams {
             acquisition_prior: 1e-3,
             update_iterations: 3,
             lose_lock_after: 40,
+            confirm_lock: 1.0,
             gate_chi2: 1000.0,
             max_transport: 2e-5,
             relinearise_after: 1e-3,
@@ -95,6 +110,8 @@ impl Default for CalibrationParams {
             bias_sigma_translation: 5e-6,
             bias_sigma_rotation: 1e-4,
             correlation_length: 1e-3,
+            calibrated_control: true,
+            model_time_constant: 0.3,
         }
     }
 }
@@ -150,11 +167,16 @@ impl CalibrationParams {
                 "`{key}` = {v}: must be positive and finite"
             )));
         }
-        let tau = self.output_time_constant;
-        if !(tau.is_finite() && tau >= 0.0) {
-            return Err(SimError::Config(format!(
-                "`estimator.calibration.output_time_constant` = {tau}: must be finite and at least 0"
-            )));
+        for (key, tau) in [
+            ("output_time_constant", self.output_time_constant),
+            ("model_time_constant", self.model_time_constant),
+            ("confirm_lock", self.confirm_lock),
+        ] {
+            if !(tau.is_finite() && tau >= 0.0) {
+                return Err(SimError::Config(format!(
+                    "`estimator.calibration.{key}` = {tau}: must be finite and at least 0"
+                )));
+            }
         }
         for (key, v) in [
             (

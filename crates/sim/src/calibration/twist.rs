@@ -1,7 +1,7 @@
 //! Twists [ω; v] (rotation first) and the small-transform charts of the calibration, the
 //! adjoint, and the true error twists of a simulated arm.
 
-use nalgebra::{DVector, Isometry3, Matrix3, Matrix6, Vector3, Vector6};
+use nalgebra::{DVector, Isometry3, Matrix3, Matrix6, Point3, Vector3, Vector6};
 use scanservo_icp::Registration;
 use scanservo_kinematics::{Model, to_isometry};
 
@@ -66,6 +66,16 @@ pub(super) fn log_small(t: &Isometry3<f64>) -> Vector6<f64> {
     let w = t.rotation.scaled_axis();
     let v = t.translation.vector;
     Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z)
+}
+
+/// A covariance of a left twist in the chart about `centroid` (rotation about it, the
+/// patch's own translation) as one about the origin: Σ_o = M Σ_c Mᵀ, M = [1 0; [c]× 1],
+/// the inverse of the map in [`information_at_origin`].
+pub(super) fn covariance_at_origin(sigma: &Matrix6<f64>, centroid: &Point3<f64>) -> Matrix6<f64> {
+    let mut m = Matrix6::identity();
+    m.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&skew(&centroid.coords));
+    m * sigma * m.transpose()
 }
 
 /// The registration's information about a left correction of its transform, as a twist
