@@ -715,14 +715,50 @@ const HYPOTHESES: [[f64; 3]; 13] = [
     [0.0, 0.0, -0.02],
 ];
 
+/// Rotations (deg, about x, y, z of the mesh frame) tried with the translations, one per
+/// cycle of [`HYPOTHESES`] after a cycle without any: a real arm's error is up to 3° at
+/// the flange.
+const ROTATIONS: [[f64; 3]; 12] = [
+    [2.0, 0.0, 0.0],
+    [-2.0, 0.0, 0.0],
+    [0.0, 2.0, 0.0],
+    [0.0, -2.0, 0.0],
+    [0.0, 0.0, 2.0],
+    [0.0, 0.0, -2.0],
+    [4.0, 0.0, 0.0],
+    [-4.0, 0.0, 0.0],
+    [0.0, 4.0, 0.0],
+    [0.0, -4.0, 0.0],
+    [0.0, 0.0, 4.0],
+    [0.0, 0.0, -4.0],
+];
+
 impl CalibratingEstimator<'_> {
     /// The start of the next acquisition attempt: the best registration so far (or the
-    /// model's prediction `predicted`) moved by the next of [`HYPOTHESES`].
+    /// model's prediction `predicted`) moved by the next of [`HYPOTHESES`]; after each full
+    /// cycle of them, also turned about the profile's centroid by the next of
+    /// [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
+    /// rotation leaves).
     fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
         let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
         let [x, y, z] = HYPOTHESES[self.attempts % HYPOTHESES.len()];
+        let cycle = (self.attempts / HYPOTHESES.len()) % (ROTATIONS.len() + 1);
         self.attempts += 1;
-        Isometry3::translation(x, y, z) * base
+        let turn = match cycle.checked_sub(1).map(|k| ROTATIONS[k]) {
+            Some([rx, ry, rz]) if !self.points.is_empty() => {
+                let sum = self
+                    .points
+                    .iter()
+                    .fold(Vector3::zeros(), |a, p| a + p.coords);
+                let c = (base * Point3::from(sum / self.points.len() as f64)).coords;
+                let rotation = Isometry3::rotation(Vector3::new(rx, ry, rz).map(f64::to_radians));
+                Isometry3::translation(c.x, c.y, c.z)
+                    * rotation
+                    * Isometry3::translation(-c.x, -c.y, -c.z)
+            }
+            _ => Isometry3::identity(),
+        };
+        Isometry3::translation(x, y, z) * turn * base
     }
 }
 
