@@ -6,7 +6,11 @@
 //! learnt from noise-free profiles reproduces the true correction over the whole course,
 //! and a later run starts from what it learnt.
 
-use scanservo::sim::{CalibratingEstimator, RunResult, Scenario, Scene, simulate};
+use scanservo::kinematics::{Kinematics, Model};
+use scanservo::sim::{
+    CalibratingEstimator, Estimate, Estimator, IcpRecord, ProfileMeasurement, RunResult, Scenario,
+    Scene, simulate,
+};
 
 fn run(extra: &str) -> RunResult {
     let scenario = Scenario::from_toml(extra, "precision").unwrap();
@@ -155,4 +159,74 @@ fn the_calibrated_model_follows_the_course_at_five_times_the_speed() {
         "fused {} mm, calibrated {mm} mm",
         fused.max_control_error_mm
     );
+}
+
+/// The estimate's covariance: none before the lock-on, then the prediction's spread,
+/// symmetric positive definite, shrinking as the course is learnt, and of the size of the
+/// errors actually made (within 0.05 mm and 0.05 deg at one sigma at the end).
+#[test]
+fn the_estimate_carries_the_predictions_covariance() {
+    struct Watch<'s> {
+        inner: CalibratingEstimator<'s>,
+        seen: Vec<(f64, Option<nalgebra::Matrix6<f64>>)>,
+    }
+    impl Estimator for Watch<'_> {
+        fn measure(&mut self, m: &ProfileMeasurement<'_>) -> scanservo::sim::Result<IcpRecord> {
+            self.inner.measure(m)
+        }
+        fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+            let e = self.inner.tick(time, nominal);
+            self.seen.push((time, e.covariance));
+            e
+        }
+        fn calibrated_model(&self) -> Option<&Model> {
+            self.inner.calibrated_model()
+        }
+    }
+    let scenario = Scenario::from_toml("[trajectory]\nlength = 0.02\n", "precision").unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let mut watch = Watch {
+        inner: CalibratingEstimator::new(&scene),
+        seen: Vec::new(),
+    };
+    let run = scanservo::sim::run(&scene, &mut watch, None, |_| true);
+    assert!(run.error.is_none(), "{:?}", run.error);
+    assert!(
+        watch.seen[0].1.is_none(),
+        "nothing known before the first profile"
+    );
+    let with: Vec<_> = watch
+        .seen
+        .iter()
+        .filter_map(|(t, c)| c.map(|c| (*t, c)))
+        .collect();
+    assert!(
+        with.len() > watch.seen.len() / 2,
+        "{} of {}",
+        with.len(),
+        watch.seen.len()
+    );
+    for (t, c) in &with {
+        assert!(
+            (c - c.transpose()).amax() <= 1e-12 * c.amax(),
+            "t = {t}: not symmetric"
+        );
+        assert!(c.cholesky().is_some(), "t = {t}: not positive definite");
+    }
+    let sd = |c: &nalgebra::Matrix6<f64>, k: usize| c[(k, k)].sqrt();
+    let (first, last) = (with[0].1, with[with.len() - 1].1);
+    assert!(
+        first.trace() > last.trace(),
+        "it learns: {} -> {}",
+        first.trace(),
+        last.trace()
+    );
+    for k in 0..3 {
+        assert!(sd(&last, k) < 5e-5, "translation sd {}", sd(&last, k));
+        assert!(
+            sd(&last, k + 3) < 0.05f64.to_radians(),
+            "rotation sd {}",
+            sd(&last, k + 3)
+        );
+    }
 }

@@ -157,6 +157,9 @@ pub struct CalibratingEstimator<'s> {
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
     misses: usize,
+    /// The prediction's covariance at the last tracked profile (translation m², rotation
+    /// rad², a left twist of the correction in O), from the gate's J Λ⁻¹ Jᵀ.
+    covariance: Option<Matrix6<f64>>,
     /// The current lock's start and the estimate before it, to forget a lock that does not
     /// hold.
     lock: Option<LockStart>,
@@ -247,6 +250,7 @@ impl<'s> CalibratingEstimator<'s> {
             acquisition_best: None,
             attempts: 0,
             misses: 0,
+            covariance: None,
             lock: None,
             errors_at_lock: vec![Isometry3::identity(); twists],
             last: None,
@@ -438,6 +442,8 @@ impl CalibratingEstimator<'_> {
             return 0.0;
         }
         let s = Matrix6::from_fn(|i, j| self.gate.column(i).dot(&self.gate.column(j)));
+        // The prediction's covariance, reordered to [v; ω] for the `Estimate`.
+        self.covariance = Some(Matrix6::from_fn(|i, j| s[((i + 3) % 6, (j + 3) % 6)]));
         let r = log_small(&(reg.transform * predicted.inverse()));
         let m = (Matrix6::identity() + s * w)
             .try_inverse()
@@ -612,6 +618,7 @@ impl CalibratingEstimator<'_> {
         self.last = None;
         self.last_residual = None;
         self.offset = Vector6::zeros();
+        self.covariance = None;
         // Rebuilt at the restored estimate.
         self.linearised_at.copy_from_slice(&self.errors);
         self.lin_matrix.fill(0.0);
@@ -888,7 +895,7 @@ impl Estimator for CalibratingEstimator<'_> {
         };
         Estimate {
             correction,
-            covariance: None,
+            covariance: self.covariance,
             residual: if self.params.calibrated_control {
                 self.follow_model(time, nominal, &pose).ok()
             } else {
