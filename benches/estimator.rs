@@ -1,8 +1,12 @@
 //! The calibrating estimator's cost per profile (preset `precision`): registration, the
 //! keyframe update and the solve, then one controller period's prediction. Profiles of the
 //! real workpiece (scanner noise on) along a slow sweep of every joint, 2e-5 rad per
-//! profile, back and forth; the estimator is locked on and has seen 100 profiles before
-//! the timed ones.
+//! profile (about the course's pace at 1 kHz); the estimator locks on over the first 100,
+//! the next 1000 are timed, then a fresh estimator starts the sweep again, so the keyframes
+//! stay those of one second of a course and the mean covers its relinearisations.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Isometry3;
@@ -28,13 +32,17 @@ fn profiles(scene: &Scene, count: usize) -> Vec<(Vec<f64>, Profile)> {
         .collect()
 }
 
+/// Profiles before the timed ones (the lock-on), and the timed ones of one sweep.
+const WARM_UP: usize = 100;
+const TIMED: usize = 1000;
+
 fn per_profile(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
-    let sweep = profiles(&scene, 200);
-    let mut estimator = CalibratingEstimator::new(&scene);
+    let sweep = profiles(&scene, WARM_UP + TIMED);
     let mut nominal = Data::new(&scene.nominal);
-    let mut step = |estimator: &mut CalibratingEstimator<'_>, k: usize, time: f64| {
+    let mut step = |estimator: &mut CalibratingEstimator<'_>, k: usize| {
         let (q, profile) = &sweep[k];
+        let time = k as f64 * 1e-3;
         let fk = forward_kinematics(&scene.nominal, &mut nominal, q).unwrap();
         let iso_w_o: Isometry3<f64> =
             scene.setup.iso_w_b * fk.frame_pose(scene.setup.flange).unwrap();
@@ -48,21 +56,33 @@ fn per_profile(c: &mut Criterion) {
         estimator.tick(time, &fk);
         record.status
     };
-    for k in 0..100 {
-        step(&mut estimator, k, k as f64 * 1e-3);
-    }
-    assert!(
-        estimator.locked_at().is_some(),
-        "locked on before the timed profiles"
-    );
-    let mut n = 100usize;
+    let fresh = |step: &mut dyn FnMut(&mut CalibratingEstimator<'_>, usize) -> _| {
+        let mut estimator = CalibratingEstimator::new(&scene);
+        for k in 0..WARM_UP {
+            step(&mut estimator, k);
+        }
+        assert!(
+            estimator.locked_at().is_some(),
+            "locked on before the timed profiles"
+        );
+        estimator
+    };
+    let mut estimator = fresh(&mut step);
+    let mut k = WARM_UP;
     c.bench_function("calibrating_estimator_per_profile", |b| {
-        b.iter(|| {
-            // Back and forth over profiles 100-199.
-            let phase = n % 200;
-            let k = 100 + if phase < 100 { phase } else { 199 - phase };
-            n += 1;
-            step(&mut estimator, k, n as f64 * 1e-3)
+        b.iter_custom(|iters| {
+            let mut timed = Duration::ZERO;
+            for _ in 0..iters {
+                if k == WARM_UP + TIMED {
+                    estimator = fresh(&mut step);
+                    k = WARM_UP;
+                }
+                let started = Instant::now();
+                black_box(step(&mut estimator, k));
+                timed += started.elapsed();
+                k += 1;
+            }
+            timed
         })
     });
 }

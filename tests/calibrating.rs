@@ -36,7 +36,7 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 
 #[test]
 fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
-    // Seeds 1-5 gave 0.014-0.021 mm and 0.049-0.058 deg (docs/estimation.md): two here.
+    // Seeds 1-5 gave 0.012-0.018 mm and 0.047-0.055 deg (docs/estimation.md): two here.
     for seed in [2, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");

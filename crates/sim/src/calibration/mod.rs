@@ -86,10 +86,64 @@ impl Keyframe {
     /// up to a constant, ½ rᵀ W r + rᵀ b with W = Σ W_j, b = Σ W_j d_j. With the bias floor
     /// `bias` (a covariance about the patch's centroid, moved to the origin) W becomes
     /// (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
-    /// (the same mean W⁻¹ b), both also for a singular W. Returns (H_ref, W, b) capped.
-    fn measurement(&self, bias: &Matrix6<f64>) -> (Isometry3<f64>, Matrix6<f64>, Vector6<f64>) {
-        let (gain, w) = capped(&self.info_sum, &covariance_at_origin(bias, &self.centroid));
-        (self.reference, w, gain * self.weighted_sum)
+    /// (the same mean W⁻¹ b), both also for a singular W.
+    fn measurement(&self, bias: &Matrix6<f64>) -> Measurement {
+        let (gain, info) = capped(&self.info_sum, &covariance_at_origin(bias, &self.centroid));
+        Measurement {
+            reference: self.reference,
+            info,
+            rhs: gain * self.weighted_sum,
+        }
+    }
+}
+
+/// A keyframe's merged measurement, capped by the bias floor: its cost is ½ rᵀ W r + rᵀ b,
+/// r = log(H_ref C⁻¹).
+#[derive(Debug, Clone, Copy)]
+struct Measurement {
+    reference: Isometry3<f64>,
+    info: Matrix6<f64>,
+    rhs: Vector6<f64>,
+}
+
+/// A closed keyframe: where it was and what it measured (fixed from its closing on).
+#[derive(Debug, Clone, Copy)]
+struct ClosedKeyframe {
+    nominal_object: Isometry3<f64>,
+    measurement: Measurement,
+}
+
+/// Adds a measurement's normal equations at r = log(H C⁻¹), r(θ + δ) ≈ r - J δ: Jᵀ W J to
+/// `matrix` and Jᵀ g to `rhs` (g = W r + b). Only the first `blocks` 6-column blocks of
+/// `jac` are nonzero; block by block, each off-diagonal block of the symmetric Jᵀ W J is
+/// computed once (a general GEMM of the whole 6 x 6N Jacobian computed both), the weighted
+/// blocks W Jⱼ kept in `weighted`.
+fn add_normal_equations(
+    jac: &Matrix6xX<f64>,
+    blocks: usize,
+    w: &Matrix6<f64>,
+    g: &Vector6<f64>,
+    weighted: &mut Matrix6xX<f64>,
+    matrix: &mut DMatrix<f64>,
+    rhs: &mut DVector<f64>,
+) {
+    for j in 0..blocks {
+        let wj = w * jac.fixed_view::<6, 6>(0, 6 * j);
+        weighted.fixed_view_mut::<6, 6>(0, 6 * j).copy_from(&wj);
+        let mut r = rhs.fixed_rows_mut::<6>(6 * j);
+        r += jac.fixed_view::<6, 6>(0, 6 * j).tr_mul(g);
+    }
+    for j in 0..blocks {
+        let wj = weighted.fixed_view::<6, 6>(0, 6 * j);
+        for i in 0..=j {
+            let block = jac.fixed_view::<6, 6>(0, 6 * i).tr_mul(&wj);
+            let mut m = matrix.fixed_view_mut::<6, 6>(6 * i, 6 * j);
+            m += block;
+            if i != j {
+                let mut m = matrix.fixed_view_mut::<6, 6>(6 * j, 6 * i);
+                m += block.transpose();
+            }
+        }
     }
 }
 
@@ -126,7 +180,7 @@ pub struct CalibratingEstimator<'s> {
     info: DMatrix<f64>,
     /// The closed keyframes and their body placements (`bodies` each, in a row), and the
     /// open one, which the current registrations join.
-    keyframes: Vec<Keyframe>,
+    keyframes: Vec<ClosedKeyframe>,
     placements: Vec<Isometry3<f64>>,
     open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
@@ -457,7 +511,10 @@ impl CalibratingEstimator<'_> {
         let Some(open) = self.open.take() else {
             return;
         };
-        self.keyframes.push(open);
+        self.keyframes.push(ClosedKeyframe {
+            nominal_object: open.nominal_object,
+            measurement: open.measurement(&self.bias),
+        });
         self.placements.extend_from_slice(&self.open_placements);
         if !self.relinearise_if_moved() {
             self.linearise(self.keyframes.len() - 1);
@@ -490,15 +547,19 @@ impl CalibratingEstimator<'_> {
     /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
     fn linearise(&mut self, k: usize) {
         let keyframe = self.keyframes[k];
-        let (h, w, b) = keyframe.measurement(&self.bias);
+        let m = keyframe.measurement;
         let c = self.predict_placements(&keyframe.nominal_object, true, Placements::Closed(k));
-        let r = log_small(&(h * c.inverse()));
+        let r = log_small(&(m.reference * c.inverse()));
         let moved = &self.jac * &self.shift;
-        self.weighted_jac.gemm(1.0, &w, &self.jac, 0.0);
-        self.lin_matrix
-            .gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
-        self.lin_rhs
-            .gemv_tr(1.0, &self.jac, &(w * (r + moved) + b), 1.0);
+        add_normal_equations(
+            &self.jac,
+            self.bodies + 1,
+            &m.info,
+            &(m.info * (r + moved) + m.rhs),
+            &mut self.weighted_jac,
+            &mut self.lin_matrix,
+            &mut self.lin_rhs,
+        );
     }
 
     /// Gauss-Newton on the prior, the closed keyframes (linearised at `linearised_at`) and
@@ -507,7 +568,7 @@ impl CalibratingEstimator<'_> {
         let Some(open) = self.open else {
             return Ok(());
         };
-        let (h, w, b) = open.measurement(&self.bias);
+        let m = open.measurement(&self.bias);
         for _ in 0..iterations {
             // The prior's and the closed keyframes' gradient at the iterate, from their
             // quadratic models: -Λ₀ (θ ⊖ θ₀) and g_lin - A_lin (θ ⊖ θ_lin).
@@ -520,10 +581,16 @@ impl CalibratingEstimator<'_> {
             self.work += &self.lin_matrix;
             // The open keyframe: r = log(H C⁻¹), r(θ + δ) ≈ r - J δ.
             let c = self.predict_placements(&open.nominal_object, true, Placements::Open);
-            let r = log_small(&(h * c.inverse()));
-            self.weighted_jac.gemm(1.0, &w, &self.jac, 0.0);
-            self.work.gemm_tr(1.0, &self.jac, &self.weighted_jac, 1.0);
-            self.rhs.gemv_tr(1.0, &self.jac, &(w * r + b), 1.0);
+            let r = log_small(&(m.reference * c.inverse()));
+            add_normal_equations(
+                &self.jac,
+                self.bodies + 1,
+                &m.info,
+                &(m.info * r + m.rhs),
+                &mut self.weighted_jac,
+                &mut self.work,
+                &mut self.rhs,
+            );
             self.info.copy_from(&self.work);
             let step = self.solve_work()?;
             // A trust region: no real arm's error moves by more in one step, and a step

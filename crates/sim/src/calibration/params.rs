@@ -38,7 +38,9 @@ pub struct CalibrationParams {
     pub acquisition_max_rotation: f64,
     /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
     pub acquisition_prior: f64,
-    /// Gauss-Newton passes of one update. Default 3.
+    /// Gauss-Newton passes of one update (at the lock-on 4 x max(this, 5)). Default 1: the
+    /// estimate changes little from one profile to the next, so the solves of consecutive
+    /// profiles continue one iteration (3 passes gave the same errors at 1.6x the cost).
     pub update_iterations: usize,
     /// A bias every registration of the same patch shares (mesh faceting, correspondence
     /// approximations): translation (m). Default 5e-6.
@@ -100,7 +102,7 @@ impl Default for CalibrationParams {
             acquisition_max_translation: 0.1,
             acquisition_max_rotation: std::f64::consts::PI,
             acquisition_prior: 1e-3,
-            update_iterations: 3,
+            update_iterations: 1,
             lose_lock_after: 40,
             confirm_lock: 1.0,
             gate_chi2: 1000.0,
