@@ -36,11 +36,12 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 
 #[test]
 fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
-    // Seeds 1-5 gave 0.012-0.018 mm and 0.047-0.055 deg (docs/estimation.md): two here.
-    for seed in [2, 4] {
+    // The figure, 0.05 mm / 0.05 deg: seeds 1-5 gave 0.011-0.019 mm and
+    // 0.014-0.022 deg (docs/estimation.md); the thesis's own (1) and the worst (4) here.
+    for seed in [1, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
-        assert!(mm < 0.05 && deg < 0.06, "seed {seed}: {mm} mm, {deg} deg");
+        assert!(mm <= 0.05 && deg <= 0.05, "seed {seed}: {mm} mm, {deg} deg");
     }
 }
 
@@ -142,7 +143,7 @@ fn locks_on_from_random_model_errors_the_thesis_estimator_misses() {
 
 /// Five times the thesis's path speed (35 mm/s): the controller on the calibrated model,
 /// whose Jacobian and J̇ q̇ include how the correction changes with q, stays within
-/// 0.05 mm / 0.05 deg (it gave 0.018 mm / 0.037 deg); fusing the same estimate as an
+/// 0.05 mm / 0.05 deg (it gave 0.015 mm / 0.019 deg); fusing the same estimate as an
 /// exogenous correction of the nominal model's output (4.14)-(4.17) follows late (it gave
 /// 0.11 mm).
 #[test]

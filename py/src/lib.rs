@@ -402,14 +402,17 @@ impl IcpTarget {
     }
 
     /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
-    /// `params` are the fields of the Rust `IcpParams` (angles in radians), each defaulting
-    /// to the Rust default.
-    #[pyo3(signature = (points, initial = None, **params))]
+    /// `sensor_origin` (3,): where the scanner's beams start, in the points' frame (Rust
+    /// `register_from`: no noise bias in the rotation); None: `register`. `params` are the
+    /// fields of the Rust `IcpParams` (angles in radians), each defaulting to the Rust
+    /// default.
+    #[pyo3(signature = (points, initial = None, sensor_origin = None, **params))]
     fn register(
         &self,
         py: Python<'_>,
         points: F2<'_>,
         initial: Option<F2<'_>>,
+        sensor_origin: Option<F1<'_>>,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Registration> {
         let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?
@@ -419,6 +422,10 @@ impl IcpTarget {
         let init = match &initial {
             Some(a) => isometry(a, "initial")?,
             None => Isometry3::identity(),
+        };
+        let origin = match &sensor_origin {
+            Some(a) => Some(Point3::from_slice(&vector(a, "sensor_origin", 3)?)),
+            None => None,
         };
         let params: icp::IcpParams = params_from_kwargs("register", params)?;
         params.validate().map_err(value_err)?;
@@ -430,8 +437,13 @@ impl IcpTarget {
         }
         let r = py
             .detach(|| {
-                WORKSPACE
-                    .with(|ws| icp::register(&target, &pts, &init, &params, &mut ws.borrow_mut()))
+                WORKSPACE.with(|ws| {
+                    let ws = &mut ws.borrow_mut();
+                    match &origin {
+                        Some(o) => icp::register_from(&target, &pts, o, &init, &params, ws),
+                        None => icp::register(&target, &pts, &init, &params, ws),
+                    }
+                })
             })
             .map_err(value_err)?;
         Ok(Registration {

@@ -290,6 +290,25 @@ def test_register_takes_every_icp_parameter_with_the_rust_defaults():
         target.register(src, guess, max_iterations=0)
 
 
+def test_register_from_the_sensor_origin():
+    mesh = scanservo.Mesh.workpiece(triangles=20_000)
+    target = scanservo.IcpTarget(mesh)
+    src, guess = _profile_in_o(mesh, 0.0004)
+    origin = np.linalg.inv(scanservo.sensor_poses(10)[3])[:3, 3]
+    params = dict(variant="refined_point_to_plane", max_iterations=30)
+    plain = target.register(src, guess, **params)
+    along = target.register(src, guess, sensor_origin=origin, **params)
+    assert plain.status == along.status == "converged"
+    # Both find the truth (identity) to the noise; the lever arms differ, so do the answers.
+    for r in (plain, along):
+        assert np.linalg.norm(r.transform[:3, 3]) < 1e-4
+    assert not np.array_equal(plain.transform, along.transform)
+    with pytest.raises(ValueError, match="sensor_origin"):
+        target.register(src, guess, sensor_origin=origin[:2])
+    with pytest.raises(ValueError, match="sensor_origin"):
+        target.register(src, guess, sensor_origin=[np.nan, 0.0, 0.0])
+
+
 def test_stub_literals_match_the_native_module():
     stub = pathlib.Path(scanservo.__file__).with_name("_native.pyi").read_text()
     literals = {}

@@ -50,8 +50,8 @@ pub use closest::{Feature, closest_point_on_triangle};
 pub use error::{IcpError, Result};
 pub use params::{IcpParams, RobustKernel, Variant};
 pub use register::{
-    Direction, Registration, RejectReason, Status, Workspace, register, rotation_metric,
-    translation_metric,
+    Direction, Registration, RejectReason, Status, Workspace, register, register_from,
+    rotation_metric, translation_metric,
 };
 pub use scanservo_mesh::{Mesh, MeshError};
 pub use target::Target;

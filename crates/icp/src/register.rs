@@ -258,6 +258,39 @@ pub fn register(
     params: &IcpParams,
     ws: &mut Workspace,
 ) -> Result<Registration> {
+    register_points(target, source, None, initial, params, ws)
+}
+
+/// [`register`] for points a scanner measured along beams from `sensor_origin` (in the
+/// frame of `source`), with their noise along the beams (2.43). The point-to-plane
+/// Jacobian's lever arm of each point is taken where its beam meets the tangent plane of
+/// its correspondence, not at the measured point: the measured point's noise along the
+/// beam is in both the lever arm and the residual, and their product biases the rotation
+/// by σ² per point wherever the beam meets the surface obliquely (errors in variables);
+/// in the weakly constrained rotation of a line profile (§5.5.1) that bias is large. At
+/// grazing incidence (|n · d| < 0.25) the measured point is used.
+pub fn register_from(
+    target: &Target,
+    source: &[Point3<f64>],
+    sensor_origin: &Point3<f64>,
+    initial: &Isometry3<f64>,
+    params: &IcpParams,
+    ws: &mut Workspace,
+) -> Result<Registration> {
+    if !sensor_origin.coords.iter().all(|c| c.is_finite()) {
+        return Err(IcpError::NonFiniteGuess);
+    }
+    register_points(target, source, Some(sensor_origin), initial, params, ws)
+}
+
+fn register_points(
+    target: &Target,
+    source: &[Point3<f64>],
+    sensor_origin: Option<&Point3<f64>>,
+    initial: &Isometry3<f64>,
+    params: &IcpParams,
+    ws: &mut Workspace,
+) -> Result<Registration> {
     params.validate()?;
     if let Some(i) = source
         .iter()
@@ -294,7 +327,8 @@ pub fn register(
         find_pairs(target, params, k == 1, ws);
         // 2.-3. Linearise around the centroid of P_{k-1} and solve.
         let c = centroid(&ws.current);
-        system = accumulate(&ws.current, &ws.pairs, &c, params.variant);
+        let origin = sensor_origin.map(|o| (correction * initial * o).coords);
+        system = accumulate(&ws.current, &ws.pairs, &c, origin.as_ref(), params.variant);
         last.iterations = k;
         last.num_correspondences = system.count;
         last.rms = system.rms;
@@ -488,6 +522,7 @@ fn accumulate(
     points: &[Vector3<f64>],
     pairs: &[Pair],
     c: &Vector3<f64>,
+    sensor_origin: Option<&Vector3<f64>>,
     variant: Variant,
 ) -> System {
     let mut a = Matrix6::zeros();
@@ -497,11 +532,24 @@ fn accumulate(
         if pair.w <= 0.0 {
             continue;
         }
-        let rel = p - c;
-        // Row of (3.14): [(p - c) × n; n], residual n · (q - p).
-        let rot = rel.cross(&pair.n);
-        let j = [rot.x, rot.y, rot.z, pair.n.x, pair.n.y, pair.n.z];
         let r = pair.n.dot(&(pair.q - p));
+        let rel = p - c;
+        // The lever arm where the beam meets the tangent plane (see `register_from`).
+        let lever = match sensor_origin {
+            Some(o) if variant != Variant::ExactPointToPoint => {
+                let d = (p - o).normalize();
+                let nd = pair.n.dot(&d);
+                if nd.abs() >= 0.25 {
+                    rel + d * (r / nd)
+                } else {
+                    rel
+                }
+            }
+            _ => rel,
+        };
+        // Row of (3.14): [(p - c) × n; n], residual n · (q - p).
+        let rot = lever.cross(&pair.n);
+        let j = [rot.x, rot.y, rot.z, pair.n.x, pair.n.y, pair.n.z];
         for row in 0..6 {
             let wj = j[row] * pair.w;
             for col in row..6 {

@@ -691,3 +691,86 @@ fn prior_holds_weakly_constrained_directions_at_the_warm_start() {
         .is_err()
     );
 }
+
+/// A scanner's noise lies along its beams (2.43): at oblique incidence the plain
+/// point-to-plane step's lever arms carry the same noise as its residuals, and the mean
+/// rotation over many noisy scans is off by a bias of order σ² (errors in variables).
+/// `register_from` takes the lever arms where the beams meet the tangent planes: its mean
+/// is the truth within the scatter, the plain one's is not. A pyramid seen from above and
+/// off its axis, exaggerated noise to make the σ² term stand out.
+#[test]
+fn lever_arms_on_the_beams_remove_the_noise_bias_of_the_rotation() {
+    let (half, height) = (0.2, 0.15);
+    let mesh = mesh_of(
+        &[
+            [-half, -half, 0.0],
+            [half, -half, 0.0],
+            [half, half, 0.0],
+            [-half, half, 0.0],
+            [0.0, 0.0, height],
+        ],
+        &[
+            [0, 1, 4],
+            [1, 2, 4],
+            [2, 3, 4],
+            [3, 0, 4],
+            [0, 2, 1],
+            [0, 3, 2],
+        ],
+    )
+    .unwrap();
+    let target = target_of(&mesh);
+    let origin = Point3::new(0.12, -0.25, 0.6);
+    let (sigma, points, scans) = (3e-3, 1500, 1200);
+    let params = tight(Variant::RefinedPointToPlane);
+    let mut rng = Rng::seed_from_u64(7);
+    let mut ws = Workspace::new();
+    let (mut plain, mut along) = (Vec::new(), Vec::new());
+    for _ in 0..scans {
+        // Points of the faces the sensor sees (convex: each is the first hit of its beam),
+        // many σ from the edges, where the closest point would change face.
+        let mut source = Vec::with_capacity(points);
+        while source.len() < points {
+            let t = rng.random_range(0..4);
+            let [a, b, c] = mesh.triangle(t);
+            let (u, v) = (rng.random_range(0.1..0.8), rng.random_range(0.1..0.8));
+            if u + v > 0.9 {
+                continue;
+            }
+            let p = a + (b - a) * u + (c - a) * v;
+            if mesh.normals()[t].dot(&(origin - p)) <= 0.0 {
+                continue;
+            }
+            let beam = (p - origin).normalize();
+            // Box-Muller.
+            let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+            let noise = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            source.push(p + beam * (noise * sigma));
+        }
+        let guess = Isometry3::identity();
+        let a = register(&target, &source, &guess, &params, &mut ws).unwrap();
+        let b = register_from(&target, &source, &origin, &guess, &params, &mut ws).unwrap();
+        assert!(a.status.has_estimate() && b.status.has_estimate());
+        plain.push(a.transform.rotation.scaled_axis());
+        along.push(b.transform.rotation.scaled_axis());
+    }
+    let stats = |v: &[Vector3<f64>]| {
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<Vector3<f64>>() / n;
+        let var = v
+            .iter()
+            .map(|x| (x - mean).component_mul(&(x - mean)))
+            .sum::<Vector3<f64>>()
+            / (n - 1.0);
+        (mean, var.map(|s| (s / n).sqrt()))
+    };
+    let (mean_plain, se_plain) = stats(&plain);
+    let (mean_along, se_along) = stats(&along);
+    let z = |m: &Vector3<f64>, se: &Vector3<f64>| m.component_div(se).amax();
+    println!("plain {mean_plain:?} ± {se_plain:?}; along the beams {mean_along:?} ± {se_along:?}");
+    assert!(
+        z(&mean_plain, &se_plain) > 6.0,
+        "the plain step has its bias"
+    );
+    assert!(z(&mean_along, &se_along) < 3.5, "no bias along the beams");
+}

@@ -124,6 +124,7 @@ class IcpTarget:
         self,
         points: ArrayLike,
         initial: Optional[ArrayLike] = None,
+        sensor_origin: Optional[ArrayLike] = None,
         *,
         variant: Variant = ...,
         max_iterations: int = ...,
@@ -141,7 +142,10 @@ class IcpTarget:
         parallel_min_points: int = ...,
     ) -> Registration:
         """Registers `points` (N, 3), given in the object's nominal frame, to the mesh,
-        starting from `initial` (4x4, default identity). The keywords are the fields of the
+        starting from `initial` (4x4, default identity). With `sensor_origin` (3,), where
+        the scanner's beams start in the points' frame, each point's lever arm is taken
+        where its beam meets the tangent plane (Rust `register_from`): noise along the beams
+        then does not bias the rotation. The keywords are the fields of the
         Rust `IcpParams` with their names and units (angles in radians); each one left out
         keeps the Rust default, which `icp_defaults()` lists (thesis Table 3.3). The
         scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases

@@ -29,7 +29,7 @@ use std::time::Instant;
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use scanservo_control::{FilteredPose, Trajectory};
-use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register};
+use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register, register_from};
 use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
 use scanservo_kinematics::{forward_kinematics, to_isometry};
 
@@ -851,7 +851,15 @@ impl Estimator for CalibratingEstimator<'_> {
             self.hypothesis(predicted)
         };
         let reg = if locked {
-            register(self.target, &self.points, &guess, &self.icp, &mut self.ws)
+            let sensor_origin = Point3::from(m.iso_o_s.translation.vector);
+            register_from(
+                self.target,
+                &self.points,
+                &sensor_origin,
+                &guess,
+                &self.icp,
+                &mut self.ws,
+            )
         } else {
             self.acquire(&guess)
         }
