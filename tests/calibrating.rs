@@ -1,10 +1,10 @@
 //! The calibrating estimator (`[estimator] kind = "calibrating"`, preset `precision`) in the
-//! closed loop: on the
-//! thesis's scenario it is ten times as accurate as the thesis's estimator (0.51 mm /
-//! 0.57 deg) for every noise seed tried, it locks on at once from random model errors of
-//! Table 5.1's size that keep the thesis's estimator from locking on for seconds, its model
-//! learnt from noise-free profiles reproduces the true correction over the whole course,
-//! and a later run starts from what it learnt.
+//! closed loop: on the thesis's scenario it meets 0.05 mm / 0.05 deg (ten times as accurate
+//! as the thesis's estimator, 0.51 mm / 0.57 deg), it locks on at once from random model
+//! errors of Table 5.1's size that keep the thesis's estimator from locking on for seconds,
+//! its model learnt from noise-free profiles reproduces the true correction over the whole
+//! course, a late result updates it as of its capture, and a later run starts from what it
+//! learnt.
 
 use scanservo::kinematics::{Kinematics, Model};
 use scanservo::sim::{
@@ -35,7 +35,7 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 }
 
 #[test]
-fn is_ten_times_as_accurate_as_the_thesis_estimator_on_its_scenario() {
+fn meets_0_05_mm_and_0_05_deg_on_the_thesis_scenario() {
     // The figure, 0.05 mm / 0.05 deg: seeds 1-5 gave 0.011-0.019 mm and
     // 0.014-0.022 deg (docs/estimation.md); the thesis's own (1) and the worst (4) here.
     for seed in [1, 4] {
@@ -230,4 +230,29 @@ fn the_estimate_carries_the_predictions_covariance() {
             sd(&last, k + 3)
         );
     }
+}
+
+/// A registration whose result comes late (`[loop] icp_latency`) updates the calibration as
+/// of its capture's configuration: at five times the speed and a profile every 5 ms, 4.5 ms
+/// of latency (the arm moves 0.16 mm meanwhile) adds under 5 µm to the max total error (it
+/// gave 0.0226 mm against 0.0213 mm) and leaves the final model the same to 1 µm over the
+/// course (3.19 µm against 3.22 µm).
+#[test]
+fn a_late_result_updates_the_calibration_as_of_its_capture() {
+    let base = "[trajectory]\nspeed = 0.035\n[loop]\nscan_period = 0.005\n";
+    let on_time = run(base).summary;
+    let late = run(&format!("{base}icp_latency = 0.0045\n")).summary;
+    assert!(
+        late.max_total_error_mm < on_time.max_total_error_mm + 0.005,
+        "late {} mm, on time {} mm",
+        late.max_total_error_mm,
+        on_time.max_total_error_mm
+    );
+    let course = |s: &scanservo::sim::Summary| s.calibration.as_ref().unwrap().course_error_mm;
+    assert!(
+        (course(&late) - course(&on_time)).abs() < 1e-3,
+        "final models {} mm and {} mm over the course",
+        course(&late),
+        course(&on_time)
+    );
 }

@@ -184,6 +184,17 @@ pub struct CalibratingEstimator<'s> {
     placements: Vec<Isometry3<f64>>,
     open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
+    /// The nominal body placements and object pose of the last captured profile.
+    captured: Vec<Isometry3<f64>>,
+    captured_object: Isometry3<f64>,
+    /// A tracked registration waiting for its latency (`[loop] icp_latency`, and its compute
+    /// time with `icp_latency_measured`); it belongs to the capture in `captured`.
+    pending: Option<Pending>,
+    latency: f64,
+    latency_measured: bool,
+    /// A failure of an update applied in `tick` (which cannot return it), for the next
+    /// `measure`.
+    failure: Option<SimError>,
     /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
     /// at every keyframe, so the linearisation never lags far behind the estimate (a
     /// recursive filter that keeps each measurement's linearisation lets the redundant
@@ -287,6 +298,12 @@ impl<'s> CalibratingEstimator<'s> {
             placements: Vec::with_capacity(reserve * bodies),
             open: None,
             open_placements: Vec::with_capacity(bodies),
+            captured: Vec::with_capacity(bodies),
+            captured_object: Isometry3::identity(),
+            pending: None,
+            latency: s.run.icp_latency,
+            latency_measured: s.run.icp_latency_measured,
+            failure: None,
             lin_matrix: DMatrix::zeros(dim, dim),
             lin_rhs: DVector::zeros(dim),
             bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
@@ -432,20 +449,13 @@ impl<'s> CalibratingEstimator<'s> {
 }
 
 impl CalibratingEstimator<'_> {
-    /// A registration `reg` of a profile with the nominal kinematics `nominal` and the
-    /// model's prediction `predicted` for it: it joins the open keyframe, or closes it and
-    /// opens the next one when it shows new surface; then the estimate is solved again.
-    fn update(
-        &mut self,
-        reg: &Registration,
-        nominal: &Kinematics<'_>,
-        predicted: &Isometry3<f64>,
-        time: f64,
-    ) -> Result<()> {
+    /// A registration `reg` of the profile of the last capture (`captured`) and the model's
+    /// prediction `predicted` for it: it joins the open keyframe, or closes it and opens the
+    /// next one when it shows new surface; then the estimate is solved again.
+    fn update(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> Result<()> {
         let p = self.params;
         let info = information_at_origin(reg, reg.rms.max(p.min_sigma));
-        let nominal_object =
-            nominal.frame_pose(self.flange).map_err(|e| fail(time, e))? * self.iso_e_o;
+        let nominal_object = self.captured_object;
         // Joins the open keyframe if it shows the same patch and the model moves it there
         // by little (H' = H C(q)⁻¹ C(q_ref)): a transport the model would get wrong by more
         // than a fraction of the bias floor would feed the estimate back into its data.
@@ -466,9 +476,7 @@ impl CalibratingEstimator<'_> {
         } else {
             self.close_keyframe();
             self.open = Some(Keyframe::new(reg, nominal_object, info));
-            self.open_placements.clear();
-            let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
-            self.open_placements.extend(parents.map(to_isometry));
+            self.open_placements.clone_from(&self.captured);
         }
         let iterations = if self.tracking {
             p.update_iterations
@@ -618,6 +626,7 @@ impl CalibratingEstimator<'_> {
         // Taken out for the call (no allocation), put back after.
         let (store, range) = match which {
             Placements::Open => (std::mem::take(&mut self.open_placements), 0..self.bodies),
+            Placements::Captured => (std::mem::take(&mut self.captured), 0..self.bodies),
             Placements::Closed(k) => (
                 std::mem::take(&mut self.placements),
                 k * self.bodies..(k + 1) * self.bodies,
@@ -626,6 +635,7 @@ impl CalibratingEstimator<'_> {
         let c = self.predict_chain(store[range].iter().copied(), nominal_object, jacobian);
         match which {
             Placements::Open => self.open_placements = store,
+            Placements::Captured => self.captured = store,
             Placements::Closed(_) => self.placements = store,
         }
         c
@@ -649,6 +659,46 @@ impl CalibratingEstimator<'_> {
                 ))
             }
         }
+    }
+}
+
+/// A tracked registration of the profile captured at `time`, to be applied at `ready_at`.
+#[derive(Clone, Copy)]
+struct Pending {
+    ready_at: f64,
+    time: f64,
+    reg: Registration,
+}
+
+impl CalibratingEstimator<'_> {
+    /// Keeps the nominal configuration of a profile's capture (its body placements and
+    /// object pose), which its registration measures.
+    fn capture(&mut self, nominal: &Kinematics<'_>) -> KinResult<()> {
+        self.captured_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
+        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
+        self.captured.clear();
+        self.captured.extend(parents.map(to_isometry));
+        Ok(())
+    }
+
+    /// A tracked registration `reg` of the capture in `captured` (at `time`): gated against
+    /// the prediction for that configuration with θ̂ as of now, then joins the calibration.
+    /// θ̂ does not change with time, only the configuration does, so a result that comes
+    /// late updates it exactly as it would have at its capture.
+    fn track(&mut self, reg: &Registration, time: f64) -> Result<()> {
+        let object = self.captured_object;
+        let predicted = self.predict_placements(&object, true, Placements::Captured);
+        let good = reg.status.has_estimate();
+        if good && self.innovation_chi2(reg, &predicted) <= self.params.gate_chi2 {
+            self.update(reg, &predicted)?;
+            self.misses = 0;
+        } else {
+            self.misses += 1;
+            if self.misses >= self.params.lose_lock_after {
+                self.lose_lock(time);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -700,11 +750,12 @@ impl CalibratingEstimator<'_> {
 /// The largest entry of one Gauss-Newton step (rad or m).
 const MAX_STEP: f64 = 0.05;
 
-/// Which keyframe's body placements.
+/// Whose body placements: the open keyframe's, a closed one's, the last capture's.
 #[derive(Clone, Copy)]
 enum Placements {
     Open,
     Closed(usize),
+    Captured,
 }
 
 /// The prior of a calibration from nothing: 2 mm / 1° (by default) per twist at the base
@@ -838,9 +889,17 @@ impl CalibratingEstimator<'_> {
 
 impl Estimator for CalibratingEstimator<'_> {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
+        if let Some(e) = self.failure.take() {
+            return Err(e);
+        }
+        // A result still waiting (its latency longer than the scan period) goes in first.
+        if let Some(p) = self.pending.take() {
+            self.track(&p.reg, p.time)?;
+        }
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
+        self.capture(m.nominal).map_err(|e| fail(m.time, e))?;
         // With its Jacobian when tracking: the gate below uses it.
         let predicted = self
             .predict(m.nominal, locked)
@@ -865,15 +924,21 @@ impl Estimator for CalibratingEstimator<'_> {
         }
         .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
-        let consistent =
-            !(locked && good) || self.innovation_chi2(&reg, &predicted) <= self.params.gate_chi2;
-        if locked && good && consistent {
-            self.update(&reg, m.nominal, &predicted, m.time)?;
-            self.misses = 0;
-        } else if locked {
-            self.misses += 1;
-            if self.misses >= self.params.lose_lock_after {
-                self.lose_lock(m.time);
+        if locked {
+            let measured = if self.latency_measured {
+                started.elapsed().as_secs_f64()
+            } else {
+                0.0
+            };
+            let ready_at = m.time + self.latency + measured;
+            if ready_at > m.time {
+                self.pending = Some(Pending {
+                    ready_at,
+                    time: m.time,
+                    reg,
+                });
+            } else {
+                self.track(&reg, m.time)?;
             }
         } else if good {
             if self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
@@ -887,7 +952,7 @@ impl Estimator for CalibratingEstimator<'_> {
                     locked_at: self.locked_at,
                 });
                 self.errors_at_lock.copy_from_slice(&self.errors);
-                self.update(&reg, m.nominal, &predicted, m.time)?;
+                self.update(&reg, &predicted)?;
                 self.locked_at.get_or_insert(m.time);
                 self.tracking = true;
                 self.misses = 0;
@@ -915,6 +980,14 @@ impl Estimator for CalibratingEstimator<'_> {
     }
 
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+        if let Some(p) = self.pending
+            && time >= p.ready_at
+        {
+            self.pending = None;
+            if let Err(e) = self.track(&p.reg, p.time) {
+                self.failure.get_or_insert(e);
+            }
+        }
         // Before the first lock-on nothing is known: no correction.
         if self.locked_at.is_none() {
             return Estimate {
