@@ -858,6 +858,31 @@ const ROTATIONS: [[f64; 3]; 12] = [
     [0.0, 0.0, -4.0],
 ];
 
+/// Translations (m, in O) of the model's prediction tried in turn on every other attempt:
+/// the 5 x 5 x 5 grid at 8 mm spacing without its centre, nearest first (a start within
+/// 7 mm of any offset up to 20 mm along each axis).
+const GRID_HYPOTHESES: [[f64; 3]; 124] = grid_hypotheses();
+
+const fn grid_hypotheses() -> [[f64; 3]; 124] {
+    let mut out = [[0.0; 3]; 124];
+    let mut n = 0;
+    // By squared length in grid units (1 to 12), then in index order.
+    let mut shell = 1;
+    while shell <= 12 {
+        let mut i = 0;
+        while i < 125 {
+            let (a, b, c) = (i / 25 - 2, (i / 5) % 5 - 2, i % 5 - 2);
+            if (a * a + b * b + c * c) as usize == shell {
+                out[n] = [0.008 * a as f64, 0.008 * b as f64, 0.008 * c as f64];
+                n += 1;
+            }
+            i += 1;
+        }
+        shell += 1;
+    }
+    out
+}
+
 impl CalibratingEstimator<'_> {
     /// The start of the next acquisition attempt: the best registration so far (or the
     /// model's prediction `predicted`) moved by the next of [`HYPOTHESES`]; after each full
@@ -865,10 +890,18 @@ impl CalibratingEstimator<'_> {
     /// [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
     /// rotation leaves).
     fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
-        let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
-        let [x, y, z] = HYPOTHESES[self.attempts % HYPOTHESES.len()];
-        let cycle = (self.attempts / HYPOTHESES.len()) % (ROTATIONS.len() + 1);
         self.attempts += 1;
+        // Every other attempt starts from the grid around the prediction: the chain of
+        // best-so-far starts can stay among wrong minima that are all far from the truth.
+        if self.attempts.is_multiple_of(2) {
+            let k = (self.attempts / 2 - 1) % GRID_HYPOTHESES.len();
+            let [x, y, z] = GRID_HYPOTHESES[k];
+            return Isometry3::translation(x, y, z) * predicted;
+        }
+        let attempt = self.attempts / 2;
+        let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
+        let [x, y, z] = HYPOTHESES[attempt % HYPOTHESES.len()];
+        let cycle = (attempt / HYPOTHESES.len()) % (ROTATIONS.len() + 1);
         let turn = match cycle.checked_sub(1).map(|k| ROTATIONS[k]) {
             Some([rx, ry, rz]) if !self.points.is_empty() => {
                 let sum = self
@@ -1276,6 +1309,40 @@ mod tests {
             assert!(
                 (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
                 "column {k}: {d} vs {col}"
+            );
+        }
+    }
+
+    /// The acquisition's grid: every offset of the 5 x 5 x 5 lattice at 8 mm but the centre,
+    /// once each, nearest first; so any offset within ±20 mm per axis has a start within
+    /// 4√3 mm of it.
+    #[test]
+    fn the_grid_of_starts_covers_the_cube_nearest_first() {
+        let grid: Vec<Vector3<f64>> = GRID_HYPOTHESES.iter().map(|&v| v.into()).collect();
+        assert!(grid.windows(2).all(|w| w[0].norm() <= w[1].norm() + 1e-15));
+        for (i, a) in grid.iter().enumerate() {
+            assert!(a.norm() > 0.0 && a.amax() <= 0.016 + 1e-15, "{a}");
+            assert!(
+                grid[i + 1..].iter().all(|b| (a - b).norm() > 1e-6),
+                "twice: {a}"
+            );
+        }
+        let mut rng = 7u64;
+        for _ in 0..1000 {
+            let mut draw = || {
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.04
+            };
+            let offset = Vector3::new(draw(), draw(), draw());
+            let nearest = std::iter::once(Vector3::zeros())
+                .chain(grid.iter().copied())
+                .map(|g| (g - offset).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                nearest <= 0.004 * 3f64.sqrt() + 1e-12,
+                "{offset}: {nearest}"
             );
         }
     }
