@@ -1,6 +1,7 @@
 //! The closed loop's steps allocate nothing: a run allocates the same number of times
 //! whatever its length (its buffers are sized before the first step), with pose estimation
-//! (scans and ICP every 50 ms) and without, and with the plant's sub-steps.
+//! (scans and ICP every 50 ms) and without, with the calibrating estimator (a profile every
+//! millisecond, its keyframes and solves), and with the plant's sub-steps.
 
 use scanservo_sim::{Scenario, Scene, simulate};
 
@@ -23,7 +24,7 @@ fn allocations(preset: &str, length: f64, substeps: usize) -> u64 {
 
 #[test]
 fn a_closed_loop_step_allocates_nothing() {
-    for (preset, substeps) in [("estimation", 1), ("no-estimation", 2)] {
+    for (preset, substeps) in [("estimation", 1), ("no-estimation", 2), ("precision", 1)] {
         // 1.0 s of rest + 1.4 s or 4.3 s of motion at 7 mm/s: twice the steps and scans.
         let short = allocations(preset, 0.01, substeps);
         let long = allocations(preset, 0.03, substeps);
