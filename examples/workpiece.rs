@@ -30,6 +30,9 @@ fn main() -> anyhow::Result<()> {
         (props.com.coords * 1e3).as_slice()
     );
     println!("closed         {}", mesh.is_closed());
+    if let Some(dir) = std::path::Path::new(&out).parent() {
+        std::fs::create_dir_all(dir)?;
+    }
     mesh.save_stl(&out, 1e3)?;
     println!("written        {out} (mm)");
     Ok(())
