@@ -13,6 +13,9 @@ pub enum IcpError {
     /// The initial guess is not a finite rigid transform.
     #[error("the initial guess is not finite")]
     NonFiniteGuess,
+    /// The sensor origin of [`crate::register_from`] is NaN or infinite.
+    #[error("the sensor origin is not finite")]
+    NonFiniteSensorOrigin,
     /// A parameter outside its range.
     #[error("invalid ICP parameter `{name}` = {value}: {reason}")]
     InvalidParameter {

@@ -278,7 +278,7 @@ pub fn register_from(
     ws: &mut Workspace,
 ) -> Result<Registration> {
     if !sensor_origin.coords.iter().all(|c| c.is_finite()) {
-        return Err(IcpError::NonFiniteGuess);
+        return Err(IcpError::NonFiniteSensorOrigin);
     }
     register_points(target, source, Some(sensor_origin), initial, params, ws)
 }

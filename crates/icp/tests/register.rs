@@ -494,6 +494,20 @@ fn too_few_points_and_bad_input() {
         register(&target, &few, &guess, &IcpParams::default(), ws).unwrap_err(),
         IcpError::NonFiniteGuess
     );
+    let nowhere = Point3::new(0.0, f64::NAN, 0.0);
+    let identity = Isometry3::identity();
+    assert_eq!(
+        register_from(
+            &target,
+            &few,
+            &nowhere,
+            &identity,
+            &IcpParams::default(),
+            ws
+        )
+        .unwrap_err(),
+        IcpError::NonFiniteSensorOrigin
+    );
     // Far-away points with a correspondence limit: none usable.
     let far = vec![Point3::new(0.0, 0.0, 0.5); 20];
     let p = IcpParams {

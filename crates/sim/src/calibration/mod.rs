@@ -884,11 +884,12 @@ const fn grid_hypotheses() -> [[f64; 3]; 124] {
 }
 
 impl CalibratingEstimator<'_> {
-    /// The start of the next acquisition attempt: the best registration so far (or the
-    /// model's prediction `predicted`) moved by the next of [`HYPOTHESES`]; after each full
-    /// cycle of them, also turned about the profile's centroid by the next of
-    /// [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
-    /// rotation leaves).
+    /// The start of the next acquisition attempt. Odd attempts: the best registration so
+    /// far (or the model's prediction `predicted`) moved by the next of [`HYPOTHESES`];
+    /// after each full cycle of them, also turned about the profile's centroid by the next
+    /// of [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
+    /// rotation leaves). Even attempts: the prediction moved by the next of
+    /// [`GRID_HYPOTHESES`].
     fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
         self.attempts += 1;
         // Every other attempt starts from the grid around the prediction: the chain of
