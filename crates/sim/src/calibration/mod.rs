@@ -113,6 +113,26 @@ struct ClosedKeyframe {
     measurement: Measurement,
 }
 
+/// The object pose X_θ O of the error transforms `errors` (base first) along the nominal
+/// body placements `parents` (each in its parent), the flange's placement on the last body
+/// `tip` and the object on the flange `iso_e_o`; `each(i, frame)` sees the frame after each
+/// error Eᵢ.
+fn object_pose(
+    errors: &[Isometry3<f64>],
+    parents: impl Iterator<Item = Isometry3<f64>>,
+    tip: &Isometry3<f64>,
+    iso_e_o: &Isometry3<f64>,
+    mut each: impl FnMut(usize, &Isometry3<f64>),
+) -> Isometry3<f64> {
+    let mut x = errors[0];
+    each(0, &x);
+    for (body, iso_parent_body) in parents.enumerate() {
+        x = x * iso_parent_body * errors[body + 1];
+        each(body + 1, &x);
+    }
+    x * tip * iso_e_o
+}
+
 /// Adds a measurement's normal equations at r = log(H C⁻¹), r(θ + δ) ≈ r - J δ: Jᵀ W J to
 /// `matrix` and Jᵀ g to `rhs` (g = W r + b). Only the first `blocks` 6-column blocks of
 /// `jac` are nonzero; block by block, each off-diagonal block of the symmetric Jᵀ W J is
@@ -426,14 +446,16 @@ impl<'s> CalibratingEstimator<'s> {
         nominal_object: &Isometry3<f64>,
         jacobian: bool,
     ) -> Isometry3<f64> {
-        // X_θ: the frame after each error twist, then the flange and the object.
-        let mut x = self.errors[0];
-        self.chain[0] = x;
-        for (body, iso_parent_body) in parents.enumerate() {
-            x = x * iso_parent_body * self.errors[body + 1];
-            self.chain[body + 1] = x;
-        }
-        let object = x * self.tip_placement * self.iso_e_o;
+        let chain = &mut self.chain;
+        let object = object_pose(
+            &self.errors,
+            parents,
+            &self.tip_placement,
+            &self.iso_e_o,
+            |i, x| {
+                chain[i] = *x;
+            },
+        );
         if jacobian {
             self.jac.fill(0.0);
             // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = chain_i⁻¹
@@ -1119,17 +1141,15 @@ impl CalibratingEstimator<'_> {
         self.model
             .set_placement_errors(self.nominal, &self.model_errors)?;
         let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
-        let mut x = self.model_errors[0];
-        for (body, iso_parent_body) in nominal
-            .data()
-            .iso_parent_body
-            .iter()
-            .take(self.bodies)
-            .enumerate()
-        {
-            x = x * to_isometry(iso_parent_body) * self.model_errors[body + 1];
-        }
-        let c_model = (x * self.tip_placement * self.iso_e_o).inverse() * nominal_object;
+        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
+        let object = object_pose(
+            &self.model_errors,
+            parents.map(to_isometry),
+            &self.tip_placement,
+            &self.iso_e_o,
+            |_, _| {},
+        );
+        let c_model = object.inverse() * nominal_object;
         let residual = pose * c_model.inverse();
         let (velocity, angular_velocity) = match self.last_residual {
             Some((t0, r0)) if time > t0 => (
