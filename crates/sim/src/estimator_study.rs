@@ -129,7 +129,7 @@ pub fn estimator_study(
                 estimator,
                 preset,
                 name,
-                merge(&[estimator_keys, &keys, &length])?,
+                merge_snippets(&[estimator_keys, &keys, &length])?,
             ));
         }
     }
@@ -167,24 +167,13 @@ pub fn estimator_study(
 }
 
 /// Merges TOML snippets table by table (a later key wins).
-fn merge(parts: &[&str]) -> Result<String> {
+fn merge_snippets(parts: &[&str]) -> Result<String> {
     let mut table = toml::Table::new();
     for part in parts {
         let t: toml::Table = toml::from_str(part).map_err(|e| SimError::Config(e.to_string()))?;
-        merge_into(&mut table, t);
+        crate::scenario::merge(&mut table, t);
     }
     toml::to_string(&table).map_err(|e| SimError::Config(e.to_string()))
-}
-
-fn merge_into(into: &mut toml::Table, from: toml::Table) {
-    for (key, value) in from {
-        match (into.get_mut(&key), value) {
-            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge_into(a, b),
-            (_, v) => {
-                into.insert(key, v);
-            }
-        }
-    }
 }
 
 /// The rows as a text table, one line per estimator and scenario.

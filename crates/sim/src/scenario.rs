@@ -466,7 +466,8 @@ impl Scenario {
     }
 }
 
-fn merge(into: &mut toml::Table, from: toml::Table) {
+/// Merges TOML table `from` into `into`, tables key by key, other values replaced.
+pub(crate) fn merge(into: &mut toml::Table, from: toml::Table) {
     for (k, v) in from {
         match (into.get_mut(&k), v) {
             (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),

@@ -956,10 +956,10 @@ impl Estimator for CalibratingEstimator<'_> {
         let started = Instant::now();
         let locked = self.tracking;
         self.capture(m.nominal).map_err(|e| fail(m.time, e))?;
-        // With its Jacobian when tracking: the gate below uses it.
-        let predicted = self
-            .predict(m.nominal, locked)
-            .map_err(|e| fail(m.time, e))?;
+        // The start of the registration; `track` gates against the prediction again, with
+        // its Jacobian and θ̂ as of when the result arrives.
+        let object = self.captured_object;
+        let predicted = self.predict_placements(&object, false, Placements::Captured);
         let guess = if locked {
             predicted
         } else {
