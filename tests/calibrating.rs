@@ -232,6 +232,38 @@ fn the_estimate_carries_the_predictions_covariance() {
     }
 }
 
+/// The registrations on a second thread (`[loop] pipelined`) give the same run to the bit
+/// as in the loop's thread: the output sees each update at its due time however fast the
+/// other thread runs. A short course, with the preset's 2 ms and with no latency (then the
+/// loop waits for every result).
+#[test]
+fn a_pipelined_run_equals_the_run_in_line() {
+    for latency in ["0.002", "0.0"] {
+        let base = format!(
+            "[trajectory]\nlength = 0.02\n[loop]\nsettle_time = 0.2\nicp_latency = {latency}\n"
+        );
+        let in_line = run(&format!("{base}pipelined = false\n"));
+        let pipelined = run(&format!("{base}pipelined = true\n"));
+        let mut s = pipelined.summary.clone();
+        s.wall_time_s = in_line.summary.wall_time_s;
+        s.realtime_factor = in_line.summary.realtime_factor;
+        s.icp_median_latency_us = in_line.summary.icp_median_latency_us;
+        assert_eq!(s, in_line.summary, "latency {latency}");
+        assert!(s.icp_runs > 3000, "{} registrations", s.icp_runs);
+        assert_eq!(pipelined.recording.time_s, in_line.recording.time_s);
+        assert_eq!(pipelined.recording.q, in_line.recording.q);
+        assert_eq!(pipelined.calibration, in_line.calibration);
+        let records = |r: &RunResult| -> Vec<_> {
+            r.recording
+                .icp
+                .iter()
+                .map(|i| (i.time_s, i.points, i.iterations, i.status))
+                .collect()
+        };
+        assert_eq!(records(&pipelined), records(&in_line));
+    }
+}
+
 /// A registration whose result comes late (`[loop] icp_latency`) updates the calibration as
 /// of its capture's configuration: at five times the speed and a profile every 5 ms, 4.5 ms
 /// of latency (the arm moves 0.16 mm meanwhile) adds under 5 µm to the max total error (it

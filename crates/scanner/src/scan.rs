@@ -160,8 +160,10 @@ impl Profile {
 #[derive(Debug, Clone)]
 pub struct LineScanner {
     params: ScannerParams,
-    /// Far ends l₂ of the beams in the fan plane (x, y).
+    /// Far ends l₂ of the beams in the fan plane (x, y), and their slopes x / y = tan φᵢ
+    /// (increasing with i), to find the beams a segment spans without an arc tangent.
     ends: Vec<Vector2<f64>>,
+    slopes: Vec<f64>,
     noise: Option<Normal<f64>>,
 }
 
@@ -169,7 +171,8 @@ impl LineScanner {
     /// A scanner with validated parameters.
     pub fn new(params: ScannerParams) -> Result<Self> {
         params.validate()?;
-        let ends = (0..params.beams).map(|i| params.beam_end(i).xy()).collect();
+        let ends: Vec<Vector2<f64>> = (0..params.beams).map(|i| params.beam_end(i).xy()).collect();
+        let slopes = ends.iter().map(|e| e.x / e.y).collect();
         let noise = (params.noise_sigma > 0.0 || params.noise_mean != 0.0).then(|| {
             Normal::new(params.noise_mean, params.noise_sigma)
                 .expect("sigma validated non-negative")
@@ -177,6 +180,7 @@ impl LineScanner {
         Ok(Self {
             params,
             ends,
+            slopes,
             noise,
         })
     }
@@ -271,8 +275,6 @@ impl LineScanner {
             fhi = fhi.sup(&p);
         }
         let abs_n = nz.abs();
-        let phi0 = self.params.beam_angle(0);
-        let dphi = self.params.beam_angle(1) - phi0;
         let last = self.params.beams - 1;
         let vertices = mesh.vertices();
         mesh.bvh().bvh().traverse(|node| {
@@ -311,7 +313,7 @@ impl LineScanner {
                 }
             }
             if count == 2 {
-                self.cut_segment(ends[0], ends[1], phi0, dphi, last, t);
+                self.cut_segment(ends[0], ends[1], last, t);
             }
             TraversalAction::Continue
         });
@@ -319,27 +321,19 @@ impl LineScanner {
 
     /// Intersects the segment P-Q in the fan plane with the beams whose angles it spans.
     #[inline]
-    fn cut_segment(
-        &self,
-        p: Vector2<f64>,
-        q: Vector2<f64>,
-        phi0: f64,
-        dphi: f64,
-        last: usize,
-        t: &mut [f64],
-    ) {
+    fn cut_segment(&self, p: Vector2<f64>, q: Vector2<f64>, last: usize, t: &mut [f64]) {
         if p.y <= 0.0 && q.y <= 0.0 {
             return; // behind the sensor: beams only go forward
         }
         let (lo, hi) = if p.y > 0.0 && q.y > 0.0 {
-            let (a, b) = (p.x.atan2(p.y), q.x.atan2(q.y));
+            // In front of the sensor the slope x / y orders the directions as the angle does:
+            // the beams from the last below the segment's to the first above it (one beyond
+            // each end, against rounding).
+            let (a, b) = (p.x / p.y, q.x / q.y);
             let (a, b) = if a <= b { (a, b) } else { (b, a) };
-            let lo = ((a - phi0) / dphi).floor() - 1.0;
-            let hi = ((b - phi0) / dphi).ceil() + 1.0;
-            if hi < 0.0 || lo > last as f64 {
-                return;
-            }
-            (lo.max(0.0) as usize, (hi as usize).min(last))
+            let lo = self.slopes.partition_point(|&s| s < a).saturating_sub(1);
+            let hi = self.slopes.partition_point(|&s| s <= b);
+            (lo.min(last), hi.min(last))
         } else {
             (0, last) // the segment passes beside the sensor: test every beam
         };

@@ -2,8 +2,10 @@
 //! object pose that the controller fuses (4.14)-(4.17). [`Estimator`] is what the loop
 //! needs of any estimator; [`ThesisEstimator`] is the thesis's: a warm-started ICP per
 //! profile (3.27)-(3.28), its result taking effect after the latency, and the pose filter
-//! (3.23)-(3.26).
+//! (3.23)-(3.26). An estimator that is also a [`Split`] can register its profiles on a
+//! second thread while the loop runs the controller.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Matrix6, Point3};
@@ -100,6 +102,104 @@ pub trait Estimator {
     }
 }
 
+/// When a registration's result takes effect: `latency` after the capture at `time`, plus
+/// the registration's compute time (`record`) if `measured` (`[loop] icp_latency`,
+/// `icp_latency_measured`).
+pub fn due_at(time: f64, latency: f64, measured: bool, record: &IcpRecord) -> f64 {
+    let compute = if measured {
+        record.latency_us * 1e-6
+    } else {
+        0.0
+    };
+    time + latency + compute
+}
+
+/// An estimator in two halves, so that the loop can register the profiles on a second
+/// thread while it runs the controller (`[loop] pipelined`): the [`Registrar`] takes each
+/// profile in turn and leaves what the controller needs in an `Update`, which the loop
+/// hands to the [`Output`] when it is due ([`due_at`]). The output sees the same updates at
+/// the same times however fast the registrar runs, so a run is the same on one thread or
+/// two. The estimator's own [`Estimator`] methods must be these halves run in line.
+pub trait Split {
+    /// What one registration tells the output.
+    type Update: Send;
+    /// The registrar and the output, borrowed apart.
+    fn halves(
+        &mut self,
+    ) -> (
+        &mut dyn Registrar<Self::Update>,
+        &mut dyn Output<Self::Update>,
+    );
+}
+
+/// The half of a [`Split`] estimator that registers profiles.
+pub trait Registrar<U>: Send {
+    /// Registers the profile (in capture order) and writes what it changed into `update`
+    /// (a buffer from [`Output::new_update`], reused).
+    fn register(
+        &mut self,
+        measurement: &ProfileMeasurement<'_>,
+        update: &mut U,
+    ) -> Result<IcpRecord>;
+}
+
+/// The half of a [`Split`] estimator that gives the controller its estimate.
+pub trait Output<U> {
+    /// A buffer for [`Registrar::register`].
+    fn new_update(&self) -> U;
+    /// A registration's update is due (called in capture order).
+    fn apply(&mut self, update: &U);
+    /// As [`Estimator::tick`], with the updates due by `time` applied.
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
+    /// As [`Estimator::calibrated_model`].
+    fn calibrated_model(&self) -> Option<&Model>;
+}
+
+/// The results in flight of an estimator run in line, each with its due time, and spare
+/// buffers: the loop's queue of a [`Split`] estimator on one thread.
+pub(crate) struct InFlight<U> {
+    due: VecDeque<(f64, U)>,
+    spare: Vec<U>,
+}
+
+impl<U> InFlight<U> {
+    /// Room for the results of `latency` at one profile per `scan_period`.
+    pub(crate) fn new(latency: f64, scan_period: f64) -> Self {
+        let n = in_flight_capacity(latency, scan_period);
+        Self {
+            due: VecDeque::with_capacity(n),
+            spare: Vec::with_capacity(n),
+        }
+    }
+
+    /// A buffer for the next registration.
+    pub(crate) fn buffer(&mut self, new: impl FnOnce() -> U) -> U {
+        self.spare.pop().unwrap_or_else(new)
+    }
+
+    /// `update` is due at `at`.
+    pub(crate) fn push(&mut self, at: f64, update: U) {
+        self.due.push_back((at, update));
+    }
+
+    /// Applies to `output` every update due by `time`, in capture order.
+    pub(crate) fn apply_due(&mut self, time: f64, output: &mut dyn Output<U>) {
+        while self.due.front().is_some_and(|(at, _)| *at <= time) {
+            let (_, update) = self.due.pop_front().expect("checked above");
+            output.apply(&update);
+            self.spare.push(update);
+        }
+    }
+}
+
+/// The most registrations in flight at once (`[loop] icp_latency` over `scan_period`).
+pub const MAX_IN_FLIGHT: usize = 16;
+
+/// How many results of a latency can be in flight at once, one more for the next.
+pub(crate) fn in_flight_capacity(latency: f64, scan_period: f64) -> usize {
+    (latency / scan_period).floor() as usize + 2
+}
+
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, the
 /// result held back by the latency, and the second-order pose filter of Table 3.2.
 pub struct ThesisEstimator<'s> {
@@ -114,8 +214,8 @@ pub struct ThesisEstimator<'s> {
     points: Vec<Point3<f64>>,
     /// The warm start (3.27): the last registration with an estimate.
     h_icp: Isometry3<f64>,
-    /// A result and when it takes effect.
-    pending: Option<(f64, Isometry3<f64>)>,
+    /// The results in flight and when each takes effect.
+    pending: VecDeque<(f64, Isometry3<f64>)>,
     filter: PoseFilter,
     filter_started: bool,
 }
@@ -133,7 +233,10 @@ impl<'s> ThesisEstimator<'s> {
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
             h_icp: Isometry3::identity(),
-            pending: None,
+            pending: VecDeque::with_capacity(in_flight_capacity(
+                s.run.icp_latency,
+                s.run.scan_period,
+            )),
             filter: PoseFilter::new(&s.filter, &Isometry3::identity()),
             filter_started: false,
         }
@@ -162,35 +265,27 @@ impl Estimator for ThesisEstimator<'_> {
             &mut self.ws,
         )
         .map_err(|e| fail(m.time, e))?;
-        let latency_us = started.elapsed().as_secs_f64() * 1e6;
-        if reg.status.has_estimate() {
-            self.h_icp = reg.transform;
-            // A result still waiting (latency longer than the scan period) goes in first.
-            if let Some((_, older)) = self.pending.take() {
-                self.apply(&older);
-            }
-            let measured = if self.latency_measured {
-                latency_us * 1e-6
-            } else {
-                0.0
-            };
-            self.pending = Some((m.time + self.latency + measured, reg.transform));
-        }
-        Ok(IcpRecord {
+        let record = IcpRecord {
             time_s: m.time,
             points: self.points.len(),
             iterations: reg.iterations,
             status: reg.status,
-            latency_us,
-        })
+            latency_us: started.elapsed().as_secs_f64() * 1e6,
+        };
+        if reg.status.has_estimate() {
+            self.h_icp = reg.transform;
+            let at = due_at(m.time, self.latency, self.latency_measured, &record);
+            self.pending.push_back((at, reg.transform));
+        }
+        Ok(record)
     }
 
     fn tick(&mut self, time: f64, _nominal: &Kinematics<'_>) -> Estimate {
-        if let Some((when, pose)) = self.pending
-            && time >= when
+        while let Some(&(at, pose)) = self.pending.front()
+            && time >= at
         {
             self.apply(&pose);
-            self.pending = None;
+            self.pending.pop_front();
         }
         self.filter.step();
         Estimate {

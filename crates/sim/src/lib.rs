@@ -17,9 +17,14 @@ mod scenario;
 mod sim;
 pub mod study;
 
-pub use calibration::{CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport};
+pub use calibration::{
+    CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport, CalibrationUpdate,
+};
 pub use error::{Result, SimError};
-pub use estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement, ThesisEstimator};
+pub use estimator::{
+    Estimate, Estimator, IcpRecord, MAX_IN_FLIGHT, Output, ProfileMeasurement, Registrar, Split,
+    ThesisEstimator, due_at,
+};
 pub use estimator_study::{
     ESTIMATORS, EstimatorStudyConfig, EstimatorStudyRow, estimator_study, estimator_study_table,
     study_scenarios,

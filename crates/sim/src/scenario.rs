@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::calibration::CalibrationParams;
 
 use crate::error::{Result, SimError};
+use crate::estimator::MAX_IN_FLIGHT;
 
 /// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -199,6 +200,12 @@ pub struct LoopConfig {
     /// and pulling there keeps the arm reconfiguring all run long; its model error then
     /// changes faster than the pose filter follows. Default true.
     pub null_space_to_initial: bool,
+    /// Register the profiles on a second thread while the controller runs, where the
+    /// estimator can (the calibrating one) and the latency is not measured: `true`, `false`,
+    /// or unset (the default) for "if the machine has a second core". The results are the
+    /// same either way; with an `icp_latency` of a scan period or more, the registrations
+    /// overlap the simulation.
+    pub pipelined: Option<bool>,
 }
 
 impl Default for LoopConfig {
@@ -215,6 +222,7 @@ impl Default for LoopConfig {
             icp_latency_measured: false,
             record_every: 80,
             null_space_to_initial: true,
+            pipelined: None,
         }
     }
 }
@@ -335,6 +343,11 @@ impl Scenario {
                     ..s.icp
                 };
                 s.run.scan_period = 0.001;
+                // A real cell's profile reaches the estimator after its exposure and
+                // transfer, its result the controller after the registration: 2 ms in all
+                // (two profiles in flight), which lets the registrations run on a second
+                // core beside the simulation (`[loop] pipelined`).
+                s.run.icp_latency = 0.002;
             }
             _ => {
                 return Err(SimError::Config(format!(
@@ -406,10 +419,13 @@ impl Scenario {
                 "must be non-negative",
             );
         }
-        if r.icp_latency >= r.scan_period {
+        if r.icp_latency >= MAX_IN_FLIGHT as f64 * r.scan_period {
             return bad(
                 "loop.icp_latency",
-                "must be shorter than loop.scan_period (one registration in flight)",
+                &format!(
+                    "must be shorter than {MAX_IN_FLIGHT} x loop.scan_period (registrations in \
+                     flight at once)"
+                ),
             );
         }
         if self.robot.workpiece_mass.is_nan() || self.robot.workpiece_mass <= 0.0 {

@@ -3,15 +3,16 @@
 //! trajectory, the controller on the nominal model, the metrics, the recorders and the
 //! plant. Each part lives in its own module; [`run`] wires them.
 
-use std::sync::Arc;
-use std::time::Instant;
+use std::collections::VecDeque;
+use std::sync::{Arc, mpsc};
+use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use scanservo_control::{ControlError, Controller, Path, Setup, Trajectory};
 use scanservo_icp::Target;
 use scanservo_kinematics::{
-    Data, IkParams, Inertia, Model, forward_kinematics, inverse_kinematics,
+    Data, IkParams, Inertia, Kinematics, Model, forward_kinematics, inverse_kinematics,
 };
 use scanservo_scanner::{LineScanner, Mesh, Profile};
 use serde::{Deserialize, Serialize};
@@ -19,7 +20,10 @@ use serde::{Deserialize, Serialize};
 use crate::calibration::CalibratingEstimator;
 use crate::calibration::{Calibration, CalibrationReport};
 use crate::error::{Result, SimError};
-use crate::estimator::{Estimator, ProfileMeasurement, ThesisEstimator};
+use crate::estimator::{
+    Estimate, Estimator, IcpRecord, MAX_IN_FLIGHT, Output, ProfileMeasurement, Registrar, Split,
+    ThesisEstimator,
+};
 use crate::metrics::{Frames, Metrics};
 use crate::plant::Plant;
 use crate::recorder::{Recorder, Recording, Sample};
@@ -374,12 +378,16 @@ pub fn simulate_with(
 ) -> RunResult {
     match scene.scenario.estimator.kind {
         EstimatorKind::Thesis => run(scene, &mut ThesisEstimator::new(scene), recorder, progress),
-        EstimatorKind::Calibrating => run(
-            scene,
-            &mut CalibratingEstimator::new(scene),
-            recorder,
-            progress,
-        ),
+        EstimatorKind::Calibrating => {
+            let mut estimator = CalibratingEstimator::new(scene);
+            let r = &scene.scenario.run;
+            let pipelined = r.pipelined.unwrap_or(cores() >= 2);
+            if pipelined && r.estimation && !r.icp_latency_measured {
+                run_split(scene, &mut estimator, recorder, progress)
+            } else {
+                run(scene, &mut estimator, recorder, progress)
+            }
+        }
     }
 }
 
@@ -389,8 +397,61 @@ pub fn run<P: FnMut(f64) -> bool>(
     scene: &Scene,
     estimator: &mut dyn Estimator,
     recorder: Option<&mut dyn Recorder>,
-    mut progress: P,
+    progress: P,
 ) -> RunResult {
+    let mut stage = InLine {
+        estimator: &mut *estimator,
+        profile: Profile::default(),
+    };
+    let ran = drive(scene, &mut stage, recorder, progress);
+    ran.finish(scene, estimator)
+}
+
+/// As [`run`] for an estimator in two halves: its registrar on a second thread, fed the
+/// profiles and read back in capture order as each result falls due (the same results).
+fn run_split<E: Estimator + Split, P: FnMut(f64) -> bool>(
+    scene: &Scene,
+    estimator: &mut E,
+    recorder: Option<&mut dyn Recorder>,
+    progress: P,
+) -> RunResult {
+    let ran = std::thread::scope(|scope| {
+        let (registrar, output) = estimator.halves();
+        let (jobs, jobs_in) = mpsc::sync_channel(MAX_IN_FLIGHT + 1);
+        let (done_out, done) = mpsc::sync_channel(MAX_IN_FLIGHT + 1);
+        let spin = if cores() >= 2 { SPIN } else { Duration::ZERO };
+        scope.spawn(move || register_jobs(scene, registrar, jobs_in, done_out, spin));
+        let mut stage = Pipelined {
+            output,
+            jobs,
+            done,
+            free: Vec::with_capacity(MAX_IN_FLIGHT + 1),
+            in_flight: VecDeque::with_capacity(MAX_IN_FLIGHT + 1),
+            latency: scene.scenario.run.icp_latency,
+            spin,
+        };
+        // The stage (and with it the job queue) ends here: the worker's loop ends with it.
+        drive(scene, &mut stage, recorder, progress)
+    });
+    ran.finish(scene, estimator)
+}
+
+/// What the loop of a run left, for its summary.
+struct Ran {
+    started: Instant,
+    recording: Recording,
+    metrics: Metrics,
+    steps: usize,
+    error: Option<SimError>,
+}
+
+/// The loop of a run through `stage`, its recorders finished.
+fn drive<P: FnMut(f64) -> bool>(
+    scene: &Scene,
+    stage: &mut dyn Stage,
+    recorder: Option<&mut dyn Recorder>,
+    mut progress: P,
+) -> Ran {
     let s = &scene.scenario;
     let started = Instant::now();
     let mut recording = Recording::default();
@@ -409,7 +470,7 @@ pub fn run<P: FnMut(f64) -> bool>(
     let mut error = match looped {
         Some(looped) => looped(
             scene,
-            estimator,
+            stage,
             &mut recorders,
             &mut metrics,
             &mut steps,
@@ -424,30 +485,293 @@ pub fn run<P: FnMut(f64) -> bool>(
     if let Err(e) = recorders.finish() {
         error.get_or_insert(e);
     }
-    let mut summary = Summary {
-        preset: s.preset.clone(),
-        seed: s.seed,
-        ..Summary::default()
-    };
-    metrics.finish(&mut summary, steps, s.run.controller_dt);
-    summary.wall_time_s = started.elapsed().as_secs_f64();
-    summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
-    let calibration = match estimator.finish(scene, &recording) {
-        Ok(Some((report, calibration))) => {
-            summary.calibration = Some(report);
-            Some(calibration)
-        }
-        Ok(None) => None,
-        Err(e) => {
-            error.get_or_insert(e);
-            None
-        }
-    };
-    RunResult {
-        summary,
+    Ran {
+        started,
         recording,
+        metrics,
+        steps,
         error,
-        calibration,
+    }
+}
+
+impl Ran {
+    /// The summary, and what `estimator` learnt.
+    fn finish(self, scene: &Scene, estimator: &mut dyn Estimator) -> RunResult {
+        let s = &scene.scenario;
+        let Ran {
+            started,
+            recording,
+            mut metrics,
+            steps,
+            mut error,
+        } = self;
+        let mut summary = Summary {
+            preset: s.preset.clone(),
+            seed: s.seed,
+            ..Summary::default()
+        };
+        metrics.finish(&mut summary, steps, s.run.controller_dt);
+        summary.wall_time_s = started.elapsed().as_secs_f64();
+        summary.realtime_factor = summary.sim_time_s / summary.wall_time_s.max(1e-9);
+        let calibration = match estimator.finish(scene, &recording) {
+            Ok(Some((report, calibration))) => {
+                summary.calibration = Some(report);
+                Some(calibration)
+            }
+            Ok(None) => None,
+            Err(e) => {
+                error.get_or_insert(e);
+                None
+            }
+        };
+        RunResult {
+            summary,
+            recording,
+            error,
+            calibration,
+        }
+    }
+}
+
+/// A profile taken in the loop, before the scan.
+struct Capture<'a, 'k> {
+    time: f64,
+    /// The real object in S, for the scanner.
+    iso_s_o: Isometry3<f64>,
+    /// S in the nominal object frame, for the estimator.
+    iso_o_s: Isometry3<f64>,
+    nominal: &'a Kinematics<'k>,
+}
+
+/// How the loop gets its estimate: from an estimator run in line, or from one whose
+/// registrar runs on a second thread.
+trait Stage {
+    /// A profile is taken now: scan it and register it (or queue it).
+    fn capture(
+        &mut self,
+        scene: &Scene,
+        scanner: &mut ScannerStage,
+        capture: Capture<'_, '_>,
+        metrics: &mut Metrics,
+        recorder: &mut dyn Recorder,
+    ) -> Result<()>;
+    /// The estimate of the period at `time` (after any capture of the same time).
+    fn tick(
+        &mut self,
+        time: f64,
+        nominal: &Kinematics<'_>,
+        metrics: &mut Metrics,
+        recorder: &mut dyn Recorder,
+    ) -> Result<Estimate>;
+    /// [`Estimator::calibrated_model`].
+    fn calibrated_model(&self) -> Option<&Model>;
+    /// After the last period: the registrations still in flight are recorded.
+    fn drain(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<()>;
+}
+
+/// An estimator in the loop's thread, scanning into one profile buffer.
+struct InLine<'e> {
+    estimator: &'e mut dyn Estimator,
+    profile: Profile,
+}
+
+impl Stage for InLine<'_> {
+    fn capture(
+        &mut self,
+        scene: &Scene,
+        scanner: &mut ScannerStage,
+        c: Capture<'_, '_>,
+        metrics: &mut Metrics,
+        recorder: &mut dyn Recorder,
+    ) -> Result<()> {
+        scanner.scan(scene, c.iso_s_o, c.time, &mut self.profile)?;
+        let record = self.estimator.measure(&ProfileMeasurement {
+            time: c.time,
+            profile: &self.profile,
+            iso_o_s: c.iso_o_s,
+            nominal: c.nominal,
+        })?;
+        metrics.icp(&record);
+        recorder.profile(&self.profile, &record)
+    }
+
+    fn tick(
+        &mut self,
+        time: f64,
+        nominal: &Kinematics<'_>,
+        _: &mut Metrics,
+        _: &mut dyn Recorder,
+    ) -> Result<Estimate> {
+        Ok(self.estimator.tick(time, nominal))
+    }
+
+    fn calibrated_model(&self) -> Option<&Model> {
+        self.estimator.calibrated_model()
+    }
+
+    fn drain(&mut self, _: &mut Metrics, _: &mut dyn Recorder) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// A profile on its way to the registrar and back, with the buffers it reuses.
+struct Job<U> {
+    time: f64,
+    q: Vec<f64>,
+    iso_o_s: Isometry3<f64>,
+    profile: Profile,
+    update: U,
+    /// The registration's record, once registered.
+    result: Option<Result<IcpRecord>>,
+}
+
+/// The output of a split estimator in the loop's thread, its registrar on another.
+struct Pipelined<'o, U> {
+    output: &'o mut dyn Output<U>,
+    jobs: mpsc::SyncSender<Job<U>>,
+    done: mpsc::Receiver<Job<U>>,
+    free: Vec<Job<U>>,
+    /// Capture times of the jobs sent and not yet back, oldest first.
+    in_flight: VecDeque<f64>,
+    latency: f64,
+    spin: Duration,
+}
+
+impl<U> Pipelined<'_, U> {
+    /// The oldest job in flight, registered: recorded, and its update handed back.
+    fn receive(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<Job<U>> {
+        let mut job = receive_spinning(&self.done, self.spin).map_err(|_| SimError::Failed {
+            time: self.in_flight.front().copied().unwrap_or(0.0),
+            reason: "the registration thread stopped".into(),
+        })?;
+        self.in_flight.pop_front();
+        let record = job.result.take().expect("a job comes back registered")?;
+        metrics.icp(&record);
+        recorder.profile(&job.profile, &record)?;
+        Ok(job)
+    }
+}
+
+impl<U: Send> Stage for Pipelined<'_, U> {
+    fn capture(
+        &mut self,
+        scene: &Scene,
+        scanner: &mut ScannerStage,
+        c: Capture<'_, '_>,
+        _: &mut Metrics,
+        _: &mut dyn Recorder,
+    ) -> Result<()> {
+        let mut job = match self.free.pop() {
+            Some(job) => job,
+            None => Job {
+                time: 0.0,
+                q: vec![0.0; scene.nominal.nq()],
+                iso_o_s: Isometry3::identity(),
+                profile: Profile::default(),
+                update: self.output.new_update(),
+                result: None,
+            },
+        };
+        scanner.scan(scene, c.iso_s_o, c.time, &mut job.profile)?;
+        job.time = c.time;
+        job.q.copy_from_slice(c.nominal.q());
+        job.iso_o_s = c.iso_o_s;
+        self.jobs
+            .send(job)
+            .map_err(|_| fail(c.time, "the registration thread stopped"))?;
+        self.in_flight.push_back(c.time);
+        Ok(())
+    }
+
+    fn tick(
+        &mut self,
+        time: f64,
+        nominal: &Kinematics<'_>,
+        metrics: &mut Metrics,
+        recorder: &mut dyn Recorder,
+    ) -> Result<Estimate> {
+        // The results due by now, in capture order ([`due_at`] without a measured latency).
+        while self
+            .in_flight
+            .front()
+            .is_some_and(|t| t + self.latency <= time)
+        {
+            let job = self.receive(metrics, recorder)?;
+            self.output.apply(&job.update);
+            self.free.push(job);
+        }
+        Ok(self.output.tick(time, nominal))
+    }
+
+    fn calibrated_model(&self) -> Option<&Model> {
+        self.output.calibrated_model()
+    }
+
+    fn drain(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<()> {
+        while !self.in_flight.is_empty() {
+            let job = self.receive(metrics, recorder)?;
+            self.free.push(job);
+        }
+        Ok(())
+    }
+}
+
+/// The next message of `rx`, polled for a while before the thread sleeps: the other side
+/// of the pipeline answers within a profile's work, sooner than a sleeping thread wakes.
+/// `spin` is zero on a single core, which the other side needs.
+fn receive_spinning<T>(
+    rx: &mpsc::Receiver<T>,
+    spin: Duration,
+) -> std::result::Result<T, mpsc::RecvError> {
+    let started = Instant::now();
+    loop {
+        for _ in 0..64 {
+            match rx.try_recv() {
+                Ok(v) => return Ok(v),
+                Err(mpsc::TryRecvError::Disconnected) => return Err(mpsc::RecvError),
+                Err(mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+            }
+        }
+        if started.elapsed() >= spin {
+            return rx.recv();
+        }
+    }
+}
+
+/// The cores this process may use.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// How long [`receive_spinning`] polls on a machine with a second core.
+const SPIN: Duration = Duration::from_micros(300);
+
+/// The registrar's thread: each job registered in turn, with the nominal kinematics of its
+/// joint readings, until the loop's queue closes.
+fn register_jobs<U>(
+    scene: &Scene,
+    registrar: &mut dyn Registrar<U>,
+    jobs: mpsc::Receiver<Job<U>>,
+    done: mpsc::SyncSender<Job<U>>,
+    spin: Duration,
+) {
+    let mut data = Data::new(&scene.nominal);
+    while let Ok(mut job) = receive_spinning(&jobs, spin) {
+        let registered = forward_kinematics(&scene.nominal, &mut data, &job.q)
+            .map_err(|e| fail(job.time, e))
+            .and_then(|fk| {
+                let measurement = ProfileMeasurement {
+                    time: job.time,
+                    profile: &job.profile,
+                    iso_o_s: job.iso_o_s,
+                    nominal: &fk,
+                };
+                registrar.register(&measurement, &mut job.update)
+            });
+        job.result = Some(registered);
+        if done.send(job).is_err() {
+            return;
+        }
     }
 }
 
@@ -478,12 +802,11 @@ impl Recorder for Recorders<'_, '_> {
     }
 }
 
-/// The scanner in the loop: its model, the noise generator and the profile buffer.
+/// The scanner in the loop: its model and the noise generator.
 struct ScannerStage {
     scanner: LineScanner,
     rng: rand::rngs::Xoshiro256PlusPlus,
     noise: bool,
-    profile: Profile,
 }
 
 impl ScannerStage {
@@ -493,21 +816,25 @@ impl ScannerStage {
             scanner: LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?,
             rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed),
             noise: s.run.noise,
-            profile: Profile::default(),
         })
     }
 
-    /// A profile of the real workpiece at `iso_s_o` (O_real in S).
-    fn scan(&mut self, scene: &Scene, iso_s_o: Isometry3<f64>, time: f64) -> Result<&Profile> {
+    /// A profile of the real workpiece at `iso_s_o` (O_real in S), into `profile`.
+    fn scan(
+        &mut self,
+        scene: &Scene,
+        iso_s_o: Isometry3<f64>,
+        time: f64,
+        profile: &mut Profile,
+    ) -> Result<()> {
         let noise = if self.noise {
             Some(&mut self.rng)
         } else {
             None
         };
         self.scanner
-            .scan_into(&[(&*scene.mesh, iso_s_o)], noise, &mut self.profile)
-            .map_err(|e| fail(time, e))?;
-        Ok(&self.profile)
+            .scan_into(&[(&*scene.mesh, iso_s_o)], noise, profile)
+            .map_err(|e| fail(time, e))
     }
 }
 
@@ -515,19 +842,13 @@ impl ScannerStage {
 const SUPPORTED_JOINTS: [usize; 2] = [6, 7];
 
 /// [`run_loop`] for one joint count.
-type LoopFn<P> = fn(
-    &Scene,
-    &mut dyn Estimator,
-    &mut dyn Recorder,
-    &mut Metrics,
-    &mut usize,
-    &mut P,
-) -> Result<()>;
+type LoopFn<P> =
+    fn(&Scene, &mut dyn Stage, &mut dyn Recorder, &mut Metrics, &mut usize, &mut P) -> Result<()>;
 
 /// Fig. 5.1, one controller period after the other; `steps` counts the periods done.
 fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     scene: &Scene,
-    estimator: &mut dyn Estimator,
+    stage: &mut dyn Stage,
     recorder: &mut dyn Recorder,
     metrics: &mut Metrics,
     steps: &mut usize,
@@ -565,23 +886,20 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         let iso_w_o_nom = iso_w_b * fk.frame_pose(flange).map_err(|e| fail(t, e))?;
         // Scanner and estimator (3.22, 3.27-3.28).
         if s.run.estimation && k % scan_every == 0 {
-            let profile = scanner.scan(scene, scene.iso_w_s.inverse() * iso_w_o_real, t)?;
-            let measurement = ProfileMeasurement {
+            let capture = Capture {
                 time: t,
-                profile,
+                iso_s_o: scene.iso_w_s.inverse() * iso_w_o_real,
                 iso_o_s: iso_w_o_nom.inverse() * scene.iso_w_s,
                 nominal: &fk,
             };
-            let record = estimator.measure(&measurement)?;
-            metrics.icp(&record);
-            recorder.profile(profile, &record)?;
+            stage.capture(scene, &mut scanner, capture, metrics, recorder)?;
         }
-        let estimate = estimator.tick(t, &fk);
+        let estimate = stage.tick(t, &fk, metrics, recorder)?;
         // Trajectory and controller (the nominal model or the estimator's calibrated one,
         // joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);
-        let calibrated = estimator.calibrated_model().zip(estimate.residual.as_ref());
+        let calibrated = stage.calibrated_model().zip(estimate.residual.as_ref());
         let out = match calibrated {
             Some((model, residual)) if s.run.estimation => {
                 let mut fk_calibrated = forward_kinematics(model, &mut data_calibrated, sensed.q())
@@ -649,7 +967,7 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         }
         *steps = k + 1;
     }
-    Ok(())
+    stage.drain(metrics, recorder)
 }
 
 /// `tau` = `out` clamped to ± `limits`; true if any was clamped.

@@ -43,7 +43,9 @@ use twist::{
 };
 
 use crate::error::{Result, SimError};
-use crate::estimator::{Estimate, Estimator, IcpRecord, ProfileMeasurement};
+use crate::estimator::{
+    Estimate, Estimator, IcpRecord, InFlight, Output, ProfileMeasurement, Registrar, Split, due_at,
+};
 use crate::metrics::frame_error;
 use crate::recorder::Recording;
 use crate::sim::{Scene, fail};
@@ -180,17 +182,86 @@ fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>)
     }
 }
 
-/// The calibrating estimator; see the module documentation.
+/// The calibrating estimator; see the module documentation. Its halves ([`Split`]): the
+/// calibration, which registers the profiles and solves for θ̂, and the output, which
+/// predicts the correction for every period's joint readings from the θ̂ of the results
+/// due by then.
 pub struct CalibratingEstimator<'s> {
+    registrar: Calibrator<'s>,
+    output: CalibratedOutput<'s>,
+    in_flight: InFlight<CalibrationUpdate>,
+    /// `[loop] icp_latency` and `icp_latency_measured`.
+    latency: f64,
+    latency_measured: bool,
+}
+
+/// Where the object sits on the chain, for the predictions of both halves.
+#[derive(Clone, Copy)]
+struct ObjectChain {
+    flange: FrameId,
+    iso_e_o: Isometry3<f64>,
+    /// The bodies up to the one the flange frame is fixed to, and its placement there.
+    bodies: usize,
+    tip_placement: Isometry3<f64>,
+}
+
+impl ObjectChain {
+    /// The nominal object pose of the nominal kinematics `nominal`.
+    fn nominal_object(&self, nominal: &Kinematics<'_>) -> KinResult<Isometry3<f64>> {
+        Ok(nominal.frame_pose(self.flange)? * self.iso_e_o)
+    }
+
+    /// The nominal body placements (each in its parent) of `nominal`.
+    fn parents<'k>(
+        &self,
+        nominal: &'k Kinematics<'_>,
+    ) -> impl Iterator<Item = Isometry3<f64>> + 'k {
+        let bodies = self.bodies;
+        nominal
+            .data()
+            .iso_parent_body
+            .iter()
+            .take(bodies)
+            .map(to_isometry)
+    }
+
+    /// The correction C(q; θ) of the error transforms `errors` for `nominal`.
+    fn correction(
+        &self,
+        errors: &[Isometry3<f64>],
+        nominal: &Kinematics<'_>,
+    ) -> KinResult<Isometry3<f64>> {
+        let nominal_object = self.nominal_object(nominal)?;
+        let object = object_pose(
+            errors,
+            self.parents(nominal),
+            &self.tip_placement,
+            &self.iso_e_o,
+            |_, _| {},
+        );
+        Ok(object.inverse() * nominal_object)
+    }
+}
+
+/// What a registration tells the output: θ̂ after it and the state around it.
+#[derive(Clone)]
+pub struct CalibrationUpdate {
+    errors: Vec<Isometry3<f64>>,
+    /// θ̂ changed (a solve ran), so the output blends the step in.
+    changed: bool,
+    /// A lock that did not hold was forgotten: the output starts over from θ̂.
+    forgot: bool,
+    locked_at: Option<f64>,
+    covariance: Option<Matrix6<f64>>,
+}
+
+/// The calibration half: registration, keyframes and the solve for θ̂.
+struct Calibrator<'s> {
     target: &'s Target,
     icp: IcpParams,
     acquire: IcpParams,
     params: CalibrationParams,
-    iso_e_o: Isometry3<f64>,
-    flange: FrameId,
-    /// The bodies up to the one the flange frame is fixed to, and its placement there.
-    bodies: usize,
-    tip_placement: Isometry3<f64>,
+    chain: ObjectChain,
     /// The estimated errors Eᵢ = exp(θᵢ), base first.
     errors: Vec<Isometry3<f64>>,
     /// The prior: its errors and the information of a twist applied on their right.
@@ -204,17 +275,9 @@ pub struct CalibratingEstimator<'s> {
     placements: Vec<Isometry3<f64>>,
     open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
-    /// The nominal body placements and object pose of the last captured profile.
+    /// The nominal body placements and object pose of the profile being registered.
     captured: Vec<Isometry3<f64>>,
     captured_object: Isometry3<f64>,
-    /// A tracked registration waiting for its latency (`[loop] icp_latency`, and its compute
-    /// time with `icp_latency_measured`); it belongs to the capture in `captured`.
-    pending: Option<Pending>,
-    latency: f64,
-    latency_measured: bool,
-    /// A failure of an update applied in `tick` (which cannot return it), for the next
-    /// `measure`.
-    failure: Option<SimError>,
     /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
     /// at every keyframe, so the linearisation never lags far behind the estimate (a
     /// recursive filter that keeps each measurement's linearisation lets the redundant
@@ -224,14 +287,15 @@ pub struct CalibratingEstimator<'s> {
     linearised_at: Vec<Isometry3<f64>>,
     /// The bias floor, a covariance in the chart about a patch's centroid.
     bias: Matrix6<f64>,
-    /// Buffers of the solve (no allocation per profile).
+    /// Buffers of the solve (no allocation per profile); `frames` the chain after each
+    /// error of the last prediction.
     work: DMatrix<f64>,
     rhs: DVector<f64>,
     shift: DVector<f64>,
     jac: Matrix6xX<f64>,
     weighted_jac: Matrix6xX<f64>,
     gate: DMatrix<f64>,
-    chain: Vec<Isometry3<f64>>,
+    frames: Vec<Isometry3<f64>>,
     ws: Workspace,
     points: Vec<Point3<f64>>,
     /// First lock-on time; whether registrations are tracked (else acquired); failures in
@@ -249,6 +313,19 @@ pub struct CalibratingEstimator<'s> {
     /// hold.
     lock: Option<LockStart>,
     errors_at_lock: Vec<Isometry3<f64>>,
+    /// Since the last update: whether θ̂ was solved again, whether a lock was forgotten.
+    changed: bool,
+    forgot: bool,
+}
+
+/// The output half: the correction for every period from the θ̂ due by then.
+struct CalibratedOutput<'s> {
+    params: CalibrationParams,
+    chain: ObjectChain,
+    /// θ̂ and the state of the last update applied.
+    errors: Vec<Isometry3<f64>>,
+    locked_at: Option<f64>,
+    covariance: Option<Matrix6<f64>>,
     /// The model's last prediction and its time, for the rates; whether θ̂ changed since;
     /// the part of a change of θ̂ not yet blended into the output (a left twist).
     last: Option<(f64, Isometry3<f64>)>,
@@ -268,6 +345,58 @@ pub struct CalibratingEstimator<'s> {
 impl<'s> CalibratingEstimator<'s> {
     /// The estimator of `scene`'s scenario (its `icp` and `estimator` settings).
     pub fn new(scene: &'s Scene) -> Self {
+        let s = &scene.scenario;
+        let registrar = Calibrator::new(scene);
+        let output = CalibratedOutput {
+            params: registrar.params,
+            chain: registrar.chain,
+            errors: registrar.errors.clone(),
+            locked_at: None,
+            covariance: None,
+            last: None,
+            offset: Vector6::zeros(),
+            rates: (Vector3::zeros(), Vector3::zeros()),
+            updated: false,
+            nominal: &scene.nominal,
+            model: scene.nominal.clone(),
+            model_errors: vec![Isometry3::identity(); registrar.errors.len()],
+            last_residual: None,
+        };
+        Self {
+            registrar,
+            output,
+            in_flight: InFlight::new(s.run.icp_latency, s.run.scan_period),
+            latency: s.run.icp_latency,
+            latency_measured: s.run.icp_latency_measured,
+        }
+    }
+
+    /// When the estimate locked on (s), if it has.
+    pub fn locked_at(&self) -> Option<f64> {
+        self.registrar.locked_at
+    }
+
+    /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
+    /// (first), and their standard deviations (the prior's where the course says nothing).
+    pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+        self.registrar.identified()
+    }
+
+    /// What it learnt, to start a later run from (`[estimator] start_from`).
+    pub fn calibration(&self) -> Calibration {
+        self.registrar.calibration()
+    }
+
+    /// The report of `summary.json`: the identified twists, their spread, the truth of
+    /// `scene`, and how well the final model predicts the real contact frame over the run
+    /// `recording` (its joint readings, the contact frames of the course replayed).
+    pub fn report(&mut self, scene: &Scene, recording: &Recording) -> Result<CalibrationReport> {
+        self.registrar.report(scene, recording)
+    }
+}
+
+impl<'s> Calibrator<'s> {
+    fn new(scene: &'s Scene) -> Self {
         let s = &scene.scenario;
         let p = s.estimator.calibration;
         let model = &scene.nominal;
@@ -305,10 +434,12 @@ impl<'s> CalibratingEstimator<'s> {
                 ..s.icp
             },
             params: p,
-            iso_e_o: scene.setup.iso_e_o,
-            flange: scene.setup.flange,
-            bodies,
-            tip_placement: to_isometry(&frame.placement),
+            chain: ObjectChain {
+                flange: scene.setup.flange,
+                iso_e_o: scene.setup.iso_e_o,
+                bodies,
+                tip_placement: to_isometry(&frame.placement),
+            },
             errors: prior_errors.clone(),
             linearised_at: prior_errors.clone(),
             prior_errors,
@@ -320,10 +451,6 @@ impl<'s> CalibratingEstimator<'s> {
             open_placements: Vec::with_capacity(bodies),
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
-            pending: None,
-            latency: s.run.icp_latency,
-            latency_measured: s.run.icp_latency_measured,
-            failure: None,
             lin_matrix: DMatrix::zeros(dim, dim),
             lin_rhs: DVector::zeros(dim),
             bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
@@ -333,7 +460,7 @@ impl<'s> CalibratingEstimator<'s> {
             jac: Matrix6xX::zeros(dim),
             weighted_jac: Matrix6xX::zeros(dim),
             gate: DMatrix::zeros(dim, 6),
-            chain: vec![Isometry3::identity(); twists],
+            frames: vec![Isometry3::identity(); twists],
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
             locked_at: None,
@@ -344,25 +471,13 @@ impl<'s> CalibratingEstimator<'s> {
             covariance: None,
             lock: None,
             errors_at_lock: vec![Isometry3::identity(); twists],
-            last: None,
-            offset: Vector6::zeros(),
-            rates: (Vector3::zeros(), Vector3::zeros()),
-            updated: false,
-            nominal: model,
-            model: model.clone(),
-            model_errors: vec![Isometry3::identity(); twists],
-            last_residual: None,
+            changed: false,
+            forgot: false,
         }
     }
 
-    /// When the estimate locked on (s), if it has.
-    pub fn locked_at(&self) -> Option<f64> {
-        self.locked_at
-    }
-
-    /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
-    /// (first), and their standard deviations (the prior's where the course says nothing).
-    pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+    /// See [`CalibratingEstimator::identified`].
+    fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
         let dim = self.rhs.len();
         let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
         let theta = DVector::from_iterator(dim, self.errors.iter().flat_map(twist_of));
@@ -377,8 +492,7 @@ impl<'s> CalibratingEstimator<'s> {
         )
     }
 
-    /// What it learnt, to start a later run from (`[estimator] start_from`).
-    pub fn calibration(&self) -> Calibration {
+    fn calibration(&self) -> Calibration {
         Calibration {
             twists: self.errors.iter().map(twist_of).collect(),
             information: self
@@ -389,10 +503,7 @@ impl<'s> CalibratingEstimator<'s> {
         }
     }
 
-    /// The report of `summary.json`: the identified twists, their spread, the truth of
-    /// `scene`, and how well the final model predicts the real contact frame over the run
-    /// `recording` (its joint readings, the contact frames of the course replayed).
-    pub fn report(&mut self, scene: &Scene, recording: &Recording) -> Result<CalibrationReport> {
+    fn report(&mut self, scene: &Scene, recording: &Recording) -> Result<CalibrationReport> {
         let (twists, sd) = self.identified();
         let s = &scene.scenario;
         let mut course = Trajectory::new(s.trajectory, &scene.path).map_err(setup)?;
@@ -409,10 +520,10 @@ impl<'s> CalibratingEstimator<'s> {
             }
             let iso_o_k = course.desired(&scene.path).pose;
             let fk = forward_kinematics(&scene.nominal, &mut nominal, q).map_err(setup)?;
-            let predicted = self.predict(&fk, false).map_err(setup)?;
-            let iso_b_o_nominal = fk.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
+            let predicted = self.chain.correction(&self.errors, &fk).map_err(setup)?;
+            let iso_b_o_nominal = self.chain.nominal_object(&fk).map_err(setup)?;
             let fk_real = forward_kinematics(&scene.real, &mut real, q).map_err(setup)?;
-            let iso_b_o_real = fk_real.frame_pose(self.flange).map_err(setup)? * self.iso_e_o;
+            let iso_b_o_real = self.chain.nominal_object(&fk_real).map_err(setup)?;
             let (mm, deg) = frame_error(
                 &(iso_b_o_nominal * predicted.inverse() * iso_o_k),
                 &(iso_b_o_real * iso_o_k),
@@ -424,44 +535,37 @@ impl<'s> CalibratingEstimator<'s> {
             locked_at_s: self.locked_at,
             twists,
             sd,
-            truth: true_twists(&scene.nominal, &scene.real, self.bodies),
+            truth: true_twists(&scene.nominal, &scene.real, self.chain.bodies),
             course_error_mm: worst_mm,
             course_error_deg: worst_deg,
         })
     }
 
-    /// The correction C(q; θ̂) for the nominal kinematics `nominal`, and (if `jacobian`) its
-    /// derivative with respect to θ as a left twist in `self.jac`.
-    fn predict(&mut self, nominal: &Kinematics<'_>, jacobian: bool) -> KinResult<Isometry3<f64>> {
-        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
-        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
-        Ok(self.predict_chain(parents.map(to_isometry), &nominal_object, jacobian))
-    }
-
-    /// [`Self::predict`] from the nominal body placements `parents` (each in its parent)
-    /// and the nominal object pose.
+    /// The correction C(q; θ̂) from the nominal body placements `parents` (each in its
+    /// parent) and the nominal object pose, and (if `jacobian`) its derivative with respect
+    /// to θ as a left twist in `self.jac`.
     fn predict_chain(
         &mut self,
         parents: impl Iterator<Item = Isometry3<f64>>,
         nominal_object: &Isometry3<f64>,
         jacobian: bool,
     ) -> Isometry3<f64> {
-        let chain = &mut self.chain;
+        let frames = &mut self.frames;
         let object = object_pose(
             &self.errors,
             parents,
-            &self.tip_placement,
-            &self.iso_e_o,
+            &self.chain.tip_placement,
+            &self.chain.iso_e_o,
             |i, x| {
-                chain[i] = *x;
+                frames[i] = *x;
             },
         );
         if jacobian {
             self.jac.fill(0.0);
-            // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = chain_i⁻¹
+            // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = frame_i⁻¹
             // object; the correction C = object⁻¹ nominal by exp(-Ad_{G⁻¹} δ) on the left.
-            for i in 0..=self.bodies {
-                let g_inv = object.inverse() * self.chain[i];
+            for i in 0..=self.chain.bodies {
+                let g_inv = object.inverse() * self.frames[i];
                 let block = -adjoint(&g_inv);
                 self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
             }
@@ -470,7 +574,7 @@ impl<'s> CalibratingEstimator<'s> {
     }
 }
 
-impl CalibratingEstimator<'_> {
+impl Calibrator<'_> {
     /// A registration `reg` of the profile of the last capture (`captured`) and the model's
     /// prediction `predicted` for it: it joins the open keyframe, or closes it and opens the
     /// next one when it shows new surface; then the estimate is solved again.
@@ -507,7 +611,7 @@ impl CalibratingEstimator<'_> {
             4 * p.update_iterations.max(5)
         };
         self.solve(iterations)?;
-        self.updated = true;
+        self.changed = true;
         Ok(())
     }
 
@@ -583,7 +687,7 @@ impl CalibratingEstimator<'_> {
         let moved = &self.jac * &self.shift;
         add_normal_equations(
             &self.jac,
-            self.bodies + 1,
+            self.chain.bodies + 1,
             &m.info,
             &(m.info * (r + moved) + m.rhs),
             &mut self.weighted_jac,
@@ -614,7 +718,7 @@ impl CalibratingEstimator<'_> {
             let r = log_small(&(m.reference * c.inverse()));
             add_normal_equations(
                 &self.jac,
-                self.bodies + 1,
+                self.chain.bodies + 1,
                 &m.info,
                 &(m.info * r + m.rhs),
                 &mut self.weighted_jac,
@@ -647,11 +751,14 @@ impl CalibratingEstimator<'_> {
     ) -> Isometry3<f64> {
         // Taken out for the call (no allocation), put back after.
         let (store, range) = match which {
-            Placements::Open => (std::mem::take(&mut self.open_placements), 0..self.bodies),
-            Placements::Captured => (std::mem::take(&mut self.captured), 0..self.bodies),
+            Placements::Open => (
+                std::mem::take(&mut self.open_placements),
+                0..self.chain.bodies,
+            ),
+            Placements::Captured => (std::mem::take(&mut self.captured), 0..self.chain.bodies),
             Placements::Closed(k) => (
                 std::mem::take(&mut self.placements),
-                k * self.bodies..(k + 1) * self.bodies,
+                k * self.chain.bodies..(k + 1) * self.chain.bodies,
             ),
         };
         let c = self.predict_chain(store[range].iter().copied(), nominal_object, jacobian);
@@ -684,29 +791,20 @@ impl CalibratingEstimator<'_> {
     }
 }
 
-/// A tracked registration of the profile captured at `time`, to be applied at `ready_at`.
-#[derive(Clone, Copy)]
-struct Pending {
-    ready_at: f64,
-    time: f64,
-    reg: Registration,
-}
-
-impl CalibratingEstimator<'_> {
+impl Calibrator<'_> {
     /// Keeps the nominal configuration of a profile's capture (its body placements and
     /// object pose), which its registration measures.
     fn capture(&mut self, nominal: &Kinematics<'_>) -> KinResult<()> {
-        self.captured_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
-        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
+        self.captured_object = self.chain.nominal_object(nominal)?;
         self.captured.clear();
-        self.captured.extend(parents.map(to_isometry));
+        self.captured.extend(self.chain.parents(nominal));
         Ok(())
     }
 
     /// A tracked registration `reg` of the capture in `captured` (at `time`): gated against
-    /// the prediction for that configuration with θ̂ as of now, then joins the calibration.
-    /// θ̂ does not change with time, only the configuration does, so a result that comes
-    /// late updates it exactly as it would have at its capture.
+    /// the prediction for that configuration, then joins the calibration. θ̂ does not
+    /// change with time, only the configuration does, so a result that takes effect late
+    /// (`[loop] icp_latency`) has updated it exactly as at its capture.
     fn track(&mut self, reg: &Registration, time: f64) -> Result<()> {
         let object = self.captured_object;
         let predicted = self.predict_placements(&object, true, Placements::Captured);
@@ -733,7 +831,7 @@ struct LockStart {
     locked_at: Option<f64>,
 }
 
-impl CalibratingEstimator<'_> {
+impl Calibrator<'_> {
     /// `lose_lock_after` registrations in a row failed: acquire again from the prediction.
     /// A lock that held for less than `confirm_lock` was most likely a wrong minimum that
     /// passed the lock-on test: its keyframes and its estimate are forgotten (kept, they
@@ -751,13 +849,11 @@ impl CalibratingEstimator<'_> {
         }
         self.open = None;
         self.keyframes.truncate(lock.keyframes);
-        self.placements.truncate(lock.keyframes * self.bodies);
+        self.placements.truncate(lock.keyframes * self.chain.bodies);
         self.errors.copy_from_slice(&self.errors_at_lock);
         self.locked_at = lock.locked_at;
-        self.last = None;
-        self.last_residual = None;
-        self.offset = Vector6::zeros();
         self.covariance = None;
+        self.forgot = true;
         // Rebuilt at the restored estimate.
         self.linearised_at.copy_from_slice(&self.errors);
         self.lin_matrix.fill(0.0);
@@ -813,7 +909,7 @@ fn default_prior(p: &CalibrationParams, model: &Model, bodies: usize) -> DMatrix
     info
 }
 
-impl CalibratingEstimator<'_> {
+impl Calibrator<'_> {
     /// A registration far from the answer: exact point-to-point ICP first (closest points
     /// and Kabsch, which cannot slide off along a weakly constrained direction the way a
     /// point-to-plane step from wrong correspondences can), then the scenario's variant
@@ -905,7 +1001,7 @@ const fn grid_hypotheses() -> [[f64; 3]; 124] {
     out
 }
 
-impl CalibratingEstimator<'_> {
+impl Calibrator<'_> {
     /// The start of the next acquisition attempt. Odd attempts: the best registration so
     /// far (or the model's prediction `predicted`) moved by the next of [`HYPOTHESES`];
     /// after each full cycle of them, also turned about the profile's centroid by the next
@@ -943,15 +1039,12 @@ impl CalibratingEstimator<'_> {
     }
 }
 
-impl Estimator for CalibratingEstimator<'_> {
-    fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
-        if let Some(e) = self.failure.take() {
-            return Err(e);
-        }
-        // A result still waiting (its latency longer than the scan period) goes in first.
-        if let Some(p) = self.pending.take() {
-            self.track(&p.reg, p.time)?;
-        }
+impl Registrar<CalibrationUpdate> for Calibrator<'_> {
+    fn register(
+        &mut self,
+        m: &ProfileMeasurement<'_>,
+        update: &mut CalibrationUpdate,
+    ) -> Result<IcpRecord> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
@@ -981,21 +1074,7 @@ impl Estimator for CalibratingEstimator<'_> {
         .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
         if locked {
-            let measured = if self.latency_measured {
-                started.elapsed().as_secs_f64()
-            } else {
-                0.0
-            };
-            let ready_at = m.time + self.latency + measured;
-            if ready_at > m.time {
-                self.pending = Some(Pending {
-                    ready_at,
-                    time: m.time,
-                    reg,
-                });
-            } else {
-                self.track(&reg, m.time)?;
-            }
+            self.track(&reg, m.time)?;
         } else if good {
             if self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
                 self.acquisition_best = Some((reg.rms, reg.transform));
@@ -1014,6 +1093,11 @@ impl Estimator for CalibratingEstimator<'_> {
                 self.misses = 0;
             }
         }
+        update.errors.copy_from_slice(&self.errors);
+        update.changed = std::mem::take(&mut self.changed);
+        update.forgot = std::mem::take(&mut self.forgot);
+        update.locked_at = self.locked_at;
+        update.covariance = self.covariance;
         Ok(IcpRecord {
             time_s: m.time,
             points: self.points.len(),
@@ -1022,28 +1106,36 @@ impl Estimator for CalibratingEstimator<'_> {
             latency_us: started.elapsed().as_secs_f64() * 1e6,
         })
     }
+}
+
+impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
+    fn new_update(&self) -> CalibrationUpdate {
+        CalibrationUpdate {
+            errors: self.errors.clone(),
+            changed: false,
+            forgot: false,
+            locked_at: None,
+            covariance: None,
+        }
+    }
+
+    fn apply(&mut self, update: &CalibrationUpdate) {
+        self.errors.copy_from_slice(&update.errors);
+        self.updated |= update.changed;
+        if update.forgot {
+            self.last = None;
+            self.last_residual = None;
+            self.offset = Vector6::zeros();
+        }
+        self.locked_at = update.locked_at;
+        self.covariance = update.covariance;
+    }
 
     fn calibrated_model(&self) -> Option<&Model> {
         (self.params.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
     }
 
-    fn finish(
-        &mut self,
-        scene: &Scene,
-        recording: &Recording,
-    ) -> Result<Option<(CalibrationReport, Calibration)>> {
-        Ok(Some((self.report(scene, recording)?, self.calibration())))
-    }
-
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
-        if let Some(p) = self.pending
-            && time >= p.ready_at
-        {
-            self.pending = None;
-            if let Err(e) = self.track(&p.reg, p.time) {
-                self.failure.get_or_insert(e);
-            }
-        }
         // Before the first lock-on nothing is known: no correction.
         if self.locked_at.is_none() {
             return Estimate {
@@ -1058,7 +1150,7 @@ impl Estimator for CalibratingEstimator<'_> {
         }
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
         // state checks end the run with the culprit.
-        let model = match self.predict(nominal, false) {
+        let model = match self.chain.correction(&self.errors, nominal) {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
@@ -1109,7 +1201,48 @@ impl Estimator for CalibratingEstimator<'_> {
     }
 }
 
-impl CalibratingEstimator<'_> {
+impl Split for CalibratingEstimator<'_> {
+    type Update = CalibrationUpdate;
+
+    fn halves(
+        &mut self,
+    ) -> (
+        &mut dyn Registrar<CalibrationUpdate>,
+        &mut dyn Output<CalibrationUpdate>,
+    ) {
+        (&mut self.registrar, &mut self.output)
+    }
+}
+
+impl Estimator for CalibratingEstimator<'_> {
+    fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
+        let output = &self.output;
+        let mut update = self.in_flight.buffer(|| output.new_update());
+        let record = self.registrar.register(m, &mut update)?;
+        let at = due_at(m.time, self.latency, self.latency_measured, &record);
+        self.in_flight.push(at, update);
+        Ok(record)
+    }
+
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+        self.in_flight.apply_due(time, &mut self.output);
+        self.output.tick(time, nominal)
+    }
+
+    fn calibrated_model(&self) -> Option<&Model> {
+        self.output.calibrated_model()
+    }
+
+    fn finish(
+        &mut self,
+        scene: &Scene,
+        recording: &Recording,
+    ) -> Result<Option<(CalibrationReport, Calibration)>> {
+        Ok(Some((self.report(scene, recording)?, self.calibration())))
+    }
+}
+
+impl CalibratedOutput<'_> {
     /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
     /// `model_time_constant` on each error twist): its dynamics are the controller's, and a
     /// step of them would be a step of the torques. Returns the correction `pose` on top of
@@ -1140,16 +1273,7 @@ impl CalibratingEstimator<'_> {
         }
         self.model
             .set_placement_errors(self.nominal, &self.model_errors)?;
-        let nominal_object = nominal.frame_pose(self.flange)? * self.iso_e_o;
-        let parents = nominal.data().iso_parent_body.iter().take(self.bodies);
-        let object = object_pose(
-            &self.model_errors,
-            parents.map(to_isometry),
-            &self.tip_placement,
-            &self.iso_e_o,
-            |_, _| {},
-        );
-        let c_model = object.inverse() * nominal_object;
+        let c_model = self.chain.correction(&self.model_errors, nominal)?;
         let residual = pose * c_model.inverse();
         let (velocity, angular_velocity) = match self.last_residual {
             Some((t0, r0)) if time > t0 => (
@@ -1214,9 +1338,9 @@ mod tests {
         scenario.robot.model_error_d_y = vec![1e-3, -2e-3, 1.5e-3, 2e-3, -1e-3, 0.5e-3, -1.5e-3];
         scenario.robot.model_error_q_deg = vec![0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0];
         let scene = Scene::new(&scenario).unwrap();
-        let mut est = CalibratingEstimator::new(&scene);
-        let truth = true_twists(&scene.nominal, &scene.real, est.bodies);
-        est.errors = truth.iter().map(transform_of).collect();
+        let chain = CalibratingEstimator::new(&scene).registrar.chain;
+        let truth = true_twists(&scene.nominal, &scene.real, chain.bodies);
+        let errors: Vec<_> = truth.iter().map(transform_of).collect();
         let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
         for k in 0..5 {
             let q: Vec<f64> = scene
@@ -1226,10 +1350,10 @@ mod tests {
                 .map(|(i, q)| q + 0.5 * ((3 * k + i) as f64).sin())
                 .collect();
             let fk = forward_kinematics(&scene.nominal, &mut nominal, &q).unwrap();
-            let predicted = est.predict(&fk, false).unwrap();
-            let o_nominal = fk.frame_pose(est.flange).unwrap() * est.iso_e_o;
+            let predicted = chain.correction(&errors, &fk).unwrap();
+            let o_nominal = chain.nominal_object(&fk).unwrap();
             let fk_real = forward_kinematics(&scene.real, &mut real, &q).unwrap();
-            let o_real = fk_real.frame_pose(est.flange).unwrap() * est.iso_e_o;
+            let o_real = chain.nominal_object(&fk_real).unwrap();
             let truth = o_real.inverse() * o_nominal;
             let e = log_small(&(truth * predicted.inverse()));
             assert!(e.norm() < 1e-12, "q #{k}: {e}");
@@ -1288,7 +1412,7 @@ mod tests {
     #[test]
     fn jacobian_matches_finite_differences() {
         let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
-        let mut est = CalibratingEstimator::new(&scene);
+        let mut est = Calibrator::new(&scene);
         let q: Vec<f64> = scene
             .q0
             .iter()
@@ -1297,6 +1421,11 @@ mod tests {
             .collect();
         let mut data = Data::new(&scene.nominal);
         let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
+        est.capture(&fk).unwrap();
+        let object = est.captured_object;
+        let predict = |est: &mut Calibrator, jacobian| {
+            est.predict_placements(&object, jacobian, Placements::Captured)
+        };
         // Errors of a real arm's size (mm, about a degree) at every twist.
         for (i, e) in est.errors.iter_mut().enumerate() {
             let f = i as f64;
@@ -1305,7 +1434,7 @@ mod tests {
                 Vector3::new(0.01 * f.cos(), 0.015, -0.012 * f.sin()),
             );
         }
-        let c0 = est.predict(&fk, true).unwrap();
+        let c0 = predict(&mut est, true);
         let jac = est.jac.clone();
         let h = 1e-6;
         for k in 0..jac.ncols() {
@@ -1319,7 +1448,7 @@ mod tests {
                     Vector3::new(d[0], d[1], d[2]),
                 );
                 est.errors[i] = base * step;
-                let c = est.predict(&fk, false).unwrap();
+                let c = predict(&mut est, false);
                 est.errors[i] = base;
                 log_small(&(c * c0.inverse()))
             };
