@@ -716,20 +716,21 @@ impl<U: Send> Stage for Pipelined<'_, U> {
     }
 }
 
-/// The next message of `rx`, polled for a while before the thread sleeps: the other side
-/// of the pipeline answers within a profile's work, sooner than a sleeping thread wakes.
-/// `spin` is zero on a single core, which the other side needs.
+/// The next message of `rx`, polled for up to `spin` before the thread sleeps: the other
+/// side of the pipeline answers within a profile's work, sooner than a sleeping thread
+/// wakes. Each poll yields the core to any other thread that wants it (parallel runs);
+/// `spin` is zero on a single core.
 fn receive_spinning<T>(
     rx: &mpsc::Receiver<T>,
     spin: Duration,
 ) -> std::result::Result<T, mpsc::RecvError> {
     let started = Instant::now();
     loop {
-        for _ in 0..64 {
+        for _ in 0..8 {
             match rx.try_recv() {
                 Ok(v) => return Ok(v),
                 Err(mpsc::TryRecvError::Disconnected) => return Err(mpsc::RecvError),
-                Err(mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                Err(mpsc::TryRecvError::Empty) => std::thread::yield_now(),
             }
         }
         if started.elapsed() >= spin {
