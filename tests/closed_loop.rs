@@ -195,11 +195,18 @@ fn icp_latency_delays_when_the_estimate_takes_effect() {
         );
     }
     assert!(late.pose_estimation_error_mm[4] < 0.1 * late.model_error_mm[4]);
+    // Longer than the scan period (50 ms): the first result still takes effect at 70 ms,
+    // with the second in flight behind it.
+    let later = short(0.07);
+    for k in 0..7 {
+        assert!((later.pose_estimation_error_mm[k] - later.model_error_mm[k]).abs() < 1e-9);
+    }
+    assert!(later.pose_estimation_error_mm[7] < 0.1 * later.model_error_mm[7]);
     let mut bad = Scenario::preset("estimation").unwrap();
-    bad.run.icp_latency = 0.05;
+    bad.run.icp_latency = 16.0 * bad.run.scan_period;
     let e = Scene::new(&bad)
         .err()
-        .expect("latency of a whole scan period is rejected")
+        .expect("latency of 16 scan periods is rejected")
         .to_string();
     assert!(e.contains("loop.icp_latency"), "{e}");
 }
