@@ -11,6 +11,10 @@ fn allocations(preset: &str, length: f64, substeps: usize) -> u64 {
     scenario.trajectory.length = length;
     scenario.run.settle_time = 0.05;
     scenario.run.plant_substeps = substeps;
+    // The registrations in the loop's thread, where they are counted (pipelined, the same
+    // code runs on a second thread; the channels there allocate once, when a side first
+    // sleeps, which depends on timing).
+    scenario.run.pipelined = Some(false);
     let scene = Scene::new(&scenario).unwrap();
     let mut steps = 0;
     let info = allocation_counter::measure(|| {
