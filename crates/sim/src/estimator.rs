@@ -155,50 +155,51 @@ pub trait Output<U> {
     fn calibrated_model(&self) -> Option<&Model>;
 }
 
-/// The results in flight of an estimator run in line, each with its due time, and spare
-/// buffers: the loop's queue of a [`Split`] estimator on one thread.
+/// The results of an estimator in flight, oldest first, each with its due time, and spare
+/// buffers for the next (no allocation once it has the capacity).
 pub(crate) struct InFlight<U> {
     due: VecDeque<(f64, U)>,
     spare: Vec<U>,
 }
 
 impl<U> InFlight<U> {
-    /// Room for the results of `latency` at one profile per `scan_period`.
+    /// Room for the results of `latency` at one profile per `scan_period`, one more for the
+    /// next.
     pub(crate) fn new(latency: f64, scan_period: f64) -> Self {
-        let n = in_flight_capacity(latency, scan_period);
+        let n = (latency / scan_period).floor() as usize + 2;
         Self {
             due: VecDeque::with_capacity(n),
             spare: Vec::with_capacity(n),
         }
     }
 
-    /// A buffer for the next registration.
+    /// A buffer for the next result: a spare one, or `new`.
     pub(crate) fn buffer(&mut self, new: impl FnOnce() -> U) -> U {
         self.spare.pop().unwrap_or_else(new)
     }
 
-    /// `update` is due at `at`.
-    pub(crate) fn push(&mut self, at: f64, update: U) {
-        self.due.push_back((at, update));
+    /// `result` is due at `at` (after every result pushed before it).
+    pub(crate) fn push(&mut self, at: f64, result: U) {
+        self.due.push_back((at, result));
     }
 
-    /// Applies to `output` every update due by `time`, in capture order.
-    pub(crate) fn apply_due(&mut self, time: f64, output: &mut dyn Output<U>) {
-        while self.due.front().is_some_and(|(at, _)| *at <= time) {
-            let (_, update) = self.due.pop_front().expect("checked above");
-            output.apply(&update);
-            self.spare.push(update);
+    /// The oldest result if it is due by `time`.
+    pub(crate) fn pop_due(&mut self, time: f64) -> Option<U> {
+        if self.due.front().is_some_and(|(at, _)| *at <= time) {
+            self.due.pop_front().map(|(_, result)| result)
+        } else {
+            None
         }
+    }
+
+    /// A result applied, its buffer for [`InFlight::buffer`].
+    pub(crate) fn recycle(&mut self, result: U) {
+        self.spare.push(result);
     }
 }
 
 /// The most registrations in flight at once (`[loop] icp_latency` over `scan_period`).
 pub const MAX_IN_FLIGHT: usize = 16;
-
-/// How many results of a latency can be in flight at once, one more for the next.
-pub(crate) fn in_flight_capacity(latency: f64, scan_period: f64) -> usize {
-    (latency / scan_period).floor() as usize + 2
-}
 
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, the
 /// result held back by the latency, and the second-order pose filter of Table 3.2.
@@ -215,7 +216,7 @@ pub struct ThesisEstimator<'s> {
     /// The warm start (3.27): the last registration with an estimate.
     h_icp: Isometry3<f64>,
     /// The results in flight and when each takes effect.
-    pending: VecDeque<(f64, Isometry3<f64>)>,
+    pending: InFlight<Isometry3<f64>>,
     filter: PoseFilter,
     filter_started: bool,
 }
@@ -233,10 +234,7 @@ impl<'s> ThesisEstimator<'s> {
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
             h_icp: Isometry3::identity(),
-            pending: VecDeque::with_capacity(in_flight_capacity(
-                s.run.icp_latency,
-                s.run.scan_period,
-            )),
+            pending: InFlight::new(s.run.icp_latency, s.run.scan_period),
             filter: PoseFilter::new(&s.filter, &Isometry3::identity()),
             filter_started: false,
         }
@@ -275,17 +273,14 @@ impl Estimator for ThesisEstimator<'_> {
         if reg.status.has_estimate() {
             self.h_icp = reg.transform;
             let at = due_at(m.time, self.latency, self.latency_measured, &record);
-            self.pending.push_back((at, reg.transform));
+            self.pending.push(at, reg.transform);
         }
         Ok(record)
     }
 
     fn tick(&mut self, time: f64, _nominal: &Kinematics<'_>) -> Estimate {
-        while let Some(&(at, pose)) = self.pending.front()
-            && time >= at
-        {
+        while let Some(pose) = self.pending.pop_due(time) {
             self.apply(&pose);
-            self.pending.pop_front();
         }
         self.filter.step();
         Estimate {

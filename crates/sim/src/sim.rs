@@ -621,15 +621,16 @@ struct Job<U> {
     iso_o_s: Isometry3<f64>,
     profile: Profile,
     update: U,
-    /// The registration's record, once registered.
-    result: Option<Result<IcpRecord>>,
 }
+
+/// A job back from the registrar, with its registration's record.
+type Registered<U> = (Job<U>, Result<IcpRecord>);
 
 /// The output of a split estimator in the loop's thread, its registrar on another.
 struct Pipelined<'o, U> {
     output: &'o mut dyn Output<U>,
     jobs: mpsc::SyncSender<Job<U>>,
-    done: mpsc::Receiver<Job<U>>,
+    done: mpsc::Receiver<Registered<U>>,
     free: Vec<Job<U>>,
     /// Capture times of the jobs sent and not yet back, oldest first.
     in_flight: VecDeque<f64>,
@@ -640,12 +641,13 @@ struct Pipelined<'o, U> {
 impl<U> Pipelined<'_, U> {
     /// The oldest job in flight, registered: recorded, and its update handed back.
     fn receive(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<Job<U>> {
-        let mut job = receive_spinning(&self.done, self.spin).map_err(|_| SimError::Failed {
-            time: self.in_flight.front().copied().unwrap_or(0.0),
-            reason: "the registration thread stopped".into(),
-        })?;
+        let (job, record) =
+            receive_spinning(&self.done, self.spin).map_err(|_| SimError::Failed {
+                time: self.in_flight.front().copied().unwrap_or(0.0),
+                reason: "the registration thread stopped".into(),
+            })?;
         self.in_flight.pop_front();
-        let record = job.result.take().expect("a job comes back registered")?;
+        let record = record?;
         metrics.icp(&record);
         recorder.profile(&job.profile, &record)?;
         Ok(job)
@@ -669,7 +671,6 @@ impl<U: Send> Stage for Pipelined<'_, U> {
                 iso_o_s: Isometry3::identity(),
                 profile: Profile::default(),
                 update: self.output.new_update(),
-                result: None,
             },
         };
         scanner.scan(scene, c.iso_s_o, c.time, &mut job.profile)?;
@@ -753,7 +754,7 @@ fn register_jobs<U>(
     scene: &Scene,
     registrar: &mut dyn Registrar<U>,
     jobs: mpsc::Receiver<Job<U>>,
-    done: mpsc::SyncSender<Job<U>>,
+    done: mpsc::SyncSender<Registered<U>>,
     spin: Duration,
 ) {
     let mut data = Data::new(&scene.nominal);
@@ -769,8 +770,7 @@ fn register_jobs<U>(
                 };
                 registrar.register(&measurement, &mut job.update)
             });
-        job.result = Some(registered);
-        if done.send(job).is_err() {
+        if done.send((job, registered)).is_err() {
             return;
         }
     }

@@ -801,16 +801,15 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// A tracked registration `reg` of the capture in `captured` (at `time`): gated against
-    /// the prediction for that configuration, then joins the calibration. θ̂ does not
-    /// change with time, only the configuration does, so a result that takes effect late
-    /// (`[loop] icp_latency`) has updated it exactly as at its capture.
-    fn track(&mut self, reg: &Registration, time: f64) -> Result<()> {
-        let object = self.captured_object;
-        let predicted = self.predict_placements(&object, true, Placements::Captured);
+    /// A tracked registration `reg` of the capture in `captured` (at `time`), with the
+    /// model's prediction `predicted` for it and that prediction's Jacobian in `jac`: gated
+    /// against it, then joins the calibration. θ̂ does not change with time, only the
+    /// configuration does, so a result that takes effect late (`[loop] icp_latency`) has
+    /// updated it exactly as at its capture.
+    fn track(&mut self, reg: &Registration, predicted: &Isometry3<f64>, time: f64) -> Result<()> {
         let good = reg.status.has_estimate();
-        if good && self.innovation_chi2(reg, &predicted) <= self.params.gate_chi2 {
-            self.update(reg, &predicted)?;
+        if good && self.innovation_chi2(reg, predicted) <= self.params.gate_chi2 {
+            self.update(reg, predicted)?;
             self.misses = 0;
         } else {
             self.misses += 1;
@@ -1049,10 +1048,9 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let started = Instant::now();
         let locked = self.tracking;
         self.capture(m.nominal).map_err(|e| fail(m.time, e))?;
-        // The start of the registration; `track` gates against the prediction again, with
-        // its Jacobian and θ̂ as of when the result arrives.
+        // The start of the registration; tracked, also the gate's (with its Jacobian).
         let object = self.captured_object;
-        let predicted = self.predict_placements(&object, false, Placements::Captured);
+        let predicted = self.predict_placements(&object, locked, Placements::Captured);
         let guess = if locked {
             predicted
         } else {
@@ -1074,7 +1072,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         .map_err(|e| fail(m.time, e))?;
         let good = reg.status.has_estimate();
         if locked {
-            self.track(&reg, m.time)?;
+            self.track(&reg, &predicted, m.time)?;
         } else if good {
             if self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
                 self.acquisition_best = Some((reg.rms, reg.transform));
@@ -1225,7 +1223,10 @@ impl Estimator for CalibratingEstimator<'_> {
     }
 
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
-        self.in_flight.apply_due(time, &mut self.output);
+        while let Some(update) = self.in_flight.pop_due(time) {
+            self.output.apply(&update);
+            self.in_flight.recycle(update);
+        }
         self.output.tick(time, nominal)
     }
 
