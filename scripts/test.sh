@@ -18,6 +18,9 @@ python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --upgrade pip
 # pin (Pinocchio) is the independent dynamics oracle of py/tests/test_pinocchio.py.
 "$venv/bin/pip" install --quiet "maturin>=1.9.4,<2" pytest numpy matplotlib "pin>=3"
+# Sweeps: DataFrames (pandas), the results file in pandas and polars (pyarrow), a Dask
+# LocalCluster and Ray as executors.
+"$venv/bin/pip" install --quiet pandas pyarrow polars dask distributed ray
 # Share the Rust build (and the one Cargo.lock) with the workspace.
 CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.

@@ -11,6 +11,8 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use scanservo::sim::{McapRecorder, PRESETS, Recorder, Scenario, Scene, Summary, simulate_with};
 
+mod sweep;
+
 #[derive(Parser)]
 #[command(
     name = "scanservo",
@@ -41,6 +43,21 @@ enum Command {
         /// Do not write run.mcap.
         #[arg(long)]
         no_mcap: bool,
+    },
+    /// Many runs of one scenario with keys on a grid or drawn at random (docs/sweeps.md):
+    /// a row per run in DIR/results.parquet; the same command resumes a stopped sweep.
+    Sweep {
+        /// The sweep spec (TOML; examples/sweep.toml).
+        spec: PathBuf,
+        /// Output directory: rows/, results.parquet, distribution.png.
+        #[arg(long, default_value = "out/sweep")]
+        out: PathBuf,
+        /// Runs at a time (default: the machine's cores).
+        #[arg(short, long)]
+        jobs: Option<usize>,
+        /// No progress line and no table.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Print the full default scenario as TOML (of a preset).
     Config {
@@ -222,6 +239,58 @@ fn print_faults(f: &scanservo::sim::FaultReport) {
     }
 }
 
+/// Redraws the progress bar on a terminal (at most once per percent); elsewhere (a log)
+/// prints a line at every tenth.
+fn progress_bar(fraction: f64, text: &str) {
+    static LAST: std::sync::atomic::AtomicI64 = std::sync::atomic::AtomicI64::new(-1);
+    let pct = (fraction.clamp(0.0, 1.0) * 100.0) as i64;
+    let terminal = std::io::stderr().is_terminal();
+    let step = if terminal { 1 } else { 10 };
+    let last = LAST.load(Ordering::Relaxed);
+    if pct / step == last / step && last >= 0 {
+        return;
+    }
+    LAST.store(pct, Ordering::Relaxed);
+    let n = (pct / 2) as usize;
+    let bar = format!(
+        "[{}{}] {pct:3}%  {text}",
+        "#".repeat(n),
+        " ".repeat(50 - n.min(50))
+    );
+    if terminal {
+        eprint!("\r{bar}   ");
+        let _ = std::io::stderr().flush();
+    } else {
+        eprintln!("{bar}");
+    }
+}
+
+/// Ends a progress bar: the next output starts on a new line.
+fn finish_progress() {
+    if std::io::stderr().is_terminal() {
+        eprintln!();
+    }
+}
+
+/// Seconds as `12 s`, `3.4 min` or `1.2 h`.
+fn duration_text(s: f64) -> String {
+    match s {
+        s if !s.is_finite() => "?".into(),
+        s if s < 90.0 => format!("{s:.0} s"),
+        s if s < 5400.0 => format!("{:.1} min", s / 60.0),
+        s => format!("{:.1} h", s / 3600.0),
+    }
+}
+
+/// Ctrl-C sets the returned flag; the caller stops at its next check and writes what it has.
+fn ctrl_c_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .context("installing the Ctrl-C handler")?;
+    Ok(interrupted)
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let command = cli.command.unwrap_or(Command::Run {
@@ -257,15 +326,10 @@ fn main() -> anyhow::Result<()> {
                 );
             }
             let scene = Scene::new(&scenario)?;
-            let bar = !quiet && std::io::stderr().is_terminal();
-            let mut last = -1i64;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             // Ctrl-C stops the run at the next recorded step; the MCAP file is finished and
             // everything recorded so far is written.
-            let interrupted = Arc::new(AtomicBool::new(false));
-            let flag = interrupted.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .context("installing the Ctrl-C handler")?;
+            let interrupted = ctrl_c_flag()?;
             let mut mcap = if no_mcap {
                 None
             } else {
@@ -274,28 +338,25 @@ fn main() -> anyhow::Result<()> {
             let started = Instant::now();
             let recorder = mcap.as_mut().map(|m| m as &mut dyn Recorder);
             let result = simulate_with(&scene, recorder, |f| {
-                let pct = (f * 100.0) as i64;
-                if bar && pct != last {
-                    last = pct;
-                    let n = (pct / 2) as usize;
+                if !quiet {
                     let elapsed = started.elapsed().as_secs_f64();
-                    let eta = if f > 0.01 {
-                        format!("{:.1} s left", elapsed * (1.0 - f) / f)
+                    let left = if f > 0.01 {
+                        format!(", {} left", duration_text(elapsed * (1.0 - f) / f))
                     } else {
                         String::new()
                     };
-                    eprint!(
-                        "\r[{}{}] {pct:3}%  {:.1} s simulated in {elapsed:.1} s  {eta}   ",
-                        "#".repeat(n),
-                        " ".repeat(50 - n.min(50)),
-                        f * scenario.duration()
+                    progress_bar(
+                        f,
+                        &format!(
+                            "{:.1} s simulated in {elapsed:.1} s{left}",
+                            f * scenario.duration()
+                        ),
                     );
-                    let _ = std::io::stderr().flush();
                 }
                 !interrupted.load(Ordering::Relaxed)
             });
-            if bar {
-                eprintln!();
+            if !quiet {
+                finish_progress();
             }
             let summary_path = write_json(&out, "summary.json", &result.summary)?;
             write_json(&out, "recording.json", &result.recording)?;
@@ -392,6 +453,30 @@ fn main() -> anyhow::Result<()> {
             print!("{}", scanservo::sim::estimator_study_table(&rows));
             let path = write_json(&out, "estimator_study.json", &rows)?;
             eprintln!("written {}", path.display());
+        }
+        Command::Sweep {
+            spec,
+            out,
+            jobs,
+            quiet,
+        } => {
+            let jobs = jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            let options = sweep::Options {
+                spec,
+                out,
+                jobs,
+                quiet,
+            };
+            let interrupted = ctrl_c_flag()?;
+            if let Err(e) = sweep::run(&options, &interrupted) {
+                if interrupted.load(Ordering::Relaxed) {
+                    eprintln!("scanservo: {e:#}");
+                    std::process::exit(130);
+                }
+                return Err(e);
+            }
         }
         Command::Config { preset } => print!("{}", Scenario::preset(&preset)?.to_toml()),
         Command::IcpStudy { out, triangles } => {

@@ -789,6 +789,77 @@ fn estimator_study(
     Ok(pythonize::pythonize(py, &rows)?)
 }
 
+/// The workpieces built in this process: a sweep's runs on one worker share them.
+static WORKPIECES: std::sync::LazyLock<sim::Workpieces> =
+    std::sync::LazyLock::new(sim::Workpieces::new);
+
+/// A sweep spec from a dict, a TOML file's path or TOML text.
+fn sweep_spec(spec: &Bound<'_, PyAny>) -> PyResult<sim::SweepSpec> {
+    if let Ok(dict) = spec.cast::<PyDict>() {
+        let table: toml::Table =
+            pythonize::depythonize(dict.as_any()).map_err(|e| value_err(format!("`spec`: {e}")))?;
+        return sim::SweepSpec::from_table(table, None).map_err(value_err);
+    }
+    if let Ok(path) = spec.extract::<std::path::PathBuf>()
+        && path.is_file()
+    {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| PyOSError::new_err(format!("reading {}: {e}", path.display())))?;
+        return sim::SweepSpec::from_toml(&text, path.parent()).map_err(value_err);
+    }
+    match spec.extract::<String>() {
+        Ok(text) => sim::SweepSpec::from_toml(&text, None).map_err(value_err),
+        Err(_) => Err(PyTypeError::new_err(
+            "`spec`: a dict, the path of a spec file or its TOML text",
+        )),
+    }
+}
+
+/// Parses and checks a sweep spec (every run's scenario); returns (the spec as
+/// self-contained TOML, its runs, each run's grid-cell label).
+#[pyfunction]
+fn sweep_prepare(
+    py: Python<'_>,
+    spec: &Bound<'_, PyAny>,
+) -> PyResult<(String, usize, Vec<String>)> {
+    let spec = sweep_spec(spec)?;
+    py.detach(|| spec.check()).map_err(value_err)?;
+    let labels = (0..spec.len()).map(|i| spec.cell_label(i)).collect();
+    Ok((spec.to_toml(), spec.len(), labels))
+}
+
+/// Runs run `index` of a sweep; its row as a dict in column order. Interruptible.
+#[pyfunction]
+fn sweep_run<'py>(
+    py: Python<'py>,
+    spec: &Bound<'py, PyAny>,
+    index: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let spec = sweep_spec(spec)?;
+    let mut interrupted = false;
+    let mut calls = 0u32;
+    let row = py.detach(|| {
+        sim::sweep_run(&spec, index, &WORKPIECES, || {
+            calls += 1;
+            if calls.is_multiple_of(64) {
+                interrupted |= Python::attach(|py| py.check_signals().is_err());
+            }
+            !interrupted
+        })
+    });
+    let row = match row {
+        Err(sim::SimError::Interrupted(_)) => {
+            return Err(PyKeyboardInterrupt::new_err("sweep run interrupted"));
+        }
+        other => other.map_err(value_err)?,
+    };
+    let dict = PyDict::new(py);
+    for (name, value) in &row.columns {
+        dict.set_item(name, pythonize::pythonize(py, value)?)?;
+    }
+    Ok(dict)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Mesh>()?;
@@ -806,5 +877,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sensor_poses, m)?)?;
     m.add_function(wrap_pyfunction!(beam_study, m)?)?;
     m.add_function(wrap_pyfunction!(estimator_study, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_prepare, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_run, m)?)?;
+    m.add("MACHINE_DEPENDENT", sim::MACHINE_DEPENDENT.to_vec())?;
     Ok(())
 }

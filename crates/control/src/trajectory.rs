@@ -42,6 +42,32 @@ impl TrajectoryParams {
     pub fn t_end(&self) -> f64 {
         self.t_init + self.length / self.speed
     }
+
+    /// Checks the values on their own (the path's length is checked by [`Trajectory::new`]).
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("t_init", self.t_init),
+            ("speed", self.speed),
+            ("length", self.length),
+            ("dt", self.dt),
+        ] {
+            if !(v.is_finite() && v >= 0.0) || (name != "t_init" && v == 0.0) {
+                return Err(ControlError::InvalidParameter {
+                    name,
+                    value: v,
+                    reason: "must be positive and finite",
+                });
+            }
+        }
+        if self.filter.iter().any(|b| !(b.is_finite() && *b > 0.0)) {
+            return Err(ControlError::InvalidParameter {
+                name: "filter",
+                value: self.filter[0],
+                reason: "coefficients must be positive",
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Desired output at one instant: the tool pose in O and its derivatives.
@@ -71,32 +97,12 @@ pub struct Trajectory {
 impl Trajectory {
     /// A trajectory at rest at the path start, for a path of at least `params.length`.
     pub fn new(params: TrajectoryParams, path: &Path) -> Result<Self> {
-        for (name, v) in [
-            ("t_init", params.t_init),
-            ("speed", params.speed),
-            ("length", params.length),
-            ("dt", params.dt),
-        ] {
-            if !(v.is_finite() && v >= 0.0) || (name != "t_init" && v == 0.0) {
-                return Err(ControlError::InvalidParameter {
-                    name,
-                    value: v,
-                    reason: "must be positive and finite",
-                });
-            }
-        }
+        params.validate()?;
         if params.length > path.length() + 1e-12 {
             return Err(ControlError::InvalidParameter {
                 name: "length",
                 value: params.length,
                 reason: "longer than the path",
-            });
-        }
-        if params.filter.iter().any(|b| !(b.is_finite() && *b > 0.0)) {
-            return Err(ControlError::InvalidParameter {
-                name: "filter",
-                value: params.filter[0],
-                reason: "coefficients must be positive",
             });
         }
         Ok(Self {

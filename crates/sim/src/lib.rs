@@ -17,6 +17,7 @@ mod recorder;
 mod scenario;
 mod sim;
 pub mod study;
+mod sweep;
 
 pub use calibration::{
     CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport, CalibrationUpdate,
@@ -38,13 +39,14 @@ pub use faults::{
 pub use mcap_out::{McapRecorder, Transform, base64};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
 pub use plant::{Plant, Sensed};
-pub use plot::{PLOT_SIZE, write_errors_plot};
+pub use plot::{Distribution, PLOT_SIZE, write_distribution_plot, write_errors_plot};
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
     EstimatorConfig, EstimatorKind, LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig,
     RobotConfig, Scenario, WorkpieceConfig,
 };
-pub use sim::{RunResult, Scene, Summary, run, simulate, simulate_with};
+pub use sim::{RunResult, Scene, Summary, Workpieces, run, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };
+pub use sweep::{MACHINE_DEPENDENT, SweepRow, SweepSpec, sweep_run};

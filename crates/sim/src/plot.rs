@@ -1,5 +1,6 @@
 //! `errors.png` / `errors.svg`: pose-estimation, control and total error over time,
-//! translation and rotation, one panel each, like the thesis's Fig. 5.4 / 5.5 (plotters).
+//! translation and rotation, one panel each, like the thesis's Fig. 5.4 / 5.5 (plotters);
+//! a sweep's `distribution.png`: the distribution of its runs' errors.
 //! The PNG's text uses an ASCII subset of DejaVu Sans embedded in the binary (license in
 //! `assets/DejaVuSans-LICENSE`), so no system font is needed.
 
@@ -96,8 +97,27 @@ fn draw<DB: DrawingBackend>(
     root.present()
 }
 
-/// Writes the error plot of `rec` to `path`: PNG or SVG by the extension.
-pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()> {
+/// A tick label with three significant digits, without a float's trailing noise.
+fn round_label(x: f64) -> String {
+    let digits = (2 - x.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{x:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// Something drawn on any plotters backend.
+trait Figure {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
+}
+
+/// Writes `figure` to `path`: PNG or SVG by the extension.
+fn write_figure(figure: &impl Figure, path: &Path) -> Result<()> {
     REGISTER.call_once(|| {
         // The embedded font parses (tests/plot.rs draws with it); were it ever rejected,
         // drawing the first text would return FontUnavailable, reported as an error below.
@@ -108,18 +128,119 @@ pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()
         message: e.to_string(),
     };
     match path.extension().and_then(|e| e.to_str()) {
-        Some("png") => draw(
-            BitMapBackend::new(path, PLOT_SIZE).into_drawing_area(),
-            rec,
-            title,
-        )
-        .map_err(|e| err(&e)),
-        Some("svg") => draw(
-            SVGBackend::new(path, PLOT_SIZE).into_drawing_area(),
-            rec,
-            title,
-        )
-        .map_err(|e| err(&e)),
+        Some("png") => figure
+            .draw(BitMapBackend::new(path, PLOT_SIZE).into_drawing_area())
+            .map_err(|e| err(&e)),
+        Some("svg") => figure
+            .draw(SVGBackend::new(path, PLOT_SIZE).into_drawing_area())
+            .map_err(|e| err(&e)),
         _ => Err(err(&"the plot's file name must end in .png or .svg")),
     }
+}
+
+struct ErrorsOverTime<'a>(&'a Recording, &'a str);
+
+impl Figure for ErrorsOverTime<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw(root, self.0, self.1)
+    }
+}
+
+/// Writes the error plot of `rec` to `path`: PNG or SVG by the extension.
+pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()> {
+    write_figure(&ErrorsOverTime(rec, title), path)
+}
+
+/// One panel of [`write_distribution_plot`]: a quantity and, per group, its values.
+pub struct Distribution<'a> {
+    /// The quantity and its unit, e.g. `max total error (mm)`.
+    pub name: &'a str,
+    /// Per group (a label, e.g. the grid cell): the values.
+    pub groups: Vec<(String, Vec<f64>)>,
+}
+
+struct Distributions<'a>(&'a [Distribution<'a>], &'a str);
+
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+impl Figure for Distributions<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        root.fill(&WHITE)?;
+        let root = root.titled(self.1, (FONT, 22))?;
+        let areas = root.split_evenly((self.0.len().max(1), 1));
+        for (panel, area) in self.0.iter().zip(&areas) {
+            let all = panel.groups.iter().flat_map(|(_, v)| v.iter());
+            let positive: Vec<f64> = all.copied().filter(|v| v.is_finite() && *v > 0.0).collect();
+            let lo = positive.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = positive.iter().copied().fold(0.0, f64::max);
+            let (lo, hi) = if lo.is_finite() && hi > lo {
+                (lo / 1.2, hi * 1.2)
+            } else {
+                (1e-3, 1.0)
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("share of runs at or below: {}", panel.name),
+                    (FONT, 15),
+                )
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(50)
+                .build_cartesian_2d((lo..hi).log_scale(), 0.0..1.0)?;
+            chart
+                .configure_mesh()
+                .x_desc(panel.name)
+                .x_label_formatter(&|x| round_label(*x))
+                .label_style((FONT, 12))
+                .axis_desc_style((FONT, 12))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()?;
+            for (k, (label, values)) in panel.groups.iter().enumerate() {
+                let mut v: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+                v.sort_by(f64::total_cmp);
+                let n = v.len().max(1) as f64;
+                let colour = PALETTE[k % PALETTE.len()];
+                // The empirical distribution function as steps.
+                let steps = v.iter().enumerate().flat_map(|(i, x)| {
+                    let x = x.max(lo);
+                    [(x, i as f64 / n), (x, (i + 1) as f64 / n)]
+                });
+                chart
+                    .draw_series(LineSeries::new(steps, colour.stroke_width(2)))?
+                    .label(format!("{label} ({} runs)", v.len()))
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font((FONT, 12))
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()?;
+        }
+        root.present()
+    }
+}
+
+/// Writes the distributions of `panels` (one above the other, each group's empirical
+/// distribution function on a log scale) to `path`: PNG or SVG by the extension.
+pub fn write_distribution_plot(
+    panels: &[Distribution<'_>],
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    write_figure(&Distributions(panels, title), path)
 }

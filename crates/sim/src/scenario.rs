@@ -486,6 +486,9 @@ impl Scenario {
                 "must equal loop.controller_dt",
             );
         }
+        self.trajectory
+            .validate()
+            .map_err(|e| SimError::Config(format!("`trajectory`: {e}")))?;
         self.scanner
             .validate()
             .map_err(|e| SimError::Config(format!("`scanner`: {e}")))?;

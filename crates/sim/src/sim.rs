@@ -3,8 +3,8 @@
 //! trajectory, the controller on the nominal model, the metrics, the recorders and the
 //! plant. Each part lives in its own module; [`run`] wires them.
 
-use std::collections::VecDeque;
-use std::sync::{Arc, mpsc};
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -28,7 +28,7 @@ use crate::faults::{Event, FaultReport, Faults};
 use crate::metrics::{Frames, Metrics};
 use crate::plant::Plant;
 use crate::recorder::{Recorder, Recording, Sample};
-use crate::scenario::{EstimatorKind, Scenario};
+use crate::scenario::{EstimatorKind, Scenario, WorkpieceConfig};
 
 /// Everything built once for a run.
 pub struct Scene {
@@ -40,8 +40,8 @@ pub struct Scene {
     pub real: Model,
     /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
     pub mesh: Arc<Mesh>,
-    /// ICP target of the workpiece.
-    pub target: Target,
+    /// ICP target of the workpiece (shared by the scenes of a [`Workpieces`] cache).
+    pub target: Arc<Target>,
     /// The path on the workpiece.
     pub path: Path,
     /// Poses of base, tool and sensor in W.
@@ -65,9 +65,65 @@ fn vertex_normals(mesh: &Mesh) -> Vec<Vector3<f64>> {
     n.into_iter().map(|v| v.normalize()).collect()
 }
 
+/// The workpieces built so far, by their `[workpiece]` settings: the scenes of a sweep that
+/// share a workpiece share its mesh, BVH and ICP target instead of building them per run.
+#[derive(Default)]
+pub struct Workpieces {
+    built: Mutex<HashMap<String, Built>>,
+}
+
+/// A workpiece's mesh in O (offset applied) and its ICP target.
+type Built = (Arc<Mesh>, Arc<Target>);
+
+impl Workpieces {
+    /// An empty cache.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The workpiece of `config`, built on its first request. Concurrent first requests for
+    /// the same one may both build it; one of them is kept.
+    pub fn get(&self, config: &WorkpieceConfig) -> Result<Built> {
+        // Serialising the settings cannot fail (plain numbers and strings).
+        let key = serde_json::to_string(config).unwrap_or_default();
+        if let Some(b) = self.lock().get(&key) {
+            return Ok(b.clone());
+        }
+        let built = build_workpiece(config)?;
+        Ok(self.lock().entry(key).or_insert(built).clone())
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Built>> {
+        // A panic elsewhere while holding the lock leaves the map intact.
+        self.built.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Loads or generates the mesh, moves it into O and builds its ICP target.
+fn build_workpiece(config: &WorkpieceConfig) -> Result<Built> {
+    let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
+    let mesh = if config.file.is_empty() {
+        Mesh::workpiece_with(&config.generator).map_err(|e| setup_err(&e))?
+    } else {
+        Mesh::load(&config.file, config.scale).map_err(|e| setup_err(&e))?
+    };
+    let [x, y, z] = config.offset;
+    let mesh = Arc::new(mesh.transformed(&Isometry3::translation(x, y, z)));
+    // One mesh for scanner and ICP: its BVH (the scanner's, and the exact ICP variants')
+    // and the ICP's kd-tree over its topology are independent, built side by side, not
+    // inside the first scan or registration of the loop.
+    let (target, _) = rayon::join(|| Target::new(mesh.clone()), || mesh.bvh());
+    Ok((mesh, Arc::new(target.map_err(|e| setup_err(&e))?)))
+}
+
 impl Scene {
     /// Builds models, workpiece, path and the initial configuration.
     pub fn new(scenario: &Scenario) -> Result<Self> {
+        Self::with_workpieces(scenario, &Workpieces::new())
+    }
+
+    /// As [`Scene::new`], the workpiece taken from (or added to) `workpieces`.
+    pub fn with_workpieces(scenario: &Scenario, workpieces: &Workpieces) -> Result<Self> {
         scenario.validate()?;
         let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
         let r = &scenario.robot;
@@ -110,17 +166,7 @@ impl Scene {
             iso_w_b.rotation.inverse()
                 * Vector3::new(0.0, 0.0, -scanservo_kinematics::STANDARD_GRAVITY),
         );
-        let mesh = if scenario.workpiece.file.is_empty() {
-            Mesh::workpiece_with(&scenario.workpiece.generator).map_err(|e| setup_err(&e))?
-        } else {
-            Mesh::load(&scenario.workpiece.file, scenario.workpiece.scale)
-                .map_err(|e| setup_err(&e))?
-        };
-        let mesh = mesh.transformed(&Isometry3::translation(
-            scenario.workpiece.offset[0],
-            scenario.workpiece.offset[1],
-            scenario.workpiece.offset[2],
-        ));
+        let (mesh, target) = workpieces.get(&scenario.workpiece)?;
         // The workpiece is the payload (O = E).
         let props = mesh
             .mass_properties(r.workpiece_mass)
@@ -135,12 +181,6 @@ impl Scene {
         } else {
             nominal.clone()
         };
-        let mesh = Arc::new(mesh);
-        // One mesh for scanner and ICP: its BVH (the scanner's, and the exact ICP variants')
-        // and the ICP's kd-tree over its topology are independent, built side by side, not
-        // inside the first scan or registration of the loop.
-        let (target, _) = rayon::join(|| Target::new(mesh.clone()), || mesh.bvh());
-        let target = target.map_err(|e| setup_err(&e))?;
         // The course: closest points on the mesh, normals interpolated from the vertices.
         let vn = vertex_normals(&mesh);
         let project = |p: &Point3<f64>| {

@@ -6,19 +6,25 @@ closed-loop simulation of the scanservo project, at Rust speed with numpy in and
     >>> robot = scanservo.Robot.iiwa14()
     >>> result = scanservo.simulate(preset="no-estimation")
     >>> result.summary["max_total_error_mm"]
+    >>> table = scanservo.sweep("examples/sweep.toml")   # a pandas DataFrame, a row per run
 """
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
 import os
+import sys
+import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Union
+from typing import Any, Callable, Dict, List, Optional, Union
 
 import numpy as np
 
 from . import _native
 from ._native import (
     ICP_STATUSES,
+    MACHINE_DEPENDENT,
     PRESETS,
     IcpTarget,
     LineScanner,
@@ -47,6 +53,10 @@ __all__ = [
     "beam_study",
     "estimator_study",
     "sensor_poses",
+    "sweep",
+    "sweep_run",
+    "RayExecutor",
+    "MACHINE_DEPENDENT",
     "SimResult",
     "SimulationError",
     "PRESETS",
@@ -129,3 +139,93 @@ class SimulationError(RuntimeError):
     def __init__(self, message: str, result: SimResult) -> None:
         super().__init__(message)
         self.result = result
+
+
+SweepSpec = Union[str, "os.PathLike[str]", Dict[str, Any]]
+
+
+def sweep_run(spec: SweepSpec, index: int) -> Dict[str, Any]:
+    """Run `index` of a sweep (the CLI's `scanservo sweep`, docs/sweeps.md) and its row: a
+    dict of column -> value in the CLI's column order (`index`, `sample`, the parameters,
+    the summary's numbers with dotted names, `error`). `spec` is a spec file's path, its
+    TOML text or a dict of the same keys. A run's scenario follows from (spec, index)
+    alone, so this is the function to map over `range(runs)` on any executor; the workpiece
+    is built once per process and shared by the runs there."""
+    plain = _plain(spec, "") if isinstance(spec, dict) else _spec_arg(spec)
+    return _native.sweep_run(plain, index)
+
+
+def _spec_arg(spec: Any) -> Any:
+    return os.fspath(spec) if isinstance(spec, os.PathLike) else spec
+
+
+def _report(done: int, runs: int, started: float) -> None:
+    elapsed = time.monotonic() - started
+    left = elapsed / done * (runs - done)
+    print(f"\rscanservo.sweep: {done}/{runs} runs, {elapsed:.0f} s elapsed, {left:.0f} s left   ",
+          end="" if done < runs else "\n", file=sys.stderr, flush=True)
+
+
+def sweep(
+    spec: SweepSpec,
+    executor: Optional[concurrent.futures.Executor] = None,
+    progress: Union[bool, Callable[[int, int], None]] = True,
+):
+    """Runs every run of a sweep spec and returns a pandas DataFrame, a row per run in
+    index order (the rows of the CLI's results.parquet; only the `MACHINE_DEPENDENT`
+    columns, wall-clock times, differ between two sweeps of the same spec).
+
+    `spec` is a spec file's path, its TOML text or a dict; every run's scenario is checked
+    before any run starts (ValueError naming the run and the key). `executor` is any
+    `concurrent.futures.Executor`: by default a process pool over the machine's cores; a
+    Dask cluster's `distributed.Client(...).get_executor()`, or `RayExecutor()` for Ray.
+    `progress`: a line on stderr (True), none (False), or a callable(done, runs)."""
+    try:
+        import pandas as pd
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("scanservo.sweep returns a pandas DataFrame: pip install pandas") from e
+    plain = _plain(spec, "") if isinstance(spec, dict) else _spec_arg(spec)
+    text, runs, _ = _native.sweep_prepare(plain)
+    own = executor is None
+    if own:
+        # Fresh interpreters: forking a process whose Rust thread pools already run is unsafe.
+        executor = concurrent.futures.ProcessPoolExecutor(
+            max_workers=os.cpu_count() or 1, mp_context=multiprocessing.get_context("spawn")
+        )
+    report = progress if callable(progress) else (_report if progress else None)
+    started = time.monotonic()
+    rows: List[Optional[Dict[str, Any]]] = [None] * runs
+    try:
+        futures = {executor.submit(sweep_run, text, i): i for i in range(runs)}
+        for done, future in enumerate(concurrent.futures.as_completed(futures), 1):
+            rows[futures[future]] = future.result()
+            if report is _report:
+                _report(done, runs, started)
+            elif report is not None:
+                report(done, runs)
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    return pd.DataFrame.from_records(rows)
+
+
+class RayExecutor(concurrent.futures.Executor):
+    """A `concurrent.futures.Executor` over Ray tasks, for `sweep(spec, RayExecutor())`:
+    each `submit` is one Ray task (`ray.init()` is called if Ray is not running yet;
+    `num_cpus` per task, default 1)."""
+
+    def __init__(self, num_cpus: float = 1.0) -> None:
+        import ray
+
+        if not ray.is_initialized():
+            ray.init()
+        self._ray = ray
+        self._num_cpus = num_cpus
+        self._remote: Dict[Callable[..., Any], Any] = {}
+
+    def submit(self, fn, /, *args, **kwargs):
+        remote = self._remote.get(fn)
+        if remote is None:
+            remote = self._ray.remote(num_cpus=self._num_cpus)(fn)
+            self._remote[fn] = remote
+        return remote.remote(*args, **kwargs).future()

@@ -219,3 +219,13 @@ def simulate_native(
     Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]], Optional[str], Optional[Dict[str, Any]]
 ]:
     """The closed loop; use `scanservo.simulate`."""
+
+MACHINE_DEPENDENT: List[str]
+"""The sweep columns that measure the machine (wall-clock times), not the run."""
+
+def sweep_prepare(spec: Union[str, Dict[str, Any]]) -> Tuple[str, int, List[str]]:
+    """Parses and checks a sweep spec (path, TOML text or dict): (self-contained TOML, runs,
+    each run's grid-cell label). ValueError naming the run and key of a bad spec."""
+
+def sweep_run(spec: Union[str, Dict[str, Any]], index: int) -> Dict[str, Any]:
+    """Runs run `index` of a sweep spec; its row (column -> value, in column order)."""
