@@ -194,7 +194,8 @@ fn parquet_bytes(rows: &BTreeMap<usize, SweepRow>) -> anyhow::Result<Vec<u8>> {
     Ok(buffer)
 }
 
-fn float(row: &SweepRow, key: &str) -> Option<f64> {
+/// The value of column `key` as a float, if it has one.
+pub fn float(row: &SweepRow, key: &str) -> Option<f64> {
     row.columns
         .iter()
         .find(|(k, _)| k == key)
@@ -298,8 +299,11 @@ fn write_plot(
     Ok(())
 }
 
-/// Runs (or resumes) the sweep.
-pub fn run(options: &Options, interrupted: &AtomicBool) -> anyhow::Result<()> {
+/// Runs (or resumes) the sweep; returns its rows by index.
+pub fn run(
+    options: &Options,
+    interrupted: &AtomicBool,
+) -> anyhow::Result<BTreeMap<usize, SweepRow>> {
     let spec =
         SweepSpec::load(&options.spec).with_context(|| format!("in {}", options.spec.display()))?;
     let out = &options.out;
@@ -403,7 +407,7 @@ pub fn run(options: &Options, interrupted: &AtomicBool) -> anyhow::Result<()> {
             );
         }
     }
-    Ok(())
+    Ok(rows)
 }
 
 /// The progress line: runs done, the time left at this session's rate.

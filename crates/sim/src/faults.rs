@@ -679,7 +679,7 @@ fn is_edge(profile: &Profile, i: usize) -> bool {
 }
 
 /// A closed cylinder of `radius` and `length` along +z from the origin, `segments` around.
-fn cylinder(radius: f64, length: f64, segments: u32) -> Result<Mesh> {
+pub(crate) fn cylinder(radius: f64, length: f64, segments: u32) -> Result<Mesh> {
     let mut vertices = Vec::with_capacity(2 * segments as usize + 2);
     for k in 0..segments {
         let a = std::f64::consts::TAU * k as f64 / segments as f64;

@@ -11,6 +11,7 @@ mod estimator_study;
 mod faults;
 mod mcap_out;
 mod metrics;
+mod placement;
 mod plant;
 mod plot;
 mod recorder;
@@ -38,8 +39,12 @@ pub use faults::{
 };
 pub use mcap_out::{McapRecorder, Transform, base64};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
+pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};
-pub use plot::{Distribution, PLOT_SIZE, write_distribution_plot, write_errors_plot};
+pub use plot::{
+    Distribution, PLOT_SIZE, PlacedPose, write_distribution_plot, write_errors_plot,
+    write_placement_plot,
+};
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
     EstimatorConfig, EstimatorKind, LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig,

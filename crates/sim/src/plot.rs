@@ -244,3 +244,140 @@ pub fn write_distribution_plot(
 ) -> Result<()> {
     write_figure(&Distributions(panels, title), path)
 }
+
+/// A pose of the placement study in the plot: its name, observability along the course and,
+/// once its closed loop ran, the worst max total error over its runs (mm).
+pub struct PlacedPose<'a> {
+    /// `A.1` or `pose N`.
+    pub name: &'a str,
+    /// Per course sample, the smallest relative eigenvalue.
+    pub observability: &'a [f64],
+    /// The worst max total error of its closed-loop runs (mm).
+    pub max_total_error_mm: f64,
+}
+
+struct Placement<'a>(&'a [f64], &'a [PlacedPose<'a>], &'a [f64]);
+
+impl Figure for Placement<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        let (course, poses, all) = (self.0, self.1, self.2);
+        root.fill(&WHITE)?;
+        let root = root.titled(
+            "sensor placement: observability and closed-loop error",
+            (FONT, 22),
+        )?;
+        let (top, bottom) = root.split_vertically(PLOT_SIZE.1 / 2);
+        let positive = |v: &f64| v.is_finite() && *v > 0.0;
+        let values = poses
+            .iter()
+            .flat_map(|p| p.observability.iter())
+            .chain(all)
+            .copied();
+        let lo = values
+            .clone()
+            .filter(positive)
+            .fold(f64::INFINITY, f64::min);
+        let hi = values.filter(positive).fold(0.0, f64::max);
+        let (lo, hi) = if lo < hi {
+            (lo / 1.5, hi * 1.5)
+        } else {
+            (1e-6, 1.0)
+        };
+        let end = course.last().copied().unwrap_or(1.0) * 1e3;
+        let mut chart = ChartBuilder::on(&top)
+            .caption(
+                "smallest relative eigenvalue of each profile along the course",
+                (FONT, 15),
+            )
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..end.max(1e-9), (lo..hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("course (mm)")
+            .y_label_formatter(&|y| format!("{y:.0e}"))
+            .label_style((FONT, 12))
+            .axis_desc_style((FONT, 12))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (k, pose) in poses.iter().enumerate() {
+            let colour = if k == 0 {
+                BLACK
+            } else {
+                PALETTE[(k - 1) % PALETTE.len()]
+            };
+            let points = course
+                .iter()
+                .zip(pose.observability)
+                .map(|(c, v)| (c * 1e3, v.max(lo)));
+            chart
+                .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
+                .label(pose.name)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+        let errors = poses
+            .iter()
+            .map(|p| p.max_total_error_mm)
+            .filter(|e| e.is_finite());
+        let e_hi = errors.fold(0.0, f64::max).max(1e-6) * 1.2;
+        let worst = |p: &PlacedPose| {
+            p.observability
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut chart = ChartBuilder::on(&bottom)
+            .caption("closed loop: worst max total error of its runs", (FONT, 15))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d((lo..hi).log_scale(), 0.0..e_hi)?;
+        chart
+            .configure_mesh()
+            .x_desc("worst observability along the course")
+            .y_desc("mm")
+            .x_label_formatter(&|x| format!("{x:.0e}"))
+            .label_style((FONT, 12))
+            .axis_desc_style((FONT, 12))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (k, pose) in poses.iter().enumerate() {
+            let colour = if k == 0 {
+                BLACK
+            } else {
+                PALETTE[(k - 1) % PALETTE.len()]
+            };
+            let at = (worst(pose).max(lo), pose.max_total_error_mm);
+            if at.1.is_finite() {
+                let label = pose.name.to_string();
+                chart.draw_series([EmptyElement::at(at)
+                    + Circle::new((0, 0), 5, colour.filled())
+                    + Text::new(label, (8, -16), (FONT, 12))])?;
+            }
+        }
+        root.present()
+    }
+}
+
+/// Writes the placement study's plot: the observability along the `course` (m) of each of
+/// `poses` (A.1's first) and, below, each one's closed-loop error against its worst
+/// observability; `all` is every candidate's worst observability (for the scale).
+pub fn write_placement_plot(
+    course: &[f64],
+    poses: &[PlacedPose<'_>],
+    all: &[f64],
+    path: &Path,
+) -> Result<()> {
+    write_figure(&Placement(course, poses, all), path)
+}

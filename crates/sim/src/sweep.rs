@@ -28,6 +28,7 @@ struct SpecFile {
     samples: i64,
     seed: i64,
     fixed: toml::Table,
+    cases: Vec<toml::Table>,
     grid: toml::Table,
     random: toml::Table,
 }
@@ -40,6 +41,7 @@ impl Default for SpecFile {
             samples: 1,
             seed: 0,
             fixed: toml::Table::new(),
+            cases: Vec::new(),
             grid: toml::Table::new(),
             random: toml::Table::new(),
         }
@@ -67,6 +69,8 @@ struct RandomKey {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepSpec {
     file: SpecFile,
+    /// Named sets of keys (`[[cases]]`): the slowest dimension of the cells.
+    cases: Vec<(String, toml::Table)>,
     grid: Vec<(String, Vec<toml::Value>)>,
     random: Vec<RandomKey>,
     samples: usize,
@@ -147,6 +151,26 @@ impl SweepSpec {
                 )),
             })
             .collect::<Result<Vec<_>>>()?;
+        let mut cases: Vec<(String, toml::Table)> = Vec::new();
+        for (i, case) in file.cases.iter().enumerate() {
+            let mut keys = case.clone();
+            let name = match keys.remove("name") {
+                Some(toml::Value::String(n)) if !n.is_empty() => n,
+                _ => {
+                    return Err(spec_err(
+                        &format!("cases[{i}].name"),
+                        "each case needs a name",
+                    ));
+                }
+            };
+            if cases.iter().any(|(n, _)| *n == name) {
+                return Err(spec_err(
+                    &format!("cases[{i}].name"),
+                    format!("`{name}` twice"),
+                ));
+            }
+            cases.push((name, keys));
+        }
         let mut random = Vec::new();
         leaves(&file.random, "", &is_draw, &mut random)?;
         let random = random
@@ -155,6 +179,7 @@ impl SweepSpec {
             .collect::<Result<Vec<_>>>()?;
         let mut spec = Self {
             file,
+            cases,
             grid,
             random,
             samples,
@@ -206,14 +231,23 @@ impl SweepSpec {
         self.len() == 0
     }
 
-    /// Grid cells (1 without a grid).
+    /// Cells: cases times grid points (1 without either).
     pub fn cell_count(&self) -> usize {
+        self.cases.len().max(1) * self.grid_points()
+    }
+
+    fn grid_points(&self) -> usize {
         self.grid.iter().map(|(_, v)| v.len()).product()
+    }
+
+    /// The case of cell `cell`, if the spec has cases.
+    fn case(&self, cell: usize) -> Option<&(String, toml::Table)> {
+        self.cases.get(cell / self.grid_points())
     }
 
     /// The grid values of cell `cell` (first key slowest), as columns.
     fn cell_values(&self, cell: usize) -> Vec<(String, toml::Value)> {
-        let mut rest = cell;
+        let mut rest = cell % self.grid_points();
         let mut out: Vec<_> = self
             .grid
             .iter()
@@ -230,6 +264,9 @@ impl SweepSpec {
 
     fn cell_keys(&self, cell: usize) -> Result<toml::Table> {
         let mut keys = self.file.fixed.clone();
+        if let Some((_, case)) = self.case(cell) {
+            merge(&mut keys, case.clone());
+        }
         for (key, value) in self.cell_values(cell) {
             set(&mut keys, &key, value).map_err(|why| spec_err(&format!("grid.{key}"), why))?;
         }
@@ -269,6 +306,9 @@ impl SweepSpec {
             ("index".to_string(), Json::from(index)),
             ("sample".to_string(), Json::from(sample)),
         ];
+        if let Some((name, _)) = self.case(cell) {
+            columns.push(("case".into(), Json::from(name.as_str())));
+        }
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix(mix(self.seed) ^ sample as u64));
         // The noise seed is drawn first, whether or not a key sets it, so that setting one
         // leaves the other draws as they were.
@@ -300,14 +340,16 @@ impl SweepSpec {
         Scenario::from_table(keys, &self.file.preset)
     }
 
-    /// Label of the grid cell of run `index` (`key=value, ...`; empty without a grid).
+    /// Label of the cell of run `index`: its case's name and `key=value` of its grid values
+    /// (empty without either).
     pub fn cell_label(&self, index: usize) -> String {
-        self.cell_values(index / self.samples)
-            .iter()
-            .map(|(k, v)| match v {
+        let cell = index / self.samples;
+        let case = self.case(cell).map(|(name, _)| name.clone());
+        case.into_iter()
+            .chain(self.cell_values(cell).iter().map(|(k, v)| match v {
                 toml::Value::String(s) => format!("{k}={s}"),
                 v => format!("{k}={v}"),
-            })
+            }))
             .collect::<Vec<_>>()
             .join(", ")
     }
@@ -600,6 +642,28 @@ mod tests {
     }
 
     #[test]
+    fn cases_are_the_slowest_dimension_of_the_cells() {
+        let s = spec(
+            "samples = 2\n[[cases]]\nname = \"thesis\"\npreset = \"estimation\"\n\
+             [[cases]]\nname = \"fused\"\npreset = \"precision\"\n\
+             estimator.calibration.calibrated_control = false\n\
+             [grid]\ntrajectory.speed = [0.01, 0.02]\n",
+        )
+        .unwrap();
+        assert_eq!((s.cell_count(), s.len()), (4, 8));
+        assert_eq!(s.cell_label(5), "fused, trajectory.speed=0.01");
+        let sc = s.scenario(6).unwrap();
+        assert_eq!(
+            (sc.preset.as_str(), sc.trajectory.speed),
+            ("precision", 0.02)
+        );
+        assert!(!sc.estimator.calibration.calibrated_control);
+        let (_, columns) = s.run_keys(1).unwrap();
+        assert_eq!(columns[2], ("case".into(), Json::from("thesis")));
+        assert_eq!(SweepSpec::from_toml(&s.to_toml(), None).unwrap(), s);
+    }
+
+    #[test]
     fn a_bad_spec_names_the_key() {
         for (text, key) in [
             ("sample = 3\n", "sample"),
@@ -626,6 +690,12 @@ mod tests {
                 "run 1 (trajectory.speed=-1.0, sample 0): `trajectory`: invalid parameter `speed`",
             ),
             ("scenario = \"/nonexistent/base.toml\"\n", "scenario"),
+            ("[[cases]]\npreset = \"pd\"\n", "cases[0].name"),
+            (
+                "[[cases]]\nname = \"a\"\n[[cases]]\nname = \"a\"\n",
+                "cases[1].name",
+            ),
+            ("[[cases]]\nname = \"a\"\nloop.sped = 1\n", "sped"),
         ] {
             let e = spec(text).expect_err(text).to_string();
             assert!(e.contains(key), "{text}: {e}");
