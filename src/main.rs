@@ -11,6 +11,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use scanservo::sim::{McapRecorder, PRESETS, Recorder, Scenario, Scene, Summary, simulate_with};
 
+mod placement;
 mod sweep;
 
 #[derive(Parser)]
@@ -321,109 +322,6 @@ fn default_jobs(jobs: Option<usize>) -> usize {
     })
 }
 
-/// `scanservo placement-study`: the search, its table, the closed-loop sweep and the plot.
-fn placement_study(
-    config: &scanservo::sim::PlacementConfig,
-    scenarios: usize,
-    out: &std::path::Path,
-    jobs: usize,
-    interrupted: &AtomicBool,
-) -> anyhow::Result<()> {
-    eprintln!(
-        "placement study (thesis §6): rating {} scanner poses along the course ...",
-        config.candidates
-    );
-    let search = scanservo::sim::placement_search(config)?;
-    let feasible = search
-        .candidates
-        .iter()
-        .filter(|c| c.infeasible.is_none())
-        .count();
-    println!(
-        "{feasible} of {} poses feasible (the housing clear of tool and workpiece)",
-        search.candidates.len()
-    );
-    println!(
-        "{:<10} {:>12} {:>9} {:>9} {:>10}",
-        "pose", "worst obs.", "tilt deg", "dist mm", "min points"
-    );
-    for c in std::iter::once(&search.appendix).chain(search.candidates.iter().take(10)) {
-        let distance = match c.distance_m {
-            d if d.is_finite() => format!("{:.0}", d * 1e3),
-            _ => "-".into(),
-        };
-        println!(
-            "{:<10} {:>12.3e} {:>9.1} {:>9} {:>10}",
-            c.name,
-            c.worst_observability,
-            c.tilt_deg,
-            distance,
-            c.points.iter().min().copied().unwrap_or(0)
-        );
-    }
-    let path = write_json(out, "placement.json", &search)?;
-    eprintln!("written {}", path.display());
-    let spec = out.join("closed_loop.toml");
-    std::fs::write(&spec, search.closed_loop_spec(scenarios, config.seed))
-        .with_context(|| format!("writing {}", spec.display()))?;
-    let options = sweep::Options {
-        spec,
-        out: out.join("closed_loop"),
-        jobs,
-        quiet: false,
-    };
-    let rows = sweep::run(&options, interrupted)?;
-    let chosen: Vec<&scanservo::sim::Candidate> = std::iter::once(&search.appendix)
-        .chain(
-            search
-                .candidates
-                .iter()
-                .filter(|c| c.infeasible.is_none())
-                .take(config.closed_loop),
-        )
-        .collect();
-    let worst = |name: &str, key: &str| {
-        rows.values()
-            .filter(|r| {
-                r.columns
-                    .iter()
-                    .any(|(k, v)| k == "case" && v.as_str() == Some(name))
-            })
-            .map(|r| sweep::float(r, key).unwrap_or(f64::INFINITY))
-            .fold(0.0, f64::max)
-    };
-    let poses: Vec<scanservo::sim::PlacedPose> = chosen
-        .iter()
-        .map(|c| scanservo::sim::PlacedPose {
-            name: &c.name,
-            observability: &c.observability,
-            max_total_error_mm: worst(&c.name, "max_total_error_mm"),
-        })
-        .collect();
-    let all: Vec<f64> = search
-        .candidates
-        .iter()
-        .map(|c| c.worst_observability)
-        .collect();
-    let plot = out.join("placement.png");
-    scanservo::sim::write_placement_plot(&search.course_m, &poses, &all, &plot)?;
-    println!(
-        "{:<10} {:>12} {:>16} {:>16}",
-        "pose", "worst obs.", "worst max mm", "worst max deg"
-    );
-    for c in &chosen {
-        println!(
-            "{:<10} {:>12.3e} {:>16.4} {:>16.4}",
-            c.name,
-            c.worst_observability,
-            worst(&c.name, "max_total_error_mm"),
-            worst(&c.name, "max_total_error_deg")
-        );
-    }
-    eprintln!("written {}", plot.display());
-    Ok(())
-}
-
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let command = cli.command.unwrap_or(Command::Run {
@@ -623,7 +521,7 @@ fn main() -> anyhow::Result<()> {
                 ..Default::default()
             };
             let interrupted = ctrl_c_flag()?;
-            placement_study(&config, scenarios, &out, default_jobs(jobs), &interrupted)?;
+            placement::run(&config, scenarios, &out, default_jobs(jobs), &interrupted)?;
         }
         Command::Config { preset } => print!("{}", Scenario::preset(&preset)?.to_toml()),
         Command::IcpStudy { out, triangles } => {

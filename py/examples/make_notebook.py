@@ -1,6 +1,6 @@
-"""Writes closed_loop.ipynb from its plain-Python twin closed_loop.py ("# %%" cells), so the
-two never drift apart: `python py/examples/make_notebook.py`. The test suite checks that
-the committed notebook matches."""
+"""Writes each notebook (closed_loop.ipynb, robustness.ipynb) from its plain-Python twin
+("# %%" cells), so the two never drift apart: `python py/examples/make_notebook.py`. The
+test suite checks that the committed notebooks match."""
 
 import json
 import pathlib
@@ -42,7 +42,10 @@ def render(py_path: pathlib.Path) -> str:
     return json.dumps(notebook(py_path.read_text()), indent=1, ensure_ascii=False) + "\n"
 
 
+NOTEBOOKS = ["closed_loop", "robustness"]
+
 if __name__ == "__main__":
-    target = HERE / "closed_loop.ipynb"
-    target.write_text(render(HERE / "closed_loop.py"))
-    print(f"wrote {target}", file=sys.stderr)
+    for name in NOTEBOOKS:
+        target = HERE / f"{name}.ipynb"
+        target.write_text(render(HERE / f"{name}.py"))
+        print(f"wrote {target}", file=sys.stderr)

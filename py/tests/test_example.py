@@ -12,11 +12,12 @@ import pytest
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 
 
-def test_notebook_matches_its_python_twin():
+def test_notebooks_match_their_python_twins():
     spec = importlib.util.spec_from_file_location("make_notebook", EXAMPLES / "make_notebook.py")
     make = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(make)
-    assert (EXAMPLES / "closed_loop.ipynb").read_text() == make.render(EXAMPLES / "closed_loop.py"), "run python py/examples/make_notebook.py"
+    for name in make.NOTEBOOKS:
+        assert (EXAMPLES / f"{name}.ipynb").read_text() == make.render(EXAMPLES / f"{name}.py"), "run python py/examples/make_notebook.py"
 
 
 def test_closed_loop_example_runs_headless(tmp_path):
@@ -37,3 +38,15 @@ def test_scene_still_renders(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "converged" in done.stdout
+
+
+def test_robustness_example_runs_headless(tmp_path):
+    pytest.importorskip("matplotlib")
+    pytest.importorskip("pandas")
+    env = dict(os.environ, MPLBACKEND="Agg", SCANSERVO_FIGURES=str(tmp_path), SCANSERVO_SAMPLES="2",
+               SCANSERVO_ROBUSTNESS=str(tmp_path / "none.parquet"))
+    done = subprocess.run([sys.executable, str(EXAMPLES / "robustness.py")], env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for name in ["robustness_distribution.png", "robustness_dependence.png"]:
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert "6 runs, 2 scenarios, cases: thesis, precision, precision, fused control" in done.stdout

@@ -664,6 +664,53 @@ mod tests {
     }
 
     #[test]
+    fn a_run_that_cannot_be_set_up_is_a_row_with_the_same_columns() {
+        let s = spec(
+            "[fixed]\ntrajectory.length = 0.005\nloop.settle_time = 0.1\n\
+             workpiece.generator.triangles = 5000\n\
+             [grid]\nworkpiece.file = [\"\", \"/nonexistent/part.stl\"]\n",
+        )
+        .unwrap();
+        let workpieces = Workpieces::new();
+        let ok = sweep_run(&s, 0, &workpieces, || true).unwrap();
+        let failed = sweep_run(&s, 1, &workpieces, || true).unwrap();
+        let names = |r: &SweepRow| r.columns.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&ok), names(&failed));
+        let value =
+            |r: &SweepRow, key: &str| r.columns.iter().find(|(k, _)| k == key).unwrap().1.clone();
+        assert_eq!(value(&ok, "error"), Json::Null);
+        assert!(value(&ok, "max_total_error_mm").as_f64().unwrap() > 0.0);
+        // The thesis's estimator has no calibration: its section's columns are null.
+        assert_eq!(value(&ok, "calibration.course_error_mm"), Json::Null);
+        assert!(
+            value(&failed, "error")
+                .as_str()
+                .unwrap()
+                .contains("/nonexistent/part.stl")
+        );
+        assert_eq!(value(&failed, "max_total_error_mm"), Json::Null);
+        // Interrupted: an error, not a row.
+        assert!(matches!(
+            sweep_run(&s, 0, &workpieces, || false),
+            Err(SimError::Interrupted(_))
+        ));
+    }
+
+    #[test]
+    fn a_workpiece_is_built_once_per_cache() {
+        let workpieces = Workpieces::new();
+        let mut config = crate::WorkpieceConfig::default();
+        config.generator.triangles = 2_000;
+        let (a, ta) = workpieces.get(&config).unwrap();
+        let (b, tb) = workpieces.get(&config).unwrap();
+        assert!(std::sync::Arc::ptr_eq(&a, &b) && std::sync::Arc::ptr_eq(&ta, &tb));
+        config.offset[2] += 0.001;
+        let (c, _) = workpieces.get(&config).unwrap();
+        assert!(!std::sync::Arc::ptr_eq(&a, &c));
+        assert!((c.vertices()[0].z - a.vertices()[0].z - 0.001).abs() < 1e-12);
+    }
+
+    #[test]
     fn a_bad_spec_names_the_key() {
         for (text, key) in [
             ("sample = 3\n", "sample"),
