@@ -106,6 +106,21 @@ pub fn run(
             worst(&c.name, "max_total_error_deg")
         );
     }
+    // The best: the smallest worst-case error, translation and rotation weighed alike (mm
+    // against deg, both about 0.01 here).
+    let score = |c: &&scanservo::sim::Candidate| {
+        worst(&c.name, "max_total_error_mm").max(worst(&c.name, "max_total_error_deg"))
+    };
+    if let Some(best) = chosen.iter().min_by(|a, b| score(a).total_cmp(&score(b))) {
+        println!(
+            "best: {} (worst max total error {:.4} mm / {:.4} deg; A.1: {:.4} mm / {:.4} deg)",
+            best.name,
+            worst(&best.name, "max_total_error_mm"),
+            worst(&best.name, "max_total_error_deg"),
+            worst("A.1", "max_total_error_mm"),
+            worst("A.1", "max_total_error_deg")
+        );
+    }
     eprintln!("written {}", plot.display());
     Ok(())
 }

@@ -100,7 +100,8 @@ pub struct Candidate {
     pub name: String,
     /// The pose of S in W, as `[poses] sensor` takes it.
     pub pose: PoseConfig,
-    /// Central beam's distance to the aimed-at point (m; NaN for A.1).
+    /// The central beam's measured distance at the middle of the course (m; NaN if it
+    /// misses the workpiece there).
     pub distance_m: f64,
     /// Tilt of the central beam from the contact's normal (deg).
     pub tilt_deg: f64,
@@ -261,12 +262,16 @@ impl<'s> Course<'s> {
             (Vec::new(), Vec::new())
         };
         let worst = observability.iter().copied().fold(f64::INFINITY, f64::min);
+        let middle = self.iso_w_o[self.iso_w_o.len() / 2];
+        let distance_m = self
+            .scan(&self.scene.mesh, &(iso_w_s.inverse() * middle))
+            .map_or(f64::NAN, |p| p.distance[p.distance.len() / 2]);
         let beam = iso_w_s.rotation * Vector3::y();
         let normal = self.tool_axis;
         Candidate {
             name,
             pose: pose_config(iso_w_s),
-            distance_m: f64::NAN,
+            distance_m,
             tilt_deg: (-beam.dot(&normal)).clamp(-1.0, 1.0).acos().to_degrees(),
             infeasible,
             observability,
@@ -335,16 +340,13 @@ pub fn placement_search(config: &PlacementConfig) -> Result<PlacementSearch> {
         ..course.candidate("A.1".into(), &scene.iso_w_s, c)
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(c.seed);
-    let drawn: Vec<(Isometry3<f64>, f64)> = (0..c.candidates)
-        .map(|_| draw(&mut rng, &scene.setup.iso_w_t, c))
+    let drawn: Vec<Isometry3<f64>> = (0..c.candidates)
+        .map(|_| draw(&mut rng, &scene.setup.iso_w_t, c).0)
         .collect();
     let mut candidates: Vec<Candidate> = drawn
         .par_iter()
         .enumerate()
-        .map(|(i, (iso_w_s, distance))| Candidate {
-            distance_m: *distance,
-            ..course.candidate(format!("pose {i}"), iso_w_s, c)
-        })
+        .map(|(i, iso_w_s)| course.candidate(format!("pose {i}"), iso_w_s, c))
         .collect();
     candidates.sort_by(|a, b| {
         (a.infeasible.is_some(), -a.worst_observability)
@@ -442,6 +444,9 @@ mod tests {
         assert_eq!(a1.observability.len(), 5);
         assert!(a1.points.iter().all(|&n| n > 100), "{:?}", a1.points);
         assert!(a1.worst_observability > 0.0 && a1.worst_observability < 1.0);
+        // The thesis's line lies in the measuring range, about 24 cm away (Appendix A.1).
+        assert!((0.19..=0.29).contains(&a1.distance_m), "{}", a1.distance_m);
+        assert!((a1.tilt_deg - 30.0).abs() < 0.1, "{}", a1.tilt_deg);
         // The sensor inside the tool: infeasible, and not rated.
         let inside = Isometry3::from_parts(
             Translation3::from(scene.setup.iso_w_t * Point3::new(0.0, 0.0, 0.04)),
