@@ -84,15 +84,11 @@ pub fn run(
             name: &c.name,
             observability: &c.observability,
             max_total_error_mm: worst(&c.name, "max_total_error_mm"),
+            max_total_error_deg: worst(&c.name, "max_total_error_deg"),
         })
         .collect();
-    let all: Vec<f64> = search
-        .candidates
-        .iter()
-        .map(|c| c.worst_observability)
-        .collect();
     let plot = out.join("placement.png");
-    scanservo::sim::write_placement_plot(&search.course_m, &poses, &all, &plot)?;
+    scanservo::sim::write_placement_plot(&search.course_m, &poses, &plot)?;
     println!(
         "{:<10} {:>12} {:>16} {:>16}",
         "pose", "worst obs.", "worst max mm", "worst max deg"

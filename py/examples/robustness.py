@@ -68,13 +68,14 @@ for case in cases:
     runs = ok[ok["case"] == case]
     for unit in ["mm", "deg"]:
         v = runs[f"max_total_error_{unit}"]
+        ranked = np.sort(v.to_numpy())  # nearest rank, as the CLI's table
         rows.append({"case": case, "unit": unit, "runs": len(runs), "median": v.median(),
-                     "99th percentile": v.quantile(0.99, interpolation="higher"), "max": v.max(),
+                     "99th percentile": ranked[int(np.ceil(0.99 * len(ranked))) - 1], "max": ranked[-1],
                      "within 0.1": (v <= 0.1).mean()})
 summary = pd.DataFrame(rows)
-failed = table[table["error"].notna()].groupby("case").size().reindex(cases, fill_value=0)
+failed = {c: int((table["error"].notna() & (table["case"] == c)).sum()) for c in cases}
 print(summary.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-print("runs that stopped early or could not be set up:", dict(failed))
+print("runs that stopped early or could not be set up:", failed)
 
 # %% [markdown]
 # ## The distributions

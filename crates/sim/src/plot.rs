@@ -246,7 +246,7 @@ pub fn write_distribution_plot(
 }
 
 /// A pose of the placement study in the plot: its name, observability along the course and,
-/// once its closed loop ran, the worst max total error over its runs (mm).
+/// once its closed loop ran, the worst max total error over its runs.
 pub struct PlacedPose<'a> {
     /// `A.1` or `pose N`.
     pub name: &'a str,
@@ -254,16 +254,26 @@ pub struct PlacedPose<'a> {
     pub observability: &'a [f64],
     /// The worst max total error of its closed-loop runs (mm).
     pub max_total_error_mm: f64,
+    /// The same in rotation (deg).
+    pub max_total_error_deg: f64,
 }
 
-struct Placement<'a>(&'a [f64], &'a [PlacedPose<'a>], &'a [f64]);
+/// A.1's pose in black, the others from the palette.
+fn pose_colour(k: usize) -> RGBColor {
+    match k {
+        0 => BLACK,
+        k => PALETTE[(k - 1) % PALETTE.len()],
+    }
+}
+
+struct Placement<'a>(&'a [f64], &'a [PlacedPose<'a>]);
 
 impl Figure for Placement<'_> {
     fn draw<DB: DrawingBackend>(
         &self,
         root: DrawingArea<DB, Shift>,
     ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        let (course, poses, all) = (self.0, self.1, self.2);
+        let (course, poses) = (self.0, self.1);
         root.fill(&WHITE)?;
         let root = root.titled(
             "sensor placement: observability and closed-loop error",
@@ -271,11 +281,7 @@ impl Figure for Placement<'_> {
         )?;
         let (top, bottom) = root.split_vertically(PLOT_SIZE.1 / 2);
         let positive = |v: &f64| v.is_finite() && *v > 0.0;
-        let values = poses
-            .iter()
-            .flat_map(|p| p.observability.iter())
-            .chain(all)
-            .copied();
+        let values = poses.iter().flat_map(|p| p.observability.iter()).copied();
         let lo = values
             .clone()
             .filter(positive)
@@ -305,11 +311,7 @@ impl Figure for Placement<'_> {
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
         for (k, pose) in poses.iter().enumerate() {
-            let colour = if k == 0 {
-                BLACK
-            } else {
-                PALETTE[(k - 1) % PALETTE.len()]
-            };
+            let colour = pose_colour(k);
             let points = course
                 .iter()
                 .zip(pose.observability)
@@ -326,44 +328,50 @@ impl Figure for Placement<'_> {
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()?;
-        let errors = poses
-            .iter()
-            .map(|p| p.max_total_error_mm)
-            .filter(|e| e.is_finite());
-        let e_hi = errors.fold(0.0, f64::max).max(1e-6) * 1.2;
         let worst = |p: &PlacedPose| {
             p.observability
                 .iter()
                 .copied()
                 .fold(f64::INFINITY, f64::min)
         };
-        let mut chart = ChartBuilder::on(&bottom)
-            .caption("closed loop: worst max total error of its runs", (FONT, 15))
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(60)
-            .build_cartesian_2d((lo..hi).log_scale(), 0.0..e_hi)?;
-        chart
-            .configure_mesh()
-            .x_desc("worst observability along the course")
-            .y_desc("mm")
-            .x_label_formatter(&|x| format!("{x:.0e}"))
-            .label_style((FONT, 12))
-            .axis_desc_style((FONT, 12))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()?;
-        for (k, pose) in poses.iter().enumerate() {
-            let colour = if k == 0 {
-                BLACK
-            } else {
-                PALETTE[(k - 1) % PALETTE.len()]
-            };
-            let at = (worst(pose).max(lo), pose.max_total_error_mm);
-            if at.1.is_finite() {
-                let label = pose.name.to_string();
-                chart.draw_series([EmptyElement::at(at)
-                    + Circle::new((0, 0), 5, colour.filled())
-                    + Text::new(label, (8, -16), (FONT, 12))])?;
+        let panels = bottom.split_evenly((1, 2));
+        let units: [(&str, fn(&PlacedPose) -> f64); 2] = [
+            ("mm", |p| p.max_total_error_mm),
+            ("deg", |p| p.max_total_error_deg),
+        ];
+        for (area, (unit, error)) in panels.iter().zip(units) {
+            let e_hi = poses
+                .iter()
+                .map(error)
+                .filter(|e| e.is_finite())
+                .fold(0.0, f64::max)
+                .max(1e-6)
+                * 1.2;
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("closed loop: worst max total error ({unit})"),
+                    (FONT, 15),
+                )
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(60)
+                .build_cartesian_2d((lo..hi).log_scale(), 0.0..e_hi)?;
+            chart
+                .configure_mesh()
+                .x_desc("worst observability along the course")
+                .y_desc(unit)
+                .x_label_formatter(&|x| format!("{x:.0e}"))
+                .label_style((FONT, 12))
+                .axis_desc_style((FONT, 12))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()?;
+            for (k, pose) in poses.iter().enumerate() {
+                let at = (worst(pose).max(lo), error(pose));
+                if at.1.is_finite() {
+                    chart.draw_series([EmptyElement::at(at)
+                        + Circle::new((0, 0), 5, pose_colour(k).filled())
+                        + Text::new(pose.name.to_string(), (8, -16), (FONT, 12))])?;
+                }
             }
         }
         root.present()
@@ -371,13 +379,8 @@ impl Figure for Placement<'_> {
 }
 
 /// Writes the placement study's plot: the observability along the `course` (m) of each of
-/// `poses` (A.1's first) and, below, each one's closed-loop error against its worst
-/// observability; `all` is every candidate's worst observability (for the scale).
-pub fn write_placement_plot(
-    course: &[f64],
-    poses: &[PlacedPose<'_>],
-    all: &[f64],
-    path: &Path,
-) -> Result<()> {
-    write_figure(&Placement(course, poses, all), path)
+/// `poses` (A.1's first) and, below, each one's closed-loop errors against its worst
+/// observability.
+pub fn write_placement_plot(course: &[f64], poses: &[PlacedPose<'_>], path: &Path) -> Result<()> {
+    write_figure(&Placement(course, poses), path)
 }
