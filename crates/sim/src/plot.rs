@@ -268,6 +268,9 @@ fn pose_colour(k: usize) -> RGBColor {
 
 struct Placement<'a>(&'a [f64], &'a [PlacedPose<'a>]);
 
+/// One of a placed pose's errors.
+type PoseError = fn(&PlacedPose) -> f64;
+
 impl Figure for Placement<'_> {
     fn draw<DB: DrawingBackend>(
         &self,
@@ -335,7 +338,7 @@ impl Figure for Placement<'_> {
                 .fold(f64::INFINITY, f64::min)
         };
         let panels = bottom.split_evenly((1, 2));
-        let units: [(&str, fn(&PlacedPose) -> f64); 2] = [
+        let units: [(&str, PoseError); 2] = [
             ("mm", |p| p.max_total_error_mm),
             ("deg", |p| p.max_total_error_deg),
         ];
