@@ -75,8 +75,12 @@ pub struct SweepSpec {
     random: Vec<RandomKey>,
     samples: usize,
     seed: u64,
-    /// Per grid cell: the keys on top of the preset (fixed and the cell's).
+    /// Per cell: the keys on top of the preset (fixed, the case's, the grid point's).
     cells: Vec<toml::Table>,
+    /// Per cell and `[random]` key: its elements (None: a single value). A key without
+    /// `size` has as many as the cell's scenario's value where that is a list (a joint
+    /// vector as many as the arm has joints).
+    sizes: Vec<Vec<Option<usize>>>,
 }
 
 /// One finished run: its index and its columns in order (parameters, then the summary's
@@ -185,11 +189,17 @@ impl SweepSpec {
             samples,
             seed,
             cells: Vec::new(),
+            sizes: Vec::new(),
         };
         spec.cells = (0..spec.cell_count())
             .map(|cell| spec.cell_keys(cell))
             .collect::<Result<_>>()?;
-        spec.fill_sizes()?;
+        spec.sizes = (0..spec.cell_count())
+            .map(|cell| {
+                spec.cell_sizes(cell)
+                    .map_err(|e| spec.in_run(cell * spec.samples, e))
+            })
+            .collect::<Result<_>>()?;
         Ok(spec)
     }
 
@@ -197,22 +207,25 @@ impl SweepSpec {
     /// range is an error naming the run and the key, before any run starts.
     pub fn check(&self) -> Result<()> {
         for index in 0..self.len() {
-            self.scenario(index).map_err(|e| {
-                let why = match e {
-                    SimError::Config(m) => m,
-                    other => other.to_string(),
-                };
-                SimError::Config(format!(
-                    "sweep spec: run {index} ({}sample {}): {why}",
-                    match self.cell_label(index) {
-                        l if l.is_empty() => l,
-                        l => format!("{l}, "),
-                    },
-                    index % self.samples
-                ))
-            })?;
+            self.scenario(index).map_err(|e| self.in_run(index, e))?;
         }
         Ok(())
+    }
+
+    /// `e` as an error of run `index`, named by its cell and sample.
+    fn in_run(&self, index: usize, e: SimError) -> SimError {
+        let why = match e {
+            SimError::Config(m) => m,
+            other => other.to_string(),
+        };
+        let cell = match self.cell_label(index) {
+            l if l.is_empty() => l,
+            l => format!("{l}, "),
+        };
+        SimError::Config(format!(
+            "sweep spec: run {index} ({cell}sample {}): {why}",
+            index % self.samples
+        ))
     }
 
     /// The spec as TOML, self-contained (a `scenario` file inlined into `fixed`): what the
@@ -273,21 +286,19 @@ impl SweepSpec {
         Ok(keys)
     }
 
-    /// A `[random]` key without `size` takes the length of the base scenario's value where
-    /// that is a list (a joint vector has as many elements as the arm has joints).
-    fn fill_sizes(&mut self) -> Result<()> {
-        let base = self.base_scenario(0)?;
-        for r in self.random.iter_mut().filter(|r| r.size.is_none()) {
-            if let Some(toml::Value::Array(a)) = get(&base, &r.key) {
-                r.size = Some(a.len());
-            }
-        }
-        Ok(())
-    }
-
-    fn base_scenario(&self, cell: usize) -> Result<toml::Table> {
+    fn cell_sizes(&self, cell: usize) -> Result<Vec<Option<usize>>> {
         let s = Scenario::from_table(self.cells[cell].clone(), &self.file.preset)?;
-        toml::Table::try_from(s).map_err(|e| SimError::Config(e.to_string()))
+        let base = toml::Table::try_from(s).map_err(|e| SimError::Config(e.to_string()))?;
+        Ok(self
+            .random
+            .iter()
+            .map(|r| {
+                r.size.or(match get(&base, &r.key) {
+                    Some(toml::Value::Array(a)) => Some(a.len()),
+                    _ => None,
+                })
+            })
+            .collect())
     }
 
     /// The keys on top of the preset for run `index` and its parameter columns. The random
@@ -319,8 +330,8 @@ impl SweepSpec {
         for (key, value) in self.cell_values(cell) {
             push_columns(&mut columns, &key, &value);
         }
-        for r in &self.random {
-            let value = match r.size {
+        for (r, size) in self.random.iter().zip(&self.sizes[cell]) {
+            let value = match *size {
                 None => r.draw.sample(&mut rng),
                 Some(n) => toml::Value::Array((0..n).map(|_| r.draw.sample(&mut rng)).collect()),
             };
@@ -617,6 +628,33 @@ mod tests {
         assert_eq!(fixed.scenario(3).unwrap().robot.model_error_d_y, d_y(3));
         assert_eq!(fixed.scenario(3).unwrap().seed, 5);
         assert_ne!(s.scenario(3).unwrap().seed, s.scenario(2).unwrap().seed);
+    }
+
+    #[test]
+    fn a_joint_vector_has_the_cells_arm_s_length() {
+        let ur10 = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/ur10.toml");
+        let text = std::fs::read_to_string(ur10).unwrap().replace(
+            "examples/ur10/",
+            &format!("{}/../../examples/ur10/", env!("CARGO_MANIFEST_DIR")),
+        );
+        let mut ur10_keys: toml::Table = toml::from_str(&text).unwrap();
+        ur10_keys.insert("name".into(), "ur10".into());
+        let mut cases = toml::Table::new();
+        cases.insert(
+            "cases".into(),
+            toml::Value::Array(vec![
+                toml::Value::Table(toml::from_str("name = \"iiwa\"").unwrap()),
+                toml::Value::Table(ur10_keys),
+            ]),
+        );
+        let mut table: toml::Table =
+            toml::from_str("[random]\nrobot.model_error_d_y = { uniform = [-0.001, 0.001] }\n")
+                .unwrap();
+        table.extend(cases);
+        let s = SweepSpec::from_table(table, None).unwrap();
+        s.check().unwrap();
+        assert_eq!(s.scenario(0).unwrap().robot.model_error_d_y.len(), 7);
+        assert_eq!(s.scenario(1).unwrap().robot.model_error_d_y.len(), 6);
     }
 
     #[test]
