@@ -59,6 +59,10 @@ enum Command {
         /// No progress line and no table.
         #[arg(long)]
         quiet: bool,
+        /// Print run INDEX's whole scenario as TOML instead (rerun it with `scanservo run
+        /// --config`) and run nothing.
+        #[arg(long, value_name = "INDEX")]
+        scenario: Option<usize>,
     },
     /// The sensor-placement study (thesis §6, docs/sweeps.md): scanner poses drawn in the
     /// feasible region, rated by their worst observability along the course; then the
@@ -487,9 +491,19 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Sweep {
             spec,
+            scenario: Some(index),
+            ..
+        } => {
+            let sweep = scanservo::sim::SweepSpec::load(&spec)
+                .with_context(|| format!("in {}", spec.display()))?;
+            print!("{}", sweep.scenario(index)?.to_toml());
+        }
+        Command::Sweep {
+            spec,
             out,
             jobs,
             quiet,
+            scenario: None,
         } => {
             let options = sweep::Options {
                 spec,

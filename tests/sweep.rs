@@ -148,6 +148,31 @@ fn a_bad_spec_is_refused_before_any_run() {
 }
 
 #[test]
+fn a_run_s_scenario_prints_as_toml_that_runs_it() {
+    let d = dir("print");
+    let spec = d.join("spec.toml");
+    std::fs::write(&spec, SPEC).unwrap();
+    let done = Command::new(CLI)
+        .args(["sweep", "--scenario", "7"])
+        .arg(&spec)
+        .output()
+        .unwrap();
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let text = String::from_utf8(done.stdout).unwrap();
+    let printed = scanservo::sim::Scenario::from_toml(&text, "estimation").unwrap();
+    assert_eq!(
+        printed,
+        SweepSpec::load(&spec).unwrap().scenario(7).unwrap()
+    );
+    assert_eq!(printed.preset, "no-estimation");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
 fn the_example_spec_checks() {
     let spec =
         SweepSpec::load(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/sweep.toml")).unwrap();

@@ -121,7 +121,9 @@ fig.savefig(figures / "robustness_dependence.png", dpi=120)
 # %% [markdown]
 # ## The worst scenarios of our estimator
 # To rerun one: `scanservo.sweep_run("examples/robustness.toml", index)` (its scenario
-# follows from the spec and the index alone).
+# follows from the spec and the index alone), or with its MCAP and plots:
+# `scanservo sweep examples/robustness.toml --scenario INDEX > run.toml`, then
+# `scanservo run --config run.toml`.
 
 # %%
 best = cases[1] if len(cases) > 1 else cases[0]
