@@ -16,7 +16,7 @@ use parquet::data_type::{BoolType, ByteArray, ByteArrayType, DoubleType, Int64Ty
 use parquet::file::properties::WriterProperties;
 use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::types::Type;
-use scanservo::sim::{Distribution, SimError, SweepRow, SweepSpec, Workpieces, sweep_run};
+use scanservo::sim::{DistributionPanel, SimError, SweepRow, SweepSpec, Workpieces, sweep_run};
 use serde_json::Value as Json;
 
 /// What `scanservo sweep` was asked.
@@ -275,7 +275,7 @@ fn write_plot(
     path: &Path,
 ) -> anyhow::Result<()> {
     let groups = groups(spec, rows);
-    let panel = |key: &str, name| Distribution {
+    let panel = |key: &str, name| DistributionPanel {
         name,
         groups: groups
             .iter()

@@ -75,6 +75,9 @@ for case in cases:
 summary = pd.DataFrame(rows)
 failed = {c: int((table["error"].notna() & (table["case"] == c)).sum()) for c in cases}
 print(summary.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+both = {c: float(((ok["case"] == c) & (ok["max_total_error_mm"] <= 0.05) & (ok["max_total_error_deg"] <= 0.05)).sum()
+                 / max((ok["case"] == c).sum(), 1)) for c in cases}
+print("within 0.05 mm and 0.05 deg:", {c: f"{v:.1%}" for c, v in both.items()})
 print("runs that stopped early or could not be set up:", failed)
 
 # %% [markdown]

@@ -42,7 +42,7 @@ pub use metrics::{Errors, Frames, Metrics, frame_error};
 pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};
 pub use plot::{
-    Distribution, PLOT_SIZE, PlacedPose, write_distribution_plot, write_errors_plot,
+    DistributionPanel, PLOT_SIZE, PlacedPose, write_distribution_plot, write_errors_plot,
     write_placement_plot,
 };
 pub use recorder::{Recorder, Recording, Sample};

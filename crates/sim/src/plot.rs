@@ -108,6 +108,19 @@ fn round_label(x: f64) -> String {
     }
 }
 
+/// The series' labels in the lower right corner of `chart`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, X: Ranged, Y: Ranged>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT, 12))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+}
+
 /// Something drawn on any plotters backend.
 trait Figure {
     fn draw<DB: DrawingBackend>(
@@ -155,14 +168,14 @@ pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()
 }
 
 /// One panel of [`write_distribution_plot`]: a quantity and, per group, its values.
-pub struct Distribution<'a> {
+pub struct DistributionPanel<'a> {
     /// The quantity and its unit, e.g. `max total error (mm)`.
     pub name: &'a str,
     /// Per group (a label, e.g. the grid cell): the values.
     pub groups: Vec<(String, Vec<f64>)>,
 }
 
-struct Distributions<'a>(&'a [Distribution<'a>], &'a str);
+struct Distributions<'a>(&'a [DistributionPanel<'a>], &'a str);
 
 const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
@@ -223,13 +236,7 @@ impl Figure for Distributions<'_> {
                     .label(format!("{label} ({} runs)", v.len()))
                     .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .label_font((FONT, 12))
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
+            draw_legend(&mut chart)?;
         }
         root.present()
     }
@@ -238,7 +245,7 @@ impl Figure for Distributions<'_> {
 /// Writes the distributions of `panels` (one above the other, each group's empirical
 /// distribution function on a log scale) to `path`: PNG or SVG by the extension.
 pub fn write_distribution_plot(
-    panels: &[Distribution<'_>],
+    panels: &[DistributionPanel<'_>],
     title: &str,
     path: &Path,
 ) -> Result<()> {
@@ -324,13 +331,7 @@ impl Figure for Placement<'_> {
                 .label(pose.name)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FONT, 12))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&mut chart)?;
         let worst = |p: &PlacedPose| {
             p.observability
                 .iter()
