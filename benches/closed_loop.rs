@@ -4,7 +4,7 @@
 //! once more (about 0.3 s). Realtime factor = 28.7 s / median.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use scanservo::sim::{McapRecorder, Scenario, Scene, simulate, simulate_with};
+use scanservo::sim::{FoxgloveRecorder, Scenario, Scene, simulate, simulate_with};
 use std::time::Duration;
 
 fn closed_loop(c: &mut Criterion) {
@@ -25,7 +25,7 @@ fn closed_loop(c: &mut Criterion) {
     });
     g.bench_function("default_run_with_mcap", |b| {
         b.iter(|| {
-            let mut rec = McapRecorder::create(&path).unwrap();
+            let mut rec = FoxgloveRecorder::mcap(&path).unwrap();
             let r = simulate_with(&scene, Some(&mut rec), |_| true);
             assert!(r.error.is_none());
             r.summary.max_total_error_mm

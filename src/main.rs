@@ -9,7 +9,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use scanservo::sim::{McapRecorder, PRESETS, Recorder, Scenario, Scene, Summary, simulate_with};
+use scanservo::sim::{
+    FoxgloveRecorder, LiveOptions, PRESETS, Recorder, Scenario, Scene, Summary, simulate_with,
+};
 
 mod placement;
 mod sweep;
@@ -44,6 +46,19 @@ enum Command {
         /// Do not write run.mcap.
         #[arg(long)]
         no_mcap: bool,
+        /// Serve the run live to the Foxglove app (WebSocket on --host:--port), paced to
+        /// --speed times real time; run.mcap is written as well unless --no-mcap.
+        #[arg(long)]
+        live: bool,
+        /// Live view: simulated seconds per second (the run goes no faster).
+        #[arg(long, default_value_t = 1.0, requires = "live")]
+        speed: f64,
+        /// Live view: port (0: any free port).
+        #[arg(long, default_value_t = 8765, requires = "live")]
+        port: u16,
+        /// Live view: address to listen on (0.0.0.0 admits other machines).
+        #[arg(long, default_value = "127.0.0.1", requires = "live")]
+        host: String,
     },
     /// Many runs of one scenario with keys on a grid or drawn at random (docs/sweeps.md):
     /// a row per run in DIR/results.parquet; the same command resumes a stopped sweep.
@@ -334,6 +349,10 @@ fn main() -> anyhow::Result<()> {
         out: "out".into(),
         quiet: false,
         no_mcap: false,
+        live: false,
+        speed: 1.0,
+        port: 8765,
+        host: "127.0.0.1".into(),
     });
     match command {
         Command::Run {
@@ -342,6 +361,10 @@ fn main() -> anyhow::Result<()> {
             out,
             quiet,
             no_mcap,
+            live,
+            speed,
+            port,
+            host,
         } => {
             let scenario = match config {
                 Some(path) => {
@@ -365,13 +388,22 @@ fn main() -> anyhow::Result<()> {
             // Ctrl-C stops the run at the next recorded step; the MCAP file is finished and
             // everything recorded so far is written.
             let interrupted = ctrl_c_flag()?;
-            let mut mcap = if no_mcap {
-                None
-            } else {
-                Some(McapRecorder::create(&out.join("run.mcap"))?)
-            };
+            let mut foxglove = FoxgloveRecorder::new();
+            if !no_mcap {
+                foxglove = foxglove.with_mcap(&out.join("run.mcap"))?;
+            }
+            if live {
+                let options = LiveOptions { host, port, speed };
+                foxglove = foxglove.with_live(&options)?;
+                let port = foxglove.live_port().unwrap_or(port);
+                eprintln!(
+                    "scanservo: live on ws://{}:{port} at {speed}x real time: in Foxglove, \
+                     Open connection > Foxglove WebSocket (docs/foxglove.md); Ctrl-C stops",
+                    options.host
+                );
+            }
             let started = Instant::now();
-            let recorder = mcap.as_mut().map(|m| m as &mut dyn Recorder);
+            let recorder = (live || !no_mcap).then_some(&mut foxglove as &mut dyn Recorder);
             let result = simulate_with(&scene, recorder, |f| {
                 if !quiet {
                     let elapsed = started.elapsed().as_secs_f64();

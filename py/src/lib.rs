@@ -640,12 +640,13 @@ fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 /// what ran also when it stopped early. `config` holds keys on top of the
 /// preset, as plain Python values. Interruptible (KeyboardInterrupt).
 #[pyfunction]
-#[pyo3(signature = (config = None, preset = "estimation", mcap = None))]
+#[pyo3(signature = (config = None, preset = "estimation", mcap = None, live = None))]
 fn simulate_native<'py>(
     py: Python<'py>,
     config: Option<&Bound<'py, PyDict>>,
     preset: &str,
     mcap: Option<std::path::PathBuf>,
+    live: Option<(String, u16, f64)>,
 ) -> PyResult<RunTuple<'py>> {
     let scenario = match config {
         Some(c) => {
@@ -659,14 +660,22 @@ fn simulate_native<'py>(
     let mut interrupted = false;
     let result = py.detach(|| -> PyResult<sim::RunResult> {
         let scene = sim::Scene::new(&scenario).map_err(value_err)?;
-        let mut rec = match &mcap {
-            Some(p) => {
-                Some(sim::McapRecorder::create(p).map_err(|e| PyOSError::new_err(e.to_string()))?)
-            }
-            None => None,
-        };
+        let mut rec = sim::FoxgloveRecorder::new();
+        if let Some(p) = &mcap {
+            rec = rec
+                .with_mcap(p)
+                .map_err(|e| PyOSError::new_err(e.to_string()))?;
+        }
+        if let Some((host, port, speed)) = live.clone() {
+            let options = sim::LiveOptions { host, port, speed };
+            rec = rec.with_live(&options).map_err(|e| match e {
+                sim::SimError::Config(_) => value_err(e),
+                _ => PyOSError::new_err(e.to_string()),
+            })?;
+        }
+        let recording = mcap.is_some() || live.is_some();
         let mut last = 0.0;
-        let recorder = rec.as_mut().map(|m| m as &mut dyn sim::Recorder);
+        let recorder = recording.then_some(&mut rec as &mut dyn sim::Recorder);
         Ok(sim::simulate_with(&scene, recorder, |f| {
             if f - last < 0.002 {
                 return true;
@@ -880,5 +889,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep_prepare, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_run, m)?)?;
     m.add("MACHINE_DEPENDENT", sim::MACHINE_DEPENDENT.to_vec())?;
+    m.add("ELLIPSOID_MAGNIFICATION", sim::ELLIPSOID_MAGNIFICATION)?;
     Ok(())
 }

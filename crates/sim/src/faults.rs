@@ -348,6 +348,48 @@ pub enum EventKind {
     SlipDetected,
 }
 
+impl EventKind {
+    /// Its name, as serialised (`dropout_began`, `locked_on`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::DropoutBegan => "dropout_began",
+            Self::DropoutEnded { .. } => "dropout_ended",
+            Self::Slipped { .. } => "slipped",
+            Self::LockedOn => "locked_on",
+            Self::LockLost { .. } => "lock_lost",
+            Self::SlipDetected => "slip_detected",
+        }
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::DropoutBegan => write!(f, "dropout: profiles stopped arriving"),
+            Self::DropoutEnded { duration_s } => {
+                write!(f, "dropout over: no profile for {duration_s:.3} s")
+            }
+            Self::Slipped {
+                translation_mm,
+                rotation_deg,
+            } => write!(
+                f,
+                "the workpiece slipped in its holder by {translation_mm:.3} mm, {rotation_deg:.3} deg"
+            ),
+            Self::LockedOn => write!(f, "the estimator locked on"),
+            Self::LockLost { rejected, failed } => write!(
+                f,
+                "the estimator lost its lock: {} registrations in a row unused ({rejected} did \
+                 not fit the prediction, {failed} had no estimate)",
+                rejected + failed
+            ),
+            Self::SlipDetected => write!(
+                f,
+                "the estimator locked on again far from its prediction: a slip of the workpiece"
+            ),
+        }
+    }
+}
 /// The faults a run is given, drawn once from the scenario's seed (its own random stream).
 pub struct Faults {
     config: FaultsConfig,
@@ -924,5 +966,34 @@ impl FaultLog {
     /// The report.
     pub fn report(&self) -> FaultReport {
         self.report.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EventKind;
+
+    #[test]
+    fn event_names_are_the_serialised_kinds() {
+        let kinds = [
+            EventKind::DropoutBegan,
+            EventKind::DropoutEnded { duration_s: 0.2 },
+            EventKind::Slipped {
+                translation_mm: 0.5,
+                rotation_deg: 0.1,
+            },
+            EventKind::LockedOn,
+            EventKind::LockLost {
+                rejected: 2,
+                failed: 1,
+            },
+            EventKind::SlipDetected,
+        ];
+        for kind in kinds {
+            let value = serde_json::to_value(kind).unwrap();
+            assert_eq!(value["kind"], kind.name());
+            assert!(!kind.to_string().is_empty());
+        }
+        assert!(kinds[4].to_string().contains("3 registrations"));
     }
 }

@@ -9,7 +9,7 @@ mod error;
 mod estimator;
 mod estimator_study;
 mod faults;
-mod mcap_out;
+mod foxglove_out;
 mod metrics;
 mod placement;
 mod plant;
@@ -37,7 +37,9 @@ pub use faults::{
     FaultsConfig, LossReport, OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig,
     SlipReport, TimingConfig,
 };
-pub use mcap_out::{McapRecorder, Transform, base64};
+pub use foxglove_out::{
+    ELLIPSOID_MAGNIFICATION, FoxgloveRecorder, LiveOptions, contact_covariance, ellipsoid,
+};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
 pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};

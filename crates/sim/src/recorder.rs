@@ -1,15 +1,14 @@
 //! What a run records: [`Recorder`] is told about the scene once, every registration and
 //! every `loop.record_every`-th period; [`Recording`] keeps the series in memory (what
-//! `recording.json`, the plot and Python get), [`McapRecorder`] writes them for Foxglove.
+//! `recording.json`, the plot and Python get), [`FoxgloveRecorder`](crate::FoxgloveRecorder) writes them to MCAP and to a live view.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Matrix6};
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::estimator::IcpRecord;
 use crate::faults::Event;
-use crate::mcap_out::{McapRecorder, Transform};
 use crate::metrics::Errors;
 use crate::sim::Scene;
 
@@ -38,6 +37,8 @@ pub struct Sample<'a> {
     pub iso_w_o_nominal: Isometry3<f64>,
     /// The estimate H̄_icp.
     pub correction: Isometry3<f64>,
+    /// Its covariance (translation m², rotation rad², in O), where the estimator has one.
+    pub covariance: Option<Matrix6<f64>>,
     /// The desired contact frame K in O.
     pub iso_o_k: Isometry3<f64>,
     /// The real bodies' poses in B.
@@ -165,114 +166,4 @@ impl Recorder for Recording {
     fn finish(&mut self) -> Result<()> {
         Ok(())
     }
-}
-
-impl Recorder for McapRecorder {
-    fn begin(&mut self, scene: &Scene) -> Result<()> {
-        self.frames = Some((scene.setup, scene.iso_w_s));
-        // The bodies in /tf by the names of their URDF links.
-        let frames = scene.nominal.frames();
-        self.link_names = (0..scene.nominal.nq())
-            .map(|b| {
-                frames
-                    .iter()
-                    .find(|f| f.body == Some(b))
-                    .map_or_else(|| format!("body{}", b + 1), |f| f.name.clone())
-            })
-            .collect();
-        let mut stl = Vec::new();
-        scene
-            .mesh
-            .write_stl(&mut stl, 1.0)
-            .map_err(|e| SimError::Io {
-                path: "workpiece".into(),
-                message: e.to_string(),
-            })?;
-        self.workpiece(0.0, "O_real", &stl)
-    }
-
-    fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
-        let mut points = std::mem::take(&mut self.scan_points);
-        points.clear();
-        points.extend(profile.valid_points());
-        let written = self.scan(record.time_s, &points);
-        self.scan_points = points;
-        written?;
-        self.json(
-            "/icp",
-            record.time_s,
-            &serde_json::to_value(record).unwrap_or_default(),
-        )
-    }
-
-    fn sample(&mut self, s: &Sample<'_>) -> Result<()> {
-        let Some((setup, iso_w_s)) = self.frames else {
-            return Err(SimError::Setup(
-                "the MCAP recorder got a sample before `begin`".into(),
-            ));
-        };
-        let t = s.time;
-        let names = std::mem::take(&mut self.link_names);
-        let fixed = [
-            transform("W", "B", setup.iso_w_b),
-            transform("B", "E", s.iso_b_e_real),
-            transform("E", "O_real", s.iso_e_o_real),
-            transform("W", "O", s.iso_w_o_nominal),
-            transform("O", "O_est", s.correction.inverse()),
-            transform("O_real", "K", s.iso_o_k),
-            transform("W", "T", setup.iso_w_t),
-            transform("W", "S", iso_w_s),
-        ];
-        let links = names.iter().zip(s.bodies_b).map(|(name, iso)| Transform {
-            parent: "B",
-            child: name,
-            iso: *iso,
-        });
-        let written = self.transforms(t, fixed.into_iter().chain(links));
-        self.link_names = names;
-        written?;
-        let mut origins = std::mem::take(&mut self.origins);
-        origins.clear();
-        origins.push(Point3::origin());
-        origins.extend(
-            s.bodies_b
-                .iter()
-                .map(|iso| Point3::from(iso.translation.vector)),
-        );
-        origins.push(Point3::from(s.iso_b_e_real.translation.vector));
-        let written = self.robot(t, &origins);
-        self.origins = origins;
-        written?;
-        let e = &s.errors;
-        let values = [
-            ("time_s", t),
-            ("model_error_mm", e.model.0),
-            ("model_error_deg", e.model.1),
-            ("pose_estimation_error_mm", e.estimation.0),
-            ("pose_estimation_error_deg", e.estimation.1),
-            ("control_error_mm", e.control.0),
-            ("control_error_deg", e.control.1),
-            ("total_error_mm", e.total.0),
-            ("total_error_deg", e.total.1),
-            ("path_speed_mm_s", s.path_speed_mm_s),
-            ("desired_speed_mm_s", s.desired_speed_mm_s),
-        ];
-        self.metrics(t, &values, &[("torques_nm", s.tau)])
-    }
-
-    fn finish(&mut self) -> Result<()> {
-        McapRecorder::finish(self).map(|_| ())
-    }
-
-    fn event(&mut self, event: &Event) -> Result<()> {
-        self.json(
-            "/events",
-            event.time_s,
-            &serde_json::to_value(event).unwrap_or_default(),
-        )
-    }
-}
-
-fn transform(parent: &'static str, child: &'static str, iso: Isometry3<f64>) -> Transform<'static> {
-    Transform { parent, child, iso }
 }

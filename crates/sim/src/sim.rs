@@ -412,7 +412,7 @@ pub fn simulate(scene: &Scene, progress: impl FnMut(f64) -> bool) -> RunResult {
     simulate_with(scene, None, progress)
 }
 
-/// As [`simulate`], also recording through `recorder` (e.g. a [`crate::McapRecorder`],
+/// As [`simulate`], also recording through `recorder` (e.g. a [`crate::FoxgloveRecorder`],
 /// finished even if the run fails, so it stays readable).
 pub fn simulate_with(
     scene: &Scene,
@@ -1086,6 +1086,7 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
                 iso_e_o_real: slip.map_or(scene.setup.iso_e_o, |slip| scene.setup.iso_e_o * slip),
                 iso_w_o_nominal: iso_w_o_nom,
                 correction,
+                covariance: estimate.covariance,
                 iso_o_k: desired.pose,
                 bodies_b: &bodies,
             })?;

@@ -25,6 +25,7 @@ from . import _native
 from ._native import (
     ICP_STATUSES,
     MACHINE_DEPENDENT,
+    ELLIPSOID_MAGNIFICATION,
     PRESETS,
     IcpTarget,
     LineScanner,
@@ -57,6 +58,7 @@ __all__ = [
     "sweep_run",
     "RayExecutor",
     "MACHINE_DEPENDENT",
+    "ELLIPSOID_MAGNIFICATION",
     "SimResult",
     "SimulationError",
     "PRESETS",
@@ -112,18 +114,31 @@ def simulate(
     config: Optional[Dict[str, Any]] = None,
     preset: str = "estimation",
     mcap: Optional[Union[str, "os.PathLike[str]"]] = None,
+    live: bool = False,
+    speed: float = 1.0,
+    port: int = 8765,
+    host: str = "127.0.0.1",
 ) -> SimResult:
     """Runs the closed loop (the CLI's `scanservo run`).
 
     `config` holds keys on top of the preset, nested as in `default_config()` (numpy values
     are fine); an unknown key or a bad value raises ValueError naming it. `mcap` is a path
-    for the Foxglove recording. Ctrl-C interrupts with KeyboardInterrupt; a run that stops
-    early raises `SimulationError`, whose `result` holds what ran."""
+    for the Foxglove recording. `live=True` serves the run to the Foxglove app while it
+    runs (Foxglove WebSocket on `host:port`, docs/foxglove.md), paced to `speed` times
+    real time. Ctrl-C interrupts with KeyboardInterrupt; a run that stops early raises
+    `SimulationError`, whose `result` holds what ran."""
     if config is not None and not isinstance(config, dict):
         raise TypeError("`config` must be a dict (see scanservo.default_config())")
+    if not live and (speed != 1.0 or port != 8765 or host != "127.0.0.1"):
+        raise ValueError("`speed`, `port` and `host` are for the live view: pass live=True")
+    if live and not 0 <= int(port) <= 65535:
+        raise ValueError(f"`port`: {port} is not a TCP port (0 to 65535; 0: any free port)")
     plain = _plain(config, "") if config else None
     summary, series, icp, error, calibration = _native.simulate_native(
-        plain, preset, None if mcap is None else os.fspath(mcap)
+        plain,
+        preset,
+        None if mcap is None else os.fspath(mcap),
+        (str(host), int(port), float(speed)) if live else None,
     )
     result = SimResult(summary=summary, icp=icp, calibration=calibration, **series)
     if error is not None:

@@ -214,11 +214,17 @@ def estimator_study(
     `max_total_error_mm`, `lock_time_s`, `median_us_per_profile`, ... Runs in parallel."""
 
 def simulate_native(
-    config: Optional[Dict[str, Any]] = None, preset: str = "estimation", mcap: Optional[PathLike] = None
+    config: Optional[Dict[str, Any]] = None,
+    preset: str = "estimation",
+    mcap: Optional[PathLike] = None,
+    live: Optional[Tuple[str, int, float]] = None,
 ) -> Tuple[
     Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]], Optional[str], Optional[Dict[str, Any]]
 ]:
     """The closed loop; use `scanservo.simulate`."""
+
+ELLIPSOID_MAGNIFICATION: float
+"""How much larger than life the live/MCAP view draws the estimate's 3σ ellipsoid."""
 
 MACHINE_DEPENDENT: List[str]
 """The sweep columns that measure the machine (wall-clock times), not the run."""

@@ -1,9 +1,14 @@
-//! The MCAP recording reads back with the mcap crate: every topic, the configured message
-//! counts and Foxglove's schema names; an interrupted run still leaves a readable file.
+//! The Foxglove recording reads back with the mcap crate and decodes with the SDK's own
+//! message types: every topic, the configured message counts and Foxglove's schema names;
+//! an interrupted run still leaves a readable file. (py/tests/test_foxglove.py reads it with
+//! the official Python reader, decodes our own schemas from the file's descriptors and
+//! checks the live view.)
 
 use std::collections::BTreeMap;
 
-use scanservo::sim::{McapRecorder, Scenario, Scene, base64, simulate_with};
+use foxglove::Decode;
+use foxglove::messages::{FrameTransforms, Log, PointCloud, SceneUpdate};
+use scanservo::sim::{FoxgloveRecorder, Scenario, Scene, simulate_with};
 
 fn short_scenario() -> Scenario {
     let mut s = Scenario::preset("estimation").unwrap();
@@ -23,7 +28,11 @@ fn read(path: &std::path::Path) -> BTreeMap<String, (String, usize)> {
             .as_ref()
             .map(|s| s.name.clone())
             .unwrap_or_default();
-        serde_json::from_slice::<serde_json::Value>(&m.data).expect("every message is JSON");
+        assert_eq!(m.channel.message_encoding, "protobuf");
+        assert_eq!(
+            m.channel.schema.as_ref().map(|s| s.encoding.as_str()),
+            Some("protobuf")
+        );
         topics
             .entry(m.channel.topic.clone())
             .or_insert((schema, 0))
@@ -41,7 +50,7 @@ fn recorded_run(
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("run.mcap");
     let scene = Scene::new(&short_scenario()).unwrap();
-    let mut rec = McapRecorder::create(&path).unwrap();
+    let mut rec = FoxgloveRecorder::mcap(&path).unwrap();
     let r = simulate_with(&scene, Some(&mut rec), progress);
     (path, r)
 }
@@ -82,106 +91,69 @@ fn an_interrupted_run_leaves_a_readable_file() {
 }
 
 #[test]
-fn base64_matches_rfc_4648_vectors() {
-    for (plain, coded) in [
-        ("", ""),
-        ("f", "Zg=="),
-        ("fo", "Zm8="),
-        ("foo", "Zm9v"),
-        ("foob", "Zm9vYg=="),
-        ("fooba", "Zm9vYmE="),
-        ("foobar", "Zm9vYmFy"),
-    ] {
-        assert_eq!(base64(plain.as_bytes()), coded);
-    }
-}
-
-#[test]
 fn messages_carry_the_recorded_values() {
     let (path, r) = recorded_run("values", |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     let bytes = std::fs::read(&path).unwrap();
-    let (mut metrics, mut tfs) = (Vec::new(), 0);
+    let (mut tfs, mut scans, mut meshes) = (0, 0, 0);
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
         match m.channel.topic.as_str() {
-            "/metrics" => {
-                assert_eq!(v["torques_nm"].as_array().unwrap().len(), 7);
-                metrics.push((
-                    v["time_s"].as_f64().unwrap(),
-                    v["total_error_mm"].as_f64().unwrap(),
-                ));
-            }
             "/tf" => {
-                let list = v["transforms"].as_array().unwrap();
+                let list = FrameTransforms::decode(&m.data[..]).unwrap().transforms;
                 assert_eq!(list.len(), 15);
-                let children: std::collections::BTreeSet<&str> = list
-                    .iter()
-                    .map(|t| t["child_frame_id"].as_str().unwrap())
-                    .collect();
+                let children: std::collections::BTreeSet<&str> =
+                    list.iter().map(|t| t.child_frame_id.as_str()).collect();
                 assert_eq!(children.len(), 15, "{children:?}");
-                for t in list {
-                    let ns = t["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
-                        + t["timestamp"]["nsec"].as_u64().unwrap();
+                for t in &list {
+                    let stamp = t.timestamp.unwrap();
+                    let ns = u64::from(stamp.sec()) * 1_000_000_000 + u64::from(stamp.nsec());
                     assert_eq!(ns, m.log_time);
-                    let q = &t["rotation"];
-                    let norm = ["x", "y", "z", "w"]
-                        .iter()
-                        .map(|k| q[k].as_f64().unwrap().powi(2))
-                        .sum::<f64>();
+                    let q = t.rotation.unwrap();
+                    let norm = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w;
                     assert!((norm - 1.0).abs() < 1e-12, "{norm}");
                 }
                 tfs += 1;
             }
             "/scan" => {
-                assert_eq!(
-                    (v["frame_id"].as_str(), v["point_stride"].as_u64()),
-                    (Some("S"), Some(12))
-                );
-                let data = v["data"].as_str().unwrap();
-                let bytes =
-                    data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
-                assert!(
-                    bytes > 0 && bytes.is_multiple_of(12),
-                    "{bytes} bytes of points"
-                );
-                assert_eq!(v["fields"].as_array().unwrap().len(), 3);
+                let cloud = PointCloud::decode(&m.data[..]).unwrap();
+                assert_eq!((cloud.frame_id.as_str(), cloud.point_stride), ("S", 12));
+                assert_eq!(cloud.fields.len(), 3);
+                let n = cloud.data.len();
+                assert!(n > 0 && n.is_multiple_of(12), "{n} bytes of points");
+                // The points are the profile's: in the scanner's fan plane (z = 0 in S).
+                for p in cloud.data.chunks_exact(12) {
+                    let z = f32::from_le_bytes(p[8..12].try_into().unwrap());
+                    assert!(z.abs() < 1e-6, "{z}");
+                }
+                scans += 1;
             }
-            "/workpiece" => {
-                let model = &v["entities"][0]["models"][0];
+            "/workpiece" | "/estimate" => {
+                let update = SceneUpdate::decode(&m.data[..]).unwrap();
+                let Some(model) = update.entities.first().and_then(|e| e.models.first()) else {
+                    continue;
+                };
+                let frame = &update.entities[0].frame_id;
+                let expected = if m.channel.topic == "/workpiece" {
+                    "O_real"
+                } else {
+                    "O_est"
+                };
                 assert_eq!(
-                    (
-                        model["media_type"].as_str(),
-                        v["entities"][0]["frame_id"].as_str()
-                    ),
-                    (Some("model/stl"), Some("O_real"))
+                    (model.media_type.as_str(), frame.as_str()),
+                    ("model/stl", expected)
                 );
                 // Binary STL: 84 header bytes, then 50 per triangle.
-                let data = model["data"].as_str().unwrap();
-                let bytes =
-                    data.len() / 4 * 3 - data.bytes().rev().take_while(|&b| b == b'=').count();
-                assert!(
-                    bytes > 84 && (bytes - 84).is_multiple_of(50),
-                    "{bytes} bytes of STL"
-                );
+                let n = model.data.len();
+                assert!(n > 84 && (n - 84).is_multiple_of(50), "{n} bytes of STL");
+                meshes += 1;
             }
             _ => {}
         }
     }
     assert_eq!(tfs, r.recording.time_s.len());
-    // Numbers are written in shortest round-trip form (serde_json's default parser may be
-    // one ulp off).
-    assert_eq!(metrics.len(), r.recording.time_s.len());
-    for ((t, e), (t_rec, e_rec)) in metrics
-        .iter()
-        .zip(r.recording.time_s.iter().zip(&r.recording.total_error_mm))
-    {
-        assert!(
-            (t - t_rec).abs() <= 1e-15 * t_rec.abs() && (e - e_rec).abs() <= 1e-15 * e_rec.abs(),
-            "{t} {e} vs {t_rec} {e_rec}"
-        );
-    }
+    assert_eq!(scans, r.recording.icp.len());
+    assert_eq!(meshes, 2);
 }
 
 #[test]
@@ -197,7 +169,7 @@ fn events_of_faults_and_the_estimator_are_recorded() {
         rotation_deg: [0.0; 3],
     }];
     let scene = Scene::new(&scenario).unwrap();
-    let mut rec = McapRecorder::create(&path).unwrap();
+    let mut rec = FoxgloveRecorder::mcap(&path).unwrap();
     let r = simulate_with(&scene, Some(&mut rec), |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     let events = &r.summary.faults.events;
@@ -206,21 +178,18 @@ fn events_of_faults_and_the_estimator_are_recorded() {
     assert_eq!(events.len(), 5, "{events:?}");
     assert_eq!(
         read(&path)["/events"],
-        ("scanservo.Event".to_string(), events.len())
+        ("foxglove.Log".to_string(), events.len())
     );
     let bytes = std::fs::read(&path).unwrap();
     let kinds: Vec<String> = mcap::MessageStream::new(&bytes)
         .unwrap()
         .map(|m| m.unwrap())
         .filter(|m| m.channel.topic == "/events")
-        .map(|m| {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            v["kind"].as_str().unwrap().to_string()
-        })
+        .map(|m| Log::decode(&m.data[..]).unwrap().message)
         .collect();
-    for kind in ["dropout_began", "dropout_ended", "slipped"] {
+    for kind in ["dropout: profiles stopped", "dropout over", "slipped"] {
         assert!(
-            kinds.iter().any(|k| k == kind),
+            kinds.iter().any(|k| k.contains(kind)),
             "{kind} missing from {kinds:?}"
         );
     }

@@ -1,0 +1,697 @@
+//! The Foxglove view of a run, through Foxglove's own SDK (the `foxglove` crate): an MCAP
+//! file, a live WebSocket view, or both at once, with the official schemas (protobuf).
+//!
+//! | topic | schema | what |
+//! |---|---|---|
+//! | `/tf` | `foxglove.FrameTransforms` | W, B, the links, E, O_real, O, O_est, K, T, S |
+//! | `/scan` | `foxglove.PointCloud` | a profile's valid points in S |
+//! | `/workpiece` | `foxglove.SceneUpdate` | the mesh, once, fixed in O_real |
+//! | `/estimate` | `foxglove.SceneUpdate` | the mesh fixed in O_est (once), the 3σ ellipsoid of K̂ |
+//! | `/robot` | `foxglove.SceneUpdate` | the link frames joined by a line |
+//! | `/metrics` | `metrics.Metrics` | the errors of §5.1.3, speeds, σ of the estimate, τ, q |
+//! | `/icp` | `icprun.IcpRun` | each registration |
+//! | `/events` | `foxglove.Log` | faults and the estimator's lock-on, losses, slips |
+//!
+//! A live client that subscribes after the start gets the once-only messages (the meshes)
+//! when it subscribes. The MCAP file is written under a temporary name and renamed when
+//! finished; a failed run still finishes it, so it stays readable.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use foxglove::bytes::{Bytes, BytesMut};
+use foxglove::messages::{
+    Color, Duration, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Log,
+    ModelPrimitive, PackedElementField, Point3 as FgPoint3, PointCloud, Pose, Quaternion,
+    SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3 as FgVector3,
+    log::Level, packed_element_field::NumericType,
+};
+use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
+use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
+use foxglove::{WebSocketServer, WebSocketServerHandle};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SymmetricEigen, UnitQuaternion, Vector3};
+use scanservo_scanner::Profile;
+
+use crate::error::{Result, SimError};
+use crate::estimator::IcpRecord;
+use crate::faults::{Event, EventKind};
+use crate::recorder::{Recorder, Sample};
+use crate::sim::Scene;
+
+/// How much larger than life `/estimate` draws the 3σ ellipsoid of the contact point
+/// (micrometres would not show next to the workpiece).
+pub const ELLIPSOID_MAGNIFICATION: f64 = 100.0;
+
+/// Where and how fast the live view runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveOptions {
+    /// Address to listen on (the default `127.0.0.1` admits this machine only).
+    pub host: String,
+    /// Port (0: any free one, see [`FoxgloveRecorder::live_port`]).
+    pub port: u16,
+    /// Simulated seconds per wall-clock second (1: real time); the run goes no faster.
+    pub speed: f64,
+}
+
+impl Default for LiveOptions {
+    fn default() -> Self {
+        Self {
+            host: "127.0.0.1".into(),
+            port: 8765,
+            speed: 1.0,
+        }
+    }
+}
+
+/// The messages of ours (schemas from `foxglove::Encode`, in a module of their own: the
+/// derive's code names `Result` unqualified).
+mod schemas {
+    use foxglove::messages::Timestamp;
+
+    /// The numbers of a recorded instant (`/metrics`).
+    #[derive(foxglove::Encode, Default)]
+    pub(super) struct Metrics {
+        pub(super) timestamp: Timestamp,
+        pub(super) time_s: f64,
+        pub(super) model_error_mm: f64,
+        pub(super) model_error_deg: f64,
+        pub(super) pose_estimation_error_mm: f64,
+        pub(super) pose_estimation_error_deg: f64,
+        pub(super) control_error_mm: f64,
+        pub(super) control_error_deg: f64,
+        pub(super) total_error_mm: f64,
+        pub(super) total_error_deg: f64,
+        pub(super) path_speed_mm_s: f64,
+        pub(super) desired_speed_mm_s: f64,
+        /// 1σ of the estimated contact point along its worst direction (NaN: no covariance).
+        pub(super) estimate_sigma_mm: f64,
+        /// 1σ of the estimated orientation about its worst axis (NaN: no covariance).
+        pub(super) estimate_sigma_deg: f64,
+        pub(super) torques_nm: Vec<f64>,
+        pub(super) q: Vec<f64>,
+    }
+
+    /// One registration (`/icp`), the fields of [`IcpRecord`].
+    #[derive(foxglove::Encode)]
+    pub(super) struct IcpRun {
+        pub(super) timestamp: Timestamp,
+        pub(super) points: u64,
+        pub(super) iterations: u64,
+        pub(super) rms_m: f64,
+        pub(super) status: &'static str,
+        pub(super) latency_us: f64,
+        pub(super) accepted: bool,
+        /// What the estimator made of it (empty: nothing changed).
+        pub(super) event: &'static str,
+    }
+}
+
+use schemas::{IcpRun, Metrics};
+
+/// The channels of a run, on a context of their own (runs in parallel do not mix).
+struct Channels {
+    tf: Channel<FrameTransforms>,
+    scan: Channel<PointCloud>,
+    workpiece: Arc<Channel<SceneUpdate>>,
+    estimate: Arc<Channel<SceneUpdate>>,
+    robot: Channel<SceneUpdate>,
+    metrics: Channel<Metrics>,
+    icp: Channel<IcpRun>,
+    events: Channel<Log>,
+}
+
+impl Channels {
+    fn new(context: &Arc<Context>) -> Self {
+        Self {
+            tf: context.channel_builder("/tf").build(),
+            scan: context.channel_builder("/scan").build(),
+            workpiece: Arc::new(context.channel_builder("/workpiece").build()),
+            estimate: Arc::new(context.channel_builder("/estimate").build()),
+            robot: context.channel_builder("/robot").build(),
+            metrics: context.channel_builder("/metrics").build(),
+            icp: context.channel_builder("/icp").build(),
+            events: context.channel_builder("/events").build(),
+        }
+    }
+}
+
+/// The once-only messages, sent again to each live client that subscribes to them.
+#[derive(Default)]
+struct Latched(Mutex<Vec<(Arc<Channel<SceneUpdate>>, SceneUpdate)>>);
+
+impl ServerListener for Latched {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        let Ok(latched) = self.0.lock() else { return };
+        for (ch, message) in latched.iter().filter(|(ch, _)| ch.id() == channel.id()) {
+            ch.log_to_sink(message, client.sink_id());
+        }
+    }
+}
+
+/// The WebSocket server of the live view and its pace.
+struct Live {
+    server: WebSocketServerHandle,
+    speed: f64,
+    /// Wall-clock start and simulated time of the first sample.
+    started: Option<(Instant, f64)>,
+}
+
+/// The messages rewritten every sample, kept so that their strings and lists are reused.
+#[derive(Default)]
+struct Scratch {
+    tf: FrameTransforms,
+    robot: SceneUpdate,
+    ellipsoid: SceneUpdate,
+    metrics: Metrics,
+    scan: BytesMut,
+}
+
+/// Records a run for Foxglove: to an MCAP file ([`FoxgloveRecorder::mcap`]), to a live
+/// view ([`FoxgloveRecorder::with_live`]), or both.
+pub struct FoxgloveRecorder {
+    context: Arc<Context>,
+    channels: Channels,
+    latched: Arc<Latched>,
+    mcap: Option<(McapWriterHandle<BufWriter<File>>, PathBuf, PathBuf)>,
+    live: Option<Live>,
+    /// The fixed frames of the scene (W→B, W→T, W→S), from `begin`.
+    fixed: Option<[Isometry3<f64>; 3]>,
+    scratch: Scratch,
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+impl FoxgloveRecorder {
+    /// A recorder with no sink yet: add an MCAP file, a live view or both.
+    pub fn new() -> Self {
+        let context = Context::new();
+        Self {
+            channels: Channels::new(&context),
+            context,
+            latched: Arc::default(),
+            mcap: None,
+            live: None,
+            fixed: None,
+            scratch: Scratch::default(),
+        }
+    }
+
+    /// A recorder writing `path` (as `path.tmp` until [`FoxgloveRecorder::finish`]).
+    pub fn mcap(path: &Path) -> Result<Self> {
+        Self::new().with_mcap(path)
+    }
+
+    /// Also writes the MCAP file `path`.
+    pub fn with_mcap(mut self, path: &Path) -> Result<Self> {
+        let tmp = path.with_extension("mcap.tmp");
+        let file = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
+        let options = McapWriteOptions::new()
+            .compression(Some(McapCompression::Zstd))
+            .compression_level(1);
+        let writer = self
+            .context
+            .mcap_writer_with_options(options)
+            .create(BufWriter::new(file))
+            .map_err(|e| io_err(&tmp, e))?;
+        self.mcap = Some((writer, tmp, path.to_path_buf()));
+        Ok(self)
+    }
+
+    /// Also serves the run live (Foxglove's WebSocket protocol) and paces it to
+    /// `options.speed` times real time.
+    pub fn with_live(mut self, options: &LiveOptions) -> Result<Self> {
+        if !(options.speed.is_finite() && options.speed > 0.0) {
+            return Err(SimError::Config(format!(
+                "live speed: {} is not a positive number of simulated seconds per second",
+                options.speed
+            )));
+        }
+        let listener: Arc<dyn ServerListener> = self.latched.clone();
+        let server = WebSocketServer::new()
+            .context(&self.context)
+            .name("scanservo")
+            .bind(options.host.clone(), options.port)
+            .capabilities([Capability::Time])
+            .listener(listener)
+            .start_blocking()
+            .map_err(|e| {
+                SimError::Setup(format!(
+                    "live view: cannot serve on {}:{}: {e}",
+                    options.host, options.port
+                ))
+            })?;
+        self.live = Some(Live {
+            server,
+            speed: options.speed,
+            started: None,
+        });
+        Ok(self)
+    }
+
+    /// The port the live view listens on (None without one).
+    pub fn live_port(&self) -> Option<u16> {
+        self.live.as_ref().map(|l| l.server.port())
+    }
+
+    /// Live clients connected now.
+    pub fn live_clients(&self) -> usize {
+        self.live.as_ref().map_or(0, |l| l.server.client_count())
+    }
+
+    /// Finishes the MCAP file (renamed to its final name, returned) and stops the live view.
+    /// Later calls do nothing.
+    pub fn finish(&mut self) -> Result<Option<PathBuf>> {
+        if let Some(live) = self.live.take() {
+            live.server.stop().wait_blocking();
+        }
+        let Some((writer, tmp, path)) = self.mcap.take() else {
+            return Ok(None);
+        };
+        let file = writer.close().map_err(|e| io_err(&tmp, e))?;
+        file.into_inner()
+            .map_err(|e| io_err(&tmp, e.error()))?
+            .sync_all()
+            .map_err(|e| io_err(&tmp, e))?;
+        std::fs::rename(&tmp, &path).map_err(|e| io_err(&path, e))?;
+        Ok(Some(path))
+    }
+
+    /// Sends a once-only message now and to each live client that subscribes later.
+    fn latch(&self, channel: &Arc<Channel<SceneUpdate>>, message: SceneUpdate, t: f64) {
+        channel.log_with_time(&message, nanos(t));
+        if let Ok(mut latched) = self.latched.0.lock() {
+            latched.push((channel.clone(), message));
+        }
+    }
+
+    /// Waits until the wall clock has caught up with simulated time `t` (live view only).
+    fn pace(&mut self, t: f64) {
+        let Some(live) = self.live.as_mut() else {
+            return;
+        };
+        let (start, t0) = *live.started.get_or_insert((Instant::now(), t));
+        let due = std::time::Duration::from_secs_f64(((t - t0) / live.speed).max(0.0));
+        if let Some(wait) = due.checked_sub(start.elapsed()) {
+            std::thread::sleep(wait);
+        }
+        live.server.broadcast_time(nanos(t));
+    }
+}
+
+impl Default for FoxgloveRecorder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for FoxgloveRecorder {
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
+}
+
+/// Simulated time `t` (s) as nanoseconds (negative times clamp to 0).
+fn nanos(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
+fn stamp(t: f64) -> Timestamp {
+    let ns = nanos(t);
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn vector(v: &Vector3<f64>) -> FgVector3 {
+    FgVector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
+}
+
+fn pose(iso: &Isometry3<f64>) -> Pose {
+    Pose {
+        position: Some(vector(&iso.translation.vector)),
+        orientation: Some(quaternion(&iso.rotation)),
+    }
+}
+
+fn point(p: &Point3<f64>) -> FgPoint3 {
+    FgPoint3 {
+        x: p.x,
+        y: p.y,
+        z: p.z,
+    }
+}
+
+const fn color(r: f64, g: f64, b: f64, a: f64) -> Color {
+    Color { r, g, b, a }
+}
+
+fn frame_transform(parent: &str, child: &str) -> FrameTransform {
+    FrameTransform {
+        parent_frame_id: parent.into(),
+        child_frame_id: child.into(),
+        ..Default::default()
+    }
+}
+
+/// An entity of a scene update in `frame`, with nothing drawn yet.
+fn entity(t: f64, frame: &str, id: &str, frame_locked: bool) -> SceneEntity {
+    SceneEntity {
+        timestamp: Some(stamp(t)),
+        frame_id: frame.into(),
+        id: id.into(),
+        lifetime: Some(Duration::new(0, 0)),
+        frame_locked,
+        ..Default::default()
+    }
+}
+
+/// The workpiece mesh (binary STL) fixed in `frame`.
+fn mesh_update(frame: &str, id: &str, stl: &Bytes, rgba: Color) -> SceneUpdate {
+    let mut e = entity(0.0, frame, id, true);
+    e.models.push(ModelPrimitive {
+        pose: Some(pose(&Isometry3::identity())),
+        scale: Some(FgVector3 {
+            x: 1.0,
+            y: 1.0,
+            z: 1.0,
+        }),
+        color: Some(rgba),
+        override_color: true,
+        url: String::new(),
+        media_type: "model/stl".into(),
+        data: stl.clone(),
+    });
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![e],
+    }
+}
+
+/// The covariance of the contact point K (in O) from the pose covariance Σ (translation,
+/// rotation, in O): K moves by δt − \[k\]× δθ under a small pose change.
+pub fn contact_covariance(covariance: &Matrix6<f64>, k: &Vector3<f64>) -> Matrix3<f64> {
+    let mut jac = nalgebra::Matrix3x6::zeros();
+    jac.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&Matrix3::identity());
+    jac.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(-k.cross_matrix()));
+    jac * covariance * jac.transpose()
+}
+
+/// The 3σ ellipsoid of a covariance: its axes (full lengths) and orientation.
+pub fn ellipsoid(covariance: &Matrix3<f64>) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    let eig = SymmetricEigen::new(covariance.symmetric_part());
+    let mut axes = eig.eigenvectors;
+    if axes.determinant() < 0.0 {
+        axes.set_column(2, &(-axes.column(2)));
+    }
+    let lengths = eig.eigenvalues.map(|l| 6.0 * l.max(0.0).sqrt());
+    let rotation = nalgebra::Rotation3::from_matrix_unchecked(axes);
+    (lengths, UnitQuaternion::from_rotation_matrix(&rotation))
+}
+
+/// The largest eigenvalue's square root of a symmetric 3×3 block (1σ along the worst axis).
+fn worst_sigma(block: &Matrix3<f64>) -> f64 {
+    SymmetricEigen::new(block.symmetric_part())
+        .eigenvalues
+        .max()
+        .max(0.0)
+        .sqrt()
+}
+
+/// How an event reads in Foxglove's log panel.
+fn log_entry(event: &Event) -> Log {
+    let level = match event.kind {
+        EventKind::LockedOn | EventKind::DropoutEnded { .. } => Level::Info,
+        _ => Level::Warning,
+    };
+    Log {
+        timestamp: Some(stamp(event.time_s)),
+        level: level as i32,
+        message: event.kind.to_string(),
+        name: "scanservo".into(),
+        file: String::new(),
+        line: 0,
+    }
+}
+
+impl Recorder for FoxgloveRecorder {
+    fn begin(&mut self, scene: &Scene) -> Result<()> {
+        let setup = &scene.setup;
+        self.fixed = Some([setup.iso_w_b, setup.iso_w_t, scene.iso_w_s]);
+        // The bodies by the names of their URDF links.
+        let frames = scene.nominal.frames();
+        let links = (0..scene.nominal.nq()).map(|b| {
+            frames
+                .iter()
+                .find(|f| f.body == Some(b))
+                .map_or_else(|| format!("body{}", b + 1), |f| f.name.clone())
+        });
+        let tf = &mut self.scratch.tf.transforms;
+        tf.clear();
+        for (parent, child) in FIXED_FRAMES {
+            tf.push(frame_transform(parent, child));
+        }
+        tf.extend(links.map(|name| frame_transform("B", &name)));
+        // The skeleton: base, each body, the flange.
+        let mut skeleton = entity(0.0, "B", "robot", false);
+        skeleton.lines.push(LinePrimitive {
+            r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
+            pose: Some(pose(&Isometry3::identity())),
+            thickness: 0.06,
+            scale_invariant: false,
+            points: vec![FgPoint3::default(); scene.nominal.nq() + 2],
+            color: Some(color(1.0, 0.45, 0.1, 1.0)),
+            ..Default::default()
+        });
+        self.scratch.robot.entities = vec![skeleton];
+        let mut stl = Vec::new();
+        scene
+            .mesh
+            .write_stl(&mut stl, 1.0)
+            .map_err(|e| io_err(Path::new("workpiece"), e))?;
+        let stl = Bytes::from(stl);
+        let real = mesh_update("O_real", "workpiece", &stl, color(0.7, 0.72, 0.78, 1.0));
+        let estimated = mesh_update(
+            "O_est",
+            "workpiece_estimated",
+            &stl,
+            color(0.2, 0.5, 1.0, 0.35),
+        );
+        self.latch(&self.channels.workpiece.clone(), real, 0.0);
+        self.latch(&self.channels.estimate.clone(), estimated, 0.0);
+        Ok(())
+    }
+
+    fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
+        let t = record.time_s;
+        let mut data = std::mem::take(&mut self.scratch.scan);
+        data.clear();
+        for p in profile.valid_points() {
+            for c in [p.x, p.y, p.z] {
+                data.extend_from_slice(&(c as f32).to_le_bytes());
+            }
+        }
+        let field = |name: &str, offset: u32| PackedElementField {
+            name: name.into(),
+            offset,
+            r#type: NumericType::Float32 as i32,
+        };
+        let cloud = PointCloud {
+            timestamp: Some(stamp(t)),
+            frame_id: "S".into(),
+            pose: Some(pose(&Isometry3::identity())),
+            point_stride: 12,
+            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            data: data.freeze(),
+        };
+        self.channels.scan.log_with_time(&cloud, nanos(t));
+        // Back to a buffer for the next profile (no copy: the sinks kept none of it).
+        self.scratch.scan = cloud.data.try_into_mut().unwrap_or_default();
+        self.channels.icp.log_with_time(
+            &IcpRun {
+                timestamp: stamp(t),
+                points: record.points as u64,
+                iterations: record.iterations as u64,
+                rms_m: record.rms_m,
+                status: record.status.name(),
+                latency_us: record.latency_us,
+                accepted: record.accepted,
+                event: record.event.map_or("", |e| e.name()),
+            },
+            nanos(t),
+        );
+        Ok(())
+    }
+
+    fn sample(&mut self, s: &Sample<'_>) -> Result<()> {
+        let Some([iso_w_b, iso_w_t, iso_w_s]) = self.fixed else {
+            return Err(SimError::Setup(
+                "the Foxglove recorder got a sample before `begin`".into(),
+            ));
+        };
+        self.pace(s.time);
+        let (t, ns) = (s.time, nanos(s.time));
+        let poses = [
+            iso_w_b,
+            s.iso_b_e_real,
+            s.iso_e_o_real,
+            s.iso_w_o_nominal,
+            s.correction.inverse(),
+            s.iso_o_k,
+            iso_w_t,
+            iso_w_s,
+        ];
+        let tf = &mut self.scratch.tf.transforms;
+        for (tr, iso) in tf.iter_mut().zip(poses.iter().chain(s.bodies_b)) {
+            tr.timestamp = Some(stamp(t));
+            tr.translation = Some(vector(&iso.translation.vector));
+            tr.rotation = Some(quaternion(&iso.rotation));
+        }
+        self.channels.tf.log_with_time(&self.scratch.tf, ns);
+        self.robot(s, ns);
+        let sigma = self.ellipsoid(s, ns);
+        let m = &mut self.scratch.metrics;
+        let e = &s.errors;
+        let estimation = if s.estimating {
+            e.estimation
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        m.timestamp = stamp(t);
+        m.time_s = t;
+        (m.model_error_mm, m.model_error_deg) = e.model;
+        (m.pose_estimation_error_mm, m.pose_estimation_error_deg) = estimation;
+        (m.control_error_mm, m.control_error_deg) = e.control;
+        (m.total_error_mm, m.total_error_deg) = e.total;
+        m.path_speed_mm_s = s.path_speed_mm_s;
+        m.desired_speed_mm_s = s.desired_speed_mm_s;
+        (m.estimate_sigma_mm, m.estimate_sigma_deg) = sigma;
+        m.torques_nm.clear();
+        m.torques_nm.extend_from_slice(s.tau);
+        m.q.clear();
+        m.q.extend_from_slice(s.q);
+        self.channels.metrics.log_with_time(m, ns);
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        FoxgloveRecorder::finish(self).map(|_| ())
+    }
+
+    fn event(&mut self, event: &Event) -> Result<()> {
+        self.channels
+            .events
+            .log_with_time(&log_entry(event), nanos(event.time_s));
+        Ok(())
+    }
+}
+
+/// The transforms of `/tf` besides the links, in the order `sample` fills them.
+const FIXED_FRAMES: [(&str, &str); 8] = [
+    ("W", "B"),
+    ("B", "E"),
+    ("E", "O_real"),
+    ("W", "O"),
+    ("O", "O_est"),
+    ("O_real", "K"),
+    ("W", "T"),
+    ("W", "S"),
+];
+
+impl FoxgloveRecorder {
+    /// `/robot`: the base, the bodies' origins and the flange joined by a line, in B.
+    fn robot(&mut self, s: &Sample<'_>, ns: u64) {
+        let Some(e) = self.scratch.robot.entities.first_mut() else {
+            return;
+        };
+        e.timestamp = Some(stamp(s.time));
+        let origins = std::iter::once(Point3::origin())
+            .chain(
+                s.bodies_b
+                    .iter()
+                    .map(|iso| Point3::from(iso.translation.vector)),
+            )
+            .chain(std::iter::once(Point3::from(
+                s.iso_b_e_real.translation.vector,
+            )));
+        if let Some(line) = e.lines.first_mut() {
+            for (p, o) in line.points.iter_mut().zip(origins) {
+                *p = point(&o);
+            }
+        }
+        self.channels.robot.log_with_time(&self.scratch.robot, ns);
+    }
+
+    /// `/estimate`: the 3σ ellipsoid of the estimated contact point K̂ (in O_est, magnified
+    /// [`ELLIPSOID_MAGNIFICATION`] times), where the estimator has a covariance. Returns 1σ
+    /// along the worst axis (mm, deg; NaN without a covariance).
+    fn ellipsoid(&mut self, s: &Sample<'_>, ns: u64) -> (f64, f64) {
+        let Some(cov) = s.covariance.filter(|c| c.iter().all(|v| v.is_finite())) else {
+            return (f64::NAN, f64::NAN);
+        };
+        let k = s.iso_o_k.translation.vector;
+        let cov_k = contact_covariance(&cov, &k);
+        let rotation: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into_owned();
+        let sigma = (
+            worst_sigma(&cov_k) * 1e3,
+            worst_sigma(&rotation).to_degrees(),
+        );
+        let (lengths, orientation) = ellipsoid(&cov_k);
+        let update = &mut self.scratch.ellipsoid;
+        if update.entities.is_empty() {
+            let mut e = entity(s.time, "O_est", "uncertainty", false);
+            e.spheres.push(SpherePrimitive::default());
+            e.texts.push(TextPrimitive {
+                billboard: true,
+                font_size: 12.0,
+                scale_invariant: true,
+                color: Some(color(0.2, 0.5, 1.0, 1.0)),
+                ..Default::default()
+            });
+            e.metadata.push(KeyValuePair {
+                key: "magnification".into(),
+                value: format!("{ELLIPSOID_MAGNIFICATION}"),
+            });
+            update.entities.push(e);
+        }
+        let e = &mut update.entities[0];
+        e.timestamp = Some(stamp(s.time));
+        let at = Isometry3::from_parts(k.into(), orientation);
+        e.spheres[0] = SpherePrimitive {
+            pose: Some(pose(&at)),
+            size: Some(vector(&(lengths * ELLIPSOID_MAGNIFICATION))),
+            color: Some(color(0.2, 0.5, 1.0, 0.5)),
+        };
+        let text = &mut e.texts[0];
+        text.pose = Some(pose(&Isometry3::translation(k.x, k.y, k.z + 0.01)));
+        text.text.clear();
+        use std::fmt::Write as _;
+        let _ = write!(
+            text.text,
+            "K̂ 3σ ×{ELLIPSOID_MAGNIFICATION}: {:.1} µm",
+            3e3 * sigma.0
+        );
+        self.channels.estimate.log_with_time(update, ns);
+        sigma
+    }
+}
