@@ -21,6 +21,9 @@ python3 -m venv "$venv"
 # Sweeps: DataFrames (pandas), the results file in pandas and polars (pyarrow), a Dask
 # LocalCluster and Ray as executors.
 "$venv/bin/pip" install --quiet pandas pyarrow polars dask distributed ray
+# The Foxglove view: the official MCAP reader with its protobuf decoder, and a WebSocket
+# client for the live view's protocol test.
+"$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
 # Share the Rust build (and the one Cargo.lock) with the workspace.
 CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.

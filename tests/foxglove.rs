@@ -195,3 +195,161 @@ fn events_of_faults_and_the_estimator_are_recorded() {
     }
     assert_eq!(r.summary.faults.dropouts.len(), 2);
 }
+
+/// The bundled iiwa URDF with visuals added: a box on the base, a cylinder with a named
+/// material, a capsule, an STL mesh under `package://` on the flange link (merged into
+/// link 7 by its fixed joint), a missing mesh and a format Foxglove does not draw.
+fn urdf_with_visuals(dir: &std::path::Path) -> (std::path::PathBuf, Vec<u8>) {
+    let visual = |origin: &str, geometry: &str, material: &str| {
+        format!("<visual><origin {origin}/><geometry>{geometry}</geometry>{material}</visual>")
+    };
+    let mut text = scanservo::kinematics::IIWA14_URDF.to_string();
+    let add = |text: &mut String, link: &str, visual: String| {
+        let open = format!("<link name=\"{link}\">");
+        assert!(text.contains(&open), "{link}");
+        *text = text.replacen(&open, &format!("{open}{visual}"), 1);
+    };
+    add(
+        &mut text,
+        "iiwa_link_0",
+        visual(
+            "xyz=\"0.1 0 0.05\" rpy=\"0 0 0.5\"",
+            "<box size=\"0.2 0.1 0.05\"/>",
+            "<material name=\"blue\"><color rgba=\"0 0 1 1\"/></material>",
+        ),
+    );
+    add(
+        &mut text,
+        "iiwa_link_3",
+        visual(
+            "xyz=\"0 0 0.1\" rpy=\"0.3 0 0\"",
+            "<cylinder radius=\"0.05\" length=\"0.2\"/>",
+            "<material name=\"red\"/>",
+        ),
+    );
+    add(
+        &mut text,
+        "iiwa_link_4",
+        visual(
+            "xyz=\"0 0 0\"",
+            "<capsule radius=\"0.04\" length=\"0.1\"/>",
+            "",
+        ),
+    );
+    add(
+        &mut text,
+        "iiwa_link_5",
+        visual("xyz=\"0 0 0\"", "<mesh filename=\"missing.dae\"/>", ""),
+    );
+    add(
+        &mut text,
+        "iiwa_link_6",
+        visual("xyz=\"0 0 0\"", "<mesh filename=\"link6.ply\"/>", ""),
+    );
+    text = text.replacen(
+        "<link name=\"iiwa_link_ee\"/>",
+        &format!(
+            "<link name=\"iiwa_link_ee\">{}</link><material name=\"red\"><color rgba=\"1 0 0 1\"/></material>",
+            visual(
+                "xyz=\"0 0 0.01\"",
+                "<mesh filename=\"package://toolpkg/meshes/tool.stl\" scale=\"0.001 0.001 0.001\"/>",
+                ""
+            )
+        ),
+        1,
+    );
+    let package = dir.join("toolpkg");
+    std::fs::create_dir_all(package.join("meshes")).unwrap();
+    std::fs::create_dir_all(package.join("urdf")).unwrap();
+    let mut stl = Vec::new();
+    scanservo::mesh::Mesh::sphere(10.0, 2)
+        .unwrap()
+        .write_stl(&mut stl, 1.0)
+        .unwrap();
+    std::fs::write(package.join("meshes/tool.stl"), &stl).unwrap();
+    let urdf = package.join("urdf/robot.urdf");
+    std::fs::write(&urdf, text).unwrap();
+    (urdf, stl)
+}
+
+#[test]
+fn the_urdf_visuals_are_drawn_in_their_link_frames() {
+    let dir = std::env::temp_dir().join(format!("scanservo-visuals-{}", std::process::id()));
+    let (urdf, stl) = urdf_with_visuals(&dir);
+    let mut scenario = short_scenario();
+    scenario.robot.urdf = urdf.display().to_string();
+    let path = dir.join("run.mcap");
+    let scene = Scene::new(&scenario).unwrap();
+    let mut rec = FoxgloveRecorder::mcap(&path).unwrap();
+    let r = simulate_with(&scene, Some(&mut rec), |_| true);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let bytes = std::fs::read(&path).unwrap();
+    let mut visuals = BTreeMap::new();
+    let mut warnings = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/robot" => {
+                for e in SceneUpdate::decode(&m.data[..]).unwrap().entities {
+                    if e.id.starts_with("visual/") {
+                        assert!(e.frame_locked);
+                        visuals.insert(e.id.clone(), e);
+                    }
+                }
+            }
+            "/events" => warnings.push(Log::decode(&m.data[..]).unwrap().message),
+            _ => {}
+        }
+    }
+    let position = |p: &Option<foxglove::messages::Pose>| {
+        let v = p.as_ref().unwrap().position.unwrap();
+        [v.x, v.y, v.z]
+    };
+    let base = &visuals["visual/iiwa_link_0"];
+    assert_eq!(base.frame_id, "B");
+    assert_eq!(position(&base.cubes[0].pose), [0.1, 0.0, 0.05]);
+    let q = base.cubes[0].pose.unwrap().orientation.unwrap();
+    assert!((q.z - (0.25f64).sin()).abs() < 1e-15 && (q.w - (0.25f64).cos()).abs() < 1e-15);
+    let s = base.cubes[0].size.unwrap();
+    assert_eq!([s.x, s.y, s.z], [0.2, 0.1, 0.05]);
+    let c = base.cubes[0].color.unwrap();
+    assert_eq!([c.r, c.g, c.b, c.a], [0.0, 0.0, 1.0, 1.0]);
+    // The named material of link 3 is the robot-level one.
+    let link3 = &visuals["visual/iiwa_link_3"];
+    assert_eq!(link3.frame_id, "iiwa_link_3");
+    let c = link3.cylinders[0].color.unwrap();
+    assert_eq!([c.r, c.g, c.b], [1.0, 0.0, 0.0]);
+    let s = link3.cylinders[0].size.unwrap();
+    assert_eq!([s.x, s.y, s.z], [0.1, 0.1, 0.2]);
+    // A capsule: a cylinder and its two end spheres.
+    let link4 = &visuals["visual/iiwa_link_4"];
+    assert_eq!((link4.cylinders.len(), link4.spheres.len()), (1, 2));
+    assert_eq!(position(&link4.spheres[1].pose), [0.0, 0.0, 0.05]);
+    // The flange link hangs off link 7 by its fixed joint (0.0724 m along z).
+    let tool = &visuals["visual/iiwa_link_ee"];
+    assert_eq!(tool.frame_id, "iiwa_link_7");
+    let z = position(&tool.models[0].pose)[2];
+    assert!((z - 0.0824).abs() < 1e-15, "{z}");
+    assert_eq!(
+        (tool.models[0].media_type.as_str(), &tool.models[0].data[..]),
+        ("model/stl", &stl[..])
+    );
+    assert_eq!(tool.models[0].scale.unwrap().x, 0.001);
+    // The missing mesh is left to the app by its URL; the unknown format is not drawn.
+    let link5 = &visuals["visual/iiwa_link_5"].models[0];
+    assert!(link5.data.is_empty() && link5.url == "missing.dae");
+    assert!(!visuals.contains_key("visual/iiwa_link_6"));
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("1 mesh file(s) not found")),
+        "{warnings:?}"
+    );
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("iiwa_link_6") && w.contains("link6.ply")),
+        "{warnings:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

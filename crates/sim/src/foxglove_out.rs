@@ -7,7 +7,7 @@
 //! | `/scan` | `foxglove.PointCloud` | a profile's valid points in S |
 //! | `/workpiece` | `foxglove.SceneUpdate` | the mesh, once, fixed in O_real |
 //! | `/estimate` | `foxglove.SceneUpdate` | the mesh fixed in O_est (once), the 3σ ellipsoid of K̂ |
-//! | `/robot` | `foxglove.SceneUpdate` | the link frames joined by a line |
+//! | `/robot` | `foxglove.SceneUpdate` | the link frames joined by a line; the URDF's visuals (once) |
 //! | `/metrics` | `metrics.Metrics` | the errors of §5.1.3, speeds, σ of the estimate, τ, q |
 //! | `/icp` | `icprun.IcpRun` | each registration |
 //! | `/events` | `foxglove.Log` | faults and the estimator's lock-on, losses, slips |
@@ -40,6 +40,7 @@ use crate::estimator::IcpRecord;
 use crate::faults::{Event, EventKind};
 use crate::recorder::{Recorder, Sample};
 use crate::sim::Scene;
+use crate::visuals::{Visuals, robot_visuals, ros_package_path};
 
 /// How much larger than life `/estimate` draws the 3σ ellipsoid of the contact point
 /// (micrometres would not show next to the workpiece).
@@ -117,7 +118,7 @@ struct Channels {
     scan: Channel<PointCloud>,
     workpiece: Arc<Channel<SceneUpdate>>,
     estimate: Arc<Channel<SceneUpdate>>,
-    robot: Channel<SceneUpdate>,
+    robot: Arc<Channel<SceneUpdate>>,
     metrics: Channel<Metrics>,
     icp: Channel<IcpRun>,
     events: Channel<Log>,
@@ -130,7 +131,7 @@ impl Channels {
             scan: context.channel_builder("/scan").build(),
             workpiece: Arc::new(context.channel_builder("/workpiece").build()),
             estimate: Arc::new(context.channel_builder("/estimate").build()),
-            robot: context.channel_builder("/robot").build(),
+            robot: Arc::new(context.channel_builder("/robot").build()),
             metrics: context.channel_builder("/metrics").build(),
             icp: context.channel_builder("/icp").build(),
             events: context.channel_builder("/events").build(),
@@ -345,7 +346,7 @@ fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
     }
 }
 
-fn pose(iso: &Isometry3<f64>) -> Pose {
+pub(crate) fn pose(iso: &Isometry3<f64>) -> Pose {
     Pose {
         position: Some(vector(&iso.translation.vector)),
         orientation: Some(quaternion(&iso.rotation)),
@@ -373,7 +374,7 @@ fn frame_transform(parent: &str, child: &str) -> FrameTransform {
 }
 
 /// An entity of a scene update in `frame`, with nothing drawn yet.
-fn entity(t: f64, frame: &str, id: &str, frame_locked: bool) -> SceneEntity {
+pub(crate) fn entity(t: f64, frame: &str, id: &str, frame_locked: bool) -> SceneEntity {
     SceneEntity {
         timestamp: Some(stamp(t)),
         frame_id: frame.into(),
@@ -438,20 +439,25 @@ fn worst_sigma(block: &Matrix3<f64>) -> f64 {
         .sqrt()
 }
 
+/// A line of Foxglove's log panel.
+fn log(t: f64, level: Level, message: String) -> Log {
+    Log {
+        timestamp: Some(stamp(t)),
+        level: level as i32,
+        message,
+        name: "scanservo".into(),
+        file: String::new(),
+        line: 0,
+    }
+}
+
 /// How an event reads in Foxglove's log panel.
 fn log_entry(event: &Event) -> Log {
     let level = match event.kind {
         EventKind::LockedOn | EventKind::DropoutEnded { .. } => Level::Info,
         _ => Level::Warning,
     };
-    Log {
-        timestamp: Some(stamp(event.time_s)),
-        level: level as i32,
-        message: event.kind.to_string(),
-        name: "scanservo".into(),
-        file: String::new(),
-        line: 0,
-    }
+    log(event.time_s, level, event.kind.to_string())
 }
 
 impl Recorder for FoxgloveRecorder {
@@ -460,18 +466,20 @@ impl Recorder for FoxgloveRecorder {
         self.fixed = Some([setup.iso_w_b, setup.iso_w_t, scene.iso_w_s]);
         // The bodies by the names of their URDF links.
         let frames = scene.nominal.frames();
-        let links = (0..scene.nominal.nq()).map(|b| {
-            frames
-                .iter()
-                .find(|f| f.body == Some(b))
-                .map_or_else(|| format!("body{}", b + 1), |f| f.name.clone())
-        });
+        let links: Vec<String> = (0..scene.nominal.nq())
+            .map(|b| {
+                frames
+                    .iter()
+                    .find(|f| f.body == Some(b))
+                    .map_or_else(|| format!("body{}", b + 1), |f| f.name.clone())
+            })
+            .collect();
         let tf = &mut self.scratch.tf.transforms;
         tf.clear();
         for (parent, child) in FIXED_FRAMES {
             tf.push(frame_transform(parent, child));
         }
-        tf.extend(links.map(|name| frame_transform("B", &name)));
+        tf.extend(links.iter().map(|name| frame_transform("B", name)));
         // The skeleton: base, each body, the flange.
         let mut skeleton = entity(0.0, "B", "robot", false);
         skeleton.lines.push(LinePrimitive {
@@ -499,6 +507,7 @@ impl Recorder for FoxgloveRecorder {
         );
         self.latch(&self.channels.workpiece.clone(), real, 0.0);
         self.latch(&self.channels.estimate.clone(), estimated, 0.0);
+        self.visuals(scene, &links);
         Ok(())
     }
 
@@ -619,6 +628,33 @@ const FIXED_FRAMES: [(&str, &str); 8] = [
 ];
 
 impl FoxgloveRecorder {
+    /// `/robot`, once: the URDF's visuals fixed in the link frames (if it has any); what
+    /// cannot be drawn is a warning on `/events`.
+    fn visuals(&mut self, scene: &Scene, links: &[String]) {
+        let path = Path::new(&scene.scenario.robot.urdf);
+        if path.as_os_str().is_empty() {
+            return; // the bundled iiwa has no visuals
+        }
+        let visuals = match std::fs::read_to_string(path) {
+            Ok(text) => robot_visuals(&text, path, &scene.nominal, links, &ros_package_path()),
+            Err(e) => Visuals {
+                warnings: vec![format!("robot visuals: {}: {e}", path.display())],
+                ..Default::default()
+            },
+        };
+        for warning in visuals.report() {
+            let entry = log(0.0, Level::Warning, warning);
+            self.channels.events.log_with_time(&entry, 0);
+        }
+        if !visuals.entities.is_empty() {
+            let update = SceneUpdate {
+                deletions: Vec::new(),
+                entities: visuals.entities,
+            };
+            self.latch(&self.channels.robot.clone(), update, 0.0);
+        }
+    }
+
     /// `/robot`: the base, the bodies' origins and the flange joined by a line, in B.
     fn robot(&mut self, s: &Sample<'_>, ns: u64) {
         let Some(e) = self.scratch.robot.entities.first_mut() else {

@@ -19,6 +19,7 @@ mod scenario;
 mod sim;
 pub mod study;
 mod sweep;
+mod visuals;
 
 pub use calibration::{
     CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport, CalibrationUpdate,
