@@ -67,10 +67,8 @@ fn recording_has_every_topic_with_the_configured_counts() {
         topics["/tf"],
         ("foxglove.FrameTransforms".to_string(), samples)
     );
-    assert_eq!(
-        topics["/robot"],
-        ("foxglove.SceneUpdate".to_string(), samples)
-    );
+    // The iiwa's joints are all revolute: its skeleton is sent once, fixed in the links.
+    assert_eq!(topics["/robot"], ("foxglove.SceneUpdate".to_string(), 1));
     assert_eq!(topics["/metrics"].1, samples);
     assert_eq!(topics["/scan"], ("foxglove.PointCloud".to_string(), scans));
     assert_eq!(topics["/icp"].1, scans);

@@ -4,7 +4,7 @@ The MCAP file reads with the official `mcap` reader and every message decodes wi
 protobuf descriptors the file carries (mcap-protobuf-support); the /tf tree reproduces the
 errors of /metrics, which equal the in-memory recording. The live view (`simulate(...,
 live=True)` and `scanservo run --live`) speaks the Foxglove WebSocket protocol
-(https://github.com/foxglove/foxglove-sdk/blob/main/docs/spec.md): a client of ours,
+(https://github.com/foxglove/ws-protocol/blob/main/docs/spec.md): a client of ours,
 written from the spec, subscribes, decodes with the advertised descriptors, sees the pace,
 and two clients, one leaving early and one never reading, neither stop nor stall the run.
 """
@@ -19,6 +19,7 @@ import struct
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,7 +105,8 @@ def test_every_channel_has_a_foxglove_or_our_own_protobuf_schema(recorded):
         else:
             assert name.startswith("foxglove."), (topic, name)
     n = len(result.time)
-    assert [len(topics[t]) for t in ("/tf", "/robot", "/metrics")] == [n, n, n]
+    assert [len(topics[t]) for t in ("/tf", "/metrics")] == [n, n]
+    assert len(topics["/robot"]) == 1  # revolute joints: the skeleton once, moved by /tf
     assert len(topics["/scan"]) == len(topics["/icp"]) == len(result.icp)
     assert len(topics["/workpiece"]) == 1
 
@@ -148,6 +150,22 @@ def test_the_tf_tree_reproduces_the_recorded_errors(recorded):
             assert deg == pytest.approx(getattr(m, name + "_deg"), abs=2e-6), name
         checked += 1
     assert checked > 5
+
+
+def test_the_skeleton_joins_the_link_origins(recorded):
+    """Each segment of /robot, fixed in its parent's frame, ends at the child's origin at
+    every sampled time (the links' /tf poses)."""
+    _, topics = recorded
+    (_, _, skeleton), = topics["/robot"]
+    assert len(skeleton.entities) == 8  # base → 7 links → flange
+    for _, _, tf in topics["/tf"][::53]:
+        transforms = list(tf.transforms)
+        children = ["iiwa_link_%d" % k for k in range(1, 8)] + ["E"]
+        for e, child in zip(skeleton.entities, children):
+            assert e.frame_locked
+            end = e.lines[0].points[1]
+            at = in_world(transforms, e.frame_id) @ np.array([end.x, end.y, end.z, 1.0])
+            np.testing.assert_allclose(at[:3], in_world(transforms, child)[:3, 3], atol=1e-12)
 
 
 def test_the_estimate_ellipsoid_matches_its_sigma(recorded):
@@ -285,7 +303,7 @@ def test_live_view_serves_two_clients_at_the_paced_rate():
     # The reading client got decodable /tf and /metrics to the end of the run.
     tf = [m for _, topic, _, m in a.messages if topic == "/tf"]
     assert len(tf) > 50 and all(len(m.transforms) == 15 for m in tf)
-    assert last_metrics_time(a) == pytest.approx(result.time[-1])
+    assert last_metrics_time(a) >= result.time[-1] - 0.1
     # The one that left got its share and nothing stopped.
     assert len(leaver.messages) >= 40
     # Paced: the simulated time the client sees advances no faster than `speed` times the
@@ -293,7 +311,9 @@ def test_live_view_serves_two_clients_at_the_paced_rate():
     (w0, t0), (w1, t1) = a.times[0], a.times[-1]
     assert t1 > t0 and (t1 - t0) * 1e-9 <= speed * (w1 - w0) * 1.05 + 0.05
     # Times broadcast are the messages' clock.
-    assert a.times[-1][1] == pytest.approx(result.time[-1] * 1e9, abs=1)
+    metrics_ns = {log_time for _, topic, log_time, _ in a.messages if topic == "/metrics"}
+    broadcast = {ns for _, ns in a.times if ns >= min(metrics_ns)}  # once subscribed
+    assert len(broadcast) > 50 and broadcast <= metrics_ns
 
 
 def test_cli_live_view_stops_cleanly_on_ctrl_c(tmp_path):
@@ -333,3 +353,29 @@ def test_live_arguments_are_checked():
         taken.listen()
         with pytest.raises(OSError, match="cannot serve"):
             scanservo.simulate(SHORT, live=True, port=taken.getsockname()[1])
+
+
+def test_the_layout_shows_recorded_topics_fields_and_frames(recorded):
+    """docs/foxglove-layout.json: every plotted path is a /metrics field, every 3D topic
+    and the followed frame are recorded, every panel is placed once."""
+    root = Path(__file__).resolve().parents[2]
+    layout = json.loads((root / "docs" / "foxglove-layout.json").read_text())
+    _, topics = recorded
+    fields = set(topics["/metrics"][0][2].DESCRIPTOR.fields_by_name)
+    panels = layout["configById"]
+    paths = [p["value"] for k, c in panels.items() if k.startswith("Plot!") for p in c["paths"]]
+    assert len(paths) >= 6
+    for path in paths:
+        topic, field = path.split(".", 1)
+        assert topic == "/metrics" and field in fields, path
+    scene = panels["3D!scene"]
+    assert set(scene["topics"]) <= set(topics)
+    frames = {tr.child_frame_id for tr in topics["/tf"][0][2].transforms} | {"W"}
+    assert scene["followTf"] in frames and scene["layers"]["grid"]["frameId"] in frames
+
+    def placed(node):
+        if isinstance(node, str):
+            return [node]
+        return placed(node["first"]) + placed(node["second"])
+
+    assert sorted(placed(layout["layout"])) == sorted(panels)

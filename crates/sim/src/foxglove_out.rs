@@ -33,6 +33,7 @@ use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use foxglove::{WebSocketServer, WebSocketServerHandle};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SymmetricEigen, UnitQuaternion, Vector3};
+use scanservo_kinematics::JointType;
 use scanservo_scanner::Profile;
 
 use crate::error::{Result, SimError};
@@ -46,6 +47,10 @@ use crate::visuals::{Visuals, robot_visuals, ros_package_path};
 /// (micrometres would not show next to the workpiece).
 pub const ELLIPSOID_MAGNIFICATION: f64 = 100.0;
 
+/// How long the live view goes on serving after the run, so that its last messages reach
+/// the clients.
+const LIVE_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Where and how fast the live view runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LiveOptions {
@@ -53,7 +58,8 @@ pub struct LiveOptions {
     pub host: String,
     /// Port (0: any free one, see [`FoxgloveRecorder::live_port`]).
     pub port: u16,
-    /// Simulated seconds per wall-clock second (1: real time); the run goes no faster.
+    /// Simulated seconds per wall-clock second (1: real time; 0.001 to 1000); the run
+    /// goes no faster.
     pub speed: f64,
 }
 
@@ -152,6 +158,49 @@ impl ServerListener for Latched {
     }
 }
 
+/// The MCAP file, remembering its first write error: the SDK logs a failed write and goes
+/// on, [`FoxgloveRecorder::finish`] reports it.
+struct Checked {
+    inner: BufWriter<File>,
+    failed: Option<std::io::Error>,
+}
+
+impl Checked {
+    fn new(file: File) -> Self {
+        Self {
+            inner: BufWriter::new(file),
+            failed: None,
+        }
+    }
+
+    fn check<T>(&mut self, result: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &result {
+            self.failed
+                .get_or_insert_with(|| std::io::Error::new(e.kind(), e.to_string()));
+        }
+        result
+    }
+}
+
+impl std::io::Write for Checked {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let result = self.inner.write(buf);
+        self.check(result)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        let result = self.inner.flush();
+        self.check(result)
+    }
+}
+
+impl std::io::Seek for Checked {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        let result = self.inner.seek(pos);
+        self.check(result)
+    }
+}
+
 /// The WebSocket server of the live view and its pace.
 struct Live {
     server: WebSocketServerHandle,
@@ -176,7 +225,7 @@ pub struct FoxgloveRecorder {
     context: Arc<Context>,
     channels: Channels,
     latched: Arc<Latched>,
-    mcap: Option<(McapWriterHandle<BufWriter<File>>, PathBuf, PathBuf)>,
+    mcap: Option<(McapWriterHandle<Checked>, PathBuf, PathBuf)>,
     live: Option<Live>,
     /// The fixed frames of the scene (W→B, W→T, W→S), from `begin`.
     fixed: Option<[Isometry3<f64>; 3]>,
@@ -220,7 +269,7 @@ impl FoxgloveRecorder {
         let writer = self
             .context
             .mcap_writer_with_options(options)
-            .create(BufWriter::new(file))
+            .create(Checked::new(file))
             .map_err(|e| io_err(&tmp, e))?;
         self.mcap = Some((writer, tmp, path.to_path_buf()));
         Ok(self)
@@ -229,9 +278,9 @@ impl FoxgloveRecorder {
     /// Also serves the run live (Foxglove's WebSocket protocol) and paces it to
     /// `options.speed` times real time.
     pub fn with_live(mut self, options: &LiveOptions) -> Result<Self> {
-        if !(options.speed.is_finite() && options.speed > 0.0) {
+        if !(1e-3..=1e3).contains(&options.speed) {
             return Err(SimError::Config(format!(
-                "live speed: {} is not a positive number of simulated seconds per second",
+                "live speed: {} simulated seconds per second is not in [0.001, 1000]",
                 options.speed
             )));
         }
@@ -262,22 +311,25 @@ impl FoxgloveRecorder {
         self.live.as_ref().map(|l| l.server.port())
     }
 
-    /// Live clients connected now.
-    pub fn live_clients(&self) -> usize {
-        self.live.as_ref().map_or(0, |l| l.server.client_count())
-    }
-
     /// Finishes the MCAP file (renamed to its final name, returned) and stops the live view.
-    /// Later calls do nothing.
+    /// Later calls do nothing. A write that failed during the run (the SDK's sinks do not
+    /// report them to the caller) fails here, naming the file; the file keeps its temporary
+    /// name.
     pub fn finish(&mut self) -> Result<Option<PathBuf>> {
         if let Some(live) = self.live.take() {
+            // The server has no flush: the last messages get a moment to leave its queues.
+            std::thread::sleep(LIVE_GRACE);
             live.server.stop().wait_blocking();
         }
         let Some((writer, tmp, path)) = self.mcap.take() else {
             return Ok(None);
         };
         let file = writer.close().map_err(|e| io_err(&tmp, e))?;
-        file.into_inner()
+        if let Some(e) = file.failed {
+            return Err(io_err(&tmp, e));
+        }
+        file.inner
+            .into_inner()
             .map_err(|e| io_err(&tmp, e.error()))?
             .sync_all()
             .map_err(|e| io_err(&tmp, e))?;
@@ -480,18 +532,7 @@ impl Recorder for FoxgloveRecorder {
             tf.push(frame_transform(parent, child));
         }
         tf.extend(links.iter().map(|name| frame_transform("B", name)));
-        // The skeleton: base, each body, the flange.
-        let mut skeleton = entity(0.0, "B", "robot", false);
-        skeleton.lines.push(LinePrimitive {
-            r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
-            pose: Some(pose(&Isometry3::identity())),
-            thickness: 0.06,
-            scale_invariant: false,
-            points: vec![FgPoint3::default(); scene.nominal.nq() + 2],
-            color: Some(color(1.0, 0.45, 0.1, 1.0)),
-            ..Default::default()
-        });
-        self.scratch.robot.entities = vec![skeleton];
+        self.skeleton(scene, &links);
         let mut stl = Vec::new();
         scene
             .mesh
@@ -655,7 +696,53 @@ impl FoxgloveRecorder {
         }
     }
 
-    /// `/robot`: the base, the bodies' origins and the flange joined by a line, in B.
+    /// `/robot`: the base, the bodies' origins and the flange joined by a line. With
+    /// revolute joints only, each segment is fixed in its parent body's frame (a child's
+    /// origin does not move there): a line per body, once, that `/tf` moves. Otherwise one
+    /// line strip in B, every sample.
+    fn skeleton(&mut self, scene: &Scene, links: &[String]) {
+        let real = &scene.real;
+        let line = |points: Vec<FgPoint3>| LinePrimitive {
+            r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
+            pose: Some(pose(&Isometry3::identity())),
+            thickness: 0.06,
+            scale_invariant: false,
+            points,
+            color: Some(color(1.0, 0.45, 0.1, 1.0)),
+            ..Default::default()
+        };
+        let revolute = real.joints().iter().all(|j| j.kind == JointType::Revolute);
+        if !revolute {
+            let mut e = entity(0.0, "B", "robot", false);
+            e.lines.push(line(vec![FgPoint3::default(); real.nq() + 2]));
+            self.scratch.robot.entities = vec![e];
+            return;
+        }
+        let flange = &real.frames()[real.tip()];
+        let parents = std::iter::once("B").chain(links.iter().map(String::as_str));
+        let child_origins = real
+            .joints()
+            .iter()
+            .map(|j| j.placement.translation.vector)
+            .chain(std::iter::once(flange.placement.translation.vector));
+        let entities = parents
+            .zip(child_origins)
+            .enumerate()
+            .map(|(k, (frame, to))| {
+                let mut e = entity(0.0, frame, &format!("robot/{k}"), true);
+                e.lines
+                    .push(line(vec![FgPoint3::default(), point(&to.into())]));
+                e
+            })
+            .collect();
+        let update = SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        };
+        self.latch(&self.channels.robot.clone(), update, 0.0);
+    }
+
+    /// `/robot` every sample, for a chain with a prismatic joint (see `skeleton`).
     fn robot(&mut self, s: &Sample<'_>, ns: u64) {
         let Some(e) = self.scratch.robot.entities.first_mut() else {
             return;
@@ -729,5 +816,75 @@ impl FoxgloveRecorder {
         );
         self.channels.estimate.log_with_time(update, ns);
         sigma
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_3_sigma_ellipsoid_has_the_covariance_axes() {
+        // Σ = R diag(σ²) Rᵀ with σ = 1, 2, 3 mm about a rotated frame.
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let s = Matrix3::from_diagonal(&Vector3::new(1e-6, 4e-6, 9e-6));
+        let cov = r.to_rotation_matrix().matrix() * s * r.to_rotation_matrix().matrix().transpose();
+        let (lengths, q) = ellipsoid(&cov);
+        let back = q.to_rotation_matrix().matrix()
+            * Matrix3::from_diagonal(&lengths.map(|l| (l / 6.0).powi(2)))
+            * q.to_rotation_matrix().matrix().transpose();
+        assert!((back - cov).norm() < 1e-18, "{back} vs {cov}");
+        let mut sorted: Vec<f64> = lengths.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        for (l, sigma) in sorted.iter().zip([1e-3, 2e-3, 3e-3]) {
+            assert!((l - 6.0 * sigma).abs() < 1e-15, "{l}");
+        }
+    }
+
+    #[test]
+    fn the_contact_covariance_adds_the_lever_arm_of_the_rotation() {
+        // A rotation variance about z alone moves a point at x = 0.1 m along y only.
+        let mut cov = Matrix6::zeros();
+        cov[(5, 5)] = 1e-4;
+        let k = Vector3::new(0.1, 0.0, 0.0);
+        let cov_k = contact_covariance(&cov, &k);
+        let mut expected = Matrix3::zeros();
+        expected[(1, 1)] = 1e-4 * 0.01;
+        assert!((cov_k - expected).norm() < 1e-20, "{cov_k}");
+        // A rank-one Σ = δ δᵀ moves K by J δ: against the finite motion R(δθ) k + δt − k.
+        let delta = nalgebra::Vector6::new(1e-5, -2e-5, 3e-5, 2e-4, -1e-4, 3e-4);
+        let iso = Isometry3::new(
+            delta.fixed_rows::<3>(0).into(),
+            delta.fixed_rows::<3>(3).into(),
+        );
+        let moved = iso * Point3::from(k) - Point3::from(k);
+        let cov_k = contact_covariance(&(delta * delta.transpose()), &k);
+        let expected = moved * moved.transpose();
+        assert!(
+            (cov_k - expected).norm() < 1e-3 * expected.norm(),
+            "{cov_k} vs {expected}"
+        );
+    }
+
+    /// The SDK logs a failed write and goes on; `Checked` keeps it for `finish`.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_failed_write_is_remembered() {
+        let full = File::options().write(true).open("/dev/full").unwrap();
+        let context = Context::new();
+        let writer = context
+            .mcap_writer_with_options(McapWriteOptions::new().compression(None))
+            .create(Checked::new(full));
+        let Ok(writer) = writer else {
+            return; // the header's write already failed: reported at once
+        };
+        let channel: Channel<Log> = context.channel_builder("/log").build();
+        for k in 0..2000 {
+            channel.log(&log(k as f64, Level::Info, "x".repeat(1000)));
+        }
+        // Either closing fails, or the failure was kept; never a quiet success.
+        if let Ok(file) = writer.close() {
+            assert!(file.failed.is_some());
+        }
     }
 }
