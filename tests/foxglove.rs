@@ -93,7 +93,7 @@ fn messages_carry_the_recorded_values() {
     let (path, r) = recorded_run("values", |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     let bytes = std::fs::read(&path).unwrap();
-    let (mut tfs, mut scans, mut meshes) = (0, 0, 0);
+    let (mut tfs, mut scans, mut meshes, mut outlines) = (0, 0, 0, 0);
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         match m.channel.topic.as_str() {
@@ -126,32 +126,35 @@ fn messages_carry_the_recorded_values() {
                 }
                 scans += 1;
             }
-            "/workpiece" | "/estimate" => {
+            "/workpiece" => {
                 let update = SceneUpdate::decode(&m.data[..]).unwrap();
-                let Some(model) = update.entities.first().and_then(|e| e.models.first()) else {
-                    continue;
-                };
-                let frame = &update.entities[0].frame_id;
-                let expected = if m.channel.topic == "/workpiece" {
-                    "O_real"
-                } else {
-                    "O_est"
-                };
+                let (entity, model) = (&update.entities[0], &update.entities[0].models[0]);
                 assert_eq!(
-                    (model.media_type.as_str(), frame.as_str()),
-                    ("model/stl", expected)
+                    (model.media_type.as_str(), entity.frame_id.as_str()),
+                    ("model/stl", "O_real")
                 );
                 // Binary STL: 84 header bytes, then 50 per triangle.
                 let n = model.data.len();
                 assert!(n > 84 && (n - 84).is_multiple_of(50), "{n} bytes of STL");
                 meshes += 1;
             }
+            "/estimate" => {
+                // The thesis's estimator has no covariance: the outline only, once.
+                let update = SceneUpdate::decode(&m.data[..]).unwrap();
+                let e = &update.entities[0];
+                assert_eq!(
+                    (e.frame_id.as_str(), e.lines[0].points.len()),
+                    ("O_est", 24)
+                );
+                outlines += 1;
+            }
             _ => {}
         }
     }
     assert_eq!(tfs, r.recording.time_s.len());
+    // Profiles at 20 Hz, samples at 100 Hz: every profile is on /scan.
     assert_eq!(scans, r.recording.icp.len());
-    assert_eq!(meshes, 2);
+    assert_eq!((meshes, outlines), (1, 1));
 }
 
 #[test]

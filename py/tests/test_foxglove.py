@@ -107,7 +107,15 @@ def test_every_channel_has_a_foxglove_or_our_own_protobuf_schema(recorded):
     n = len(result.time)
     assert [len(topics[t]) for t in ("/tf", "/metrics")] == [n, n]
     assert len(topics["/robot"]) == 1  # revolute joints: the skeleton once, moved by /tf
-    assert len(topics["/scan"]) == len(topics["/icp"]) == len(result.icp)
+    assert len(topics["/icp"]) == len(result.icp)
+    # /scan keeps a profile per sample period at most (the precision preset scans at 1 kHz).
+    kept, last = [], -math.inf
+    for r in result.icp:
+        if r["time_s"] >= last + 0.01 * (1 - 1e-9):
+            kept.append(r["time_s"])
+            last = r["time_s"]
+    assert len(result.icp) > 5 * len(kept) > 0
+    np.testing.assert_allclose([t * 1e-9 for t, _, _ in topics["/scan"]], kept, atol=1e-9)
     assert len(topics["/workpiece"]) == 1
 
 
@@ -174,8 +182,9 @@ def test_the_estimate_ellipsoid_matches_its_sigma(recorded):
     _, topics = recorded
     metrics = {t: m for t, _, m in topics["/metrics"]}
     ellipsoids = [(t, u) for t, _, u in topics["/estimate"] if u.entities[0].spheres]
-    meshes = [u for _, _, u in topics["/estimate"] if u.entities[0].models]
-    assert len(meshes) == 1 and meshes[0].entities[0].frame_id == "O_est"
+    outlines = [u.entities[0] for _, _, u in topics["/estimate"] if u.entities[0].lines]
+    assert len(outlines) == 1 and outlines[0].frame_id == "O_est"
+    assert len(outlines[0].lines[0].points) == 24  # the 12 edges of the workpiece's box
     assert len(ellipsoids) > len(topics["/metrics"]) // 2
     for t, update in ellipsoids:
         size = update.entities[0].spheres[0].size

@@ -6,7 +6,7 @@
 //! | `/tf` | `foxglove.FrameTransforms` | W, B, the links, E, O_real, O, O_est, K, T, S |
 //! | `/scan` | `foxglove.PointCloud` | a profile's valid points in S |
 //! | `/workpiece` | `foxglove.SceneUpdate` | the mesh, once, fixed in O_real |
-//! | `/estimate` | `foxglove.SceneUpdate` | the mesh fixed in O_est (once), the 3σ ellipsoid of K̂ |
+//! | `/estimate` | `foxglove.SceneUpdate` | the workpiece's box in O_est (once), the 3σ ellipsoid of K̂ |
 //! | `/robot` | `foxglove.SceneUpdate` | the link frames joined by a line; the URDF's visuals (once) |
 //! | `/metrics` | `metrics.Metrics` | the errors of §5.1.3, speeds, σ of the estimate, τ, q |
 //! | `/icp` | `icprun.IcpRun` | each registration |
@@ -229,6 +229,9 @@ pub struct FoxgloveRecorder {
     live: Option<Live>,
     /// The fixed frames of the scene (W→B, W→T, W→S), from `begin`.
     fixed: Option<[Isometry3<f64>; 3]>,
+    /// `/scan` keeps at most one profile per sample period (s), and when it kept the last.
+    scan_period: f64,
+    last_scan: f64,
     scratch: Scratch,
 }
 
@@ -250,6 +253,8 @@ impl FoxgloveRecorder {
             mcap: None,
             live: None,
             fixed: None,
+            scan_period: 0.0,
+            last_scan: f64::NEG_INFINITY,
             scratch: Scratch::default(),
         }
     }
@@ -263,9 +268,8 @@ impl FoxgloveRecorder {
     pub fn with_mcap(mut self, path: &Path) -> Result<Self> {
         let tmp = path.with_extension("mcap.tmp");
         let file = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
-        let options = McapWriteOptions::new()
-            .compression(Some(McapCompression::Zstd))
-            .compression_level(1);
+        // LZ4 (at its default level): zstd's smaller files cost the loop twice as much time.
+        let options = McapWriteOptions::new().compression(Some(McapCompression::Lz4));
         let writer = self
             .context
             .mcap_writer_with_options(options)
@@ -328,11 +332,10 @@ impl FoxgloveRecorder {
         if let Some(e) = file.failed {
             return Err(io_err(&tmp, e));
         }
+        // Flushed, not synced (like the run's other files): a recording is cheap to redo.
         file.inner
             .into_inner()
-            .map_err(|e| io_err(&tmp, e.error()))?
-            .sync_all()
-            .map_err(|e| io_err(&tmp, e))?;
+            .map_err(|e| io_err(&tmp, e.error()))?;
         std::fs::rename(&tmp, &path).map_err(|e| io_err(&path, e))?;
         Ok(Some(path))
     }
@@ -459,6 +462,40 @@ fn mesh_update(frame: &str, id: &str, stl: &Bytes, rgba: Color) -> SceneUpdate {
     }
 }
 
+/// The edges of the box `(lo, hi)` fixed in `frame` (the estimated workpiece: its mesh's
+/// bounding box, drawn where the estimate puts it; a second copy of the mesh would cost
+/// more to record than the whole run's samples).
+fn outline_update(frame: &str, (lo, hi): &(Point3<f64>, Point3<f64>)) -> SceneUpdate {
+    let corner = |k: usize| {
+        let pick = |bit: usize, a: f64, b: f64| if k & bit == 0 { a } else { b };
+        point(&Point3::new(
+            pick(1, lo.x, hi.x),
+            pick(2, lo.y, hi.y),
+            pick(4, lo.z, hi.z),
+        ))
+    };
+    // The 12 edges: corner pairs that differ in one coordinate.
+    let points = (0..8)
+        .flat_map(|a| [1, 2, 4].map(|bit| (a, a | bit)))
+        .filter(|(a, b)| a != b)
+        .flat_map(|(a, b)| [corner(a), corner(b)])
+        .collect();
+    let mut e = entity(0.0, frame, "workpiece_estimated", true);
+    e.lines.push(LinePrimitive {
+        r#type: foxglove::messages::line_primitive::Type::LineList as i32,
+        pose: Some(pose(&Isometry3::identity())),
+        thickness: 2.0,
+        scale_invariant: true,
+        points,
+        color: Some(color(0.2, 0.5, 1.0, 1.0)),
+        ..Default::default()
+    });
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![e],
+    }
+}
+
 /// The covariance of the contact point K (in O) from the pose covariance Σ (translation,
 /// rotation, in O): K moves by δt − \[k\]× δθ under a small pose change.
 pub fn contact_covariance(covariance: &Matrix6<f64>, k: &Vector3<f64>) -> Matrix3<f64> {
@@ -516,6 +553,9 @@ impl Recorder for FoxgloveRecorder {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
         let setup = &scene.setup;
         self.fixed = Some([setup.iso_w_b, setup.iso_w_t, scene.iso_w_s]);
+        let run = &scene.scenario.run;
+        self.scan_period = run.controller_dt * run.record_every as f64;
+        self.last_scan = f64::NEG_INFINITY;
         // The bodies by the names of their URDF links.
         let frames = scene.nominal.frames();
         let links: Vec<String> = (0..scene.nominal.nq())
@@ -540,20 +580,22 @@ impl Recorder for FoxgloveRecorder {
             .map_err(|e| io_err(Path::new("workpiece"), e))?;
         let stl = Bytes::from(stl);
         let real = mesh_update("O_real", "workpiece", &stl, color(0.7, 0.72, 0.78, 1.0));
-        let estimated = mesh_update(
-            "O_est",
-            "workpiece_estimated",
-            &stl,
-            color(0.2, 0.5, 1.0, 0.35),
-        );
         self.latch(&self.channels.workpiece.clone(), real, 0.0);
-        self.latch(&self.channels.estimate.clone(), estimated, 0.0);
+        let outline = outline_update("O_est", &scene.mesh.bounding_box());
+        self.latch(&self.channels.estimate.clone(), outline, 0.0);
         self.visuals(scene, &links);
         Ok(())
     }
 
     fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
         let t = record.time_s;
+        self.icp(record);
+        // A viewer needs no more profiles than samples (a profile per ms would be 30 times
+        // the rest of the recording); every registration is on `/icp`.
+        if t < self.last_scan + self.scan_period * (1.0 - 1e-9) {
+            return Ok(());
+        }
+        self.last_scan = t;
         let mut data = std::mem::take(&mut self.scratch.scan);
         data.clear();
         for p in profile.valid_points() {
@@ -577,19 +619,6 @@ impl Recorder for FoxgloveRecorder {
         self.channels.scan.log_with_time(&cloud, nanos(t));
         // Back to a buffer for the next profile (no copy: the sinks kept none of it).
         self.scratch.scan = cloud.data.try_into_mut().unwrap_or_default();
-        self.channels.icp.log_with_time(
-            &IcpRun {
-                timestamp: stamp(t),
-                points: record.points as u64,
-                iterations: record.iterations as u64,
-                rms_m: record.rms_m,
-                status: record.status.name(),
-                latency_us: record.latency_us,
-                accepted: record.accepted,
-                event: record.event.map_or("", |e| e.name()),
-            },
-            nanos(t),
-        );
         Ok(())
     }
 
@@ -669,6 +698,23 @@ const FIXED_FRAMES: [(&str, &str); 8] = [
 ];
 
 impl FoxgloveRecorder {
+    /// `/icp`: one registration.
+    fn icp(&self, record: &IcpRecord) {
+        self.channels.icp.log_with_time(
+            &IcpRun {
+                timestamp: stamp(record.time_s),
+                points: record.points as u64,
+                iterations: record.iterations as u64,
+                rms_m: record.rms_m,
+                status: record.status.name(),
+                latency_us: record.latency_us,
+                accepted: record.accepted,
+                event: record.event.map_or("", |e| e.name()),
+            },
+            nanos(record.time_s),
+        );
+    }
+
     /// `/robot`, once: the URDF's visuals fixed in the link frames (if it has any); what
     /// cannot be drawn is a warning on `/events`.
     fn visuals(&mut self, scene: &Scene, links: &[String]) {
