@@ -4,17 +4,17 @@
 //! | topic | schema | what |
 //! |---|---|---|
 //! | `/tf` | `foxglove.FrameTransforms` | W, B, the links, E, O_real, O, O_est, K, T, S |
-//! | `/scan` | `foxglove.PointCloud` | a profile's valid points in S |
+//! | `/scan` | `foxglove.PointCloud` | the profiles' valid points in S, at most one per sample |
 //! | `/workpiece` | `foxglove.SceneUpdate` | the mesh, once, fixed in O_real |
 //! | `/estimate` | `foxglove.SceneUpdate` | the workpiece's box in O_est (once), the 3σ ellipsoid of K̂ |
 //! | `/robot` | `foxglove.SceneUpdate` | the link frames joined by a line; the URDF's visuals (once) |
 //! | `/metrics` | `metrics.Metrics` | the errors of §5.1.3, speeds, σ of the estimate, τ, q |
-//! | `/icp` | `icprun.IcpRun` | each registration |
+//! | `/icp` | `icprun.IcpRun` | every registration |
 //! | `/events` | `foxglove.Log` | faults and the estimator's lock-on, losses, slips |
 //!
-//! A live client that subscribes after the start gets the once-only messages (the meshes)
-//! when it subscribes. The MCAP file is written under a temporary name and renamed when
-//! finished; a failed run still finishes it, so it stays readable.
+//! A live client that subscribes after the start gets the once-only messages (the meshes,
+//! the box, the skeleton) when it subscribes. The MCAP file is written under a temporary
+//! name and renamed when finished; a failed run still finishes it, so it stays readable.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -27,7 +27,7 @@ use foxglove::messages::{
     Color, Duration, FrameTransform, FrameTransforms, KeyValuePair, LinePrimitive, Log,
     ModelPrimitive, PackedElementField, Point3 as FgPoint3, PointCloud, Pose, Quaternion,
     SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3 as FgVector3,
-    log::Level, packed_element_field::NumericType,
+    line_primitive::Type as LineType, log::Level, packed_element_field::NumericType,
 };
 use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
@@ -462,6 +462,20 @@ fn mesh_update(frame: &str, id: &str, stl: &Bytes, rgba: Color) -> SceneUpdate {
     }
 }
 
+/// Lines through `points` in their entity's frame, `width` = (thickness, in pixels rather
+/// than metres).
+fn line(kind: LineType, points: Vec<FgPoint3>, width: (f64, bool), rgba: Color) -> LinePrimitive {
+    LinePrimitive {
+        r#type: kind as i32,
+        pose: Some(pose(&Isometry3::identity())),
+        thickness: width.0,
+        scale_invariant: width.1,
+        points,
+        color: Some(rgba),
+        ..Default::default()
+    }
+}
+
 /// The edges of the box `(lo, hi)` fixed in `frame` (the estimated workpiece: its mesh's
 /// bounding box, drawn where the estimate puts it; a second copy of the mesh would cost
 /// more to record than the whole run's samples).
@@ -481,15 +495,9 @@ fn outline_update(frame: &str, (lo, hi): &(Point3<f64>, Point3<f64>)) -> SceneUp
         .flat_map(|(a, b)| [corner(a), corner(b)])
         .collect();
     let mut e = entity(0.0, frame, "workpiece_estimated", true);
-    e.lines.push(LinePrimitive {
-        r#type: foxglove::messages::line_primitive::Type::LineList as i32,
-        pose: Some(pose(&Isometry3::identity())),
-        thickness: 2.0,
-        scale_invariant: true,
-        points,
-        color: Some(color(0.2, 0.5, 1.0, 1.0)),
-        ..Default::default()
-    });
+    let blue = color(0.2, 0.5, 1.0, 1.0);
+    e.lines
+        .push(line(LineType::LineList, points, (2.0, true), blue));
     SceneUpdate {
         deletions: Vec::new(),
         entities: vec![e],
@@ -648,7 +656,7 @@ impl Recorder for FoxgloveRecorder {
         }
         self.channels.tf.log_with_time(&self.scratch.tf, ns);
         self.robot(s, ns);
-        let sigma = self.ellipsoid(s, ns);
+        let sigma = self.uncertainty(s, ns);
         let m = &mut self.scratch.metrics;
         let e = &s.errors;
         let estimation = if s.estimating {
@@ -748,19 +756,13 @@ impl FoxgloveRecorder {
     /// line strip in B, every sample.
     fn skeleton(&mut self, scene: &Scene, links: &[String]) {
         let real = &scene.real;
-        let line = |points: Vec<FgPoint3>| LinePrimitive {
-            r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
-            pose: Some(pose(&Isometry3::identity())),
-            thickness: 0.06,
-            scale_invariant: false,
-            points,
-            color: Some(color(1.0, 0.45, 0.1, 1.0)),
-            ..Default::default()
-        };
+        let orange = color(1.0, 0.45, 0.1, 1.0);
+        let strip = |points| line(LineType::LineStrip, points, (0.06, false), orange);
         let revolute = real.joints().iter().all(|j| j.kind == JointType::Revolute);
         if !revolute {
             let mut e = entity(0.0, "B", "robot", false);
-            e.lines.push(line(vec![FgPoint3::default(); real.nq() + 2]));
+            e.lines
+                .push(strip(vec![FgPoint3::default(); real.nq() + 2]));
             self.scratch.robot.entities = vec![e];
             return;
         }
@@ -777,7 +779,7 @@ impl FoxgloveRecorder {
             .map(|(k, (frame, to))| {
                 let mut e = entity(0.0, frame, &format!("robot/{k}"), true);
                 e.lines
-                    .push(line(vec![FgPoint3::default(), point(&to.into())]));
+                    .push(strip(vec![FgPoint3::default(), point(&to.into())]));
                 e
             })
             .collect();
@@ -814,7 +816,7 @@ impl FoxgloveRecorder {
     /// `/estimate`: the 3σ ellipsoid of the estimated contact point K̂ (in O_est, magnified
     /// [`ELLIPSOID_MAGNIFICATION`] times), where the estimator has a covariance. Returns 1σ
     /// along the worst axis (mm, deg; NaN without a covariance).
-    fn ellipsoid(&mut self, s: &Sample<'_>, ns: u64) -> (f64, f64) {
+    fn uncertainty(&mut self, s: &Sample<'_>, ns: u64) -> (f64, f64) {
         let Some(cov) = s.covariance.filter(|c| c.iter().all(|v| v.is_finite())) else {
             return (f64::NAN, f64::NAN);
         };

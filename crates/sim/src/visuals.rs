@@ -91,6 +91,11 @@ pub fn robot_visuals(
         for (k, visual) in link.visual.iter().enumerate() {
             let what = format!("visual {k} of link `{}`", link.name);
             let o = &visual.origin;
+            if o.xyz.iter().chain(o.rpy.iter()).any(|v| !v.is_finite()) {
+                out.warnings
+                    .push(format!("{what}: its origin is not finite; not drawn"));
+                continue;
+            }
             let origin = Isometry3::from_parts(
                 Translation3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
                 UnitQuaternion::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]),
