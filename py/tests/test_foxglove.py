@@ -256,7 +256,10 @@ class Client:
                 assert ws.subprotocol == "foxglove.sdk.v1"
                 channels = {}
                 while len(channels) < 8:
-                    op = json.loads(ws.recv(timeout=10))
+                    frame = ws.recv(timeout=10)
+                    if isinstance(frame, bytes):
+                        continue  # a Time broadcast of a run already going
+                    op = json.loads(frame)
                     if op["op"] == "advertise":
                         channels.update({c["id"]: c for c in op["channels"]})
                 subs = {}

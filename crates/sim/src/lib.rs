@@ -9,6 +9,7 @@ mod error;
 mod estimator;
 mod estimator_study;
 mod faults;
+mod foxglove_msgs;
 mod foxglove_out;
 mod metrics;
 mod placement;
@@ -38,9 +39,8 @@ pub use faults::{
     FaultsConfig, LossReport, OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig,
     SlipReport, TimingConfig,
 };
-pub use foxglove_out::{
-    ELLIPSOID_MAGNIFICATION, FoxgloveRecorder, LiveOptions, contact_covariance, ellipsoid,
-};
+pub use foxglove_msgs::{contact_covariance, ellipsoid};
+pub use foxglove_out::{ELLIPSOID_MAGNIFICATION, FoxgloveRecorder, LiveOptions};
 pub use metrics::{Errors, Frames, Metrics, frame_error};
 pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};

@@ -15,7 +15,7 @@ use foxglove::messages::{
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use scanservo_kinematics::Model;
 
-use crate::foxglove_out::{entity, pose};
+use crate::foxglove_msgs::{entity, pose};
 
 /// What a URDF's visuals give: an entity per drawn link, and what could not be drawn.
 #[derive(Debug, Default)]
