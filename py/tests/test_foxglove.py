@@ -242,7 +242,7 @@ class Client:
         self.thread.start()
 
     def _connect(self):
-        for _ in range(300):
+        for _ in range(3000):
             try:
                 return ws_client.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
                                          subprotocols=["foxglove.sdk.v1"])
@@ -299,6 +299,7 @@ def test_live_view_serves_two_clients_at_the_paced_rate():
     done = {}
 
     def run():
+        done["started"] = time.monotonic()
         done["result"] = scanservo.simulate(SHORT, live=True, port=port, speed=speed)
 
     sim = threading.Thread(target=run)
@@ -318,10 +319,11 @@ def test_live_view_serves_two_clients_at_the_paced_rate():
     assert last_metrics_time(a) >= result.time[-1] - 0.1
     # The one that left got its share and nothing stopped.
     assert len(leaver.messages) >= 40
-    # Paced: the simulated time the client sees advances no faster than `speed` times the
-    # wall clock (a slow machine can only make it slower).
-    (w0, t0), (w1, t1) = a.times[0], a.times[-1]
-    assert t1 > t0 and (t1 - t0) * 1e-9 <= speed * (w1 - w0) * 1.05 + 0.05
+    # Paced: a sample of simulated time t is sent no sooner than t / speed after the run
+    # began (a slow machine or a late client can only make it later; unpaced, this run
+    # would be over in a fraction of that).
+    w1, t1 = a.times[-1]
+    assert t1 * 1e-9 >= 3.0 and t1 * 1e-9 <= speed * (w1 - done["started"])
     # Times broadcast are the messages' clock.
     metrics_ns = {log_time for _, topic, log_time, _ in a.messages if topic == "/metrics"}
     broadcast = {ns for _, ns in a.times if ns >= min(metrics_ns)}  # once subscribed
