@@ -403,7 +403,8 @@ fn main() -> anyhow::Result<()> {
                 );
             }
             let started = Instant::now();
-            let recorder = (live || !no_mcap).then_some(&mut foxglove as &mut dyn Recorder);
+            let recording = foxglove.has_sinks();
+            let recorder = recording.then_some(&mut foxglove as &mut dyn Recorder);
             let result = simulate_with(&scene, recorder, |f| {
                 if !quiet {
                     let elapsed = started.elapsed().as_secs_f64();

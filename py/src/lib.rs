@@ -666,14 +666,14 @@ fn simulate_native<'py>(
                 .with_mcap(p)
                 .map_err(|e| PyOSError::new_err(e.to_string()))?;
         }
-        if let Some((host, port, speed)) = live.clone() {
+        if let Some((host, port, speed)) = live {
             let options = sim::LiveOptions { host, port, speed };
             rec = rec.with_live(&options).map_err(|e| match e {
                 sim::SimError::Config(_) => value_err(e),
                 _ => PyOSError::new_err(e.to_string()),
             })?;
         }
-        let recording = mcap.is_some() || live.is_some();
+        let recording = rec.has_sinks();
         let mut last = 0.0;
         let recorder = recording.then_some(&mut rec as &mut dyn sim::Recorder);
         Ok(sim::simulate_with(&scene, recorder, |f| {

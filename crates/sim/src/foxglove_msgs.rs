@@ -123,8 +123,16 @@ pub(crate) fn entity(t: f64, frame: &str, id: &str, frame_locked: bool) -> Scene
     }
 }
 
+/// A scene update that adds `entities` (and deletes nothing).
+pub(crate) fn scene_update(entities: Vec<SceneEntity>) -> SceneUpdate {
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities,
+    }
+}
+
 /// The workpiece mesh (binary STL) fixed in `frame`.
-pub(crate) fn mesh_update(frame: &str, id: &str, stl: &Bytes, rgba: Color) -> SceneUpdate {
+pub(crate) fn mesh_update(frame: &str, id: &str, stl: Bytes, rgba: Color) -> SceneUpdate {
     let mut e = entity(0.0, frame, id, true);
     e.models.push(ModelPrimitive {
         pose: Some(pose(&Isometry3::identity())),
@@ -137,12 +145,9 @@ pub(crate) fn mesh_update(frame: &str, id: &str, stl: &Bytes, rgba: Color) -> Sc
         override_color: true,
         url: String::new(),
         media_type: "model/stl".into(),
-        data: stl.clone(),
+        data: stl,
     });
-    SceneUpdate {
-        deletions: Vec::new(),
-        entities: vec![e],
-    }
+    scene_update(vec![e])
 }
 
 /// Lines through `points` in their entity's frame, `width` = (thickness, in pixels rather
@@ -186,10 +191,7 @@ pub(crate) fn outline_update(frame: &str, (lo, hi): &(Point3<f64>, Point3<f64>))
     let blue = color(0.2, 0.5, 1.0, 1.0);
     e.lines
         .push(line(LineType::LineList, points, (2.0, true), blue));
-    SceneUpdate {
-        deletions: Vec::new(),
-        entities: vec![e],
-    }
+    scene_update(vec![e])
 }
 
 /// The covariance of the contact point K (in O) from the pose covariance Σ (translation,

@@ -16,13 +16,14 @@
 //! the box, the skeleton) when it subscribes. The MCAP file is written under a temporary
 //! name and renamed when finished; a failed run still finishes it, so it stays readable.
 
+use std::fmt::Write as _;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use foxglove::bytes::{Bytes, BytesMut};
+use foxglove::bytes::Bytes;
 use foxglove::messages::{
     FrameTransforms, KeyValuePair, Log, PackedElementField, Point3 as FgPoint3, PointCloud,
     SceneUpdate, SpherePrimitive, TextPrimitive, line_primitive::Type as LineType, log::Level,
@@ -38,6 +39,11 @@ use scanservo_scanner::Profile;
 use crate::error::{Result, SimError};
 use crate::estimator::IcpRecord;
 use crate::faults::Event;
+use crate::foxglove_msgs::{
+    IcpRun, Metrics, color, contact_covariance, ellipsoid, entity, frame_transform, line, log,
+    log_entry, mesh_update, nanos, outline_update, point, pose, quaternion, scene_update, stamp,
+    vector, worst_sigma,
+};
 use crate::recorder::{Recorder, Sample};
 use crate::sim::Scene;
 use crate::visuals::{Visuals, robot_visuals, ros_package_path};
@@ -71,12 +77,6 @@ impl Default for LiveOptions {
         }
     }
 }
-
-use crate::foxglove_msgs::{
-    IcpRun, Metrics, color, contact_covariance, ellipsoid, entity, frame_transform, line, log,
-    log_entry, mesh_update, nanos, outline_update, point, pose, quaternion, stamp, vector,
-    worst_sigma,
-};
 
 /// The channels of a run, on a context of their own (runs in parallel do not mix).
 struct Channels {
@@ -176,7 +176,7 @@ struct Scratch {
     robot: SceneUpdate,
     ellipsoid: SceneUpdate,
     metrics: Metrics,
-    scan: BytesMut,
+    scan: PointCloud,
 }
 
 /// Records a run for Foxglove: to an MCAP file ([`FoxgloveRecorder::mcap`]), to a live
@@ -270,6 +270,11 @@ impl FoxgloveRecorder {
         Ok(self)
     }
 
+    /// Whether anything receives the recording (an MCAP file, a live view).
+    pub fn has_sinks(&self) -> bool {
+        self.mcap.is_some() || self.live.is_some()
+    }
+
     /// The port the live view listens on (None without one).
     pub fn live_port(&self) -> Option<u16> {
         self.live.as_ref().map(|l| l.server.port())
@@ -303,6 +308,9 @@ impl FoxgloveRecorder {
     /// Sends a once-only message now and to each live client that subscribes later.
     fn latch(&self, channel: &Arc<Channel<SceneUpdate>>, message: SceneUpdate, t: f64) {
         channel.log_with_time(&message, nanos(t));
+        if self.live.is_none() {
+            return; // no one can subscribe later
+        }
         if let Ok(mut latched) = self.latched.0.lock() {
             latched.push((channel.clone(), message));
         }
@@ -358,16 +366,28 @@ impl Recorder for FoxgloveRecorder {
         }
         tf.extend(links.iter().map(|name| frame_transform("B", name)));
         self.skeleton(scene, &links);
+        let field = |name: &str, offset: u32| PackedElementField {
+            name: name.into(),
+            offset,
+            r#type: NumericType::Float32 as i32,
+        };
+        self.scratch.scan = PointCloud {
+            frame_id: "S".into(),
+            pose: Some(pose(&Isometry3::identity())),
+            point_stride: 12,
+            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            ..Default::default()
+        };
         let mut stl = Vec::new();
         scene
             .mesh
             .write_stl(&mut stl, 1.0)
             .map_err(|e| io_err(Path::new("workpiece"), e))?;
-        let stl = Bytes::from(stl);
-        let real = mesh_update("O_real", "workpiece", &stl, color(0.7, 0.72, 0.78, 1.0));
-        self.latch(&self.channels.workpiece.clone(), real, 0.0);
+        let grey = color(0.7, 0.72, 0.78, 1.0);
+        let real = mesh_update("O_real", "workpiece", Bytes::from(stl), grey);
+        self.latch(&self.channels.workpiece, real, 0.0);
         let outline = outline_update("O_est", &scene.mesh.bounding_box());
-        self.latch(&self.channels.estimate.clone(), outline, 0.0);
+        self.latch(&self.channels.estimate, outline, 0.0);
         self.visuals(scene, &links);
         Ok(())
     }
@@ -381,29 +401,20 @@ impl Recorder for FoxgloveRecorder {
             return Ok(());
         }
         self.last_scan = t;
-        let mut data = std::mem::take(&mut self.scratch.scan);
+        let cloud = &mut self.scratch.scan;
+        // The last profile's buffer, back (no copy: the sinks kept none of it).
+        let mut data = std::mem::take(&mut cloud.data)
+            .try_into_mut()
+            .unwrap_or_default();
         data.clear();
         for p in profile.valid_points() {
             for c in [p.x, p.y, p.z] {
                 data.extend_from_slice(&(c as f32).to_le_bytes());
             }
         }
-        let field = |name: &str, offset: u32| PackedElementField {
-            name: name.into(),
-            offset,
-            r#type: NumericType::Float32 as i32,
-        };
-        let cloud = PointCloud {
-            timestamp: Some(stamp(t)),
-            frame_id: "S".into(),
-            pose: Some(pose(&Isometry3::identity())),
-            point_stride: 12,
-            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
-            data: data.freeze(),
-        };
-        self.channels.scan.log_with_time(&cloud, nanos(t));
-        // Back to a buffer for the next profile (no copy: the sinks kept none of it).
-        self.scratch.scan = cloud.data.try_into_mut().unwrap_or_default();
+        cloud.timestamp = Some(stamp(t));
+        cloud.data = data.freeze();
+        self.channels.scan.log_with_time(cloud, nanos(t));
         Ok(())
     }
 
@@ -519,11 +530,8 @@ impl FoxgloveRecorder {
             self.channels.events.log_with_time(&entry, 0);
         }
         if !visuals.entities.is_empty() {
-            let update = SceneUpdate {
-                deletions: Vec::new(),
-                entities: visuals.entities,
-            };
-            self.latch(&self.channels.robot.clone(), update, 0.0);
+            let update = scene_update(visuals.entities);
+            self.latch(&self.channels.robot, update, 0.0);
         }
     }
 
@@ -560,11 +568,7 @@ impl FoxgloveRecorder {
                 e
             })
             .collect();
-        let update = SceneUpdate {
-            deletions: Vec::new(),
-            entities,
-        };
-        self.latch(&self.channels.robot.clone(), update, 0.0);
+        self.latch(&self.channels.robot, scene_update(entities), 0.0);
     }
 
     /// `/robot` every sample, for a chain with a prismatic joint (see `skeleton`).
@@ -633,7 +637,6 @@ impl FoxgloveRecorder {
         let text = &mut e.texts[0];
         text.pose = Some(pose(&Isometry3::translation(k.x, k.y, k.z + 0.01)));
         text.text.clear();
-        use std::fmt::Write as _;
         let _ = write!(
             text.text,
             "K̂ 3σ ×{ELLIPSOID_MAGNIFICATION}: {:.1} µm",
@@ -648,25 +651,17 @@ impl FoxgloveRecorder {
 mod tests {
     use super::*;
 
-    /// The SDK logs a failed write and goes on; `Checked` keeps it for `finish`.
+    /// The SDK logs a failed write and goes on; `Checked` keeps the first failure for
+    /// `finish`, also when later writes succeed.
     #[cfg(target_os = "linux")]
     #[test]
     fn a_failed_write_is_remembered() {
+        use std::io::Write;
         let full = File::options().write(true).open("/dev/full").unwrap();
-        let context = Context::new();
-        let writer = context
-            .mcap_writer_with_options(McapWriteOptions::new().compression(None))
-            .create(Checked::new(full));
-        let Ok(writer) = writer else {
-            return; // the header's write already failed: reported at once
-        };
-        let channel: Channel<Log> = context.channel_builder("/log").build();
-        for k in 0..2000 {
-            channel.log(&log(k as f64, Level::Info, "x".repeat(1000)));
-        }
-        // Either closing fails, or the failure was kept; never a quiet success.
-        if let Ok(file) = writer.close() {
-            assert!(file.failed.is_some());
-        }
+        let mut file = Checked::new(full);
+        assert!(file.write_all(&[0; 1 << 16]).is_err());
+        assert!(file.write_all(&[0; 16]).is_ok()); // into the buffer: no error now
+        let kept = file.failed.as_ref().map(std::io::Error::kind);
+        assert_eq!(kept, Some(std::io::ErrorKind::StorageFull));
     }
 }

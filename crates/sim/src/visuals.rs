@@ -71,7 +71,10 @@ pub fn robot_visuals(
             return out;
         }
     };
-    let urdf_dir = urdf_path.parent().unwrap_or(Path::new("."));
+    let paths = MeshPaths {
+        urdf_dir: urdf_path.parent().unwrap_or(Path::new(".")),
+        package_paths,
+    };
     for link in &robot.links {
         let Some(frame) = model.frames().iter().find(|f| f.name == link.name) else {
             continue; // not part of the serial chain
@@ -102,10 +105,6 @@ pub fn robot_visuals(
             );
             let color = material_color(&robot, visual.material.as_ref());
             let at = placement * origin;
-            let paths = MeshPaths {
-                urdf_dir,
-                package_paths,
-            };
             match add_geometry(&mut e, &visual.geometry, &at, color, &paths) {
                 Ok(Drawn::Yes) => {}
                 Ok(Drawn::FromUrl(file)) => out.missing.push(file),
