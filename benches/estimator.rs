@@ -51,9 +51,10 @@ fn per_profile(c: &mut Criterion) {
             profile,
             iso_o_s: iso_w_o.inverse() * scene.iso_w_s,
             nominal: &fk,
+            joint_torques: &[0.0; 7],
         };
         let record = estimator.measure(&m).unwrap();
-        estimator.tick(time, &fk);
+        estimator.tick(time, &fk, &[0.0; 7]);
         record.status
     };
     let fresh = |step: &mut dyn FnMut(&mut CalibratingEstimator<'_>, usize) -> _| {

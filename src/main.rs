@@ -251,11 +251,12 @@ fn print_faults(f: &scanservo::sim::FaultReport) {
     for slip in &f.slips {
         match slip.detection_delay_s {
             Some(d) => println!(
-                "  slip at {:.3} s ({:.2} mm, {:.2} deg): detected after {:.0} ms",
+                "  slip at {:.3} s ({:.2} mm, {:.2} deg): detected after {:.0} ms ({:.0} ms after the first profile since)",
                 slip.at_s,
                 slip.translation_mm,
                 slip.rotation_deg,
-                d * 1e3
+                d * 1e3,
+                slip.delay_since_first_profile_s.unwrap_or(d) * 1e3
             ),
             None => println!(
                 "  slip at {:.3} s ({:.2} mm, {:.2} deg): not detected",

@@ -106,6 +106,32 @@ fn a_later_run_starts_from_the_calibration() {
         err.contains("estimator.start_from") && err.contains("error twists"),
         "{err}"
     );
+    // Compliances the scenario does not identify (and an information matrix to match).
+    let mut compliant = calibration.clone();
+    compliant.compliance = vec![1e-6; 7];
+    for row in &mut compliant.information {
+        row.extend([0.0; 7]);
+    }
+    for j in 0..7 {
+        let mut row = vec![0.0; 55];
+        row[48 + j] = 1e10;
+        compliant.information.push(row);
+    }
+    std::fs::write(&path, serde_json::to_string(&compliant).unwrap()).unwrap();
+    let err = Scene::new(&later)
+        .err()
+        .expect("7 compliances for 0")
+        .to_string();
+    assert!(
+        err.contains("joint compliances") && err.contains("compliance_prior"),
+        "{err}"
+    );
+    // A scenario that identifies them starts from them.
+    let identifying = format!("{short}\n{start}[estimator.calibration]\ncompliance_prior = 1e-5\n");
+    let scene = Scene::new(&Scenario::from_toml(&identifying, "precision").unwrap()).unwrap();
+    let started = CalibratingEstimator::new(&scene).calibration();
+    assert_eq!(started.compliance, compliant.compliance);
+    assert_eq!(started.information, compliant.information);
     std::fs::remove_file(&path).unwrap();
     let err = Scene::new(&later).err().expect("no file").to_string();
     assert!(err.contains("estimator.start_from"), "{err}");
@@ -175,8 +201,8 @@ fn the_estimate_carries_the_predictions_covariance() {
         fn measure(&mut self, m: &ProfileMeasurement<'_>) -> scanservo::sim::Result<IcpRecord> {
             self.inner.measure(m)
         }
-        fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
-            let e = self.inner.tick(time, nominal);
+        fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: &[f64]) -> Estimate {
+            let e = self.inner.tick(time, nominal, torques);
             self.seen.push((time, e.covariance));
             e
         }

@@ -35,8 +35,8 @@ impl Estimator for Sabotage<'_> {
         }
         self.inner.measure(&m)
     }
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
-        let mut e = self.inner.tick(time, nominal);
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: &[f64]) -> Estimate {
+        let mut e = self.inner.tick(time, nominal, torques);
         if time >= self.from {
             match self.kind {
                 Kind::NanPoints => {}

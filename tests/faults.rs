@@ -29,8 +29,15 @@ fn realistic_keeps_0_1_mm_and_deg_outside_the_slip_which_is_detected_within_0_1_
         f.max_total_error_deg_outside_slips
     );
     assert_eq!(f.slips.len(), 1);
-    let delay = f.slips[0].detection_delay_s.expect("the slip is detected");
+    let slip = &f.slips[0];
+    let delay = slip.detection_delay_s.expect("the slip is detected");
     assert!(delay <= 0.1, "detected after {delay} s");
+    // The first profile after the slip comes within a profile period plus the capture
+    // jitter, unless a dropout hides the slip; detection counts from it.
+    let first = slip.first_profile_s.expect("a profile after the slip");
+    assert!(first >= slip.at_s && first <= slip.detected_s.unwrap());
+    let since = slip.delay_since_first_profile_s.unwrap();
+    assert!((delay - since - (first - slip.at_s)).abs() < 1e-12);
     // Every fault of the cell happened.
     assert!(f.spurious_points > 0 && f.bursts > 0 && f.partial_profiles > 0);
     assert!(f.dropped_profiles > 0 && f.masked_points > 0 && f.max_jitter_s > 0.0);
@@ -86,6 +93,30 @@ fn a_200_ms_dropout_alone_is_bridged_by_the_prediction_and_relocks_at_once() {
         r.summary.max_total_error_mm,
         clean.summary.max_total_error_mm
     );
+}
+
+/// A slip inside a dropout can only be seen once profiles come back: its detection delay
+/// counts from there (seed 7 of `realistic` with elastic joints met it by chance).
+#[test]
+fn a_slip_hidden_by_a_dropout_is_detected_from_the_first_profile_back() {
+    let r = run(&precision_with(
+        "[faults.dropouts]\nwindows = [[10.0, 10.15]]\n\
+         [[faults.slips]]\nat = 10.05\ntranslation = [0.0, 0.0, -5e-4]\n",
+    ));
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let slip = &r.summary.faults.slips[0];
+    let first = slip.first_profile_s.expect("profiles after the slip");
+    assert!(
+        (10.15..10.152).contains(&first),
+        "first profile back at {first} s"
+    );
+    let since = slip.delay_since_first_profile_s.expect("detected");
+    assert!(
+        since <= 0.1,
+        "detected {since} s after the first profile back"
+    );
+    let delay = slip.detection_delay_s.unwrap();
+    assert!((delay - since - (first - 10.05)).abs() < 1e-9);
 }
 
 /// A short course of 5 mm with a profile every 5 ms, for many runs.

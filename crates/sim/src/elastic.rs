@@ -196,6 +196,8 @@ pub struct ElasticJoints {
     identified: Option<Vec<f64>>,
     readings_q: Vec<f64>,
     readings_v: Vec<f64>,
+    /// The joint torque sensors' readings τ_J.
+    readings_tau: Vec<f64>,
     /// RK4 scratch: the stage state [q, q̇, θ, θ̇], the four slopes, the link torques.
     stage: Vec<f64>,
     slopes: [Vec<f64>; 4],
@@ -251,6 +253,7 @@ impl ElasticJoints {
             identified,
             readings_q: vec![0.0; n],
             readings_v: vec![0.0; n],
+            readings_tau: vec![0.0; n],
             stage: vec![0.0; 4 * n],
             slopes: std::array::from_fn(|_| vec![0.0; 4 * n]),
             tau_links: vec![0.0; n],
@@ -269,14 +272,21 @@ impl ElasticJoints {
         &self.readings_v
     }
 
-    /// The readings of the links at (q, q̇): the motor side, less the deflection the torque
-    /// sensors measure through the identified stiffness when compensating.
+    /// The joint torque sensors' readings: the transmissions' torques τ_J.
+    pub fn tau(&self) -> &[f64] {
+        &self.readings_tau
+    }
+
+    /// The readings of the links at (q, q̇): the torque sensors', and the motor side, less
+    /// the deflection the torque sensors measure through the identified stiffness when
+    /// compensating.
     pub fn read(&mut self, q: &[f64], v: &[f64]) {
         for i in 0..q.len() {
             let (theta, omega) = (self.theta[i], self.omega[i]);
+            let tau_j = self.joint_torque(i, q[i], v[i], theta, omega);
+            self.readings_tau[i] = tau_j;
             (self.readings_q[i], self.readings_v[i]) = match &self.identified {
                 Some(k_hat) => {
-                    let tau_j = self.joint_torque(i, q[i], v[i], theta, omega);
                     let spring_rate = self.stiffness[i] * (omega - v[i]);
                     (theta - tau_j / k_hat[i], omega - spring_rate / k_hat[i])
                 }

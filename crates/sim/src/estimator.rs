@@ -35,6 +35,9 @@ pub struct ProfileMeasurement<'a> {
     /// (body poses in the robot base B), for estimators that model the correction as a
     /// function of the configuration.
     pub nominal: &'a Kinematics<'a>,
+    /// The joint torque readings then (N m or N; the torque sensors', with rigid joints the
+    /// torques commanded), for estimators that model the joints' compliance.
+    pub joint_torques: &'a [f64],
 }
 
 impl ProfileMeasurement<'_> {
@@ -89,8 +92,9 @@ pub trait Estimator {
     /// A profile was taken: register it (or queue it) and say how that went.
     fn measure(&mut self, measurement: &ProfileMeasurement<'_>) -> Result<IcpRecord>;
     /// One controller period starting at `time` (after any `measure` of the same time), with
-    /// the nominal forward kinematics of the joint readings now: the correction to use now.
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
+    /// the nominal forward kinematics of the joint readings now and the joint torque
+    /// readings (as [`ProfileMeasurement::joint_torques`]): the correction to use now.
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate;
     /// The model the controller should use (kinematics and dynamics) with
     /// [`Estimate::residual`], once the estimator has one (a calibrating estimator's: the
     /// nominal model with the identified errors): its Jacobian and J̇ q̇ then include how
@@ -159,7 +163,7 @@ pub trait Output<U> {
     /// A registration's update is due (called in capture order).
     fn apply(&mut self, update: &U);
     /// As [`Estimator::tick`], with the updates due by `time` applied.
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate;
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate;
     /// As [`Estimator::calibrated_model`].
     fn calibrated_model(&self) -> Option<&Model>;
 }
@@ -290,7 +294,7 @@ impl Estimator for ThesisEstimator<'_> {
         Ok(record)
     }
 
-    fn tick(&mut self, time: f64, _nominal: &Kinematics<'_>) -> Estimate {
+    fn tick(&mut self, time: f64, _: &Kinematics<'_>, _: &[f64]) -> Estimate {
         while let Some(pose) = self.pending.pop_due(time) {
             self.apply(&pose);
         }

@@ -775,6 +775,11 @@ pub struct SlipReport {
     pub detected_s: Option<f64>,
     /// `detected_s - at_s`.
     pub detection_delay_s: Option<f64>,
+    /// The capture of the first profile after the slip (s): later than `at_s` by up to a
+    /// profile period, or by a dropout the slip fell into; None if none came.
+    pub first_profile_s: Option<f64>,
+    /// `detected_s - first_profile_s`: the delay the estimator is responsible for.
+    pub delay_since_first_profile_s: Option<f64>,
 }
 
 /// A time the estimate was lost (the controller held the last calibration meanwhile).
@@ -887,6 +892,8 @@ impl FaultLog {
                 rotation_deg,
                 detected_s: None,
                 detection_delay_s: None,
+                first_profile_s: None,
+                delay_since_first_profile_s: None,
             }),
             _ => {}
         }
@@ -927,6 +934,11 @@ impl FaultLog {
         if !record.accepted {
             r.unused_registrations += 1;
         }
+        // Registered after the slip, a profile may still have been captured before it.
+        let after = |s: &&mut SlipReport| s.first_profile_s.is_none() && s.at_s <= t;
+        for slip in r.slips.iter_mut().filter(after) {
+            slip.first_profile_s = Some(t);
+        }
         if let Some((i, first)) = self.back {
             let first = first.unwrap_or(t);
             self.back = if record.accepted {
@@ -966,6 +978,7 @@ impl FaultLog {
             {
                 slip.detected_s = Some(effective);
                 slip.detection_delay_s = Some(effective - slip.at_s);
+                slip.delay_since_first_profile_s = slip.first_profile_s.map(|f| effective - f);
             }
         }
         let event = Event { time_s: t, kind };

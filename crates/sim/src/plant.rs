@@ -24,6 +24,8 @@ pub struct Plant<'m> {
     external: DVector<f64>,
     /// The torques on the links: command plus external.
     tau_links: DVector<f64>,
+    /// The torques commanded over the last period (a rigid arm's joint torque readings).
+    tau_commanded: DVector<f64>,
 }
 
 /// Elastic joints: their motor sides, and a `Data` for their RK4 and the readings' kinematics.
@@ -59,6 +61,7 @@ impl<'m> Plant<'m> {
             elastic,
             external: DVector::zeros(q0.len()),
             tau_links: DVector::zeros(q0.len()),
+            tau_commanded: DVector::zeros(q0.len()),
         })
     }
 
@@ -86,6 +89,7 @@ impl<'m> Plant<'m> {
             elastic: self.elastic.as_mut(),
             external: &mut self.external,
             tau_links: &mut self.tau_links,
+            tau_commanded: &mut self.tau_commanded,
         })
     }
 }
@@ -99,6 +103,7 @@ pub struct Sensed<'p> {
     elastic: Option<&'p mut Elastic>,
     external: &'p mut DVector<f64>,
     tau_links: &'p mut DVector<f64>,
+    tau_commanded: &'p mut DVector<f64>,
 }
 
 impl Sensed<'_> {
@@ -116,6 +121,16 @@ impl Sensed<'_> {
         match &self.elastic {
             Some(e) => e.joints.v(),
             None => self.v.as_slice(),
+        }
+    }
+
+    /// Joint torque readings: with elastic joints the torque sensors' (the transmissions'
+    /// torques), with rigid ones the torques commanded over the last period (zero before
+    /// the first).
+    pub fn joint_torques(&self) -> &[f64] {
+        match &self.elastic {
+            Some(e) => e.joints.tau(),
+            None => self.tau_commanded.as_slice(),
         }
     }
 
@@ -168,6 +183,7 @@ impl Sensed<'_> {
     pub fn step(self, tau: &[f64], dt: f64, time: f64) -> Result<()> {
         let model = self.fk.model();
         let h = dt / self.substeps as f64;
+        self.tau_commanded.copy_from_slice(tau);
         let (q, v) = (self.q.as_mut_slice(), self.v.as_mut_slice());
         if let Some(e) = self.elastic {
             // The motors take the torques, the transmissions drive the links.

@@ -370,9 +370,9 @@ impl Scenario {
     /// The cell of `realistic` (docs/faults.md has where each number comes from): spurious
     /// points and bursts of them, random dropouts and partial profiles, the tool in the
     /// line, a slip of the workpiece, the residual mounting error of a calibrated sensor,
-    /// capture jitter and each registration's own compute time; robust weights in the ICP
-    /// against the outliers. Not (yet) elastic joints and a process force: docs/faults.md
-    /// has what they do to the calibrating estimator.
+    /// capture jitter and each registration's own compute time, elastic joints with torque
+    /// sensing and a 20 N process force; robust weights in the ICP against the outliers,
+    /// and the estimator's settings for an elastic arm.
     fn realistic(&mut self) {
         self.icp.robust = scanservo_icp::RobustKernel::AdaptiveTukey {
             factor: 4.685,
@@ -400,6 +400,24 @@ impl Scenario {
         };
         f.timing.jitter = 1e-4;
         self.run.icp_latency_measured = true;
+        // An elastic arm whose torque sensors' deflection is compensated through a
+        // stiffness identified 10 % high (the defaults), the drives' rotor inertias known,
+        // and a process force along the tool axis into the surface, measured at the tool
+        // and fed forward.
+        f.elastic.enabled = true;
+        f.elastic.compensation = true;
+        f.process_force.force = [0.0, 0.0, -20.0];
+        f.process_force.from = 0.2;
+        f.process_force.feedforward = true;
+        // What the compensation leaves: the joints' compliance identified (what is left is
+        // 1/K - 1/K̂, 5e-6 to 3e-5 rad/Nm here); a bias floor for what the model still
+        // misses, so the θ̂ solves do not fit it with weakly observed parameters; the
+        // lock-on's step blended in rather than swinging the elastic arm at once.
+        let c = &mut self.estimator.calibration;
+        c.compliance_prior = 1e-5;
+        c.bias_sigma_translation = 2e-5;
+        c.bias_sigma_rotation = 3e-4;
+        c.lock_on_time_constant = 0.15;
     }
 
     /// Parses TOML on top of a preset's defaults (`preset` key or `base`).

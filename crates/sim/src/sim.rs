@@ -17,7 +17,7 @@ use scanservo_kinematics::{
 use scanservo_scanner::{LineScanner, Mesh, Profile};
 use serde::{Deserialize, Serialize};
 
-use crate::calibration::CalibratingEstimator;
+use crate::calibration::{CalibratingEstimator, identified_compliances};
 use crate::calibration::{Calibration, CalibrationReport};
 use crate::elastic::{add_force_torques, contact_on_flange};
 use crate::error::{Result, SimError};
@@ -156,7 +156,8 @@ impl Scene {
             "" => None,
             path => {
                 let c = Calibration::load(path)?;
-                c.check(nq + 1)?;
+                let p = &scenario.estimator.calibration;
+                c.check(nq + 1, identified_compliances(p, &nominal, nominal.tip()))?;
                 Some(c)
             }
         };
@@ -602,6 +603,7 @@ struct Capture<'a, 'k> {
     /// S in the nominal object frame, for the estimator.
     iso_o_s: Isometry3<f64>,
     nominal: &'a Kinematics<'k>,
+    joint_torques: &'a [f64],
 }
 
 /// How the loop gets its estimate: from an estimator run in line, or from one whose
@@ -621,6 +623,7 @@ trait Stage {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
+        joint_torques: &[f64],
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<Estimate>;
@@ -651,6 +654,7 @@ impl Stage for InLine<'_> {
             profile: &self.profile,
             iso_o_s: c.iso_o_s,
             nominal: c.nominal,
+            joint_torques: c.joint_torques,
         })?;
         registered(metrics, recorder, &self.profile, &record)
     }
@@ -659,10 +663,11 @@ impl Stage for InLine<'_> {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
+        joint_torques: &[f64],
         _: &mut Metrics,
         _: &mut dyn Recorder,
     ) -> Result<Estimate> {
-        Ok(self.estimator.tick(time, nominal))
+        Ok(self.estimator.tick(time, nominal, joint_torques))
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -678,6 +683,7 @@ impl Stage for InLine<'_> {
 struct Job<U> {
     time: f64,
     q: Vec<f64>,
+    joint_torques: Vec<f64>,
     iso_o_s: Isometry3<f64>,
     profile: Profile,
     update: U,
@@ -740,6 +746,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
             None => Job {
                 time: 0.0,
                 q: vec![0.0; scene.nominal.nq()],
+                joint_torques: vec![0.0; scene.nominal.nq()],
                 iso_o_s: Isometry3::identity(),
                 profile: Profile::default(),
                 update: self.output.new_update(),
@@ -748,6 +755,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
         scanner.scan(scene, &c, metrics, &mut job.profile)?;
         job.time = c.time;
         job.q.copy_from_slice(c.nominal.q());
+        job.joint_torques.copy_from_slice(c.joint_torques);
         job.iso_o_s = c.iso_o_s;
         self.jobs
             .send(job)
@@ -760,6 +768,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
+        joint_torques: &[f64],
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<Estimate> {
@@ -773,7 +782,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
             self.output.apply(&job.update);
             self.free.push(job);
         }
-        Ok(self.output.tick(time, nominal))
+        Ok(self.output.tick(time, nominal, joint_torques))
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -839,6 +848,7 @@ fn register_jobs<U>(
                     profile: &job.profile,
                     iso_o_s: job.iso_o_s,
                     nominal: &fk,
+                    joint_torques: &job.joint_torques,
                 };
                 registrar.register(&measurement, &mut job.update)
             });
@@ -1054,11 +1064,14 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
                     iso_s_o: scanner.iso_s_w * iso_w_o_real,
                     iso_o_s: iso_w_o_paired.inverse() * scene.iso_w_s,
                     nominal: paired,
+                    // The torques of now, not of the jittered moment: over a fraction of a
+                    // millisecond they change by little.
+                    joint_torques: sensed.joint_torques(),
                 };
                 stage.capture(scene, &mut scanner, capture, metrics, recorder)?;
             }
         }
-        let estimate = stage.tick(t, &fk, metrics, recorder)?;
+        let estimate = stage.tick(t, &fk, sensed.joint_torques(), metrics, recorder)?;
         // Trajectory and controller (the nominal model or the estimator's calibrated one,
         // joint readings), torques clamped.
         traj.step();

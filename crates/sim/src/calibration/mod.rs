@@ -1,6 +1,9 @@
 //! [`CalibratingEstimator`]: the correction as a function of the configuration. It learns
 //! the arm's kinematic error from the registrations along the course and predicts the
 //! correction for the current joint readings, instead of filtering the last results.
+//! With `compliance_prior` > 0 it also learns each joint's compliance: the joint yields by
+//! cⱼ τⱼ from its reading, τⱼ its torque reading (what an elastic joint does, or what its
+//! torque sensor's compensation leaves of it).
 //!
 //! The model: an error twist θᵢ = [ωᵢ; vᵢ] after the base (i = 0) and after every joint's
 //! motion (i = 1..N), `X_θ(q) = E₀ Π (Pᵢ Mᵢ(qᵢ) Eᵢ) P_tip` with `Eᵢ = exp(θᵢ)`. Every static
@@ -30,7 +33,7 @@ use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use scanservo_control::{FilteredPose, Trajectory};
 use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register, register_from};
-use scanservo_kinematics::{Data, FrameId, Kinematics, Model, Result as KinResult};
+use scanservo_kinematics::{Data, FrameId, JointType, Kinematics, Model, Result as KinResult};
 use scanservo_kinematics::{forward_kinematics, to_isometry};
 
 mod params;
@@ -138,12 +141,14 @@ fn object_pose(
 
 /// Adds a measurement's normal equations at r = log(H C⁻¹), r(θ + δ) ≈ r - J δ: Jᵀ W J to
 /// `matrix` and Jᵀ g to `rhs` (g = W r + b). Only the first `blocks` 6-column blocks of
-/// `jac` are nonzero; block by block, each off-diagonal block of the symmetric Jᵀ W J is
-/// computed once (a general GEMM of the whole 6 x 6N Jacobian computed both), the weighted
-/// blocks W Jⱼ kept in `weighted`.
+/// `jac` are nonzero, and its columns after the twists' (`compliances`); block by block,
+/// each off-diagonal block of the symmetric Jᵀ W J is computed once (a general GEMM of the
+/// whole 6 x 6N Jacobian computed both), the weighted blocks W Jⱼ kept in `weighted`.
+#[allow(clippy::too_many_arguments)]
 fn add_normal_equations(
     jac: &Matrix6xX<f64>,
     blocks: usize,
+    compliances: usize,
     w: &Matrix6<f64>,
     g: &Vector6<f64>,
     weighted: &mut Matrix6xX<f64>,
@@ -168,6 +173,27 @@ fn add_normal_equations(
             }
         }
     }
+    if compliances == 0 {
+        return;
+    }
+    let c0 = jac.ncols() - compliances;
+    let jc = jac.columns(c0, compliances);
+    let mut wc = weighted.columns_mut(c0, compliances);
+    wc.gemm(1.0, w, &jc, 0.0);
+    rhs.rows_mut(c0, compliances).gemv_tr(1.0, &jc, g, 1.0);
+    for i in 0..blocks {
+        let ji = jac.fixed_view::<6, 6>(0, 6 * i);
+        // Jᵢᵀ W J_c and its transpose (W J_c)ᵀ Jᵢ, W symmetric.
+        matrix
+            .view_mut((6 * i, c0), (6, compliances))
+            .gemm_tr(1.0, &ji, &wc, 1.0);
+        matrix
+            .view_mut((c0, 6 * i), (compliances, 6))
+            .gemm_tr(1.0, &wc, &ji, 1.0);
+    }
+    matrix
+        .view_mut((c0, c0), (compliances, compliances))
+        .gemm_tr(1.0, &jc, &wc, 1.0);
 }
 
 /// Information `w` capped by a bias floor `bias` (a covariance): (W⁻¹ + Σ_b)⁻¹ =
@@ -180,6 +206,91 @@ fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>)
             (gain, (c + c.transpose()) * 0.5)
         }
         None => (Matrix6::zeros(), Matrix6::zeros()),
+    }
+}
+
+/// What the calibration estimates: the error transforms Eᵢ = exp(θᵢ) (base first) and
+/// the identified joints' compliances cⱼ (none unless `compliance_prior` > 0). Its chart:
+/// a twist on the right of each error, then the compliances' differences.
+#[derive(Debug, Clone, PartialEq)]
+struct ArmState {
+    errors: Vec<Isometry3<f64>>,
+    compliance: Vec<f64>,
+}
+
+impl ArmState {
+    /// `self ⊖ from` into `out`.
+    fn difference(&self, from: &Self, out: &mut DVector<f64>) {
+        difference(&self.errors, &from.errors, out);
+        let c0 = 6 * self.errors.len();
+        for (j, (c, c_from)) in self.compliance.iter().zip(&from.compliance).enumerate() {
+            out[c0 + j] = c - c_from;
+        }
+    }
+
+    /// `self ⊕ scale d`.
+    fn step(&mut self, d: &DVector<f64>, scale: f64) {
+        for (i, e) in self.errors.iter_mut().enumerate() {
+            *e *= exp_small(&(d.fixed_rows::<6>(6 * i).into_owned() * scale));
+        }
+        let c0 = 6 * self.errors.len();
+        for (j, c) in self.compliance.iter_mut().enumerate() {
+            *c += d[c0 + j] * scale;
+        }
+    }
+
+    fn copy_from(&mut self, other: &Self) {
+        self.errors.copy_from_slice(&other.errors);
+        self.compliance.copy_from_slice(&other.compliance);
+    }
+
+    /// The error transforms with each identified joint's deflection at the torque readings
+    /// `torques`, into `out`: Eⱼ₊₁' = exp(-sⱼ cⱼ τⱼ) Eⱼ₊₁, sⱼ the joint's unit twist in its
+    /// frame (`joint_twists`): the link lags its reading by cⱼ τⱼ (the spring of an
+    /// elastic joint carries τⱼ = K (θ - q)), a motion before the error after it.
+    fn deflected(
+        &self,
+        joint_twists: &[Vector6<f64>],
+        torques: &[f64],
+        out: &mut [Isometry3<f64>],
+    ) {
+        out.copy_from_slice(&self.errors);
+        for (j, ((c, s), tau)) in self
+            .compliance
+            .iter()
+            .zip(joint_twists)
+            .zip(torques)
+            .enumerate()
+        {
+            out[j + 1] = exp_small(&(s * (-c * tau))) * self.errors[j + 1];
+        }
+    }
+}
+
+/// The unit twists [ω; v] of the first `count` joints in their frames: [axis; 0] for a
+/// revolute joint, [0; axis] for a prismatic one.
+fn joint_twists(model: &Model, count: usize) -> Vec<Vector6<f64>> {
+    let twist = |j: &scanservo_kinematics::Joint| {
+        let a = j.axis();
+        match j.kind {
+            JointType::Revolute => Vector6::new(a.x, a.y, a.z, 0.0, 0.0, 0.0),
+            JointType::Prismatic => Vector6::new(0.0, 0.0, 0.0, a.x, a.y, a.z),
+        }
+    };
+    model.joints().iter().take(count).map(twist).collect()
+}
+
+/// How many joint compliances the calibrating estimator identifies for the arm `model`
+/// with the object on `flange`: one per joint up to the flange if `compliance_prior` > 0.
+pub(crate) fn identified_compliances(
+    p: &CalibrationParams,
+    model: &Model,
+    flange: FrameId,
+) -> usize {
+    if p.compliance_prior > 0.0 {
+        model.frames()[flange].body.map_or(0, |b| b + 1)
+    } else {
+        0
     }
 }
 
@@ -247,7 +358,7 @@ impl ObjectChain {
 /// What a registration tells the output: θ̂ after it and the state around it.
 #[derive(Clone)]
 pub struct CalibrationUpdate {
-    errors: Vec<Isometry3<f64>>,
+    state: ArmState,
     /// θ̂ changed (a solve ran), so the output blends the step in.
     changed: bool,
     /// A lock that did not hold was forgotten: the output starts over from θ̂.
@@ -263,39 +374,49 @@ struct Calibrator<'s> {
     acquire: IcpParams,
     params: CalibrationParams,
     chain: ObjectChain,
-    /// The estimated errors Eᵢ = exp(θᵢ), base first.
-    errors: Vec<Isometry3<f64>>,
-    /// The prior: its errors and the information of a twist applied on their right.
-    prior_errors: Vec<Isometry3<f64>>,
+    /// The estimate.
+    state: ArmState,
+    /// The prior: its state and information (in the state's chart).
+    prior: ArmState,
     prior_info: DMatrix<f64>,
+    /// The unit twists of the joints whose compliance is identified, and their effort
+    /// limits.
+    joint_twists: Vec<Vector6<f64>>,
+    torque_limits: Vec<f64>,
     /// The information of the estimate (the last solve's normal matrix), for its spread.
     info: DMatrix<f64>,
-    /// The closed keyframes and their body placements (`bodies` each, in a row), and the
-    /// open one, which the current registrations join.
+    /// The closed keyframes, their body placements (`bodies` each, in a row) and torque
+    /// readings (one per identified compliance, in a row), and the open one, which the
+    /// current registrations join.
     keyframes: Vec<ClosedKeyframe>,
     placements: Vec<Isometry3<f64>>,
+    torques: Vec<f64>,
     open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
-    /// The nominal body placements and object pose of the profile being registered.
+    open_torques: Vec<f64>,
+    /// The nominal body placements, object pose and torque readings of the profile being
+    /// registered.
     captured: Vec<Isometry3<f64>>,
     captured_object: Isometry3<f64>,
+    captured_torques: Vec<f64>,
     /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
     /// at every keyframe, so the linearisation never lags far behind the estimate (a
     /// recursive filter that keeps each measurement's linearisation lets the redundant
     /// combinations of the twists wander off and its information turn inconsistent).
     lin_matrix: DMatrix<f64>,
     lin_rhs: DVector<f64>,
-    linearised_at: Vec<Isometry3<f64>>,
+    linearised_at: ArmState,
     /// The bias floor, a covariance in the chart about a patch's centroid.
     bias: Matrix6<f64>,
-    /// Buffers of the solve (no allocation per profile); `frames` the chain after each
-    /// error of the last prediction.
+    /// Buffers of the solve (no allocation per profile); `deflected` the errors of the last
+    /// prediction with the joints' deflections, `frames` the chain after each.
     work: DMatrix<f64>,
     rhs: DVector<f64>,
     shift: DVector<f64>,
     jac: Matrix6xX<f64>,
     weighted_jac: Matrix6xX<f64>,
     gate: DMatrix<f64>,
+    deflected: Vec<Isometry3<f64>>,
     frames: Vec<Isometry3<f64>>,
     ws: Workspace,
     points: Vec<Point3<f64>>,
@@ -322,7 +443,7 @@ struct Calibrator<'s> {
     /// The current lock's start and the estimate before it, to forget a lock that does not
     /// hold.
     lock: Option<LockStart>,
-    errors_at_lock: Vec<Isometry3<f64>>,
+    state_at_lock: ArmState,
     /// Since the last update: whether θ̂ was solved again, whether a lock was forgotten.
     changed: bool,
     forgot: bool,
@@ -332,8 +453,14 @@ struct Calibrator<'s> {
 struct CalibratedOutput<'s> {
     params: CalibrationParams,
     chain: ObjectChain,
-    /// θ̂ and the state of the last update applied.
-    errors: Vec<Isometry3<f64>>,
+    /// θ̂ and the state of the last update applied; the unit twists of the joints whose
+    /// compliance it has, and its errors deflected at the torque readings of the tick.
+    state: ArmState,
+    joint_twists: Vec<Vector6<f64>>,
+    deflected: Vec<Isometry3<f64>>,
+    /// The torque readings low-passed (`compliance_time_constant`) and their time.
+    torques: Vec<f64>,
+    torques_at: Option<f64>,
     locked_at: Option<f64>,
     covariance: Option<Matrix6<f64>>,
     /// The model's last prediction and its time, for the rates; whether θ̂ changed since;
@@ -364,7 +491,11 @@ impl<'s> CalibratingEstimator<'s> {
         let output = CalibratedOutput {
             params: registrar.params,
             chain: registrar.chain,
-            errors: registrar.errors.clone(),
+            state: registrar.state.clone(),
+            joint_twists: registrar.joint_twists.clone(),
+            deflected: registrar.deflected.clone(),
+            torques: vec![0.0; registrar.joint_twists.len()],
+            torques_at: None,
             locked_at: None,
             covariance: None,
             last: None,
@@ -375,7 +506,7 @@ impl<'s> CalibratingEstimator<'s> {
             updated: false,
             nominal: &scene.nominal,
             model: scene.nominal.clone(),
-            model_errors: vec![Isometry3::identity(); registrar.errors.len()],
+            model_errors: vec![Isometry3::identity(); registrar.state.errors.len()],
             last_residual: None,
         };
         Self {
@@ -418,16 +549,24 @@ impl<'s> Calibrator<'s> {
         let model = &scene.nominal;
         let frame = &model.frames()[scene.setup.flange];
         let twists = model.nq() + 1;
-        let dim = 6 * twists;
+        let compliances = identified_compliances(&p, model, scene.setup.flange);
+        let dim = 6 * twists + compliances;
         let bodies = frame.body.map_or(0, |b| b + 1);
-        let (prior_errors, prior_info) = match &scene.calibration {
+        // Scene::new checked a calibration to start from against these sizes.
+        let (prior, prior_info) = match &scene.calibration {
             Some(c) => (
-                c.twists.iter().map(transform_of).collect(),
+                ArmState {
+                    errors: c.twists.iter().map(transform_of).collect(),
+                    compliance: c.compliance.clone(),
+                },
                 c.information_matrix(),
             ),
             None => (
-                vec![Isometry3::identity(); twists],
-                default_prior(&p, model, bodies),
+                ArmState {
+                    errors: vec![Isometry3::identity(); twists],
+                    compliance: vec![0.0; compliances],
+                },
+                default_prior(&p, model, bodies, compliances),
             ),
         };
         let (br, bt) = (
@@ -456,17 +595,35 @@ impl<'s> Calibrator<'s> {
                 bodies,
                 tip_placement: to_isometry(&frame.placement),
             },
-            errors: prior_errors.clone(),
-            linearised_at: prior_errors.clone(),
-            prior_errors,
+            state: prior.clone(),
+            linearised_at: prior.clone(),
+            state_at_lock: prior.clone(),
+            prior,
             info: prior_info.clone(),
             prior_info,
+            joint_twists: joint_twists(model, compliances),
+            torque_limits: model
+                .joints()
+                .iter()
+                .take(compliances)
+                // A URDF without one: a large arm's.
+                .map(|j| {
+                    if j.effort_limit.is_finite() {
+                        j.effort_limit
+                    } else {
+                        1e3
+                    }
+                })
+                .collect(),
             keyframes: Vec::with_capacity(reserve),
             placements: Vec::with_capacity(reserve * bodies),
+            torques: Vec::with_capacity(reserve * compliances),
             open: None,
             open_placements: Vec::with_capacity(bodies),
+            open_torques: Vec::with_capacity(compliances),
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
+            captured_torques: Vec::with_capacity(compliances),
             lin_matrix: DMatrix::zeros(dim, dim),
             lin_rhs: DVector::zeros(dim),
             bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
@@ -476,6 +633,7 @@ impl<'s> Calibrator<'s> {
             jac: Matrix6xX::zeros(dim),
             weighted_jac: Matrix6xX::zeros(dim),
             gate: DMatrix::zeros(dim, 6),
+            deflected: vec![Isometry3::identity(); twists],
             frames: vec![Isometry3::identity(); twists],
             ws: Workspace::with_capacity(s.scanner.beams),
             points: Vec::with_capacity(s.scanner.beams),
@@ -490,7 +648,6 @@ impl<'s> Calibrator<'s> {
             rms_level: None,
             covariance: None,
             lock: None,
-            errors_at_lock: vec![Isometry3::identity(); twists],
             changed: false,
             forgot: false,
         }
@@ -498,23 +655,27 @@ impl<'s> Calibrator<'s> {
 
     /// See [`CalibratingEstimator::identified`].
     fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
-        let dim = self.rhs.len();
-        let twist = |v: &DVector<f64>, i: usize| std::array::from_fn(|k| v[6 * i + k]);
-        let theta = DVector::from_iterator(dim, self.errors.iter().flat_map(twist_of));
-        let sd = match Cholesky::new(self.info.clone()) {
-            Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
-            None => DVector::from_element(dim, f64::NAN),
-        };
-        let n = self.errors.len();
+        let sd = self.sd();
+        let twist = |i: usize| std::array::from_fn(|k| sd[6 * i + k]);
         (
-            (0..n).map(|i| twist(&theta, i)).collect(),
-            (0..n).map(|i| twist(&sd, i)).collect(),
+            self.state.errors.iter().map(twist_of).collect(),
+            (0..self.state.errors.len()).map(twist).collect(),
         )
+    }
+
+    /// The standard deviations of the state, in its chart (NaN if its information is
+    /// singular).
+    fn sd(&self) -> DVector<f64> {
+        match Cholesky::new(self.info.clone()) {
+            Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
+            None => DVector::from_element(self.info.nrows(), f64::NAN),
+        }
     }
 
     fn calibration(&self) -> Calibration {
         Calibration {
-            twists: self.errors.iter().map(twist_of).collect(),
+            twists: self.state.errors.iter().map(twist_of).collect(),
+            compliance: self.state.compliance.clone(),
             information: self
                 .info
                 .row_iter()
@@ -540,7 +701,10 @@ impl<'s> Calibrator<'s> {
             }
             let iso_o_k = course.desired(&scene.path).pose;
             let fk = forward_kinematics(&scene.nominal, &mut nominal, q).map_err(setup)?;
-            let predicted = self.chain.correction(&self.errors, &fk).map_err(setup)?;
+            let predicted = self
+                .chain
+                .correction(&self.state.errors, &fk)
+                .map_err(setup)?;
             let iso_b_o_nominal = self.chain.nominal_object(&fk).map_err(setup)?;
             let fk_real = forward_kinematics(&scene.real, &mut real, q).map_err(setup)?;
             let iso_b_o_real = self.chain.nominal_object(&fk_real).map_err(setup)?;
@@ -551,28 +715,37 @@ impl<'s> Calibrator<'s> {
             worst_mm = worst_mm.max(mm);
             worst_deg = worst_deg.max(deg);
         }
+        let c0 = 6 * self.state.errors.len();
+        let compliance_sd = self.sd().iter().skip(c0).copied().collect();
+        let compliance_truth = true_compliance(s, scene.nominal.nq(), self.joint_twists.len())?;
         Ok(CalibrationReport {
             locked_at_s: self.locked_at,
             twists,
             sd,
+            compliance: self.state.compliance.clone(),
+            compliance_sd,
+            compliance_truth,
             truth: true_twists(&scene.nominal, &scene.real, self.chain.bodies),
             course_error_mm: worst_mm,
             course_error_deg: worst_deg,
         })
     }
 
-    /// The correction C(q; θ̂) from the nominal body placements `parents` (each in its
-    /// parent) and the nominal object pose, and (if `jacobian`) its derivative with respect
-    /// to θ as a left twist in `self.jac`.
+    /// The correction C(q, τ; θ̂) from the nominal body placements `parents` (each in its
+    /// parent), the torque readings `torques` and the nominal object pose, and (if
+    /// `jacobian`) its derivative with respect to the state as a left twist in `self.jac`.
     fn predict_chain(
         &mut self,
         parents: impl Iterator<Item = Isometry3<f64>>,
+        torques: &[f64],
         nominal_object: &Isometry3<f64>,
         jacobian: bool,
     ) -> Isometry3<f64> {
+        self.state
+            .deflected(&self.joint_twists, torques, &mut self.deflected);
         let frames = &mut self.frames;
         let object = object_pose(
-            &self.errors,
+            &self.deflected,
             parents,
             &self.chain.tip_placement,
             &self.chain.iso_e_o,
@@ -588,6 +761,15 @@ impl<'s> Calibrator<'s> {
                 let g_inv = object.inverse() * self.frames[i];
                 let block = -adjoint(&g_inv);
                 self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
+            }
+            // cⱼ ← cⱼ + ε turns Eⱼ₊₁' by exp(-sⱼ ε τⱼ) on the left, which is
+            // exp(-Ad_{Eⱼ₊₁'⁻¹} sⱼ ε τⱼ) on its right.
+            let c0 = 6 * self.state.errors.len();
+            for (j, (s, tau)) in self.joint_twists.iter().zip(torques).enumerate() {
+                let before =
+                    object.inverse() * self.frames[j + 1] * self.deflected[j + 1].inverse();
+                let col = (adjoint(&before) * s) * *tau;
+                self.jac.column_mut(c0 + j).copy_from(&col);
             }
         }
         object.inverse() * nominal_object
@@ -623,6 +805,7 @@ impl Calibrator<'_> {
             self.close_keyframe();
             self.open = Some(Keyframe::new(reg, nominal_object, info));
             self.open_placements.clone_from(&self.captured);
+            self.open_torques.clone_from(&self.captured_torques);
         }
         let iterations = if self.tracking {
             p.update_iterations
@@ -670,6 +853,7 @@ impl Calibrator<'_> {
             measurement: open.measurement(&self.bias),
         });
         self.placements.extend_from_slice(&self.open_placements);
+        self.torques.extend_from_slice(&self.open_torques);
         if !self.relinearise_if_moved() {
             self.linearise(self.keyframes.len() - 1);
         }
@@ -682,8 +866,8 @@ impl Calibrator<'_> {
     /// (0.05 at a time, seen at the start of a course), where the kept normal equations no
     /// longer describe the keyframes and the iteration diverged.
     fn relinearise_if_moved(&mut self) -> bool {
-        difference(&self.errors, &self.linearised_at, &mut self.shift);
-        if self.shift.amax() <= self.params.relinearise_after {
+        self.state.difference(&self.linearised_at, &mut self.shift);
+        if self.reach(&self.shift) <= self.params.relinearise_after {
             return false;
         }
         self.relinearise();
@@ -694,7 +878,7 @@ impl Calibrator<'_> {
     fn relinearise(&mut self) {
         self.lin_matrix.fill(0.0);
         self.lin_rhs.fill(0.0);
-        self.linearised_at.copy_from_slice(&self.errors);
+        self.linearised_at.copy_from(&self.state);
         self.shift.fill(0.0);
         for k in 0..self.keyframes.len() {
             self.linearise(k);
@@ -713,6 +897,7 @@ impl Calibrator<'_> {
         add_normal_equations(
             &self.jac,
             self.chain.bodies + 1,
+            self.joint_twists.len(),
             &m.info,
             &(m.info * (r + moved) + m.rhs),
             &mut self.weighted_jac,
@@ -731,9 +916,9 @@ impl Calibrator<'_> {
         for _ in 0..iterations {
             // The prior's and the closed keyframes' gradient at the iterate, from their
             // quadratic models: -Λ₀ (θ ⊖ θ₀) and g_lin - A_lin (θ ⊖ θ_lin).
-            difference(&self.errors, &self.prior_errors, &mut self.shift);
+            self.state.difference(&self.prior, &mut self.shift);
             self.rhs.gemv(-1.0, &self.prior_info, &self.shift, 0.0);
-            difference(&self.errors, &self.linearised_at, &mut self.shift);
+            self.state.difference(&self.linearised_at, &mut self.shift);
             self.rhs += &self.lin_rhs;
             self.rhs.gemv(-1.0, &self.lin_matrix, &self.shift, 1.0);
             self.work.copy_from(&self.prior_info);
@@ -744,6 +929,7 @@ impl Calibrator<'_> {
             add_normal_equations(
                 &self.jac,
                 self.chain.bodies + 1,
+                self.joint_twists.len(),
                 &m.info,
                 &(m.info * r + m.rhs),
                 &mut self.weighted_jac,
@@ -751,14 +937,12 @@ impl Calibrator<'_> {
                 &mut self.rhs,
             );
             self.info.copy_from(&self.work);
-            let step = self.solve_work()?;
+            self.solve_work()?;
+            let step = self.reach(&self.rhs);
             // A trust region: no real arm's error moves by more in one step, and a step
             // beyond the linearisation's reach can only diverge.
             let scale = (MAX_STEP / step).min(1.0);
-            for (i, e) in self.errors.iter_mut().enumerate() {
-                let d = self.rhs.fixed_rows::<6>(6 * i).into_owned() * scale;
-                *e *= exp_small(&d);
-            }
+            self.state.step(&self.rhs, scale);
             self.relinearise_if_moved();
             if step < 1e-12 {
                 break;
@@ -775,36 +959,61 @@ impl Calibrator<'_> {
         which: Placements,
     ) -> Isometry3<f64> {
         // Taken out for the call (no allocation), put back after.
-        let (store, range) = match which {
+        let (bodies, compliances) = (self.chain.bodies, self.joint_twists.len());
+        let (store, torques, range, torque_range) = match which {
             Placements::Open => (
                 std::mem::take(&mut self.open_placements),
-                0..self.chain.bodies,
+                std::mem::take(&mut self.open_torques),
+                0..bodies,
+                0..compliances,
             ),
-            Placements::Captured => (std::mem::take(&mut self.captured), 0..self.chain.bodies),
+            Placements::Captured => (
+                std::mem::take(&mut self.captured),
+                std::mem::take(&mut self.captured_torques),
+                0..bodies,
+                0..compliances,
+            ),
             Placements::Closed(k) => (
                 std::mem::take(&mut self.placements),
-                k * self.chain.bodies..(k + 1) * self.chain.bodies,
+                std::mem::take(&mut self.torques),
+                k * bodies..(k + 1) * bodies,
+                k * compliances..(k + 1) * compliances,
             ),
         };
-        let c = self.predict_chain(store[range].iter().copied(), nominal_object, jacobian);
+        let c = self.predict_chain(
+            store[range].iter().copied(),
+            &torques[torque_range],
+            nominal_object,
+            jacobian,
+        );
         match which {
-            Placements::Open => self.open_placements = store,
-            Placements::Captured => self.captured = store,
-            Placements::Closed(_) => self.placements = store,
+            Placements::Open => (self.open_placements, self.open_torques) = (store, torques),
+            Placements::Captured => (self.captured, self.captured_torques) = (store, torques),
+            Placements::Closed(_) => (self.placements, self.torques) = (store, torques),
         }
         c
     }
 
-    /// Solves `work · x = rhs` in place (x in `rhs`) by Cholesky, keeping the buffer; returns
-    /// the step's largest entry.
-    fn solve_work(&mut self) -> Result<f64> {
+    /// How far a change `d` of the state (in its chart) moves the arm: its largest entry
+    /// (rad or m), a compliance's times its joint's effort limit (the largest deflection it
+    /// changes).
+    fn reach(&self, d: &DVector<f64>) -> f64 {
+        let c0 = 6 * self.state.errors.len();
+        let twists = d.rows(0, c0).amax();
+        (c0..d.len())
+            .zip(&self.torque_limits)
+            .fold(twists, |m, (k, limit)| m.max((d[k] * limit).abs()))
+    }
+
+    /// Solves `work · x = rhs` in place (x in `rhs`) by Cholesky, keeping the buffer.
+    fn solve_work(&mut self) -> Result<()> {
         let work = std::mem::replace(&mut self.work, DMatrix::zeros(0, 0));
         let dim = self.rhs.len();
         match Cholesky::new(work) {
             Some(ch) => {
                 ch.solve_mut(&mut self.rhs);
                 self.work = ch.unpack();
-                Ok(self.rhs.amax())
+                Ok(())
             }
             None => {
                 self.work = DMatrix::zeros(dim, dim);
@@ -818,11 +1027,14 @@ impl Calibrator<'_> {
 
 impl Calibrator<'_> {
     /// Keeps the nominal configuration of a profile's capture (its body placements and
-    /// object pose), which its registration measures.
-    fn capture(&mut self, nominal: &Kinematics<'_>) -> KinResult<()> {
+    /// object pose) and its torque readings `torques`, which its registration measures.
+    fn capture(&mut self, nominal: &Kinematics<'_>, torques: &[f64]) -> KinResult<()> {
         self.captured_object = self.chain.nominal_object(nominal)?;
         self.captured.clear();
         self.captured.extend(self.chain.parents(nominal));
+        self.captured_torques.clear();
+        self.captured_torques
+            .extend_from_slice(&torques[..self.joint_twists.len()]);
         Ok(())
     }
 
@@ -943,12 +1155,36 @@ impl Calibrator<'_> {
         self.open = None;
         self.keyframes.truncate(lock.keyframes);
         self.placements.truncate(lock.keyframes * self.chain.bodies);
-        self.errors.copy_from_slice(&self.errors_at_lock);
+        self.torques
+            .truncate(lock.keyframes * self.joint_twists.len());
+        self.state.copy_from(&self.state_at_lock);
         self.locked_at = lock.locked_at;
         self.covariance = None;
         self.forgot = true;
         self.relinearise();
     }
+}
+
+/// The real arm's compliance of the first `count` joints (of `nq`) as the estimator
+/// identifies it (simulation only): what the readings miss of an elastic joint's
+/// deflection τ_J / K, 1/K - 1/K̂ with the torque sensors' compensation (K̂ its identified
+/// stiffness), 1/K without; 0 for rigid joints.
+fn true_compliance(s: &crate::scenario::Scenario, nq: usize, count: usize) -> Result<Vec<f64>> {
+    let e = &s.faults.elastic;
+    if !e.enabled {
+        return Ok(vec![0.0; count]);
+    }
+    let [stiffness, _, _] = e.per_joint(nq)?;
+    let compensated = if e.compensation {
+        1.0 / (1.0 + e.stiffness_error)
+    } else {
+        0.0
+    };
+    Ok(stiffness
+        .iter()
+        .take(count)
+        .map(|k| (1.0 - compensated) / k)
+        .collect())
 }
 
 /// The largest entry of one Gauss-Newton step (rad or m).
@@ -963,16 +1199,27 @@ enum Placements {
 }
 
 /// The prior of a calibration from nothing: 2 mm / 1° (by default) per twist at the base
-/// and the joints, wider for the last, the object's mounting. A rotation about a joint's
-/// axis and a translation along it commute with the joint's motion: in the twist after the
-/// motion they equal the same in the twist before it, so they are held at zero there
-/// (σ = 1e-6): otherwise the estimate wanders along these exact redundancies, which only
-/// the prior bounds, and its linearisation with it.
-fn default_prior(p: &CalibrationParams, model: &Model, bodies: usize) -> DMatrix<f64> {
-    let dim = 6 * (model.nq() + 1);
+/// and the joints, wider for the last, the object's mounting, and `compliance_prior` for
+/// each of the `compliances`. A rotation about a joint's axis and a translation along it
+/// commute with the joint's motion: in the twist after the motion they equal the same in
+/// the twist before it, so they are held at zero there (σ = 1e-6): otherwise the estimate
+/// wanders along these exact redundancies, which only the prior bounds, and its
+/// linearisation with it. (A compliance turns the joint too, but by an amount that changes
+/// with its torque: no constant twist is the same.)
+fn default_prior(
+    p: &CalibrationParams,
+    model: &Model,
+    bodies: usize,
+    compliances: usize,
+) -> DMatrix<f64> {
+    let c0 = 6 * (model.nq() + 1);
+    let dim = c0 + compliances;
     let mut info = DMatrix::from_fn(dim, dim, |i, j| {
         if i != j {
             return 0.0;
+        }
+        if i >= c0 {
+            return p.compliance_prior.powi(-2);
         }
         let (rotation, translation) = if i / 6 == bodies {
             (p.prior_object_rotation, p.prior_object_translation)
@@ -1134,7 +1381,8 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let locked = self.tracking;
-        self.capture(m.nominal).map_err(|e| fail(m.time, e))?;
+        self.capture(m.nominal, m.joint_torques)
+            .map_err(|e| fail(m.time, e))?;
         // The start of the registration; tracked, also the gate's (with its Jacobian).
         let object = self.captured_object;
         let predicted = self.predict_placements(&object, locked, Placements::Captured);
@@ -1167,7 +1415,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
             }
             Ok((reg, locks))
         }?;
-        update.errors.copy_from_slice(&self.errors);
+        update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);
         update.locked_at = self.locked_at;
@@ -1219,7 +1467,7 @@ impl Calibrator<'_> {
             keyframes: self.keyframes.len(),
             locked_at: self.locked_at,
         });
-        self.errors_at_lock.copy_from_slice(&self.errors);
+        self.state_at_lock.copy_from(&self.state);
         self.update(reg, predicted)?;
         self.locked_at.get_or_insert(time);
         self.tracking = true;
@@ -1318,8 +1566,8 @@ impl Calibrator<'_> {
         let t = self.chain.tip_placement * self.chain.iso_e_o;
         // C = T⁻¹ E_b⁻¹ Y⁻¹ N, so d C needs E_b' = E_b T d⁻¹ T⁻¹.
         let step = t * d.inverse() * t.inverse();
-        self.errors[b] *= step;
-        self.prior_errors[b] *= step;
+        self.state.errors[b] *= step;
+        self.prior.errors[b] *= step;
         let a_inv = adjoint(&d.inverse());
         let a_inv_t = a_inv.transpose();
         for keyframe in &mut self.keyframes {
@@ -1341,7 +1589,7 @@ impl Calibrator<'_> {
 impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
     fn new_update(&self) -> CalibrationUpdate {
         CalibrationUpdate {
-            errors: self.errors.clone(),
+            state: self.state.clone(),
             changed: false,
             forgot: false,
             locked_at: None,
@@ -1350,7 +1598,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
     }
 
     fn apply(&mut self, update: &CalibrationUpdate) {
-        self.errors.copy_from_slice(&update.errors);
+        self.state.copy_from(&update.state);
         self.updated |= update.changed;
         if update.forgot {
             self.last = None;
@@ -1365,7 +1613,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         (self.params.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
     }
 
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate {
         // Before the first lock-on nothing is known: no correction. With a lock-on blend,
         // a lock that was forgotten leaves its last correction held until the next.
         if self.locked_at.is_none() {
@@ -1386,7 +1634,10 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         }
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
         // state checks end the run with the culprit.
-        let model = match self.chain.correction(&self.errors, nominal) {
+        self.filter_torques(time, joint_torques);
+        self.state
+            .deflected(&self.joint_twists, &self.torques, &mut self.deflected);
+        let model = match self.chain.correction(&self.deflected, nominal) {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
@@ -1476,12 +1727,12 @@ impl Estimator for CalibratingEstimator<'_> {
         Ok(record)
     }
 
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>) -> Estimate {
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate {
         while let Some(update) = self.in_flight.pop_due(time) {
             self.output.apply(&update);
             self.in_flight.recycle(update);
         }
-        self.output.tick(time, nominal)
+        self.output.tick(time, nominal, joint_torques)
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -1498,10 +1749,27 @@ impl Estimator for CalibratingEstimator<'_> {
 }
 
 impl CalibratedOutput<'_> {
+    /// The torque readings of the tick at `time` into the low-pass the deflections use:
+    /// the controller must not see the links' deflection at its own rate, which would feed
+    /// the links back through the springs (an elastic arm compensated with its exact
+    /// stiffness is unstable under the rigid controller, docs/faults.md).
+    fn filter_torques(&mut self, time: f64, joint_torques: &[f64]) {
+        let tau = self.params.compliance_time_constant;
+        let gain = match self.torques_at {
+            Some(t0) if tau > 0.0 => 1.0 - (-(time - t0).max(0.0) / tau).exp(),
+            _ => 1.0,
+        };
+        for (f, t) in self.torques.iter_mut().zip(joint_torques) {
+            *f += gain * (t - *f);
+        }
+        self.torques_at = Some(time);
+    }
+
     /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
     /// `model_time_constant` on each error twist): its dynamics are the controller's, and a
     /// step of them would be a step of the torques. Returns the correction `pose` on top of
-    /// it, `pose · C(q; θ_model)⁻¹`, with its rates by difference.
+    /// it, `pose · C(q; θ_model)⁻¹`, with its rates by difference. The joints' deflections
+    /// stay in it: they change with the torques, which no fixed model has.
     fn follow_model(
         &mut self,
         time: f64,
@@ -1523,7 +1791,7 @@ impl CalibratedOutput<'_> {
         } else {
             step
         };
-        for (m, e) in self.model_errors.iter_mut().zip(&self.errors) {
+        for (m, e) in self.model_errors.iter_mut().zip(&self.state.errors) {
             *m *= exp_small(&(log_small(&(m.inverse() * e)) * step));
         }
         self.model
@@ -1664,10 +1932,16 @@ mod tests {
         assert!(e.to_string().contains("placement error 3"), "{e}");
     }
 
+    /// The Jacobian of the correction with respect to the error twists and the joints'
+    /// compliances agrees with central differences of the prediction, at a random
+    /// configuration, random errors, compliances and torques.
     #[test]
     fn jacobian_matches_finite_differences() {
-        let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
+        let mut scenario = Scenario::preset("estimation").unwrap();
+        scenario.estimator.calibration.compliance_prior = 1e-5;
+        let scene = Scene::new(&scenario).unwrap();
         let mut est = Calibrator::new(&scene);
+        let torques = [40.0, -120.0, 25.0, 60.0, -8.0, 5.0, -2.0];
         let q: Vec<f64> = scene
             .q0
             .iter()
@@ -1676,25 +1950,48 @@ mod tests {
             .collect();
         let mut data = Data::new(&scene.nominal);
         let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
-        est.capture(&fk).unwrap();
+        est.capture(&fk, &torques).unwrap();
         let object = est.captured_object;
         let predict = |est: &mut Calibrator, jacobian| {
             est.predict_placements(&object, jacobian, Placements::Captured)
         };
         // Errors of a real arm's size (mm, about a degree) at every twist.
-        for (i, e) in est.errors.iter_mut().enumerate() {
+        for (i, e) in est.state.errors.iter_mut().enumerate() {
             let f = i as f64;
             *e = Isometry3::new(
                 Vector3::new(1e-3 * f.sin(), -2e-3 * f.cos(), 1.5e-3),
                 Vector3::new(0.01 * f.cos(), 0.015, -0.012 * f.sin()),
             );
         }
+        for (j, c) in est.state.compliance.iter_mut().enumerate() {
+            *c = 1e-5 * (1.0 + (j as f64).cos());
+        }
         let c0 = predict(&mut est, true);
         let jac = est.jac.clone();
+        assert_eq!(jac.ncols(), 6 * 8 + 7);
         let h = 1e-6;
-        for k in 0..jac.ncols() {
+        for (j, tau) in torques.iter().enumerate() {
+            // A compliance's step of h / τ moves the joint by h.
+            let k = 6 * 8 + j;
+            let step = h / tau.abs();
+            let base = est.state.compliance[j];
+            let mut moved = |sign: f64| {
+                est.state.compliance[j] = base + sign * step;
+                let c = predict(&mut est, false);
+                est.state.compliance[j] = base;
+                log_small(&(c * c0.inverse()))
+            };
+            let d = (moved(1.0) - moved(-1.0)) / (2.0 * step);
+            let col = jac.column(k);
+            assert!(col.norm() > 0.0, "compliance {j}");
+            assert!(
+                (d - col).norm() <= 1e-6 * col.norm(),
+                "compliance {j}: {d} vs {col}"
+            );
+        }
+        for k in 0..6 * 8 {
             let (i, axis) = (k / 6, k % 6);
-            let base = est.errors[i];
+            let base = est.state.errors[i];
             let mut moved = |sign: f64| {
                 let mut d = Vector6::zeros();
                 d[axis] = sign * h;
@@ -1702,9 +1999,9 @@ mod tests {
                     Vector3::new(d[3], d[4], d[5]),
                     Vector3::new(d[0], d[1], d[2]),
                 );
-                est.errors[i] = base * step;
+                est.state.errors[i] = base * step;
                 let c = predict(&mut est, false);
-                est.errors[i] = base;
+                est.state.errors[i] = base;
                 log_small(&(c * c0.inverse()))
             };
             let d = (moved(1.0) - moved(-1.0)) / (2.0 * h);
@@ -1716,6 +2013,45 @@ mod tests {
                 "column {k}: {d} vs {col}"
             );
         }
+    }
+
+    /// An elastic arm at rest whose readings are compensated through a stiffness 10 % high:
+    /// the prediction with the true compliances (1/K - 1/K̂, [`true_compliance`]) at the
+    /// readings and the torque sensors' torques is the correction of the links' real pose,
+    /// to rounding; with none it is off by the deflection the compensation leaves.
+    #[test]
+    fn the_true_compliance_predicts_the_compensated_elastic_links() {
+        let mut scenario = Scenario::from_toml(
+            "[faults.elastic]\nenabled = true\ncompensation = true\n\
+             [estimator.calibration]\ncompliance_prior = 1e-5\n",
+            "precision",
+        )
+        .unwrap();
+        scenario.run.model_error = false;
+        let scene = Scene::new(&scenario).unwrap();
+        let mut est = Calibrator::new(&scene);
+        est.state.compliance = true_compliance(&scenario, 7, 7).unwrap();
+        assert!((est.state.compliance[1] - (1.0 / 2e4 - 1.0 / 2.2e4)).abs() < 1e-15);
+        let mut data = Data::new(&scene.real);
+        let (joints, q_links) = crate::elastic::ElasticJoints::at_rest(
+            &scenario.faults.elastic,
+            &scene.real,
+            &mut data,
+            &scene.q0,
+        )
+        .unwrap();
+        let fk = forward_kinematics(&scene.nominal, &mut data, joints.q()).unwrap();
+        let read_object = est.chain.nominal_object(&fk).unwrap();
+        est.capture(&fk, joints.tau()).unwrap();
+        let predicted = est.predict_placements(&read_object, false, Placements::Captured);
+        let fk_links = forward_kinematics(&scene.nominal, &mut data, &q_links).unwrap();
+        let truth = est.chain.nominal_object(&fk_links).unwrap().inverse() * read_object;
+        let off = log_small(&(predicted * truth.inverse())).norm();
+        assert!(off < 1e-12, "{off}");
+        est.state.compliance.fill(0.0);
+        let rigid = est.predict_placements(&read_object, false, Placements::Captured);
+        let off = log_small(&(rigid * truth.inverse())).norm();
+        assert!(off > 1e-5, "the deflection left is {off}");
     }
 
     /// The acquisition's grid: every offset of the 5 x 5 x 5 lattice at 8 mm but the centre,

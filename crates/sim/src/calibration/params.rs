@@ -102,6 +102,15 @@ pub struct CalibrationParams {
     /// the residual carries what the lagging kinematics miss. Default 0.3
     /// (docs/estimation.md has the measurements).
     pub model_time_constant: f64,
+    /// Prior standard deviation of each joint's compliance (rad/Nm, m/N for a prismatic
+    /// joint): the link lags its position reading by this times its torque reading, as an
+    /// elastic joint's does (what a torque sensor's compensation leaves of it, or all of
+    /// it). 0: not identified, the joints are taken as rigid. Default 0.
+    pub compliance_prior: f64,
+    /// The torque readings of the correction given to the controller pass a low-pass of
+    /// this time constant (s) before the compliances deflect the joints by them. Default
+    /// 0.05.
+    pub compliance_time_constant: f64,
 }
 
 impl Default for CalibrationParams {
@@ -131,6 +140,8 @@ impl Default for CalibrationParams {
             correlation_length: 1e-3,
             calibrated_control: true,
             model_time_constant: 0.3,
+            compliance_prior: 0.0,
+            compliance_time_constant: 0.05,
         }
     }
 }
@@ -195,6 +206,8 @@ impl CalibrationParams {
             ("lock_on_time_constant", self.lock_on_time_constant),
             ("model_time_constant", self.model_time_constant),
             ("confirm_lock", self.confirm_lock),
+            ("compliance_prior", self.compliance_prior),
+            ("compliance_time_constant", self.compliance_time_constant),
         ] {
             if !(tau.is_finite() && tau >= 0.0) {
                 return Err(SimError::Config(format!(
@@ -233,8 +246,12 @@ pub struct Calibration {
     /// m): after the base, then after each joint's motion up to the flange; the last also
     /// holds the object's mounting error.
     pub twists: Vec<[f64; 6]>,
+    /// The joints' compliances (rad/Nm or m/N; empty where they were not identified,
+    /// `compliance_prior` 0).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance: Vec<f64>,
     /// The information matrix of the error state (a twist applied on the right of each
-    /// error), row by row, 6 per twist.
+    /// error, then the compliances), row by row, 6 per twist and one per compliance.
     pub information: Vec<Vec<f64>>,
 }
 
@@ -247,16 +264,27 @@ impl Calibration {
             .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
     }
 
-    /// Checks that it fits an arm with `twists` error twists: the sizes, finite values, a
-    /// symmetric positive definite information matrix.
-    pub fn check(&self, twists: usize) -> Result<()> {
+    /// Checks that it fits an arm with `twists` error twists and `compliances` identified
+    /// joint compliances: the sizes, finite values, a symmetric positive definite
+    /// information matrix.
+    pub fn check(&self, twists: usize, compliances: usize) -> Result<()> {
         let bad = |why: String| Err(SimError::Config(format!("`estimator.start_from`: {why}")));
-        let dim = 6 * twists;
+        let dim = 6 * twists + compliances;
         if self.twists.len() != twists {
             return bad(format!(
                 "{} error twists, the arm has {twists} (the base and each joint)",
                 self.twists.len()
             ));
+        }
+        if self.compliance.len() != compliances {
+            return bad(format!(
+                "{} joint compliances, the scenario identifies {compliances} \
+                 (`estimator.calibration.compliance_prior` > 0: one per joint up to the flange)",
+                self.compliance.len()
+            ));
+        }
+        if !self.compliance.iter().all(|c| c.is_finite()) {
+            return bad("a joint compliance is not finite".into());
         }
         if self.information.len() != dim || self.information.iter().any(|r| r.len() != dim) {
             return bad(format!("the information matrix must be {dim} x {dim}"));
@@ -298,6 +326,17 @@ pub struct CalibrationReport {
     pub twists: Vec<[f64; 6]>,
     /// Their standard deviations (the prior's where the course says nothing).
     pub sd: Vec<[f64; 6]>,
+    /// The identified joint compliances (rad/Nm or m/N; empty if not identified).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance: Vec<f64>,
+    /// Their standard deviations.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance_sd: Vec<f64>,
+    /// The real arm's (simulation only): what the readings miss of an elastic joint's
+    /// deflection, 1/K - 1/K̂ with the torque sensors' compensation, 1/K without; 0 for
+    /// rigid joints.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance_truth: Vec<f64>,
     /// The real arm's error in the same form (simulation only). Most combinations of the
     /// twists are redundant along one course, so the identified twists may differ from
     /// these and still predict the same correction: the course errors below are what
