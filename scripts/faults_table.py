@@ -23,6 +23,16 @@ OCCLUSION = "[faults.occlusion]\ntool = true\n"
 SLIP = "[[faults.slips]]\nat = 12.0\n"
 MOUNTING = "[faults.mounting]\ntranslation = [1e-5, 0.0, 0.0]\nrotation_deg = [0.0, 0.0, 0.005]\n"
 TIMING = "[faults.timing]\njitter = 1e-4\n[loop]\nicp_latency_measured = true\n"
+ELASTIC = (
+    "[faults.elastic]\nenabled = true\ncompensation = true\n"
+    "[faults.process_force]\nforce = [0.0, 0.0, -20.0]\nfrom = 0.2\nfeedforward = true\n"
+)
+# What realistic sets in the calibrating estimator for the elastic arm (the thesis's
+# estimator has none of it).
+ELASTIC_ESTIMATOR = (
+    "[estimator.calibration]\ncompliance_prior = 1e-5\nbias_sigma_translation = 2e-5\n"
+    "bias_sigma_rotation = 3e-4\nlock_on_blend = 0.2\n"
+)
 
 EFFECTS = [
     ("none", ""),
@@ -42,6 +52,7 @@ EFFECTS = [
     ),
     ("sensor mounting error 0.01 mm / 0.005 deg (calibrated)", MOUNTING),
     ("jitter 0.1 ms, measured compute time", TIMING),
+    ("elastic joints (torque-sensor compensated), 20 N process force fed forward", ELASTIC),
     ("all of the realistic preset", None),
 ]
 
@@ -68,9 +79,16 @@ def cell(summary, error):
     f = summary["faults"]
     text = f"{f['max_total_error_mm_outside_slips']:.3f} / {f['max_total_error_deg_outside_slips']:.3f}"
     if f["slips"]:
-        delays = [s["detection_delay_s"] for s in f["slips"]]
         text += ", slip " + ", ".join(
-            "not detected" if d is None else f"detected in {d * 1e3:.0f} ms" for d in delays
+            "not detected"
+            if s["detection_delay_s"] is None
+            else f"detected in {s['detection_delay_s'] * 1e3:.0f} ms"
+            + (
+                f" ({s['delay_since_first_profile_s'] * 1e3:.0f} ms after the first profile since)"
+                if s["first_profile_s"] - s["at_s"] > 0.005
+                else ""
+            )
+            for s in f["slips"]
         )
     if f["losses"]:
         text += f", {len(f['losses'])} lost"
@@ -87,12 +105,13 @@ def main():
     jobs = []
     for i, (name, keys) in enumerate(EFFECTS):
         if keys is None:
-            thesis = OUTLIERS + DROPOUTS + OCCLUSION + SLIP + MOUNTING + TIMING
+            thesis = OUTLIERS + DROPOUTS + OCCLUSION + SLIP + MOUNTING + TIMING + ELASTIC
             jobs.append((name, "estimation", thesis, f"{i}-thesis"))
             jobs.append((name, "realistic", "", f"{i}-best"))
         else:
             jobs.append((name, "estimation", keys, f"{i}-thesis"))
-            jobs.append((name, "precision", ROBUST + keys, f"{i}-best"))
+            best = ROBUST + keys + (ELASTIC_ESTIMATOR if keys is ELASTIC else "")
+            jobs.append((name, "precision", best, f"{i}-best"))
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         results = list(
             pool.map(lambda j: run(args.cli, os.path.join(args.out, j[3]), j[0], j[1], j[2]), jobs)
