@@ -31,7 +31,7 @@ ELASTIC = (
 # estimator has none of it).
 ELASTIC_ESTIMATOR = (
     "[estimator.calibration]\ncompliance_prior = 1e-5\nbias_sigma_translation = 2e-5\n"
-    "bias_sigma_rotation = 3e-4\nlock_on_blend = 0.2\n"
+    "bias_sigma_rotation = 3e-4\nlock_on_time_constant = 0.15\n"
 )
 
 EFFECTS = [

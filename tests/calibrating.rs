@@ -315,57 +315,27 @@ fn a_late_result_updates_the_calibration_as_of_its_capture() {
     );
 }
 
-/// `lock_on_blend`: the lock-on's correction of centimetres reaches the output as a blend,
-/// not a step: the estimate moves at most 15/8 of its step times the sample period over
-/// the blend's duration per sample (the minimum-jerk profile's peak rate), where without
-/// it it jumps at once; after the blend the estimate is as good as without it.
+/// `lock_on_time_constant`: the lock-on's correction of centimetres reaches the output as
+/// a blend, not a step: the estimate moves at most its remaining step times the sample
+/// period over the time constant per sample, where without it it jumps at once.
 #[test]
-fn a_lock_on_blend_has_no_step_and_ends() {
+fn a_lock_on_blend_has_no_step() {
     let short = "[trajectory]\nlength = 0.01\n";
-    let run_with = |extra: &str| {
-        let r = run(&format!("{short}{extra}"));
-        let locked = r.summary.lock_time_s.expect("locked on");
-        (r.recording, locked)
-    };
-    let largest_jump = |r: &scanservo::sim::Recording| {
+    let largest_jump = |extra: &str| {
+        let r = run(&format!("{short}{extra}")).recording;
         let e = &r.pose_estimation_error_mm;
-        (1..e.len())
+        let dt = r.time_s[1] - r.time_s[0];
+        let jump = (1..e.len())
             .filter(|&i| r.time_s[i] < 0.5)
             .map(|i| (e[i] - e[i - 1]).abs())
-            .fold(0.0, f64::max)
+            .fold(0.0, f64::max);
+        (jump, dt, e[0])
     };
-    let largest_after = |r: &scanservo::sim::Recording, from: f64| {
-        (0..r.time_s.len())
-            .filter(|&i| r.time_s[i] >= from)
-            .map(|i| r.pose_estimation_error_mm[i])
-            .fold(0.0, f64::max)
-    };
-    let (stepped, locked) = run_with("");
-    let blend = 0.3;
-    let (blended, locked_blend) = run_with(&format!(
-        "[estimator.calibration]\nlock_on_blend = {blend}\n"
-    ));
-    let (step, jump) = (largest_jump(&stepped), largest_jump(&blended));
-    let at_start = stepped.pose_estimation_error_mm[0];
-    let dt = stepped.time_s[1] - stepped.time_s[0];
+    let (step, _, at_start) = largest_jump("");
+    let (blend, dt, _) = largest_jump("[estimator.calibration]\nlock_on_time_constant = 0.15\n");
     assert!(
         at_start > 10.0 && step > 10.0,
         "{at_start} mm, jump {step} mm"
     );
-    assert!(
-        jump < 1.2 * 15.0 / 8.0 * at_start * dt / blend,
-        "{jump} mm in {dt} s"
-    );
-    // Without the blend the estimate is within 1 mm from the lock-on on; with it, before
-    // the blend ends.
-    assert!(
-        locked_blend > locked && locked_blend < locked + blend,
-        "within 1 mm at {locked_blend} s, {locked} s without the blend"
-    );
-    let done = locked + blend + 0.05;
-    let (after_blend, after) = (largest_after(&blended, done), largest_after(&stepped, done));
-    assert!(
-        after_blend < after + 0.005,
-        "{after_blend} mm after the blend against {after} mm without"
-    );
+    assert!(blend < 1.2 * at_start * dt / 0.15, "{blend} mm in {dt} s");
 }

@@ -417,7 +417,7 @@ impl Scenario {
         c.compliance_prior = 1e-5;
         c.bias_sigma_translation = 2e-5;
         c.bias_sigma_rotation = 3e-4;
-        c.lock_on_blend = 0.2;
+        c.lock_on_time_constant = 0.15;
     }
 
     /// Parses TOML on top of a preset's defaults (`preset` key or `base`).

@@ -209,20 +209,6 @@ fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>)
     }
 }
 
-/// What remains of a step blended in over `duration` along the minimum-jerk profile
-/// s(u) = 10u³ - 15u⁴ + 6u⁵, u = elapsed / duration (its velocity and acceleration start
-/// and end at 0): 1 - s, and its rate (1/s). Nothing once `duration` has passed (or
-/// without one).
-fn minimum_jerk_remaining(elapsed: f64, duration: f64) -> (f64, f64) {
-    if duration <= 0.0 || elapsed >= duration {
-        return (0.0, 0.0);
-    }
-    let u = (elapsed / duration).max(0.0);
-    let s = u * u * u * (10.0 + u * (6.0 * u - 15.0));
-    let ds = 30.0 * u * u * (1.0 - u) * (1.0 - u);
-    (1.0 - s, -ds / duration)
-}
-
 /// What the calibration estimates: the error transforms Eᵢ = exp(θᵢ) (base first) and
 /// the identified joints' compliances cⱼ (none unless `compliance_prior` > 0). Its chart:
 /// a twist on the right of each error, then the compliances' differences.
@@ -483,11 +469,10 @@ struct CalibratedOutput<'s> {
     offset: Vector6<f64>,
     rates: (Vector3<f64>, Vector3<f64>),
     updated: bool,
-    /// The correction last given (none before the first lock-on), and the last lock-on's
-    /// step from it (a left twist) and time, blended in over `lock_on_blend`.
+    /// The correction last given (none before the first lock-on), and the part of a
+    /// lock-on's step from it not yet blended in (`lock_on_time_constant`).
     last_output: Isometry3<f64>,
-    lock_step: Vector6<f64>,
-    lock_from: f64,
+    lock_offset: Vector6<f64>,
     /// The nominal model, and the calibrated one (the nominal with the errors Eᵢ, as of the
     /// last tick) for the controller.
     nominal: &'s Model,
@@ -516,8 +501,7 @@ impl<'s> CalibratingEstimator<'s> {
             last: None,
             offset: Vector6::zeros(),
             last_output: Isometry3::identity(),
-            lock_step: Vector6::zeros(),
-            lock_from: 0.0,
+            lock_offset: Vector6::zeros(),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
             nominal: &scene.nominal,
@@ -1633,7 +1617,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         // Before the first lock-on nothing is known: no correction. With a lock-on blend,
         // a lock that was forgotten leaves its last correction held until the next.
         if self.locked_at.is_none() {
-            let held = if self.params.lock_on_blend > 0.0 {
+            let held = if self.params.lock_on_time_constant > 0.0 {
                 self.last_output
             } else {
                 Isometry3::identity()
@@ -1657,12 +1641,11 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
-        let blend = self.params.lock_on_blend;
-        if self.last.is_none() && blend > 0.0 {
+        let lock_tau = self.params.lock_on_time_constant;
+        if self.last.is_none() && lock_tau > 0.0 {
             // A lock-on (a first one, or anew after a forgotten one): its step from the
             // correction given so far is blended in, not handed to the controller at once.
-            self.lock_step = log_small(&(self.last_output * model.inverse()));
-            self.lock_from = time;
+            self.lock_offset = log_small(&(self.last_output * model.inverse()));
         }
         if let Some((t0, m0)) = self.last
             && time > t0
@@ -1685,14 +1668,22 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             }
             let tau = self.params.output_time_constant;
             self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
+            self.lock_offset *= if lock_tau > 0.0 {
+                (-dt / lock_tau).exp()
+            } else {
+                0.0
+            };
         }
-        let (left, left_rate) = minimum_jerk_remaining(time - self.lock_from, blend);
-        let pose = exp_small(&(self.lock_step * left)) * exp_small(&self.offset) * model;
-        let tau = self.params.output_time_constant;
-        let mut decay = self.lock_step * left_rate;
-        if tau > 0.0 {
-            decay -= self.offset / tau;
-        }
+        let pose = exp_small(&self.lock_offset) * exp_small(&self.offset) * model;
+        let rate = |offset: &Vector6<f64>, tau: f64| {
+            if tau > 0.0 {
+                -offset / tau
+            } else {
+                Vector6::zeros()
+            }
+        };
+        let decay = rate(&self.offset, self.params.output_time_constant)
+            + rate(&self.lock_offset, lock_tau);
         self.last_output = pose;
         self.updated = false;
         self.last = Some((time, model));
@@ -1828,29 +1819,6 @@ mod tests {
     use super::*;
     use crate::scenario::Scenario;
     use scanservo_control::tool_output;
-
-    /// The lock-on blend: all of the step at the start, half at mid-time (the profile is
-    /// symmetric), none at the end or after; its rate is the finite difference of what
-    /// remains, 0 at both ends, at most 15/8 of the step per duration at mid-time.
-    #[test]
-    fn the_minimum_jerk_blend_starts_and_ends_at_rest() {
-        let d = 0.3;
-        assert_eq!(minimum_jerk_remaining(0.0, d), (1.0, 0.0));
-        assert!((minimum_jerk_remaining(0.15, d).0 - 0.5).abs() < 1e-15);
-        assert_eq!(minimum_jerk_remaining(d, d), (0.0, 0.0));
-        assert_eq!(minimum_jerk_remaining(5.0, d), (0.0, 0.0));
-        assert_eq!(minimum_jerk_remaining(0.1, 0.0), (0.0, 0.0));
-        assert!((minimum_jerk_remaining(0.15, d).1 + 15.0 / 8.0 / d).abs() < 1e-12);
-        let h = 1e-6;
-        for k in 1..30 {
-            let t = k as f64 * 0.01;
-            let fd = (minimum_jerk_remaining(t + h, d).0 - minimum_jerk_remaining(t - h, d).0)
-                / (2.0 * h);
-            let (_, rate) = minimum_jerk_remaining(t, d);
-            assert!((fd - rate).abs() < 1e-6, "at {t} s: {rate} against {fd}");
-            assert!(rate <= 0.0 && rate >= -15.0 / 8.0 / d - 1e-12);
-        }
-    }
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
     /// one twist for the base and one per joint; a rotation about a joint's axis and a

@@ -79,13 +79,12 @@ pub struct CalibrationParams {
     /// the correction where θ̂ changed would be a step of the controller's target. 0: at
     /// once. Default 0.02.
     pub output_time_constant: f64,
-    /// A lock-on's step from the correction given before it reaches the output over this
-    /// time (s), as a minimum-jerk blend (no step of the target's position, velocity or
-    /// acceleration, and done after it), and a lock that is forgotten leaves its last
-    /// correction held until the next: on an elastic arm a step of centimetres at once
-    /// swings the joints into deflections the rigid prediction does not have, which lose
-    /// the lock again. 0: steps at once, and no correction without a lock. Default 0.
-    pub lock_on_blend: f64,
+    /// A lock-on's step from the correction given before it reaches the output with this
+    /// time constant (s), and a lock that is forgotten leaves its last correction held
+    /// until the next: on an elastic arm a step of centimetres at once swings the joints
+    /// into deflections the rigid prediction does not have, which lose the lock again.
+    /// 0: steps at once, and no correction without a lock. Default 0.
+    pub lock_on_time_constant: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
     pub lose_lock_after: usize,
@@ -135,7 +134,7 @@ impl Default for CalibrationParams {
             max_transport: 2e-5,
             relinearise_after: 1e-3,
             output_time_constant: 0.02,
-            lock_on_blend: 0.0,
+            lock_on_time_constant: 0.0,
             bias_sigma_translation: 5e-6,
             bias_sigma_rotation: 1e-4,
             correlation_length: 1e-3,
@@ -204,7 +203,7 @@ impl CalibrationParams {
         }
         for (key, tau) in [
             ("output_time_constant", self.output_time_constant),
-            ("lock_on_blend", self.lock_on_blend),
+            ("lock_on_time_constant", self.lock_on_time_constant),
             ("model_time_constant", self.model_time_constant),
             ("confirm_lock", self.confirm_lock),
             ("compliance_prior", self.compliance_prior),
