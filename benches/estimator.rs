@@ -13,7 +13,9 @@ use nalgebra::Isometry3;
 use rand::SeedableRng;
 use scanservo::kinematics::{Data, forward_kinematics};
 use scanservo::scanner::{LineScanner, Profile};
-use scanservo::sim::{CalibratingEstimator, Estimator, ProfileMeasurement, Scenario, Scene};
+use scanservo::sim::{
+    CalibratingEstimator, Estimator, JointTorques, ProfileMeasurement, Scenario, Scene,
+};
 
 /// The sweep's configurations and the real workpiece's profile at each.
 fn profiles(scene: &Scene, count: usize) -> Vec<(Vec<f64>, Profile)> {
@@ -54,7 +56,14 @@ fn per_profile(c: &mut Criterion) {
             joint_torques: &[0.0; 7],
         };
         let record = estimator.measure(&m).unwrap();
-        estimator.tick(time, &fk, &[0.0; 7]);
+        estimator.tick(
+            time,
+            &fk,
+            JointTorques {
+                measured: &[0.0; 7],
+                expected: None,
+            },
+        );
         record.status
     };
     let fresh = |step: &mut dyn FnMut(&mut CalibratingEstimator<'_>, usize) -> _| {

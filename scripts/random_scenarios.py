@@ -18,7 +18,7 @@ import statistics
 import subprocess
 
 
-def scenario(seed, stl):
+def scenario(seed, stl, extra=""):
     r = random.Random(seed)
     d_y = [r.uniform(-2e-3, 2e-3) for _ in range(7)]
     q_deg = [r.uniform(-1.0, 1.0) for _ in range(7)]
@@ -32,11 +32,11 @@ def scenario(seed, stl):
         text += f"[workpiece]\nfile = {json.dumps(os.path.abspath(stl))}\n"
     else:
         text += f'[workpiece.generator]\ntessellation = "{workpiece}"\n'
-    return text, speed, workpiece
+    return text + extra, speed, workpiece
 
 
 def run(args, seed):
-    text, speed, workpiece = scenario(seed, args.stl)
+    text, speed, workpiece = scenario(seed, args.stl, args.extra)
     out = os.path.join(args.out, str(seed))
     os.makedirs(out, exist_ok=True)
     config = os.path.join(out, "scenario.toml")
@@ -62,8 +62,13 @@ def main():
     p.add_argument("--cli", default="target/release/scanservo")
     p.add_argument("--out", default="out/random")
     p.add_argument("--t-init", type=float, default=1.0, help="T_init of the preset (s)")
+    p.add_argument("--keys", help="a TOML file of keys added to every scenario (sections other than robot, trajectory, workpiece)")
     p.add_argument("--timeout", type=float, default=None, help="wall-clock limit of a run (s)")
     args = p.parse_args()
+    args.extra = ""
+    if args.keys:
+        with open(args.keys) as f:
+            args.extra = "\n" + f.read()
     locked = []
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         for seed, speed, workpiece, s, err in pool.map(lambda k: run(args, k), range(args.first, args.end)):
@@ -71,22 +76,27 @@ def main():
                 print(f"{seed:4d} failed: {err}", flush=True)
                 continue
             lock = s["lock_time_s"]
+            # With slips scheduled (`realistic`), the total error outside 0.3 s after each.
+            f = s.get("faults") or {}
+            s["total_mm"] = f.get("max_total_error_mm_outside_slips", s["max_total_error_mm"])
+            s["total_deg"] = f.get("max_total_error_deg_outside_slips", s["max_total_error_deg"])
+            slips = " outside slips" if f.get("slips") else ""
             print(
                 f"{seed:4d} {speed * 1e3:5.1f} mm/s {workpiece:11s} lock {lock}  "
                 f"estimation {s['max_pose_estimation_error_mm']:.4f} mm {s['max_pose_estimation_error_deg']:.4f} deg  "
-                f"total {s['max_total_error_mm']:.4f} mm {s['max_total_error_deg']:.4f} deg",
+                f"total {s['total_mm']:.4f} mm {s['total_deg']:.4f} deg{slips}",
                 flush=True,
             )
             if lock is not None and lock < args.t_init:
                 locked.append(s)
     print(f"locked on before T_init: {len(locked)} of {args.end - args.first}")
-    for what in ["pose_estimation", "total"]:
+    for what in ["max_pose_estimation_error", "total"]:
         for unit in ["mm", "deg"]:
-            v = sorted(s[f"max_{what}_error_{unit}"] for s in locked)
+            v = sorted(s[f"{what}_{unit}"] for s in locked)
             if v:
-                print(f"max {what} error ({unit}): median {statistics.median(v):.4f}, "
+                print(f"{what} ({unit}): median {statistics.median(v):.4f}, "
                       f"90th percentile {v[int(0.9 * len(v))]:.4f}, worst {v[-1]:.4f}")
-    within = sum(1 for s in locked if s["max_total_error_mm"] <= 0.1 and s["max_total_error_deg"] <= 0.1)
+    within = sum(1 for s in locked if s["total_mm"] <= 0.1 and s["total_deg"] <= 0.1)
     print(f"total within 0.1 mm / 0.1 deg: {within} of {len(locked)}")
 
 

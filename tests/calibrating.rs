@@ -8,8 +8,8 @@
 
 use scanservo::kinematics::{Kinematics, Model};
 use scanservo::sim::{
-    CalibratingEstimator, Estimate, Estimator, IcpRecord, ProfileMeasurement, RunResult, Scenario,
-    Scene, simulate,
+    CalibratingEstimator, Estimate, Estimator, IcpRecord, JointTorques, ProfileMeasurement,
+    RunResult, Scenario, Scene, simulate,
 };
 
 fn run(extra: &str) -> RunResult {
@@ -201,7 +201,12 @@ fn the_estimate_carries_the_predictions_covariance() {
         fn measure(&mut self, m: &ProfileMeasurement<'_>) -> scanservo::sim::Result<IcpRecord> {
             self.inner.measure(m)
         }
-        fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: &[f64]) -> Estimate {
+        fn tick(
+            &mut self,
+            time: f64,
+            nominal: &Kinematics<'_>,
+            torques: JointTorques<'_>,
+        ) -> Estimate {
             let e = self.inner.tick(time, nominal, torques);
             self.seen.push((time, e.covariance));
             e

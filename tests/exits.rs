@@ -6,8 +6,8 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use scanservo::kinematics::Kinematics;
 use scanservo::sim::{
-    Estimate, Estimator, IcpRecord, ProfileMeasurement, RunResult, Scenario, Scene, SimError,
-    ThesisEstimator, run,
+    Estimate, Estimator, IcpRecord, JointTorques, ProfileMeasurement, RunResult, Scenario, Scene,
+    SimError, ThesisEstimator, run,
 };
 
 /// The thesis's estimator, sabotaged from `from` (s) on.
@@ -35,7 +35,7 @@ impl Estimator for Sabotage<'_> {
         }
         self.inner.measure(&m)
     }
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: &[f64]) -> Estimate {
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
         let mut e = self.inner.tick(time, nominal, torques);
         if time >= self.from {
             match self.kind {

@@ -266,6 +266,7 @@ pub struct Controller<const N: usize> {
     q_ref: SVector<f64, N>,
     integral: Vector6<f64>,
     tau: SVector<f64, N>,
+    tau_feedforward: SVector<f64, N>,
     errors: ControlErrors,
 }
 
@@ -305,6 +306,7 @@ impl<const N: usize> Controller<N> {
             q_ref: SVector::zeros(),
             integral: Vector6::zeros(),
             tau: SVector::zeros(),
+            tau_feedforward: SVector::zeros(),
             errors: ControlErrors::default(),
         })
     }
@@ -324,6 +326,14 @@ impl<const N: usize> Controller<N> {
     /// Parameters.
     pub fn params(&self) -> &ControllerParams {
         &self.params
+    }
+
+    /// The inverse dynamics of the last step's desired motion alone: (4.12) with
+    /// u = [ẍ_d; ω̇_d], no feedback and no null-space torque. What the joints carry
+    /// while the arm follows without error; unlike the torques commanded, it does not
+    /// respond to the arm's own vibration. Zero before the first step.
+    pub fn feedforward_torques(&self) -> &SVector<f64, N> {
+        &self.tau_feedforward
     }
 
     /// The errors of the last step.
@@ -443,6 +453,8 @@ impl<const N: usize> Controller<N> {
             }
         };
         let tau_r = nle + m * (jt * chol.solve(&(u - y.bias)));
+        let u_d = join(a_d, wd_d);
+        self.tau_feedforward = nle + m * (jt * chol.solve(&(u_d - y.bias)));
         // Null space (4.28)-(4.29) with the dynamically consistent projector
         // (1 - Jᵀ J̄ᵀ), J̄ = M⁻¹ Jᵀ Λ, Λ = (J M⁻¹ Jᵀ)⁻¹, so τ_N adds no task-space acceleration
         // (the kinematic projector of (4.28) would leak into it through M⁻¹). With M

@@ -210,3 +210,47 @@ fn output_jacobian_and_bias_match_finite_differences() {
     let bias = (b.twist - a.twist) / (2.0 * h);
     assert!((bias - y.bias).norm() < 1e-6, "{bias} vs {}", y.bias);
 }
+
+/// The feedforward torques are (4.12) of the desired motion alone: on the model they
+/// give the tool exactly the desired acceleration, whatever the error (no feedback, no
+/// null-space torque in them), and the torques commanded differ from them by the feedback.
+#[test]
+fn feedforward_torques_give_the_tool_the_desired_acceleration() {
+    let m = nominal_model();
+    let s = setup(&m);
+    let mut d = Data::new(&m);
+    let q = [0.3, 0.5, -0.4, -1.1, 0.6, 0.9, -0.2];
+    let qd = [0.1, -0.2, 0.3, 0.1, -0.1, 0.2, 0.4];
+    let y = tool_output::<7>(&m, &mut d, &s, &q, &qd).unwrap();
+    let acceleration = Vector6::new(0.3, -0.2, 0.1, 0.5, -0.4, 0.2);
+    let desired = Desired {
+        acceleration,
+        ..hold(Translation3::new(0.001, 0.0, 0.0) * y.pose)
+    };
+    let mut ctrl = Controller::<7>::new(ControllerParams::pid()).unwrap();
+    assert_eq!(ctrl.feedforward_torques().norm(), 0.0);
+    let tau = *ctrl
+        .step(
+            &m,
+            &mut d,
+            &s,
+            JointState { q: &q, qd: &qd },
+            &desired,
+            None,
+        )
+        .unwrap();
+    let ff = *ctrl.feedforward_torques();
+    assert!(
+        (tau - ff).norm() > 1.0,
+        "the feedback is missing: {tau} vs {ff}"
+    );
+    let qdd = scanservo_kinematics::forward_dynamics(&m, &mut d, &q, &qd, ff.as_slice())
+        .unwrap()
+        .clone();
+    let qdd = SVector::<f64, 7>::from_fn(|i, _| qdd[i]);
+    let task = y.jacobian * qdd + y.bias;
+    assert!(
+        (task - acceleration).norm() < 1e-9,
+        "{task} vs {acceleration}"
+    );
+}

@@ -40,6 +40,18 @@ pub struct ProfileMeasurement<'a> {
     pub joint_torques: &'a [f64],
 }
 
+/// The joint torques a controller period knows (N m, N for a prismatic joint).
+#[derive(Clone, Copy, Debug)]
+pub struct JointTorques<'a> {
+    /// The readings now (as [`ProfileMeasurement::joint_torques`]).
+    pub measured: &'a [f64],
+    /// The torques the loop expects from its model along the desired motion (the
+    /// controller's inverse dynamics without feedback, plus forces it feeds forward) as of
+    /// its last step, where it has them: they lead the readings and carry none of the
+    /// arm's vibration.
+    pub expected: Option<&'a [f64]>,
+}
+
 impl ProfileMeasurement<'_> {
     /// The profile's valid points in the nominal object frame (3.22), into `out` (cleared
     /// first; no allocation once it has the capacity).
@@ -92,9 +104,9 @@ pub trait Estimator {
     /// A profile was taken: register it (or queue it) and say how that went.
     fn measure(&mut self, measurement: &ProfileMeasurement<'_>) -> Result<IcpRecord>;
     /// One controller period starting at `time` (after any `measure` of the same time), with
-    /// the nominal forward kinematics of the joint readings now and the joint torque
-    /// readings (as [`ProfileMeasurement::joint_torques`]): the correction to use now.
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate;
+    /// the nominal forward kinematics of the joint readings now and the joint torques:
+    /// the correction to use now.
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate;
     /// The model the controller should use (kinematics and dynamics) with
     /// [`Estimate::residual`], once the estimator has one (a calibrating estimator's: the
     /// nominal model with the identified errors): its Jacobian and J̇ q̇ then include how
@@ -163,7 +175,7 @@ pub trait Output<U> {
     /// A registration's update is due (called in capture order).
     fn apply(&mut self, update: &U);
     /// As [`Estimator::tick`], with the updates due by `time` applied.
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate;
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate;
     /// As [`Estimator::calibrated_model`].
     fn calibrated_model(&self) -> Option<&Model>;
 }
@@ -294,7 +306,7 @@ impl Estimator for ThesisEstimator<'_> {
         Ok(record)
     }
 
-    fn tick(&mut self, time: f64, _: &Kinematics<'_>, _: &[f64]) -> Estimate {
+    fn tick(&mut self, time: f64, _: &Kinematics<'_>, _: JointTorques<'_>) -> Estimate {
         while let Some(pose) = self.pending.pop_due(time) {
             self.apply(&pose);
         }

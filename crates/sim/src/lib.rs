@@ -29,8 +29,8 @@ pub use calibration::{
 pub use elastic::{ElasticConfig, ElasticJoints, ProcessForceConfig};
 pub use error::{Result, SimError};
 pub use estimator::{
-    Estimate, Estimator, IcpRecord, MAX_IN_FLIGHT, Output, ProfileMeasurement, Registrar, Split,
-    ThesisEstimator, due_at,
+    Estimate, Estimator, IcpRecord, JointTorques, MAX_IN_FLIGHT, Output, ProfileMeasurement,
+    Registrar, Split, ThesisEstimator, due_at,
 };
 pub use estimator_study::{
     ESTIMATORS, EstimatorStudyConfig, EstimatorStudyRow, estimator_study, estimator_study_table,

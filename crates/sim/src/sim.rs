@@ -22,8 +22,8 @@ use crate::calibration::{Calibration, CalibrationReport};
 use crate::elastic::{add_force_torques, contact_on_flange};
 use crate::error::{Result, SimError};
 use crate::estimator::{
-    Estimate, Estimator, IcpRecord, MAX_IN_FLIGHT, Output, ProfileMeasurement, Registrar, Split,
-    ThesisEstimator,
+    Estimate, Estimator, IcpRecord, JointTorques, MAX_IN_FLIGHT, Output, ProfileMeasurement,
+    Registrar, Split, ThesisEstimator,
 };
 use crate::faults::{Event, FaultReport, Faults};
 use crate::metrics::{Frames, Metrics};
@@ -623,7 +623,7 @@ trait Stage {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
-        joint_torques: &[f64],
+        torques: JointTorques<'_>,
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<Estimate>;
@@ -663,11 +663,11 @@ impl Stage for InLine<'_> {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
-        joint_torques: &[f64],
+        torques: JointTorques<'_>,
         _: &mut Metrics,
         _: &mut dyn Recorder,
     ) -> Result<Estimate> {
-        Ok(self.estimator.tick(time, nominal, joint_torques))
+        Ok(self.estimator.tick(time, nominal, torques))
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -768,7 +768,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
         &mut self,
         time: f64,
         nominal: &Kinematics<'_>,
-        joint_torques: &[f64],
+        torques: JointTorques<'_>,
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<Estimate> {
@@ -782,7 +782,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
             self.output.apply(&job.update);
             self.free.push(job);
         }
-        Ok(self.output.tick(time, nominal, joint_torques))
+        Ok(self.output.tick(time, nominal, torques))
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -1009,6 +1009,8 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     let limits: Vec<f64> = nominal.joints().iter().map(|j| j.effort_limit).collect();
     let mut tau = vec![0.0; nominal.nq()];
     let mut feedforward = vec![0.0; nominal.nq()];
+    // The torques the controller's last step expected along the desired motion.
+    let mut expected = vec![0.0; nominal.nq()];
     let mut bodies = Vec::with_capacity(nominal.nq());
     let (iso_w_b, flange) = (scene.setup.iso_w_b, nominal.tip());
     let iso_b_t = iso_w_b.inverse() * scene.setup.iso_w_t;
@@ -1071,7 +1073,11 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
                 stage.capture(scene, &mut scanner, capture, metrics, recorder)?;
             }
         }
-        let estimate = stage.tick(t, &fk, sensed.joint_torques(), metrics, recorder)?;
+        let torques = JointTorques {
+            measured: sensed.joint_torques(),
+            expected: (k > 0).then_some(expected.as_slice()),
+        };
+        let estimate = stage.tick(t, &fk, torques, metrics, recorder)?;
         // Trajectory and controller (the nominal model or the estimator's calibrated one,
         // joint readings), torques clamped.
         traj.step();
@@ -1111,6 +1117,10 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         }
         if clamp(out.as_slice(), &feedforward, &limits, &mut tau) {
             metrics.torque_clamped();
+        }
+        let model_torques = ctrl.feedforward_torques().iter();
+        for ((e, m), f) in expected.iter_mut().zip(model_torques).zip(&feedforward) {
+            *e = m + f;
         }
         // Metrics (5.1)-(5.2).
         let correction = estimate.correction.pose;

@@ -47,7 +47,8 @@ use twist::{
 
 use crate::error::{Result, SimError};
 use crate::estimator::{
-    Estimate, Estimator, IcpRecord, InFlight, Output, ProfileMeasurement, Registrar, Split, due_at,
+    Estimate, Estimator, IcpRecord, InFlight, JointTorques, Output, ProfileMeasurement, Registrar,
+    Split, due_at,
 };
 use crate::faults::EventKind;
 use crate::metrics::frame_error;
@@ -458,9 +459,8 @@ struct CalibratedOutput<'s> {
     state: ArmState,
     joint_twists: Vec<Vector6<f64>>,
     deflected: Vec<Isometry3<f64>>,
-    /// The torque readings low-passed (`compliance_time_constant`) and their time.
-    torques: Vec<f64>,
-    torques_at: Option<f64>,
+    /// The torques the joints are deflected by.
+    torques: DeflectingTorques,
     locked_at: Option<f64>,
     covariance: Option<Matrix6<f64>>,
     /// The model's last prediction and its time, for the rates; whether θ̂ changed since;
@@ -494,8 +494,7 @@ impl<'s> CalibratingEstimator<'s> {
             state: registrar.state.clone(),
             joint_twists: registrar.joint_twists.clone(),
             deflected: registrar.deflected.clone(),
-            torques: vec![0.0; registrar.joint_twists.len()],
-            torques_at: None,
+            torques: DeflectingTorques::new(registrar.joint_twists.len()),
             locked_at: None,
             covariance: None,
             last: None,
@@ -1613,7 +1612,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         (self.params.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
     }
 
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate {
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
         // Before the first lock-on nothing is known: no correction. With a lock-on blend,
         // a lock that was forgotten leaves its last correction held until the next.
         if self.locked_at.is_none() {
@@ -1634,9 +1633,15 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         }
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
         // state checks end the run with the culprit.
-        self.filter_torques(time, joint_torques);
+        let p = &self.params;
+        let torques = self.torques.feed(
+            time,
+            p.compliance_time_constant,
+            torques,
+            p.compliance_feedforward,
+        );
         self.state
-            .deflected(&self.joint_twists, &self.torques, &mut self.deflected);
+            .deflected(&self.joint_twists, torques, &mut self.deflected);
         let model = match self.chain.correction(&self.deflected, nominal) {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
@@ -1727,12 +1732,12 @@ impl Estimator for CalibratingEstimator<'_> {
         Ok(record)
     }
 
-    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, joint_torques: &[f64]) -> Estimate {
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
         while let Some(update) = self.in_flight.pop_due(time) {
             self.output.apply(&update);
             self.in_flight.recycle(update);
         }
-        self.output.tick(time, nominal, joint_torques)
+        self.output.tick(time, nominal, torques)
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
@@ -1749,22 +1754,6 @@ impl Estimator for CalibratingEstimator<'_> {
 }
 
 impl CalibratedOutput<'_> {
-    /// The torque readings of the tick at `time` into the low-pass the deflections use:
-    /// the controller must not see the links' deflection at its own rate, which would feed
-    /// the links back through the springs (an elastic arm compensated with its exact
-    /// stiffness is unstable under the rigid controller, docs/faults.md).
-    fn filter_torques(&mut self, time: f64, joint_torques: &[f64]) {
-        let tau = self.params.compliance_time_constant;
-        let gain = match self.torques_at {
-            Some(t0) if tau > 0.0 => 1.0 - (-(time - t0).max(0.0) / tau).exp(),
-            _ => 1.0,
-        };
-        for (f, t) in self.torques.iter_mut().zip(joint_torques) {
-            *f += gain * (t - *f);
-        }
-        self.torques_at = Some(time);
-    }
-
     /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
     /// `model_time_constant` on each error twist): its dynamics are the controller's, and a
     /// step of them would be a step of the torques. Returns the correction `pose` on top of
@@ -1814,11 +1803,130 @@ impl CalibratedOutput<'_> {
     }
 }
 
+/// The torques the output deflects the joints by: the readings low-passed, as the
+/// controller must not see the links' deflection at its own rate, which would feed the
+/// links back through the springs (an elastic arm compensated with its exact stiffness is
+/// unstable under the rigid controller, docs/faults.md). The low-pass lags a change of the
+/// motion's torques by its time constant: where the loop expects torques, their high-pass
+/// adds it back (a complementary filter, the two sum to one).
+struct DeflectingTorques {
+    torques: Vec<f64>,
+    measured_low: LowPass,
+    expected_low: LowPass,
+}
+
+impl DeflectingTorques {
+    fn new(n: usize) -> Self {
+        Self {
+            torques: vec![0.0; n],
+            measured_low: LowPass::new(n),
+            expected_low: LowPass::new(n),
+        }
+    }
+
+    /// The torques of the tick at `time`, through low-passes of time constant `tau` (s);
+    /// the expected torques' high-pass added if `feedforward`.
+    fn feed(
+        &mut self,
+        time: f64,
+        tau: f64,
+        torques: JointTorques<'_>,
+        feedforward: bool,
+    ) -> &[f64] {
+        self.measured_low.feed(time, tau, torques.measured);
+        self.torques.copy_from_slice(&self.measured_low.value);
+        if let Some(expected) = torques.expected.filter(|_| feedforward) {
+            self.expected_low.feed(time, tau, expected);
+            let low = &self.expected_low.value;
+            for ((t, e), l) in self.torques.iter_mut().zip(expected).zip(low) {
+                *t += e - l;
+            }
+        }
+        &self.torques
+    }
+}
+
+/// A first-order low-pass of a vector sampled at irregular times; its first sample
+/// passes unchanged.
+struct LowPass {
+    value: Vec<f64>,
+    at: Option<f64>,
+}
+
+impl LowPass {
+    fn new(n: usize) -> Self {
+        Self {
+            value: vec![0.0; n],
+            at: None,
+        }
+    }
+
+    /// The sample `x` at `time` through a time constant `tau` (s; 0 passes it unchanged).
+    fn feed(&mut self, time: f64, tau: f64, x: &[f64]) {
+        let gain = match self.at {
+            Some(t0) if tau > 0.0 => 1.0 - (-(time - t0).max(0.0) / tau).exp(),
+            _ => 1.0,
+        };
+        for (f, x) in self.value.iter_mut().zip(x) {
+            *f += gain * (x - *f);
+        }
+        self.at = Some(time);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::scenario::Scenario;
     use scanservo_control::tool_output;
+
+    /// The deflecting torques: without expected torques the readings' step rises as
+    /// 1 - e^(-t/τ); with the readings expected exactly, the two filters sum to the
+    /// readings themselves at every tick; a step the readings lag (a rotor's inertia) is
+    /// passed at once, the readings' mean kept once it settles.
+    #[test]
+    fn deflecting_torques_are_a_complementary_filter() {
+        let (tau, dt) = (0.05, 1e-3);
+        let ticks = |f: &mut dyn FnMut(f64) -> ([f64; 2], Option<[f64; 2]>, bool)| {
+            let mut torques = DeflectingTorques::new(2);
+            (0..200)
+                .map(|k| {
+                    let t = k as f64 * dt;
+                    let (measured, expected, feedforward) = f(t);
+                    let expected = expected.as_ref().map(|e| e.as_slice());
+                    let given = JointTorques {
+                        measured: &measured,
+                        expected,
+                    };
+                    let out = torques.feed(t, tau, given, feedforward);
+                    (t, [out[0], out[1]])
+                })
+                .collect::<Vec<_>>()
+        };
+        let step = |t: f64| if t > 0.0 { 2.0 } else { 1.0 };
+        for (t, out) in ticks(&mut |t| ([step(t), -3.0], Some([9.0, 9.0]), false)) {
+            let exact = 2.0 - (-t / tau).exp();
+            assert!((out[0] - exact).abs() < 1e-12 && (out[1] + 3.0).abs() < 1e-12);
+            assert!(t == 0.0 || (out[0] - 1.0).abs() > 1e-3);
+        }
+        let wave = |t: f64| [(40.0 * t).sin() + 5.0, t * t];
+        for (t, out) in ticks(&mut |t| (wave(t), Some(wave(t)), true)) {
+            let m = wave(t);
+            assert!((out[0] - m[0]).abs() < 1e-12 && (out[1] - m[1]).abs() < 1e-12);
+        }
+        // The readings lag the expected step by 20 ms (first order) and settle 0.1 lower.
+        let lagging = |t: f64| 1.0 + 0.9 * (1.0 - (-t / 0.02).exp());
+        for (t, out) in ticks(&mut |t| ([lagging(t), 0.0], Some([step(t), 0.0]), true)) {
+            assert!(
+                out[0] >= 1.0 + 0.7 * (t > 0.0) as u8 as f64,
+                "{t}: {}",
+                out[0]
+            );
+            if t > 0.19 {
+                assert!((out[0] - 1.9).abs() < 0.03, "{t}: {}", out[0]);
+            }
+        }
+    }
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
     /// one twist for the base and one per joint; a rotation about a joint's axis and a

@@ -111,6 +111,11 @@ pub struct CalibrationParams {
     /// this time constant (s) before the compliances deflect the joints by them. Default
     /// 0.05.
     pub compliance_time_constant: f64,
+    /// Whether the torques that deflect the joints of the correction add to the readings'
+    /// low-pass the high-pass of the torques the loop expects along the desired motion
+    /// (a complementary filter: the readings' mean, the model's lead, neither's lag or
+    /// the arm's vibration). Without expected torques the low-pass alone. Default true.
+    pub compliance_feedforward: bool,
 }
 
 impl Default for CalibrationParams {
@@ -142,6 +147,7 @@ impl Default for CalibrationParams {
             model_time_constant: 0.3,
             compliance_prior: 0.0,
             compliance_time_constant: 0.05,
+            compliance_feedforward: true,
         }
     }
 }
