@@ -10,8 +10,9 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 
 cargo test --locked
-# The benches must still build (no timing is checked in tests).
-cargo bench --locked --no-run
+# The benches must still build (no timing is checked in tests): built with the tests'
+# profile, which reuses the build above (`cargo bench` builds everything again with LTO).
+cargo test --locked --benches --no-run
 
 venv=target/test-venv
 python3 -m venv "$venv"
@@ -24,7 +25,9 @@ python3 -m venv "$venv"
 # The Foxglove view: the official MCAP reader with its protobuf decoder, and a WebSocket
 # client for the live view's protocol test.
 "$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
-# Share the Rust build (and the one Cargo.lock) with the workspace.
-CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
+# Share the Rust build (and the one Cargo.lock) with the workspace, in the tests' profile
+# (optimised, no LTO: the build above serves it; a user's `pip install` builds release).
+CARGO_TARGET_DIR="$PWD/target" MATURIN_PEP517_ARGS="--profile test" \
+  "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
 SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests
