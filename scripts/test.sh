@@ -25,9 +25,7 @@ python3 -m venv "$venv"
 # The Foxglove view: the official MCAP reader with its protobuf decoder, and a WebSocket
 # client for the live view's protocol test.
 "$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
-# Share the Rust build (and the one Cargo.lock) with the workspace, in the tests' profile
-# (optimised, no LTO: the build above serves it; a user's `pip install` builds release).
-CARGO_TARGET_DIR="$PWD/target" MATURIN_PEP517_ARGS="--profile test" \
-  "$venv/bin/pip" install --quiet ./py
+# Share the Rust build (and the one Cargo.lock) with the workspace.
+CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
 SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests

@@ -1631,8 +1631,6 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
                 residual: None,
             };
         }
-        // A prediction that fails (a non-finite reading) keeps the last one: the plant's
-        // state checks end the run with the culprit.
         let p = &self.params;
         let torques = self.torques.feed(
             time,
@@ -1642,6 +1640,8 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         );
         self.state
             .deflected(&self.joint_twists, torques, &mut self.deflected);
+        // A prediction that fails (a non-finite reading) keeps the last one: the plant's
+        // state checks end the run with the culprit.
         let model = match self.chain.correction(&self.deflected, nominal) {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
