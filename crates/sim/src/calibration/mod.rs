@@ -27,6 +27,7 @@
 //! around the best attempt so far; once locked, the scenario's ICP gates (3.21) apply to
 //! the deviation from the prediction. docs/estimation.md has the measurements.
 
+use std::ops::Range;
 use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3};
@@ -142,14 +143,15 @@ fn object_pose(
 
 /// Adds a measurement's normal equations at r = log(H C⁻¹), r(θ + δ) ≈ r - J δ: Jᵀ W J to
 /// `matrix` and Jᵀ g to `rhs` (g = W r + b). Only the first `blocks` 6-column blocks of
-/// `jac` are nonzero, and its columns after the twists' (`compliances`); block by block,
-/// each off-diagonal block of the symmetric Jᵀ W J is computed once (a general GEMM of the
-/// whole 6 x 6N Jacobian computed both), the weighted blocks W Jⱼ kept in `weighted`.
+/// `jac` are nonzero, and its columns `tail` after the twists' (the compliances', and the
+/// slip's for a measurement before it); block by block, each off-diagonal block of the
+/// symmetric Jᵀ W J is computed once (a general GEMM of the whole 6 x 6N Jacobian computed
+/// both), the weighted blocks W Jⱼ kept in `weighted`.
 #[allow(clippy::too_many_arguments)]
 fn add_normal_equations(
     jac: &Matrix6xX<f64>,
     blocks: usize,
-    compliances: usize,
+    tail: Range<usize>,
     w: &Matrix6<f64>,
     g: &Vector6<f64>,
     weighted: &mut Matrix6xX<f64>,
@@ -174,26 +176,26 @@ fn add_normal_equations(
             }
         }
     }
-    if compliances == 0 {
+    let (c0, n) = (tail.start, tail.len());
+    if n == 0 {
         return;
     }
-    let c0 = jac.ncols() - compliances;
-    let jc = jac.columns(c0, compliances);
-    let mut wc = weighted.columns_mut(c0, compliances);
+    let jc = jac.columns(c0, n);
+    let mut wc = weighted.columns_mut(c0, n);
     wc.gemm(1.0, w, &jc, 0.0);
-    rhs.rows_mut(c0, compliances).gemv_tr(1.0, &jc, g, 1.0);
+    rhs.rows_mut(c0, n).gemv_tr(1.0, &jc, g, 1.0);
     for i in 0..blocks {
         let ji = jac.fixed_view::<6, 6>(0, 6 * i);
         // Jᵢᵀ W J_c and its transpose (W J_c)ᵀ Jᵢ, W symmetric.
         matrix
-            .view_mut((6 * i, c0), (6, compliances))
+            .view_mut((6 * i, c0), (6, n))
             .gemm_tr(1.0, &ji, &wc, 1.0);
         matrix
-            .view_mut((c0, 6 * i), (compliances, 6))
+            .view_mut((c0, 6 * i), (n, 6))
             .gemm_tr(1.0, &wc, &ji, 1.0);
     }
     matrix
-        .view_mut((c0, c0), (compliances, compliances))
+        .view_mut((c0, c0), (n, n))
         .gemm_tr(1.0, &jc, &wc, 1.0);
 }
 
@@ -210,16 +212,34 @@ fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>)
     }
 }
 
-/// What the calibration estimates: the error transforms Eᵢ = exp(θᵢ) (base first) and
-/// the identified joints' compliances cⱼ (none unless `compliance_prior` > 0). Its chart:
-/// a twist on the right of each error, then the compliances' differences.
+/// What the calibration estimates: the error transforms Eᵢ = exp(θᵢ) (base first), the
+/// identified joints' compliances cⱼ (none unless `compliance_prior` > 0) and the last
+/// slip of the workpiece in its holder `slip` (d: every correction before it was d⁻¹ C
+/// of the correction C the errors give now; the identity before a slip). Its chart: a
+/// twist on the right of each error, the compliances' differences, then a twist on the
+/// right of the slip ([`ArmState::slip_row`]).
 #[derive(Debug, Clone, PartialEq)]
 struct ArmState {
     errors: Vec<Isometry3<f64>>,
     compliance: Vec<f64>,
+    slip: Isometry3<f64>,
 }
 
 impl ArmState {
+    /// The state without a slip.
+    fn new(errors: Vec<Isometry3<f64>>, compliance: Vec<f64>) -> Self {
+        Self {
+            errors,
+            compliance,
+            slip: Isometry3::identity(),
+        }
+    }
+
+    /// The first row of the slip's twist in the chart (its dimension is 6 more).
+    fn slip_row(&self) -> usize {
+        6 * self.errors.len() + self.compliance.len()
+    }
+
     /// `self ⊖ from` into `out`.
     fn difference(&self, from: &Self, out: &mut DVector<f64>) {
         difference(&self.errors, &from.errors, out);
@@ -227,6 +247,8 @@ impl ArmState {
         for (j, (c, c_from)) in self.compliance.iter().zip(&from.compliance).enumerate() {
             out[c0 + j] = c - c_from;
         }
+        out.fixed_rows_mut::<6>(self.slip_row())
+            .copy_from(&log_small(&(from.slip.inverse() * self.slip)));
     }
 
     /// `self ⊕ scale d`.
@@ -238,11 +260,14 @@ impl ArmState {
         for (j, c) in self.compliance.iter_mut().enumerate() {
             *c += d[c0 + j] * scale;
         }
+        let s0 = self.slip_row();
+        self.slip *= exp_small(&(d.fixed_rows::<6>(s0).into_owned() * scale));
     }
 
     fn copy_from(&mut self, other: &Self) {
         self.errors.copy_from_slice(&other.errors);
         self.compliance.copy_from_slice(&other.compliance);
+        self.slip = other.slip;
     }
 
     /// The error transforms with each identified joint's deflection at the torque readings
@@ -395,6 +420,8 @@ struct Calibrator<'s> {
     open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
     open_torques: Vec<f64>,
+    /// The closed keyframes before the last slip: they see the correction through it.
+    slip_from: usize,
     /// The nominal body placements, object pose and torque readings of the profile being
     /// registered.
     captured: Vec<Isometry3<f64>>,
@@ -549,25 +576,24 @@ impl<'s> Calibrator<'s> {
         let frame = &model.frames()[scene.setup.flange];
         let twists = model.nq() + 1;
         let compliances = identified_compliances(&p, model, scene.setup.flange);
-        let dim = 6 * twists + compliances;
+        // The slip's twist last.
+        let dim = 6 * twists + compliances + 6;
         let bodies = frame.body.map_or(0, |b| b + 1);
         // Scene::new checked a calibration to start from against these sizes.
         let (prior, prior_info) = match &scene.calibration {
             Some(c) => (
-                ArmState {
-                    errors: c.twists.iter().map(transform_of).collect(),
-                    compliance: c.compliance.clone(),
-                },
+                ArmState::new(
+                    c.twists.iter().map(transform_of).collect(),
+                    c.compliance.clone(),
+                ),
                 c.information_matrix(),
             ),
             None => (
-                ArmState {
-                    errors: vec![Isometry3::identity(); twists],
-                    compliance: vec![0.0; compliances],
-                },
+                ArmState::new(vec![Isometry3::identity(); twists], vec![0.0; compliances]),
                 default_prior(&p, model, bodies, compliances),
             ),
         };
+        let prior_info = prior_info.resize(dim, dim, 0.0) + slip_prior(dim);
         let (br, bt) = (
             p.bias_sigma_rotation.powi(2),
             p.bias_sigma_translation.powi(2),
@@ -618,6 +644,7 @@ impl<'s> Calibrator<'s> {
             placements: Vec::with_capacity(reserve * bodies),
             torques: Vec::with_capacity(reserve * compliances),
             open: None,
+            slip_from: 0,
             open_placements: Vec::with_capacity(bodies),
             open_torques: Vec::with_capacity(compliances),
             captured: Vec::with_capacity(bodies),
@@ -677,6 +704,7 @@ impl<'s> Calibrator<'s> {
             compliance: self.state.compliance.clone(),
             information: self
                 .info
+                .view((0, 0), (self.state.slip_row(), self.state.slip_row()))
                 .row_iter()
                 .map(|r| r.iter().copied().collect())
                 .collect(),
@@ -715,7 +743,9 @@ impl<'s> Calibrator<'s> {
             worst_deg = worst_deg.max(deg);
         }
         let c0 = 6 * self.state.errors.len();
-        let compliance_sd = self.sd().iter().skip(c0).copied().collect();
+        let state_sd = self.sd();
+        let compliance_sd = state_sd.rows(c0, self.joint_twists.len());
+        let compliance_sd = compliance_sd.iter().copied().collect();
         let compliance_truth = true_compliance(s, scene.nominal.nq(), self.joint_twists.len())?;
         Ok(CalibrationReport {
             locked_at_s: self.locked_at,
@@ -888,15 +918,14 @@ impl Calibrator<'_> {
     /// equations kept at θ_lin (`shift` = θ ⊖ θ_lin): its gradient there is
     /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
     fn linearise(&mut self, k: usize) {
-        let keyframe = self.keyframes[k];
-        let m = keyframe.measurement;
-        let c = self.predict_placements(&keyframe.nominal_object, true, Placements::Closed(k));
+        let m = self.keyframes[k].measurement;
+        let (c, tail) = self.keyframe_prediction(k);
         let r = log_small(&(m.reference * c.inverse()));
         let moved = &self.jac * &self.shift;
         add_normal_equations(
             &self.jac,
             self.chain.bodies + 1,
-            self.joint_twists.len(),
+            tail,
             &m.info,
             &(m.info * (r + moved) + m.rhs),
             &mut self.weighted_jac,
@@ -925,10 +954,11 @@ impl Calibrator<'_> {
             // The open keyframe: r = log(H C⁻¹), r(θ + δ) ≈ r - J δ.
             let c = self.predict_placements(&open.nominal_object, true, Placements::Open);
             let r = log_small(&(m.reference * c.inverse()));
+            let c0 = 6 * self.state.errors.len();
             add_normal_equations(
                 &self.jac,
                 self.chain.bodies + 1,
-                self.joint_twists.len(),
+                c0..c0 + self.joint_twists.len(),
                 &m.info,
                 &(m.info * r + m.rhs),
                 &mut self.weighted_jac,
@@ -948,6 +978,36 @@ impl Calibrator<'_> {
             }
         }
         Ok(())
+    }
+
+    /// The correction closed keyframe `k` predicts, its Jacobian in `jac`, and the columns
+    /// after the twists' that it has: through the last slip if it came before it.
+    fn keyframe_prediction(&mut self, k: usize) -> (Isometry3<f64>, Range<usize>) {
+        let object = self.keyframes[k].nominal_object;
+        let c = self.predict_placements(&object, true, Placements::Closed(k));
+        let c0 = 6 * self.state.errors.len();
+        if k < self.slip_from {
+            (self.before_slip(&c), c0..self.rhs.len())
+        } else {
+            (c, c0..c0 + self.joint_twists.len())
+        }
+    }
+
+    /// The correction before the last slip d of a correction `c` the errors give now, d⁻¹ c,
+    /// with the Jacobian in `jac` turned to it: Ad_{d⁻¹} J in the arm's columns, -1 in the
+    /// slip's (d ← d exp(δ) moves d⁻¹ c by exp(-δ) on the left).
+    fn before_slip(&mut self, c: &Isometry3<f64>) -> Isometry3<f64> {
+        let d_inv = self.state.slip.inverse();
+        let a = adjoint(&d_inv);
+        let (c0, s0) = (6 * self.state.errors.len(), self.state.slip_row());
+        for col in (0..6 * (self.chain.bodies + 1)).chain(c0..s0) {
+            let turned = a * self.jac.column(col);
+            self.jac.column_mut(col).copy_from(&turned);
+        }
+        self.jac
+            .fixed_view_mut::<6, 6>(0, s0)
+            .copy_from(&-Matrix6::identity());
+        d_inv * c
     }
 
     /// [`Self::predict_chain`] at a keyframe's configuration.
@@ -998,8 +1058,9 @@ impl Calibrator<'_> {
     /// changes).
     fn reach(&self, d: &DVector<f64>) -> f64 {
         let c0 = 6 * self.state.errors.len();
-        let twists = d.rows(0, c0).amax();
-        (c0..d.len())
+        let s0 = self.state.slip_row();
+        let twists = d.rows(0, c0).amax().max(d.rows(s0, 6).amax());
+        (c0..s0)
             .zip(&self.torque_limits)
             .fold(twists, |m, (k, limit)| m.max((d[k] * limit).abs()))
     }
@@ -1084,29 +1145,75 @@ const SLIP_PROFILES: usize = 30;
 const RMS_MEMORY: f64 = 50.0;
 
 /// A slip being measured: Σ W_j and Σ W_j d_j of its registrations' innovations
-/// d_j = log(H_j C_j⁻¹) (about the origin), and the profiles that did not fit.
+/// d_j = log(H_j C_j⁻¹) (about the origin), Σ d_j and Σ d_j d_jᵀ, and the profiles that
+/// did not fit.
 #[derive(Debug, Clone, Copy, Default)]
 struct SlipEstimate {
     info: Matrix6<f64>,
     weighted: Vector6<f64>,
+    sum: Vector6<f64>,
+    squares: Matrix6<f64>,
     count: usize,
     failures: usize,
 }
 
 impl SlipEstimate {
+    /// A registration's innovation `d` with its information `info`.
+    fn add(&mut self, info: &Matrix6<f64>, d: &Vector6<f64>) {
+        self.info += info;
+        self.weighted += info * d;
+        self.sum += d;
+        self.squares += d * d.transpose();
+        self.count += 1;
+    }
+
     /// The slip measured (a left twist [ω; v] of the correction in O): the registrations'
     /// information-weighted mean under a prior of a holder's plausible slip
     /// ([`SLIP_PRIOR_ROTATION`], [`SLIP_PRIOR_TRANSLATION`]), which keeps the directions
     /// the profiles barely constrain (the turn about a short line) at the prediction.
     fn mean(&self) -> Vector6<f64> {
-        let (r, t) = (
-            SLIP_PRIOR_ROTATION.powi(-2),
-            SLIP_PRIOR_TRANSLATION.powi(-2),
-        );
-        (self.info + Matrix6::from_diagonal(&Vector6::new(r, r, r, t, t, t)))
+        (self.info + slip_prior_info())
             .cholesky()
             .map_or(Vector6::zeros(), |c| c.solve(&self.weighted))
     }
+
+    /// The information of [`Self::mean`]: the registrations', capped by the bias floor
+    /// `bias` (their patch's, about the origin: profiles of one patch share its bias), and
+    /// the prior's; widened by the innovations' own scatter (the covariance of their mean),
+    /// which a registration's information misses where its iteration stopped along a
+    /// valley of the cost (on one random scenario the turns scattered by a degree, four
+    /// times what their information gave).
+    fn information(&self, bias: &Matrix6<f64>) -> Matrix6<f64> {
+        let model = capped(&self.info, bias).1 + slip_prior_info();
+        let n = self.count as f64;
+        if n < 2.0 {
+            return model;
+        }
+        let mean = self.sum / n;
+        let scatter = (self.squares / n - mean * mean.transpose()) / (n - 1.0);
+        model
+            .try_inverse()
+            .and_then(|covariance| (covariance + scatter).try_inverse())
+            .unwrap_or(model)
+    }
+}
+
+/// The information of a holder's plausible slip, about none.
+fn slip_prior_info() -> Matrix6<f64> {
+    let (r, t) = (
+        SLIP_PRIOR_ROTATION.powi(-2),
+        SLIP_PRIOR_TRANSLATION.powi(-2),
+    );
+    Matrix6::from_diagonal(&Vector6::new(r, r, r, t, t, t))
+}
+
+/// [`slip_prior_info`] as the only entries of a state's information of dimension `dim`
+/// (the slip's twist last).
+fn slip_prior(dim: usize) -> DMatrix<f64> {
+    let mut info = DMatrix::zeros(dim, dim);
+    info.view_mut((dim - 6, dim - 6), (6, 6))
+        .copy_from(&slip_prior_info());
+    info
 }
 
 /// The prior standard deviation of a slip's rotation (rad): half a degree.
@@ -1450,14 +1557,14 @@ impl Calibrator<'_> {
             return Ok(());
         }
         self.event = Some(EventKind::LockedOn);
-        self.start_tracking(reg, predicted, time)
+        self.start_tracking(Some((reg, predicted)), time)
     }
 
-    /// Tracking starts from `reg`, the registration of the capture predicted at `predicted`.
+    /// Tracking starts, from `first` if given: a registration and the prediction of its
+    /// capture.
     fn start_tracking(
         &mut self,
-        reg: &Registration,
-        predicted: &Isometry3<f64>,
+        first: Option<(&Registration, &Isometry3<f64>)>,
         time: f64,
     ) -> Result<()> {
         self.relocking = false;
@@ -1467,7 +1574,9 @@ impl Calibrator<'_> {
             locked_at: self.locked_at,
         });
         self.state_at_lock.copy_from(&self.state);
-        self.update(reg, predicted)?;
+        if let Some((reg, predicted)) = first {
+            self.update(reg, predicted)?;
+        }
         self.locked_at.get_or_insert(time);
         self.tracking = true;
         self.misses = Misses::default();
@@ -1501,28 +1610,24 @@ impl Calibrator<'_> {
         let fits = reg.status.has_estimate() && reg.rms < self.params.lock_rms;
         if fits {
             let info = information_at_origin(&reg, reg.rms.max(self.params.min_sigma));
-            slip.info += info;
-            slip.weighted += info * log_small(&(reg.transform * predicted.inverse()));
-            slip.count += 1;
+            slip.add(&info, &log_small(&(reg.transform * predicted.inverse())));
         } else {
             slip.failures += 1;
         }
         if slip.count >= SLIP_PROFILES {
             let mean = slip.mean();
             let moved = mean.dot(&(slip.info * mean)) > self.params.gate_chi2;
-            let d = if moved {
-                let d = exp_small(&mean);
-                self.move_mounting(&d);
-                d
+            // A slip starts tracking from its mean, not from the last profile alone: one
+            // profile's turn about the line, off by tenths of a degree, would lead.
+            if moved {
+                let bias = covariance_at_origin(&self.bias, &reg.centroid);
+                self.slipped(&exp_small(&mean), &slip.information(&bias));
+                self.event = Some(EventKind::SlipDetected);
+                self.start_tracking(None, time)?;
             } else {
-                Isometry3::identity()
-            };
-            self.event = Some(if moved {
-                EventKind::SlipDetected
-            } else {
-                EventKind::LockedOn
-            });
-            self.start_tracking(&reg, &(d * predicted), time)?;
+                self.event = Some(EventKind::LockedOn);
+                self.start_tracking(Some((&reg, predicted)), time)?;
+            }
         } else if slip.failures >= self.params.lose_lock_after {
             self.acquisition_best = None;
             self.attempts = 0;
@@ -1555,33 +1660,43 @@ impl Calibrator<'_> {
     }
 
     /// The workpiece moved in its holder: every correction since is the old one moved by
-    /// the same left factor `d` in O (H' = d H, the slip's inverse), which the registration
-    /// that detected it measures against the prediction. The mounting error absorbs it
-    /// (C' = d C for every q) and every keyframe and the prior move with it, so what they
-    /// say of the arm stays: their residuals r = log(H C⁻¹) turn by Ad_d, their information
-    /// with them.
-    fn move_mounting(&mut self, d: &Isometry3<f64>) {
+    /// the same left factor `d` in O (H' = d H, the slip's inverse), which the registrations
+    /// that detected it measured against the prediction with information `info` (a left
+    /// twist in O). The mounting error absorbs it (C' = d C for every q), the prior's with
+    /// it, and the slip becomes a state with `d` as its prior: the keyframes before it see
+    /// the correction through it (d⁻¹ C). What their profiles barely constrained (the turn
+    /// about a short line) the course after the slip can still correct; moved by the mean
+    /// instead, every keyframe before it would hold that direction there. A slip before
+    /// this one is folded into its keyframes (they move by its estimate, H' = d H).
+    fn slipped(&mut self, d: &Isometry3<f64>, info: &Matrix6<f64>) {
+        self.close_keyframe();
+        let folded = self.state.slip;
+        let a_inv = adjoint(&folded.inverse());
+        let a_inv_t = a_inv.transpose();
+        for keyframe in &mut self.keyframes[..self.slip_from] {
+            let m = &mut keyframe.measurement;
+            m.reference = folded * m.reference;
+            m.info = a_inv_t * m.info * a_inv;
+            m.rhs = a_inv_t * m.rhs;
+        }
+        self.slip_from = self.keyframes.len();
         let b = self.chain.bodies;
         let t = self.chain.tip_placement * self.chain.iso_e_o;
         // C = T⁻¹ E_b⁻¹ Y⁻¹ N, so d C needs E_b' = E_b T d⁻¹ T⁻¹.
         let step = t * d.inverse() * t.inverse();
         self.state.errors[b] *= step;
         self.prior.errors[b] *= step;
-        let a_inv = adjoint(&d.inverse());
-        let a_inv_t = a_inv.transpose();
-        for keyframe in &mut self.keyframes {
-            let m = &mut keyframe.measurement;
-            m.reference = d * m.reference;
-            m.info = a_inv_t * m.info * a_inv;
-            m.rhs = a_inv_t * m.rhs;
-        }
-        if let Some(open) = self.open.as_mut() {
-            open.reference = d * open.reference;
-            open.info_sum = a_inv_t * open.info_sum * a_inv;
-            open.weighted_sum = a_inv_t * open.weighted_sum;
-        }
+        self.state.slip = *d;
+        self.prior.slip = *d;
+        // exp(ε) d = d exp(Ad_{d⁻¹} ε): the information of the chart's right twist.
+        let a = adjoint(d);
+        let s0 = self.state.slip_row();
+        self.prior_info
+            .fixed_view_mut::<6, 6>(s0, s0)
+            .copy_from(&(a.transpose() * info * a));
         self.relinearise();
         self.covariance = None;
+        self.changed = true;
     }
 }
 
@@ -1993,6 +2108,75 @@ mod tests {
         }
     }
 
+    /// A slip d moves the current correction to d C, and the keyframes before it still see
+    /// what they measured: the first, before both slips, and the second, between them.
+    #[test]
+    fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
+        let scene = Scene::new(&Scenario::preset("estimation").unwrap()).unwrap();
+        let mut est = Calibrator::new(&scene);
+        let mut data = Data::new(&scene.nominal);
+        let torques = [0.0; 7];
+        let mut keyframe_at = |est: &mut Calibrator, k: usize| {
+            let q: Vec<f64> = (scene.q0.iter().enumerate())
+                .map(|(i, q)| q + 0.3 * ((i + k) as f64).sin())
+                .collect();
+            let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
+            est.capture(&fk, &torques).unwrap();
+            let object = est.captured_object;
+            let c = est.predict_placements(&object, false, Placements::Captured);
+            est.keyframes.push(ClosedKeyframe {
+                nominal_object: object,
+                measurement: Measurement {
+                    reference: c,
+                    info: Matrix6::identity(),
+                    rhs: Vector6::zeros(),
+                },
+            });
+            est.placements.extend_from_slice(&est.captured);
+            c
+        };
+        let far = |a: &Isometry3<f64>, b: &Isometry3<f64>| log_small(&(a * b.inverse())).norm();
+        let c_first = keyframe_at(&mut est, 0);
+        let slips = [
+            Isometry3::new(
+                Vector3::new(2e-4, -1e-4, 5e-4),
+                Vector3::new(0.005, 0.0, -0.002),
+            ),
+            Isometry3::new(
+                Vector3::new(-3e-4, 1e-4, 0.0),
+                Vector3::new(0.0, 0.004, 0.001),
+            ),
+        ];
+        let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+        let mut c_second = Isometry3::identity();
+        for (n, d) in slips.iter().enumerate() {
+            let object = est.captured_object;
+            let before = est.predict_placements(&object, false, Placements::Captured);
+            est.slipped(d, &info);
+            let after = est.predict_placements(&object, false, Placements::Captured);
+            assert!(far(&after, &(d * before)) < 1e-12, "slip {n}");
+            assert_eq!(est.slip_from, n + 1);
+            assert_eq!(est.prior.slip, *d);
+            let s0 = est.state.slip_row();
+            let block = est.prior_info.fixed_view::<6, 6>(s0, s0).into_owned();
+            assert!((block - adjoint(d).transpose() * info * adjoint(d)).norm() < 1e-3);
+            // Every keyframe before it predicts what it measured.
+            for k in 0..est.keyframes.len() {
+                let (c, tail) = est.keyframe_prediction(k);
+                let m = est.keyframes[k].measurement;
+                assert!(far(&m.reference, &c) < 1e-12, "slip {n}, keyframe {k}");
+                assert_eq!(tail.end, s0 + 6);
+            }
+            if n == 0 {
+                c_second = keyframe_at(&mut est, 1);
+            }
+        }
+        // The first keyframe now holds the first slip (H' = d₁ H); the second sees d₂.
+        let first = est.keyframes[0].measurement.reference;
+        assert!(far(&first, &(slips[0] * c_first)) < 1e-12);
+        assert!(far(&est.keyframes[1].measurement.reference, &c_second) < 1e-12);
+    }
+
     /// The Jacobian of the correction with respect to the error twists agrees with central
     /// differences of the prediction, at a random configuration and random errors.
     /// The calibrated model with the true errors is the real arm for the controller: the
@@ -2060,10 +2244,12 @@ mod tests {
         let fk = forward_kinematics(&scene.nominal, &mut data, &q).unwrap();
         est.capture(&fk, &torques).unwrap();
         let object = est.captured_object;
-        let predict = |est: &mut Calibrator, jacobian| {
-            est.predict_placements(&object, jacobian, Placements::Captured)
+        // Before a slip the correction is seen through it (d⁻¹ C).
+        let predict = |est: &mut Calibrator, jacobian, before: bool| {
+            let c = est.predict_placements(&object, jacobian, Placements::Captured);
+            if before { est.before_slip(&c) } else { c }
         };
-        // Errors of a real arm's size (mm, about a degree) at every twist.
+        // Errors of a real arm's size (mm, about a degree) at every twist, and a slip.
         for (i, e) in est.state.errors.iter_mut().enumerate() {
             let f = i as f64;
             *e = Isometry3::new(
@@ -2074,52 +2260,74 @@ mod tests {
         for (j, c) in est.state.compliance.iter_mut().enumerate() {
             *c = 1e-5 * (1.0 + (j as f64).cos());
         }
-        let c0 = predict(&mut est, true);
-        let jac = est.jac.clone();
-        assert_eq!(jac.ncols(), 6 * 8 + 7);
+        est.state.slip = Isometry3::new(
+            Vector3::new(4e-4, -3e-4, 2e-4),
+            Vector3::new(0.004, 0.002, -0.005),
+        );
+        let s0 = 6 * 8 + 7;
+        assert_eq!(est.state.slip_row(), s0);
         let h = 1e-6;
-        for (j, tau) in torques.iter().enumerate() {
-            // A compliance's step of h / τ moves the joint by h.
-            let k = 6 * 8 + j;
-            let step = h / tau.abs();
-            let base = est.state.compliance[j];
-            let mut moved = |sign: f64| {
-                est.state.compliance[j] = base + sign * step;
-                let c = predict(&mut est, false);
-                est.state.compliance[j] = base;
-                log_small(&(c * c0.inverse()))
-            };
-            let d = (moved(1.0) - moved(-1.0)) / (2.0 * step);
-            let col = jac.column(k);
-            assert!(col.norm() > 0.0, "compliance {j}");
-            assert!(
-                (d - col).norm() <= 1e-6 * col.norm(),
-                "compliance {j}: {d} vs {col}"
-            );
-        }
-        for k in 0..6 * 8 {
-            let (i, axis) = (k / 6, k % 6);
-            let base = est.state.errors[i];
-            let mut moved = |sign: f64| {
+        for before in [false, true] {
+            let c0 = predict(&mut est, true, before);
+            let jac = est.jac.clone();
+            assert_eq!(jac.ncols(), s0 + 6);
+            // A right perturbation of the twist `k` (of the errors, or of the slip).
+            let moved_twist = |est: &mut Calibrator, k: usize, sign: f64| {
+                let (i, axis) = if k >= s0 { (0, k - s0) } else { (k / 6, k % 6) };
                 let mut d = Vector6::zeros();
                 d[axis] = sign * h;
                 let step = Isometry3::new(
                     Vector3::new(d[3], d[4], d[5]),
                     Vector3::new(d[0], d[1], d[2]),
                 );
-                est.state.errors[i] = base * step;
-                let c = predict(&mut est, false);
-                est.state.errors[i] = base;
+                let slot = if k >= s0 {
+                    &mut est.state.slip
+                } else {
+                    &mut est.state.errors[i]
+                };
+                let base = *slot;
+                *slot = base * step;
+                let c = predict(est, false, before);
+                if k >= s0 {
+                    est.state.slip = base;
+                } else {
+                    est.state.errors[i] = base;
+                }
                 log_small(&(c * c0.inverse()))
             };
-            let d = (moved(1.0) - moved(-1.0)) / (2.0 * h);
-            let col = jac.column(k);
-            // Exact at the current errors (a right perturbation): only the differences'
-            // truncation and the small-angle log remain.
-            assert!(
-                (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
-                "column {k}: {d} vs {col}"
-            );
+            for (j, tau) in torques.iter().enumerate() {
+                // A compliance's step of h / τ moves the joint by h.
+                let k = 6 * 8 + j;
+                let step = h / tau.abs();
+                let base = est.state.compliance[j];
+                let mut moved = |sign: f64| {
+                    est.state.compliance[j] = base + sign * step;
+                    let c = predict(&mut est, false, before);
+                    est.state.compliance[j] = base;
+                    log_small(&(c * c0.inverse()))
+                };
+                let d = (moved(1.0) - moved(-1.0)) / (2.0 * step);
+                let col = jac.column(k);
+                assert!(col.norm() > 0.0, "compliance {j}");
+                assert!(
+                    (d - col).norm() <= 1e-6 * col.norm(),
+                    "compliance {j} (before the slip: {before}): {d} vs {col}"
+                );
+            }
+            for k in (0..6 * 8).chain(s0..s0 + 6) {
+                let d =
+                    (moved_twist(&mut est, k, 1.0) - moved_twist(&mut est, k, -1.0)) / (2.0 * h);
+                let col = jac.column(k);
+                // Exact at the current errors (a right perturbation): only the differences'
+                // truncation and the small-angle log remain. Now the slip moves nothing.
+                assert!(
+                    (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
+                    "column {k} (before the slip: {before}): {d} vs {col}"
+                );
+                if k >= s0 {
+                    assert_eq!(col.norm() > 0.5, before, "column {k}");
+                }
+            }
         }
     }
 
