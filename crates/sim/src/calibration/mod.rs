@@ -699,12 +699,20 @@ impl<'s> Calibrator<'s> {
     }
 
     fn calibration(&self) -> Calibration {
+        // The arm's information with the slip marginalised out (a later run has none):
+        // the Schur complement A - B D⁻¹ Bᵀ of the slip's block D.
+        let s0 = self.state.slip_row();
+        let arm = self.info.view((0, 0), (s0, s0));
+        let coupling = self.info.view((0, s0), (s0, 6));
+        let slip = self.info.fixed_view::<6, 6>(s0, s0).into_owned();
+        let information = match slip.try_inverse() {
+            Some(slip_inv) => arm - coupling * slip_inv * coupling.transpose(),
+            None => arm.into_owned(),
+        };
         Calibration {
             twists: self.state.errors.iter().map(twist_of).collect(),
             compliance: self.state.compliance.clone(),
-            information: self
-                .info
-                .view((0, 0), (self.state.slip_row(), self.state.slip_row()))
+            information: information
                 .row_iter()
                 .map(|r| r.iter().copied().collect())
                 .collect(),
