@@ -26,8 +26,8 @@ python3 -m venv "$venv"
 # client for the live view's protocol test.
 "$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
 # Share the Rust build (and the one Cargo.lock) with the workspace, in the dev profile (the
-# tests' settings, Cargo.toml): the release profile's LTO build took longer than all the
-# tests. `pip install ./py` alone builds the module in release.
+# tests' settings, Cargo.toml): cold, the release profile's LTO build took 538 s here, the
+# dev one 383 s. `pip install ./py` alone builds the module in release.
 MATURIN_PEP517_ARGS="--profile dev" CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
 SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests

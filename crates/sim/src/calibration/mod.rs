@@ -593,7 +593,10 @@ impl<'s> Calibrator<'s> {
                 default_prior(&p, model, bodies, compliances),
             ),
         };
-        let prior_info = prior_info.resize(dim, dim, 0.0) + slip_prior(dim);
+        let mut prior_info = prior_info.resize(dim, dim, 0.0);
+        prior_info
+            .fixed_view_mut::<6, 6>(dim - 6, dim - 6)
+            .copy_from(&slip_prior_info());
         let (br, bt) = (
             p.bias_sigma_rotation.powi(2),
             p.bias_sigma_translation.powi(2),
@@ -1189,8 +1192,8 @@ impl SlipEstimate {
     /// `bias` (their patch's, about the origin: profiles of one patch share its bias), and
     /// the prior's; widened by the innovations' own scatter (the covariance of their mean),
     /// which a registration's information misses where its iteration stopped along a
-    /// valley of the cost (on one random scenario the turns scattered by a degree, four
-    /// times what their information gave).
+    /// valley of the cost (on one random scenario the turns' variance was four times what
+    /// their information gave).
     fn information(&self, bias: &Matrix6<f64>) -> Matrix6<f64> {
         let model = capped(&self.info, bias).1 + slip_prior_info();
         let n = self.count as f64;
@@ -1213,15 +1216,6 @@ fn slip_prior_info() -> Matrix6<f64> {
         SLIP_PRIOR_TRANSLATION.powi(-2),
     );
     Matrix6::from_diagonal(&Vector6::new(r, r, r, t, t, t))
-}
-
-/// [`slip_prior_info`] as the only entries of a state's information of dimension `dim`
-/// (the slip's twist last).
-fn slip_prior(dim: usize) -> DMatrix<f64> {
-    let mut info = DMatrix::zeros(dim, dim);
-    info.view_mut((dim - 6, dim - 6), (6, 6))
-        .copy_from(&slip_prior_info());
-    info
 }
 
 /// The prior standard deviation of a slip's rotation (rad): half a degree.
@@ -1591,15 +1585,15 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// One profile of a suspected slip: registered from the prediction moved by the slip
-    /// measured so far (the tracking ICP with the acquisition's iterations and gates; the
-    /// acquisition's coarse stage can leave a profile's weakest direction, the turn about
-    /// the line itself, where point-to-point slid it). A single profile fixes that
-    /// direction only to a few tenths of a degree: the slip is the information-weighted
-    /// mean of [`SLIP_PROFILES`] registrations' innovations. Beyond the χ² gate (against
-    /// their summed information) the mounting moves by it ([`Self::move_mounting`]), a slip
-    /// detected; within, nothing moved. Tracking resumes either way. As many failures give
-    /// up: acquisition starts again.
+    /// One profile of a suspected slip: registered from the prediction (the tracking ICP
+    /// with the acquisition's iterations and gates; the acquisition's coarse stage can
+    /// leave a profile's weakest direction, the turn about the line itself, where
+    /// point-to-point slid it). A single profile fixes that direction only to a few tenths
+    /// of a degree: the slip is the information-weighted mean of [`SLIP_PROFILES`]
+    /// registrations' innovations. Beyond the χ² gate (against their summed information)
+    /// it becomes the slip state ([`Self::slipped`]), a slip detected; within, nothing
+    /// moved. Tracking resumes either way. As many failures give up: acquisition starts
+    /// again.
     fn measure_slip(
         &mut self,
         predicted: &Isometry3<f64>,
@@ -2185,8 +2179,6 @@ mod tests {
         assert!(far(&est.keyframes[1].measurement.reference, &c_second) < 1e-12);
     }
 
-    /// The Jacobian of the correction with respect to the error twists agrees with central
-    /// differences of the prediction, at a random configuration and random errors.
     /// The calibrated model with the true errors is the real arm for the controller: the
     /// same tool output, Jacobian and J̇ q̇ (4.9)-(4.10), although its body frames differ
     /// from the real model's where the errors are redundant.
@@ -2232,9 +2224,10 @@ mod tests {
         assert!(e.to_string().contains("placement error 3"), "{e}");
     }
 
-    /// The Jacobian of the correction with respect to the error twists and the joints'
-    /// compliances agrees with central differences of the prediction, at a random
-    /// configuration, random errors, compliances and torques.
+    /// The Jacobian of the correction with respect to the error twists, the joints'
+    /// compliances and the slip agrees with central differences of the prediction, now and
+    /// before the slip, at a random configuration, random errors, compliances, torques and
+    /// slip.
     #[test]
     fn jacobian_matches_finite_differences() {
         let mut scenario = Scenario::preset("estimation").unwrap();
@@ -2275,32 +2268,19 @@ mod tests {
         let s0 = 6 * 8 + 7;
         assert_eq!(est.state.slip_row(), s0);
         let h = 1e-6;
+        let saved = est.state.clone();
         for before in [false, true] {
             let c0 = predict(&mut est, true, before);
             let jac = est.jac.clone();
             assert_eq!(jac.ncols(), s0 + 6);
-            // A right perturbation of the twist `k` (of the errors, or of the slip).
+            // A step of `sign h` along the chart's entry `k` (a right twist of an error or
+            // of the slip, `ArmState::step`).
             let moved_twist = |est: &mut Calibrator, k: usize, sign: f64| {
-                let (i, axis) = if k >= s0 { (0, k - s0) } else { (k / 6, k % 6) };
-                let mut d = Vector6::zeros();
-                d[axis] = sign * h;
-                let step = Isometry3::new(
-                    Vector3::new(d[3], d[4], d[5]),
-                    Vector3::new(d[0], d[1], d[2]),
-                );
-                let slot = if k >= s0 {
-                    &mut est.state.slip
-                } else {
-                    &mut est.state.errors[i]
-                };
-                let base = *slot;
-                *slot = base * step;
+                let mut d = DVector::zeros(s0 + 6);
+                d[k] = sign * h;
+                est.state.step(&d, 1.0);
                 let c = predict(est, false, before);
-                if k >= s0 {
-                    est.state.slip = base;
-                } else {
-                    est.state.errors[i] = base;
-                }
+                est.state.copy_from(&saved);
                 log_small(&(c * c0.inverse()))
             };
             for (j, tau) in torques.iter().enumerate() {
@@ -2327,7 +2307,8 @@ mod tests {
                     (moved_twist(&mut est, k, 1.0) - moved_twist(&mut est, k, -1.0)) / (2.0 * h);
                 let col = jac.column(k);
                 // Exact at the current errors (a right perturbation): only the differences'
-                // truncation and the small-angle log remain. Now the slip moves nothing.
+                // truncation and the small-angle log remain. The slip moves only the
+                // correction before it.
                 assert!(
                     (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
                     "column {k} (before the slip: {before}): {d} vs {col}"
