@@ -246,6 +246,26 @@ fn a_compensated_elastic_arm_under_a_measured_force_stays_within_the_target() {
 }
 
 #[test]
+fn a_process_force_is_fed_forward_through_the_calibrated_axes() {
+    // A rigid arm at 30 mm/s under 20 N, read exactly: fed forward through the nominal
+    // model's joint axes (off by the model error, the code before) the moment left over
+    // held the orientation 0.130 deg off the path; through the calibrated model's 0.016.
+    let s = run(
+        "precision",
+        "seed = 3\n[trajectory]\nspeed = 0.03\n[faults.process_force]\nforce = [0, 0, -20]\n\
+         from = 0.2\nfeedforward = true\nmeasurement_error = 0.0\n",
+    )
+    .summary;
+    assert_eq!(s.faults.max_process_force_n.round(), 20.0);
+    assert!(
+        s.max_control_error_deg <= 0.05 && s.max_control_error_mm <= 0.05,
+        "{} mm, {} deg",
+        s.max_control_error_mm,
+        s.max_control_error_deg
+    );
+}
+
+#[test]
 fn joints_too_soft_to_hold_the_arm_are_refused_by_name() {
     let scenario = Scenario::from_toml(
         "[faults.elastic]\nenabled = true\nstiffness = [1.0]\n",

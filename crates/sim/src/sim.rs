@@ -1082,19 +1082,25 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         // joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);
-        let calibrated = stage.calibrated_model().zip(estimate.residual.as_ref());
-        let out = match calibrated {
-            Some((model, residual)) if s.run.estimation => {
-                let mut fk_calibrated = forward_kinematics(model, &mut data_calibrated, sensed.q())
-                    .map_err(|e| fail(t, e))?;
-                ctrl.step_at(
-                    &mut fk_calibrated,
-                    &scene.setup,
-                    sensed.v(),
-                    &desired,
-                    Some(residual),
-                )
-            }
+        let calibrated = stage
+            .calibrated_model()
+            .zip(estimate.residual.as_ref())
+            .filter(|_| s.run.estimation);
+        let mut fk_calibrated = match calibrated {
+            Some((model, _)) => Some(
+                forward_kinematics(model, &mut data_calibrated, sensed.q())
+                    .map_err(|e| fail(t, e))?,
+            ),
+            None => None,
+        };
+        let out = match (fk_calibrated.as_mut(), calibrated) {
+            (Some(fk_calibrated), Some((_, residual))) => ctrl.step_at(
+                fk_calibrated,
+                &scene.setup,
+                sensed.v(),
+                &desired,
+                Some(residual),
+            ),
             _ => {
                 let fused = s.run.estimation.then_some(&estimate.correction);
                 ctrl.step_at(&mut fk, &scene.setup, sensed.v(), &desired, fused)
@@ -1107,12 +1113,16 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
             },
             other => fail(t, other),
         })?;
-        // A process force the cell measures at the tool, fed forward on the nominal model.
+        // A process force the cell measures at the tool, fed forward through the joint axes
+        // the controller knows best: the calibrated model's once there is one (the nominal
+        // axes are off by the model error, a moment of some 0.4 Nm at 20 N).
         feedforward.fill(0.0);
         if force.feedforward && f_b != Vector3::zeros() {
-            let contact = contact_on_flange(&iso_b_e_nom, &iso_b_t);
+            let fk_force = fk_calibrated.as_mut().unwrap_or(&mut fk);
+            let iso_b_e = fk_force.frame_pose(flange).map_err(|e| fail(t, e))?;
+            let contact = contact_on_flange(&iso_b_e, &iso_b_t);
             let scale = -(1.0 + force.measurement_error);
-            add_force_torques(&mut fk, flange, &contact, &f_b, scale, &mut feedforward)
+            add_force_torques(fk_force, flange, &contact, &f_b, scale, &mut feedforward)
                 .map_err(|e| fail(t, e))?;
         }
         if clamp(out.as_slice(), &feedforward, &limits, &mut tau) {
