@@ -246,6 +246,44 @@ fn a_compensated_elastic_arm_under_a_measured_force_stays_within_the_target() {
 }
 
 #[test]
+fn an_uncompensated_elastic_arm_keeps_the_target_with_its_compliance_identified() {
+    // examples/elastic.toml without the torque sensors' compensation: the readings miss
+    // the whole deflection (1/K up to 3.3e-4 rad/Nm), which the estimator identifies
+    // (docs/faults.md; seeds 1, 3 and 7 measured while building: 0.053-0.056 mm, 0.023
+    // deg; this seed 0.053 / 0.022). Without the compliance this seed lost its lock 5
+    // times and reached 0.122 mm.
+    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/elastic.toml");
+    let toml = format!(
+        "seed = 5\n{}\n[estimator.calibration]\ncompliance_prior = 5e-5\n\
+         bias_sigma_translation = 2e-5\nbias_sigma_rotation = 3e-4\n\
+         lock_on_time_constant = 0.15\n",
+        std::fs::read_to_string(example)
+            .unwrap()
+            .replace("compensation = true", "compensation = false")
+    );
+    let s = run("precision", &toml).summary;
+    assert!(s.faults.max_deflection_mm > 1.0, "{:?}", s.faults);
+    assert!(s.faults.losses.is_empty(), "{:?}", s.faults.losses);
+    assert!(
+        s.max_total_error_mm <= 0.1 && s.max_total_error_deg <= 0.1,
+        "{} mm, {} deg",
+        s.max_total_error_mm,
+        s.max_total_error_deg
+    );
+    // Joints 1-5 bear the gravity and force torques that make their compliance
+    // observable: each within 5 % of 1/K (joints 6 and 7 carry little; 25 % seen).
+    let c = s.calibration.expect("a calibration report");
+    for j in 0..5 {
+        let (got, truth) = (c.compliance[j], c.compliance_truth[j]);
+        assert!(
+            (got - truth).abs() <= 0.05 * truth,
+            "joint {}: {got:e} against {truth:e}",
+            j + 1
+        );
+    }
+}
+
+#[test]
 fn a_process_force_is_fed_forward_through_the_calibrated_axes() {
     // A rigid arm at 30 mm/s under 20 N, read exactly: fed forward through the nominal
     // model's joint axes (off by the model error, the code before) the moment left over
