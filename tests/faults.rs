@@ -196,6 +196,42 @@ fn assert_finite(value: &serde_json::Value, path: &str, keys: &str) {
     }
 }
 
+/// A random scenario of docs/faults.md (`scripts/random_scenarios.py`, seed 1106: 7.3 mm/s
+/// on the cube-sphere) whose lock-on lost itself again and again: a solve after a keyframe
+/// closed moved the prediction 0.3 mm from the profile it had just fitted, the next
+/// profiles' single ICP iteration did not reach the fit, all were rejected for their RMS
+/// and the state never came back (5 losses, 0.245 mm at T_init). Iterated to convergence
+/// after such an update: 1 loss, 0.039 mm / 0.026 deg over the whole course. The first
+/// 2.5 s carry the lock-on.
+#[test]
+fn a_solve_that_moves_the_prediction_off_the_fit_does_not_lose_the_lock() {
+    let keys = "seed = 1106\n[robot]\nmodel_error_d_y = [-0.00017194439744087128, \
+        -0.0006689024847646788, 0.0019736939599657244, 0.0018535646042285173, \
+        -0.0011366545675272764, 0.0015961455409338105, -0.0011299449767602607]\n\
+        model_error_q_deg = [0.7040912819927057, 0.7992314867937222, -0.41697461869017993, \
+        -0.7734838389292344, 0.09871785978552494, -0.01803859279857667, 0.7963430195879615]\n\
+        [trajectory]\nspeed = 0.007309561577288684\n\
+        [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
+        [loop]\nicp_latency_measured = false\n";
+    let scenario = Scenario::from_toml(keys, "realistic").unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let r = simulate(&scene, |done| done * scenario.duration() < 2.5);
+    assert!(
+        matches!(r.error, Some(SimError::Interrupted(_))),
+        "{:?}",
+        r.error
+    );
+    let s = &r.summary;
+    assert!(
+        s.max_total_error_mm <= 0.1 && s.max_total_error_deg <= 0.1,
+        "{} mm {} deg, losses {:?}",
+        s.max_total_error_mm,
+        s.max_total_error_deg,
+        s.faults.losses
+    );
+    assert!(s.faults.losses.len() <= 2, "{:?}", s.faults.losses);
+}
+
 #[test]
 fn random_fault_schedules_never_panic_never_go_non_finite_and_report_what_was_injected() {
     for seed in 0..12 {

@@ -33,7 +33,10 @@ use std::time::Instant;
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use scanservo_control::{FilteredPose, Trajectory};
-use scanservo_icp::{IcpParams, Registration, Target, Variant, Workspace, register, register_from};
+use scanservo_icp::{
+    IcpParams, Registration, Target, Variant, Workspace, register, register_from,
+    translation_metric,
+};
 use scanservo_kinematics::{Data, FrameId, JointType, Kinematics, Model, Result as KinResult};
 use scanservo_kinematics::{forward_kinematics, to_isometry};
 
@@ -397,6 +400,8 @@ pub struct CalibrationUpdate {
 struct Calibrator<'s> {
     target: &'s Target,
     icp: IcpParams,
+    /// The tracking ICP iterated to convergence ([`RECONVERGE_ITERATIONS`]).
+    reconverge: IcpParams,
     acquire: IcpParams,
     params: CalibrationParams,
     chain: ObjectChain,
@@ -456,6 +461,9 @@ struct Calibrator<'s> {
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
     misses: Misses,
+    /// The last update moved the prediction away from the registration it used: the next
+    /// tracked profile is registered with [`Self::reconverge`]'s iterations.
+    prediction_moved: bool,
     /// A confirmed lock was lost: after the next lock-on the estimator measures whether the
     /// workpiece moved in its holder.
     relocking: bool,
@@ -606,6 +614,10 @@ impl<'s> Calibrator<'s> {
         Self {
             target: &scene.target,
             icp: s.icp,
+            reconverge: IcpParams {
+                max_iterations: RECONVERGE_ITERATIONS.max(s.icp.max_iterations),
+                ..s.icp
+            },
             acquire: IcpParams {
                 max_iterations: p.acquisition_iterations,
                 max_translation: p.acquisition_max_translation,
@@ -671,6 +683,7 @@ impl<'s> Calibrator<'s> {
             acquisition_best: None,
             attempts: 0,
             misses: Misses::default(),
+            prediction_moved: false,
             relocking: false,
             event: None,
             slip: None,
@@ -1109,6 +1122,21 @@ impl Calibrator<'_> {
         Ok(())
     }
 
+    /// Whether the update by `reg` (predicted as `predicted`) left the prediction of its own
+    /// capture farther from it than before, and beyond [`RECONVERGE_OFFSET`]: a solve that
+    /// fitted the other keyframes (one closing, say) moved it by more than a damped ICP
+    /// iteration closes, so the next profile's single iteration would not fit, every
+    /// profile after it would be rejected for its RMS, and the state, updated by none of
+    /// them, would never come back. A slip does not trigger it (the update before it was
+    /// an ordinary one), so its profiles are still rejected and the slip detected.
+    fn moved_away(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> bool {
+        let object = self.captured_object;
+        let now = self.predict_placements(&object, false, Placements::Captured);
+        let after = translation_metric(&(reg.transform * now.inverse()), &reg.centroid);
+        let before = translation_metric(&(reg.transform * predicted.inverse()), &reg.centroid);
+        after > RECONVERGE_OFFSET && after > before
+    }
+
     /// A tracked registration `reg` of the capture in `captured` (at `time`), with the
     /// model's prediction `predicted` for it and that prediction's Jacobian in `jac`: gated
     /// against it, then joins the calibration. θ̂ does not change with time, only the
@@ -1127,6 +1155,7 @@ impl Calibrator<'_> {
                 .is_none_or(|level| reg.rms <= ratio * level.max(self.params.lock_rms / 3.0));
         if good && fits && self.innovation_chi2(reg, predicted) <= self.params.gate_chi2 {
             self.update(reg, predicted)?;
+            self.prediction_moved = self.moved_away(reg, predicted);
             let level = self.rms_level.get_or_insert(reg.rms);
             *level += (reg.rms - *level) / RMS_MEMORY;
             self.misses = Misses::default();
@@ -1148,6 +1177,14 @@ impl Calibrator<'_> {
         Ok(false)
     }
 }
+
+/// The tracking ICP's iterations after an update moved the prediction away from the fit.
+const RECONVERGE_ITERATIONS: usize = 10;
+
+/// How far (m, at the profile's centroid) an update may put the prediction from the
+/// registration it used before the next profile is iterated to convergence: beyond the
+/// offset one damped iteration closes.
+const RECONVERGE_OFFSET: f64 = 1e-4;
 
 /// The profiles a slip is measured over (at 1 kHz, 30 ms).
 const SLIP_PROFILES: usize = 30;
@@ -1498,12 +1535,17 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let (reg, accepted) = if self.slip.is_some() {
             self.measure_slip(&predicted, &sensor_origin, m.time)
         } else if locked {
+            let icp = if std::mem::take(&mut self.prediction_moved) {
+                &self.reconverge
+            } else {
+                &self.icp
+            };
             let reg = register_from(
                 self.target,
                 &self.points,
                 &sensor_origin,
                 &predicted,
-                &self.icp,
+                icp,
                 &mut self.ws,
             )
             .map_err(|e| fail(m.time, e))?;
@@ -1582,6 +1624,7 @@ impl Calibrator<'_> {
         self.locked_at.get_or_insert(time);
         self.tracking = true;
         self.misses = Misses::default();
+        self.prediction_moved = false;
         Ok(())
     }
 
