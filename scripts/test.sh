@@ -25,9 +25,10 @@ python3 -m venv "$venv"
 # The Foxglove view: the official MCAP reader with its protobuf decoder, and a WebSocket
 # client for the live view's protocol test.
 "$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
-# Share the Rust build (and the one Cargo.lock) with the workspace, in the dev profile (the
-# tests' settings, Cargo.toml): cold, the release profile's LTO build took 538 s here, the
-# dev one 383 s. `pip install ./py` alone builds the module in release.
+# The workspace's target directory (and its one Cargo.lock), in the dev profile (the tests'
+# settings, Cargo.toml), which reuses part of the tests' build: cold, the release profile's
+# LTO build took 538 s here, the dev one 383 s. `pip install ./py` alone builds the module
+# in release.
 MATURIN_PEP517_ARGS="--profile dev" CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
 SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests

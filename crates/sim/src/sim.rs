@@ -1082,26 +1082,23 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         // joint readings), torques clamped.
         traj.step();
         let desired = traj.desired(&scene.path);
-        let calibrated = stage
-            .calibrated_model()
-            .zip(estimate.residual.as_ref())
-            .filter(|_| s.run.estimation);
-        let mut fk_calibrated = match calibrated {
-            Some((model, _)) => Some(
+        let mut calibrated = match stage.calibrated_model().zip(estimate.residual.as_ref()) {
+            Some((model, residual)) if s.run.estimation => Some((
                 forward_kinematics(model, &mut data_calibrated, sensed.q())
                     .map_err(|e| fail(t, e))?,
-            ),
-            None => None,
+                residual,
+            )),
+            _ => None,
         };
-        let out = match (fk_calibrated.as_mut(), calibrated) {
-            (Some(fk_calibrated), Some((_, residual))) => ctrl.step_at(
+        let out = match calibrated.as_mut() {
+            Some((fk_calibrated, residual)) => ctrl.step_at(
                 fk_calibrated,
                 &scene.setup,
                 sensed.v(),
                 &desired,
-                Some(residual),
+                Some(*residual),
             ),
-            _ => {
+            None => {
                 let fused = s.run.estimation.then_some(&estimate.correction);
                 ctrl.step_at(&mut fk, &scene.setup, sensed.v(), &desired, fused)
             }
@@ -1118,8 +1115,13 @@ fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         // axes are off by the model error, a moment of some 0.4 Nm at 20 N).
         feedforward.fill(0.0);
         if force.feedforward && f_b != Vector3::zeros() {
-            let fk_force = fk_calibrated.as_mut().unwrap_or(&mut fk);
-            let iso_b_e = fk_force.frame_pose(flange).map_err(|e| fail(t, e))?;
+            let (fk_force, iso_b_e) = match calibrated.as_mut() {
+                Some((fk_calibrated, _)) => {
+                    let iso_b_e = fk_calibrated.frame_pose(flange).map_err(|e| fail(t, e))?;
+                    (fk_calibrated, iso_b_e)
+                }
+                None => (&mut fk, iso_b_e_nom),
+            };
             let contact = contact_on_flange(&iso_b_e, &iso_b_t);
             let scale = -(1.0 + force.measurement_error);
             add_force_torques(fk_force, flange, &contact, &f_b, scale, &mut feedforward)
