@@ -124,9 +124,10 @@ fn a_slip_hidden_by_a_dropout_is_detected_from_the_first_profile_back() {
     assert!((delay - since - (first - 10.05)).abs() < 1e-9);
 }
 
-/// A short course of 5 mm with a profile every 5 ms, for many runs.
+/// A short course of 5 mm with a profile every 10 ms, for many runs (a run whose estimator
+/// never locks on acquires every profile afresh, at 0.1-0.3 s each).
 fn short(keys: &str) -> Scenario {
-    let base = "[trajectory]\nlength = 0.005\n[loop]\nsettle_time = 0.1\nscan_period = 0.005\n";
+    let base = "[trajectory]\nlength = 0.005\n[loop]\nsettle_time = 0.1\nscan_period = 0.01\n";
     Scenario::from_toml(&format!("{base}{keys}"), "precision").unwrap()
 }
 
