@@ -9,6 +9,7 @@ as the tool cuts it in `realistic` (docs/faults.md).
 
   pip install ./py
   python3 scripts/registration_bias.py --draws 3000
+  python3 scripts/registration_bias.py --draws 3000 --iterations 1 --variant projective_point_to_plane
 """
 
 import argparse
@@ -32,6 +33,8 @@ def main():
     p.add_argument("--poses", type=int, nargs="+", default=[0, 3, 6], help="indices into sensor_poses(10)")
     p.add_argument("--sigma", type=float, default=46e-6, help="the noise's sigma along the beam (m)")
     p.add_argument("--triangles", type=int, default=60000)
+    p.add_argument("--variant", default="refined_point_to_plane", help="the ICP variant (projective_point_to_plane pairs along the beams)")
+    p.add_argument("--iterations", type=int, default=30, help="ICP iterations from the truth (1: the tracking's step)")
     args = p.parse_args()
     mesh = scanservo.Mesh.workpiece(args.triangles, "cube_sphere")
     target = scanservo.IcpTarget(mesh)
@@ -50,7 +53,8 @@ def main():
                 in_o = points @ iso_o_s[:3, :3].T + iso_o_s[:3, 3]
                 r = target.register(
                     in_o, np.eye(4), iso_o_s[:3, 3],
-                    variant="refined_point_to_plane", max_iterations=30, prior=0.0,
+                    variant=args.variant, max_iterations=args.iterations, prior=0.0,
+                    max_rotation=0.5,
                 )
                 h = r.transform
                 rows.append(np.concatenate([np.degrees(rotation_vector(h[:3, :3])), h[:3, 3] * 1e3]))

@@ -136,6 +136,16 @@ fn bad_configuration_names_the_key() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("variant"), "{e}");
+    // Correspondences along the beams: the calibrating estimator's alone.
+    let along = "[icp]\nvariant = \"projective_point_to_plane\"\n";
+    let e = Scenario::from_toml(along, "estimation")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("icp.variant") && e.contains("calibrating"),
+        "{e}"
+    );
+    assert!(Scenario::from_toml(along, "precision").is_ok());
     let e = Scenario::from_toml(
         "[poses.tool]\ntranslation = [0, 0, 1]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 2]]\n",
         "estimation",

@@ -20,7 +20,7 @@ const ROBUST: &str = "[icp.robust]\nkind = \"adaptive_tukey\"\nfactor = 4.685\nm
 /// With the registrations' measured compute time as their latency the run depends on the
 /// machine's load (seed 1 alone: 0.044-0.050 mm; beside the rest of this suite: 0.139 mm,
 /// its lock-on later); the test takes the fixed 2 ms of `precision`, the same run on every
-/// machine (seed 1: 0.061 mm / 0.049 deg).
+/// machine (seed 1: 0.067 mm / 0.063 deg).
 #[test]
 fn realistic_keeps_0_1_mm_and_deg_outside_the_slip_which_is_detected_within_0_1_s() {
     let keys = "[loop]\nicp_latency_measured = false\n";

@@ -308,6 +308,12 @@ def test_register_from_the_sensor_origin():
         target.register(src, guess, sensor_origin=origin[:2])
     with pytest.raises(ValueError, match="sensor_origin"):
         target.register(src, guess, sensor_origin=[np.nan, 0.0, 0.0])
+    # Correspondences along the beams: the same fit, and only with the beams' origin.
+    projective = target.register(src, guess, sensor_origin=origin, **{**params, "variant": "projective_point_to_plane"})
+    assert projective.status == "converged" and projective.rms < 1e-4
+    assert np.allclose(projective.transform, along.transform, atol=1e-3)
+    with pytest.raises(ValueError, match="sensor origin"):
+        target.register(src, guess, variant="projective_point_to_plane")
 
 
 def test_stub_literals_match_the_native_module():
@@ -323,7 +329,8 @@ def test_stub_literals_match_the_native_module():
     assert literals["Preset"] == list(scanservo.PRESETS)
     target = scanservo.IcpTarget(np.eye(3), np.array([[0, 1, 2]]))
     for variant in literals["Variant"]:
-        assert target.register(np.eye(3), variant=variant).status == "too_few_points"
+        r = target.register(np.eye(3), sensor_origin=[0.0, 0.0, 1.0], variant=variant)
+        assert r.status == "too_few_points"
     for tessellation in literals["Tessellation"]:
         assert len(scanservo.Mesh.workpiece(triangles=1000, tessellation=tessellation)) > 500
 

@@ -16,6 +16,9 @@ pub enum IcpError {
     /// The sensor origin of [`crate::register_from`] is NaN or infinite.
     #[error("the sensor origin is not finite")]
     NonFiniteSensorOrigin,
+    /// The variant needs the points' sensor origin: [`crate::register_from`].
+    #[error("the ICP variant `{0}` needs the sensor origin of the points (register_from)")]
+    NeedsSensorOrigin(&'static str),
     /// A parameter outside its range.
     #[error("invalid ICP parameter `{name}` = {value}: {reason}")]
     InvalidParameter {

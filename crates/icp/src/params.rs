@@ -20,6 +20,15 @@ pub enum Variant {
     /// Ours: nearest centroid from the kd-tree, then a walk over neighbouring triangles to
     /// the one that holds the true closest point: ExPzE's accuracy at close to ApPzE's cost.
     RefinedPointToPlane,
+    /// Ours, for points measured along known beams ([`crate::register_from`] only): each
+    /// point's correspondence is where its beam, from the sensor origin through the point,
+    /// first meets the model at the current estimate (projective association), with that
+    /// face's plane. The pair then depends on the estimate alone, not on the point's noise
+    /// along the beam, so one iteration's step is linear in that noise: unbiased where the
+    /// closest point of a noisy point on a curved surface carries its noise into the normal
+    /// and the lever arm (a bias of σ² in a short line's weak turn). Needs the model where
+    /// the beams hit, so it is for tracking, not for acquisition from far.
+    ProjectivePointToPlane,
 }
 
 impl Variant {
@@ -36,9 +45,26 @@ impl Variant {
             Self::ExactPointToPlane => "ExPzE",
             Self::ApproxPointToPlane => "ApPzE",
             Self::RefinedPointToPlane => "RePzE",
+            Self::ProjectivePointToPlane => "PrPzE",
         }
     }
-    /// Every variant.
+    /// Whether the variant needs the points' sensor origin ([`crate::register_from`]).
+    pub fn needs_sensor_origin(self) -> bool {
+        self == Self::ProjectivePointToPlane
+    }
+
+    /// This variant, or for one that pairs along the beams the closest-point one of its
+    /// metric (RePzE): for points without a sensor origin, or an estimate far from the
+    /// answer, where the beams meet the model elsewhere than the points lie.
+    pub fn with_closest_points(self) -> Self {
+        if self.needs_sensor_origin() {
+            Self::RefinedPointToPlane
+        } else {
+            self
+        }
+    }
+
+    /// Every variant that registers points without their sensor origin (the §3.4 study's).
     pub const ALL: [Variant; 4] = [
         Self::ExactPointToPoint,
         Self::ExactPointToPlane,

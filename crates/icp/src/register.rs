@@ -297,6 +297,9 @@ fn register_points(
     ws: &mut Workspace,
 ) -> Result<Registration> {
     params.validate()?;
+    if params.variant.needs_sensor_origin() && sensor_origin.is_none() {
+        return Err(IcpError::NeedsSensorOrigin("projective_point_to_plane"));
+    }
     if let Some(i) = source
         .iter()
         .position(|p| !p.coords.iter().all(|c| c.is_finite()))
@@ -329,10 +332,10 @@ fn register_points(
     let mut accumulated = Vector6::zeros();
     for k in 1..=params.max_iterations {
         // 1. Correspondences P_Z,k (3.3) and normals N_Z,k.
-        find_pairs(target, params, k == 1, ws);
+        let origin = sensor_origin.map(|o| (correction * initial * o).coords);
+        find_pairs(target, params, k == 1, origin.as_ref(), ws);
         // 2.-3. Linearise around the centroid of P_{k-1} and solve.
         let c = centroid(&ws.current);
-        let origin = sensor_origin.map(|o| (correction * initial * o).coords);
         system = accumulate(&ws.current, &ws.pairs, &c, origin.as_ref(), params.variant);
         last.iterations = k;
         last.num_correspondences = system.count;
@@ -404,7 +407,13 @@ fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
 
 /// Fills `ws.pairs` for the current points, chunk by chunk (in parallel above the
 /// threshold; each chunk writes only its own slots).
-fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspace) {
+fn find_pairs(
+    target: &Target,
+    params: &IcpParams,
+    first: bool,
+    origin: Option<&Vector3<f64>>,
+    ws: &mut Workspace,
+) {
     let chunk = |points: &[Vector3<f64>], pairs: &mut [Pair]| {
         for i in 0..points.len() {
             let p = &points[i];
@@ -412,7 +421,15 @@ fn find_pairs(target: &Target, params: &IcpParams, first: bool, ws: &mut Workspa
             let (before, rest) = pairs.split_at_mut(i);
             let previous = before.last().map(|prev| (&points[i - 1], prev));
             let pair = &mut rest[0];
-            search(target, params, p, first, previous, pair);
+            match (params.variant, origin) {
+                (Variant::ProjectivePointToPlane, Some(o)) => along_beam(target, o, p, pair),
+                _ => search(target, params, p, first, previous, pair),
+            }
+            if pair.d.is_infinite() {
+                // The beam misses the model at this estimate.
+                (pair.w, pair.r) = (0.0, f64::NAN);
+                continue;
+            }
             let r = pair.n.dot(&(pair.q - p));
             let dist = if params.variant == Variant::ApproxPointToPlane {
                 r.abs()
@@ -519,7 +536,9 @@ fn search(
                 (target.centroid(t), t)
             }
         }
-        Variant::RefinedPointToPlane => {
+        // The projective variant searches along the beam (`along_beam`); it comes here only
+        // for a source without sensor origin, which `register_points` refuses.
+        Variant::RefinedPointToPlane | Variant::ProjectivePointToPlane => {
             let (q, t) = target.walk_closest_point(p, start(pair));
             pair.d = (q - p).norm();
             (q, t)
@@ -529,6 +548,32 @@ fn search(
     pair.q = q;
     pair.n = target.normals()[tri];
     pair.tri = tri as u32;
+}
+
+/// The projective correspondence of point `p` (ProjectivePointToPlane): where its beam from
+/// the sensor origin `o` first meets the model, and that face's plane; `d` infinite when
+/// the beam misses it.
+fn along_beam(target: &Target, o: &Vector3<f64>, p: &Vector3<f64>, pair: &mut Pair) {
+    let beam = p - o;
+    let length = beam.norm();
+    if length <= 0.0 {
+        pair.d = f64::INFINITY;
+        return;
+    }
+    let dir = beam / length;
+    match target
+        .mesh()
+        .cast_ray(&Point3::from(*o), &dir, f64::INFINITY)
+    {
+        Some((t, tri)) => {
+            pair.q = o + dir * t;
+            pair.n = target.normals()[tri];
+            pair.tri = tri as u32;
+            pair.d = (t - length).abs();
+        }
+        None => pair.d = f64::INFINITY,
+    }
+    pair.moved = 0.0;
 }
 
 /// The point-to-plane normal equations `A x = b` (3.14)-(3.15), with x = [α; d] for a

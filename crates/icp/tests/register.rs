@@ -115,6 +115,60 @@ fn exact_and_refined_recover_a_known_transform_to_1e_9() {
     assert!(dt < 50e-6 && dr < 1e-3, "ApPzE {dt:e} {dr:e}");
 }
 
+/// The projective variant (PrPzE) pairs each point with where its beam from the sensor
+/// meets the model: noise-free profiles, first hits of beams from a sensor above the patch,
+/// are registered exactly from a start millimetres off; a beam that misses the model is
+/// left out; without the sensor origin the variant refuses.
+#[test]
+fn projective_correspondences_recover_a_known_transform_along_the_beams() {
+    let (mesh, target) = workpiece();
+    let sensor = Point3::new(0.01, -0.02, 0.35);
+    let hits = |mesh: &Mesh| -> Vec<Point3<f64>> {
+        sample_top(mesh, 600, 5)
+            .iter()
+            .filter_map(|p| {
+                let dir = (p - sensor).normalize();
+                mesh.cast_ray(&sensor, &dir, 1.0)
+                    .map(|(t, _)| sensor + dir * t)
+            })
+            .collect()
+    };
+    let on_model = hits(&mesh);
+    assert!(on_model.len() > 550, "{} hits", on_model.len());
+    let truth = Isometry3::new(
+        Vector3::new(0.002, -0.001, 0.0015),
+        Vector3::new(0.01, -0.008, 0.015),
+    );
+    let mut source: Vec<Point3<f64>> = on_model.iter().map(|p| truth.inverse() * p).collect();
+    // A beam past the workpiece's side, which no estimate near the truth makes hit it.
+    let origin = truth.inverse() * sensor;
+    source.push(origin + (truth.inverse() * Point3::new(0.5, 0.0, 0.0) - origin) * 0.7);
+    let params = tight(Variant::ProjectivePointToPlane);
+    let ws = &mut Workspace::new();
+    let r = register_from(
+        &target,
+        &source,
+        &origin,
+        &Isometry3::identity(),
+        &params,
+        ws,
+    )
+    .unwrap();
+    let (dt, dr) = pose_error(&r.transform, &truth);
+    assert!(
+        dt < 1e-9 && dr < 1e-7,
+        "PrPzE: {dt:e} m {dr:e} rad after {} it ({:?})",
+        r.iterations,
+        r.status
+    );
+    assert_eq!(r.status, Status::Converged);
+    assert_eq!(r.num_correspondences, source.len() - 1);
+    assert_eq!(
+        register(&target, &source, &Isometry3::identity(), &params, ws).unwrap_err(),
+        IcpError::NeedsSensorOrigin("projective_point_to_plane")
+    );
+}
+
 #[test]
 fn walks_agree_with_kd_tree_and_bvh() {
     let (mesh, target) = workpiece();

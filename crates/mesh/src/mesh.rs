@@ -5,7 +5,7 @@ use std::sync::{Arc, OnceLock};
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use parry3d_f64::math::Vector as PVector;
-use parry3d_f64::query::PointQuery;
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
 
 use crate::error::{MeshError, Result};
@@ -290,6 +290,23 @@ impl Mesh {
             Point3::new(proj.point.x, proj.point.y, proj.point.z),
             proj.subshape as usize,
         )
+    }
+
+    /// The first hit of the ray from `origin` along the unit vector `dir` within `max_t`:
+    /// its distance along the ray and the triangle hit, from either side (BVH query).
+    pub fn cast_ray(
+        &self,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max_t: f64,
+    ) -> Option<(f64, usize)> {
+        let ray = Ray::new(
+            PVector::new(origin.x, origin.y, origin.z),
+            PVector::new(dir.x, dir.y, dir.z),
+        );
+        self.bvh()
+            .cast_local_ray_and_get_normal(&ray, max_t, false)
+            .map(|hit| (hit.time_of_impact, hit.subshape as usize))
     }
 
     /// A copy with every vertex mapped by `iso`; normals, areas and centroids recomputed

@@ -202,8 +202,10 @@ impl<'s> Course<'s> {
 
     /// Observability and valid points per course sample.
     fn rate(&self, iso_w_s: &Isometry3<f64>) -> (Vec<f64>, Vec<usize>) {
+        // The profiles are registered without their sensor origin.
         let params = IcpParams {
             max_iterations: 1,
+            variant: self.scene.scenario.icp.variant.with_closest_points(),
             ..self.scene.scenario.icp
         };
         let mut ws = Workspace::with_capacity(self.scanner.params().beams);

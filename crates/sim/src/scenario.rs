@@ -374,6 +374,12 @@ impl Scenario {
     /// sensing and a 20 N process force; robust weights in the ICP against the outliers,
     /// and the estimator's settings for an elastic arm.
     fn realistic(&mut self) {
+        // Tracking along the beams (PrPzE, once a lock held; closest points before and for
+        // a slip): the line the tool cuts short biases closest points' weak turn by the
+        // noise, which the estimate followed while the arm rested after a slip (on 100
+        // random scenarios 86 within 0.1 mm / 0.1 deg outside the slip against 80 with
+        // RePzE, docs/faults.md).
+        self.icp.variant = Variant::ProjectivePointToPlane;
         self.icp.robust = scanservo_icp::RobustKernel::AdaptiveTukey {
             factor: 4.685,
             min: 5e-5,
@@ -460,6 +466,18 @@ impl Scenario {
             return bad(
                 "estimator.start_from",
                 "only the calibrating estimator (`kind = \"calibrating\"`) starts from a calibration",
+            );
+        }
+        if self.icp.variant.needs_sensor_origin()
+            && self.estimator.kind != EstimatorKind::Calibrating
+        {
+            return bad(
+                "icp.variant",
+                &format!(
+                    "`{}` registers along the beams, which only the calibrating estimator \
+                     (`kind = \"calibrating\"`) does; the thesis's registers plain profiles",
+                    self.icp.variant.short_name()
+                ),
             );
         }
         let r = &self.run;

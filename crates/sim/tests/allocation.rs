@@ -1,14 +1,24 @@
 //! The closed loop's steps allocate nothing: a run allocates the same number of times
 //! whatever its length (its buffers are sized before the first step), with pose estimation
 //! (scans and ICP every 50 ms) and without, with the calibrating estimator (a profile every
-//! millisecond, its keyframes and solves), with the plant's sub-steps, and with elastic
-//! joints under a fed-forward process force.
+//! millisecond, its keyframes and solves; also tracking along the beams, PrPzE's ray casts),
+//! with the plant's sub-steps, and with elastic joints under a fed-forward process force.
 
+use scanservo_icp::Variant;
 use scanservo_sim::{Scenario, Scene, simulate};
 
 /// Allocations (count, on the loop's thread) of a run of `length` m of course.
-fn allocations(preset: &str, length: f64, substeps: usize, elastic: bool) -> u64 {
+fn allocations(
+    preset: &str,
+    variant: Option<Variant>,
+    length: f64,
+    substeps: usize,
+    elastic: bool,
+) -> u64 {
     let mut scenario = Scenario::preset(preset).unwrap();
+    if let Some(variant) = variant {
+        scenario.icp.variant = variant;
+    }
     if elastic {
         let f = &mut scenario.faults;
         f.elastic.enabled = true;
@@ -36,15 +46,18 @@ fn allocations(preset: &str, length: f64, substeps: usize, elastic: bool) -> u64
 
 #[test]
 fn a_closed_loop_step_allocates_nothing() {
-    for (preset, substeps, elastic) in [
-        ("estimation", 1, false),
-        ("no-estimation", 2, false),
-        ("precision", 1, false),
-        ("precision", 2, true),
+    // PrPzE tracks once the lock has held 1 s: in both runs.
+    let along = Some(Variant::ProjectivePointToPlane);
+    for (preset, variant, substeps, elastic) in [
+        ("estimation", None, 1, false),
+        ("no-estimation", None, 2, false),
+        ("precision", None, 1, false),
+        ("precision", along, 1, false),
+        ("precision", None, 2, true),
     ] {
         // 1.0 s of rest + 1.4 s or 4.3 s of motion at 7 mm/s: twice the steps and scans.
-        let short = allocations(preset, 0.01, substeps, elastic);
-        let long = allocations(preset, 0.03, substeps, elastic);
+        let short = allocations(preset, variant, 0.01, substeps, elastic);
+        let long = allocations(preset, variant, 0.03, substeps, elastic);
         assert_eq!(short, long, "{preset}: {short} allocations vs {long}");
     }
 }

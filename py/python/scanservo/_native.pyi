@@ -13,7 +13,9 @@ PathLike = Union[str, "os.PathLike[str]"]
 Array = npt.NDArray[np.float64]
 
 Tessellation = Literal["geodesic", "cube_sphere"]
-Variant = Literal["approx_point_to_plane", "exact_point_to_plane", "exact_point_to_point", "refined_point_to_plane"]
+Variant = Literal[
+    "approx_point_to_plane", "exact_point_to_plane", "exact_point_to_point", "refined_point_to_plane", "projective_point_to_plane"
+]
 Status = Literal["converged", "max_iterations", "rejected_translation", "rejected_rotation", "too_few_points", "degenerate"]
 Preset = Literal[
     "estimation", "no-estimation", "pd", "ideal", "noise-only", "model-error-only", "precision",
@@ -146,10 +148,11 @@ class IcpTarget:
         starting from `initial` (4x4, default identity). With `sensor_origin` (3,), where
         the scanner's beams start in the points' frame, each point's lever arm is taken
         where its beam meets the tangent plane (Rust `register_from`): noise along the beams
-        then does not bias the rotation. The keywords are the fields of the
-        Rust `IcpParams` with their names and units (angles in radians); each one left out
-        keeps the Rust default, which `icp_defaults()` lists (thesis Table 3.3). The
-        scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
+        then does not bias the rotation; `variant="projective_point_to_plane"` (which needs
+        it) pairs each point with where its beam meets the model. The keywords are the
+        fields of the Rust `IcpParams` with their names and units (angles in radians); each
+        one left out keeps the Rust default, which `icp_defaults()` lists (thesis Table
+        3.3). The scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
         the GIL; each thread keeps its own workspace."""
 
 class Robot:

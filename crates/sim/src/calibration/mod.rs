@@ -626,6 +626,7 @@ impl<'s> Calibrator<'s> {
                 // rotation can run off in one step: a prior toward the last attempt keeps
                 // each step modest, the resting arm's next profiles continue from there.
                 prior: p.acquisition_prior,
+                variant: s.icp.variant.with_closest_points(),
                 ..s.icp
             },
             params: p,
@@ -1391,7 +1392,8 @@ impl Calibrator<'_> {
     /// A registration far from the answer: exact point-to-point ICP first (closest points
     /// and Kabsch, which cannot slide off along a weakly constrained direction the way a
     /// point-to-plane step from wrong correspondences can), then the scenario's variant
-    /// from its result; both with the acquisition's wide gates.
+    /// (closest points for one along the beams) from its result; both with the
+    /// acquisition's wide gates.
     fn acquire(&mut self, guess: &Isometry3<f64>) -> scanservo_icp::Result<Registration> {
         let coarse = IcpParams {
             variant: Variant::ExactPointToPoint,
@@ -1535,17 +1537,27 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let (reg, accepted) = if self.slip.is_some() {
             self.measure_slip(&predicted, &sensor_origin, m.time)
         } else if locked {
-            let icp = if std::mem::take(&mut self.prediction_moved) {
-                &self.reconverge
+            let mut icp = if std::mem::take(&mut self.prediction_moved) {
+                self.reconverge
             } else {
-                &self.icp
+                self.icp
             };
+            // Along the beams only once a lock held (`confirm_lock`): until then the
+            // prediction may be millimetres off, where the beams meet the model far from
+            // the points and the one step slides to a wrong fit (on `precision` 5 of 20
+            // random scenarios lost their lock; docs/icp.md).
+            let held = self
+                .locked_at
+                .is_some_and(|t| m.time - t >= self.params.confirm_lock);
+            if !held {
+                icp.variant = self.acquire.variant;
+            }
             let reg = register_from(
                 self.target,
                 &self.points,
                 &sensor_origin,
                 &predicted,
-                icp,
+                &icp,
                 &mut self.ws,
             )
             .map_err(|e| fail(m.time, e))?;
@@ -1628,15 +1640,14 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// One profile of a suspected slip: registered from the prediction (the tracking ICP
-    /// with the acquisition's iterations and gates; the acquisition's coarse stage can
-    /// leave a profile's weakest direction, the turn about the line itself, where
-    /// point-to-point slid it). A single profile fixes that direction only to a few tenths
-    /// of a degree: the slip is the information-weighted mean of [`SLIP_PROFILES`]
-    /// registrations' innovations. Beyond the χ² gate (against their summed information)
-    /// it becomes the slip state ([`Self::slipped`]), a slip detected; within, nothing
-    /// moved. Tracking resumes either way. As many failures give up: acquisition starts
-    /// again.
+    /// One profile of a suspected slip: registered from the prediction ([`Self::refine`];
+    /// the acquisition's coarse stage can leave a profile's weakest direction, the turn
+    /// about the line itself, where point-to-point slid it). A single profile fixes that
+    /// direction only to a few tenths of a degree: the slip is the information-weighted
+    /// mean of [`SLIP_PROFILES`] registrations' innovations. Beyond the χ² gate (against
+    /// their summed information) it becomes the slip state ([`Self::slipped`]), a slip
+    /// detected; within, nothing moved. Tracking resumes either way. As many failures give
+    /// up: acquisition starts again.
     fn measure_slip(
         &mut self,
         predicted: &Isometry3<f64>,
@@ -1682,8 +1693,9 @@ impl Calibrator<'_> {
         Ok((reg, fits))
     }
 
-    /// The tracking registration of the current points from `start`, with the
-    /// acquisition's iterations and gates.
+    /// The registration of the current points from `start` along the beams' lever arms,
+    /// with the acquisition's variant (closest points: a slip's prediction is the slip
+    /// away), iterations and gates.
     fn refine(
         &mut self,
         sensor_origin: &Point3<f64>,
@@ -1691,7 +1703,6 @@ impl Calibrator<'_> {
     ) -> scanservo_icp::Result<Registration> {
         let params = IcpParams {
             prior: 0.0,
-            variant: self.icp.variant,
             ..self.acquire
         };
         register_from(
