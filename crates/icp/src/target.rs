@@ -212,8 +212,9 @@ impl Target {
         (t, d, d)
     }
 
-    /// Builds the BVH of the exact closest-point queries now rather than on their first use
-    /// (for timing the queries alone, or to keep the cost out of a real-time loop).
+    /// Builds the BVH of the exact closest-point queries and of PrPzE's ray casts now rather
+    /// than on their first use (for timing the queries alone, or to keep the cost out of a
+    /// real-time loop).
     pub fn prepare_exact(&self) {
         self.mesh.bvh();
     }
