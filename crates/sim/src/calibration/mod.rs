@@ -1550,7 +1550,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 .locked_at
                 .is_some_and(|t| m.time - t >= self.params.confirm_lock);
             if !held {
-                icp.variant = self.acquire.variant;
+                icp.variant = icp.variant.with_closest_points();
             }
             let reg = register_from(
                 self.target,
