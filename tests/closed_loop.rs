@@ -146,6 +146,14 @@ fn bad_configuration_names_the_key() {
         "{e}"
     );
     assert!(Scenario::from_toml(along, "precision").is_ok());
+    // The calibrating estimator's acquisition settings, each by its key.
+    for key in ["acquisition_damping", "acquisition_prior"] {
+        let toml = format!("[estimator.calibration]\n{key} = -1.0\n");
+        let e = Scenario::from_toml(&toml, "precision")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&format!("estimator.calibration.{key}")), "{e}");
+    }
     let e = Scenario::from_toml(
         "[poses.tool]\ntranslation = [0, 0, 1]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 2]]\n",
         "estimation",

@@ -233,6 +233,47 @@ fn a_solve_that_moves_the_prediction_off_the_fit_does_not_lose_the_lock() {
     assert!(s.faults.losses.len() <= 2, "{:?}", s.faults.losses);
 }
 
+/// A random scenario of docs/faults.md (seed 1182: 34 mm/s on the cube-sphere) whose
+/// random dropout of 196 ms came as its course started: the prediction drifted over it by
+/// what the young model got wrong, the first profiles back were each registered with one
+/// step, which did not reach the fit, all were rejected for their RMS, the lock was lost
+/// and a slip "detected" (none was scheduled before 12 s). Registered to convergence after
+/// the gap, the first profile back is used.
+#[test]
+fn a_dropout_as_the_arm_starts_moving_is_bridged_without_a_loss_or_a_false_slip() {
+    let keys = "seed = 1182\n[robot]\nmodel_error_d_y = [0.0006981343007139277, \
+        -0.0010343552010513867, -0.001811888493029639, -0.0016118733306306771, \
+        -0.0009512838761478505, 0.00042845995742135266, 0.0007067071914215787]\n\
+        model_error_q_deg = [-0.39249609695950993, 0.7610833489515059, 0.10177985291965519, \
+        -0.5576038881919119, -0.715016408741179, 0.39955759446564487, 0.21979339595483283]\n\
+        [trajectory]\nspeed = 0.033694773180854815\n\
+        [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
+        [loop]\nicp_latency_measured = false\n";
+    let scenario = Scenario::from_toml(keys, "realistic").unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let r = simulate(&scene, |done| done * scenario.duration() < 2.0);
+    assert!(
+        matches!(r.error, Some(SimError::Interrupted(_))),
+        "{:?}",
+        r.error
+    );
+    let f = &r.summary.faults;
+    let dropout = f
+        .dropouts
+        .iter()
+        .find(|d| d.from_s > 1.0 && d.to_s.is_some_and(|to| to - d.from_s > 0.15))
+        .expect("the random dropout as the course starts");
+    assert_eq!(dropout.relock_delay_s, Some(0.0), "{dropout:?}");
+    let after_lock_on: Vec<_> = f.losses.iter().filter(|l| l.from_s > 1.0).collect();
+    assert!(after_lock_on.is_empty(), "{after_lock_on:?}");
+    let slips = f
+        .events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::SlipDetected))
+        .count();
+    assert_eq!(slips, 0, "{:?}", f.events);
+}
+
 #[test]
 fn random_fault_schedules_never_panic_never_go_non_finite_and_report_what_was_injected() {
     for seed in 0..12 {

@@ -175,8 +175,10 @@ pub struct IcpParams {
     /// Levenberg-Marquardt-style damping of the step: `damping · (rms / L)² · tr(A)` is
     /// added to the scaled normal matrix (L = the points' spread). Far from the answer it
     /// keeps weakly constrained directions (§5.5.1) from overshooting into a rejection; it
-    /// vanishes as the residual does, so the converged result is unchanged. 0 gives the
-    /// thesis's plain Gauss-Newton step. Default 3.
+    /// vanishes as the residual does, so the converged result is unchanged. A registration
+    /// stopped after one step (`max_iterations` 1, from a close prediction) is not
+    /// converged: damping shrinks its step along those directions toward the start. 0
+    /// gives the thesis's plain Gauss-Newton step. Default 3.
     pub damping: f64,
     /// Weight of a prior that pulls the total correction toward the initial guess:
     /// `prior · tr(A)` times the squared (scaled) correction joins the cost. With a warm

@@ -374,12 +374,19 @@ impl Scenario {
     /// sensing and a 20 N process force; robust weights in the ICP against the outliers,
     /// and the estimator's settings for an elastic arm.
     fn realistic(&mut self) {
-        // Tracking along the beams (PrPzE, once a lock held; closest points before and for
-        // a slip): the line the tool cuts short biases closest points' weak turn by the
-        // noise, which the estimate followed while the arm rested after a slip (on 100
-        // random scenarios 86 within 0.1 mm / 0.1 deg outside the slip against 80 with
-        // RePzE, docs/faults.md).
+        // Tracking and slips along the beams (PrPzE, once a lock held; closest points
+        // before): the line the tool cuts short biases closest points' weak turn by the
+        // noise, which the estimate followed while the arm rested after a slip, and which
+        // a slip measured with them kept (docs/faults.md).
         self.icp.variant = Variant::ProjectivePointToPlane;
+        // One undamped step: damping shrinks the one step from the prediction along the
+        // directions a profile barely constrains, so each registration reports the
+        // prediction there with a measurement's information, a prior in disguise that the
+        // estimate left slowly after a slip at rest (91 of 100 random scenarios within
+        // 0.1 mm / 0.1 deg against 88 damped). `precision` keeps it: on an elastic arm
+        // whose compliance it does not identify, that prior held the mismatch out of the
+        // weakly observed errors (docs/faults.md).
+        self.icp.damping = 0.0;
         self.icp.robust = scanservo_icp::RobustKernel::AdaptiveTukey {
             factor: 4.685,
             min: 5e-5,

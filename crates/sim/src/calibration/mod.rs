@@ -461,9 +461,15 @@ struct Calibrator<'s> {
     acquisition_best: Option<(f64, Isometry3<f64>)>,
     attempts: usize,
     misses: Misses,
-    /// The last update moved the prediction away from the registration it used: the next
-    /// tracked profile is registered with [`Self::reconverge`]'s iterations.
+    /// The prediction may be farther from the next profile than one iteration closes: the
+    /// last update moved it away from the registration it used, or profiles were missing
+    /// (a dropout, while the arm moved on the model's prediction alone). Tracked profiles
+    /// are registered with [`Self::reconverge`]'s iterations until one is used.
     prediction_moved: bool,
+    /// The capture time of the last profile and the scanner's period: a longer gap is a
+    /// dropout.
+    last_capture: Option<f64>,
+    scan_period: f64,
     /// A confirmed lock was lost: after the next lock-on the estimator measures whether the
     /// workpiece moved in its holder.
     relocking: bool,
@@ -626,6 +632,7 @@ impl<'s> Calibrator<'s> {
                 // rotation can run off in one step: a prior toward the last attempt keeps
                 // each step modest, the resting arm's next profiles continue from there.
                 prior: p.acquisition_prior,
+                damping: p.acquisition_damping,
                 variant: s.icp.variant.with_closest_points(),
                 ..s.icp
             },
@@ -685,6 +692,8 @@ impl<'s> Calibrator<'s> {
             attempts: 0,
             misses: Misses::default(),
             prediction_moved: false,
+            last_capture: None,
+            scan_period: s.run.scan_period,
             relocking: false,
             event: None,
             slip: None,
@@ -1179,6 +1188,10 @@ impl Calibrator<'_> {
     }
 }
 
+/// A gap between profiles longer than this many scan periods is a dropout (the capture
+/// jitter is a fraction of one).
+const DROPOUT_PERIODS: f64 = 1.5;
+
 /// The tracking ICP's iterations after an update moved the prediction away from the fit.
 const RECONVERGE_ITERATIONS: usize = 10;
 
@@ -1534,10 +1547,15 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let object = self.captured_object;
         let predicted = self.predict_placements(&object, locked, Placements::Captured);
         let sensor_origin = Point3::from(m.iso_o_s.translation.vector);
+        let gap = self.last_capture.map_or(0.0, |t| m.time - t);
+        self.last_capture = Some(m.time);
+        if gap > DROPOUT_PERIODS * self.scan_period {
+            self.prediction_moved = true;
+        }
         let (reg, accepted) = if self.slip.is_some() {
             self.measure_slip(&predicted, &sensor_origin, m.time)
         } else if locked {
-            let mut icp = if std::mem::take(&mut self.prediction_moved) {
+            let mut icp = if self.prediction_moved {
                 self.reconverge
             } else {
                 self.icp
@@ -1694,8 +1712,9 @@ impl Calibrator<'_> {
     }
 
     /// The registration of the current points from `start` along the beams' lever arms,
-    /// with the acquisition's variant (closest points: a slip's prediction is the slip
-    /// away), iterations and gates.
+    /// with the tracking's variant (a slip is measured after a lock held, where tracking
+    /// pairs along the beams if it does: closest points' σ² bias in a short line's weak
+    /// turn would be the slip's) and the acquisition's iterations, damping and gates.
     fn refine(
         &mut self,
         sensor_origin: &Point3<f64>,
@@ -1703,6 +1722,7 @@ impl Calibrator<'_> {
     ) -> scanservo_icp::Result<Registration> {
         let params = IcpParams {
             prior: 0.0,
+            variant: self.icp.variant,
             ..self.acquire
         };
         register_from(

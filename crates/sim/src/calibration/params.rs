@@ -47,6 +47,9 @@ pub struct CalibrationParams {
     pub acquisition_max_rotation: f64,
     /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
     pub acquisition_prior: f64,
+    /// The ICP's `damping` before lock-on and while a slip is measured, where the start
+    /// may be millimetres off (the tracking's is the scenario's `icp.damping`). Default 3.
+    pub acquisition_damping: f64,
     /// Gauss-Newton passes of one update (at the lock-on 4 x max(this, 5)). Default 1: the
     /// estimate changes little from one profile to the next, so the solves of consecutive
     /// profiles continue one iteration (3 passes gave the same errors at 1.6x the cost).
@@ -132,6 +135,7 @@ impl Default for CalibrationParams {
             acquisition_max_translation: 0.1,
             acquisition_max_rotation: std::f64::consts::PI,
             acquisition_prior: 1e-3,
+            acquisition_damping: 3.0,
             update_iterations: 1,
             lose_lock_after: 40,
             confirm_lock: 1.0,
@@ -214,6 +218,8 @@ impl CalibrationParams {
             ("confirm_lock", self.confirm_lock),
             ("compliance_prior", self.compliance_prior),
             ("compliance_time_constant", self.compliance_time_constant),
+            ("acquisition_prior", self.acquisition_prior),
+            ("acquisition_damping", self.acquisition_damping),
         ] {
             if !(tau.is_finite() && tau >= 0.0) {
                 return Err(SimError::Config(format!(
