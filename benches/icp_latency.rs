@@ -2,6 +2,8 @@
 //! the 1e5-triangle workpiece, for ApPzE, the refined variant and ExPzE, single thread and
 //! all threads: cold from the 5 mm / 2 deg offset (3.29), and warm-started from the answer
 //! of a profile taken 50 ms earlier along the path (0.35 mm at 7 mm/s). Target prebuilt.
+//! Then the calibrating estimator's tracking step (one undamped iteration from the warm
+//! start, as `realistic` tracks) with closest points (RePzE) and along the beams (PrPzE).
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -38,6 +40,9 @@ fn icp(c: &mut Criterion) {
             .valid_points()
             .map(|p| iso_s_o.inverse() * (h_v * p))
             .collect();
+        // The sensor origin in the points' frame, for the correspondences along the beams.
+        let origin = iso_s_o.inverse() * (h_v * Point3::origin());
+        tracking_step(c, &target, &cold, &earlier_pts, &origin, beams);
         for variant in [
             Variant::ApproxPointToPlane,
             Variant::RefinedPointToPlane,
@@ -122,6 +127,51 @@ fn icp(c: &mut Criterion) {
             BatchSize::LargeInput,
         )
     });
+    g.finish();
+}
+
+/// One tracking step from the answer of the profile before, single thread: RePzE against
+/// PrPzE (a BVH ray cast per point instead of a closest-point query).
+fn tracking_step(
+    c: &mut Criterion,
+    target: &Target,
+    points: &[Point3<f64>],
+    earlier: &[Point3<f64>],
+    origin: &Point3<f64>,
+    beams: usize,
+) {
+    let mut g = c.benchmark_group("icp_tracking_step");
+    for variant in [
+        Variant::RefinedPointToPlane,
+        Variant::ProjectivePointToPlane,
+    ] {
+        let params = IcpParams {
+            max_iterations: 1,
+            damping: 0.0,
+            parallel_min_points: usize::MAX,
+            ..IcpParams::with_variant(variant)
+        };
+        let mut ws = Workspace::with_capacity(beams);
+        let converged = IcpParams::with_variant(variant.with_closest_points());
+        let prev = register(target, earlier, &Isometry3::identity(), &converged, &mut ws).unwrap();
+        g.bench_with_input(
+            BenchmarkId::new(variant.short_name(), beams),
+            &beams,
+            |b, _| {
+                b.iter(|| {
+                    register_from(
+                        target,
+                        black_box(points),
+                        origin,
+                        &prev.transform,
+                        &params,
+                        &mut ws,
+                    )
+                    .unwrap()
+                })
+            },
+        );
+    }
     g.finish();
 }
 
