@@ -1134,7 +1134,7 @@ impl Calibrator<'_> {
 
     /// Whether the update by `reg` (predicted as `predicted`) left the prediction of its own
     /// capture farther from it than before, and beyond [`RECONVERGE_OFFSET`]: a solve that
-    /// fitted the other keyframes (one closing, say) moved it by more than a damped ICP
+    /// fitted the other keyframes (one closing, say) moved it by more than one ICP
     /// iteration closes, so the next profile's single iteration would not fit, every
     /// profile after it would be rejected for its RMS, and the state, updated by none of
     /// them, would never come back. A slip does not trigger it (the update before it was
@@ -1197,7 +1197,7 @@ const RECONVERGE_ITERATIONS: usize = 10;
 
 /// How far (m, at the profile's centroid) an update may put the prediction from the
 /// registration it used before the next profile is iterated to convergence: beyond the
-/// offset one damped iteration closes.
+/// offset one iteration closes.
 const RECONVERGE_OFFSET: f64 = 1e-4;
 
 /// The profiles a slip is measured over (at 1 kHz, 30 ms).
