@@ -32,10 +32,14 @@ pub enum Variant {
 }
 
 impl Variant {
-    /// Whether the variant's correspondences come from the BVH of exact closest points
-    /// (built on first use; see [`crate::Target::prepare_exact`]).
+    /// Whether the variant's correspondences come from the mesh's BVH: exact closest points
+    /// or, along the beams, ray casts (built on first use; see
+    /// [`crate::Target::prepare_exact`]).
     pub fn uses_bvh(self) -> bool {
-        matches!(self, Self::ExactPointToPoint | Self::ExactPointToPlane)
+        matches!(
+            self,
+            Self::ExactPointToPoint | Self::ExactPointToPlane | Self::ProjectivePointToPlane
+        )
     }
 
     /// The thesis's short name (ExPzP, ExPzE, ApPzE) or ours (RePzE).

@@ -123,17 +123,14 @@ fn exact_and_refined_recover_a_known_transform_to_1e_9() {
 fn projective_correspondences_recover_a_known_transform_along_the_beams() {
     let (mesh, target) = workpiece();
     let sensor = Point3::new(0.01, -0.02, 0.35);
-    let hits = |mesh: &Mesh| -> Vec<Point3<f64>> {
-        sample_top(mesh, 600, 5)
-            .iter()
-            .filter_map(|p| {
-                let dir = (p - sensor).normalize();
-                mesh.cast_ray(&sensor, &dir, 1.0)
-                    .map(|(t, _)| sensor + dir * t)
-            })
-            .collect()
-    };
-    let on_model = hits(&mesh);
+    let on_model: Vec<Point3<f64>> = sample_top(&mesh, 600, 5)
+        .iter()
+        .filter_map(|p| {
+            let dir = (p - sensor).normalize();
+            mesh.cast_ray(&sensor, &dir, 1.0)
+                .map(|(t, _)| sensor + dir * t)
+        })
+        .collect();
     assert!(on_model.len() > 550, "{} hits", on_model.len());
     let truth = Isometry3::new(
         Vector3::new(0.002, -0.001, 0.0015),
