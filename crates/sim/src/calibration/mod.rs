@@ -510,10 +510,10 @@ struct CalibratedOutput<'s> {
     offset: Vector6<f64>,
     rates: (Vector3<f64>, Vector3<f64>),
     updated: bool,
-    /// The correction last given (none before the first lock-on), and the part of a
-    /// lock-on's step from it not yet blended in (`lock_on_time_constant`).
+    /// The correction last given (none before the first lock-on), and a lock-on's step
+    /// from it with its time, blended in over [`LockOnBlend`] (`lock_on_time_constant`).
     last_output: Isometry3<f64>,
-    lock_offset: Vector6<f64>,
+    lock_step: (f64, Vector6<f64>),
     /// The nominal model, and the calibrated one (the nominal with the errors Eᵢ, as of the
     /// last tick) for the controller.
     nominal: &'s Model,
@@ -541,7 +541,7 @@ impl<'s> CalibratingEstimator<'s> {
             last: None,
             offset: Vector6::zeros(),
             last_output: Isometry3::identity(),
-            lock_offset: Vector6::zeros(),
+            lock_step: (0.0, Vector6::zeros()),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
             nominal: &scene.nominal,
@@ -1837,11 +1837,13 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             Ok(p) => p,
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
-        let lock_tau = self.params.lock_on_time_constant;
-        if self.last.is_none() && lock_tau > 0.0 {
+        let blend = LockOnBlend {
+            tau: self.params.lock_on_time_constant,
+        };
+        if self.last.is_none() && blend.tau > 0.0 {
             // A lock-on (a first one, or anew after a forgotten one): its step from the
             // correction given so far is blended in, not handed to the controller at once.
-            self.lock_offset = log_small(&(self.last_output * model.inverse()));
+            self.lock_step = (time, log_small(&(self.last_output * model.inverse())));
         }
         if let Some((t0, m0)) = self.last
             && time > t0
@@ -1864,13 +1866,10 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             }
             let tau = self.params.output_time_constant;
             self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
-            self.lock_offset *= if lock_tau > 0.0 {
-                (-dt / lock_tau).exp()
-            } else {
-                0.0
-            };
         }
-        let pose = exp_small(&self.lock_offset) * exp_small(&self.offset) * model;
+        let (lock_time, lock_step) = self.lock_step;
+        let (left, left_rate) = blend.left(time - lock_time);
+        let pose = exp_small(&(lock_step * left)) * exp_small(&self.offset) * model;
         let rate = |offset: &Vector6<f64>, tau: f64| {
             if tau > 0.0 {
                 -offset / tau
@@ -1878,8 +1877,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
                 Vector6::zeros()
             }
         };
-        let decay = rate(&self.offset, self.params.output_time_constant)
-            + rate(&self.lock_offset, lock_tau);
+        let decay = rate(&self.offset, self.params.output_time_constant) + lock_step * left_rate;
         self.last_output = pose;
         self.updated = false;
         self.last = Some((time, model));
@@ -1991,6 +1989,32 @@ impl CalibratedOutput<'_> {
             velocity,
             angular_velocity,
         })
+    }
+}
+
+/// How a lock-on's step reaches the output: the part left of it after `s` seconds falls
+/// as exp(-s/τ), lowered by a constant and scaled so that it ends at [`Self::SPAN`] time
+/// constants, at a rate of e⁻⁴ of the first. A plain exponential never ends: an 18 mm
+/// step of a lock at 0.23 s left 0.11 mm of it at T_init (docs/faults.md); the fast start
+/// is kept, as a slow one holds the arm on the patch where it could not lock.
+struct LockOnBlend {
+    tau: f64,
+}
+
+impl LockOnBlend {
+    /// Time constants until the blend ends.
+    const SPAN: f64 = 4.0;
+
+    /// The fraction of the step left `s` seconds after the lock-on, and its rate (1/s);
+    /// none without a blend.
+    fn left(&self, s: f64) -> (f64, f64) {
+        if self.tau <= 0.0 || s >= Self::SPAN * self.tau {
+            return (0.0, 0.0);
+        }
+        let floor = (-Self::SPAN).exp();
+        let scale = 1.0 / (1.0 - floor);
+        let e = (-s.max(0.0) / self.tau).exp();
+        ((e - floor) * scale, -e * scale / self.tau)
     }
 }
 
@@ -2117,6 +2141,37 @@ mod tests {
                 assert!((out[0] - 1.9).abs() < 0.03, "{t}: {}", out[0]);
             }
         }
+    }
+
+    /// The lock-on blend: all of the step at the lock-on, none from `SPAN` time constants
+    /// on (and none without a blend), falling monotonically in between with the rate it
+    /// states (central differences), starting at the exponential's pace (1/τ, within 2 %).
+    #[test]
+    fn a_lock_on_blend_starts_as_the_exponential_and_ends() {
+        let blend = LockOnBlend { tau: 0.15 };
+        let end = LockOnBlend::SPAN * blend.tau;
+        assert!((blend.left(0.0).0 - 1.0).abs() < 1e-12);
+        assert_eq!(blend.left(end), (0.0, 0.0));
+        assert_eq!(blend.left(end + 1.0), (0.0, 0.0));
+        assert_eq!(LockOnBlend { tau: 0.0 }.left(0.0), (0.0, 0.0));
+        let start_rate = -blend.left(0.0).1 * blend.tau;
+        assert!((1.0..1.02).contains(&start_rate), "{start_rate}");
+        let h = 1e-6;
+        let mut last = 1.0;
+        for k in 1..600 {
+            let s = k as f64 * 1e-3;
+            let (left, rate) = blend.left(s);
+            assert!(left < last && left >= 0.0, "{s}: {left}");
+            if s + h < end {
+                let fd = (blend.left(s + h).0 - blend.left(s - h).0) / (2.0 * h);
+                assert!(
+                    (fd - rate).abs() < 1e-6 * rate.abs().max(1.0),
+                    "{s}: {fd} {rate}"
+                );
+            }
+            last = left;
+        }
+        assert!(last < 2e-4, "{last} left at 0.599 s");
     }
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,

@@ -83,10 +83,12 @@ pub struct CalibrationParams {
     /// once. Default 0.02.
     pub output_time_constant: f64,
     /// A lock-on's step from the correction given before it reaches the output with this
-    /// time constant (s), and a lock that is forgotten leaves its last correction held
-    /// until the next: on an elastic arm a step of centimetres at once swings the joints
-    /// into deflections the rigid prediction does not have, which lose the lock again.
-    /// 0: steps at once, and no correction without a lock. Default 0.
+    /// time constant (s), ending after four of them (an exponential lowered to end: a
+    /// lock that long before T_init leaves none of its step there), and a lock that is
+    /// forgotten leaves its last correction held until the next: on an elastic arm a step
+    /// of centimetres at once swings the joints into deflections the rigid prediction does
+    /// not have, which lose the lock again. 0: steps at once, and no correction without a
+    /// lock. Default 0.
     pub lock_on_time_constant: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
     /// acquisition starts again. Default 40.
