@@ -1206,13 +1206,12 @@ const SLIP_PROFILES: usize = 30;
 /// The registrations the running mean of the tracked RMS residual spans.
 const RMS_MEMORY: f64 = 50.0;
 
-/// A slip being measured: Σ W_j and Σ W_j d_j of its registrations' innovations
-/// d_j = log(H_j C_j⁻¹) (about the origin), Σ d_j and Σ d_j d_jᵀ, and the profiles that
-/// did not fit.
+/// A slip being measured: Σ W_j of its registrations' information, Σ d_j and Σ d_j d_jᵀ of
+/// their innovations d_j = log(H_j C_j⁻¹) (about the origin), and the profiles that did
+/// not fit.
 #[derive(Debug, Clone, Copy, Default)]
 struct SlipEstimate {
     info: Matrix6<f64>,
-    weighted: Vector6<f64>,
     sum: Vector6<f64>,
     squares: Matrix6<f64>,
     count: usize,
@@ -1223,20 +1222,27 @@ impl SlipEstimate {
     /// A registration's innovation `d` with its information `info`.
     fn add(&mut self, info: &Matrix6<f64>, d: &Vector6<f64>) {
         self.info += info;
-        self.weighted += info * d;
         self.sum += d;
         self.squares += d * d.transpose();
         self.count += 1;
     }
 
     /// The slip measured (a left twist [ω; v] of the correction in O): the registrations'
-    /// information-weighted mean under a prior of a holder's plausible slip
+    /// mean, with their summed information under a prior of a holder's plausible slip
     /// ([`SLIP_PRIOR_ROTATION`], [`SLIP_PRIOR_TRANSLATION`]), which keeps the directions
-    /// the profiles barely constrain (the turn about a short line) at the prediction.
+    /// the profiles barely constrain (the turn about a short line) near the prediction.
+    /// Not weighted by each registration's own information: that is taken where the
+    /// registration ended, and one that ended far along its profile's valley has more of
+    /// it there, so the weights follow the errors (on random scenarios the weighted mean
+    /// was 0.4-0.6 deg off where the plain one was 0.03; docs/faults.md).
     fn mean(&self) -> Vector6<f64> {
+        if self.count == 0 {
+            return Vector6::zeros();
+        }
+        let mean = self.sum / self.count as f64;
         (self.info + slip_prior_info())
             .cholesky()
-            .map_or(Vector6::zeros(), |c| c.solve(&self.weighted))
+            .map_or(Vector6::zeros(), |c| c.solve(&(self.info * mean)))
     }
 
     /// The information of [`Self::mean`]: the registrations', capped by the bias floor
@@ -1661,11 +1667,11 @@ impl Calibrator<'_> {
     /// One profile of a suspected slip: registered from the prediction ([`Self::refine`];
     /// the acquisition's coarse stage can leave a profile's weakest direction, the turn
     /// about the line itself, where point-to-point slid it). A single profile fixes that
-    /// direction only to a few tenths of a degree: the slip is the information-weighted
-    /// mean of [`SLIP_PROFILES`] registrations' innovations. Beyond the χ² gate (against
-    /// their summed information) it becomes the slip state ([`Self::slipped`]), a slip
-    /// detected; within, nothing moved. Tracking resumes either way. As many failures give
-    /// up: acquisition starts again.
+    /// direction only to a few tenths of a degree: the slip is the mean of
+    /// [`SLIP_PROFILES`] registrations' innovations ([`SlipEstimate::mean`]). Beyond the
+    /// χ² gate (against their summed information) it becomes the slip state
+    /// ([`Self::slipped`]), a slip detected; within, nothing moved. Tracking resumes
+    /// either way. As many failures give up: acquisition starts again.
     fn measure_slip(
         &mut self,
         predicted: &Isometry3<f64>,
@@ -2172,6 +2178,32 @@ mod tests {
             last = left;
         }
         assert!(last < 2e-4, "{last} left at 0.599 s");
+    }
+
+    /// A slip's mean is the registrations' own, not weighted by their information: two
+    /// innovations ±a whose information differs tenfold average to none, where the weighted
+    /// mean would be 0.82 a; equal innovations give themselves back where the summed
+    /// information dwarfs the prior, and the prediction (none) where there is none.
+    #[test]
+    fn a_slip_is_the_registrations_mean_not_weighted_by_their_information() {
+        let a = Vector6::new(2e-3, -1e-3, 5e-4, 3e-4, -2e-4, 1e-4);
+        let strong = Matrix6::identity() * 1e12;
+        let mut slip = SlipEstimate::default();
+        assert_eq!(slip.mean(), Vector6::zeros());
+        slip.add(&(strong * 10.0), &a);
+        slip.add(&strong, &(-a));
+        assert!(slip.mean().norm() < 1e-12 * a.norm(), "{}", slip.mean());
+        let mut same = SlipEstimate::default();
+        same.add(&(strong * 10.0), &a);
+        same.add(&strong, &a);
+        assert!(
+            (same.mean() - a).norm() < 1e-6 * a.norm(),
+            "{}",
+            same.mean()
+        );
+        let mut blind = SlipEstimate::default();
+        blind.add(&Matrix6::zeros(), &a);
+        assert!(blind.mean().norm() < 1e-12, "{}", blind.mean());
     }
 
     /// Before any registration the estimator knows nothing: no error, the prior's spread,
