@@ -197,6 +197,19 @@ fn assert_finite(value: &serde_json::Value, path: &str, keys: &str) {
     }
 }
 
+/// The first `seconds` of `realistic` with `keys` on top (the run interrupted there).
+fn realistic_until(keys: &str, seconds: f64) -> RunResult {
+    let scenario = Scenario::from_toml(keys, "realistic").unwrap();
+    let scene = Scene::new(&scenario).unwrap();
+    let r = simulate(&scene, |done| done * scenario.duration() < seconds);
+    assert!(
+        matches!(r.error, Some(SimError::Interrupted(_))),
+        "{:?}",
+        r.error
+    );
+    r
+}
+
 /// A random scenario of docs/faults.md (`scripts/random_scenarios.py`, seed 1106: 7.3 mm/s
 /// on the cube-sphere) whose lock-on lost itself again and again: a solve after a keyframe
 /// closed moved the prediction 0.3 mm from the profile it had just fitted, the next
@@ -214,14 +227,7 @@ fn a_solve_that_moves_the_prediction_off_the_fit_does_not_lose_the_lock() {
         [trajectory]\nspeed = 0.007309561577288684\n\
         [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
         [loop]\nicp_latency_measured = false\n";
-    let scenario = Scenario::from_toml(keys, "realistic").unwrap();
-    let scene = Scene::new(&scenario).unwrap();
-    let r = simulate(&scene, |done| done * scenario.duration() < 2.5);
-    assert!(
-        matches!(r.error, Some(SimError::Interrupted(_))),
-        "{:?}",
-        r.error
-    );
+    let r = realistic_until(keys, 2.5);
     let s = &r.summary;
     assert!(
         s.max_total_error_mm <= 0.1 && s.max_total_error_deg <= 0.1,
@@ -249,14 +255,7 @@ fn a_dropout_as_the_arm_starts_moving_is_bridged_without_a_loss_or_a_false_slip(
         [trajectory]\nspeed = 0.033694773180854815\n\
         [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
         [loop]\nicp_latency_measured = false\n";
-    let scenario = Scenario::from_toml(keys, "realistic").unwrap();
-    let scene = Scene::new(&scenario).unwrap();
-    let r = simulate(&scene, |done| done * scenario.duration() < 2.0);
-    assert!(
-        matches!(r.error, Some(SimError::Interrupted(_))),
-        "{:?}",
-        r.error
-    );
+    let r = realistic_until(keys, 2.0);
     let f = &r.summary.faults;
     let dropout = f
         .dropouts
