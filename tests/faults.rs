@@ -124,6 +124,24 @@ fn a_slip_hidden_by_a_dropout_is_detected_from_the_first_profile_back() {
     assert!((delay - since - (first - 10.05)).abs() < 1e-9);
 }
 
+/// A slip after a confirmed lock is measured on the very profiles tracking rejects,
+/// registered from the prediction: detected once 30 of them fit (30 ms at 1 kHz, plus 2 ms
+/// of latency), without losing the lock and acquiring again (which took 71 ms before), and
+/// the run ends within 0.1 mm / 0.1 deg of the truth once the slip's mean has spanned its
+/// 300 profiles.
+#[test]
+fn a_slip_is_detected_on_the_profiles_tracking_rejects_without_losing_the_lock() {
+    let r = run(&precision_with("[[faults.slips]]\nat = 5.0\n"));
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let f = &r.summary.faults;
+    let delay = f.slips[0].detection_delay_s.expect("detected");
+    assert!((0.03..0.034).contains(&delay), "detected after {delay} s");
+    assert!(f.losses.is_empty(), "{:?}", f.losses);
+    let mm = f.max_total_error_mm_outside_slips;
+    let deg = f.max_total_error_deg_outside_slips;
+    assert!(mm <= 0.1 && deg <= 0.1, "{mm} mm {deg} deg");
+}
+
 /// A short course of 5 mm with a profile every 10 ms, for many runs (a run whose estimator
 /// never locks on acquires every profile afresh, at 0.1-0.3 s each).
 fn short(keys: &str) -> Scenario {

@@ -477,6 +477,9 @@ struct Calibrator<'s> {
     event: Option<EventKind>,
     /// A slip being measured.
     slip: Option<SlipEstimate>,
+    /// The slip last detected, measured on over the tracked profiles after it
+    /// ([`Calibrator::refine_slip`]).
+    slip_refining: Option<SlipEstimate>,
     /// The running mean RMS of the registrations used while tracking.
     rms_level: Option<f64>,
     /// The prediction's covariance at the last tracked profile (translation m², rotation
@@ -697,6 +700,7 @@ impl<'s> Calibrator<'s> {
             relocking: false,
             event: None,
             slip: None,
+            slip_refining: None,
             rms_level: None,
             covariance: None,
             lock: None,
@@ -1152,7 +1156,13 @@ impl Calibrator<'_> {
     /// against it, then joins the calibration. θ̂ does not change with time, only the
     /// configuration does, so a result that takes effect late (`[loop] icp_latency`) has
     /// updated it exactly as at its capture.
-    fn track(&mut self, reg: &Registration, predicted: &Isometry3<f64>, time: f64) -> Result<bool> {
+    fn track(
+        &mut self,
+        reg: &Registration,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<bool> {
         let good = reg.status.has_estimate();
         // A fit far worse than a lock-on's, or than the recent ones, is not the profile of
         // the predicted pose. The recent ones count as no better than the noise that
@@ -1176,7 +1186,17 @@ impl Calibrator<'_> {
         } else {
             self.misses.failed += 1;
         }
-        if self.misses.rejected + self.misses.failed >= self.params.lose_lock_after {
+        let confirmed = self.lock_confirmed(time);
+        if confirmed && self.watch_for_slip(predicted, sensor_origin, time)? {
+            return Ok(false);
+        }
+        // While a slip is being measured only the profiles that fit neither way count.
+        let misses = if confirmed && self.misses.slip.count < SLIP_PROFILES {
+            self.misses.slip.failures
+        } else {
+            self.misses.rejected + self.misses.failed
+        };
+        if misses >= self.params.lose_lock_after {
             self.event = Some(EventKind::LockLost {
                 rejected: self.misses.rejected,
                 failed: self.misses.failed,
@@ -1202,6 +1222,9 @@ const RECONVERGE_OFFSET: f64 = 1e-4;
 
 /// The profiles a slip is measured over (at 1 kHz, 30 ms).
 const SLIP_PROFILES: usize = 30;
+
+/// The profiles a detected slip's mean spans in all ([`Calibrator::refine_slip`]).
+const SLIP_REFINE_PROFILES: usize = 300;
 
 /// The registrations the running mean of the tracked RMS residual spans.
 const RMS_MEMORY: f64 = 50.0;
@@ -1288,6 +1311,9 @@ struct Misses {
     rejected: usize,
     /// Without an estimate.
     failed: usize,
+    /// Their profiles registered from the prediction after a confirmed lock, as a slip's
+    /// ([`Calibrator::watch_for_slip`]).
+    slip: SlipEstimate,
 }
 
 /// Where a lock-on started: its time, the closed keyframes before it, the first lock-on
@@ -1309,10 +1335,12 @@ impl Calibrator<'_> {
         self.tracking = false;
         self.acquisition_best = None;
         self.attempts = 0;
+        self.slip_refining = None;
+        let confirmed = self.lock_confirmed(time);
         let Some(lock) = self.lock.take() else {
             return;
         };
-        if time - lock.time >= self.params.confirm_lock {
+        if confirmed {
             // Kept: the next lock-on measures whether the workpiece moved.
             self.relocking = true;
             return;
@@ -1585,7 +1613,11 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 &mut self.ws,
             )
             .map_err(|e| fail(m.time, e))?;
-            let accepted = self.track(&reg, &predicted, m.time)?;
+            let slip_before = log_small(&self.state.slip);
+            let accepted = self.track(&reg, &predicted, &sensor_origin, m.time)?;
+            if accepted {
+                self.refine_slip(&predicted, &slip_before, &sensor_origin, m.time)?;
+            }
             Ok((reg, accepted))
         } else {
             let guess = self.hypothesis(predicted);
@@ -1664,14 +1696,37 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// One profile of a suspected slip: registered from the prediction ([`Self::refine`];
-    /// the acquisition's coarse stage can leave a profile's weakest direction, the turn
-    /// about the line itself, where point-to-point slid it). A single profile fixes that
-    /// direction only to a few tenths of a degree: the slip is the mean of
-    /// [`SLIP_PROFILES`] registrations' innovations ([`SlipEstimate::mean`]). Beyond the
-    /// χ² gate (against their summed information) it becomes the slip state
-    /// ([`Self::slipped`]), a slip detected; within, nothing moved. Tracking resumes
-    /// either way. As many failures give up: acquisition starts again.
+    /// Whether the lock tracked now has held for `confirm_lock`: then a profile that does
+    /// not fit may be a slip's (before, the lock may have been a wrong minimum's).
+    fn lock_confirmed(&self, time: f64) -> bool {
+        self.lock
+            .as_ref()
+            .is_some_and(|lock| time - lock.time >= self.params.confirm_lock)
+    }
+
+    /// A profile tracking did not use after a confirmed lock: the workpiece may have
+    /// slipped in its holder. Its registration from the prediction joins those of the
+    /// misses before it ([`Self::slip_profile`]); once [`SLIP_PROFILES`] of them fit and
+    /// their mean is beyond the gate, the slip is detected there, without waiting for the
+    /// lock to be lost (`lose_lock_after` misses) and acquired again. A slip too large to fit from the prediction is measured after the
+    /// next lock-on ([`Self::measure_slip`]). Whether it was detected.
+    fn watch_for_slip(
+        &mut self,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<bool> {
+        let mut slip = self.misses.slip;
+        let none = Vector6::zeros();
+        let (reg, _) = self.slip_profile(&mut slip, predicted, &none, sensor_origin, time)?;
+        self.misses.slip = slip;
+        Ok(slip.count >= SLIP_PROFILES && self.detect_slip(&slip, &reg, time)?)
+    }
+
+    /// One profile of a suspected slip after a lock-on: as [`Self::slip_profile`]. After
+    /// [`SLIP_PROFILES`] that fit, tracking resumes: from the slip if it moved
+    /// ([`Self::detect_slip`]), else from this profile. As many failures give up:
+    /// acquisition starts again.
     fn measure_slip(
         &mut self,
         predicted: &Isometry3<f64>,
@@ -1679,6 +1734,37 @@ impl Calibrator<'_> {
         time: f64,
     ) -> Result<(Registration, bool)> {
         let mut slip = self.slip.take().unwrap_or_default();
+        let none = Vector6::zeros();
+        let (reg, fits) = self.slip_profile(&mut slip, predicted, &none, sensor_origin, time)?;
+        if slip.count >= SLIP_PROFILES {
+            if !self.detect_slip(&slip, &reg, time)? {
+                self.event = Some(EventKind::LockedOn);
+                self.start_tracking(Some((&reg, predicted)), time)?;
+            }
+        } else if slip.failures >= self.params.lose_lock_after {
+            self.acquisition_best = None;
+            self.attempts = 0;
+        } else {
+            self.slip = Some(slip);
+        }
+        Ok((reg, fits))
+    }
+
+    /// One profile of a suspected slip, added to `slip` if it fits: registered from the
+    /// prediction ([`Self::refine`]; the acquisition's coarse stage can leave a profile's
+    /// weakest direction, the turn about the line itself, where point-to-point slid it).
+    /// A single profile fixes that direction only to a few tenths of a degree: the slip is
+    /// the mean of [`SLIP_PROFILES`] registrations' innovations ([`SlipEstimate::mean`]),
+    /// each added to `offset`, the slip the prediction holds (a left twist in O, to first
+    /// order).
+    fn slip_profile(
+        &mut self,
+        slip: &mut SlipEstimate,
+        predicted: &Isometry3<f64>,
+        offset: &Vector6<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<(Registration, bool)> {
         // Each from the prediction: a direction the profile barely constrains stays near
         // it (a start moved by the mean so far would carry the first registration's error
         // there to the next).
@@ -1690,31 +1776,72 @@ impl Calibrator<'_> {
         let fits = reg.status.has_estimate() && reg.rms < self.params.lock_rms;
         if fits {
             let info = information_at_origin(&reg, reg.rms.max(self.params.min_sigma));
-            slip.add(&info, &log_small(&(reg.transform * predicted.inverse())));
+            slip.add(
+                &info,
+                &(offset + log_small(&(reg.transform * predicted.inverse()))),
+            );
         } else {
             slip.failures += 1;
         }
-        if slip.count >= SLIP_PROFILES {
-            let mean = slip.mean();
-            let moved = mean.dot(&(slip.info * mean)) > self.params.gate_chi2;
-            // A slip starts tracking from its mean, not from the last profile alone: one
-            // profile's turn about the line, off by tenths of a degree, would lead.
-            if moved {
-                let bias = covariance_at_origin(&self.bias, &reg.centroid);
-                self.slipped(&exp_small(&mean), &slip.information(&bias));
-                self.event = Some(EventKind::SlipDetected);
-                self.start_tracking(None, time)?;
-            } else {
-                self.event = Some(EventKind::LockedOn);
-                self.start_tracking(Some((&reg, predicted)), time)?;
-            }
-        } else if slip.failures >= self.params.lose_lock_after {
-            self.acquisition_best = None;
-            self.attempts = 0;
-        } else {
-            self.slip = Some(slip);
-        }
         Ok((reg, fits))
+    }
+
+    /// Whether the mean of `slip` (its last profile registered as `reg`) moved beyond the
+    /// χ² gate against its summed information: then it becomes the slip state
+    /// ([`Self::slipped`]), a slip detected, and tracking starts from it (not from the last
+    /// profile alone: one profile's turn about the line, off by tenths of a degree, would
+    /// lead).
+    fn detect_slip(&mut self, slip: &SlipEstimate, reg: &Registration, time: f64) -> Result<bool> {
+        let mean = slip.mean();
+        if mean.dot(&(slip.info * mean)) <= self.params.gate_chi2 {
+            return Ok(false);
+        }
+        let bias = covariance_at_origin(&self.bias, &reg.centroid);
+        self.slipped(&exp_small(&mean), &slip.information(&bias));
+        self.event = Some(EventKind::SlipDetected);
+        self.start_tracking(None, time)?;
+        self.slip_refining = Some(*slip);
+        Ok(true)
+    }
+
+    /// A tracked profile after a slip, predicted as `predicted` with the slip `slip_before`
+    /// (the state's, a left twist in O): registered from the prediction as the slip's were,
+    /// it joins their mean, which the slip's prior follows every [`SLIP_PROFILES`] until
+    /// [`SLIP_REFINE_PROFILES`]. The profiles that detected the slip see one patch, about
+    /// a millimetre of the course: they fix the turn about the line to 0.1-0.15 deg (each
+    /// to 0.5-0.8 deg), which the tracking's one-step registrations barely correct there,
+    /// and not at all at rest (docs/faults.md).
+    fn refine_slip(
+        &mut self,
+        predicted: &Isometry3<f64>,
+        slip_before: &Vector6<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<()> {
+        let Some(mut slip) = self.slip_refining.take() else {
+            return Ok(());
+        };
+        let (reg, fits) =
+            self.slip_profile(&mut slip, predicted, slip_before, sensor_origin, time)?;
+        if fits && slip.count % SLIP_PROFILES == 0 {
+            let bias = covariance_at_origin(&self.bias, &reg.centroid);
+            self.set_slip_prior(&exp_small(&slip.mean()), &slip.information(&bias));
+        }
+        if slip.count + slip.failures < SLIP_REFINE_PROFILES {
+            self.slip_refining = Some(slip);
+        }
+        Ok(())
+    }
+
+    /// The slip's prior: `d` with information `info` (a left twist in O).
+    fn set_slip_prior(&mut self, d: &Isometry3<f64>, info: &Matrix6<f64>) {
+        self.prior.slip = *d;
+        // exp(ε) d = d exp(Ad_{d⁻¹} ε): the information of the chart's right twist.
+        let a = adjoint(d);
+        let s0 = self.state.slip_row();
+        self.prior_info
+            .fixed_view_mut::<6, 6>(s0, s0)
+            .copy_from(&(a.transpose() * info * a));
     }
 
     /// The registration of the current points from `start` along the beams' lever arms,
@@ -1769,13 +1896,7 @@ impl Calibrator<'_> {
         self.state.errors[b] *= step;
         self.prior.errors[b] *= step;
         self.state.slip = *d;
-        self.prior.slip = *d;
-        // exp(ε) d = d exp(Ad_{d⁻¹} ε): the information of the chart's right twist.
-        let a = adjoint(d);
-        let s0 = self.state.slip_row();
-        self.prior_info
-            .fixed_view_mut::<6, 6>(s0, s0)
-            .copy_from(&(a.transpose() * info * a));
+        self.set_slip_prior(d, info);
         self.relinearise();
         self.covariance = None;
         self.changed = true;

@@ -91,7 +91,9 @@ pub struct CalibrationParams {
     /// lock. Default 0.
     pub lock_on_time_constant: f64,
     /// After this many registrations in a row without an estimate the lock is lost and
-    /// acquisition starts again. Default 40.
+    /// acquisition starts again. After a lock held `confirm_lock`, the profiles tracking
+    /// rejects are also registered from the prediction as a slip's, and until 30 of them
+    /// fit (a slip detected, or not) only those that fit neither way count. Default 40.
     pub lose_lock_after: usize,
     /// A lock lost within this time (s) of its lock-on is forgotten (its keyframes and
     /// estimate): it was a wrong minimum that passed the lock-on test. Default 1.
