@@ -1613,9 +1613,13 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 &mut self.ws,
             )
             .map_err(|e| fail(m.time, e))?;
-            let slip_before = log_small(&self.state.slip);
+            // The slip the prediction held, before this profile's update moves it.
+            let slip_before = self
+                .slip_refining
+                .is_some()
+                .then(|| log_small(&self.state.slip));
             let accepted = self.track(&reg, &predicted, &sensor_origin, m.time)?;
-            if accepted {
+            if let Some(slip_before) = slip_before.filter(|_| accepted) {
                 self.refine_slip(&predicted, &slip_before, &sensor_origin, m.time)?;
             }
             Ok((reg, accepted))
@@ -1708,8 +1712,9 @@ impl Calibrator<'_> {
     /// slipped in its holder. Its registration from the prediction joins those of the
     /// misses before it ([`Self::slip_profile`]); once [`SLIP_PROFILES`] of them fit and
     /// their mean is beyond the gate, the slip is detected there, without waiting for the
-    /// lock to be lost (`lose_lock_after` misses) and acquired again. A slip too large to fit from the prediction is measured after the
-    /// next lock-on ([`Self::measure_slip`]). Whether it was detected.
+    /// lock to be lost (`lose_lock_after` misses) and acquired again. A slip too large to
+    /// fit from the prediction is measured after the next lock-on ([`Self::measure_slip`]).
+    /// Whether it was detected.
     fn watch_for_slip(
         &mut self,
         predicted: &Isometry3<f64>,
@@ -1717,8 +1722,8 @@ impl Calibrator<'_> {
         time: f64,
     ) -> Result<bool> {
         let mut slip = self.misses.slip;
-        let none = Vector6::zeros();
-        let (reg, _) = self.slip_profile(&mut slip, predicted, &none, sensor_origin, time)?;
+        let (reg, _) =
+            self.slip_profile(&mut slip, predicted, &Vector6::zeros(), sensor_origin, time)?;
         self.misses.slip = slip;
         Ok(slip.count >= SLIP_PROFILES && self.detect_slip(&slip, &reg, time)?)
     }
@@ -1734,8 +1739,8 @@ impl Calibrator<'_> {
         time: f64,
     ) -> Result<(Registration, bool)> {
         let mut slip = self.slip.take().unwrap_or_default();
-        let none = Vector6::zeros();
-        let (reg, fits) = self.slip_profile(&mut slip, predicted, &none, sensor_origin, time)?;
+        let (reg, fits) =
+            self.slip_profile(&mut slip, predicted, &Vector6::zeros(), sensor_origin, time)?;
         if slip.count >= SLIP_PROFILES {
             if !self.detect_slip(&slip, &reg, time)? {
                 self.event = Some(EventKind::LockedOn);
@@ -1808,9 +1813,9 @@ impl Calibrator<'_> {
     /// (the state's, a left twist in O): registered from the prediction as the slip's were,
     /// it joins their mean, which the slip's prior follows every [`SLIP_PROFILES`] until
     /// [`SLIP_REFINE_PROFILES`]. The profiles that detected the slip see one patch, about
-    /// a millimetre of the course: they fix the turn about the line to 0.1-0.15 deg (each
-    /// to 0.5-0.8 deg), which the tracking's one-step registrations barely correct there,
-    /// and not at all at rest (docs/faults.md).
+    /// a millimetre of the course: they fix the turn about the line poorly, and the
+    /// tracking's one-step registrations barely correct that turn, at rest not at all
+    /// (docs/faults.md).
     fn refine_slip(
         &mut self,
         predicted: &Isometry3<f64>,
