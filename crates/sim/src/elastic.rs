@@ -27,12 +27,15 @@ pub struct ElasticConfig {
     /// Stiffness per joint (Nm/rad; N/m for a prismatic joint), or one value for all.
     /// Default the iiwa's, assumed (docs/faults.md): 20000, 20000, 10000, 10000, 5000,
     /// 3000, 3000.
+    #[serde(deserialize_with = "one_or_per_joint")]
     pub stiffness: Vec<f64>,
     /// Damping per joint (Nm s/rad; N s/m), or one value for all. Default assumed: 10,
     /// 10, 5, 5, 2, 1, 1 (a damping ratio of about 0.1 of each joint's own mode).
+    #[serde(deserialize_with = "one_or_per_joint")]
     pub damping: Vec<f64>,
     /// The motor side's inertia as the joint torque loop leaves it (kg m²; kg), or one
     /// value for all. Default assumed: 0.1, 0.1, 0.05, 0.05, 0.02, 0.01, 0.01.
+    #[serde(deserialize_with = "one_or_per_joint")]
     pub motor_inertia: Vec<f64>,
     /// The controller's model carries the motor inertias as armature (they are the drives'
     /// datasheet values; the model stays rigid). Default true.
@@ -45,6 +48,40 @@ pub struct ElasticConfig {
     /// K keeps the thesis's controller stable (docs/faults.md: with K̂ <= K the readings are
     /// the links' or beyond, fed back through the springs).
     pub stiffness_error: f64,
+}
+
+/// A per-joint value as TOML (or Python) gives it: a list, one number per joint, or one
+/// number for all (kept as a list of one, which [`ElasticConfig::per_joint`] expands).
+fn one_or_per_joint<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Vec<f64>, D::Error> {
+    struct OneOrPerJoint;
+    impl<'de> serde::de::Visitor<'de> for OneOrPerJoint {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a number, or a list of numbers (one per joint)")
+        }
+        fn visit_f64<E: serde::de::Error>(self, v: f64) -> std::result::Result<Self::Value, E> {
+            Ok(vec![v])
+        }
+        fn visit_i64<E: serde::de::Error>(self, v: i64) -> std::result::Result<Self::Value, E> {
+            Ok(vec![v as f64])
+        }
+        fn visit_u64<E: serde::de::Error>(self, v: u64) -> std::result::Result<Self::Value, E> {
+            Ok(vec![v as f64])
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(
+            self,
+            mut seq: A,
+        ) -> std::result::Result<Self::Value, A::Error> {
+            let mut values = Vec::with_capacity(seq.size_hint().unwrap_or(7));
+            while let Some(v) = seq.next_element::<f64>()? {
+                values.push(v);
+            }
+            Ok(values)
+        }
+    }
+    deserializer.deserialize_any(OneOrPerJoint)
 }
 
 impl Default for ElasticConfig {
@@ -422,6 +459,28 @@ mod tests {
                 .to_string()
                 .contains("process_force.force")
         );
+    }
+
+    /// A per-joint key takes a list or one number for all (an integer too); anything else
+    /// is refused with what it takes.
+    #[test]
+    fn a_per_joint_key_takes_one_number_for_all() {
+        let parse = |text: &str| toml::from_str::<ElasticConfig>(text);
+        let one = parse("damping = 2.5\nstiffness = 20000\n").unwrap();
+        assert_eq!((one.damping, one.stiffness), (vec![2.5], vec![2e4]));
+        assert_eq!(one.motor_inertia, ElasticConfig::default().motor_inertia);
+        let all = parse("motor_inertia = [0.1, 0.1, 0.05, 0.05, 0.02, 0.01, 1]\n").unwrap();
+        assert_eq!(all.motor_inertia[6], 1.0);
+        assert_eq!(all.per_joint(7).unwrap()[2], all.motor_inertia);
+        let expanded = ElasticConfig {
+            damping: vec![2.5],
+            ..all
+        }
+        .per_joint(7)
+        .unwrap();
+        assert_eq!(expanded[1], vec![2.5; 7]);
+        let err = parse("damping = \"high\"\n").unwrap_err().to_string();
+        assert!(err.contains("a number, or a list of numbers"), "{err}");
     }
 
     #[test]
