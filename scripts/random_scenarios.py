@@ -2,8 +2,9 @@
 """Random closed-loop scenarios for the estimator (docs/estimation.md): per seed, each
 joint's model error d_y uniform in +-2 mm and q in +-1 deg, the path speed uniform in
 7-35 mm/s, the workpiece drawn from the cube-sphere and geodesic tessellations and an STL
-file, the noise seed = seed. Runs the CLI two at a time, prints a line per run and the
-distribution.
+file, the noise seed = seed. Runs the CLI two at a time, prints a line per run, the
+distribution, and for each run beyond 0.1 mm / 0.1 deg when its largest error was and what
+was going on (a dropout, a slip's aftermath, the course's start).
 
   cargo build --release && cargo run --release --example workpiece -- out/wp60k.stl 60000
   python3 scripts/random_scenarios.py 300 350 --preset precision --stl out/wp60k.stl
@@ -98,6 +99,39 @@ def main():
                       f"90th percentile {v[int(0.9 * len(v))]:.4f}, worst {v[-1]:.4f}")
     within = sum(1 for s in locked if s["total_mm"] <= 0.1 and s["total_deg"] <= 0.1)
     print(f"total within 0.1 mm / 0.1 deg: {within} of {len(locked)}")
+    misses = [s for s in locked if s["total_mm"] > 0.1 or s["total_deg"] > 0.1]
+    if misses:
+        print("the misses, where their largest error outside the slips was:")
+    for s in misses:
+        out = os.path.join(args.out, str(s["seed"]))
+        print(f"{s['seed']:4d} total {s['total_mm']:.3f} mm {s['total_deg']:.3f} deg  {where(out, s, args.t_init)}")
+
+
+def where(out, summary, t_init, limit=0.1):
+    """When a run's largest total error relative to `limit` (mm or deg) outside 0.3 s after
+    each slip happened, and what was going on: a dropout, a slip's aftermath, the course's
+    start (the recording's 10 ms samples)."""
+    try:
+        with open(os.path.join(out, "recording.json")) as f:
+            rec = json.load(f)
+    except OSError:
+        return "(no recording.json)"
+    faults = summary.get("faults") or {}
+    slips = [x["at_s"] for x in faults.get("slips", [])]
+    dropouts = [(d["from_s"], d["to_s"]) for d in faults.get("dropouts", [])]
+    worst, at = -1.0, None
+    for t, mm, deg in zip(rec["time_s"], rec["total_error_mm"], rec["total_error_deg"]):
+        if t < t_init or any(a <= t < a + 0.3 for a in slips):
+            continue
+        if max(mm, deg) / limit > worst:
+            worst, at = max(mm, deg) / limit, t
+    if at is None:
+        return "(no sample after T_init)"
+    context = [f"over the dropout {a:.2f}-{b:.2f} s" for a, b in dropouts if a <= at <= b + 0.1]
+    context += [f"{at - a:.2f} s after the slip at {a:.2f} s" for a in slips if a + 0.3 <= at < a + 1.3]
+    if at < t_init + 1.0:
+        context.append(f"{at - t_init:.2f} s into the course")
+    return f"at {at:.2f} s" + (": " + ", ".join(context) if context else "")
 
 
 if __name__ == "__main__":

@@ -400,12 +400,12 @@ def test_the_precision_preset_reports_what_it_learnt(tmp_path):
 def test_elastic_joints_and_a_process_force_from_a_dict():
     short = {"trajectory": {"length": 0.01}, "loop": {"settle_time": 0.1}}
     faults = {
-        "elastic": {"enabled": True, "stiffness": [2e4], "compensation": True},
+        "elastic": {"enabled": True, "stiffness": 2e4, "compensation": True},
         "process_force": {"force": [0.0, 0.0, -20.0], "from": 0.2, "feedforward": True},
     }
     r = scanservo.simulate({**short, "faults": faults}, preset="no-estimation")
     f = r.summary["faults"]
-    # One stiffness for all joints; the compensation leaves 10 % of the sag unread.
+    # One stiffness for all joints (a number); the compensation leaves 10 % of the sag unread.
     assert 0.05 < f["max_deflection_mm"] < 1.0
     assert f["max_process_force_n"] == pytest.approx(20.0)
     with pytest.raises(ValueError, match="faults.elastic.stiffness"):
