@@ -354,8 +354,22 @@ fn default_jobs(jobs: Option<usize>) -> usize {
     })
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+/// An error as the user reads it: what failed, then each cause on its own line, without
+/// the backtrace that `anyhow` appends when `RUST_BACKTRACE` is set (a panic still has it).
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     let command = cli.command.unwrap_or(Command::Run {
         config: None,
         preset: "estimation".into(),
