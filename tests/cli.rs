@@ -20,16 +20,28 @@ fn failing(args: &[&str]) -> String {
 
 #[test]
 fn errors_name_the_culprit_without_a_backtrace() {
-    let unknown = failing(&["run", "--preset", "nosuch", "--quiet", "--no-mcap"]);
-    assert!(unknown.contains("unknown preset `nosuch`"), "{unknown}");
     let dir = std::env::temp_dir().join(format!("scanservo-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("out");
+    let run = |args: &[&str]| {
+        let mut all = vec![
+            "run",
+            "--quiet",
+            "--no-mcap",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        all.extend_from_slice(args);
+        failing(&all)
+    };
+    let unknown = run(&["--preset", "nosuch"]);
+    assert!(unknown.contains("unknown preset `nosuch`"), "{unknown}");
     let missing = dir.join("missing.toml");
-    let text = failing(&["run", "--config", missing.to_str().unwrap(), "--quiet"]);
+    let text = run(&["--config", missing.to_str().unwrap()]);
     assert!(text.contains("missing.toml"), "{text}");
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[faults.elastic]\ndamping = \"high\"\n").unwrap();
-    let text = failing(&["run", "--config", bad.to_str().unwrap(), "--quiet"]);
+    let text = run(&["--config", bad.to_str().unwrap()]);
     assert!(
         text.contains("bad.toml")
             && text.contains("\n  caused by: ")
