@@ -8,6 +8,7 @@ was going on (a dropout, a slip's aftermath, the course's start).
 
   cargo build --release && cargo run --release --example workpiece -- out/wp60k.stl 60000
   python3 scripts/random_scenarios.py 300 350 --preset precision --stl out/wp60k.stl
+  python3 scripts/random_scenarios.py 1300 1320 --preset precision --stl out/wp60k.stl --robot examples/ur10.toml
 """
 
 import argparse
@@ -17,16 +18,23 @@ import os
 import random
 import statistics
 import subprocess
+import tomllib
 
 
-def scenario(seed, stl, extra=""):
+def scenario(seed, stl, extra="", robot=None):
+    """The scenario of `seed`; `robot`: the keys of another arm's [robot] table (its
+    model errors set how many joints draw one; the iiwa's seven without it)."""
+    robot = dict(robot or {})
+    joints = len(robot.pop("model_error_d_y", [0.0] * 7))
+    robot.pop("model_error_q_deg", None)
     r = random.Random(seed)
-    d_y = [r.uniform(-2e-3, 2e-3) for _ in range(7)]
-    q_deg = [r.uniform(-1.0, 1.0) for _ in range(7)]
+    d_y = [r.uniform(-2e-3, 2e-3) for _ in range(joints)]
+    q_deg = [r.uniform(-1.0, 1.0) for _ in range(joints)]
     speed = r.uniform(0.007, 0.035)
     workpiece = r.choice(["cube_sphere", "geodesic", "stl"])
+    arm = "".join(f"{key} = {json.dumps(value)}\n" for key, value in robot.items())
     text = (
-        f"seed = {seed}\n[robot]\nmodel_error_d_y = {d_y}\nmodel_error_q_deg = {q_deg}\n"
+        f"seed = {seed}\n[robot]\n{arm}model_error_d_y = {d_y}\nmodel_error_q_deg = {q_deg}\n"
         f"[trajectory]\nspeed = {speed}\n"
     )
     if workpiece == "stl":
@@ -37,7 +45,7 @@ def scenario(seed, stl, extra=""):
 
 
 def run(args, seed):
-    text, speed, workpiece = scenario(seed, args.stl, args.extra)
+    text, speed, workpiece = scenario(seed, args.stl, args.extra, args.robot)
     out = os.path.join(args.out, str(seed))
     os.makedirs(out, exist_ok=True)
     config = os.path.join(out, "scenario.toml")
@@ -65,7 +73,16 @@ def main():
     p.add_argument("--t-init", type=float, default=1.0, help="T_init of the preset (s)")
     p.add_argument("--keys", help="a TOML file of keys added to every scenario (sections other than robot, trajectory, workpiece)")
     p.add_argument("--timeout", type=float, default=None, help="wall-clock limit of a run (s)")
+    p.add_argument("--robot", help="a TOML file whose [robot] table is another arm's (e.g. examples/ur10.toml; "
+                   "the model errors are drawn for as many joints as it gives)")
     args = p.parse_args()
+    if args.robot:
+        try:
+            with open(args.robot, "rb") as f:
+                robot = tomllib.load(f).get("robot")
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            p.error(f"--robot {args.robot}: {e}")
+        args.robot = robot or p.error(f"--robot {args.robot}: no [robot] table")
     args.extra = ""
     if args.keys:
         with open(args.keys) as f:
