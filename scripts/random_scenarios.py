@@ -9,6 +9,7 @@ was going on (a dropout, a slip's aftermath, the course's start).
   cargo build --release && cargo run --release --example workpiece -- out/wp60k.stl 60000
   python3 scripts/random_scenarios.py 300 350 --preset precision --stl out/wp60k.stl
   python3 scripts/random_scenarios.py 1300 1320 --preset precision --stl out/wp60k.stl --robot examples/ur10.toml
+  python3 scripts/random_scenarios.py 1300 1320 --preset realistic --stl out/wp60k.stl --robot examples/ur10_realistic.toml
 """
 
 import argparse
@@ -74,19 +75,21 @@ def main():
     p.add_argument("--keys", help="a TOML file of keys added to every scenario (sections other than robot, trajectory, workpiece)")
     p.add_argument("--timeout", type=float, default=None, help="wall-clock limit of a run (s)")
     p.add_argument("--robot", help="a TOML file whose [robot] table is another arm's (e.g. examples/ur10.toml; "
-                   "the model errors are drawn for as many joints as it gives)")
+                   "the model errors are drawn for as many joints as it gives); its other tables join every scenario")
     args = p.parse_args()
-    if args.robot:
-        try:
-            with open(args.robot, "rb") as f:
-                robot = tomllib.load(f).get("robot")
-        except (OSError, tomllib.TOMLDecodeError) as e:
-            p.error(f"--robot {args.robot}: {e}")
-        args.robot = robot or p.error(f"--robot {args.robot}: no [robot] table")
     args.extra = ""
     if args.keys:
         with open(args.keys) as f:
             args.extra = "\n" + f.read()
+    if args.robot:
+        try:
+            with open(args.robot, "rb") as f:
+                arm = tomllib.load(f)
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            p.error(f"--robot {args.robot}: {e}")
+        args.robot = arm.pop("robot", None) or p.error(f"--robot {args.robot}: no [robot] table")
+        # The arm's other tables (its elastic joints) join every scenario.
+        args.extra = "\n" + tables(arm) + args.extra
     locked = []
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         for seed, speed, workpiece, s, err in pool.map(lambda k: run(args, k), range(args.first, args.end)):
@@ -122,6 +125,16 @@ def main():
     for s in misses:
         out = os.path.join(args.out, str(s["seed"]))
         print(f"{s['seed']:4d} total {s['total_mm']:.3f} mm {s['total_deg']:.3f} deg  {where(out, s, args.t_init)}")
+
+
+def tables(value, name=""):
+    """TOML text of parsed TOML tables holding numbers, strings, booleans and lists of them."""
+    keys = "".join(f"{k} = {json.dumps(v)}\n" for k, v in value.items() if not isinstance(v, dict))
+    text = f"[{name}]\n{keys}" if name and keys else keys
+    for k, v in value.items():
+        if isinstance(v, dict):
+            text += tables(v, f"{name}.{k}" if name else k)
+    return text
 
 
 def where(out, summary, t_init, limit=0.1):

@@ -5,8 +5,12 @@
 use scanservo::sim::{Scenario, Scene, simulate};
 
 fn ur10(preset: &str) -> Scenario {
+    example("ur10.toml", preset)
+}
+
+fn example(file: &str, preset: &str) -> Scenario {
     let root = env!("CARGO_MANIFEST_DIR");
-    let text = std::fs::read_to_string(format!("{root}/examples/ur10.toml")).unwrap();
+    let text = std::fs::read_to_string(format!("{root}/examples/{file}")).unwrap();
     let mut s = Scenario::from_toml(&text, preset).unwrap();
     s.robot.urdf = format!("{root}/{}", s.robot.urdf);
     s
@@ -56,4 +60,19 @@ fn model_errors_of_the_wrong_length_name_the_key() {
         e.contains("model_error_d_y") && e.contains("6 joints"),
         "{e}"
     );
+}
+
+/// `realistic`'s elastic joints are the iiwa's seven: the UR10 needs its own, which
+/// examples/ur10_realistic.toml gives; without them the scene names the key.
+#[test]
+fn the_ur10_in_realistic_takes_its_own_elastic_joints() {
+    let e = Scene::new(&ur10("realistic")).err().unwrap().to_string();
+    assert!(
+        e.contains("faults.elastic.stiffness") && e.contains("6 joints"),
+        "{e}"
+    );
+    let s = example("ur10_realistic.toml", "realistic");
+    assert!(s.faults.elastic.enabled);
+    assert_eq!(s.faults.elastic.per_joint(6).unwrap()[0].len(), 6);
+    assert_eq!(Scene::new(&s).unwrap().nominal.nq(), 6);
 }
