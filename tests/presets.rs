@@ -1,7 +1,12 @@
-//! Every thesis preset gives the summary it gave when the fixtures were written
-//! (tests/fixtures/presets/*.json, from `scanservo run --preset NAME`): all numbers but the
-//! wall times and latencies equal to 1e-9 relative. A change that moves a preset's results
-//! must say why and write new fixtures.
+//! Every preset gives the summary it gave when the fixtures were written
+//! (tests/fixtures/presets/*.json, from `scanservo run --preset NAME [--config C]`): all
+//! numbers but the wall times and latencies equal (the thesis's to 1e-9 relative, from the
+//! CLI's release build; the others to the bit). The calibrating presets
+//! run with a fixed latency (`realistic` measures each registration's compute time by
+//! default, which no two runs share), on seeds, arms and settings besides the defaults, in
+//! line and pipelined. A change that moves a preset's results must say why and write new
+//! fixtures: `SCANSERVO_WRITE_FIXTURES=1 cargo test --test presets` writes the calibrating
+//! presets' files from the code as it is.
 
 use scanservo::sim::{Scenario, Scene, simulate};
 use serde_json::Value;
@@ -10,15 +15,36 @@ use serde_json::Value;
 const TIMING: [&str; 3] = ["wall_time_s", "realtime_factor", "icp_median_latency_us"];
 
 fn check(preset: &str) {
+    check_scenario(preset, Scenario::preset(preset).unwrap());
+}
+
+/// `preset` with `keys` on top (paths relative to the repository's root), against the
+/// fixture `name`.
+fn check_keys(name: &str, preset: &str, keys: &str) {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let keys = keys.replace("examples/", &format!("{root}/examples/"));
+    check_scenario(name, Scenario::from_toml(&keys, preset).unwrap());
+}
+
+fn check_scenario(name: &str, scenario: Scenario) {
     let path = format!(
-        "{}/tests/fixtures/presets/{preset}.json",
+        "{}/tests/fixtures/presets/{name}.json",
         env!("CARGO_MANIFEST_DIR")
     );
-    let fixture: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let scene = Scene::new(&Scenario::preset(preset).unwrap()).unwrap();
+    let scene = Scene::new(&scenario).unwrap();
     let run = simulate(&scene, |_| true);
-    assert!(run.error.is_none(), "{preset}: {:?}", run.error);
+    assert!(run.error.is_none(), "{name}: {:?}", run.error);
     let now = serde_json::to_value(&run.summary).unwrap();
+    if std::env::var_os("SCANSERVO_WRITE_FIXTURES").is_some() && !THESIS.contains(&name) {
+        let text = serde_json::to_string_pretty(&now).unwrap();
+        std::fs::write(&path, text + "\n").unwrap();
+        return;
+    }
+    let fixture: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let preset = name;
+    // The thesis's fixtures came from the CLI's release build, the others from the tests'
+    // own: equal to the bit.
+    let tolerance = if THESIS.contains(&name) { 1e-9 } else { 0.0 };
     let (fixture, now) = (fixture.as_object().unwrap(), now.as_object().unwrap());
     assert_eq!(
         fixture.keys().collect::<Vec<_>>(),
@@ -29,25 +55,25 @@ fn check(preset: &str) {
         if TIMING.contains(&key.as_str()) {
             continue;
         }
-        assert_close(want, &now[key], &format!("{preset}: {key}"));
+        assert_close(want, &now[key], &format!("{preset}: {key}"), tolerance);
     }
 }
 
 /// Numbers equal to 1e-9 relative (the last bits may differ between build profiles),
 /// everything else exactly, into arrays and objects.
-fn assert_close(want: &Value, got: &Value, path: &str) {
+fn assert_close(want: &Value, got: &Value, path: &str, tolerance: f64) {
     match (want, got) {
         (Value::Number(w), Value::Number(g)) => {
             let (w, g) = (w.as_f64().unwrap(), g.as_f64().unwrap());
             assert!(
-                (w - g).abs() <= 1e-9 * w.abs().max(g.abs()),
+                w == g || (w - g).abs() <= tolerance * w.abs().max(g.abs()),
                 "{path} was {w}, is {g}"
             );
         }
         (Value::Array(w), Value::Array(g)) => {
             assert_eq!(w.len(), g.len(), "{path}: length");
             for (i, (w, g)) in w.iter().zip(g).enumerate() {
-                assert_close(w, g, &format!("{path}[{i}]"));
+                assert_close(w, g, &format!("{path}[{i}]"), tolerance);
             }
         }
         (Value::Object(w), Value::Object(g)) => {
@@ -57,12 +83,25 @@ fn assert_close(want: &Value, got: &Value, path: &str) {
                 "{path}: keys"
             );
             for (k, w) in w {
-                assert_close(w, &g[k], &format!("{path}.{k}"));
+                assert_close(w, &g[k], &format!("{path}.{k}"), tolerance);
             }
         }
         _ => assert_eq!(want, got, "{path}"),
     }
 }
+
+/// The thesis's presets, whose fixtures are never rewritten by the tests.
+const THESIS: [&str; 6] = [
+    "estimation",
+    "no-estimation",
+    "pd",
+    "ideal",
+    "noise-only",
+    "model-error-only",
+];
+
+/// The registrations' results due after a fixed latency, not the machine's compute time.
+const FIXED: &str = "[loop]\nicp_latency_measured = false\n";
 
 macro_rules! presets {
     ($($name:ident => $preset:literal),* $(,)?) => {
@@ -80,4 +119,55 @@ presets! {
     ideal => "ideal",
     noise_only => "noise-only",
     model_error_only => "model-error-only",
+}
+
+#[test]
+fn precision() {
+    check("precision");
+}
+
+/// The same run with the registrar in the loop's thread: the same summary (the fixture
+/// is the pipelined run's).
+#[test]
+fn precision_in_line() {
+    check_keys("precision", "precision", "[loop]\npipelined = false\n");
+}
+
+#[test]
+fn precision_seed_3_other_model_errors() {
+    check_keys(
+        "precision-seed3",
+        "precision",
+        "seed = 3\n[robot]\nmodel_error_d_y = [0.001, -0.002, 0.0015, 0.002, -0.001, 0.0005, \
+         -0.0015]\nmodel_error_q_deg = [0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0]\n",
+    );
+}
+
+#[test]
+fn precision_ur10() {
+    let keys = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/ur10.toml"));
+    check_keys("precision-ur10", "precision", &keys.unwrap());
+}
+
+#[test]
+fn precision_elastic() {
+    let keys = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/elastic.toml"
+    ));
+    check_keys("precision-elastic", "precision", &keys.unwrap());
+}
+
+#[test]
+fn realistic_fixed_latency() {
+    check_keys("realistic", "realistic", FIXED);
+}
+
+#[test]
+fn realistic_fixed_latency_seed_2_in_line() {
+    check_keys(
+        "realistic-seed2",
+        "realistic",
+        &format!("seed = 2\n{FIXED}pipelined = false\n"),
+    );
 }
