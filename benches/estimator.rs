@@ -11,11 +11,10 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Isometry3;
 use rand::SeedableRng;
+use scanservo::estimation::{CalibratingEstimator, Estimator, JointTorques, ProfileMeasurement};
 use scanservo::kinematics::{Data, forward_kinematics};
 use scanservo::scanner::{LineScanner, Profile};
-use scanservo::sim::{
-    CalibratingEstimator, Estimator, JointTorques, ProfileMeasurement, Scenario, Scene,
-};
+use scanservo::sim::{Scenario, Scene};
 
 /// The sweep's configurations and the real workpiece's profile at each.
 fn profiles(scene: &Scene, count: usize) -> Vec<(Vec<f64>, Profile)> {
@@ -50,6 +49,8 @@ fn per_profile(c: &mut Criterion) {
             scene.setup.iso_w_b * fk.frame_pose(scene.setup.flange).unwrap();
         let m = ProfileMeasurement {
             time,
+            frame: k as u64,
+            skipped: 0,
             profile,
             iso_o_s: iso_w_o.inverse() * scene.iso_w_s,
             nominal: &fk,
@@ -67,7 +68,7 @@ fn per_profile(c: &mut Criterion) {
         record.status
     };
     let fresh = |step: &mut dyn FnMut(&mut CalibratingEstimator<'_>, usize) -> _| {
-        let mut estimator = CalibratingEstimator::new(&scene);
+        let mut estimator = scene.calibrating_estimator().unwrap();
         for k in 0..WARM_UP {
             step(&mut estimator, k);
         }

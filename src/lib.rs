@@ -4,11 +4,13 @@
 //! This facade re-exports the workspace crates:
 //! [`kinematics`] (robot model and dynamics), [`mesh`] (the triangle mesh scanner and ICP
 //! share, its loaders and the generated workpiece), [`scanner`] (the line scanner),
-//! [`icp`] (model-based registration), [`control`] (path, trajectory, filter, controller)
+//! [`icp`] (model-based registration), [`control`] (path, trajectory, filter, controller),
+//! [`estimation`] (the pose estimators, on their own: no simulation inside)
 //! and [`sim`] (studies and the closed loop).
 #![warn(missing_docs)]
 
 pub use scanservo_control as control;
+pub use scanservo_estimation as estimation;
 pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
 pub use scanservo_mesh as mesh;

@@ -6,11 +6,9 @@
 //! course, a late result updates it as of its capture, and a later run starts from what it
 //! learnt.
 
+use scanservo::estimation::{Estimate, JointTorques, Output, Split};
 use scanservo::kinematics::{Kinematics, Model};
-use scanservo::sim::{
-    CalibratingEstimator, Estimate, Estimator, IcpRecord, JointTorques, ProfileMeasurement,
-    RunResult, Scenario, Scene, simulate,
-};
+use scanservo::sim::{RunResult, Scenario, Scene, simulate};
 
 fn run(extra: &str) -> RunResult {
     let scenario = Scenario::from_toml(extra, "precision").unwrap();
@@ -86,7 +84,7 @@ fn a_later_run_starts_from_the_calibration() {
     let start = format!("[estimator]\nstart_from = {:?}\n", path.to_str().unwrap());
     let later = Scenario::from_toml(&format!("{short}\n{start}"), "precision").unwrap();
     let scene = Scene::new(&later).unwrap();
-    let (twists, _) = CalibratingEstimator::new(&scene).identified();
+    let (twists, _) = scene.calibrating_estimator().unwrap().identified();
     for (got, want) in twists.iter().zip(&calibration.twists) {
         for (g, w) in got.iter().zip(want) {
             assert!((g - w).abs() < 1e-12, "{got:?} vs {want:?}");
@@ -129,7 +127,7 @@ fn a_later_run_starts_from_the_calibration() {
     // A scenario that identifies them starts from them.
     let identifying = format!("{short}\n{start}[estimator.calibration]\ncompliance_prior = 1e-5\n");
     let scene = Scene::new(&Scenario::from_toml(&identifying, "precision").unwrap()).unwrap();
-    let started = CalibratingEstimator::new(&scene).calibration();
+    let started = scene.calibrating_estimator().unwrap().calibration();
     assert_eq!(started.compliance, compliant.compliance);
     assert_eq!(started.information, compliant.information);
     std::fs::remove_file(&path).unwrap();
@@ -193,13 +191,16 @@ fn the_calibrated_model_follows_the_course_at_five_times_the_speed() {
 /// errors actually made (within 0.05 mm and 0.05 deg at one sigma at the end).
 #[test]
 fn the_estimate_carries_the_predictions_covariance() {
-    struct Watch<'s> {
-        inner: CalibratingEstimator<'s>,
+    struct Watch<'o, U> {
+        inner: &'o mut dyn Output<U>,
         seen: Vec<(f64, Option<nalgebra::Matrix6<f64>>)>,
     }
-    impl Estimator for Watch<'_> {
-        fn measure(&mut self, m: &ProfileMeasurement<'_>) -> scanservo::sim::Result<IcpRecord> {
-            self.inner.measure(m)
+    impl<U> Output<U> for Watch<'_, U> {
+        fn new_update(&self) -> U {
+            self.inner.new_update()
+        }
+        fn apply(&mut self, update: &U) {
+            self.inner.apply(update);
         }
         fn tick(
             &mut self,
@@ -217,11 +218,13 @@ fn the_estimate_carries_the_predictions_covariance() {
     }
     let scenario = Scenario::from_toml("[trajectory]\nlength = 0.02\n", "precision").unwrap();
     let scene = Scene::new(&scenario).unwrap();
+    let mut estimator = scene.calibrating_estimator().unwrap();
+    let (registrar, output) = estimator.halves();
     let mut watch = Watch {
-        inner: CalibratingEstimator::new(&scene),
+        inner: output,
         seen: Vec::new(),
     };
-    let run = scanservo::sim::run(&scene, &mut watch, None, |_| true);
+    let run = scanservo::sim::run_halves(&scene, registrar, &mut watch, None, |_| true);
     assert!(run.error.is_none(), "{:?}", run.error);
     assert!(
         watch.seen[0].1.is_none(),

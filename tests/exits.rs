@@ -4,15 +4,18 @@
 //! wraps the thesis's one and corrupts its input or output from a given time on.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use scanservo::kinematics::Kinematics;
-use scanservo::sim::{
-    Estimate, Estimator, IcpRecord, JointTorques, ProfileMeasurement, RunResult, Scenario, Scene,
-    SimError, ThesisEstimator, run,
+use scanservo::estimation::{
+    Estimate, EstimationError, IcpRecord, JointTorques, Output, ProfileMeasurement, Registrar,
+    Split,
 };
+use scanservo::icp::IcpError;
+use scanservo::kinematics::{Kinematics, Model};
+use scanservo::sim::{RunResult, Scenario, Scene, SimError, run, run_halves};
 
-/// The thesis's estimator, sabotaged from `from` (s) on.
-struct Sabotage<'s> {
-    inner: ThesisEstimator<'s>,
+/// The thesis's estimator's halves, sabotaged from `from` (s) on: its input (the
+/// registrar's) or its output.
+struct Sabotage<'h, H: ?Sized> {
+    inner: &'h mut H,
     from: f64,
     kind: Kind,
 }
@@ -27,13 +30,26 @@ enum Kind {
     Jump(Isometry3<f64>),
 }
 
-impl Estimator for Sabotage<'_> {
-    fn measure(&mut self, m: &ProfileMeasurement<'_>) -> scanservo::sim::Result<IcpRecord> {
+impl<U> Registrar<U> for Sabotage<'_, dyn Registrar<U> + '_> {
+    fn register(
+        &mut self,
+        m: &ProfileMeasurement<'_>,
+        update: &mut U,
+    ) -> scanservo::estimation::Result<IcpRecord> {
         let mut m = *m;
         if matches!(self.kind, Kind::NanPoints) && m.time >= self.from {
             m.iso_o_s.translation.vector.x = f64::NAN;
         }
-        self.inner.measure(&m)
+        self.inner.register(&m, update)
+    }
+}
+
+impl<U> Output<U> for Sabotage<'_, dyn Output<U> + '_> {
+    fn new_update(&self) -> U {
+        self.inner.new_update()
+    }
+    fn apply(&mut self, update: &U) {
+        self.inner.apply(update);
     }
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
         let mut e = self.inner.tick(time, nominal, torques);
@@ -46,6 +62,9 @@ impl Estimator for Sabotage<'_> {
         }
         e
     }
+    fn calibrated_model(&self) -> Option<&Model> {
+        self.inner.calibrated_model()
+    }
 }
 
 /// The estimation preset, 1.5 s of course: 2.4 s in all.
@@ -57,12 +76,19 @@ fn scene() -> Scene {
 }
 
 fn sabotaged(scene: &Scene, kind: Kind, from: f64) -> RunResult {
-    let mut estimator = Sabotage {
-        inner: ThesisEstimator::new(scene),
+    let mut estimator = scene.filtering_estimator();
+    let (registrar, output) = estimator.halves();
+    let mut registrar = Sabotage {
+        inner: registrar,
         from,
         kind,
     };
-    run(scene, &mut estimator, None, |_| true)
+    let mut output = Sabotage {
+        inner: output,
+        from,
+        kind,
+    };
+    run_halves(scene, &mut registrar, &mut output, None, |_| true)
 }
 
 /// The partial summary covers the periods up to the failure at `time`.
@@ -88,7 +114,7 @@ fn assert_partial(r: &RunResult, time: f64) {
 #[test]
 fn the_end_of_the_course_is_no_error() {
     let scene = scene();
-    let r = run(&scene, &mut ThesisEstimator::new(&scene), None, |_| true);
+    let r = run(&scene, &mut scene.filtering_estimator(), None, |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     assert_eq!(
         r.summary.controller_steps,
@@ -99,7 +125,7 @@ fn the_end_of_the_course_is_no_error() {
 #[test]
 fn an_interrupt_keeps_the_summary_of_what_ran() {
     let scene = scene();
-    let r = run(&scene, &mut ThesisEstimator::new(&scene), None, |f| f < 0.5);
+    let r = run(&scene, &mut scene.filtering_estimator(), None, |f| f < 0.5);
     let Some(SimError::Interrupted(t)) = r.error else {
         panic!("{:?}", r.error)
     };
@@ -110,10 +136,12 @@ fn an_interrupt_keeps_the_summary_of_what_ran() {
 fn a_failing_registration_keeps_the_summary_of_what_ran() {
     let scene = scene();
     let r = sabotaged(&scene, Kind::NanPoints, 1.2);
-    let Some(SimError::Failed { time, ref reason }) = r.error else {
+    let Some(SimError::Estimation(EstimationError::Registration { time, ref source })) = r.error
+    else {
         panic!("{:?}", r.error)
     };
-    assert!(reason.contains("finite"), "{reason}");
+    assert!(matches!(source, IcpError::NonFinitePoint(_)), "{source}");
+    assert!(r.error.as_ref().unwrap().to_string().contains("finite"));
     assert!((1.2..1.25).contains(&time), "{time}");
     assert_partial(&r, time);
 }

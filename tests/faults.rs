@@ -4,6 +4,7 @@
 //! go non-finite, and report what was injected.
 
 use rand::{RngExt, SeedableRng};
+use scanservo::estimation::{IcpRecord, ProfileMeasurement, Registrar, Split};
 use scanservo::sim::{EventKind, RunResult, Scenario, Scene, SimError, simulate};
 
 fn run(scenario: &Scenario) -> RunResult {
@@ -446,31 +447,24 @@ fn a_line_cut_short_by_the_tool_does_not_lock_on_a_wrong_minimum() {
     assert!(f.slips[0].detection_delay_s.is_some_and(|d| d <= 0.1));
 }
 
-/// The thesis's estimator, each registration reported as taking `compute_us`, counting the
+/// A registrar whose every registration is reported as taking `compute_us`, counting the
 /// profiles it is given.
-struct Slow<'s> {
-    inner: scanservo::sim::ThesisEstimator<'s>,
+struct Slow<'r, U> {
+    inner: &'r mut dyn Registrar<U>,
     compute_us: f64,
     measured: usize,
 }
 
-impl scanservo::sim::Estimator for Slow<'_> {
-    fn measure(
+impl<U> Registrar<U> for Slow<'_, U> {
+    fn register(
         &mut self,
-        m: &scanservo::sim::ProfileMeasurement<'_>,
-    ) -> scanservo::sim::Result<scanservo::sim::IcpRecord> {
+        m: &ProfileMeasurement<'_>,
+        update: &mut U,
+    ) -> scanservo::estimation::Result<IcpRecord> {
         self.measured += 1;
-        let mut record = self.inner.measure(m)?;
+        let mut record = self.inner.register(m, update)?;
         record.latency_us = self.compute_us;
         Ok(record)
-    }
-    fn tick(
-        &mut self,
-        time: f64,
-        nominal: &scanservo::kinematics::Kinematics<'_>,
-        torques: scanservo::sim::JointTorques<'_>,
-    ) -> scanservo::sim::Estimate {
-        self.inner.tick(time, nominal, torques)
     }
 }
 
@@ -491,14 +485,16 @@ fn a_registrar_one_profile_at_a_time_skips_the_profiles_that_arrive_while_it_com
     for (one, scale) in [(true, 1.0), (false, 1.0), (true, 0.5)] {
         let scenario = Scenario::from_toml(&keys(one, scale), "estimation").unwrap();
         let scene = Scene::new(&scenario).unwrap();
-        let mut estimator = Slow {
-            inner: scanservo::sim::ThesisEstimator::new(&scene),
+        let mut estimator = scene.filtering_estimator();
+        let (registrar, output) = estimator.halves();
+        let mut slow = Slow {
+            inner: registrar,
             compute_us: 2500.0,
             measured: 0,
         };
-        let r = scanservo::sim::run(&scene, &mut estimator, None, |_| true);
+        let r = scanservo::sim::run_halves(&scene, &mut slow, output, None, |_| true);
         assert!(r.error.is_none(), "{:?}", r.error);
-        assert_eq!(r.summary.icp_runs, estimator.measured);
+        assert_eq!(r.summary.icp_runs, slow.measured);
         runs.push((r.summary.icp_runs, r.summary.faults.busy_profiles));
     }
     let (profiles, _) = runs[1];

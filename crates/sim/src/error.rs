@@ -52,6 +52,10 @@ pub enum SimError {
         /// The control error then (mm).
         control_error_mm: f64,
     },
+    /// The estimator refused its settings or its input (the registration of a profile, the
+    /// nominal kinematics of its readings, the calibration's solve).
+    #[error(transparent)]
+    Estimation(#[from] scanservo_estimation::EstimationError),
     /// Writing output failed.
     #[error("{path}: {message}")]
     Io {
@@ -64,3 +68,11 @@ pub enum SimError {
 
 /// Shorthand for results of this crate.
 pub type Result<T> = std::result::Result<T, SimError>;
+
+/// A part's error at simulated `time`.
+pub(crate) fn fail(time: f64, e: impl std::fmt::Display) -> SimError {
+    SimError::Failed {
+        time,
+        reason: e.to_string(),
+    }
+}

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::elastic::{ElasticConfig, ProcessForceConfig};
 use crate::error::{Result, SimError};
-use crate::estimator::IcpRecord;
+use scanservo_estimation::{EstimatorEvent, IcpRecord};
 
 /// Spurious points (`[faults.outliers]`): reflections and dust put points off the surface,
 /// most of all on shiny machined parts (Wang 2014, "Outlier formation and removal in 3D
@@ -364,6 +364,16 @@ impl EventKind {
             Self::LockedOn => "locked_on",
             Self::LockLost { .. } => "lock_lost",
             Self::SlipDetected => "slip_detected",
+        }
+    }
+}
+
+impl From<EstimatorEvent> for EventKind {
+    fn from(event: EstimatorEvent) -> Self {
+        match event {
+            EstimatorEvent::LockedOn => Self::LockedOn,
+            EstimatorEvent::LockLost { rejected, failed } => Self::LockLost { rejected, failed },
+            EstimatorEvent::SlipDetected => Self::SlipDetected,
         }
     }
 }
@@ -958,7 +968,7 @@ impl FaultLog {
                 Some((i, Some(first)))
             };
         }
-        let kind = record.event?;
+        let kind = EventKind::from(record.event?);
         match kind {
             EventKind::LockLost { rejected, failed } => r.losses.push(LossReport {
                 from_s: t,

@@ -37,16 +37,16 @@ use scanservo_kinematics::JointType;
 use scanservo_scanner::Profile;
 
 use crate::error::{Result, SimError};
-use crate::estimator::IcpRecord;
-use crate::faults::Event;
+use crate::faults::{Event, EventKind};
 use crate::foxglove_msgs::{
     IcpRun, Metrics, color, contact_covariance, ellipsoid, entity, frame_transform, line, log,
     log_entry, mesh_update, nanos, outline_update, point, pose, quaternion, scene_update, stamp,
     vector, worst_sigma,
 };
 use crate::recorder::{Recorder, Sample};
-use crate::sim::Scene;
+use crate::scene::Scene;
 use crate::visuals::{Visuals, robot_visuals, ros_package_path};
+use scanservo_estimation::IcpRecord;
 
 /// How much larger than life `/estimate` draws the 3σ ellipsoid of the contact point
 /// (micrometres would not show next to the workpiece).
@@ -505,7 +505,7 @@ impl FoxgloveRecorder {
                 status: record.status.name(),
                 latency_us: record.latency_us,
                 accepted: record.accepted,
-                event: record.event.map_or("", |e| e.name()),
+                event: record.event.map_or("", |e| EventKind::from(e).name()),
             },
             nanos(record.time_s),
         );

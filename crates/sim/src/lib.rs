@@ -4,11 +4,10 @@
 //! ([`estimator_study`]).
 #![warn(missing_docs)]
 
-mod calibration;
 mod elastic;
 mod error;
-mod estimator;
 mod estimator_study;
+mod evaluation;
 mod faults;
 mod foxglove_msgs;
 mod foxglove_out;
@@ -18,24 +17,21 @@ mod plant;
 mod plot;
 mod recorder;
 mod scenario;
+mod scene;
+mod scheduler;
 mod sim;
 pub mod study;
+mod summary;
 mod sweep;
 mod visuals;
 
-pub use calibration::{
-    CalibratingEstimator, Calibration, CalibrationParams, CalibrationReport, CalibrationUpdate,
-};
 pub use elastic::{ElasticConfig, ElasticJoints, ProcessForceConfig};
 pub use error::{Result, SimError};
-pub use estimator::{
-    Estimate, Estimator, IcpRecord, JointTorques, MAX_IN_FLIGHT, Output, ProfileMeasurement,
-    Registrar, Split, ThesisEstimator, due_at,
-};
 pub use estimator_study::{
     ESTIMATORS, EstimatorStudyConfig, EstimatorStudyRow, estimator_study, estimator_study_table,
     study_scenarios,
 };
+pub use evaluation::CalibrationReport;
 pub use faults::{
     Corrupted, DropoutConfig, DropoutReport, Event, EventKind, FaultLog, FaultReport, Faults,
     FaultsConfig, LossReport, OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig,
@@ -55,8 +51,11 @@ pub use scenario::{
     EstimatorConfig, EstimatorKind, LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig,
     RobotConfig, Scenario, WorkpieceConfig,
 };
-pub use sim::{RunResult, Scene, Summary, Workpieces, run, simulate, simulate_with};
+pub use scene::{Scene, Workpieces};
+pub use scheduler::MAX_IN_FLIGHT;
+pub use sim::{run, run_halves, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };
+pub use summary::{RunResult, Summary};
 pub use sweep::{MACHINE_DEPENDENT, SweepRow, SweepSpec, sweep_run};

@@ -5,10 +5,10 @@
 use nalgebra::{Isometry3, Vector3};
 use scanservo_control::Desired;
 
-use crate::estimator::IcpRecord;
 use crate::faults::{Event, FaultLog};
 use crate::scenario::Scenario;
-use crate::sim::Summary;
+use crate::summary::Summary;
+use scanservo_estimation::IcpRecord;
 
 /// Translation (mm) and rotation (deg) between two frames.
 pub fn frame_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {

@@ -9,8 +9,8 @@ use scanservo_kinematics::{
 };
 
 use crate::elastic::{ElasticConfig, ElasticJoints, add_force_torques};
+use crate::error::fail;
 use crate::error::{Result, SimError};
-use crate::sim::fail;
 
 /// The real arm's state and the model that moves it.
 pub struct Plant<'m> {

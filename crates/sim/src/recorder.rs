@@ -7,10 +7,10 @@ use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::estimator::IcpRecord;
 use crate::faults::Event;
 use crate::metrics::Errors;
-use crate::sim::Scene;
+use crate::scene::Scene;
+use scanservo_estimation::IcpRecord;
 
 /// One recorded instant.
 #[derive(Debug, Clone, Copy)]

@@ -7,11 +7,11 @@ use scanservo_icp::{IcpParams, Variant};
 use scanservo_scanner::{ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
-use crate::calibration::CalibrationParams;
 use crate::faults::FaultsConfig;
+use scanservo_estimation::CalibrationParams;
 
 use crate::error::{Result, SimError};
-use crate::estimator::MAX_IN_FLIGHT;
+use crate::scheduler::MAX_IN_FLIGHT;
 
 /// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -270,7 +270,7 @@ pub enum EstimatorKind {
     #[default]
     Thesis,
     /// Ours: the kinematic error learnt online, the correction predicted from q
-    /// ([`crate::CalibratingEstimator`]).
+    /// ([`scanservo_estimation::CalibratingEstimator`]).
     Calibrating,
 }
 

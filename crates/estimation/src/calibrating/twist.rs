@@ -1,48 +1,22 @@
-//! Twists [ω; v] (rotation first) and the small-transform charts of the calibration, the
-//! adjoint, and the true error twists of a simulated arm.
+//! Twists [ω; v] (rotation first) and the small-transform charts of the calibration, and
+//! the adjoint.
 
 use nalgebra::{DVector, Isometry3, Matrix3, Matrix6, Point3, Vector3, Vector6};
 use scanservo_icp::Registration;
-use scanservo_kinematics::{Model, to_isometry};
 
 /// The twist `[ω; v]` of an error transform, as the calibration stores it.
-pub(super) fn twist_of(e: &Isometry3<f64>) -> [f64; 6] {
+pub fn twist_of(e: &Isometry3<f64>) -> [f64; 6] {
     let w = e.rotation.scaled_axis();
     let v = e.translation.vector;
     [w.x, w.y, w.z, v.x, v.y, v.z]
 }
 
 /// The error transform of a stored twist.
-pub(super) fn transform_of(t: &[f64; 6]) -> Isometry3<f64> {
+pub fn transform_of(t: &[f64; 6]) -> Isometry3<f64> {
     Isometry3::new(
         Vector3::new(t[3], t[4], t[5]),
         Vector3::new(t[0], t[1], t[2]),
     )
-}
-
-/// The error twists that turn `nominal` into `real` (kinematic errors of the joints'
-/// placements and offsets), for the first `bodies` joints: a placement error of joint j
-/// goes to the twist before it, `P'ⱼ Pⱼ⁻¹`, an offset δⱼ to the twist after its motion,
-/// `Mⱼ(δⱼ)`.
-pub(super) fn true_twists(nominal: &Model, real: &Model, bodies: usize) -> Vec<[f64; 6]> {
-    let (jn, jr) = (nominal.joints(), real.joints());
-    let placement_error = |j: usize| {
-        if j < bodies {
-            to_isometry(&jr[j].placement) * to_isometry(&jn[j].placement).inverse()
-        } else {
-            Isometry3::identity()
-        }
-    };
-    let motion = |j: usize| {
-        // transform(q) = placement · motion(q + offset): the motion by δ alone.
-        let delta = jr[j].q_offset - jn[j].q_offset;
-        to_isometry(&jn[j].placement).inverse()
-            * to_isometry(&jn[j].transform(delta - jn[j].q_offset))
-    };
-    std::iter::once(placement_error(0))
-        .chain((0..bodies).map(|j| motion(j) * placement_error(j + 1)))
-        .map(|e| twist_of(&e))
-        .collect()
 }
 
 /// The skew matrix [a]× with [a]× b = a × b.

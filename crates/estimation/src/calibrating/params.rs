@@ -1,10 +1,9 @@
-//! The settings of the calibrating estimator, the calibration it writes and reads, and the
-//! report of what it identified.
+//! The settings of the calibrating estimator and the calibration it writes and reads.
 
 use nalgebra::{Cholesky, DMatrix};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, SimError};
+use crate::error::{EstimationError, Result};
 
 /// Settings of the [`super::CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -211,7 +210,7 @@ impl CalibrationParams {
             ),
         ];
         if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return Err(SimError::Config(format!(
+            return Err(EstimationError::Config(format!(
                 "`{key}` = {v}: must be positive and finite"
             )));
         }
@@ -226,7 +225,7 @@ impl CalibrationParams {
             ("acquisition_damping", self.acquisition_damping),
         ] {
             if !(tau.is_finite() && tau >= 0.0) {
-                return Err(SimError::Config(format!(
+                return Err(EstimationError::Config(format!(
                     "`estimator.calibration.{key}` = {tau}: must be finite and at least 0"
                 )));
             }
@@ -246,7 +245,9 @@ impl CalibrationParams {
             ),
         ] {
             if v == 0 {
-                return Err(SimError::Config(format!("`{key}`: must be at least 1")));
+                return Err(EstimationError::Config(format!(
+                    "`{key}`: must be at least 1"
+                )));
             }
         }
         Ok(())
@@ -274,17 +275,22 @@ pub struct Calibration {
 impl Calibration {
     /// Reads a `calibration.json`; the error names the file.
     pub fn load(path: &str) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            EstimationError::Config(format!("`estimator.start_from` = {path:?}: {e}"))
+        })?;
         serde_json::from_str(&text)
-            .map_err(|e| SimError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
+            .map_err(|e| EstimationError::Config(format!("`estimator.start_from` = {path:?}: {e}")))
     }
 
     /// Checks that it fits an arm with `twists` error twists and `compliances` identified
     /// joint compliances: the sizes, finite values, a symmetric positive definite
     /// information matrix.
     pub fn check(&self, twists: usize, compliances: usize) -> Result<()> {
-        let bad = |why: String| Err(SimError::Config(format!("`estimator.start_from`: {why}")));
+        let bad = |why: String| {
+            Err(EstimationError::Config(format!(
+                "`estimator.start_from`: {why}"
+            )))
+        };
         let dim = 6 * twists + compliances;
         if self.twists.len() != twists {
             return bad(format!(
@@ -326,43 +332,9 @@ impl Calibration {
         Ok(())
     }
 
-    pub(super) fn information_matrix(&self) -> DMatrix<f64> {
+    /// [`Self::information`] as a matrix.
+    pub fn information_matrix(&self) -> DMatrix<f64> {
         let dim = self.information.len();
         DMatrix::from_fn(dim, dim, |i, j| self.information[i][j])
     }
-}
-
-/// What the calibrating estimator identified (`summary.json`'s `calibration`).
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct CalibrationReport {
-    /// When the estimator locked on (s).
-    pub locked_at_s: Option<f64>,
-    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
-    /// [`Calibration`].
-    pub twists: Vec<[f64; 6]>,
-    /// Their standard deviations (the prior's where the course says nothing).
-    pub sd: Vec<[f64; 6]>,
-    /// The identified joint compliances (rad/Nm or m/N; empty if not identified).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance: Vec<f64>,
-    /// Their standard deviations.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance_sd: Vec<f64>,
-    /// The real arm's (simulation only): what the readings miss of an elastic joint's
-    /// deflection, 1/K - 1/K̂ with the torque sensors' compensation, 1/K without; 0 for
-    /// rigid joints.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance_truth: Vec<f64>,
-    /// The real arm's error in the same form (simulation only). Most combinations of the
-    /// twists are redundant along one course, so the identified twists may differ from
-    /// these and still predict the same correction: the course errors below are what
-    /// counts.
-    pub truth: Vec<[f64; 6]>,
-    /// The largest error of the real contact frame as the final model predicts it from the
-    /// joint readings, over the recorded samples of the run (mm): whether the identified
-    /// model reproduces the true correction over the whole course, not only where the arm
-    /// is now.
-    pub course_error_mm: f64,
-    /// The same, rotation (deg).
-    pub course_error_deg: f64,
 }

@@ -1,0 +1,180 @@
+//! Acquisition: registrations far from the answer, from starting hypotheses around the
+//! best attempt so far and on a grid around the prediction.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use scanservo_icp::{IcpParams, Registration, Variant, register};
+
+use super::registrar::Calibrator;
+
+impl Calibrator<'_> {
+    /// A registration far from the answer: exact point-to-point ICP first (closest points
+    /// and Kabsch, which cannot slide off along a weakly constrained direction the way a
+    /// point-to-plane step from wrong correspondences can), then the scenario's variant
+    /// (closest points for one along the beams) from its result; both with the
+    /// acquisition's wide gates.
+    pub(super) fn acquire(
+        &mut self,
+        guess: &Isometry3<f64>,
+    ) -> scanservo_icp::Result<Registration> {
+        let coarse = IcpParams {
+            variant: Variant::ExactPointToPoint,
+            ..self.acquire
+        };
+        let first = register(self.target, &self.points, guess, &coarse, &mut self.ws)?;
+        let start = if first.status.has_estimate() {
+            first.transform
+        } else {
+            *guess
+        };
+        let fine = register(
+            self.target,
+            &self.points,
+            &start,
+            &self.acquire,
+            &mut self.ws,
+        )?;
+        Ok(Registration {
+            iterations: first.iterations + fine.iterations,
+            ..fine
+        })
+    }
+}
+
+/// Translations (m, in O) tried around the acquisition's best guess in turn, one per
+/// profile: a cold start 15-25 mm off may converge to a wrong minimum (the profile slid
+/// along the surface, RMS far above the noise), from which warm starts never leave.
+pub(super) const HYPOTHESES: [[f64; 3]; 13] = [
+    [0.0, 0.0, 0.0],
+    [0.01, 0.0, 0.0],
+    [-0.01, 0.0, 0.0],
+    [0.0, 0.01, 0.0],
+    [0.0, -0.01, 0.0],
+    [0.0, 0.0, 0.01],
+    [0.0, 0.0, -0.01],
+    [0.02, 0.0, 0.0],
+    [-0.02, 0.0, 0.0],
+    [0.0, 0.02, 0.0],
+    [0.0, -0.02, 0.0],
+    [0.0, 0.0, 0.02],
+    [0.0, 0.0, -0.02],
+];
+
+/// Rotations (deg, about x, y, z of the mesh frame) tried with the translations, one per
+/// cycle of [`HYPOTHESES`] after a cycle without any: a real arm's error is up to 3° at
+/// the flange.
+pub(super) const ROTATIONS: [[f64; 3]; 12] = [
+    [2.0, 0.0, 0.0],
+    [-2.0, 0.0, 0.0],
+    [0.0, 2.0, 0.0],
+    [0.0, -2.0, 0.0],
+    [0.0, 0.0, 2.0],
+    [0.0, 0.0, -2.0],
+    [4.0, 0.0, 0.0],
+    [-4.0, 0.0, 0.0],
+    [0.0, 4.0, 0.0],
+    [0.0, -4.0, 0.0],
+    [0.0, 0.0, 4.0],
+    [0.0, 0.0, -4.0],
+];
+
+/// Translations (m, in O) of the model's prediction tried in turn on every other attempt:
+/// the 5 x 5 x 5 grid at 8 mm spacing without its centre, nearest first (a start within
+/// 7 mm of any offset up to 20 mm along each axis).
+pub(super) const GRID_HYPOTHESES: [[f64; 3]; 124] = grid_hypotheses();
+
+pub(super) const fn grid_hypotheses() -> [[f64; 3]; 124] {
+    let mut out = [[0.0; 3]; 124];
+    let mut n = 0;
+    // By squared length in grid units (1 to 12), then in index order.
+    let mut shell = 1;
+    while shell <= 12 {
+        let mut i = 0;
+        while i < 125 {
+            let (a, b, c) = (i / 25 - 2, (i / 5) % 5 - 2, i % 5 - 2);
+            if (a * a + b * b + c * c) as usize == shell {
+                out[n] = [0.008 * a as f64, 0.008 * b as f64, 0.008 * c as f64];
+                n += 1;
+            }
+            i += 1;
+        }
+        shell += 1;
+    }
+    out
+}
+
+impl Calibrator<'_> {
+    /// The start of the next acquisition attempt. Odd attempts: the best registration so
+    /// far (or the model's prediction `predicted`) moved by the next of [`HYPOTHESES`];
+    /// after each full cycle of them, also turned about the profile's centroid by the next
+    /// of [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
+    /// rotation leaves). Even attempts: the prediction moved by the next of
+    /// [`GRID_HYPOTHESES`].
+    pub(super) fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
+        self.attempts += 1;
+        // Every other attempt starts from the grid around the prediction: the chain of
+        // best-so-far starts can stay among wrong minima that are all far from the truth.
+        if self.attempts.is_multiple_of(2) {
+            let k = (self.attempts / 2 - 1) % GRID_HYPOTHESES.len();
+            let [x, y, z] = GRID_HYPOTHESES[k];
+            return Isometry3::translation(x, y, z) * predicted;
+        }
+        let attempt = self.attempts / 2;
+        let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
+        let [x, y, z] = HYPOTHESES[attempt % HYPOTHESES.len()];
+        let cycle = (attempt / HYPOTHESES.len()) % (ROTATIONS.len() + 1);
+        let turn = match cycle.checked_sub(1).map(|k| ROTATIONS[k]) {
+            Some([rx, ry, rz]) if !self.points.is_empty() => {
+                let sum = self
+                    .points
+                    .iter()
+                    .fold(Vector3::zeros(), |a, p| a + p.coords);
+                let c = (base * Point3::from(sum / self.points.len() as f64)).coords;
+                let rotation = Isometry3::rotation(Vector3::new(rx, ry, rz).map(f64::to_radians));
+                Isometry3::translation(c.x, c.y, c.z)
+                    * rotation
+                    * Isometry3::translation(-c.x, -c.y, -c.z)
+            }
+            _ => Isometry3::identity(),
+        };
+        Isometry3::translation(x, y, z) * turn * base
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The acquisition's grid: every offset of the 5 x 5 x 5 lattice at 8 mm but the centre,
+    /// once each, nearest first; so any offset within ±20 mm per axis has a start within
+    /// 4√3 mm of it.
+    #[test]
+    fn the_grid_of_starts_covers_the_cube_nearest_first() {
+        let grid: Vec<Vector3<f64>> = GRID_HYPOTHESES.iter().map(|&v| v.into()).collect();
+        assert!(grid.windows(2).all(|w| w[0].norm() <= w[1].norm() + 1e-15));
+        for (i, a) in grid.iter().enumerate() {
+            assert!(a.norm() > 0.0 && a.amax() <= 0.016 + 1e-15, "{a}");
+            assert!(
+                grid[i + 1..].iter().all(|b| (a - b).norm() > 1e-6),
+                "twice: {a}"
+            );
+        }
+        let mut rng = 7u64;
+        for _ in 0..1000 {
+            let mut draw = || {
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.04
+            };
+            let offset = Vector3::new(draw(), draw(), draw());
+            let nearest = std::iter::once(Vector3::zeros())
+                .chain(grid.iter().copied())
+                .map(|g| (g - offset).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                nearest <= 0.004 * 3f64.sqrt() + 1e-12,
+                "{offset}: {nearest}"
+            );
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! Keyframes: the registrations of one patch of the part merged into one measurement of
+//! the correction, capped by the bias floor they share.
+
+use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
+use scanservo_icp::Registration;
+
+use super::twist::covariance_at_origin;
+
+/// A patch of the part: the registrations of one stretch of the course shorter than the
+/// correlation length, merged into one measurement of the correction at the configuration
+/// of its first (their noise averages, their shared bias does not).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Keyframe {
+    /// The nominal object pose at the first registration (the body placements are kept
+    /// beside, in `CalibratingEstimator::placements`).
+    pub(super) nominal_object: Isometry3<f64>,
+    /// The first registration.
+    pub(super) reference: Isometry3<f64>,
+    /// Where on the part it was (centroid in O).
+    pub(super) centroid: Point3<f64>,
+    /// Σ W_j and Σ W_j d_j of the registrations j, d_j = log(H_j' H_ref⁻¹) with H_j' moved
+    /// to the first configuration by the model.
+    pub(super) info_sum: Matrix6<f64>,
+    pub(super) weighted_sum: Vector6<f64>,
+}
+
+impl Keyframe {
+    pub(super) fn new(
+        reg: &Registration,
+        nominal_object: Isometry3<f64>,
+        info: Matrix6<f64>,
+    ) -> Self {
+        Self {
+            nominal_object,
+            reference: reg.transform,
+            centroid: reg.centroid,
+            info_sum: info,
+            weighted_sum: Vector6::zeros(),
+        }
+    }
+
+    /// The merged measurement: its cost ½ Σ |r + d_j|²_{W_j} with r = log(H_ref C⁻¹) is,
+    /// up to a constant, ½ rᵀ W r + rᵀ b with W = Σ W_j, b = Σ W_j d_j. With the bias floor
+    /// `bias` (a covariance about the patch's centroid, moved to the origin) W becomes
+    /// (W⁻¹ + Σ_b)⁻¹ = (1 + W Σ_b)⁻¹ W and b (1 + W Σ_b)⁻¹ b
+    /// (the same mean W⁻¹ b), both also for a singular W.
+    pub(super) fn measurement(&self, bias: &Matrix6<f64>) -> Measurement {
+        let (gain, info) = capped(&self.info_sum, &covariance_at_origin(bias, &self.centroid));
+        Measurement {
+            reference: self.reference,
+            info,
+            rhs: gain * self.weighted_sum,
+        }
+    }
+}
+
+/// A keyframe's merged measurement, capped by the bias floor: its cost is ½ rᵀ W r + rᵀ b,
+/// r = log(H_ref C⁻¹).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Measurement {
+    pub(super) reference: Isometry3<f64>,
+    pub(super) info: Matrix6<f64>,
+    pub(super) rhs: Vector6<f64>,
+}
+
+/// A closed keyframe: where it was and what it measured (fixed from its closing on).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ClosedKeyframe {
+    pub(super) nominal_object: Isometry3<f64>,
+    pub(super) measurement: Measurement,
+}
+
+/// Information `w` capped by a bias floor `bias` (a covariance): (W⁻¹ + Σ_b)⁻¹ =
+/// (1 + W Σ_b)⁻¹ W, also for a singular W; returns the gain (1 + W Σ_b)⁻¹ and the capped
+/// information (symmetrised), zeros if the gain does not exist.
+pub(super) fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Matrix6<f64>) {
+    match (Matrix6::identity() + w * bias).try_inverse() {
+        Some(gain) => {
+            let c = gain * w;
+            (gain, (c + c.transpose()) * 0.5)
+        }
+        None => (Matrix6::zeros(), Matrix6::zeros()),
+    }
+}

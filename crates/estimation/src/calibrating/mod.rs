@@ -1,0 +1,193 @@
+//! [`CalibratingEstimator`]: the correction as a function of the configuration. It learns
+//! the arm's kinematic error from the registrations along the course and predicts the
+//! correction for the current joint readings, instead of filtering the last results.
+//! With `compliance_prior` > 0 it also learns each joint's compliance: the joint yields by
+//! cⱼ τⱼ from its reading, τⱼ its torque reading (what an elastic joint does, or what its
+//! torque sensor's compensation leaves of it).
+//!
+//! The model: an error twist θᵢ = [ωᵢ; vᵢ] after the base (i = 0) and after every joint's
+//! motion (i = 1..N), `X_θ(q) = E₀ Π (Pᵢ Mᵢ(qᵢ) Eᵢ) P_tip` with `Eᵢ = exp(θᵢ)`. Every static
+//! geometric error of a serial chain is of this form (the thesis's (2.25) among them), most
+//! of its 6 (N + 1) parameters are redundant or unobservable along one course; a Gaussian
+//! prior keeps those at zero, so rank-deficient combinations never fail.
+//!
+//! The correction of the object pose (3.6) at q is `C(q; θ) = (X_θ O)⁻¹ (X_nom O)`, O the
+//! object on the flange. A registration H of a profile captured at q measures C(q; θ_true),
+//! with the information of the ICP's normal matrix (3.15) over the squared residual:
+//! directions a profile constrains weakly count little, well-constrained ones at once.
+//! Registrations of the same patch share a bias, so they are merged into keyframes (one
+//! per correlation length of the course), each capped by a bias floor. θ̂ is the
+//! Gauss-Newton solution over the prior and every keyframe, the closed ones relinearised
+//! when the estimate has moved (a recursive filter that kept each measurement's
+//! linearisation turned inconsistent: docs/estimation.md). The estimate of every controller
+//! period is C(q; θ̂) of that period's joint readings, so it does not lag the moving arm.
+//!
+//! Acquisition: until a registration locks on, profiles are registered with many
+//! iterations, wide gates (a real arm may be 25 mm and 3° off) and starting hypotheses
+//! around the best attempt so far; once locked, the scenario's ICP gates (3.21) apply to
+//! the deviation from the prediction. docs/estimation.md has the measurements.
+//!
+//! The parts, one job each: [`state`] (the arm's error state and its chart), `chain` (the
+//! object on the chain and its pose), `keyframe` (merged registrations), `prior`,
+//! `normal_equations` and `solve` (Gauss-Newton over the prior and the keyframes), `track`
+//! (gating the tracked registrations, losing and confirming a lock), `acquire` (the
+//! starting hypotheses), `slip` and `slipping` (measuring a slip of the workpiece), the
+//! registrar that runs them per profile (`registrar`), and the output that predicts every
+//! period's correction (`output`).
+
+use nalgebra::Isometry3;
+use scanservo_icp::IcpParams;
+use scanservo_kinematics::{Kinematics, Model, Result as KinResult};
+
+mod acquire;
+mod chain;
+mod keyframe;
+mod lock;
+mod normal_equations;
+mod output;
+mod params;
+mod prior;
+mod registrar;
+mod slip;
+mod slipping;
+mod solve;
+pub mod state;
+#[cfg(test)]
+mod tests;
+mod track;
+pub mod twist;
+
+use crate::cell::Cell;
+use crate::error::{EstimationError, Result};
+use crate::estimator::{Estimator, Output, Registrar, Split, measure_at_once};
+use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement};
+use output::CalibratedOutput;
+pub use params::{Calibration, CalibrationParams};
+pub use prior::identified_compliances;
+pub use registrar::CalibrationUpdate;
+use registrar::Calibrator;
+
+/// The calibrating estimator; see the module documentation. Its halves ([`Split`]): the
+/// calibration, which registers the profiles and solves for θ̂, and the output, which
+/// predicts the correction for every period's joint readings from the θ̂ of the updates
+/// applied by then.
+pub struct CalibratingEstimator<'s> {
+    registrar: Calibrator<'s>,
+    output: CalibratedOutput<'s>,
+    /// The update of [`Estimator::measure`], applied at once.
+    update: CalibrationUpdate,
+}
+
+impl<'s> CalibratingEstimator<'s> {
+    /// The estimator of `cell` with the tracking ICP `icp` (the acquisition's is derived
+    /// from it and `params`), starting from the calibration `start` of an earlier run (its
+    /// twists and compliances the prior's mean, its information the prior's) or, without
+    /// one, from the nominal model. Errors name the setting or what does not fit the arm.
+    pub fn new(
+        cell: &Cell<'s>,
+        icp: IcpParams,
+        params: CalibrationParams,
+        start: Option<&Calibration>,
+    ) -> Result<Self> {
+        params.validate()?;
+        if cell.nominal.frames().get(cell.flange).is_none() {
+            return Err(EstimationError::Config(format!(
+                "the workpiece's frame {} is not a frame of the arm",
+                cell.flange
+            )));
+        }
+        if let Some(c) = start {
+            let compliances = identified_compliances(&params, cell.nominal, cell.flange);
+            c.check(cell.nominal.nq() + 1, compliances)?;
+        }
+        let registrar = Calibrator::new(cell, icp, params, start);
+        let output = CalibratedOutput::new(&registrar, cell.nominal);
+        let update = output.new_update();
+        Ok(Self {
+            registrar,
+            output,
+            update,
+        })
+    }
+
+    /// When the estimate locked on (s), if it has.
+    pub fn locked_at(&self) -> Option<f64> {
+        self.registrar.locked_at
+    }
+
+    /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
+    /// (first), and their standard deviations (the prior's where the course says nothing).
+    pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+        self.registrar.identified()
+    }
+
+    /// The identified joint compliances (rad/Nm or m/N; none unless `compliance_prior` >
+    /// 0) and their standard deviations.
+    pub fn compliance(&self) -> (Vec<f64>, Vec<f64>) {
+        let c0 = 6 * self.registrar.state.errors.len();
+        let sd = self.registrar.sd();
+        let n = self.registrar.joint_twists.len();
+        (
+            self.registrar.state.compliance.clone(),
+            sd.rows(c0, n).iter().copied().collect(),
+        )
+    }
+
+    /// The bodies from the base up to the one that holds the workpiece: the error twists
+    /// after the base's that move it ([`Self::identified`] has one per joint).
+    pub fn bodies(&self) -> usize {
+        self.registrar.chain.bodies
+    }
+
+    /// What it learnt, to start a later run from (`[estimator] start_from`).
+    pub fn calibration(&self) -> Calibration {
+        self.registrar.calibration()
+    }
+
+    /// The correction C(q; θ̂) the identified errors give for the nominal kinematics
+    /// `nominal` of joint readings q, without the joints' deflections: the identified
+    /// geometry alone, what a later run starts from.
+    pub fn geometric_correction(&self, nominal: &Kinematics<'_>) -> KinResult<Isometry3<f64>> {
+        self.registrar
+            .chain
+            .correction(&self.registrar.state.errors, nominal)
+    }
+
+    /// The correction C(q, τ; θ̂) the registrar predicts for the nominal kinematics
+    /// `nominal` of joint readings q and the torque readings `torques` (one per joint):
+    /// the identified errors with each identified joint deflected by its compliance.
+    pub fn correction_at(
+        &mut self,
+        nominal: &Kinematics<'_>,
+        torques: &[f64],
+    ) -> KinResult<Isometry3<f64>> {
+        self.registrar.predict_now(nominal, torques)
+    }
+}
+
+impl Split for CalibratingEstimator<'_> {
+    type Update = CalibrationUpdate;
+
+    fn halves(
+        &mut self,
+    ) -> (
+        &mut dyn Registrar<CalibrationUpdate>,
+        &mut dyn Output<CalibrationUpdate>,
+    ) {
+        (&mut self.registrar, &mut self.output)
+    }
+}
+
+impl Estimator for CalibratingEstimator<'_> {
+    fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
+        measure_at_once(&mut self.registrar, &mut self.output, &mut self.update, m)
+    }
+
+    fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
+        self.output.tick(time, nominal, torques)
+    }
+
+    fn calibrated_model(&self) -> Option<&Model> {
+        self.output.calibrated_model()
+    }
+}

@@ -1,0 +1,489 @@
+//! The calibration half of the estimator ([`Calibrator`]): per profile, the registration
+//! in the mode the lock is in (acquiring, tracking, measuring a slip), the keyframes and
+//! the solve for θ̂; what it changed goes to the output in a [`CalibrationUpdate`].
+
+use std::time::Instant;
+
+use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3, Vector6};
+use scanservo_icp::{IcpParams, Target, Workspace, register_from};
+use scanservo_kinematics::{Kinematics, Result as KinResult, to_isometry};
+
+use super::chain::{ObjectChain, object_pose};
+use super::keyframe::{ClosedKeyframe, Keyframe};
+use super::lock::{LockStart, Misses, RECONVERGE_ITERATIONS};
+use super::params::{Calibration, CalibrationParams};
+use super::prior::{default_prior, identified_compliances, slip_prior_info};
+use super::slip::SlipEstimate;
+use super::state::{ArmState, joint_twists};
+use super::twist::{adjoint, log_small, transform_of, twist_of};
+use crate::cell::Cell;
+use crate::error::{EstimationError, Result};
+use crate::estimator::Registrar;
+use crate::measurement::{EstimatorEvent, IcpRecord, ProfileMeasurement};
+
+/// What a registration tells the output: θ̂ after it and the state around it.
+#[derive(Clone)]
+pub struct CalibrationUpdate {
+    pub(super) state: ArmState,
+    /// θ̂ changed (a solve ran), so the output blends the step in.
+    pub(super) changed: bool,
+    /// A lock that did not hold was forgotten: the output starts over from θ̂.
+    pub(super) forgot: bool,
+    pub(super) locked_at: Option<f64>,
+    pub(super) covariance: Option<Matrix6<f64>>,
+}
+
+/// The calibration half: registration, keyframes and the solve for θ̂.
+pub(super) struct Calibrator<'s> {
+    pub(super) target: &'s Target,
+    pub(super) icp: IcpParams,
+    /// The tracking ICP iterated to convergence ([`RECONVERGE_ITERATIONS`]).
+    pub(super) reconverge: IcpParams,
+    pub(super) acquire: IcpParams,
+    pub(super) params: CalibrationParams,
+    pub(super) chain: ObjectChain,
+    /// The estimate.
+    pub(super) state: ArmState,
+    /// The prior: its state and information (in the state's chart).
+    pub(super) prior: ArmState,
+    pub(super) prior_info: DMatrix<f64>,
+    /// The unit twists of the joints whose compliance is identified, and their effort
+    /// limits.
+    pub(super) joint_twists: Vec<Vector6<f64>>,
+    pub(super) torque_limits: Vec<f64>,
+    /// The information of the estimate (the last solve's normal matrix), for its spread.
+    pub(super) info: DMatrix<f64>,
+    /// The closed keyframes, their body placements (`bodies` each, in a row) and torque
+    /// readings (one per identified compliance, in a row), and the open one, which the
+    /// current registrations join.
+    pub(super) keyframes: Vec<ClosedKeyframe>,
+    pub(super) placements: Vec<Isometry3<f64>>,
+    pub(super) torques: Vec<f64>,
+    pub(super) open: Option<Keyframe>,
+    pub(super) open_placements: Vec<Isometry3<f64>>,
+    pub(super) open_torques: Vec<f64>,
+    /// The closed keyframes before the last slip: they see the correction through it.
+    pub(super) slip_from: usize,
+    /// The nominal body placements, object pose and torque readings of the profile being
+    /// registered.
+    pub(super) captured: Vec<Isometry3<f64>>,
+    pub(super) captured_object: Isometry3<f64>,
+    pub(super) captured_torques: Vec<f64>,
+    /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
+    /// at every keyframe, so the linearisation never lags far behind the estimate (a
+    /// recursive filter that keeps each measurement's linearisation lets the redundant
+    /// combinations of the twists wander off and its information turn inconsistent).
+    pub(super) lin_matrix: DMatrix<f64>,
+    pub(super) lin_rhs: DVector<f64>,
+    pub(super) linearised_at: ArmState,
+    /// The bias floor, a covariance in the chart about a patch's centroid.
+    pub(super) bias: Matrix6<f64>,
+    /// Buffers of the solve (no allocation per profile); `deflected` the errors of the last
+    /// prediction with the joints' deflections, `frames` the chain after each.
+    pub(super) work: DMatrix<f64>,
+    pub(super) rhs: DVector<f64>,
+    pub(super) shift: DVector<f64>,
+    pub(super) jac: Matrix6xX<f64>,
+    pub(super) weighted_jac: Matrix6xX<f64>,
+    pub(super) gate: DMatrix<f64>,
+    pub(super) deflected: Vec<Isometry3<f64>>,
+    pub(super) frames: Vec<Isometry3<f64>>,
+    pub(super) ws: Workspace,
+    pub(super) points: Vec<Point3<f64>>,
+    /// First lock-on time; whether registrations are tracked (else acquired); failures in
+    /// a row.
+    pub(super) locked_at: Option<f64>,
+    pub(super) tracking: bool,
+    /// The acquisition's best registration so far (RMS, transform) and its attempts.
+    pub(super) acquisition_best: Option<(f64, Isometry3<f64>)>,
+    pub(super) attempts: usize,
+    pub(super) misses: Misses,
+    /// The prediction may be farther from the next profile than one iteration closes: the
+    /// last update moved it away from the registration it used, or profiles were missing
+    /// (a dropout, while the arm moved on the model's prediction alone). Tracked profiles
+    /// are registered with [`Self::reconverge`]'s iterations until one is used.
+    pub(super) prediction_moved: bool,
+    /// The capture time and the frame counter of the profile being registered (of the
+    /// last one between two): a gap in the counter is a dropout
+    /// ([`ProfileMeasurement::missing_since`]).
+    pub(super) time: f64,
+    pub(super) last_frame: Option<u64>,
+    /// A confirmed lock was lost: after the next lock-on the estimator measures whether the
+    /// workpiece moved in its holder.
+    pub(super) relocking: bool,
+    /// What the last registration did to the estimator's state.
+    pub(super) event: Option<EstimatorEvent>,
+    /// A slip being measured.
+    pub(super) slip: Option<SlipEstimate>,
+    /// The slip last detected, measured on over the tracked profiles after it
+    /// ([`Calibrator::refine_slip`]).
+    pub(super) slip_refining: Option<SlipEstimate>,
+    /// The running mean RMS of the registrations used while tracking.
+    pub(super) rms_level: Option<f64>,
+    /// The prediction's covariance at the last tracked profile (translation m², rotation
+    /// rad², a left twist of the correction in O), from the gate's J Λ⁻¹ Jᵀ.
+    pub(super) covariance: Option<Matrix6<f64>>,
+    /// The current lock's start and the estimate before it, to forget a lock that does not
+    /// hold.
+    pub(super) lock: Option<LockStart>,
+    pub(super) state_at_lock: ArmState,
+    /// Since the last update: whether θ̂ was solved again, whether a lock was forgotten.
+    pub(super) changed: bool,
+    pub(super) forgot: bool,
+}
+
+impl<'s> Calibrator<'s> {
+    /// The registrar of `cell` with the tracking ICP `icp` and the settings `p`, starting
+    /// from `start` (checked against the arm by the caller).
+    pub(super) fn new(
+        cell: &Cell<'s>,
+        icp: IcpParams,
+        p: CalibrationParams,
+        start: Option<&Calibration>,
+    ) -> Self {
+        let model = cell.nominal;
+        let frame = &model.frames()[cell.flange];
+        let twists = model.nq() + 1;
+        let compliances = identified_compliances(&p, model, cell.flange);
+        // The slip's twist last.
+        let dim = 6 * twists + compliances + 6;
+        let bodies = frame.body.map_or(0, |b| b + 1);
+        let (prior, prior_info) = match start {
+            Some(c) => (
+                ArmState::new(
+                    c.twists.iter().map(transform_of).collect(),
+                    c.compliance.clone(),
+                ),
+                c.information_matrix(),
+            ),
+            None => (
+                ArmState::new(vec![Isometry3::identity(); twists], vec![0.0; compliances]),
+                default_prior(&p, model, bodies, compliances),
+            ),
+        };
+        let mut prior_info = prior_info.resize(dim, dim, 0.0);
+        prior_info
+            .fixed_view_mut::<6, 6>(dim - 6, dim - 6)
+            .copy_from(&slip_prior_info());
+        let (br, bt) = (
+            p.bias_sigma_rotation.powi(2),
+            p.bias_sigma_translation.powi(2),
+        );
+        // A keyframe per correlation length of the course: reserved for a long course.
+        let reserve = 4096;
+        Self {
+            target: cell.target,
+            icp,
+            reconverge: IcpParams {
+                max_iterations: RECONVERGE_ITERATIONS.max(icp.max_iterations),
+                ..icp
+            },
+            acquire: IcpParams {
+                max_iterations: p.acquisition_iterations,
+                max_translation: p.acquisition_max_translation,
+                max_rotation: p.acquisition_max_rotation,
+                // Far from the answer the correspondences are wrong and a weakly constrained
+                // rotation can run off in one step: a prior toward the last attempt keeps
+                // each step modest, the resting arm's next profiles continue from there.
+                prior: p.acquisition_prior,
+                damping: p.acquisition_damping,
+                variant: icp.variant.with_closest_points(),
+                ..icp
+            },
+            params: p,
+            chain: ObjectChain {
+                flange: cell.flange,
+                iso_e_o: cell.iso_e_o,
+                bodies,
+                tip_placement: to_isometry(&frame.placement),
+            },
+            state: prior.clone(),
+            linearised_at: prior.clone(),
+            state_at_lock: prior.clone(),
+            prior,
+            info: prior_info.clone(),
+            prior_info,
+            joint_twists: joint_twists(model, compliances),
+            torque_limits: model
+                .joints()
+                .iter()
+                .take(compliances)
+                // A URDF without one: a large arm's.
+                .map(|j| {
+                    if j.effort_limit.is_finite() {
+                        j.effort_limit
+                    } else {
+                        1e3
+                    }
+                })
+                .collect(),
+            keyframes: Vec::with_capacity(reserve),
+            placements: Vec::with_capacity(reserve * bodies),
+            torques: Vec::with_capacity(reserve * compliances),
+            open: None,
+            slip_from: 0,
+            open_placements: Vec::with_capacity(bodies),
+            open_torques: Vec::with_capacity(compliances),
+            captured: Vec::with_capacity(bodies),
+            captured_object: Isometry3::identity(),
+            captured_torques: Vec::with_capacity(compliances),
+            lin_matrix: DMatrix::zeros(dim, dim),
+            lin_rhs: DVector::zeros(dim),
+            bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
+            work: DMatrix::zeros(dim, dim),
+            rhs: DVector::zeros(dim),
+            shift: DVector::zeros(dim),
+            jac: Matrix6xX::zeros(dim),
+            weighted_jac: Matrix6xX::zeros(dim),
+            gate: DMatrix::zeros(dim, 6),
+            deflected: vec![Isometry3::identity(); twists],
+            frames: vec![Isometry3::identity(); twists],
+            ws: Workspace::with_capacity(cell.profile_points),
+            points: Vec::with_capacity(cell.profile_points),
+            locked_at: None,
+            tracking: false,
+            acquisition_best: None,
+            attempts: 0,
+            misses: Misses::default(),
+            prediction_moved: false,
+            time: 0.0,
+            last_frame: None,
+            relocking: false,
+            event: None,
+            slip: None,
+            slip_refining: None,
+            rms_level: None,
+            covariance: None,
+            lock: None,
+            changed: false,
+            forgot: false,
+        }
+    }
+
+    /// See [`CalibratingEstimator::identified`].
+    pub(super) fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {
+        let sd = self.sd();
+        let twist = |i: usize| std::array::from_fn(|k| sd[6 * i + k]);
+        (
+            self.state.errors.iter().map(twist_of).collect(),
+            (0..self.state.errors.len()).map(twist).collect(),
+        )
+    }
+
+    /// The standard deviations of the state, in its chart (NaN if its information is
+    /// singular).
+    pub(super) fn sd(&self) -> DVector<f64> {
+        match Cholesky::new(self.info.clone()) {
+            Some(ch) => ch.inverse().diagonal().map(f64::sqrt),
+            None => DVector::from_element(self.info.nrows(), f64::NAN),
+        }
+    }
+
+    pub(super) fn calibration(&self) -> Calibration {
+        // The arm's information with the slip marginalised out (a later run has none):
+        // the Schur complement A - B D⁻¹ Bᵀ of the slip's block D.
+        let s0 = self.state.slip_row();
+        let arm = self.info.view((0, 0), (s0, s0));
+        let coupling = self.info.view((0, s0), (s0, 6));
+        let slip = self.info.fixed_view::<6, 6>(s0, s0).into_owned();
+        let information = match slip.try_inverse() {
+            Some(slip_inv) => arm - coupling * slip_inv * coupling.transpose(),
+            None => arm.into_owned(),
+        };
+        Calibration {
+            twists: self.state.errors.iter().map(twist_of).collect(),
+            compliance: self.state.compliance.clone(),
+            information: information
+                .row_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect(),
+        }
+    }
+
+    /// The correction C(q, τ; θ̂) from the nominal body placements `parents` (each in its
+    /// parent), the torque readings `torques` and the nominal object pose, and (if
+    /// `jacobian`) its derivative with respect to the state as a left twist in `self.jac`.
+    pub(super) fn predict_chain(
+        &mut self,
+        parents: impl Iterator<Item = Isometry3<f64>>,
+        torques: &[f64],
+        nominal_object: &Isometry3<f64>,
+        jacobian: bool,
+    ) -> Isometry3<f64> {
+        self.state
+            .deflected(&self.joint_twists, torques, &mut self.deflected);
+        let frames = &mut self.frames;
+        let object = object_pose(
+            &self.deflected,
+            parents,
+            &self.chain.tip_placement,
+            &self.chain.iso_e_o,
+            |i, x| {
+                frames[i] = *x;
+            },
+        );
+        if jacobian {
+            self.jac.fill(0.0);
+            // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = frame_i⁻¹
+            // object; the correction C = object⁻¹ nominal by exp(-Ad_{G⁻¹} δ) on the left.
+            for i in 0..=self.chain.bodies {
+                let g_inv = object.inverse() * self.frames[i];
+                let block = -adjoint(&g_inv);
+                self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
+            }
+            // cⱼ ← cⱼ + ε turns Eⱼ₊₁' by exp(-sⱼ ε τⱼ) on the left, which is
+            // exp(-Ad_{Eⱼ₊₁'⁻¹} sⱼ ε τⱼ) on its right.
+            let c0 = 6 * self.state.errors.len();
+            for (j, (s, tau)) in self.joint_twists.iter().zip(torques).enumerate() {
+                let before =
+                    object.inverse() * self.frames[j + 1] * self.deflected[j + 1].inverse();
+                let col = (adjoint(&before) * s) * *tau;
+                self.jac.column_mut(c0 + j).copy_from(&col);
+            }
+        }
+        object.inverse() * nominal_object
+    }
+}
+
+/// Whose body placements: the open keyframe's, a closed one's, the last capture's.
+#[derive(Clone, Copy)]
+pub(super) enum Placements {
+    Open,
+    Closed(usize),
+    Captured,
+}
+
+impl Registrar<CalibrationUpdate> for Calibrator<'_> {
+    fn register(
+        &mut self,
+        m: &ProfileMeasurement<'_>,
+        update: &mut CalibrationUpdate,
+    ) -> Result<IcpRecord> {
+        m.points_in_o(&mut self.points);
+        let started = Instant::now();
+        let locked = self.tracking;
+        self.time = m.time;
+        self.capture(m.nominal, m.joint_torques)
+            .map_err(|source| EstimationError::Kinematics {
+                time: m.time,
+                source,
+            })?;
+        // The start of the registration; tracked, also the gate's (with its Jacobian).
+        let object = self.captured_object;
+        let predicted = self.predict_placements(&object, locked, Placements::Captured);
+        let sensor_origin = Point3::from(m.iso_o_s.translation.vector);
+        // Profiles the sensor never delivered: the arm moved on the model's prediction
+        // alone. The profiles a busy registrar skipped are no dropout: over its
+        // milliseconds the prediction moves by micrometres, and iterating the next profile
+        // to convergence would keep it busy longer, and so on (and fits a slip in a
+        // profile's weak directions, within the gate).
+        if self
+            .last_frame
+            .is_some_and(|last| m.missing_since(last) > 0)
+        {
+            self.prediction_moved = true;
+        }
+        self.last_frame = Some(m.frame);
+        let (reg, accepted) = if self.slip.is_some() {
+            self.measure_slip(&predicted, &sensor_origin, m.time)
+        } else if locked {
+            let mut icp = if self.prediction_moved {
+                self.reconverge
+            } else {
+                self.icp
+            };
+            // Along the beams only once a lock held (`confirm_lock`): until then the
+            // prediction may be millimetres off, where the beams meet the model far from
+            // the points and the one step slides to a wrong fit (on `precision` 5 of 20
+            // random scenarios lost their lock; docs/icp.md).
+            let held = self
+                .locked_at
+                .is_some_and(|t| m.time - t >= self.params.confirm_lock);
+            if !held {
+                icp.variant = icp.variant.with_closest_points();
+            }
+            let reg = register_from(
+                self.target,
+                &self.points,
+                &sensor_origin,
+                &predicted,
+                &icp,
+                &mut self.ws,
+            )
+            .map_err(|source| registration(m.time, source))?;
+            // The slip the prediction held, before this profile's update moves it.
+            let slip_before = self
+                .slip_refining
+                .is_some()
+                .then(|| log_small(&self.state.slip));
+            let accepted = self.track(&reg, &predicted, &sensor_origin, m.time)?;
+            if let Some(slip_before) = slip_before.filter(|_| accepted) {
+                self.refine_slip(&predicted, &slip_before, &sensor_origin, m.time)?;
+            }
+            Ok((reg, accepted))
+        } else {
+            let guess = self.hypothesis(predicted);
+            let reg = self
+                .acquire(&guess)
+                .map_err(|source| registration(m.time, source))?;
+            let good = reg.status.has_estimate();
+            if good && self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
+                self.acquisition_best = Some((reg.rms, reg.transform));
+            }
+            let converged = reg.status == scanservo_icp::Status::Converged;
+            let locks = good && converged && reg.rms < self.params.lock_rms;
+            if locks {
+                self.lock_on(&reg, &predicted, &sensor_origin, m.time)?;
+            }
+            Ok((reg, locks))
+        }?;
+        update.state.copy_from(&self.state);
+        update.changed = std::mem::take(&mut self.changed);
+        update.forgot = std::mem::take(&mut self.forgot);
+        update.locked_at = self.locked_at;
+        update.covariance = self.covariance;
+        let compute = started.elapsed().as_secs_f64();
+        Ok(IcpRecord {
+            time_s: m.time,
+            points: self.points.len(),
+            iterations: reg.iterations,
+            rms_m: reg.rms,
+            status: reg.status,
+            latency_us: compute * 1e6,
+            accepted,
+            event: self.event.take(),
+        })
+    }
+}
+
+/// A registration's error for the profile captured at `time`.
+pub(super) fn registration(time: f64, source: scanservo_icp::IcpError) -> EstimationError {
+    EstimationError::Registration { time, source }
+}
+impl Calibrator<'_> {
+    /// Keeps the nominal configuration of a profile's capture (its body placements and
+    /// object pose) and its torque readings `torques`, which its registration measures.
+    pub(super) fn capture(&mut self, nominal: &Kinematics<'_>, torques: &[f64]) -> KinResult<()> {
+        self.captured_object = self.chain.nominal_object(nominal)?;
+        self.captured.clear();
+        self.captured.extend(self.chain.parents(nominal));
+        self.captured_torques.clear();
+        self.captured_torques
+            .extend_from_slice(&torques[..self.joint_twists.len()]);
+        Ok(())
+    }
+}
+
+impl Calibrator<'_> {
+    /// The correction C(q, τ; θ̂) now for the nominal kinematics `nominal` and the torque
+    /// readings `torques` ([`super::CalibratingEstimator::correction_at`]).
+    pub(super) fn predict_now(
+        &mut self,
+        nominal: &Kinematics<'_>,
+        torques: &[f64],
+    ) -> KinResult<Isometry3<f64>> {
+        self.capture(nominal, torques)?;
+        let object = self.captured_object;
+        Ok(self.predict_placements(&object, false, Placements::Captured))
+    }
+}

@@ -1,0 +1,239 @@
+//! The registrar's internals: its prior, its slip, its Jacobian.
+
+use nalgebra::{DVector, Isometry3, Matrix6, Vector3, Vector6};
+use scanservo_icp::{IcpParams, Target};
+use scanservo_kinematics::{Data, Model, forward_kinematics};
+use scanservo_mesh::Mesh;
+
+use super::keyframe::{ClosedKeyframe, Measurement};
+use super::registrar::{Calibrator, Placements};
+use super::twist::{adjoint, log_small};
+use super::*;
+
+/// The iiwa's nominal model, a cube for the target, and a configuration of the
+/// arm's workspace: what the registrar's internals need (no profile is registered).
+struct Fixture {
+    nominal: Model,
+    target: Target,
+    q0: Vec<f64>,
+}
+
+fn fixture() -> Fixture {
+    Fixture {
+        nominal: Model::iiwa14(),
+        target: Target::new(Mesh::cuboid([0.1, 0.1, 0.1]).unwrap()).unwrap(),
+        q0: vec![0.1, 0.6, -0.2, -1.2, 0.3, 0.9, -0.4],
+    }
+}
+
+impl Fixture {
+    fn cell(&self) -> Cell<'_> {
+        Cell {
+            nominal: &self.nominal,
+            flange: self.nominal.tip(),
+            iso_e_o: Isometry3::identity(),
+            target: &self.target,
+            profile_points: 640,
+        }
+    }
+
+    fn calibrator(&self, params: CalibrationParams) -> Calibrator<'_> {
+        Calibrator::new(&self.cell(), IcpParams::default(), params, None)
+    }
+}
+
+/// Before any registration the estimator knows nothing: no error, the prior's spread,
+/// one twist for the base and one per joint; a rotation about a joint's axis and a
+/// translation along it are held in the twist after its motion.
+#[test]
+fn nothing_is_identified_before_a_registration() {
+    let f = fixture();
+    let (icp, p) = (IcpParams::default(), CalibrationParams::default());
+    let est = CalibratingEstimator::new(&f.cell(), icp, p, None).unwrap();
+    assert_eq!(est.locked_at(), None);
+    let (twists, sd) = est.identified();
+    assert_eq!(twists.len(), f.nominal.nq() + 1);
+    let p = CalibrationParams::default();
+    for (i, (t, s)) in twists.iter().zip(&sd).enumerate() {
+        assert_eq!(t, &[0.0; 6]);
+        let (r, v) = if i == f.nominal.nq() {
+            (p.prior_object_rotation, p.prior_object_translation)
+        } else {
+            (p.prior_rotation, p.prior_translation)
+        };
+        // The iiwa's axes are the joint frames' z.
+        let held = i > 0 && f.nominal.joints()[i - 1].axis().z.abs() == 1.0;
+        for (k, got) in s.iter().enumerate() {
+            let want = if k < 3 { r } else { v };
+            if held && k % 3 == 2 {
+                assert!(*got < 1.001e-6, "twist {i}[{k}]: {got}");
+            } else {
+                assert!((got - want).abs() < 1e-9 * want, "twist {i}[{k}]: {got}");
+            }
+        }
+    }
+}
+
+/// A slip d moves the current correction to d C, and the keyframes before it still see
+/// what they measured: the first, before both slips, and the second, between them.
+#[test]
+fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
+    let f = fixture();
+    let mut est = f.calibrator(CalibrationParams::default());
+    let mut data = Data::new(&f.nominal);
+    let torques = [0.0; 7];
+    let mut keyframe_at = |est: &mut Calibrator, k: usize| {
+        let q: Vec<f64> = (f.q0.iter().enumerate())
+            .map(|(i, q)| q + 0.3 * ((i + k) as f64).sin())
+            .collect();
+        let fk = forward_kinematics(&f.nominal, &mut data, &q).unwrap();
+        est.capture(&fk, &torques).unwrap();
+        let object = est.captured_object;
+        let c = est.predict_placements(&object, false, Placements::Captured);
+        est.keyframes.push(ClosedKeyframe {
+            nominal_object: object,
+            measurement: Measurement {
+                reference: c,
+                info: Matrix6::identity(),
+                rhs: Vector6::zeros(),
+            },
+        });
+        est.placements.extend_from_slice(&est.captured);
+        c
+    };
+    let far = |a: &Isometry3<f64>, b: &Isometry3<f64>| log_small(&(a * b.inverse())).norm();
+    let c_first = keyframe_at(&mut est, 0);
+    let slips = [
+        Isometry3::new(
+            Vector3::new(2e-4, -1e-4, 5e-4),
+            Vector3::new(0.005, 0.0, -0.002),
+        ),
+        Isometry3::new(
+            Vector3::new(-3e-4, 1e-4, 0.0),
+            Vector3::new(0.0, 0.004, 0.001),
+        ),
+    ];
+    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    let mut c_second = Isometry3::identity();
+    for (n, d) in slips.iter().enumerate() {
+        let object = est.captured_object;
+        let before = est.predict_placements(&object, false, Placements::Captured);
+        est.slipped(d, &info);
+        let after = est.predict_placements(&object, false, Placements::Captured);
+        assert!(far(&after, &(d * before)) < 1e-12, "slip {n}");
+        assert_eq!(est.slip_from, n + 1);
+        assert_eq!(est.prior.slip, *d);
+        let s0 = est.state.slip_row();
+        let block = est.prior_info.fixed_view::<6, 6>(s0, s0).into_owned();
+        assert!((block - adjoint(d).transpose() * info * adjoint(d)).norm() < 1e-3);
+        // Every keyframe before it predicts what it measured.
+        for k in 0..est.keyframes.len() {
+            let (c, tail) = est.keyframe_prediction(k);
+            let m = est.keyframes[k].measurement;
+            assert!(far(&m.reference, &c) < 1e-12, "slip {n}, keyframe {k}");
+            assert_eq!(tail.end, s0 + 6);
+        }
+        if n == 0 {
+            c_second = keyframe_at(&mut est, 1);
+        }
+    }
+    // The first keyframe now holds the first slip (H' = d₁ H); the second sees d₂.
+    let first = est.keyframes[0].measurement.reference;
+    assert!(far(&first, &(slips[0] * c_first)) < 1e-12);
+    assert!(far(&est.keyframes[1].measurement.reference, &c_second) < 1e-12);
+}
+
+/// The Jacobian of the correction with respect to the error twists, the joints'
+/// compliances and the slip agrees with central differences of the prediction, now and
+/// before the slip, at a random configuration, random errors, compliances, torques and
+/// slip.
+#[test]
+fn jacobian_matches_finite_differences() {
+    let f = fixture();
+    let mut est = f.calibrator(CalibrationParams {
+        compliance_prior: 1e-5,
+        ..CalibrationParams::default()
+    });
+    let torques = [40.0, -120.0, 25.0, 60.0, -8.0, 5.0, -2.0];
+    let q: Vec<f64> =
+        f.q0.iter()
+            .enumerate()
+            .map(|(i, q)| q + 0.1 * (i as f64).sin())
+            .collect();
+    let mut data = Data::new(&f.nominal);
+    let fk = forward_kinematics(&f.nominal, &mut data, &q).unwrap();
+    est.capture(&fk, &torques).unwrap();
+    let object = est.captured_object;
+    // Before a slip the correction is seen through it (d⁻¹ C).
+    let predict = |est: &mut Calibrator, jacobian, before: bool| {
+        let c = est.predict_placements(&object, jacobian, Placements::Captured);
+        if before { est.before_slip(&c) } else { c }
+    };
+    // Errors of a real arm's size (mm, about a degree) at every twist, and a slip.
+    for (i, e) in est.state.errors.iter_mut().enumerate() {
+        let f = i as f64;
+        *e = Isometry3::new(
+            Vector3::new(1e-3 * f.sin(), -2e-3 * f.cos(), 1.5e-3),
+            Vector3::new(0.01 * f.cos(), 0.015, -0.012 * f.sin()),
+        );
+    }
+    for (j, c) in est.state.compliance.iter_mut().enumerate() {
+        *c = 1e-5 * (1.0 + (j as f64).cos());
+    }
+    est.state.slip = Isometry3::new(
+        Vector3::new(4e-4, -3e-4, 2e-4),
+        Vector3::new(0.004, 0.002, -0.005),
+    );
+    let s0 = 6 * 8 + 7;
+    assert_eq!(est.state.slip_row(), s0);
+    let h = 1e-6;
+    let saved = est.state.clone();
+    for before in [false, true] {
+        let c0 = predict(&mut est, true, before);
+        let jac = est.jac.clone();
+        assert_eq!(jac.ncols(), s0 + 6);
+        // A step of `sign h` along the chart's entry `k` (a right twist of an error or
+        // of the slip, `ArmState::step`).
+        let moved_twist = |est: &mut Calibrator, k: usize, sign: f64| {
+            let mut d = DVector::zeros(s0 + 6);
+            d[k] = sign * h;
+            est.state.step(&d, 1.0);
+            let c = predict(est, false, before);
+            est.state.copy_from(&saved);
+            log_small(&(c * c0.inverse()))
+        };
+        for (j, tau) in torques.iter().enumerate() {
+            // A compliance's step of h / τ moves the joint by h.
+            let k = 6 * 8 + j;
+            let step = h / tau.abs();
+            let base = est.state.compliance[j];
+            let mut moved = |sign: f64| {
+                est.state.compliance[j] = base + sign * step;
+                let c = predict(&mut est, false, before);
+                est.state.compliance[j] = base;
+                log_small(&(c * c0.inverse()))
+            };
+            let d = (moved(1.0) - moved(-1.0)) / (2.0 * step);
+            let col = jac.column(k);
+            assert!(col.norm() > 0.0, "compliance {j}");
+            assert!(
+                (d - col).norm() <= 1e-6 * col.norm(),
+                "compliance {j} (before the slip: {before}): {d} vs {col}"
+            );
+        }
+        for k in (0..6 * 8).chain(s0..s0 + 6) {
+            let d = (moved_twist(&mut est, k, 1.0) - moved_twist(&mut est, k, -1.0)) / (2.0 * h);
+            let col = jac.column(k);
+            // Exact at the current errors (a right perturbation): only the differences'
+            // truncation and the small-angle log remain. The slip moves only the
+            // correction before it.
+            assert!(
+                (d - col).norm() <= 1e-6 * col.norm().max(1e-3),
+                "column {k} (before the slip: {before}): {d} vs {col}"
+            );
+            if k >= s0 {
+                assert_eq!(col.norm() > 0.5, before, "column {k}");
+            }
+        }
+    }
+}

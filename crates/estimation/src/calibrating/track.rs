@@ -1,0 +1,170 @@
+//! Tracking: a registration gated against the prediction, joining the calibration or
+//! counted as a miss; a lock lost, confirmed or forgotten; tracking started.
+
+use nalgebra::{Isometry3, Point3};
+use scanservo_icp::{Registration, translation_metric};
+
+use super::lock::{LockStart, Misses, RECONVERGE_OFFSET, RMS_MEMORY};
+use super::registrar::{Calibrator, Placements};
+use super::slip::{SLIP_PROFILES, SlipEstimate};
+use crate::error::Result;
+use crate::measurement::EstimatorEvent;
+
+impl Calibrator<'_> {
+    /// Whether the update by `reg` (predicted as `predicted`) left the prediction of its own
+    /// capture farther from it than before, and beyond [`RECONVERGE_OFFSET`]: a solve that
+    /// fitted the other keyframes (one closing, say) moved it by more than one ICP
+    /// iteration closes, so the next profile's single iteration would not fit, every
+    /// profile after it would be rejected for its RMS, and the state, updated by none of
+    /// them, would never come back. A slip does not trigger it (the update before it was
+    /// an ordinary one), so its profiles are still rejected and the slip detected.
+    pub(super) fn moved_away(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> bool {
+        let object = self.captured_object;
+        let now = self.predict_placements(&object, false, Placements::Captured);
+        let after = translation_metric(&(reg.transform * now.inverse()), &reg.centroid);
+        let before = translation_metric(&(reg.transform * predicted.inverse()), &reg.centroid);
+        after > RECONVERGE_OFFSET && after > before
+    }
+
+    /// A tracked registration `reg` of the capture in `captured` (at `time`), with the
+    /// model's prediction `predicted` for it and that prediction's Jacobian in `jac`: gated
+    /// against it, then joins the calibration. θ̂ does not change with time, only the
+    /// configuration does, so a result that takes effect late (`[loop] icp_latency`) has
+    /// updated it exactly as at its capture.
+    pub(super) fn track(
+        &mut self,
+        reg: &Registration,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<bool> {
+        let good = reg.status.has_estimate();
+        // A fit far worse than a lock-on's, or than the recent ones, is not the profile of
+        // the predicted pose. The recent ones count as no better than the noise that
+        // `lock_rms` assumes (a third of it): a noise-free profile's RMS of micrometres
+        // varies by more than the ratio.
+        let ratio = self.params.track_rms_ratio;
+        let fits = reg.rms <= ratio * self.params.lock_rms
+            && self
+                .rms_level
+                .is_none_or(|level| reg.rms <= ratio * level.max(self.params.lock_rms / 3.0));
+        if good && fits && self.innovation_chi2(reg, predicted) <= self.params.gate_chi2 {
+            self.update(reg, predicted)?;
+            self.prediction_moved = self.moved_away(reg, predicted);
+            let level = self.rms_level.get_or_insert(reg.rms);
+            *level += (reg.rms - *level) / RMS_MEMORY;
+            self.misses = Misses::default();
+            return Ok(true);
+        }
+        if good {
+            self.misses.rejected += 1;
+        } else {
+            self.misses.failed += 1;
+        }
+        let confirmed = self.lock_confirmed(time);
+        if confirmed && self.watch_for_slip(predicted, sensor_origin, time)? {
+            return Ok(false);
+        }
+        // While a slip is being measured only the profiles that fit neither way count.
+        let misses = if confirmed && self.misses.slip.count < SLIP_PROFILES {
+            self.misses.slip.failures
+        } else {
+            self.misses.rejected + self.misses.failed
+        };
+        if misses >= self.params.lose_lock_after {
+            self.event = Some(EstimatorEvent::LockLost {
+                rejected: self.misses.rejected,
+                failed: self.misses.failed,
+            });
+            self.misses = Misses::default();
+            self.lose_lock(time);
+        }
+        Ok(false)
+    }
+}
+
+impl Calibrator<'_> {
+    /// `lose_lock_after` registrations in a row failed: acquire again from the prediction.
+    /// A lock that held for less than `confirm_lock` was most likely a wrong minimum that
+    /// passed the lock-on test: its keyframes and its estimate are forgotten (kept, they
+    /// pull every later solve toward it; on one random scenario the estimate then ran off
+    /// by metres). A lock that held longer keeps what it learnt.
+    pub(super) fn lose_lock(&mut self, time: f64) {
+        self.tracking = false;
+        self.acquisition_best = None;
+        self.attempts = 0;
+        self.slip_refining = None;
+        let confirmed = self.lock_confirmed(time);
+        let Some(lock) = self.lock.take() else {
+            return;
+        };
+        if confirmed {
+            // Kept: the next lock-on measures whether the workpiece moved.
+            self.relocking = true;
+            return;
+        }
+        self.open = None;
+        self.keyframes.truncate(lock.keyframes);
+        self.placements.truncate(lock.keyframes * self.chain.bodies);
+        self.torques
+            .truncate(lock.keyframes * self.joint_twists.len());
+        self.state.copy_from(&self.state_at_lock);
+        self.locked_at = lock.locked_at;
+        self.covariance = None;
+        self.forgot = true;
+        self.relinearise();
+    }
+}
+impl Calibrator<'_> {
+    /// An acquired registration passed the lock-on test: tracking starts from it. After a
+    /// confirmed lock was lost, the workpiece may have moved in its holder: the move is
+    /// measured first ([`Self::measure_slip`]; its prior keeps what the profiles barely
+    /// constrain at the prediction).
+    pub(super) fn lock_on(
+        &mut self,
+        reg: &Registration,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<()> {
+        if self.relocking {
+            self.slip = Some(SlipEstimate::default());
+            self.measure_slip(predicted, sensor_origin, time)?;
+            return Ok(());
+        }
+        self.event = Some(EstimatorEvent::LockedOn);
+        self.start_tracking(Some((reg, predicted)), time)
+    }
+
+    /// Tracking starts, from `first` if given: a registration and the prediction of its
+    /// capture.
+    pub(super) fn start_tracking(
+        &mut self,
+        first: Option<(&Registration, &Isometry3<f64>)>,
+        time: f64,
+    ) -> Result<()> {
+        self.relocking = false;
+        self.lock = Some(LockStart {
+            time,
+            keyframes: self.keyframes.len(),
+            locked_at: self.locked_at,
+        });
+        self.state_at_lock.copy_from(&self.state);
+        if let Some((reg, predicted)) = first {
+            self.update(reg, predicted)?;
+        }
+        self.locked_at.get_or_insert(time);
+        self.tracking = true;
+        self.misses = Misses::default();
+        self.prediction_moved = false;
+        Ok(())
+    }
+
+    /// Whether the lock tracked now has held for `confirm_lock`: then a profile that does
+    /// not fit may be a slip's (before, the lock may have been a wrong minimum's).
+    pub(super) fn lock_confirmed(&self, time: f64) -> bool {
+        self.lock
+            .as_ref()
+            .is_some_and(|lock| time - lock.time >= self.params.confirm_lock)
+    }
+}
