@@ -261,7 +261,7 @@ fn point_bias_acceleration_at_fk(
     let Some(last) = model.frames[frame].body else {
         return Ok(Vector6::zeros());
     };
-    crate::dynamics::forward_pass(model, data, Some(v), None, false, last + 1);
+    crate::forward_pass::forward_pass(model, data, Some(v), None, false, last + 1);
     // Point in body coordinates, then a = a_o + ω̇ × r + ω × (ω × r).
     let f = &model.frames[frame];
     let r = f.placement * nalgebra::Point3::from(*offset);

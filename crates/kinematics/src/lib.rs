@@ -25,6 +25,7 @@
 mod data;
 mod dynamics;
 mod error;
+mod forward_pass;
 mod ik;
 mod inertia;
 mod kinematics;

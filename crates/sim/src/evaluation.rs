@@ -8,48 +8,13 @@ use scanservo_control::Trajectory;
 use scanservo_estimation::CalibratingEstimator;
 use scanservo_estimation::calibrating::twist::twist_of;
 use scanservo_kinematics::{Data, Model, forward_kinematics, to_isometry};
-use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::metrics::frame_error;
 use crate::recorder::Recording;
 use crate::scenario::Scenario;
 use crate::scene::Scene;
-
-/// What the calibrating estimator identified (`summary.json`'s `calibration`).
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct CalibrationReport {
-    /// When the estimator locked on (s).
-    pub locked_at_s: Option<f64>,
-    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
-    /// [`scanservo_estimation::Calibration`].
-    pub twists: Vec<[f64; 6]>,
-    /// Their standard deviations (the prior's where the course says nothing).
-    pub sd: Vec<[f64; 6]>,
-    /// The identified joint compliances (rad/Nm or m/N; empty if not identified).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance: Vec<f64>,
-    /// Their standard deviations.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance_sd: Vec<f64>,
-    /// The real arm's (simulation only): what the readings miss of an elastic joint's
-    /// deflection, 1/K - 1/K̂ with the torque sensors' compensation, 1/K without; 0 for
-    /// rigid joints.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub compliance_truth: Vec<f64>,
-    /// The real arm's error in the same form (simulation only). Most combinations of the
-    /// twists are redundant along one course, so the identified twists may differ from
-    /// these and still predict the same correction: the course errors below are what
-    /// counts.
-    pub truth: Vec<[f64; 6]>,
-    /// The largest error of the real contact frame as the final model predicts it from the
-    /// joint readings, over the recorded samples of the run (mm): whether the identified
-    /// model reproduces the true correction over the whole course, not only where the arm
-    /// is now.
-    pub course_error_mm: f64,
-    /// The same, rotation (deg).
-    pub course_error_deg: f64,
-}
+use crate::summary::CalibrationReport;
 
 /// The report of `summary.json` of `estimator` after the run `recording` of `scene`: what
 /// it identified, their spread, the truth, and how well the final model predicts the real

@@ -31,7 +31,6 @@ pub use estimator_study::{
     ESTIMATORS, EstimatorStudyConfig, EstimatorStudyRow, estimator_study, estimator_study_table,
     study_scenarios,
 };
-pub use evaluation::CalibrationReport;
 pub use faults::{
     Corrupted, DropoutConfig, DropoutReport, Event, EventKind, FaultLog, FaultReport, Faults,
     FaultsConfig, LossReport, OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig,
@@ -48,14 +47,13 @@ pub use plot::{
 };
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
-    EstimatorConfig, EstimatorKind, LoopConfig, PRESETS, PathConfig, PoseConfig, PosesConfig,
-    RobotConfig, Scenario, WorkpieceConfig,
+    EstimatorConfig, EstimatorKind, LoopConfig, MAX_IN_FLIGHT, PRESETS, PathConfig, PoseConfig,
+    PosesConfig, RobotConfig, Scenario, WorkpieceConfig,
 };
 pub use scene::{Scene, Workpieces};
-pub use scheduler::MAX_IN_FLIGHT;
-pub use sim::{run, run_halves, simulate, simulate_with};
+pub use sim::{RunResult, run, run_halves, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };
-pub use summary::{RunResult, Summary};
+pub use summary::{CalibrationReport, Summary};
 pub use sweep::{MACHINE_DEPENDENT, SweepRow, SweepSpec, sweep_run};

@@ -11,7 +11,6 @@ use crate::faults::FaultsConfig;
 use scanservo_estimation::CalibrationParams;
 
 use crate::error::{Result, SimError};
-use crate::scheduler::MAX_IN_FLIGHT;
 
 /// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -322,6 +321,9 @@ pub struct Scenario {
     /// Faults and unmodelled errors (all off but in `realistic`).
     pub faults: FaultsConfig,
 }
+
+/// The most registrations in flight at once (`[loop] icp_latency` over `scan_period`).
+pub const MAX_IN_FLIGHT: usize = 16;
 
 /// The presets of the thesis's chapter 5.
 pub const PRESETS: [&str; 8] = [

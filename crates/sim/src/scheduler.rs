@@ -19,10 +19,7 @@ use scanservo_scanner::Profile;
 use crate::error::{Result, SimError, fail};
 use crate::metrics::Metrics;
 use crate::recorder::Recorder;
-use crate::scenario::LoopConfig;
-
-/// The most registrations in flight at once (`[loop] icp_latency` over `scan_period`).
-pub const MAX_IN_FLIGHT: usize = 16;
+use crate::scenario::{LoopConfig, MAX_IN_FLIGHT};
 
 /// A profile taken in the loop, as the scanner and the estimator see it.
 pub(crate) struct Capture<'a, 'k> {

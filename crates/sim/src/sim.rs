@@ -8,7 +8,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use scanservo_control::{ControlError, Controller, Trajectory};
-use scanservo_estimation::{JointTorques, Output, Registrar, Split};
+use scanservo_estimation::{Calibration, JointTorques, Output, Registrar, Split};
 use scanservo_kinematics::{Data, Kinematics, Model, forward_kinematics};
 use scanservo_scanner::{LineScanner, Profile};
 
@@ -22,7 +22,7 @@ use crate::recorder::{Recorder, Recording, Sample};
 use crate::scenario::EstimatorKind;
 use crate::scene::{SUPPORTED_JOINTS, Scene};
 use crate::scheduler::{Capture, InLine, Pipelined, Stage, cores};
-use crate::summary::{RunResult, Summary};
+use crate::summary::Summary;
 
 /// Runs the scenario with its estimator (`[estimator] kind`). `progress` is called now and
 /// then with the simulated fraction done and may return false to interrupt the run.
@@ -561,4 +561,33 @@ fn clamp(out: &[f64], feedforward: &[f64], limits: &[f64], tau: &mut [f64]) -> b
         clamped |= *t != want;
     }
     clamped
+}
+
+/// The result of a run: the summary and recording of what ran, also when it failed.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// The summary numbers (of the part that ran, if the run stopped early).
+    pub summary: Summary,
+    /// The recorded series.
+    pub recording: Recording,
+    /// Why the run stopped early, if it did.
+    pub error: Option<SimError>,
+    /// What a calibrating estimator learnt, to start a later run from.
+    pub calibration: Option<Calibration>,
+}
+
+impl RunResult {
+    /// A run of `scene` that stopped with `error` before its first period.
+    pub(crate) fn not_started(scene: &Scene, error: SimError) -> Self {
+        Self {
+            summary: Summary {
+                preset: scene.scenario.preset.clone(),
+                seed: scene.scenario.seed,
+                ..Summary::default()
+            },
+            recording: Recording::default(),
+            error: Some(error),
+            calibration: None,
+        }
+    }
 }

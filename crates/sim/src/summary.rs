@@ -1,12 +1,8 @@
-//! What a run gives back: the numbers of `summary.json` and the run's result.
+//! The numbers of `summary.json`, and the calibrating estimator's report in it.
 
-use scanservo_estimation::Calibration;
 use serde::{Deserialize, Serialize};
 
-use crate::error::SimError;
-use crate::evaluation::CalibrationReport;
 use crate::faults::FaultReport;
-use crate::recorder::Recording;
 
 /// The numbers of `summary.json`. Error maxima and RMS values are taken over t >= T_init
 /// (the motion and the final rest); the series in [`Recording`] cover the whole run.
@@ -72,31 +68,37 @@ pub struct Summary {
     pub faults: FaultReport,
 }
 
-/// The result of a run: the summary and recording of what ran, also when it failed.
-#[derive(Debug, Clone)]
-pub struct RunResult {
-    /// The summary numbers (of the part that ran, if the run stopped early).
-    pub summary: Summary,
-    /// The recorded series.
-    pub recording: Recording,
-    /// Why the run stopped early, if it did.
-    pub error: Option<SimError>,
-    /// What a calibrating estimator learnt, to start a later run from.
-    pub calibration: Option<Calibration>,
-}
-
-impl RunResult {
-    /// A run of `scene` that stopped with `error` before its first period.
-    pub(crate) fn not_started(scene: &crate::scene::Scene, error: SimError) -> Self {
-        Self {
-            summary: Summary {
-                preset: scene.scenario.preset.clone(),
-                seed: scene.scenario.seed,
-                ..Summary::default()
-            },
-            recording: Recording::default(),
-            error: Some(error),
-            calibration: None,
-        }
-    }
+/// What the calibrating estimator identified (`summary.json`'s `calibration`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct CalibrationReport {
+    /// When the estimator locked on (s).
+    pub locked_at_s: Option<f64>,
+    /// The identified error twists `[ωx, ωy, ωz, vx, vy, vz]` (rad, m), as in
+    /// [`scanservo_estimation::Calibration`].
+    pub twists: Vec<[f64; 6]>,
+    /// Their standard deviations (the prior's where the course says nothing).
+    pub sd: Vec<[f64; 6]>,
+    /// The identified joint compliances (rad/Nm or m/N; empty if not identified).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance: Vec<f64>,
+    /// Their standard deviations.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance_sd: Vec<f64>,
+    /// The real arm's (simulation only): what the readings miss of an elastic joint's
+    /// deflection, 1/K - 1/K̂ with the torque sensors' compensation, 1/K without; 0 for
+    /// rigid joints.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compliance_truth: Vec<f64>,
+    /// The real arm's error in the same form (simulation only). Most combinations of the
+    /// twists are redundant along one course, so the identified twists may differ from
+    /// these and still predict the same correction: the course errors below are what
+    /// counts.
+    pub truth: Vec<[f64; 6]>,
+    /// The largest error of the real contact frame as the final model predicts it from the
+    /// joint readings, over the recorded samples of the run (mm): whether the identified
+    /// model reproduces the true correction over the whole course, not only where the arm
+    /// is now.
+    pub course_error_mm: f64,
+    /// The same, rotation (deg).
+    pub course_error_deg: f64,
 }
