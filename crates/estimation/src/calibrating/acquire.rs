@@ -2,9 +2,11 @@
 //! best attempt so far and on a grid around the prediction.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use scanservo_icp::{IcpParams, Registration, Variant, register};
+use scanservo_icp::{IcpParams, Registration, Status, Variant, register};
 
-use super::registrar::Calibrator;
+use super::lock::{Acquisition, Mode};
+use super::registrar::{Calibrator, registration};
+use crate::error::Result;
 
 impl Calibrator<'_> {
     /// A registration far from the answer: exact point-to-point ICP first (closest points
@@ -103,23 +105,54 @@ pub(super) const fn grid_hypotheses() -> [[f64; 3]; 124] {
 }
 
 impl Calibrator<'_> {
+    /// A profile while acquiring (its state `acquisition`), predicted as `predicted`:
+    /// registered from the next starting hypothesis; a converged registration whose RMS is
+    /// below `lock_rms` locks on.
+    pub(super) fn acquire_profile(
+        &mut self,
+        mut acquisition: Acquisition,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<(Registration, bool)> {
+        let guess = self.hypothesis(&mut acquisition, *predicted);
+        let reg = self
+            .acquire(&guess)
+            .map_err(|source| registration(time, source))?;
+        let good = reg.status.has_estimate();
+        if good && acquisition.best.is_none_or(|(rms, _)| reg.rms < rms) {
+            acquisition.best = Some((reg.rms, reg.transform));
+        }
+        self.mode = Mode::Acquiring(acquisition);
+        let converged = reg.status == Status::Converged;
+        let locks = good && converged && reg.rms < self.params.lock_rms;
+        if locks {
+            self.lock_on(acquisition.relock, &reg, predicted, sensor_origin, time)?;
+        }
+        Ok((reg, locks))
+    }
+
     /// The start of the next acquisition attempt. Odd attempts: the best registration so
     /// far (or the model's prediction `predicted`) moved by the next of [`HYPOTHESES`];
     /// after each full cycle of them, also turned about the profile's centroid by the next
     /// of [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
     /// rotation leaves). Even attempts: the prediction moved by the next of
     /// [`GRID_HYPOTHESES`].
-    pub(super) fn hypothesis(&mut self, predicted: Isometry3<f64>) -> Isometry3<f64> {
-        self.attempts += 1;
+    pub(super) fn hypothesis(
+        &self,
+        acquisition: &mut Acquisition,
+        predicted: Isometry3<f64>,
+    ) -> Isometry3<f64> {
+        acquisition.attempts += 1;
         // Every other attempt starts from the grid around the prediction: the chain of
         // best-so-far starts can stay among wrong minima that are all far from the truth.
-        if self.attempts.is_multiple_of(2) {
-            let k = (self.attempts / 2 - 1) % GRID_HYPOTHESES.len();
+        if acquisition.attempts.is_multiple_of(2) {
+            let k = (acquisition.attempts / 2 - 1) % GRID_HYPOTHESES.len();
             let [x, y, z] = GRID_HYPOTHESES[k];
             return Isometry3::translation(x, y, z) * predicted;
         }
-        let attempt = self.attempts / 2;
-        let base = self.acquisition_best.map_or(predicted, |(_, t)| t);
+        let attempt = acquisition.attempts / 2;
+        let base = acquisition.best.map_or(predicted, |(_, t)| t);
         let [x, y, z] = HYPOTHESES[attempt % HYPOTHESES.len()];
         let cycle = (attempt / HYPOTHESES.len()) % (ROTATIONS.len() + 1);
         let turn = match cycle.checked_sub(1).map(|k| ROTATIONS[k]) {

@@ -28,9 +28,48 @@ pub(super) struct Misses {
 
 /// Where a lock-on started: its time, the closed keyframes before it, the first lock-on
 /// time before it.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 pub(super) struct LockStart {
     pub(super) time: f64,
     pub(super) keyframes: usize,
     pub(super) locked_at: Option<f64>,
+}
+
+/// What the registrar does with the next profile: the lock's state, each variant owning
+/// what only it needs.
+// One per estimator, never in a collection: boxing the tracking's slip estimates would
+// allocate at every lock-on instead.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Mode {
+    /// No lock: registrations far from the answer, from starting hypotheses.
+    Acquiring(Acquisition),
+    /// Locked on again after a confirmed lock was lost: the profiles measure whether the
+    /// workpiece moved in its holder before tracking resumes ([`SlipEstimate`]).
+    MeasuringSlip(SlipEstimate),
+    /// Locked: one registration from the prediction per profile, gated against it.
+    Tracking(Tracking),
+}
+
+/// The acquisition's state: its best registration so far (RMS, transform), its attempts,
+/// and whether a confirmed lock was lost before it (the next lock-on then measures a slip).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Acquisition {
+    pub(super) best: Option<(f64, nalgebra::Isometry3<f64>)>,
+    pub(super) attempts: usize,
+    pub(super) relock: bool,
+}
+
+/// The tracking's state: where the lock began, the misses in a row, whether the prediction
+/// may be farther from the next profile than one iteration closes (the last update moved
+/// it away from the registration it used, or profiles were missing: a dropout, while the
+/// arm moved on the model's prediction alone; tracked profiles are then iterated to
+/// convergence until one is used), and a detected slip still measured on
+/// ([`super::registrar::Calibrator::refine_slip`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Tracking {
+    pub(super) lock: LockStart,
+    pub(super) misses: Misses,
+    pub(super) prediction_moved: bool,
+    pub(super) slip_refining: Option<SlipEstimate>,
 }

@@ -5,17 +5,16 @@
 use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3, Vector6};
-use scanservo_icp::{IcpParams, Target, Workspace, register_from};
+use scanservo_icp::{IcpParams, Target, Workspace};
 use scanservo_kinematics::{Kinematics, Result as KinResult, to_isometry};
 
 use super::chain::{ObjectChain, object_pose};
 use super::keyframe::{ClosedKeyframe, Keyframe};
-use super::lock::{LockStart, Misses, RECONVERGE_ITERATIONS};
+use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
 use super::prior::{default_prior, identified_compliances, slip_prior_info};
-use super::slip::SlipEstimate;
 use super::state::{ArmState, joint_twists};
-use super::twist::{adjoint, log_small, transform_of, twist_of};
+use super::twist::{adjoint, transform_of, twist_of};
 use crate::cell::Cell;
 use crate::error::{EstimationError, Result};
 use crate::estimator::Registrar;
@@ -90,42 +89,23 @@ pub(super) struct Calibrator<'s> {
     pub(super) frames: Vec<Isometry3<f64>>,
     pub(super) ws: Workspace,
     pub(super) points: Vec<Point3<f64>>,
-    /// First lock-on time; whether registrations are tracked (else acquired); failures in
-    /// a row.
+    /// First lock-on time, and what the next profile is for (the lock's state).
     pub(super) locked_at: Option<f64>,
-    pub(super) tracking: bool,
-    /// The acquisition's best registration so far (RMS, transform) and its attempts.
-    pub(super) acquisition_best: Option<(f64, Isometry3<f64>)>,
-    pub(super) attempts: usize,
-    pub(super) misses: Misses,
-    /// The prediction may be farther from the next profile than one iteration closes: the
-    /// last update moved it away from the registration it used, or profiles were missing
-    /// (a dropout, while the arm moved on the model's prediction alone). Tracked profiles
-    /// are registered with [`Self::reconverge`]'s iterations until one is used.
-    pub(super) prediction_moved: bool,
+    pub(super) mode: Mode,
     /// The capture time and the frame counter of the profile being registered (of the
     /// last one between two): a gap in the counter is a dropout
     /// ([`ProfileMeasurement::missing_since`]).
     pub(super) time: f64,
     pub(super) last_frame: Option<u64>,
-    /// A confirmed lock was lost: after the next lock-on the estimator measures whether the
-    /// workpiece moved in its holder.
-    pub(super) relocking: bool,
     /// What the last registration did to the estimator's state.
     pub(super) event: Option<EstimatorEvent>,
-    /// A slip being measured.
-    pub(super) slip: Option<SlipEstimate>,
-    /// The slip last detected, measured on over the tracked profiles after it
-    /// ([`Calibrator::refine_slip`]).
-    pub(super) slip_refining: Option<SlipEstimate>,
     /// The running mean RMS of the registrations used while tracking.
     pub(super) rms_level: Option<f64>,
     /// The prediction's covariance at the last tracked profile (translation m², rotation
     /// rad², a left twist of the correction in O), from the gate's J Λ⁻¹ Jᵀ.
     pub(super) covariance: Option<Matrix6<f64>>,
-    /// The current lock's start and the estimate before it, to forget a lock that does not
-    /// hold.
-    pub(super) lock: Option<LockStart>,
+    /// The estimate before the current lock, to forget a lock that does not hold (a buffer:
+    /// [`super::lock::Tracking`] says where the lock began).
     pub(super) state_at_lock: ArmState,
     /// Since the last update: whether θ̂ was solved again, whether a lock was forgotten.
     pub(super) changed: bool,
@@ -241,20 +221,12 @@ impl<'s> Calibrator<'s> {
             ws: Workspace::with_capacity(cell.profile_points),
             points: Vec::with_capacity(cell.profile_points),
             locked_at: None,
-            tracking: false,
-            acquisition_best: None,
-            attempts: 0,
-            misses: Misses::default(),
-            prediction_moved: false,
+            mode: Mode::Acquiring(Acquisition::default()),
             time: 0.0,
             last_frame: None,
-            relocking: false,
             event: None,
-            slip: None,
-            slip_refining: None,
             rms_level: None,
             covariance: None,
-            lock: None,
             changed: false,
             forgot: false,
         }
@@ -361,7 +333,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
     ) -> Result<IcpRecord> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
-        let locked = self.tracking;
+        let locked = matches!(self.mode, Mode::Tracking(_));
         self.time = m.time;
         self.capture(m.nominal, m.joint_torques)
             .map_err(|source| EstimationError::Kinematics {
@@ -377,66 +349,25 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         // milliseconds the prediction moves by micrometres, and iterating the next profile
         // to convergence would keep it busy longer, and so on (and fits a slip in a
         // profile's weak directions, within the gate).
-        if self
+        let dropout = self
             .last_frame
-            .is_some_and(|last| m.missing_since(last) > 0)
-        {
-            self.prediction_moved = true;
-        }
+            .is_some_and(|last| m.missing_since(last) > 0);
         self.last_frame = Some(m.frame);
-        let (reg, accepted) = if self.slip.is_some() {
-            self.measure_slip(&predicted, &sensor_origin, m.time)
-        } else if locked {
-            let mut icp = if self.prediction_moved {
-                self.reconverge
-            } else {
-                self.icp
-            };
-            // Along the beams only once a lock held (`confirm_lock`): until then the
-            // prediction may be millimetres off, where the beams meet the model far from
-            // the points and the one step slides to a wrong fit (on `precision` 5 of 20
-            // random scenarios lost their lock; docs/icp.md).
-            let held = self
-                .locked_at
-                .is_some_and(|t| m.time - t >= self.params.confirm_lock);
-            if !held {
-                icp.variant = icp.variant.with_closest_points();
+        let (reg, accepted) = match &mut self.mode {
+            Mode::MeasuringSlip(slip) => {
+                let slip = *slip;
+                self.measure_slip(slip, &predicted, &sensor_origin, m.time)?
             }
-            let reg = register_from(
-                self.target,
-                &self.points,
-                &sensor_origin,
-                &predicted,
-                &icp,
-                &mut self.ws,
-            )
-            .map_err(|source| registration(m.time, source))?;
-            // The slip the prediction held, before this profile's update moves it.
-            let slip_before = self
-                .slip_refining
-                .is_some()
-                .then(|| log_small(&self.state.slip));
-            let accepted = self.track(&reg, &predicted, &sensor_origin, m.time)?;
-            if let Some(slip_before) = slip_before.filter(|_| accepted) {
-                self.refine_slip(&predicted, &slip_before, &sensor_origin, m.time)?;
+            Mode::Tracking(tracking) => {
+                tracking.prediction_moved |= dropout;
+                let tracking = *tracking;
+                self.track_profile(tracking, &predicted, &sensor_origin, m.time)?
             }
-            Ok((reg, accepted))
-        } else {
-            let guess = self.hypothesis(predicted);
-            let reg = self
-                .acquire(&guess)
-                .map_err(|source| registration(m.time, source))?;
-            let good = reg.status.has_estimate();
-            if good && self.acquisition_best.is_none_or(|(rms, _)| reg.rms < rms) {
-                self.acquisition_best = Some((reg.rms, reg.transform));
+            Mode::Acquiring(acquisition) => {
+                let acquisition = *acquisition;
+                self.acquire_profile(acquisition, &predicted, &sensor_origin, m.time)?
             }
-            let converged = reg.status == scanservo_icp::Status::Converged;
-            let locks = good && converged && reg.rms < self.params.lock_rms;
-            if locks {
-                self.lock_on(&reg, &predicted, &sensor_origin, m.time)?;
-            }
-            Ok((reg, locks))
-        }?;
+        };
         update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);

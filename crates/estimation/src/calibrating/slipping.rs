@@ -4,6 +4,7 @@
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
 use scanservo_icp::{IcpParams, Registration, register_from};
 
+use super::lock::{Acquisition, Mode, Tracking};
 use super::registrar::{Calibrator, registration};
 use super::slip::{SLIP_ITERATIONS, SLIP_PROFILES, SLIP_REFINE_PROFILES, SlipEstimate};
 use super::twist::{adjoint, covariance_at_origin, exp_small, information_at_origin, log_small};
@@ -24,24 +25,29 @@ impl Calibrator<'_> {
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<bool> {
-        let mut slip = self.misses.slip;
+        let Mode::Tracking(tracking) = self.mode else {
+            return Ok(false);
+        };
+        let mut slip = tracking.misses.slip;
         let (reg, _) =
             self.slip_profile(&mut slip, predicted, &Vector6::zeros(), sensor_origin, time)?;
-        self.misses.slip = slip;
+        if let Mode::Tracking(tracking) = &mut self.mode {
+            tracking.misses.slip = slip;
+        }
         Ok(slip.count >= SLIP_PROFILES && self.detect_slip(&slip, &reg, time)?)
     }
 
-    /// One profile of a suspected slip after a lock-on: as [`Self::slip_profile`]. After
-    /// [`SLIP_PROFILES`] that fit, tracking resumes: from the slip if it moved
-    /// ([`Self::detect_slip`]), else from this profile. As many failures give up:
-    /// acquisition starts again.
+    /// One profile of a suspected slip after a lock-on, `slip` measured so far: as
+    /// [`Self::slip_profile`]. After [`SLIP_PROFILES`] that fit, tracking resumes: from the
+    /// slip if it moved ([`Self::detect_slip`]), else from this profile. As many failures
+    /// give up: acquisition starts again.
     pub(super) fn measure_slip(
         &mut self,
+        mut slip: SlipEstimate,
         predicted: &Isometry3<f64>,
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<(Registration, bool)> {
-        let mut slip = self.slip.take().unwrap_or_default();
         let (reg, fits) =
             self.slip_profile(&mut slip, predicted, &Vector6::zeros(), sensor_origin, time)?;
         if slip.count >= SLIP_PROFILES {
@@ -50,10 +56,12 @@ impl Calibrator<'_> {
                 self.start_tracking(Some((&reg, predicted)), time)?;
             }
         } else if slip.failures >= self.params.lose_lock_after {
-            self.acquisition_best = None;
-            self.attempts = 0;
+            self.mode = Mode::Acquiring(Acquisition {
+                relock: true,
+                ..Acquisition::default()
+            });
         } else {
-            self.slip = Some(slip);
+            self.mode = Mode::MeasuringSlip(slip);
         }
         Ok((reg, fits))
     }
@@ -113,7 +121,9 @@ impl Calibrator<'_> {
         self.slipped(&exp_small(&mean), &slip.information(&bias));
         self.event = Some(EstimatorEvent::SlipDetected);
         self.start_tracking(None, time)?;
-        self.slip_refining = Some(*slip);
+        if let Mode::Tracking(tracking) = &mut self.mode {
+            tracking.slip_refining = Some(*slip);
+        }
         Ok(true)
     }
 
@@ -131,7 +141,11 @@ impl Calibrator<'_> {
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<()> {
-        let Some(mut slip) = self.slip_refining.take() else {
+        let Mode::Tracking(Tracking {
+            slip_refining: Some(mut slip),
+            ..
+        }) = self.mode
+        else {
             return Ok(());
         };
         let (reg, fits) =
@@ -140,8 +154,9 @@ impl Calibrator<'_> {
             let bias = covariance_at_origin(&self.bias, &reg.centroid);
             self.set_slip_prior(&exp_small(&slip.mean()), &slip.information(&bias));
         }
-        if slip.count + slip.failures < SLIP_REFINE_PROFILES {
-            self.slip_refining = Some(slip);
+        if let Mode::Tracking(tracking) = &mut self.mode {
+            tracking.slip_refining =
+                (slip.count + slip.failures < SLIP_REFINE_PROFILES).then_some(slip);
         }
         Ok(())
     }

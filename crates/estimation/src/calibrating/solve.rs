@@ -7,6 +7,7 @@ use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6};
 use scanservo_icp::Registration;
 
 use super::keyframe::{ClosedKeyframe, Keyframe, capped};
+use super::lock::Mode;
 use super::normal_equations::add_normal_equations;
 use super::registrar::{Calibrator, Placements};
 use super::twist::{adjoint, covariance_at_origin, information_at_origin, log_small};
@@ -46,7 +47,7 @@ impl Calibrator<'_> {
             self.open_placements.clone_from(&self.captured);
             self.open_torques.clone_from(&self.captured_torques);
         }
-        let iterations = if self.tracking {
+        let iterations = if matches!(self.mode, Mode::Tracking(_)) {
             p.update_iterations
         } else {
             // The lock-on: from the prior, which may be far.

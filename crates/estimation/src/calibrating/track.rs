@@ -2,11 +2,12 @@
 //! counted as a miss; a lock lost, confirmed or forgotten; tracking started.
 
 use nalgebra::{Isometry3, Point3};
-use scanservo_icp::{Registration, translation_metric};
+use scanservo_icp::{Registration, register_from, translation_metric};
 
-use super::lock::{LockStart, Misses, RECONVERGE_OFFSET, RMS_MEMORY};
-use super::registrar::{Calibrator, Placements};
+use super::lock::{Acquisition, LockStart, Misses, Mode, RECONVERGE_OFFSET, RMS_MEMORY, Tracking};
+use super::registrar::{Calibrator, Placements, registration};
 use super::slip::{SLIP_PROFILES, SlipEstimate};
+use super::twist::log_small;
 use crate::error::Result;
 use crate::measurement::EstimatorEvent;
 
@@ -24,6 +25,59 @@ impl Calibrator<'_> {
         let after = translation_metric(&(reg.transform * now.inverse()), &reg.centroid);
         let before = translation_metric(&(reg.transform * predicted.inverse()), &reg.centroid);
         after > RECONVERGE_OFFSET && after > before
+    }
+
+    /// The tracked profile of the capture in `captured` (at `time`, the tracking's state
+    /// `tracking`), predicted as `predicted` (its Jacobian in `jac`): registered from the
+    /// prediction, gated, and a slip being refined measured on.
+    pub(super) fn track_profile(
+        &mut self,
+        tracking: Tracking,
+        predicted: &Isometry3<f64>,
+        sensor_origin: &Point3<f64>,
+        time: f64,
+    ) -> Result<(Registration, bool)> {
+        let mut icp = if tracking.prediction_moved {
+            self.reconverge
+        } else {
+            self.icp
+        };
+        // Along the beams only once a lock held (`confirm_lock`): until then the
+        // prediction may be millimetres off, where the beams meet the model far from the
+        // points and the one step slides to a wrong fit (docs/icp.md).
+        let held = self
+            .locked_at
+            .is_some_and(|t| time - t >= self.params.confirm_lock);
+        if !held {
+            icp.variant = icp.variant.with_closest_points();
+        }
+        let reg = register_from(
+            self.target,
+            &self.points,
+            sensor_origin,
+            predicted,
+            &icp,
+            &mut self.ws,
+        )
+        .map_err(|source| registration(time, source))?;
+        // The slip the prediction held, before this profile's update moves it.
+        let slip_before = tracking
+            .slip_refining
+            .is_some()
+            .then(|| log_small(&self.state.slip));
+        let accepted = self.track(&reg, predicted, sensor_origin, time)?;
+        if let Some(slip_before) = slip_before.filter(|_| accepted) {
+            self.refine_slip(predicted, &slip_before, sensor_origin, time)?;
+        }
+        Ok((reg, accepted))
+    }
+
+    /// The tracking state (the mode is [`Mode::Tracking`] wherever this is called).
+    fn tracking(&mut self) -> Option<&mut Tracking> {
+        match &mut self.mode {
+            Mode::Tracking(tracking) => Some(tracking),
+            _ => None,
+        }
     }
 
     /// A tracked registration `reg` of the capture in `captured` (at `time`), with the
@@ -50,57 +104,64 @@ impl Calibrator<'_> {
                 .is_none_or(|level| reg.rms <= ratio * level.max(self.params.lock_rms / 3.0));
         if good && fits && self.innovation_chi2(reg, predicted) <= self.params.gate_chi2 {
             self.update(reg, predicted)?;
-            self.prediction_moved = self.moved_away(reg, predicted);
+            let moved = self.moved_away(reg, predicted);
             let level = self.rms_level.get_or_insert(reg.rms);
             *level += (reg.rms - *level) / RMS_MEMORY;
-            self.misses = Misses::default();
+            if let Some(tracking) = self.tracking() {
+                tracking.prediction_moved = moved;
+                tracking.misses = Misses::default();
+            }
             return Ok(true);
         }
-        if good {
-            self.misses.rejected += 1;
-        } else {
-            self.misses.failed += 1;
+        if let Some(tracking) = self.tracking() {
+            if good {
+                tracking.misses.rejected += 1;
+            } else {
+                tracking.misses.failed += 1;
+            }
         }
         let confirmed = self.lock_confirmed(time);
         if confirmed && self.watch_for_slip(predicted, sensor_origin, time)? {
             return Ok(false);
         }
-        // While a slip is being measured only the profiles that fit neither way count.
-        let misses = if confirmed && self.misses.slip.count < SLIP_PROFILES {
-            self.misses.slip.failures
-        } else {
-            self.misses.rejected + self.misses.failed
+        let lose_lock_after = self.params.lose_lock_after;
+        let Some(tracking) = self.tracking() else {
+            return Ok(false);
         };
-        if misses >= self.params.lose_lock_after {
+        // While a slip is being measured only the profiles that fit neither way count.
+        let m = tracking.misses;
+        let misses = if confirmed && m.slip.count < SLIP_PROFILES {
+            m.slip.failures
+        } else {
+            m.rejected + m.failed
+        };
+        if misses >= lose_lock_after {
+            tracking.misses = Misses::default();
             self.event = Some(EstimatorEvent::LockLost {
-                rejected: self.misses.rejected,
-                failed: self.misses.failed,
+                rejected: m.rejected,
+                failed: m.failed,
             });
-            self.misses = Misses::default();
             self.lose_lock(time);
         }
         Ok(false)
     }
-}
 
-impl Calibrator<'_> {
     /// `lose_lock_after` registrations in a row failed: acquire again from the prediction.
     /// A lock that held for less than `confirm_lock` was most likely a wrong minimum that
     /// passed the lock-on test: its keyframes and its estimate are forgotten (kept, they
     /// pull every later solve toward it; on one random scenario the estimate then ran off
-    /// by metres). A lock that held longer keeps what it learnt.
+    /// by metres). A lock that held longer keeps what it learnt, and the next lock-on
+    /// measures whether the workpiece moved.
     pub(super) fn lose_lock(&mut self, time: f64) {
-        self.tracking = false;
-        self.acquisition_best = None;
-        self.attempts = 0;
-        self.slip_refining = None;
-        let confirmed = self.lock_confirmed(time);
-        let Some(lock) = self.lock.take() else {
+        let Mode::Tracking(Tracking { lock, .. }) = self.mode else {
             return;
         };
+        let confirmed = self.lock_confirmed(time);
+        self.mode = Mode::Acquiring(Acquisition {
+            relock: confirmed,
+            ..Acquisition::default()
+        });
         if confirmed {
-            // Kept: the next lock-on measures whether the workpiece moved.
-            self.relocking = true;
             return;
         }
         self.open = None;
@@ -114,22 +175,21 @@ impl Calibrator<'_> {
         self.forgot = true;
         self.relinearise();
     }
-}
-impl Calibrator<'_> {
+
     /// An acquired registration passed the lock-on test: tracking starts from it. After a
-    /// confirmed lock was lost, the workpiece may have moved in its holder: the move is
-    /// measured first ([`Self::measure_slip`]; its prior keeps what the profiles barely
-    /// constrain at the prediction).
+    /// confirmed lock was lost (`relock`), the workpiece may have moved in its holder: the
+    /// move is measured first ([`Self::measure_slip`]; its prior keeps what the profiles
+    /// barely constrain at the prediction).
     pub(super) fn lock_on(
         &mut self,
+        relock: bool,
         reg: &Registration,
         predicted: &Isometry3<f64>,
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<()> {
-        if self.relocking {
-            self.slip = Some(SlipEstimate::default());
-            self.measure_slip(predicted, sensor_origin, time)?;
+        if relock {
+            self.measure_slip(SlipEstimate::default(), predicted, sensor_origin, time)?;
             return Ok(());
         }
         self.event = Some(EstimatorEvent::LockedOn);
@@ -137,34 +197,34 @@ impl Calibrator<'_> {
     }
 
     /// Tracking starts, from `first` if given: a registration and the prediction of its
-    /// capture.
+    /// capture (the lock-on's update, with the lock-on's iterations).
     pub(super) fn start_tracking(
         &mut self,
         first: Option<(&Registration, &Isometry3<f64>)>,
         time: f64,
     ) -> Result<()> {
-        self.relocking = false;
-        self.lock = Some(LockStart {
+        let lock = LockStart {
             time,
             keyframes: self.keyframes.len(),
             locked_at: self.locked_at,
-        });
+        };
         self.state_at_lock.copy_from(&self.state);
         if let Some((reg, predicted)) = first {
             self.update(reg, predicted)?;
         }
         self.locked_at.get_or_insert(time);
-        self.tracking = true;
-        self.misses = Misses::default();
-        self.prediction_moved = false;
+        self.mode = Mode::Tracking(Tracking {
+            lock,
+            misses: Misses::default(),
+            prediction_moved: false,
+            slip_refining: None,
+        });
         Ok(())
     }
 
     /// Whether the lock tracked now has held for `confirm_lock`: then a profile that does
     /// not fit may be a slip's (before, the lock may have been a wrong minimum's).
     pub(super) fn lock_confirmed(&self, time: f64) -> bool {
-        self.lock
-            .as_ref()
-            .is_some_and(|lock| time - lock.time >= self.params.confirm_lock)
+        matches!(self.mode, Mode::Tracking(t) if time - t.lock.time >= self.params.confirm_lock)
     }
 }

@@ -5,10 +5,10 @@ use scanservo_icp::{IcpParams, Target};
 use scanservo_kinematics::{Data, Model, forward_kinematics};
 use scanservo_mesh::Mesh;
 
-use super::super::keyframe::{ClosedKeyframe, Measurement};
-use super::super::registrar::{Calibrator, Placements};
-use super::super::twist::{adjoint, log_small};
-use super::super::*;
+use super::keyframe::{ClosedKeyframe, Measurement};
+use super::registrar::{Calibrator, Placements};
+use super::twist::{adjoint, log_small};
+use super::*;
 
 /// The iiwa's nominal model, a cube for the target, and a configuration of the
 /// arm's workspace: what the registrar's internals need (no profile is registered).
