@@ -82,3 +82,107 @@ pub(super) fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Ma
         None => (Matrix6::zeros(), Matrix6::zeros()),
     }
 }
+
+/// The keyframes: the closed ones with their configurations (the nominal body placements
+/// and torque readings of their first registration, `bodies` and `compliances` of them per
+/// keyframe, in a row), the open one with its, and where the last slip falls among them.
+/// Sized once for a long course.
+pub(super) struct KeyframeStore {
+    bodies: usize,
+    compliances: usize,
+    pub(super) closed: Vec<ClosedKeyframe>,
+    placements: Vec<Isometry3<f64>>,
+    torques: Vec<f64>,
+    /// The open keyframe, which the current registrations join.
+    pub(super) open: Option<Keyframe>,
+    open_placements: Vec<Isometry3<f64>>,
+    open_torques: Vec<f64>,
+    /// The closed keyframes before the last slip: they see the correction through it.
+    pub(super) slip_from: usize,
+}
+
+impl KeyframeStore {
+    /// Room for `keyframes` closed keyframes of an arm with `bodies` bodies up to the
+    /// workpiece and `compliances` identified compliances.
+    pub(super) fn with_capacity(bodies: usize, compliances: usize, keyframes: usize) -> Self {
+        Self {
+            bodies,
+            compliances,
+            closed: Vec::with_capacity(keyframes),
+            placements: Vec::with_capacity(keyframes * bodies),
+            torques: Vec::with_capacity(keyframes * compliances),
+            open: None,
+            open_placements: Vec::with_capacity(bodies),
+            open_torques: Vec::with_capacity(compliances),
+            slip_from: 0,
+        }
+    }
+
+    /// The closed keyframes.
+    pub(super) fn len(&self) -> usize {
+        self.closed.len()
+    }
+
+    /// `keyframe` is the open one now, at the configuration `placements`, `torques`.
+    pub(super) fn open_at(
+        &mut self,
+        keyframe: Keyframe,
+        placements: &[Isometry3<f64>],
+        torques: &[f64],
+    ) {
+        self.open = Some(keyframe);
+        self.open_placements.clear();
+        self.open_placements.extend_from_slice(placements);
+        self.open_torques.clear();
+        self.open_torques.extend_from_slice(torques);
+    }
+
+    /// A closed keyframe at the configuration `placements`, `torques`.
+    #[cfg(test)]
+    pub(super) fn push_closed(
+        &mut self,
+        keyframe: ClosedKeyframe,
+        placements: &[Isometry3<f64>],
+        torques: &[f64],
+    ) {
+        self.closed.push(keyframe);
+        self.placements.extend_from_slice(placements);
+        self.torques.extend_from_slice(torques);
+    }
+
+    /// Moves the open keyframe to the closed ones, its measurement capped by the bias floor
+    /// `bias`; false if none was open.
+    pub(super) fn close(&mut self, bias: &Matrix6<f64>) -> bool {
+        let Some(open) = self.open.take() else {
+            return false;
+        };
+        self.closed.push(ClosedKeyframe {
+            nominal_object: open.nominal_object,
+            measurement: open.measurement(bias),
+        });
+        self.placements.extend_from_slice(&self.open_placements);
+        self.torques.extend_from_slice(&self.open_torques);
+        true
+    }
+
+    /// Forgets the closed keyframes from the `n`-th on, and the open one.
+    pub(super) fn truncate(&mut self, n: usize) {
+        self.open = None;
+        self.closed.truncate(n);
+        self.placements.truncate(n * self.bodies);
+        self.torques.truncate(n * self.compliances);
+    }
+
+    /// The open keyframe's configuration: body placements, torque readings.
+    pub(super) fn open_configuration(&self) -> (&[Isometry3<f64>], &[f64]) {
+        (&self.open_placements, &self.open_torques)
+    }
+
+    /// Closed keyframe `k`'s configuration.
+    pub(super) fn closed_configuration(&self, k: usize) -> (&[Isometry3<f64>], &[f64]) {
+        (
+            &self.placements[k * self.bodies..(k + 1) * self.bodies],
+            &self.torques[k * self.compliances..(k + 1) * self.compliances],
+        )
+    }
+}

@@ -46,6 +46,7 @@ mod lock;
 mod normal_equations;
 mod output;
 mod params;
+mod predict;
 mod prior;
 mod registrar;
 mod slip;
@@ -126,7 +127,7 @@ impl<'s> CalibratingEstimator<'s> {
     pub fn compliance(&self) -> (Vec<f64>, Vec<f64>) {
         let c0 = 6 * self.registrar.state.errors.len();
         let sd = self.registrar.sd();
-        let n = self.registrar.joint_twists.len();
+        let n = self.registrar.predictor.joint_twists.len();
         (
             self.registrar.state.compliance.clone(),
             sd.rows(c0, n).iter().copied().collect(),
@@ -136,7 +137,7 @@ impl<'s> CalibratingEstimator<'s> {
     /// The bodies from the base up to the one that holds the workpiece: the error twists
     /// after the base's that move it ([`Self::identified`] has one per joint).
     pub fn bodies(&self) -> usize {
-        self.registrar.chain.bodies
+        self.registrar.predictor.chain.bodies
     }
 
     /// What it learnt, to start a later run from (`[estimator] start_from`).
@@ -149,6 +150,7 @@ impl<'s> CalibratingEstimator<'s> {
     /// geometry alone, what a later run starts from.
     pub fn geometric_correction(&self, nominal: &Kinematics<'_>) -> KinResult<Isometry3<f64>> {
         self.registrar
+            .predictor
             .chain
             .correction(&self.registrar.state.errors, nominal)
     }

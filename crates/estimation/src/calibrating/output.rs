@@ -52,11 +52,11 @@ impl<'s> CalibratedOutput<'s> {
     pub(super) fn new(registrar: &Calibrator<'_>, nominal: &'s Model) -> Self {
         Self {
             params: registrar.params,
-            chain: registrar.chain,
+            chain: registrar.predictor.chain,
             state: registrar.state.clone(),
-            joint_twists: registrar.joint_twists.clone(),
-            deflected: registrar.deflected.clone(),
-            torques: DeflectingTorques::new(registrar.joint_twists.len()),
+            joint_twists: registrar.predictor.joint_twists.clone(),
+            deflected: registrar.predictor.deflected.clone(),
+            torques: DeflectingTorques::new(registrar.predictor.joint_twists.len()),
             locked_at: None,
             covariance: None,
             last: None,

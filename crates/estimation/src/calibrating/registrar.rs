@@ -8,13 +8,14 @@ use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3
 use scanservo_icp::{IcpParams, Target, Workspace};
 use scanservo_kinematics::{Kinematics, Result as KinResult, to_isometry};
 
-use super::chain::{ObjectChain, object_pose};
-use super::keyframe::{ClosedKeyframe, Keyframe};
+use super::chain::ObjectChain;
+use super::keyframe::KeyframeStore;
 use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
+use super::predict::Predictor;
 use super::prior::{default_prior, identified_compliances, slip_prior_info};
 use super::state::{ArmState, joint_twists};
-use super::twist::{adjoint, transform_of, twist_of};
+use super::twist::{transform_of, twist_of};
 use crate::cell::Cell;
 use crate::error::{EstimationError, Result};
 use crate::estimator::Registrar;
@@ -40,29 +41,17 @@ pub(super) struct Calibrator<'s> {
     pub(super) reconverge: IcpParams,
     pub(super) acquire: IcpParams,
     pub(super) params: CalibrationParams,
-    pub(super) chain: ObjectChain,
+    pub(super) predictor: Predictor,
     /// The estimate.
     pub(super) state: ArmState,
     /// The prior: its state and information (in the state's chart).
     pub(super) prior: ArmState,
     pub(super) prior_info: DMatrix<f64>,
-    /// The unit twists of the joints whose compliance is identified, and their effort
-    /// limits.
-    pub(super) joint_twists: Vec<Vector6<f64>>,
+    /// The effort limits of the joints whose compliance is identified.
     pub(super) torque_limits: Vec<f64>,
     /// The information of the estimate (the last solve's normal matrix), for its spread.
     pub(super) info: DMatrix<f64>,
-    /// The closed keyframes, their body placements (`bodies` each, in a row) and torque
-    /// readings (one per identified compliance, in a row), and the open one, which the
-    /// current registrations join.
-    pub(super) keyframes: Vec<ClosedKeyframe>,
-    pub(super) placements: Vec<Isometry3<f64>>,
-    pub(super) torques: Vec<f64>,
-    pub(super) open: Option<Keyframe>,
-    pub(super) open_placements: Vec<Isometry3<f64>>,
-    pub(super) open_torques: Vec<f64>,
-    /// The closed keyframes before the last slip: they see the correction through it.
-    pub(super) slip_from: usize,
+    pub(super) keyframes: KeyframeStore,
     /// The nominal body placements, object pose and torque readings of the profile being
     /// registered.
     pub(super) captured: Vec<Isometry3<f64>>,
@@ -77,16 +66,12 @@ pub(super) struct Calibrator<'s> {
     pub(super) linearised_at: ArmState,
     /// The bias floor, a covariance in the chart about a patch's centroid.
     pub(super) bias: Matrix6<f64>,
-    /// Buffers of the solve (no allocation per profile); `deflected` the errors of the last
-    /// prediction with the joints' deflections, `frames` the chain after each.
+    /// Buffers of the solve (no allocation per profile).
     pub(super) work: DMatrix<f64>,
     pub(super) rhs: DVector<f64>,
     pub(super) shift: DVector<f64>,
-    pub(super) jac: Matrix6xX<f64>,
     pub(super) weighted_jac: Matrix6xX<f64>,
     pub(super) gate: DMatrix<f64>,
-    pub(super) deflected: Vec<Isometry3<f64>>,
-    pub(super) frames: Vec<Isometry3<f64>>,
     pub(super) ws: Workspace,
     pub(super) points: Vec<Point3<f64>>,
     /// First lock-on time, and what the next profile is for (the lock's state).
@@ -171,11 +156,17 @@ impl<'s> Calibrator<'s> {
                 ..icp
             },
             params: p,
-            chain: ObjectChain {
-                flange: cell.flange,
-                iso_e_o: cell.iso_e_o,
-                bodies,
-                tip_placement: to_isometry(&frame.placement),
+            predictor: Predictor {
+                chain: ObjectChain {
+                    flange: cell.flange,
+                    iso_e_o: cell.iso_e_o,
+                    bodies,
+                    tip_placement: to_isometry(&frame.placement),
+                },
+                joint_twists: joint_twists(model, compliances),
+                deflected: vec![Isometry3::identity(); twists],
+                frames: vec![Isometry3::identity(); twists],
+                jac: Matrix6xX::zeros(dim),
             },
             state: prior.clone(),
             linearised_at: prior.clone(),
@@ -183,7 +174,6 @@ impl<'s> Calibrator<'s> {
             prior,
             info: prior_info.clone(),
             prior_info,
-            joint_twists: joint_twists(model, compliances),
             torque_limits: model
                 .joints()
                 .iter()
@@ -197,13 +187,7 @@ impl<'s> Calibrator<'s> {
                     }
                 })
                 .collect(),
-            keyframes: Vec::with_capacity(reserve),
-            placements: Vec::with_capacity(reserve * bodies),
-            torques: Vec::with_capacity(reserve * compliances),
-            open: None,
-            slip_from: 0,
-            open_placements: Vec::with_capacity(bodies),
-            open_torques: Vec::with_capacity(compliances),
+            keyframes: KeyframeStore::with_capacity(bodies, compliances, reserve),
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
             captured_torques: Vec::with_capacity(compliances),
@@ -213,11 +197,8 @@ impl<'s> Calibrator<'s> {
             work: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
             shift: DVector::zeros(dim),
-            jac: Matrix6xX::zeros(dim),
             weighted_jac: Matrix6xX::zeros(dim),
             gate: DMatrix::zeros(dim, 6),
-            deflected: vec![Isometry3::identity(); twists],
-            frames: vec![Isometry3::identity(); twists],
             ws: Workspace::with_capacity(cell.profile_points),
             points: Vec::with_capacity(cell.profile_points),
             locked_at: None,
@@ -270,50 +251,6 @@ impl<'s> Calibrator<'s> {
                 .map(|r| r.iter().copied().collect())
                 .collect(),
         }
-    }
-
-    /// The correction C(q, τ; θ̂) from the nominal body placements `parents` (each in its
-    /// parent), the torque readings `torques` and the nominal object pose, and (if
-    /// `jacobian`) its derivative with respect to the state as a left twist in `self.jac`.
-    pub(super) fn predict_chain(
-        &mut self,
-        parents: impl Iterator<Item = Isometry3<f64>>,
-        torques: &[f64],
-        nominal_object: &Isometry3<f64>,
-        jacobian: bool,
-    ) -> Isometry3<f64> {
-        self.state
-            .deflected(&self.joint_twists, torques, &mut self.deflected);
-        let frames = &mut self.frames;
-        let object = object_pose(
-            &self.deflected,
-            parents,
-            &self.chain.tip_placement,
-            &self.chain.iso_e_o,
-            |i, x| {
-                frames[i] = *x;
-            },
-        );
-        if jacobian {
-            self.jac.fill(0.0);
-            // E_i ← E_i exp(δ): the object moves by exp(Ad_{G⁻¹} δ) on the right, G = frame_i⁻¹
-            // object; the correction C = object⁻¹ nominal by exp(-Ad_{G⁻¹} δ) on the left.
-            for i in 0..=self.chain.bodies {
-                let g_inv = object.inverse() * self.frames[i];
-                let block = -adjoint(&g_inv);
-                self.jac.fixed_view_mut::<6, 6>(0, 6 * i).copy_from(&block);
-            }
-            // cⱼ ← cⱼ + ε turns Eⱼ₊₁' by exp(-sⱼ ε τⱼ) on the left, which is
-            // exp(-Ad_{Eⱼ₊₁'⁻¹} sⱼ ε τⱼ) on its right.
-            let c0 = 6 * self.state.errors.len();
-            for (j, (s, tau)) in self.joint_twists.iter().zip(torques).enumerate() {
-                let before =
-                    object.inverse() * self.frames[j + 1] * self.deflected[j + 1].inverse();
-                let col = (adjoint(&before) * s) * *tau;
-                self.jac.column_mut(c0 + j).copy_from(&col);
-            }
-        }
-        object.inverse() * nominal_object
     }
 }
 
@@ -395,12 +332,12 @@ impl Calibrator<'_> {
     /// Keeps the nominal configuration of a profile's capture (its body placements and
     /// object pose) and its torque readings `torques`, which its registration measures.
     pub(super) fn capture(&mut self, nominal: &Kinematics<'_>, torques: &[f64]) -> KinResult<()> {
-        self.captured_object = self.chain.nominal_object(nominal)?;
+        self.captured_object = self.predictor.chain.nominal_object(nominal)?;
         self.captured.clear();
-        self.captured.extend(self.chain.parents(nominal));
+        self.captured.extend(self.predictor.chain.parents(nominal));
         self.captured_torques.clear();
         self.captured_torques
-            .extend_from_slice(&torques[..self.joint_twists.len()]);
+            .extend_from_slice(&torques[..self.predictor.joint_twists.len()]);
         Ok(())
     }
 }

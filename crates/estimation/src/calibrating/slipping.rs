@@ -212,15 +212,16 @@ impl Calibrator<'_> {
         let folded = self.state.slip;
         let a_inv = adjoint(&folded.inverse());
         let a_inv_t = a_inv.transpose();
-        for keyframe in &mut self.keyframes[..self.slip_from] {
+        let before = self.keyframes.slip_from;
+        for keyframe in &mut self.keyframes.closed[..before] {
             let m = &mut keyframe.measurement;
             m.reference = folded * m.reference;
             m.info = a_inv_t * m.info * a_inv;
             m.rhs = a_inv_t * m.rhs;
         }
-        self.slip_from = self.keyframes.len();
-        let b = self.chain.bodies;
-        let t = self.chain.tip_placement * self.chain.iso_e_o;
+        self.keyframes.slip_from = self.keyframes.len();
+        let b = self.predictor.chain.bodies;
+        let t = self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o;
         // C = T⁻¹ E_b⁻¹ Y⁻¹ N, so d C needs E_b' = E_b T d⁻¹ T⁻¹.
         let step = t * d.inverse() * t.inverse();
         self.state.errors[b] *= step;

@@ -6,7 +6,7 @@ use std::ops::Range;
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6};
 use scanservo_icp::Registration;
 
-use super::keyframe::{ClosedKeyframe, Keyframe, capped};
+use super::keyframe::{Keyframe, capped};
 use super::lock::Mode;
 use super::normal_equations::add_normal_equations;
 use super::registrar::{Calibrator, Placements};
@@ -27,7 +27,7 @@ impl Calibrator<'_> {
         // Joins the open keyframe if it shows the same patch and the model moves it there
         // by little (H' = H C(q)⁻¹ C(q_ref)): a transport the model would get wrong by more
         // than a fraction of the bias floor would feed the estimate back into its data.
-        let transport = self.open.map(|k| {
+        let transport = self.keyframes.open.map(|k| {
             let c_ref = self.predict_placements(&k.nominal_object, false, Placements::Open);
             (k, predicted.inverse() * c_ref)
         });
@@ -37,15 +37,15 @@ impl Calibrator<'_> {
                 && dv < p.max_transport
                 && dw * p.correlation_length < p.max_transport
         });
-        if let (Some((_, moved)), Some(open)) = (joins, self.open.as_mut()) {
+        if let (Some((_, moved)), Some(open)) = (joins, self.keyframes.open.as_mut()) {
             let d = log_small(&(reg.transform * moved * open.reference.inverse()));
             open.info_sum += info;
             open.weighted_sum += info * d;
         } else {
             self.close_keyframe();
-            self.open = Some(Keyframe::new(reg, nominal_object, info));
-            self.open_placements.clone_from(&self.captured);
-            self.open_torques.clone_from(&self.captured_torques);
+            let keyframe = Keyframe::new(reg, nominal_object, info);
+            self.keyframes
+                .open_at(keyframe, &self.captured, &self.captured_torques);
         }
         let iterations = if matches!(self.mode, Mode::Tracking(_)) {
             p.update_iterations
@@ -72,8 +72,8 @@ impl Calibrator<'_> {
         let info = information_at_origin(reg, reg.rms.max(self.params.min_sigma));
         let (_, w) = capped(&info, &covariance_at_origin(&self.bias, &reg.centroid));
         // X = L⁻¹ Jᵀ with Λ = L Lᵀ (the factor `work` holds after a solve): S = Xᵀ X.
-        self.gate.tr_copy_from(&self.jac);
-        if self.open.is_none() || !self.work.solve_lower_triangular_mut(&mut self.gate) {
+        self.gate.tr_copy_from(&self.predictor.jac);
+        if self.keyframes.open.is_none() || !self.work.solve_lower_triangular_mut(&mut self.gate) {
             return 0.0;
         }
         let s = Matrix6::from_fn(|i, j| self.gate.column(i).dot(&self.gate.column(j)));
@@ -89,15 +89,9 @@ impl Calibrator<'_> {
     /// Moves the open keyframe to the closed ones and relinearises them all at the current
     /// estimate.
     pub(super) fn close_keyframe(&mut self) {
-        let Some(open) = self.open.take() else {
+        if !self.keyframes.close(&self.bias) {
             return;
-        };
-        self.keyframes.push(ClosedKeyframe {
-            nominal_object: open.nominal_object,
-            measurement: open.measurement(&self.bias),
-        });
-        self.placements.extend_from_slice(&self.open_placements);
-        self.torques.extend_from_slice(&self.open_torques);
+        }
         if !self.relinearise_if_moved() {
             self.linearise(self.keyframes.len() - 1);
         }
@@ -133,13 +127,13 @@ impl Calibrator<'_> {
     /// equations kept at θ_lin (`shift` = θ ⊖ θ_lin): its gradient there is
     /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
     pub(super) fn linearise(&mut self, k: usize) {
-        let m = self.keyframes[k].measurement;
+        let m = self.keyframes.closed[k].measurement;
         let (c, tail) = self.keyframe_prediction(k);
         let r = log_small(&(m.reference * c.inverse()));
-        let moved = &self.jac * &self.shift;
+        let moved = &self.predictor.jac * &self.shift;
         add_normal_equations(
-            &self.jac,
-            self.chain.bodies + 1,
+            &self.predictor.jac,
+            self.predictor.chain.bodies + 1,
             tail,
             &m.info,
             &(m.info * (r + moved) + m.rhs),
@@ -152,7 +146,7 @@ impl Calibrator<'_> {
     /// Gauss-Newton on the prior, the closed keyframes (linearised at `linearised_at`) and
     /// the open keyframe (exactly, at each iterate): `iterations` passes at most.
     pub(super) fn solve(&mut self, iterations: usize) -> Result<()> {
-        let Some(open) = self.open else {
+        let Some(open) = self.keyframes.open else {
             return Ok(());
         };
         let m = open.measurement(&self.bias);
@@ -171,9 +165,9 @@ impl Calibrator<'_> {
             let r = log_small(&(m.reference * c.inverse()));
             let c0 = 6 * self.state.errors.len();
             add_normal_equations(
-                &self.jac,
-                self.chain.bodies + 1,
-                c0..c0 + self.joint_twists.len(),
+                &self.predictor.jac,
+                self.predictor.chain.bodies + 1,
+                c0..c0 + self.predictor.joint_twists.len(),
                 &m.info,
                 &(m.info * r + m.rhs),
                 &mut self.weighted_jac,
@@ -198,13 +192,13 @@ impl Calibrator<'_> {
     /// The correction closed keyframe `k` predicts, its Jacobian in `jac`, and the columns
     /// after the twists' that it has: through the last slip if it came before it.
     pub(super) fn keyframe_prediction(&mut self, k: usize) -> (Isometry3<f64>, Range<usize>) {
-        let object = self.keyframes[k].nominal_object;
+        let object = self.keyframes.closed[k].nominal_object;
         let c = self.predict_placements(&object, true, Placements::Closed(k));
         let c0 = 6 * self.state.errors.len();
-        if k < self.slip_from {
+        if k < self.keyframes.slip_from {
             (self.before_slip(&c), c0..self.rhs.len())
         } else {
-            (c, c0..c0 + self.joint_twists.len())
+            (c, c0..c0 + self.predictor.joint_twists.len())
         }
     }
 
@@ -215,11 +209,12 @@ impl Calibrator<'_> {
         let d_inv = self.state.slip.inverse();
         let a = adjoint(&d_inv);
         let (c0, s0) = (6 * self.state.errors.len(), self.state.slip_row());
-        for col in (0..6 * (self.chain.bodies + 1)).chain(c0..s0) {
-            let turned = a * self.jac.column(col);
-            self.jac.column_mut(col).copy_from(&turned);
+        for col in (0..6 * (self.predictor.chain.bodies + 1)).chain(c0..s0) {
+            let turned = a * self.predictor.jac.column(col);
+            self.predictor.jac.column_mut(col).copy_from(&turned);
         }
-        self.jac
+        self.predictor
+            .jac
             .fixed_view_mut::<6, 6>(0, s0)
             .copy_from(&-Matrix6::identity());
         d_inv * c
@@ -232,40 +227,13 @@ impl Calibrator<'_> {
         jacobian: bool,
         which: Placements,
     ) -> Isometry3<f64> {
-        // Taken out for the call (no allocation), put back after.
-        let (bodies, compliances) = (self.chain.bodies, self.joint_twists.len());
-        let (store, torques, range, torque_range) = match which {
-            Placements::Open => (
-                std::mem::take(&mut self.open_placements),
-                std::mem::take(&mut self.open_torques),
-                0..bodies,
-                0..compliances,
-            ),
-            Placements::Captured => (
-                std::mem::take(&mut self.captured),
-                std::mem::take(&mut self.captured_torques),
-                0..bodies,
-                0..compliances,
-            ),
-            Placements::Closed(k) => (
-                std::mem::take(&mut self.placements),
-                std::mem::take(&mut self.torques),
-                k * bodies..(k + 1) * bodies,
-                k * compliances..(k + 1) * compliances,
-            ),
+        let (parents, torques) = match which {
+            Placements::Open => self.keyframes.open_configuration(),
+            Placements::Closed(k) => self.keyframes.closed_configuration(k),
+            Placements::Captured => (&self.captured[..], &self.captured_torques[..]),
         };
-        let c = self.predict_chain(
-            store[range].iter().copied(),
-            &torques[torque_range],
-            nominal_object,
-            jacobian,
-        );
-        match which {
-            Placements::Open => (self.open_placements, self.open_torques) = (store, torques),
-            Placements::Captured => (self.captured, self.captured_torques) = (store, torques),
-            Placements::Closed(_) => (self.placements, self.torques) = (store, torques),
-        }
-        c
+        self.predictor
+            .predict(&self.state, parents, torques, nominal_object, jacobian)
     }
 
     /// How far a change `d` of the state (in its chart) moves the arm: its largest entry

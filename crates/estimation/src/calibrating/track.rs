@@ -164,11 +164,7 @@ impl Calibrator<'_> {
         if confirmed {
             return;
         }
-        self.open = None;
         self.keyframes.truncate(lock.keyframes);
-        self.placements.truncate(lock.keyframes * self.chain.bodies);
-        self.torques
-            .truncate(lock.keyframes * self.joint_twists.len());
         self.state.copy_from(&self.state_at_lock);
         self.locked_at = lock.locked_at;
         self.covariance = None;

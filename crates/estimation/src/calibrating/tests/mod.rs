@@ -90,15 +90,16 @@ fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
         est.capture(&fk, &torques).unwrap();
         let object = est.captured_object;
         let c = est.predict_placements(&object, false, Placements::Captured);
-        est.keyframes.push(ClosedKeyframe {
+        let keyframe = ClosedKeyframe {
             nominal_object: object,
             measurement: Measurement {
                 reference: c,
                 info: Matrix6::identity(),
                 rhs: Vector6::zeros(),
             },
-        });
-        est.placements.extend_from_slice(&est.captured);
+        };
+        let captured = est.captured.clone();
+        est.keyframes.push_closed(keyframe, &captured, &[]);
         c
     };
     let far = |a: &Isometry3<f64>, b: &Isometry3<f64>| log_small(&(a * b.inverse())).norm();
@@ -121,7 +122,7 @@ fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
         est.slipped(d, &info);
         let after = est.predict_placements(&object, false, Placements::Captured);
         assert!(far(&after, &(d * before)) < 1e-12, "slip {n}");
-        assert_eq!(est.slip_from, n + 1);
+        assert_eq!(est.keyframes.slip_from, n + 1);
         assert_eq!(est.prior.slip, *d);
         let s0 = est.state.slip_row();
         let block = est.prior_info.fixed_view::<6, 6>(s0, s0).into_owned();
@@ -129,7 +130,7 @@ fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
         // Every keyframe before it predicts what it measured.
         for k in 0..est.keyframes.len() {
             let (c, tail) = est.keyframe_prediction(k);
-            let m = est.keyframes[k].measurement;
+            let m = est.keyframes.closed[k].measurement;
             assert!(far(&m.reference, &c) < 1e-12, "slip {n}, keyframe {k}");
             assert_eq!(tail.end, s0 + 6);
         }
@@ -138,9 +139,9 @@ fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
         }
     }
     // The first keyframe now holds the first slip (H' = d₁ H); the second sees d₂.
-    let first = est.keyframes[0].measurement.reference;
+    let first = est.keyframes.closed[0].measurement.reference;
     assert!(far(&first, &(slips[0] * c_first)) < 1e-12);
-    assert!(far(&est.keyframes[1].measurement.reference, &c_second) < 1e-12);
+    assert!(far(&est.keyframes.closed[1].measurement.reference, &c_second) < 1e-12);
 }
 
 /// The Jacobian of the correction with respect to the error twists, the joints'
@@ -190,7 +191,7 @@ fn jacobian_matches_finite_differences() {
     let saved = est.state.clone();
     for before in [false, true] {
         let c0 = predict(&mut est, true, before);
-        let jac = est.jac.clone();
+        let jac = est.predictor.jac.clone();
         assert_eq!(jac.ncols(), s0 + 6);
         // A step of `sign h` along the chart's entry `k` (a right twist of an error or
         // of the slip, `ArmState::step`).
