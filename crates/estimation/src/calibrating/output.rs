@@ -104,20 +104,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         // Before the first lock-on nothing is known: no correction. With a lock-on blend,
         // a lock that was forgotten leaves its last correction held until the next.
         if self.locked_at.is_none() {
-            let held = if self.params.lock_on_time_constant > 0.0 {
-                self.last_output
-            } else {
-                Isometry3::identity()
-            };
-            return Estimate {
-                correction: FilteredPose {
-                    pose: held,
-                    velocity: Vector3::zeros(),
-                    angular_velocity: Vector3::zeros(),
-                },
-                covariance: None,
-                residual: None,
-            };
+            return self.held();
         }
         let p = &self.params;
         let torques = self.torques.feed(
@@ -142,28 +129,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             // correction given so far is blended in, not handed to the controller at once.
             self.lock_step = (time, log_small(&(self.last_output * model.inverse())));
         }
-        if let Some((t0, m0)) = self.last
-            && time > t0
-        {
-            let dt = time - t0;
-            if self.updated {
-                // θ̂ changed: the output continues from where the old model would be now
-                // (its last pose moved by its rates), the step is blended in.
-                let (v, w) = self.rates;
-                let old_here = Isometry3::from_parts(
-                    (m0.translation.vector + v * dt).into(),
-                    UnitQuaternion::from_scaled_axis(w * dt) * m0.rotation,
-                );
-                self.offset = log_small(&(exp_small(&self.offset) * old_here * model.inverse()));
-            } else {
-                // Rates of C(q(t); θ̂) at fixed θ̂.
-                let velocity = (model.translation.vector - m0.translation.vector) / dt;
-                let angular = (model.rotation * m0.rotation.inverse()).scaled_axis() / dt;
-                self.rates = (velocity, angular);
-            }
-            let tau = self.params.output_time_constant;
-            self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
-        }
+        self.advance(time, &model);
         let (lock_time, lock_step) = self.lock_step;
         let (left, left_rate) = blend.left(time - lock_time);
         let pose = exp_small(&(lock_step * left)) * exp_small(&self.offset) * model;
@@ -192,6 +158,54 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
                 None
             },
         }
+    }
+}
+
+impl CalibratedOutput<'_> {
+    /// The correction before the first lock-on: none; with a lock-on blend, the last one
+    /// held (a lock that was forgotten leaves it until the next).
+    fn held(&self) -> Estimate {
+        let held = if self.params.lock_on_time_constant > 0.0 {
+            self.last_output
+        } else {
+            Isometry3::identity()
+        };
+        Estimate {
+            correction: FilteredPose {
+                pose: held,
+                velocity: Vector3::zeros(),
+                angular_velocity: Vector3::zeros(),
+            },
+            covariance: None,
+            residual: None,
+        }
+    }
+
+    /// The model's prediction `model` at `time` after the last one: where θ̂ changed, the
+    /// step joins the offset still to blend in; else the rates of C(q(t); θ̂) are updated.
+    /// The offset decays by `output_time_constant`.
+    fn advance(&mut self, time: f64, model: &Isometry3<f64>) {
+        let Some((t0, m0)) = self.last.filter(|(t0, _)| time > *t0) else {
+            return;
+        };
+        let dt = time - t0;
+        if self.updated {
+            // θ̂ changed: the output continues from where the old model would be now
+            // (its last pose moved by its rates), the step is blended in.
+            let (v, w) = self.rates;
+            let old_here = Isometry3::from_parts(
+                (m0.translation.vector + v * dt).into(),
+                UnitQuaternion::from_scaled_axis(w * dt) * m0.rotation,
+            );
+            self.offset = log_small(&(exp_small(&self.offset) * old_here * model.inverse()));
+        } else {
+            // Rates of C(q(t); θ̂) at fixed θ̂.
+            let velocity = (model.translation.vector - m0.translation.vector) / dt;
+            let angular = (model.rotation * m0.rotation.inverse()).scaled_axis() / dt;
+            self.rates = (velocity, angular);
+        }
+        let tau = self.params.output_time_constant;
+        self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
     }
 }
 

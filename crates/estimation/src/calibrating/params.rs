@@ -162,59 +162,35 @@ impl Default for CalibrationParams {
 impl CalibrationParams {
     /// Checks every field; the error names the key.
     pub fn validate(&self) -> Result<()> {
+        let bad = |key: &str, v: String, why: &str| {
+            Err(EstimationError::Config(format!(
+                "`estimator.calibration.{key}` = {v}: {why}"
+            )))
+        };
         let positive = [
+            ("prior_translation", self.prior_translation),
+            ("prior_rotation", self.prior_rotation),
+            ("prior_object_translation", self.prior_object_translation),
+            ("prior_object_rotation", self.prior_object_rotation),
+            ("min_sigma", self.min_sigma),
+            ("bias_sigma_translation", self.bias_sigma_translation),
+            ("bias_sigma_rotation", self.bias_sigma_rotation),
+            ("correlation_length", self.correlation_length),
+            ("lock_rms", self.lock_rms),
+            ("track_rms_ratio", self.track_rms_ratio),
+            ("gate_chi2", self.gate_chi2),
+            ("max_transport", self.max_transport),
+            ("relinearise_after", self.relinearise_after),
             (
-                "estimator.calibration.prior_translation",
-                self.prior_translation,
-            ),
-            ("estimator.calibration.prior_rotation", self.prior_rotation),
-            (
-                "estimator.calibration.prior_object_translation",
-                self.prior_object_translation,
-            ),
-            (
-                "estimator.calibration.prior_object_rotation",
-                self.prior_object_rotation,
-            ),
-            ("estimator.calibration.min_sigma", self.min_sigma),
-            (
-                "estimator.calibration.bias_sigma_translation",
-                self.bias_sigma_translation,
-            ),
-            (
-                "estimator.calibration.bias_sigma_rotation",
-                self.bias_sigma_rotation,
-            ),
-            (
-                "estimator.calibration.correlation_length",
-                self.correlation_length,
-            ),
-            ("estimator.calibration.lock_rms", self.lock_rms),
-            (
-                "estimator.calibration.track_rms_ratio",
-                self.track_rms_ratio,
-            ),
-            ("estimator.calibration.gate_chi2", self.gate_chi2),
-            ("estimator.calibration.max_transport", self.max_transport),
-            (
-                "estimator.calibration.relinearise_after",
-                self.relinearise_after,
-            ),
-            (
-                "estimator.calibration.acquisition_max_translation",
+                "acquisition_max_translation",
                 self.acquisition_max_translation,
             ),
-            (
-                "estimator.calibration.acquisition_max_rotation",
-                self.acquisition_max_rotation,
-            ),
+            ("acquisition_max_rotation", self.acquisition_max_rotation),
         ];
         if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return Err(EstimationError::Config(format!(
-                "`{key}` = {v}: must be positive and finite"
-            )));
+            return bad(key, v.to_string(), "must be positive and finite");
         }
-        for (key, tau) in [
+        let non_negative = [
             ("output_time_constant", self.output_time_constant),
             ("lock_on_time_constant", self.lock_on_time_constant),
             ("model_time_constant", self.model_time_constant),
@@ -223,32 +199,20 @@ impl CalibrationParams {
             ("compliance_time_constant", self.compliance_time_constant),
             ("acquisition_prior", self.acquisition_prior),
             ("acquisition_damping", self.acquisition_damping),
-        ] {
-            if !(tau.is_finite() && tau >= 0.0) {
-                return Err(EstimationError::Config(format!(
-                    "`estimator.calibration.{key}` = {tau}: must be finite and at least 0"
-                )));
-            }
+        ];
+        if let Some((key, v)) = non_negative
+            .iter()
+            .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        {
+            return bad(key, v.to_string(), "must be finite and at least 0");
         }
-        for (key, v) in [
-            (
-                "estimator.calibration.acquisition_iterations",
-                self.acquisition_iterations,
-            ),
-            (
-                "estimator.calibration.update_iterations",
-                self.update_iterations,
-            ),
-            (
-                "estimator.calibration.lose_lock_after",
-                self.lose_lock_after,
-            ),
-        ] {
-            if v == 0 {
-                return Err(EstimationError::Config(format!(
-                    "`{key}`: must be at least 1"
-                )));
-            }
+        let counts = [
+            ("acquisition_iterations", self.acquisition_iterations),
+            ("update_iterations", self.update_iterations),
+            ("lose_lock_after", self.lose_lock_after),
+        ];
+        if let Some((key, v)) = counts.iter().find(|(_, v)| *v == 0) {
+            return bad(key, v.to_string(), "must be at least 1");
         }
         Ok(())
     }

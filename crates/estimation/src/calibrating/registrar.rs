@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3, Vector6};
 use scanservo_icp::{IcpParams, Target, Workspace};
-use scanservo_kinematics::{Kinematics, Result as KinResult, to_isometry};
+use scanservo_kinematics::{Kinematics, Model, Result as KinResult, to_isometry};
 
 use super::chain::ObjectChain;
 use super::keyframe::KeyframeStore;
@@ -113,29 +113,7 @@ impl<'s> Calibrator<'s> {
         // The slip's twist last.
         let dim = 6 * twists + compliances + 6;
         let bodies = frame.body.map_or(0, |b| b + 1);
-        let (prior, prior_info) = match start {
-            Some(c) => (
-                ArmState::new(
-                    c.twists.iter().map(transform_of).collect(),
-                    c.compliance.clone(),
-                ),
-                c.information_matrix(),
-            ),
-            None => (
-                ArmState::new(vec![Isometry3::identity(); twists], vec![0.0; compliances]),
-                default_prior(&p, model, bodies, compliances),
-            ),
-        };
-        let mut prior_info = prior_info.resize(dim, dim, 0.0);
-        prior_info
-            .fixed_view_mut::<6, 6>(dim - 6, dim - 6)
-            .copy_from(&slip_prior_info());
-        let (br, bt) = (
-            p.bias_sigma_rotation.powi(2),
-            p.bias_sigma_translation.powi(2),
-        );
-        // A keyframe per correlation length of the course: reserved for a long course.
-        let reserve = 4096;
+        let (prior, prior_info) = prior(start, &p, model, bodies, compliances);
         Self {
             target: cell.target,
             icp,
@@ -143,18 +121,7 @@ impl<'s> Calibrator<'s> {
                 max_iterations: RECONVERGE_ITERATIONS.max(icp.max_iterations),
                 ..icp
             },
-            acquire: IcpParams {
-                max_iterations: p.acquisition_iterations,
-                max_translation: p.acquisition_max_translation,
-                max_rotation: p.acquisition_max_rotation,
-                // Far from the answer the correspondences are wrong and a weakly constrained
-                // rotation can run off in one step: a prior toward the last attempt keeps
-                // each step modest, the resting arm's next profiles continue from there.
-                prior: p.acquisition_prior,
-                damping: p.acquisition_damping,
-                variant: icp.variant.with_closest_points(),
-                ..icp
-            },
+            acquire: acquisition_icp(&icp, &p),
             params: p,
             predictor: Predictor {
                 chain: ObjectChain {
@@ -174,26 +141,14 @@ impl<'s> Calibrator<'s> {
             prior,
             info: prior_info.clone(),
             prior_info,
-            torque_limits: model
-                .joints()
-                .iter()
-                .take(compliances)
-                // A URDF without one: a large arm's.
-                .map(|j| {
-                    if j.effort_limit.is_finite() {
-                        j.effort_limit
-                    } else {
-                        1e3
-                    }
-                })
-                .collect(),
-            keyframes: KeyframeStore::with_capacity(bodies, compliances, reserve),
+            torque_limits: torque_limits(model, compliances),
+            keyframes: KeyframeStore::with_capacity(bodies, compliances, KEYFRAMES_RESERVED),
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
             captured_torques: Vec::with_capacity(compliances),
             lin_matrix: DMatrix::zeros(dim, dim),
             lin_rhs: DVector::zeros(dim),
-            bias: Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt)),
+            bias: bias_floor(&p),
             work: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
             shift: DVector::zeros(dim),
@@ -252,6 +207,83 @@ impl<'s> Calibrator<'s> {
                 .collect(),
         }
     }
+}
+
+/// The closed keyframes the store has room for from the start: one per correlation length
+/// of the course (1 mm by default), so a course of 4 m closes them without reallocating.
+const KEYFRAMES_RESERVED: usize = 4096;
+
+/// The ICP of the acquisition, from the tracking's `icp`: many iterations and wide gates
+/// (a real arm may be 25 mm and 3° off), closest points.
+fn acquisition_icp(icp: &IcpParams, p: &CalibrationParams) -> IcpParams {
+    IcpParams {
+        max_iterations: p.acquisition_iterations,
+        max_translation: p.acquisition_max_translation,
+        max_rotation: p.acquisition_max_rotation,
+        // Far from the answer the correspondences are wrong and a weakly constrained
+        // rotation can run off in one step: a prior toward the last attempt keeps each
+        // step modest, the resting arm's next profiles continue from there.
+        prior: p.acquisition_prior,
+        damping: p.acquisition_damping,
+        variant: icp.variant.with_closest_points(),
+        ..*icp
+    }
+}
+
+/// The prior's state and information: a calibration's to start from, or the default
+/// prior ([`default_prior`]); the slip's twist last, with a holder's plausible slip.
+fn prior(
+    start: Option<&Calibration>,
+    p: &CalibrationParams,
+    model: &Model,
+    bodies: usize,
+    compliances: usize,
+) -> (ArmState, DMatrix<f64>) {
+    let twists = model.nq() + 1;
+    let dim = 6 * twists + compliances + 6;
+    let (state, info) = match start {
+        Some(c) => (
+            ArmState::new(
+                c.twists.iter().map(transform_of).collect(),
+                c.compliance.clone(),
+            ),
+            c.information_matrix(),
+        ),
+        None => (
+            ArmState::new(vec![Isometry3::identity(); twists], vec![0.0; compliances]),
+            default_prior(p, model, bodies, compliances),
+        ),
+    };
+    let mut info = info.resize(dim, dim, 0.0);
+    info.fixed_view_mut::<6, 6>(dim - 6, dim - 6)
+        .copy_from(&slip_prior_info());
+    (state, info)
+}
+
+/// The bias floor of the settings `p`: a covariance about a patch's centroid.
+fn bias_floor(p: &CalibrationParams) -> Matrix6<f64> {
+    let (br, bt) = (
+        p.bias_sigma_rotation.powi(2),
+        p.bias_sigma_translation.powi(2),
+    );
+    Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt))
+}
+
+/// The effort limits of the first `count` joints of `model`; a URDF without one gets a
+/// large arm's (1000 N m), which bounds a compliance's step ([`Calibrator::reach`]).
+fn torque_limits(model: &Model, count: usize) -> Vec<f64> {
+    model
+        .joints()
+        .iter()
+        .take(count)
+        .map(|j| {
+            if j.effort_limit.is_finite() {
+                j.effort_limit
+            } else {
+                1e3
+            }
+        })
+        .collect()
 }
 
 /// Whose body placements: the open keyframe's, a closed one's, the last capture's.
