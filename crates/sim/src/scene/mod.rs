@@ -1,0 +1,130 @@
+//! The scene a run is built from: the models (nominal and real), the workpiece and its ICP
+//! target, the course on its surface, the poses of base, tool and sensor, the initial
+//! configuration.
+
+use std::sync::Arc;
+
+use nalgebra::Isometry3;
+use scanservo_control::{Path, Setup};
+use scanservo_estimation::calibrating::identified_compliances;
+use scanservo_estimation::{CalibratingEstimator, Calibration, Cell, FilteringEstimator};
+use scanservo_icp::Target;
+use scanservo_kinematics::Model;
+use scanservo_scanner::Mesh;
+
+use crate::error::Result;
+use crate::scenario::Scenario;
+
+mod course;
+mod robot;
+mod start;
+mod workpiece;
+
+pub(crate) use robot::SUPPORTED_JOINTS;
+pub use workpiece::Workpieces;
+
+/// Everything built once for a run.
+pub struct Scene {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Controller model (nominal).
+    pub nominal: Model,
+    /// Plant model (real: model error applied when enabled).
+    pub real: Model,
+    /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
+    pub mesh: Arc<Mesh>,
+    /// ICP target of the workpiece (shared by the scenes of a [`Workpieces`] cache).
+    pub target: Arc<Target>,
+    /// The path on the workpiece.
+    pub path: Path,
+    /// Poses of base, tool and sensor in W.
+    pub setup: Setup,
+    /// Pose of S in W.
+    pub iso_w_s: Isometry3<f64>,
+    /// The initial joint configuration (IK onto the path start).
+    pub q0: Vec<f64>,
+    /// The calibration the calibrating estimator starts from (`[estimator] start_from`).
+    pub calibration: Option<Calibration>,
+}
+
+impl Scene {
+    /// Builds models, workpiece, path and the initial configuration.
+    pub fn new(scenario: &Scenario) -> Result<Self> {
+        Self::with_workpieces(scenario, &Workpieces::new())
+    }
+
+    /// As [`Scene::new`], the workpiece taken from (or added to) `workpieces`.
+    pub fn with_workpieces(scenario: &Scenario, workpieces: &Workpieces) -> Result<Self> {
+        scenario.validate()?;
+        let nominal = robot::load(scenario)?;
+        let nq = nominal.nq();
+        let calibration = match scenario.estimator.start_from.as_str() {
+            "" => None,
+            path => {
+                let c = Calibration::load(path)?;
+                let p = &scenario.estimator.calibration;
+                c.check(nq + 1, identified_compliances(p, &nominal, nominal.tip()))?;
+                Some(c)
+            }
+        };
+        let iso_w_b = scenario.poses.base.isometry("poses.base")?;
+        let iso_w_t = scenario.poses.tool.isometry("poses.tool")?;
+        let iso_w_s = scenario.poses.sensor.isometry("poses.sensor")?;
+        let (mesh, target) = workpieces.get(&scenario.workpiece)?;
+        let (nominal, real) = robot::models(scenario, nominal, &iso_w_b, &mesh)?;
+        // The course: closest points on the mesh, normals interpolated from the vertices.
+        let path = course::course(scenario, &mesh)?;
+        let setup = Setup {
+            iso_w_b,
+            iso_w_t,
+            iso_e_o: Isometry3::identity(),
+            flange: nominal.tip(),
+        };
+        let q0 = start::initial_configuration(&nominal, &path, &setup)?;
+        Ok(Self {
+            scenario: scenario.clone(),
+            nominal,
+            real,
+            mesh,
+            target,
+            path,
+            setup,
+            iso_w_s,
+            q0,
+            calibration,
+        })
+    }
+}
+
+impl Scene {
+    /// What the scene's cell gives an estimator: the nominal model, the workpiece on the
+    /// flange, its ICP target, the scanner's beams.
+    pub fn cell(&self) -> Cell<'_> {
+        Cell {
+            nominal: &self.nominal,
+            flange: self.setup.flange,
+            iso_e_o: self.setup.iso_e_o,
+            target: &self.target,
+            profile_points: self.scenario.scanner.beams,
+        }
+    }
+
+    /// The thesis's estimator with the scenario's `icp` and `filter` settings.
+    pub fn filtering_estimator(&self) -> FilteringEstimator<'_> {
+        let s = &self.scenario;
+        FilteringEstimator::new(&self.target, s.icp, s.filter, s.scanner.beams)
+    }
+
+    /// The calibrating estimator with the scenario's `icp` and `estimator` settings, from
+    /// the calibration of `[estimator] start_from` if it names one.
+    pub fn calibrating_estimator(&self) -> Result<CalibratingEstimator<'_>> {
+        let s = &self.scenario;
+        let start = self.calibration.as_ref();
+        Ok(CalibratingEstimator::new(
+            &self.cell(),
+            s.icp,
+            s.estimator.calibration,
+            start,
+        )?)
+    }
+}
