@@ -11,7 +11,7 @@ use crate::scenario::Scenario;
 /// The course of `scenario` on `mesh`: closest points on the mesh, normals interpolated
 /// from the vertices.
 pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Path> {
-    let vn = vertex_normals(&mesh);
+    let vn = vertex_normals(mesh);
     let project = |p: &Point3<f64>| {
         let (q, t) = mesh.closest_point(p);
         let q = q.coords;
