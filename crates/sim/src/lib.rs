@@ -4,6 +4,7 @@
 //! ([`estimator_study`]).
 #![warn(missing_docs)]
 
+mod closed_loop;
 mod elastic;
 mod error;
 mod estimator_study;
