@@ -242,7 +242,7 @@ fn measure(
     );
     let errors = metrics.update(p.t, &frames, p.desired);
     let record_every = s.run.record_every;
-    if p.k % record_every == 0 {
+    if p.k.is_multiple_of(record_every) {
         p.sensed.body_poses(bodies);
         recorder.sample(&Sample {
             time: p.t,
