@@ -240,6 +240,58 @@ impl LoopConfig {
     }
 }
 
+impl LoopConfig {
+    /// Checks the loop's settings; the error names the key.
+    fn validate(&self) -> Result<()> {
+        let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
+        let r = self;
+        if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
+            return bad("loop.controller_dt", "must lie in (0, 0.01] s");
+        }
+        if r.scan_period.is_nan() || r.scan_period < r.controller_dt {
+            return bad("loop.scan_period", "must be at least one controller period");
+        }
+        if r.plant_substeps == 0 || r.record_every == 0 {
+            return bad(
+                "loop.plant_substeps / loop.record_every",
+                "must be at least 1",
+            );
+        }
+        if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
+            return bad(
+                "loop.settle_time / loop.icp_latency",
+                "must be non-negative",
+            );
+        }
+        if !(r.icp_compute_scale.is_finite() && r.icp_compute_scale > 0.0) {
+            return bad("loop.icp_compute_scale", "must be positive and finite");
+        }
+        if r.icp_compute_scale != 1.0 && !r.icp_latency_measured {
+            return bad(
+                "loop.icp_compute_scale",
+                "needs `loop.icp_latency_measured = true` (it scales the measured compute time)",
+            );
+        }
+        if r.icp_one_at_a_time && !r.icp_latency_measured {
+            return bad(
+                "loop.icp_one_at_a_time",
+                "needs `loop.icp_latency_measured = true` (with a fixed latency alone a \
+                 registration takes no time, so the registrar is never busy)",
+            );
+        }
+        if r.icp_latency >= MAX_IN_FLIGHT as f64 * r.scan_period {
+            return bad(
+                "loop.icp_latency",
+                &format!(
+                    "must be shorter than {MAX_IN_FLIGHT} x loop.scan_period (registrations in \
+                     flight at once)"
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
 impl Default for LoopConfig {
     fn default() -> Self {
         Self {
@@ -523,50 +575,8 @@ impl Scenario {
                 ),
             );
         }
+        self.run.validate()?;
         let r = &self.run;
-        if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
-            return bad("loop.controller_dt", "must lie in (0, 0.01] s");
-        }
-        if r.scan_period.is_nan() || r.scan_period < r.controller_dt {
-            return bad("loop.scan_period", "must be at least one controller period");
-        }
-        if r.plant_substeps == 0 || r.record_every == 0 {
-            return bad(
-                "loop.plant_substeps / loop.record_every",
-                "must be at least 1",
-            );
-        }
-        if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
-            return bad(
-                "loop.settle_time / loop.icp_latency",
-                "must be non-negative",
-            );
-        }
-        if !(r.icp_compute_scale.is_finite() && r.icp_compute_scale > 0.0) {
-            return bad("loop.icp_compute_scale", "must be positive and finite");
-        }
-        if r.icp_compute_scale != 1.0 && !r.icp_latency_measured {
-            return bad(
-                "loop.icp_compute_scale",
-                "needs `loop.icp_latency_measured = true` (it scales the measured compute time)",
-            );
-        }
-        if r.icp_one_at_a_time && !r.icp_latency_measured {
-            return bad(
-                "loop.icp_one_at_a_time",
-                "needs `loop.icp_latency_measured = true` (with a fixed latency alone a \
-                 registration takes no time, so the registrar is never busy)",
-            );
-        }
-        if r.icp_latency >= MAX_IN_FLIGHT as f64 * r.scan_period {
-            return bad(
-                "loop.icp_latency",
-                &format!(
-                    "must be shorter than {MAX_IN_FLIGHT} x loop.scan_period (registrations in \
-                     flight at once)"
-                ),
-            );
-        }
         if self.robot.workpiece_mass.is_nan() || self.robot.workpiece_mass <= 0.0 {
             return bad("robot.workpiece_mass", "must be positive");
         }
