@@ -302,84 +302,106 @@ impl Figure for Placement<'_> {
         } else {
             (1e-6, 1.0)
         };
-        let end = course.last().copied().unwrap_or(1.0) * 1e3;
-        let mut chart = ChartBuilder::on(&top)
+        observability_panel(&top, course, poses, (lo, hi))?;
+        error_panels(&bottom, poses, (lo, hi))?;
+        root.present()
+    }
+}
+
+/// The placement plot's top panel: each pose's observability along the `course` (m), on
+/// the log scale `lo..hi`.
+fn observability_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    course: &[f64],
+    poses: &[PlacedPose<'_>],
+    (lo, hi): (f64, f64),
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let end = course.last().copied().unwrap_or(1.0) * 1e3;
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            "smallest relative eigenvalue of each profile along the course",
+            (FONT, 15),
+        )
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..end.max(1e-9), (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("course (mm)")
+        .y_label_formatter(&|y| format!("{y:.0e}"))
+        .label_style((FONT, 12))
+        .axis_desc_style((FONT, 12))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    for (k, pose) in poses.iter().enumerate() {
+        let colour = pose_colour(k);
+        let points = course
+            .iter()
+            .zip(pose.observability)
+            .map(|(c, v)| (c * 1e3, v.max(lo)));
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
+            .label(pose.name)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+    }
+    draw_legend(&mut chart)
+}
+
+/// The placement plot's bottom panels: each pose's worst closed-loop error (mm, deg) over
+/// its worst observability (log scale `lo..hi`).
+fn error_panels<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    poses: &[PlacedPose<'_>],
+    (lo, hi): (f64, f64),
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let worst = |p: &PlacedPose| {
+        p.observability
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+    };
+    let panels = area.split_evenly((1, 2));
+    let units: [(&str, PoseError); 2] = [
+        ("mm", |p| p.max_total_error_mm),
+        ("deg", |p| p.max_total_error_deg),
+    ];
+    for (area, (unit, error)) in panels.iter().zip(units) {
+        let e_hi = poses
+            .iter()
+            .map(error)
+            .filter(|e| e.is_finite())
+            .fold(0.0, f64::max)
+            .max(1e-6)
+            * 1.2;
+        let mut chart = ChartBuilder::on(area)
             .caption(
-                "smallest relative eigenvalue of each profile along the course",
+                format!("closed loop: worst max total error ({unit})"),
                 (FONT, 15),
             )
             .margin(10)
             .x_label_area_size(36)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..end.max(1e-9), (lo..hi).log_scale())?;
+            .build_cartesian_2d((lo..hi).log_scale(), 0.0..e_hi)?;
         chart
             .configure_mesh()
-            .x_desc("course (mm)")
-            .y_label_formatter(&|y| format!("{y:.0e}"))
+            .x_desc("worst observability along the course")
+            .y_desc(unit)
+            .x_label_formatter(&|x| format!("{x:.0e}"))
             .label_style((FONT, 12))
             .axis_desc_style((FONT, 12))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
         for (k, pose) in poses.iter().enumerate() {
-            let colour = pose_colour(k);
-            let points = course
-                .iter()
-                .zip(pose.observability)
-                .map(|(c, v)| (c * 1e3, v.max(lo)));
-            chart
-                .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
-                .label(pose.name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
-        }
-        draw_legend(&mut chart)?;
-        let worst = |p: &PlacedPose| {
-            p.observability
-                .iter()
-                .copied()
-                .fold(f64::INFINITY, f64::min)
-        };
-        let panels = bottom.split_evenly((1, 2));
-        let units: [(&str, PoseError); 2] = [
-            ("mm", |p| p.max_total_error_mm),
-            ("deg", |p| p.max_total_error_deg),
-        ];
-        for (area, (unit, error)) in panels.iter().zip(units) {
-            let e_hi = poses
-                .iter()
-                .map(error)
-                .filter(|e| e.is_finite())
-                .fold(0.0, f64::max)
-                .max(1e-6)
-                * 1.2;
-            let mut chart = ChartBuilder::on(area)
-                .caption(
-                    format!("closed loop: worst max total error ({unit})"),
-                    (FONT, 15),
-                )
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(60)
-                .build_cartesian_2d((lo..hi).log_scale(), 0.0..e_hi)?;
-            chart
-                .configure_mesh()
-                .x_desc("worst observability along the course")
-                .y_desc(unit)
-                .x_label_formatter(&|x| format!("{x:.0e}"))
-                .label_style((FONT, 12))
-                .axis_desc_style((FONT, 12))
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()?;
-            for (k, pose) in poses.iter().enumerate() {
-                let at = (worst(pose).max(lo), error(pose));
-                if at.1.is_finite() {
-                    chart.draw_series([EmptyElement::at(at)
-                        + Circle::new((0, 0), 5, pose_colour(k).filled())
-                        + Text::new(pose.name.to_string(), (8, -16), (FONT, 12))])?;
-                }
+            let at = (worst(pose).max(lo), error(pose));
+            if at.1.is_finite() {
+                chart.draw_series([EmptyElement::at(at)
+                    + Circle::new((0, 0), 5, pose_colour(k).filled())
+                    + Text::new(pose.name.to_string(), (8, -16), (FONT, 12))])?;
             }
         }
-        root.present()
     }
+    Ok(())
 }
 
 /// Writes the placement study's plot: the observability along the `course` (m) of each of

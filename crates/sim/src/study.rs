@@ -139,55 +139,77 @@ pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
                 variant,
                 ..config.icp
             };
-            let (mut rt, mut rr, mut times, mut its, mut points) =
-                (Vec::new(), Vec::new(), 0.0, 0.0, 0.0);
-            let mut rejected = 0;
-            for (iso_s_o, p_s) in &scans {
-                let iso_o_s = iso_s_o.inverse();
-                let h = if offset { h_v } else { Isometry3::identity() };
-                let o_p_v: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * (h * p)).collect(); // (3.30), (3.31)
-                let start = Instant::now();
-                let mut reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws)
-                    .map_err(|e| setup(&e))?;
-                for _ in 1..config.timing_repeats {
-                    reg = register(&target, &o_p_v, &Isometry3::identity(), &params, &mut ws)
-                        .map_err(|e| setup(&e))?;
-                }
-                times += start.elapsed().as_secs_f64() / config.timing_repeats.max(1) as f64;
-                its += reg.iterations as f64;
-                points += p_s.len() as f64;
-                if !matches!(reg.status, Status::Converged | Status::MaxIterations) {
-                    rejected += 1;
-                    continue;
-                }
-                // (3.34): H_E maps O P_S onto O P̂_S.
-                let h_e = reg.transform * iso_o_s * h * *iso_s_o;
-                let o_p_s: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * p).collect();
-                let m = Point3::from(
-                    o_p_s.iter().map(|p| p.coords).sum::<Vector3<f64>>() / o_p_s.len() as f64,
-                );
-                rt.push(scanservo_icp::translation_metric(&h_e, &m)); // (3.33), (3.17)
-                rr.push(scanservo_icp::rotation_metric(&h_e).to_degrees()); // (3.18)
-            }
-            let n = scans.len() as f64;
-            let (mt, st) = mean_std(&rt);
-            let (mr, sr) = mean_std(&rr);
-            rows.push(IcpStudyRow {
-                variant: variant.short_name().into(),
-                offset,
-                mean_time_s: times / n,
-                mean_iterations: its / n,
-                mean_r_t_m: mt,
-                std_r_t_m: st,
-                mean_r_r_deg: mr,
-                std_r_r_deg: sr,
-                rejected,
-                runs: scans.len(),
-                mean_points: points / n,
-            });
+            let h = if offset { h_v } else { Isometry3::identity() };
+            let timing_repeats = config.timing_repeats;
+            rows.push(study_row(
+                &target,
+                &scans,
+                (offset, &h),
+                &params,
+                timing_repeats,
+                &mut ws,
+            )?);
         }
     }
     Ok(IcpStudy { rows, triangles })
+}
+
+/// One row of the study: every profile of `scans` (each with its pose in S) moved by the
+/// offset `h` (3.29; `offset` whether it is Table 3.5's) and registered with `params` from the identity, timed over
+/// `timing_repeats` runs.
+fn study_row(
+    target: &Target,
+    scans: &[(&Isometry3<f64>, Vec<Point3<f64>>)],
+    (offset, h): (bool, &Isometry3<f64>),
+    params: &IcpParams,
+    timing_repeats: usize,
+    ws: &mut Workspace,
+) -> crate::Result<IcpStudyRow> {
+    let setup = |e: &dyn std::fmt::Display| crate::SimError::Setup(e.to_string());
+    let variant = params.variant;
+    let (mut rt, mut rr, mut times, mut its, mut points) = (Vec::new(), Vec::new(), 0.0, 0.0, 0.0);
+    let mut rejected = 0;
+    for (iso_s_o, p_s) in scans {
+        let iso_o_s = iso_s_o.inverse();
+        let o_p_v: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * (*h * p)).collect(); // (3.30), (3.31)
+        let start = Instant::now();
+        let mut reg =
+            register(target, &o_p_v, &Isometry3::identity(), params, ws).map_err(|e| setup(&e))?;
+        for _ in 1..timing_repeats {
+            reg = register(target, &o_p_v, &Isometry3::identity(), params, ws)
+                .map_err(|e| setup(&e))?;
+        }
+        times += start.elapsed().as_secs_f64() / timing_repeats.max(1) as f64;
+        its += reg.iterations as f64;
+        points += p_s.len() as f64;
+        if !matches!(reg.status, Status::Converged | Status::MaxIterations) {
+            rejected += 1;
+            continue;
+        }
+        // (3.34): H_E maps O P_S onto O P̂_S.
+        let h_e = reg.transform * iso_o_s * h * **iso_s_o;
+        let o_p_s: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * p).collect();
+        let m =
+            Point3::from(o_p_s.iter().map(|p| p.coords).sum::<Vector3<f64>>() / o_p_s.len() as f64);
+        rt.push(scanservo_icp::translation_metric(&h_e, &m)); // (3.33), (3.17)
+        rr.push(scanservo_icp::rotation_metric(&h_e).to_degrees()); // (3.18)
+    }
+    let n = scans.len() as f64;
+    let (mt, st) = mean_std(&rt);
+    let (mr, sr) = mean_std(&rr);
+    Ok(IcpStudyRow {
+        variant: variant.short_name().into(),
+        offset,
+        mean_time_s: times / n,
+        mean_iterations: its / n,
+        mean_r_t_m: mt,
+        std_r_t_m: st,
+        mean_r_r_deg: mr,
+        std_r_r_deg: sr,
+        rejected,
+        runs: scans.len(),
+        mean_points: points / n,
+    })
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {

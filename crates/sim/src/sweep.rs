@@ -97,6 +97,31 @@ fn spec_err(key: &str, why: impl std::fmt::Display) -> SimError {
     SimError::Config(format!("sweep spec: `{key}`: {why}"))
 }
 
+/// The `[[cases]]` of a spec with their names, each named once.
+fn named_cases(cases_in: &[toml::Table]) -> Result<Vec<(String, toml::Table)>> {
+    let mut cases: Vec<(String, toml::Table)> = Vec::new();
+    for (i, case) in cases_in.iter().enumerate() {
+        let mut keys = case.clone();
+        let name = match keys.remove("name") {
+            Some(toml::Value::String(n)) if !n.is_empty() => n,
+            _ => {
+                return Err(spec_err(
+                    &format!("cases[{i}].name"),
+                    "each case needs a name",
+                ));
+            }
+        };
+        if cases.iter().any(|(n, _)| *n == name) {
+            return Err(spec_err(
+                &format!("cases[{i}].name"),
+                format!("`{name}` twice"),
+            ));
+        }
+        cases.push((name, keys));
+    }
+    Ok(cases)
+}
+
 impl SweepSpec {
     /// Reads and checks ([`SweepSpec::check`]) a spec file; a `scenario` file in it is read
     /// relative to the spec's folder.
@@ -155,26 +180,7 @@ impl SweepSpec {
                 )),
             })
             .collect::<Result<Vec<_>>>()?;
-        let mut cases: Vec<(String, toml::Table)> = Vec::new();
-        for (i, case) in file.cases.iter().enumerate() {
-            let mut keys = case.clone();
-            let name = match keys.remove("name") {
-                Some(toml::Value::String(n)) if !n.is_empty() => n,
-                _ => {
-                    return Err(spec_err(
-                        &format!("cases[{i}].name"),
-                        "each case needs a name",
-                    ));
-                }
-            };
-            if cases.iter().any(|(n, _)| *n == name) {
-                return Err(spec_err(
-                    &format!("cases[{i}].name"),
-                    format!("`{name}` twice"),
-                ));
-            }
-            cases.push((name, keys));
-        }
+        let cases = named_cases(&file.cases)?;
         let mut random = Vec::new();
         leaves(&file.random, "", &is_draw, &mut random)?;
         let random = random
