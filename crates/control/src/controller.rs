@@ -377,27 +377,9 @@ impl<const N: usize> Controller<N> {
         self.step_at(&mut fk, setup, state.qd, desired, estimate)
     }
 
-    /// [`Controller::step`] at the configuration of `fk`, with joint velocities `qd` (the
-    /// loop needs the nominal flange pose for the scan anyway; one FK then serves both).
-    pub fn step_at(
-        &mut self,
-        fk: &mut Kinematics<'_>,
-        setup: &Setup,
-        qd: &[f64],
-        desired: &Desired,
-        estimate: Option<&FilteredPose>,
-    ) -> Result<&SVector<f64, N>> {
-        if fk.q().len() != N {
-            return Err(ControlError::JointCount {
-                got: fk.q().len(),
-                expected: N,
-            });
-        }
-        let nominal = tool_output_at::<N>(fk, setup, qd)?;
-        let y = match estimate {
-            Some(e) => fuse(&nominal, e),
-            None => nominal,
-        };
+    /// The task-space command u (4.23) of the output `y` against `desired`, PID or PD
+    /// with the errors (4.19)-(4.20), (4.25)-(4.26); the integrator steps (4.27).
+    fn command(&mut self, y: &ToolOutput<N>, desired: &Desired) -> Vector6<f64> {
         // Errors (4.19)-(4.20), (4.25)-(4.26).
         let e_t = y.pose.translation.vector - desired.pose.translation.vector;
         let e_o = orientation_error(&y.pose.rotation, &desired.pose.rotation);
@@ -427,16 +409,17 @@ impl<const N: usize> Controller<N> {
             translation: e_t,
             orientation: e_o,
         };
-        // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
-        // NLE and CRBA reuse the transforms of the forward kinematics.
-        fk.crba_and_nle(qd)?;
-        let (nle, m) = (&fk.data().nle, &fk.data().mass_matrix);
-        let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
-        let m = SMatrix::<f64, N, N>::from_fn(|i, j| m[(i, j)]);
-        let j = &y.jacobian;
-        let jt: SMatrix<f64, N, 6> = j.transpose();
-        // Damped pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ² 1)⁻¹ applied to a vector by one Cholesky
-        // solve; √det(J Jᵀ) is the product of the factor's diagonal.
+        u
+    }
+
+    /// The Cholesky factor of J Jᵀ, damped near a singularity: the damped pseudo-inverse
+    /// J⁺ = Jᵀ (J Jᵀ + λ² 1)⁻¹ applied to a vector by one solve; √det(J Jᵀ) is the
+    /// product of the factor's diagonal.
+    fn damped_jjt(
+        &self,
+        j: &SMatrix<f64, 6, N>,
+        jt: &SMatrix<f64, N, 6>,
+    ) -> Result<nalgebra::Cholesky<f64, nalgebra::U6>> {
         let jjt: Matrix6<f64> = j * jt;
         let w0 = self.params.manipulability_threshold;
         let undamped = jjt.cholesky();
@@ -452,7 +435,42 @@ impl<const N: usize> Controller<N> {
                     .ok_or(ControlError::NonFinite("J Jᵀ (singular configuration)"))?
             }
         };
+        Ok(chol)
+    }
+
+    /// [`Controller::step`] at the configuration of `fk`, with joint velocities `qd` (the
+    /// loop needs the nominal flange pose for the scan anyway; one FK then serves both).
+    pub fn step_at(
+        &mut self,
+        fk: &mut Kinematics<'_>,
+        setup: &Setup,
+        qd: &[f64],
+        desired: &Desired,
+        estimate: Option<&FilteredPose>,
+    ) -> Result<&SVector<f64, N>> {
+        if fk.q().len() != N {
+            return Err(ControlError::JointCount {
+                got: fk.q().len(),
+                expected: N,
+            });
+        }
+        let nominal = tool_output_at::<N>(fk, setup, qd)?;
+        let y = match estimate {
+            Some(e) => fuse(&nominal, e),
+            None => nominal,
+        };
+        let u = self.command(&y, desired);
+        // Inverse dynamics (4.12): τ_R = C q̇ + g + M J⁺ (u - J̇ q̇).
+        // NLE and CRBA reuse the transforms of the forward kinematics.
+        fk.crba_and_nle(qd)?;
+        let (nle, m) = (&fk.data().nle, &fk.data().mass_matrix);
+        let nle = SVector::<f64, N>::from_fn(|i, _| nle[i]);
+        let m = SMatrix::<f64, N, N>::from_fn(|i, j| m[(i, j)]);
+        let j = &y.jacobian;
+        let jt: SMatrix<f64, N, 6> = j.transpose();
+        let chol = self.damped_jjt(j, &jt)?;
         let tau_r = nle + m * (jt * chol.solve(&(u - y.bias)));
+        let (a_d, wd_d) = split(&desired.acceleration);
         let u_d = join(a_d, wd_d);
         self.tau_feedforward = nle + m * (jt * chol.solve(&(u_d - y.bias)));
         // Null space (4.28)-(4.29) with the dynamically consistent projector
