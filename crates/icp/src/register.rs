@@ -296,25 +296,7 @@ fn register_points(
     params: &IcpParams,
     ws: &mut Workspace,
 ) -> Result<Registration> {
-    params.validate()?;
-    if params.variant.needs_sensor_origin() && sensor_origin.is_none() {
-        return Err(IcpError::NeedsSensorOrigin("projective_point_to_plane"));
-    }
-    if let Some(i) = source
-        .iter()
-        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
-    {
-        return Err(IcpError::NonFinitePoint(i));
-    }
-    if !(initial
-        .translation
-        .vector
-        .iter()
-        .chain(initial.rotation.coords.iter())
-        .all(|v| v.is_finite()))
-    {
-        return Err(IcpError::NonFiniteGuess);
-    }
+    check_input(source, sensor_origin, initial, params)?;
     let n = source.len();
     if n < params.min_points {
         return Ok(Registration::unregistered(initial, Status::TooFewPoints, 0));
@@ -343,46 +325,23 @@ fn register_points(
         last.normal_matrix = system.a;
         last.centroid = Point3::from(c);
         if system.count < params.min_points {
-            return Ok(Registration {
-                status: Status::TooFewPoints,
-                transform: *initial,
-                ..last
-            });
+            return Ok(last.refused(Status::TooFewPoints, initial));
         }
         // The conditioning is a property of the scan: checked once, reported at the end.
         if k == 1 && diagnose(&system, params, &mut last) {
-            return Ok(Registration {
-                status: Status::Degenerate,
-                transform: *initial,
-                ..last
-            });
+            return Ok(last.refused(Status::Degenerate, initial));
         }
         let step = match params.variant {
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
             _ => solve_point_to_plane(&system, &c, params.damping, params.prior, &mut accumulated),
         };
-        // As a matrix: 9 products a point instead of a quaternion rotation.
-        let (rot, shift) = (step.rotation.to_rotation_matrix(), step.translation.vector);
-        for (p, pair) in ws.current.iter_mut().zip(ws.pairs.iter_mut()) {
-            let moved = rot * *p + shift;
-            pair.moved += (moved - *p).norm();
-            *p = moved;
-        }
+        apply_step(&step, ws);
         correction = step * correction; // (3.8): P_k = H_{k-1}^k P_{k-1}
         // 4. Termination: (3.21) reject, (3.19) converged, (3.20) k_max.
         let total_t = translation_metric(&correction, &Point3::from(centroid0));
         let total_r = rotation_metric(&correction);
-        if total_t > params.max_translation || total_r > params.max_rotation {
-            let reason = if total_t > params.max_translation {
-                RejectReason::Translation
-            } else {
-                RejectReason::Rotation
-            };
-            return Ok(Registration {
-                status: Status::Rejected(reason),
-                transform: *initial,
-                ..last
-            });
+        if let Some(reason) = rejection(total_t, total_r, params) {
+            return Ok(last.refused(Status::Rejected(reason), initial));
         }
         if translation_metric(&step, &Point3::from(c)) < params.min_step_translation
             && rotation_metric(&step) < params.min_step_rotation
@@ -399,6 +358,71 @@ fn register_points(
         transform: correction * initial,
         ..last
     })
+}
+
+/// Refuses input no registration can use: parameters out of range, a variant along the
+/// beams without their origin, a point or the initial guess not finite.
+fn check_input(
+    source: &[Point3<f64>],
+    sensor_origin: Option<&Point3<f64>>,
+    initial: &Isometry3<f64>,
+    params: &IcpParams,
+) -> Result<()> {
+    params.validate()?;
+    if params.variant.needs_sensor_origin() && sensor_origin.is_none() {
+        return Err(IcpError::NeedsSensorOrigin("projective_point_to_plane"));
+    }
+    if let Some(i) = source
+        .iter()
+        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(IcpError::NonFinitePoint(i));
+    }
+    if !(initial
+        .translation
+        .vector
+        .iter()
+        .chain(initial.rotation.coords.iter())
+        .all(|v| v.is_finite()))
+    {
+        return Err(IcpError::NonFiniteGuess);
+    }
+    Ok(())
+}
+
+/// Moves the current points by `step`, each pair's travel summed.
+fn apply_step(step: &Isometry3<f64>, ws: &mut Workspace) {
+    // As a matrix: 9 products a point instead of a quaternion rotation.
+    let (rot, shift) = (step.rotation.to_rotation_matrix(), step.translation.vector);
+    for (p, pair) in ws.current.iter_mut().zip(ws.pairs.iter_mut()) {
+        let moved = rot * *p + shift;
+        pair.moved += (moved - *p).norm();
+        *p = moved;
+    }
+}
+
+/// (3.21): the total correction `total_t` (m) / `total_r` (rad) beyond a gate rejects the
+/// registration.
+fn rejection(total_t: f64, total_r: f64, params: &IcpParams) -> Option<RejectReason> {
+    if total_t > params.max_translation {
+        Some(RejectReason::Translation)
+    } else if total_r > params.max_rotation {
+        Some(RejectReason::Rotation)
+    } else {
+        None
+    }
+}
+
+impl Registration {
+    /// This registration ended with `status` and no estimate: the transform is the
+    /// `initial` guess.
+    fn refused(self, status: Status, initial: &Isometry3<f64>) -> Self {
+        Self {
+            status,
+            transform: *initial,
+            ..self
+        }
+    }
 }
 
 fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {

@@ -101,14 +101,14 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia> {
     Ok(local.transformed(origin.rotation.matrix(), &origin.translation.vector))
 }
 
-fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
-    let links: HashMap<&str, &urdf_rs::Link> =
-        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
-    for name in [base, tip] {
-        if !links.contains_key(name) {
-            return Err(KinematicsError::MissingLink(name.to_string()));
-        }
-    }
+/// The joints from `base` down to `tip`, in order: each link the child of one joint, the
+/// tip below the base, no cycle.
+fn chain<'r>(
+    robot: &'r Robot,
+    links: &HashMap<&str, &urdf_rs::Link>,
+    base: &str,
+    tip: &str,
+) -> Result<Vec<&'r urdf_rs::Joint>> {
     let mut parent_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
     for j in &robot.joints {
         for end in [&j.parent.link, &j.child.link] {
@@ -155,6 +155,18 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
         }
     }
     chain.reverse();
+    Ok(chain)
+}
+
+fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
+    let links: HashMap<&str, &urdf_rs::Link> =
+        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    for name in [base, tip] {
+        if !links.contains_key(name) {
+            return Err(KinematicsError::MissingLink(name.to_string()));
+        }
+    }
+    let chain = chain(robot, &links, base, tip)?;
 
     let mut joints = Vec::new();
     let mut bodies: Vec<Inertia> = Vec::new();
@@ -169,29 +181,14 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
     let mut body: Option<usize> = None;
     for j in &chain {
         let origin = pose(&format!("joint `{}`", j.name), &j.origin)?;
-        match j.joint_type {
-            UJointType::Fixed => {
-                link_in_body *= origin;
-            }
-            UJointType::Revolute | UJointType::Continuous | UJointType::Prismatic => {
-                let kind = if j.joint_type == UJointType::Prismatic {
-                    JointType::Prismatic
-                } else {
-                    JointType::Revolute
-                };
-                let axis = Vector3::from(*j.axis.xyz);
-                let mut joint = Joint::new(j.name.clone(), kind, axis, link_in_body * origin)?;
-                set_limits(&mut joint, j)?;
+        let placed = link_in_body * origin;
+        match movable_joint(j, placed)? {
+            None => link_in_body = placed,
+            Some(joint) => {
                 joints.push(joint);
                 bodies.push(Inertia::zero());
                 body = Some(bodies.len() - 1);
                 link_in_body = IsometryMatrix3::identity();
-            }
-            _ => {
-                return Err(KinematicsError::UnsupportedJoint {
-                    joint: j.name.clone(),
-                    kind: format!("{:?}", j.joint_type).to_lowercase(),
-                });
             }
         }
         let child = j.child.link.as_str();
@@ -227,6 +224,26 @@ fn build(robot: &Robot, base: &str, tip: &str) -> Result<Model> {
         frames,
         tip_id,
     ))
+}
+
+/// The joint of URDF joint `j` placed at `placement` in its parent body: None for a fixed
+/// one (merged into the body), an error naming it for a kind the model has not.
+fn movable_joint(j: &urdf_rs::Joint, placement: IsometryMatrix3<f64>) -> Result<Option<Joint>> {
+    let kind = match j.joint_type {
+        UJointType::Fixed => return Ok(None),
+        UJointType::Revolute | UJointType::Continuous => JointType::Revolute,
+        UJointType::Prismatic => JointType::Prismatic,
+        _ => {
+            return Err(KinematicsError::UnsupportedJoint {
+                joint: j.name.clone(),
+                kind: format!("{:?}", j.joint_type).to_lowercase(),
+            });
+        }
+    };
+    let axis = Vector3::from(*j.axis.xyz);
+    let mut joint = Joint::new(j.name.clone(), kind, axis, placement)?;
+    set_limits(&mut joint, j)?;
+    Ok(Some(joint))
 }
 
 fn add_inertia(body: &mut Inertia, link: &Inertia, link_in_body: &IsometryMatrix3<f64>) {

@@ -307,7 +307,11 @@ impl PlyValues<'_> {
     }
 }
 
-fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
+/// A PLY file's header: its format, its elements with their properties, and its length
+/// (bytes).
+fn read_ply_header(
+    bytes: &[u8],
+) -> std::result::Result<(PlyFormat, Vec<PlyElement>, usize), String> {
     let mut reader = bytes;
     let mut line = String::new();
     let mut header_len = 0;
@@ -374,6 +378,11 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
         }
     }
     let format = format.ok_or("missing `format` line")?;
+    Ok((format, elements, header_len))
+}
+
+fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
+    let (format, elements, header_len) = read_ply_header(bytes)?;
     let body = &bytes[header_len..];
     let text = if format == PlyFormat::Ascii {
         std::str::from_utf8(body).map_err(|_| "ASCII body is not text")?
@@ -410,33 +419,8 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
                         }
                     }
                     PlyProperty::List(name, ct, it) => {
-                        let n = values.next(*ct)?;
-                        if !(0.0..=1e6).contains(&n) || n.fract() != 0.0 {
-                            return Err(format!("bad list length {n}"));
-                        }
-                        let n = n as usize;
                         let want = is_face && (name == "vertex_indices" || name == "vertex_index");
-                        let mut idx = [0u32; 3];
-                        for k in 0..n {
-                            let v = values.next(*it)?;
-                            if !want {
-                                continue;
-                            }
-                            if !(0.0..=u32::MAX as f64).contains(&v) || v.fract() != 0.0 {
-                                return Err(format!("bad vertex index {v}"));
-                            }
-                            let v = v as u32;
-                            // Fan triangulation: (i0, i_{k-1}, i_k).
-                            match k {
-                                0 => idx[0] = v,
-                                1 => idx[1] = v,
-                                _ => {
-                                    idx[2] = v;
-                                    triangles.push(idx);
-                                    idx[1] = v;
-                                }
-                            }
-                        }
+                        read_ply_list(&mut values, (*ct, *it), want, &mut triangles)?;
                     }
                 }
             }
@@ -449,4 +433,41 @@ fn read_ply(bytes: &[u8]) -> std::result::Result<Raw, String> {
         }
     }
     Ok((vertices, triangles))
+}
+
+/// One list property of a PLY element (its count and item types `ct`, `it`): read past,
+/// or, if `want` (a face's vertex indices), fan-triangulated into `triangles`.
+fn read_ply_list(
+    values: &mut PlyValues<'_>,
+    (ct, it): (PlyType, PlyType),
+    want: bool,
+    triangles: &mut Vec<[u32; 3]>,
+) -> std::result::Result<(), String> {
+    let n = values.next(ct)?;
+    if !(0.0..=1e6).contains(&n) || n.fract() != 0.0 {
+        return Err(format!("bad list length {n}"));
+    }
+    let n = n as usize;
+    let mut idx = [0u32; 3];
+    for k in 0..n {
+        let v = values.next(it)?;
+        if !want {
+            continue;
+        }
+        if !(0.0..=u32::MAX as f64).contains(&v) || v.fract() != 0.0 {
+            return Err(format!("bad vertex index {v}"));
+        }
+        let v = v as u32;
+        // Fan triangulation: (i0, i_{k-1}, i_k).
+        match k {
+            0 => idx[0] = v,
+            1 => idx[1] = v,
+            _ => {
+                idx[2] = v;
+                triangles.push(idx);
+                idx[1] = v;
+            }
+        }
+    }
+    Ok(())
 }
