@@ -20,34 +20,8 @@ pub fn run(
         config.candidates
     );
     let search = scanservo::sim::placement_search(config)?;
-    let feasible = search
-        .candidates
-        .iter()
-        .filter(|c| c.infeasible.is_none())
-        .count();
-    println!(
-        "{feasible} of {} poses feasible (the housing clear of tool and workpiece)",
-        search.candidates.len()
-    );
-    println!(
-        "{:<10} {:>12} {:>9} {:>9} {:>10}",
-        "pose", "worst obs.", "tilt deg", "dist mm", "min points"
-    );
-    for c in std::iter::once(&search.appendix).chain(search.candidates.iter().take(10)) {
-        let distance = match c.distance_m {
-            d if d.is_finite() => format!("{:.0}", d * 1e3),
-            _ => "-".into(),
-        };
-        println!(
-            "{:<10} {:>12.3e} {:>9.1} {:>9} {:>10}",
-            c.name,
-            c.worst_observability,
-            c.tilt_deg,
-            distance,
-            c.points.iter().min().copied().unwrap_or(0)
-        );
-    }
-    let path = crate::write_json(out, "placement.json", &search)?;
+    print_search(&search);
+    let path = crate::console::write_json(out, "placement.json", &search)?;
     eprintln!("written {}", path.display());
     let spec = out.join("closed_loop.toml");
     std::fs::write(&spec, search.closed_loop_spec(scenarios, config.seed))
@@ -89,11 +63,50 @@ pub fn run(
         .collect();
     let plot = out.join("placement.png");
     scanservo::sim::write_placement_plot(&search.course_m, &poses, &plot)?;
+    print_results(&chosen, &worst);
+    eprintln!("written {}", plot.display());
+    Ok(())
+}
+
+/// The search's table: how many poses are feasible, A.1's and the ten best.
+fn print_search(search: &scanservo::sim::PlacementSearch) {
+    let feasible = search
+        .candidates
+        .iter()
+        .filter(|c| c.infeasible.is_none())
+        .count();
+    println!(
+        "{feasible} of {} poses feasible (the housing clear of tool and workpiece)",
+        search.candidates.len()
+    );
+    println!(
+        "{:<10} {:>12} {:>9} {:>9} {:>10}",
+        "pose", "worst obs.", "tilt deg", "dist mm", "min points"
+    );
+    for c in std::iter::once(&search.appendix).chain(search.candidates.iter().take(10)) {
+        let distance = match c.distance_m {
+            d if d.is_finite() => format!("{:.0}", d * 1e3),
+            _ => "-".into(),
+        };
+        println!(
+            "{:<10} {:>12.3e} {:>9.1} {:>9} {:>10}",
+            c.name,
+            c.worst_observability,
+            c.tilt_deg,
+            distance,
+            c.points.iter().min().copied().unwrap_or(0)
+        );
+    }
+}
+
+/// The closed loop's table of the `chosen` poses (`worst(pose, key)` their worst value of a
+/// summary key over the runs), and the best of them.
+fn print_results(chosen: &[&scanservo::sim::Candidate], worst: &dyn Fn(&str, &str) -> f64) {
     println!(
         "{:<10} {:>12} {:>16} {:>16}",
         "pose", "worst obs.", "worst max mm", "worst max deg"
     );
-    for c in &chosen {
+    for c in chosen {
         println!(
             "{:<10} {:>12.3e} {:>16.4} {:>16.4}",
             c.name,
@@ -117,6 +130,4 @@ pub fn run(
             worst("A.1", "max_total_error_deg")
         );
     }
-    eprintln!("written {}", plot.display());
-    Ok(())
 }

@@ -310,18 +310,7 @@ pub fn run(
     let rows_dir = out.join("rows");
     std::fs::create_dir_all(&rows_dir)
         .with_context(|| format!("creating {}", rows_dir.display()))?;
-    // The spec a sweep directory belongs to, self-contained; a resume must bring the same.
-    let text = spec.to_toml();
-    let spec_path = out.join("spec.toml");
-    match std::fs::read_to_string(&spec_path) {
-        Ok(old) if old != text => bail!(
-            "{} holds a sweep of another spec ({}); use another --out or remove it",
-            out.display(),
-            spec_path.display()
-        ),
-        Ok(_) => {}
-        Err(_) => write_atomically(&spec_path, text.as_bytes())?,
-    }
+    claim_directory(&spec, out)?;
     let mut rows = read_rows(&rows_dir, spec.len())?;
     let todo: Vec<usize> = (0..spec.len()).filter(|i| !rows.contains_key(i)).collect();
     let jobs = options.jobs.max(1);
@@ -347,22 +336,7 @@ pub fn run(
         for _ in 0..jobs.min(todo.len()) {
             let tx = tx.clone();
             let (spec, workpieces, next, todo) = (&spec, &workpieces, &next, &todo);
-            scope.spawn(move || {
-                while let Some(&index) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    if interrupted.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    let row = sweep_run(spec, index, workpieces, || {
-                        !interrupted.load(Ordering::Relaxed)
-                    });
-                    if matches!(row, Err(SimError::Interrupted(_))) {
-                        break;
-                    }
-                    if tx.send(row.map_err(anyhow::Error::from)).is_err() {
-                        break;
-                    }
-                }
-            });
+            scope.spawn(move || work(spec, todo, next, workpieces, interrupted, &tx));
         }
         drop(tx);
         let mut done = 0;
@@ -383,7 +357,7 @@ pub fn run(
         Ok(done)
     })?;
     if !options.quiet && finished > 0 {
-        crate::finish_progress();
+        crate::console::finish_progress();
     }
     write_atomically(&results, &parquet_bytes(&rows)?)?;
     if rows.len() < spec.len() {
@@ -393,10 +367,68 @@ pub fn run(
             spec.len()
         );
     }
+    finish(&spec, &rows, options, finished, started)?;
+    Ok(rows)
+}
+
+/// A worker of the sweep: the runs of `todo` in turn (the next one's position in `next`),
+/// each row sent on `tx`, until none is left or the sweep is interrupted.
+fn work(
+    spec: &SweepSpec,
+    todo: &[usize],
+    next: &AtomicUsize,
+    workpieces: &Workpieces,
+    interrupted: &AtomicBool,
+    tx: &mpsc::Sender<anyhow::Result<SweepRow>>,
+) {
+    while let Some(&index) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+        if interrupted.load(Ordering::Relaxed) {
+            break;
+        }
+        let row = sweep_run(spec, index, workpieces, || {
+            !interrupted.load(Ordering::Relaxed)
+        });
+        if matches!(row, Err(SimError::Interrupted(_))) {
+            break;
+        }
+        if tx.send(row.map_err(anyhow::Error::from)).is_err() {
+            break;
+        }
+    }
+}
+
+/// Claims `out` for the sweep `spec`: the spec a sweep directory belongs to, written
+/// self-contained; a resume must bring the same.
+fn claim_directory(spec: &SweepSpec, out: &std::path::Path) -> anyhow::Result<()> {
+    let text = spec.to_toml();
+    let spec_path = out.join("spec.toml");
+    match std::fs::read_to_string(&spec_path) {
+        Ok(old) if old != text => bail!(
+            "{} holds a sweep of another spec ({}); use another --out or remove it",
+            out.display(),
+            spec_path.display()
+        ),
+        Ok(_) => {}
+        Err(_) => write_atomically(&spec_path, text.as_bytes())?,
+    }
+    Ok(())
+}
+
+/// The end of a complete sweep: its distribution plot, and unless quiet its table and
+/// rate (`finished` runs in this session since `started`).
+fn finish(
+    spec: &SweepSpec,
+    rows: &BTreeMap<usize, SweepRow>,
+    options: &Options,
+    finished: usize,
+    started: Instant,
+) -> anyhow::Result<()> {
+    let (out, jobs) = (&options.out, options.jobs.max(1));
+    let results = out.join("results.parquet");
     let plot = out.join("distribution.png");
-    write_plot(&spec, &rows, &plot)?;
+    write_plot(spec, rows, &plot)?;
     if !options.quiet {
-        print!("{}", table(&spec, &rows));
+        print!("{}", table(spec, rows));
         let wall = started.elapsed().as_secs_f64();
         if finished > 0 {
             eprintln!(
@@ -407,18 +439,18 @@ pub fn run(
             );
         }
     }
-    Ok(rows)
+    Ok(())
 }
 
 /// The progress line: runs done, the time left at this session's rate.
 fn progress(rows: usize, runs: usize, done: usize, todo: usize, elapsed: Duration) {
     let left = elapsed.as_secs_f64() / done as f64 * (todo - done) as f64;
-    crate::progress_bar(
+    crate::console::progress_bar(
         rows as f64 / runs as f64,
         &format!(
             "{rows}/{runs} runs  {:.0} s elapsed, {} left",
             elapsed.as_secs_f64(),
-            crate::duration_text(left)
+            crate::console::duration_text(left)
         ),
     );
 }

@@ -1,0 +1,191 @@
+//! `scanservo run`: the closed loop of a scenario, its summary, recording, plot and MCAP.
+
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use scanservo::sim::{
+    FoxgloveRecorder, LiveOptions, PRESETS, Recorder, RunResult, Scenario, Scene, simulate_with,
+};
+
+use crate::console::{
+    ctrl_c_flag, duration_text, finish_progress, print_summary, progress_bar, write_json,
+};
+
+/// The arguments of `scanservo run`.
+#[derive(Args)]
+pub(crate) struct RunArgs {
+    /// Scenario TOML (keys on top of the preset; see `scanservo config`).
+    #[arg(long)]
+    pub(crate) config: Option<PathBuf>,
+    /// Preset: estimation, no-estimation, pd, ideal, noise-only, model-error-only, precision, realistic.
+    #[arg(long, default_value = "estimation")]
+    pub(crate) preset: String,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    pub(crate) out: PathBuf,
+    /// No progress bar and no table.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+    /// Do not write run.mcap.
+    #[arg(long)]
+    pub(crate) no_mcap: bool,
+    /// Serve the run live to the Foxglove app (WebSocket on --host:--port), paced to
+    /// --speed times real time; run.mcap is written as well unless --no-mcap.
+    #[arg(long)]
+    pub(crate) live: bool,
+    /// Live view: simulated seconds per second (the run goes no faster).
+    #[arg(long, default_value_t = 1.0, requires = "live")]
+    pub(crate) speed: f64,
+    /// Live view: port (0: any free port).
+    #[arg(long, default_value_t = 8765, requires = "live")]
+    pub(crate) port: u16,
+    /// Live view: address to listen on (0.0.0.0 admits other machines).
+    #[arg(long, default_value = "127.0.0.1", requires = "live")]
+    pub(crate) host: String,
+}
+
+impl RunArgs {
+    /// The arguments of `scanservo` without a subcommand: `run` with its defaults.
+    pub(crate) fn defaults() -> Self {
+        Self {
+            config: None,
+            preset: "estimation".into(),
+            out: "out".into(),
+            quiet: false,
+            no_mcap: false,
+            live: false,
+            speed: 1.0,
+            port: 8765,
+            host: "127.0.0.1".into(),
+        }
+    }
+}
+
+/// Runs the scenario of `args`, writes its files and prints its table.
+pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
+    let scenario = scenario_of(&args)?;
+    if !args.quiet {
+        eprintln!(
+            "scanservo: preset `{}`, {:.1} s simulated; building the scene ...",
+            scenario.preset,
+            scenario.duration()
+        );
+    }
+    let scene = Scene::new(&scenario)?;
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // Ctrl-C stops the run at the next recorded step; the MCAP file is finished and
+    // everything recorded so far is written.
+    let interrupted = ctrl_c_flag()?;
+    let mut foxglove = foxglove_for(&args)?;
+    let started = Instant::now();
+    let recording = foxglove.has_sinks();
+    let recorder = recording.then_some(&mut foxglove as &mut dyn Recorder);
+    let result = simulate_with(&scene, recorder, |f| {
+        if !args.quiet {
+            show_progress(f, started, scenario.duration());
+        }
+        !interrupted.load(Ordering::Relaxed)
+    });
+    if !args.quiet {
+        finish_progress();
+    }
+    write_outputs(&args, &scenario, &result)?;
+    if let Some(e) = result.error {
+        if interrupted.load(Ordering::Relaxed) {
+            // The shell's convention for a run ended by SIGINT.
+            eprintln!(
+                "scanservo: {e}; the records up to then are in {}",
+                out.display()
+            );
+            std::process::exit(130);
+        }
+        anyhow::bail!("{e} (the records up to then are in {})", out.display());
+    }
+    Ok(())
+}
+
+/// The scenario of `--config` on top of `--preset`, or the preset alone.
+fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
+    Ok(match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            Scenario::from_toml(&text, &args.preset)
+                .with_context(|| format!("in {}", path.display()))?
+        }
+        None => Scenario::preset(&args.preset)
+            .with_context(|| format!("presets: {}", PRESETS.join(", ")))?,
+    })
+}
+
+/// The Foxglove recorder of `args`: run.mcap unless `--no-mcap`, the live view with
+/// `--live`.
+fn foxglove_for(args: &RunArgs) -> anyhow::Result<FoxgloveRecorder> {
+    let mut foxglove = FoxgloveRecorder::new();
+    if !args.no_mcap {
+        foxglove = foxglove.with_mcap(&args.out.join("run.mcap"))?;
+    }
+    if args.live {
+        let (host, port, speed) = (args.host.clone(), args.port, args.speed);
+        let options = LiveOptions { host, port, speed };
+        foxglove = foxglove.with_live(&options)?;
+        let port = foxglove.live_port().unwrap_or(port);
+        eprintln!(
+            "scanservo: live on ws://{}:{port} at {speed}x real time: in Foxglove, \
+             Open connection > Foxglove WebSocket (docs/foxglove.md); Ctrl-C stops",
+            options.host
+        );
+    }
+    Ok(foxglove)
+}
+
+/// The progress bar at the simulated fraction `f` of a run of `duration` (s) started at
+/// `started`, with the time left.
+fn show_progress(f: f64, started: Instant, duration: f64) {
+    let elapsed = started.elapsed().as_secs_f64();
+    let left = if f > 0.01 {
+        format!(", {} left", duration_text(elapsed * (1.0 - f) / f))
+    } else {
+        String::new()
+    };
+    let text = format!("{:.1} s simulated in {elapsed:.1} s{left}", f * duration);
+    progress_bar(f, &text);
+}
+
+/// summary.json, recording.json, calibration.json (where the estimator learnt one) and
+/// errors.png into `--out`, and the table unless `--quiet`.
+fn write_outputs(args: &RunArgs, scenario: &Scenario, result: &RunResult) -> anyhow::Result<()> {
+    let out = &args.out;
+    let summary_path = write_json(out, "summary.json", &result.summary)?;
+    write_json(out, "recording.json", &result.recording)?;
+    if let Some(calibration) = &result.calibration {
+        write_json(out, "calibration.json", calibration)?;
+    }
+    let title = format!(
+        "scanservo: preset {}, seed {}",
+        scenario.preset, scenario.seed
+    );
+    scanservo::sim::write_errors_plot(&result.recording, &title, &out.join("errors.png"))?;
+    if !args.quiet {
+        print_summary(&result.summary);
+        let calibration = if result.calibration.is_some() {
+            ", calibration.json"
+        } else {
+            ""
+        };
+        let mcap = if args.no_mcap {
+            ""
+        } else {
+            " and run.mcap (open it in Foxglove)"
+        };
+        eprintln!(
+            "written {}, recording.json, errors.png{calibration}{mcap}",
+            summary_path.display()
+        );
+    }
+    Ok(())
+}
