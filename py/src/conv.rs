@@ -1,0 +1,183 @@
+//! numpy and pose adapters, and the errors Python sees.
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use numpy::ndarray::Array2;
+use numpy::ndarray::{Dimension, Ix1, Ix2};
+use numpy::{AllowTypeChange, Element, IntoPyArray, PyArray1, PyArray2, PyArrayLike};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use scanservo_kinematics as kin;
+
+pub(crate) fn value_err(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// A real numeric array-like (numpy array of a bool, integer or float dtype, or nested
+/// sequences of numbers), converted once to `T`. Anything else (strings, objects, complex)
+/// is a TypeError, which pyo3 prefixes with the argument's name; shapes and values are
+/// checked by the callers (ValueError).
+pub(crate) struct Numeric<'py, T: Element, D: Dimension>(PyArrayLike<'py, T, D, AllowTypeChange>);
+
+impl<'py, T: Element, D: Dimension> std::ops::Deref for Numeric<'py, T, D> {
+    type Target = PyArrayLike<'py, T, D, AllowTypeChange>;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl<'a, 'py, T, D> FromPyObject<'a, 'py> for Numeric<'py, T, D>
+where
+    T: Element + 'py,
+    D: Dimension + 'py,
+    Vec<T>: FromPyObject<'a, 'py>,
+{
+    type Error = PyErr;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        if let Ok(dtype) = obj.getattr("dtype") {
+            let kind: String = dtype
+                .getattr("kind")
+                .and_then(|k| k.extract())
+                .unwrap_or_default();
+            if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
+                return Err(PyTypeError::new_err(format!(
+                    "expected a real numeric array, got dtype {dtype}"
+                )));
+            }
+        }
+        obj.extract::<PyArrayLike<'py, T, D, AllowTypeChange>>()
+            .map(Self)
+            .map_err(|e| PyTypeError::new_err(format!("expected a real numeric array-like ({e})")))
+    }
+}
+
+pub(crate) type F1<'py> = Numeric<'py, f64, Ix1>;
+pub(crate) type F2<'py> = Numeric<'py, f64, Ix2>;
+pub(crate) type I2<'py> = Numeric<'py, i64, Ix2>;
+
+/// An (N, cols) float array, checked for shape and finiteness.
+pub(crate) fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
+    let v = a.as_array();
+    if v.ncols() != cols {
+        return Err(value_err(format!(
+            "`{name}` must have shape (N, {cols}), got {:?}",
+            v.shape()
+        )));
+    }
+    let mut out = Vec::with_capacity(v.nrows());
+    for (i, r) in v.rows().into_iter().enumerate() {
+        if !r.iter().all(|x| x.is_finite()) {
+            return Err(value_err(format!("`{name}` row {i} is not finite")));
+        }
+        out.push([r[0], r[1], r[2]]);
+    }
+    Ok(out)
+}
+
+pub(crate) fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {
+    let v = a.as_array();
+    if v.len() != len {
+        return Err(value_err(format!(
+            "`{name}` must have length {len}, got {}",
+            v.len()
+        )));
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(value_err(format!("`{name}` is not finite")));
+    }
+    Ok(v.to_vec())
+}
+
+/// A 4x4 homogeneous transform into an isometry (rotation re-orthonormalised).
+pub(crate) fn isometry(a: &F2<'_>, name: &str) -> PyResult<Isometry3<f64>> {
+    let v = a.as_array();
+    if v.shape() != [4, 4] {
+        return Err(value_err(format!(
+            "`{name}` must be a 4x4 matrix, got {:?}",
+            v.shape()
+        )));
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(value_err(format!("`{name}` is not finite")));
+    }
+    let m = Matrix3::from_fn(|i, j| v[[i, j]]);
+    if (m.transpose() * m - Matrix3::identity()).amax() > 1e-6 || m.determinant() < 0.0 {
+        return Err(value_err(format!(
+            "`{name}`: the upper-left 3x3 block is not a rotation"
+        )));
+    }
+    let rot = Rotation3::from_matrix_eps(&m, 1e-15, 50, Rotation3::identity());
+    Ok(Isometry3::from_parts(
+        Translation3::new(v[[0, 3]], v[[1, 3]], v[[2, 3]]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}
+
+pub(crate) fn matrix4<'py>(py: Python<'py>, iso: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
+    let m: Matrix4<f64> = iso.to_homogeneous();
+    Array2::from_shape_fn((4, 4), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+pub(crate) fn points_array<'py>(
+    py: Python<'py>,
+    pts: impl Iterator<Item = [f64; 3]>,
+) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<[f64; 3]> = pts.collect();
+    Array2::from_shape_fn((flat.len(), 3), |(i, j)| flat[i][j]).into_pyarray(py)
+}
+
+/// A validated triangle mesh.
+
+pub(crate) fn kin_err(e: kin::KinematicsError) -> PyErr {
+    value_err(e)
+}
+
+pub(crate) fn vector_out<'py>(
+    py: Python<'py>,
+    v: &nalgebra::DVector<f64>,
+) -> Bound<'py, PyArray1<f64>> {
+    v.as_slice().to_vec().into_pyarray(py)
+}
+
+pub(crate) fn matrix_out<
+    'py,
+    R: nalgebra::Dim,
+    C: nalgebra::Dim,
+    S: nalgebra::RawStorage<f64, R, C>,
+>(
+    py: Python<'py>,
+    m: &nalgebra::Matrix<f64, R, C, S>,
+) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+/// Rust parameters (`IcpParams`, `ScannerParams`) from keyword arguments: the keys are the
+/// Rust field names, anything not given keeps the Rust default (serde's `default`), and an
+/// unknown key is a TypeError as for any unexpected keyword of `function`.
+pub(crate) fn params_from_kwargs<T>(
+    function: &str,
+    kwargs: Option<&Bound<'_, PyDict>>,
+) -> PyResult<T>
+where
+    T: Default + serde::Serialize + serde::de::DeserializeOwned,
+{
+    let Some(kwargs) = kwargs else {
+        return Ok(T::default());
+    };
+    let error = match pythonize::depythonize(kwargs.as_any()) {
+        Ok(params) => return Ok(params),
+        Err(e) => e,
+    };
+    // Only on failure: an unknown key is a TypeError naming it, anything else a ValueError.
+    let known = pythonize::pythonize(kwargs.py(), &T::default())?;
+    for key in kwargs.keys() {
+        if !known.contains(&key)? {
+            return Err(PyTypeError::new_err(format!(
+                "{function}() got an unexpected keyword argument {key}; its parameters are {}",
+                known.cast::<PyDict>()?.keys()
+            )));
+        }
+    }
+    Err(value_err(format!("{function}(): {error}")))
+}

@@ -1,0 +1,132 @@
+//! `IcpTarget` and its `Registration`.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use scanservo_icp as icp;
+use scanservo_scanner as sc;
+
+use crate::conv::*;
+use crate::scan::Mesh;
+
+/// The result of IcpTarget.register (Rust: `icp::Registration`; `status` is
+/// `Status::name`, `degenerate` is status "degenerate").
+#[pyclass(module = "scanservo._native", frozen, get_all)]
+pub(crate) struct Registration {
+    pub(crate) transform: Py<PyArray2<f64>>,
+    pub(crate) iterations: usize,
+    pub(crate) status: &'static str,
+    pub(crate) rms: f64,
+    pub(crate) num_correspondences: usize,
+    pub(crate) eigenvalues: Py<PyArray1<f64>>,
+    pub(crate) degenerate: bool,
+    pub(crate) weak_directions: Vec<String>,
+}
+
+#[pymethods]
+impl Registration {
+    fn __repr__(&self) -> String {
+        format!(
+            "Registration(status={:?}, iterations={}, rms={:.3e})",
+            self.status, self.iterations, self.rms
+        )
+    }
+}
+
+/// A mesh prepared for model-based ICP (Rust: `icp::Target`).
+#[pyclass(module = "scanservo._native", frozen)]
+pub(crate) struct IcpTarget {
+    pub(crate) target: Arc<icp::Target>,
+}
+
+#[pymethods]
+impl IcpTarget {
+    /// IcpTarget(mesh) or IcpTarget(vertices (N, 3), faces (M, 3)). From a `Mesh` it shares
+    /// that mesh (and its BVH, built on the first scan or exact registration) with scans.
+    #[new]
+    #[pyo3(signature = (mesh_or_vertices, faces = None))]
+    fn new(
+        py: Python<'_>,
+        mesh_or_vertices: &Bound<'_, PyAny>,
+        faces: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let mesh: Arc<sc::Mesh> = match (mesh_or_vertices.cast::<Mesh>(), faces) {
+            (Ok(m), None) => m.get().mesh.clone(),
+            (_, Some(f)) => {
+                let v: F2 = mesh_or_vertices.extract()?;
+                let f: I2 = f.extract()?;
+                Mesh::new(v, f)?.mesh
+            }
+            (Err(_), None) => {
+                return Err(pyo3::exceptions::PyTypeError::new_err(
+                    "IcpTarget(mesh) needs a Mesh, or pass IcpTarget(vertices, faces)",
+                ));
+            }
+        };
+        let target = py.detach(|| icp::Target::new(mesh)).map_err(value_err)?;
+        Ok(Self {
+            target: Arc::new(target),
+        })
+    }
+
+    /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
+    /// `sensor_origin` (3,): where the scanner's beams start, in the points' frame (Rust
+    /// `register_from`: no noise bias in the rotation); None: `register`. `params` are the
+    /// fields of the Rust `IcpParams` (angles in radians), each defaulting to the Rust
+    /// default.
+    #[pyo3(signature = (points, initial = None, sensor_origin = None, **params))]
+    fn register(
+        &self,
+        py: Python<'_>,
+        points: F2<'_>,
+        initial: Option<F2<'_>>,
+        sensor_origin: Option<F1<'_>>,
+        params: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Registration> {
+        let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?
+            .into_iter()
+            .map(Point3::from)
+            .collect();
+        let init = match &initial {
+            Some(a) => isometry(a, "initial")?,
+            None => Isometry3::identity(),
+        };
+        let origin = match &sensor_origin {
+            Some(a) => Some(Point3::from_slice(&vector(a, "sensor_origin", 3)?)),
+            None => None,
+        };
+        let params: icp::IcpParams = params_from_kwargs("register", params)?;
+        params.validate().map_err(value_err)?;
+        let target = self.target.clone();
+        // One workspace per calling thread, reused: no allocation per call once warm, and
+        // threads registering at once never wait for each other.
+        thread_local! {
+            static WORKSPACE: std::cell::RefCell<icp::Workspace> = std::cell::RefCell::new(icp::Workspace::new());
+        }
+        let r = py
+            .detach(|| {
+                WORKSPACE.with(|ws| {
+                    let ws = &mut ws.borrow_mut();
+                    match &origin {
+                        Some(o) => icp::register_from(&target, &pts, o, &init, &params, ws),
+                        None => icp::register(&target, &pts, &init, &params, ws),
+                    }
+                })
+            })
+            .map_err(value_err)?;
+        Ok(Registration {
+            transform: matrix4(py, &r.transform).unbind(),
+            iterations: r.iterations,
+            status: r.status.name(),
+            rms: r.rms,
+            num_correspondences: r.num_correspondences,
+            eigenvalues: r.eigenvalues.to_vec().into_pyarray(py).unbind(),
+            degenerate: r.status == icp::Status::Degenerate,
+            weak_directions: r.weak_directions().map(|d| d.to_string()).collect(),
+        })
+    }
+}

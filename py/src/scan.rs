@@ -1,0 +1,193 @@
+//! `Mesh` and `LineScanner`.
+
+use std::sync::Arc;
+
+use nalgebra::Point3;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use rand::SeedableRng;
+
+use scanservo_scanner as sc;
+
+use crate::conv::*;
+
+#[pyclass(module = "scanservo._native", frozen)]
+pub(crate) struct Mesh {
+    /// Shared with every `IcpTarget` made from it: one BVH and one topology for both.
+    pub(crate) mesh: Arc<sc::Mesh>,
+}
+
+impl Mesh {
+    pub(crate) fn wrap(mesh: sc::Mesh) -> Self {
+        Self {
+            mesh: Arc::new(mesh),
+        }
+    }
+}
+
+#[pymethods]
+impl Mesh {
+    /// Mesh(vertices (N, 3), faces (M, 3)): validated; zero-area faces dropped.
+    #[new]
+    pub(crate) fn new(vertices: F2<'_>, faces: I2<'_>) -> PyResult<Self> {
+        let v = rows(&vertices, "vertices", 3)?;
+        let f = faces.as_array();
+        if f.ncols() != 3 {
+            return Err(value_err(format!(
+                "`faces` must have shape (M, 3), got {:?}",
+                f.shape()
+            )));
+        }
+        let mut tris = Vec::with_capacity(f.nrows());
+        for (i, r) in f.rows().into_iter().enumerate() {
+            let t: Result<Vec<u32>, _> = r.iter().map(|x| u32::try_from(*x)).collect();
+            let t = t.map_err(|_| {
+                value_err(format!("`faces` row {i} has a negative or too large index"))
+            })?;
+            tris.push([t[0], t[1], t[2]]);
+        }
+        let mesh =
+            sc::Mesh::new(v.iter().map(|p| Point3::from(*p)).collect(), tris).map_err(value_err)?;
+        Ok(Self::wrap(mesh))
+    }
+    /// Loads STL, OBJ or PLY, coordinates multiplied by `scale`.
+    #[staticmethod]
+    #[pyo3(signature = (path, scale = 1.0))]
+    fn load(py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<Self> {
+        let mesh = py
+            .detach(|| sc::Mesh::load(&path, scale))
+            .map_err(|e| match e {
+                sc::MeshError::Io { .. } => PyOSError::new_err(e.to_string()),
+                other => value_err(other),
+            })?;
+        Ok(Self::wrap(mesh))
+    }
+    /// The generated default workpiece (m). `tessellation` is "geodesic" (near-equilateral
+    /// triangles, the default) or "cube_sphere" (quads split into right triangles).
+    #[staticmethod]
+    #[pyo3(signature = (triangles = 100_000, tessellation = "geodesic"))]
+    fn workpiece(py: Python<'_>, triangles: usize, tessellation: &str) -> PyResult<Self> {
+        let tessellation = match tessellation {
+            "geodesic" => sc::Tessellation::Geodesic,
+            "cube_sphere" => sc::Tessellation::CubeSphere,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "tessellation must be \"geodesic\" or \"cube_sphere\", not {other:?}"
+                )));
+            }
+        };
+        let m = py
+            .detach(|| {
+                sc::Mesh::workpiece_with(&sc::WorkpieceParams {
+                    triangles,
+                    tessellation,
+                    ..Default::default()
+                })
+            })
+            .map_err(value_err)?;
+        Ok(Self::wrap(m))
+    }
+    #[getter]
+    fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.vertices().iter().map(|p| [p.x, p.y, p.z]))
+    }
+    /// (M, 3) vertex indices per triangle (Rust: `Mesh::triangles`).
+    #[getter]
+    fn faces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
+        let t = self.mesh.triangles();
+        Array2::from_shape_fn((t.len(), 3), |(i, j)| t[i][j] as i64).into_pyarray(py)
+    }
+    #[getter]
+    fn normals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.normals().iter().map(|n| [n.x, n.y, n.z]))
+    }
+    #[getter]
+    fn centroids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        points_array(py, self.mesh.centroids().iter().map(|p| [p.x, p.y, p.z]))
+    }
+    /// Surface area.
+    fn surface_area(&self) -> f64 {
+        self.mesh.surface_area()
+    }
+    /// True when closed and consistently oriented.
+    fn is_closed(&self) -> bool {
+        self.mesh.is_closed()
+    }
+    /// Writes binary STL (coordinates times `scale`).
+    #[pyo3(signature = (path, scale = 1.0))]
+    fn save_stl(&self, py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<()> {
+        py.detach(|| self.mesh.save_stl(&path, scale))
+            .map_err(|e| PyOSError::new_err(e.to_string()))
+    }
+    fn __len__(&self) -> usize {
+        self.mesh.triangles().len()
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "Mesh({} vertices, {} triangles)",
+            self.mesh.vertices().len(),
+            self.mesh.triangles().len()
+        )
+    }
+}
+
+/// The points (N, 3) of a profile and the indices of the beams they came from.
+pub(crate) type PointsAndBeams<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>);
+
+/// The 2D laser line scanner (Table 2.2 defaults).
+#[pyclass(module = "scanservo._native", frozen)]
+pub(crate) struct LineScanner {
+    pub(crate) scanner: sc::LineScanner,
+    pub(crate) params: sc::ScannerParams,
+}
+
+#[pymethods]
+impl LineScanner {
+    /// LineScanner(**params): the fields of the Rust `ScannerParams` by keyword, each
+    /// defaulting to Table 2.2.
+    #[new]
+    #[pyo3(signature = (**params))]
+    fn new(params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let params: sc::ScannerParams = params_from_kwargs("LineScanner", params)?;
+        Ok(Self {
+            scanner: sc::LineScanner::new(params).map_err(value_err)?,
+            params,
+        })
+    }
+    /// The parameters in use, as a dict.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(pythonize::pythonize(py, &self.params)?)
+    }
+    /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
+    #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
+    fn scan<'py>(
+        &self,
+        py: Python<'py>,
+        mesh: &Mesh,
+        pose_sensor_object: F2<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<PointsAndBeams<'py>> {
+        let iso = isometry(&pose_sensor_object, "pose_sensor_object")?;
+        let target = &*mesh.mesh;
+        let profile = py
+            .detach(|| match seed {
+                Some(s) => self.scanner.scan(
+                    target,
+                    &iso,
+                    Some(&mut rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s)),
+                ),
+                None => self.scanner.scan_exact(target, &iso),
+            })
+            .map_err(value_err)?;
+        let beams: Vec<i64> = profile.valid_beams().map(|b| b as i64).collect();
+        Ok((
+            points_array(py, profile.valid_points().map(|p| [p.x, p.y, p.z])),
+            beams.into_pyarray(py),
+        ))
+    }
+}
