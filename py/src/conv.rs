@@ -127,8 +127,6 @@ pub(crate) fn points_array<'py>(
     Array2::from_shape_fn((flat.len(), 3), |(i, j)| flat[i][j]).into_pyarray(py)
 }
 
-/// A validated triangle mesh.
-
 pub(crate) fn kin_err(e: kin::KinematicsError) -> PyErr {
     value_err(e)
 }

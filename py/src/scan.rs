@@ -15,6 +15,7 @@ use scanservo_scanner as sc;
 
 use crate::conv::*;
 
+/// A validated triangle mesh.
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct Mesh {
     /// Shared with every `IcpTarget` made from it: one BVH and one topology for both.

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::faults::FaultReport;
 
 /// The numbers of `summary.json`. Error maxima and RMS values are taken over t >= T_init
-/// (the motion and the final rest); the series in [`Recording`] cover the whole run.
+/// (the motion and the final rest); the series in [`crate::Recording`] cover the whole run.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
     /// Preset name.

@@ -204,7 +204,7 @@ pub struct FaultsConfig {
 }
 
 /// How long after a slip the total error is not held to the accuracy (s), in
-/// [`FaultReport::max_total_error_mm_outside_slips`].
+/// [`super::FaultReport::max_total_error_mm_outside_slips`].
 pub const SLIP_RECOVERY: f64 = 0.3;
 
 impl FaultsConfig {

@@ -182,7 +182,7 @@ impl FaultLog {
         self.report.busy_profiles += 1;
     }
 
-    /// What [`Faults::corrupt`] did to a profile, and the capture's time offset.
+    /// What [`super::Faults::corrupt`] did to a profile, and the capture's time offset.
     pub fn corrupted(&mut self, c: &Corrupted, jitter: f64) {
         let r = &mut self.report;
         r.spurious_points += c.spurious_points;
