@@ -34,17 +34,18 @@ fn max_total(extra: &str) -> (f64, f64, f64) {
 
 #[test]
 fn meets_0_05_mm_and_0_05_deg_on_the_thesis_scenario() {
-    // The figure, 0.05 mm / 0.05 deg: seeds 1-5 gave 0.011-0.019 mm and
-    // 0.014-0.022 deg (docs/estimation.md); the thesis's own (1) and the worst (4) here.
+    // The README's figures, 0.009-0.017 mm / 0.011-0.033 deg over noise seeds 1-5
+    // (docs/estimation.md), held within 1.5x: the thesis's own seed (1) and the worst (4).
     for seed in [1, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
-        assert!(mm <= 0.05 && deg <= 0.05, "seed {seed}: {mm} mm, {deg} deg");
+        assert!(mm <= 0.026 && deg <= 0.05, "seed {seed}: {mm} mm, {deg} deg");
     }
 }
 
 /// Noise-free profiles: the final model predicts the real contact frame at every recorded
-/// configuration of the run to 10 µm (it gave 0.2 µm / 0.0001 deg), and the report has the
+/// configuration of the run to 0.3 µm / 0.0001 deg (docs/estimation.md: 0.2 µm /
+/// 0.00004 deg), and the report has the
 /// identified twists, their spread and the truth, one per joint and the base.
 #[test]
 fn noise_free_calibration_reproduces_the_true_correction_over_the_course() {
@@ -54,7 +55,7 @@ fn noise_free_calibration_reproduces_the_true_correction_over_the_course() {
         .calibration
         .expect("the calibrating estimator reports");
     assert!(
-        c.course_error_mm < 0.01 && c.course_error_deg < 0.01,
+        c.course_error_mm < 3e-4 && c.course_error_deg < 1e-4,
         "{} mm, {} deg",
         c.course_error_mm,
         c.course_error_deg

@@ -46,14 +46,15 @@ fn with_estimation_the_miss_shrinks_by_an_order_of_magnitude() {
         "a profile had fewer than 300 points"
     );
     assert!(s.max_model_error_mm > 5.0);
-    // The thesis's result (§5.3): 0.6 mm and 1.5 deg.
+    // The thesis's result (§5.3): 0.6 mm and 1.5 deg; ours 0.51 mm / 0.57 deg (the
+    // README), held within 1.5x.
     assert!(
         s.max_total_error_mm <= 0.6,
         "total {}",
         s.max_total_error_mm
     );
     assert!(
-        s.max_total_error_deg <= 1.5,
+        s.max_total_error_deg <= 0.85,
         "total {} deg",
         s.max_total_error_deg
     );

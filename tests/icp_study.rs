@@ -38,17 +38,18 @@ fn thesis_section_3_4_study() {
             "{name} with offset: {r:?}"
         );
     }
-    // Thesis: 4.9 um / 0.027 deg without, 4.5 um / 0.026 deg with the offset.
+    // Ours 1.4 um / 0.011 deg with the offset (docs/icp.md, the README); the thesis's 4.9
+    // um / 0.027 deg without, 4.5 um / 0.026 deg with it.
     for offset in [false, true] {
         let ap = row(rows, "ApPzE", offset);
         assert_eq!(ap.rejected, 0);
         assert!(
-            ap.mean_r_t_m <= 10e-6,
+            ap.mean_r_t_m <= 2.1e-6,
             "ApPzE r_T {} (offset {offset})",
             ap.mean_r_t_m
         );
         assert!(
-            ap.mean_r_r_deg <= 0.05,
+            ap.mean_r_r_deg <= 0.0165,
             "ApPzE r_R {} (offset {offset})",
             ap.mean_r_r_deg
         );

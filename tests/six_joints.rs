@@ -39,10 +39,12 @@ fn the_ur10_follows_the_course_with_estimation() {
         s.icp_runs,
         s.icp_rejected
     );
+    // The README's 0.56 mm / 0.61 deg, within 1.5x.
     assert!(
-        s.max_total_error_mm < 1.0,
-        "total {} mm",
-        s.max_total_error_mm
+        s.max_total_error_mm < 0.84 && s.max_total_error_deg < 0.92,
+        "total {} mm {} deg",
+        s.max_total_error_mm,
+        s.max_total_error_deg
     );
     assert!(
         s.max_control_error_mm < 0.05,

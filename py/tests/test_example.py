@@ -2,6 +2,7 @@
 notebook has the twin's cells."""
 
 import importlib.util
+from conftest import require_module
 import os
 import pathlib
 import subprocess
@@ -21,7 +22,7 @@ def test_notebooks_match_their_python_twins():
 
 
 def test_closed_loop_example_runs_headless(tmp_path):
-    pytest.importorskip("matplotlib")
+    require_module("matplotlib")
     env = dict(os.environ, MPLBACKEND="Agg", SCANSERVO_FIGURES=str(tmp_path))
     done = subprocess.run([sys.executable, str(EXAMPLES / "closed_loop.py")], env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -32,7 +33,7 @@ def test_closed_loop_example_runs_headless(tmp_path):
 
 
 def test_scene_still_renders(tmp_path):
-    pytest.importorskip("matplotlib")
+    require_module("matplotlib")
     out = tmp_path / "scene.png"
     done = subprocess.run([sys.executable, str(EXAMPLES / "scene_still.py"), str(out)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -41,8 +42,8 @@ def test_scene_still_renders(tmp_path):
 
 
 def test_robustness_example_runs_headless(tmp_path):
-    pytest.importorskip("matplotlib")
-    pytest.importorskip("pandas")
+    require_module("matplotlib")
+    require_module("pandas")
     env = dict(os.environ, MPLBACKEND="Agg", SCANSERVO_FIGURES=str(tmp_path), SCANSERVO_SAMPLES="2",
                SCANSERVO_ROBUSTNESS=str(tmp_path / "none.parquet"))
     done = subprocess.run([sys.executable, str(EXAMPLES / "robustness.py")], env=env, capture_output=True, text=True, timeout=900)

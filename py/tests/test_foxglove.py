@@ -25,10 +25,11 @@ import numpy as np
 import pytest
 
 import scanservo
+from conftest import require_cli, require_module
 
-mcap_reader = pytest.importorskip("mcap.reader")
-mcap_protobuf = pytest.importorskip("mcap_protobuf.decoder")
-ws_client = pytest.importorskip("websockets.sync.client")
+mcap_reader = require_module("mcap.reader")
+mcap_protobuf = require_module("mcap_protobuf.decoder")
+ws_client = require_module("websockets.sync.client")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 
 # 0.02 m at the preset's speed after 0.5 s at rest: about 3.5 s simulated.
@@ -331,9 +332,7 @@ def test_live_view_serves_two_clients_at_the_paced_rate():
 
 
 def test_cli_live_view_stops_cleanly_on_ctrl_c(tmp_path):
-    cli = os.environ.get("SCANSERVO_CLI")
-    if not cli:
-        pytest.skip("set SCANSERVO_CLI to the scanservo binary (scripts/test.sh does)")
+    cli = require_cli()
     port = free_port()
     proc = subprocess.Popen(
         [cli, "run", "--live", "--port", str(port), "--speed", "1", "--quiet", "--out",

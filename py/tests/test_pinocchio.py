@@ -10,7 +10,9 @@ import pytest
 
 import scanservo
 
-pin = pytest.importorskip("pinocchio")
+from conftest import require_module
+
+pin = require_module("pinocchio")
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARMS = [

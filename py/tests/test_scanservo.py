@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import scanservo
+from conftest import require_cli
 
 
 def test_fk_at_zero_is_1332_mm_and_mass_matrix_is_spd():
@@ -129,9 +130,7 @@ def _cli_summary(preset, tmp_path):
     import os
     import subprocess
 
-    cli = os.environ.get("SCANSERVO_CLI")
-    if not cli:
-        pytest.skip("set SCANSERVO_CLI to the scanservo binary (scripts/test.sh does)")
+    cli = require_cli()
     out = tmp_path / preset
     subprocess.run([cli, "run", "--preset", preset, "--quiet", "--no-mcap", "--out", str(out)], check=True)
     return json.loads((out / "summary.json").read_text())
@@ -175,14 +174,13 @@ def test_simulate_matches_the_cli_summary_and_rejects_bad_config():
 def test_a_long_simulation_can_be_interrupted():
     import _thread
     import threading
-    import time
 
-    timer = threading.Timer(0.8, _thread.interrupt_main)
+    # A minute of simulated rest after the course: longer than the timer on any machine.
+    # The run itself raises the interrupt it saw (its message), not Python after the run.
+    timer = threading.Timer(0.3, _thread.interrupt_main)
     timer.start()
-    start = time.time()
-    with pytest.raises(KeyboardInterrupt):
-        scanservo.simulate(preset="no-estimation")
-    assert time.time() - start < 2.0  # a full run takes longer
+    with pytest.raises(KeyboardInterrupt, match="simulation interrupted"):
+        scanservo.simulate({"loop": {"settle_time": 60.0}}, preset="no-estimation")
 
 
 def test_sensor_poses_see_the_workpiece():

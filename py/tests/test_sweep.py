@@ -8,8 +8,9 @@ import subprocess
 import pytest
 
 import scanservo
+from conftest import require_cli, require_module
 
-pd = pytest.importorskip("pandas")
+pd = require_module("pandas")
 
 # Short runs: a 1 cm course, 0.2 s of settling; the thesis's estimator and ours on the same
 # random model errors and speeds.
@@ -51,9 +52,7 @@ def _assert_same_rows(a, b):
 
 @pytest.fixture(scope="module")
 def cli_table(tmp_path_factory):
-    cli = os.environ.get("SCANSERVO_CLI")
-    if not cli:
-        pytest.skip("set SCANSERVO_CLI to the scanservo binary (scripts/test.sh does)")
+    cli = require_cli()
     d = tmp_path_factory.mktemp("sweep")
     (d / "spec.toml").write_text(SPEC_TOML)
     subprocess.run([cli, "sweep", str(d / "spec.toml"), "--out", str(d / "out"), "--quiet"], check=True)
@@ -71,14 +70,14 @@ def test_the_table_reads_in_pandas_and_polars(cli_table):
     # The calibrating estimator's section is null for the thesis's runs.
     assert df["calibration.course_error_mm"][:3].isna().all()
     assert df["calibration.course_error_mm"][3:].notna().all()
-    polars = pytest.importorskip("polars")
+    polars = require_module("polars")
     p = polars.read_parquet(cli_table)
     assert p.columns == list(df.columns)
     assert p["max_total_error_mm"].to_list() == list(df["max_total_error_mm"])
 
 
 def test_dask_local_cluster_gives_the_cli_rows(cli_table):
-    distributed = pytest.importorskip("distributed")
+    distributed = require_module("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
             df = scanservo.sweep(SPEC, executor=client.get_executor(), progress=False)
@@ -86,7 +85,7 @@ def test_dask_local_cluster_gives_the_cli_rows(cli_table):
 
 
 def test_ray_gives_the_cli_rows(cli_table):
-    ray = pytest.importorskip("ray")
+    ray = require_module("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         df = scanservo.sweep(SPEC, executor=scanservo.RayExecutor(), progress=False)
