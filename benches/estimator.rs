@@ -18,16 +18,18 @@ use scanservo::sim::{Scenario, Scene};
 
 /// The sweep's configurations and the real workpiece's profile at each.
 fn profiles(scene: &Scene, count: usize) -> Vec<(Vec<f64>, Profile)> {
-    let scanner = LineScanner::new(scene.scenario.scanner).unwrap();
+    let scanner = LineScanner::new(scene.scenario().scanner).unwrap();
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(1);
-    let mut real = Data::new(&scene.real);
+    let mut real = Data::new(scene.real());
     (0..count)
         .map(|k| {
-            let q: Vec<f64> = scene.q0.iter().map(|q| q + 2e-5 * k as f64).collect();
-            let fk = forward_kinematics(&scene.real, &mut real, &q).unwrap();
-            let iso_w_o = scene.setup.iso_w_b * fk.frame_pose(scene.setup.flange).unwrap();
-            let iso_s_o = scene.iso_w_s.inverse() * iso_w_o;
-            let profile = scanner.scan(&scene.mesh, &iso_s_o, Some(&mut rng)).unwrap();
+            let q: Vec<f64> = scene.q0().iter().map(|q| q + 2e-5 * k as f64).collect();
+            let fk = forward_kinematics(scene.real(), &mut real, &q).unwrap();
+            let iso_w_o = scene.setup().iso_w_b * fk.frame_pose(scene.setup().flange).unwrap();
+            let iso_s_o = scene.iso_w_s().inverse() * iso_w_o;
+            let profile = scanner
+                .scan(scene.mesh(), &iso_s_o, Some(&mut rng))
+                .unwrap();
             (q, profile)
         })
         .collect()
@@ -40,19 +42,19 @@ const TIMED: usize = 1000;
 fn per_profile(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
     let sweep = profiles(&scene, WARM_UP + TIMED);
-    let mut nominal = Data::new(&scene.nominal);
+    let mut nominal = Data::new(scene.nominal());
     let mut step = |estimator: &mut CalibratingEstimator<'_>, k: usize| {
         let (q, profile) = &sweep[k];
         let time = k as f64 * 1e-3;
-        let fk = forward_kinematics(&scene.nominal, &mut nominal, q).unwrap();
+        let fk = forward_kinematics(scene.nominal(), &mut nominal, q).unwrap();
         let iso_w_o: Isometry3<f64> =
-            scene.setup.iso_w_b * fk.frame_pose(scene.setup.flange).unwrap();
+            scene.setup().iso_w_b * fk.frame_pose(scene.setup().flange).unwrap();
         let m = ProfileMeasurement {
             time,
             frame: k as u64,
             skipped: 0,
             profile,
-            iso_o_s: iso_w_o.inverse() * scene.iso_w_s,
+            iso_o_s: iso_w_o.inverse() * scene.iso_w_s(),
             nominal: &fk,
             joint_torques: &[0.0; 7],
         };

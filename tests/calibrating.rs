@@ -39,7 +39,10 @@ fn meets_0_05_mm_and_0_05_deg_on_the_thesis_scenario() {
     for seed in [1, 4] {
         let (mm, deg, model) = max_total(&format!("seed = {seed}\n"));
         assert!(model > 10.0, "the model error is there: {model} mm");
-        assert!(mm <= 0.026 && deg <= 0.05, "seed {seed}: {mm} mm, {deg} deg");
+        assert!(
+            mm <= 0.026 && deg <= 0.05,
+            "seed {seed}: {mm} mm, {deg} deg"
+        );
     }
 }
 

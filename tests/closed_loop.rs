@@ -95,7 +95,7 @@ fn same_seed_same_numbers() {
     let scenario = Scenario::preset("estimation").unwrap();
     let scene = Scene::new(&scenario).unwrap();
     // Scanner and ICP work on one mesh, not on copies.
-    assert!(std::sync::Arc::ptr_eq(&scene.mesh, scene.target.mesh()));
+    assert!(std::sync::Arc::ptr_eq(scene.mesh(), scene.target().mesh()));
     let mut a = simulate(&scene, |_| true).summary;
     let mut b = simulate(&scene, |_| true).summary;
     for s in [&mut a, &mut b] {

@@ -104,15 +104,15 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
     assert!(taken.len() > 1000 && periods.len() > 8 * taken.len() - 100);
 
     // A fresh estimator from the cell's parts, its halves driven by hand.
-    let nominal = scene.nominal.clone();
+    let nominal = scene.nominal().clone();
     let cell = Cell {
         nominal: &nominal,
         flange: nominal.tip(),
         iso_e_o: Isometry3::identity(),
-        target: &scene.target,
+        target: scene.target(),
         profile_points: 640,
     };
-    let s = &scene.scenario;
+    let s = &scene.scenario();
     let mut estimator =
         CalibratingEstimator::new(&cell, s.icp, s.estimator.calibration, None).unwrap();
     let (registrar, output) = estimator.halves();

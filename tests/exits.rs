@@ -118,7 +118,7 @@ fn the_end_of_the_course_is_no_error() {
     assert!(r.error.is_none(), "{:?}", r.error);
     assert_eq!(
         r.summary.controller_steps,
-        scene.scenario.controller_steps()
+        scene.scenario().controller_steps()
     );
 }
 
@@ -185,9 +185,9 @@ fn a_joint_leaving_its_range_keeps_the_summary_of_what_ran() {
     let scene = scene();
     // Turn the workpiece by 3 rad about the contact point and the flange's axis, toward the
     // nearer limit of joint 7: the contact stays (no divergence), joint 7 has to follow.
-    let q7 = scene.q0[6];
+    let q7 = scene.q0()[6];
     let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * 3.0 * q7.signum());
-    let p = scene.path.frame(0.0).position;
+    let p = scene.path().frame(0.0).position;
     let about_k = Translation3::from(p) * turn * Translation3::from(-p);
     let r = sabotaged(&scene, Kind::Jump(about_k), 1.1);
     let Some(SimError::JointLimit { time, joint, .. }) = r.error else {

@@ -19,7 +19,7 @@ fn example(file: &str, preset: &str) -> Scenario {
 #[test]
 fn the_ur10_follows_the_course_with_estimation() {
     let without = Scene::new(&ur10("no-estimation")).unwrap();
-    assert_eq!(without.nominal.nq(), 6);
+    assert_eq!(without.nominal().nq(), 6);
     let r = simulate(&without, |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
     let model_error = r.summary.max_model_error_mm;
@@ -76,5 +76,5 @@ fn the_ur10_in_realistic_takes_its_own_elastic_joints() {
     let s = example("ur10_realistic.toml", "realistic");
     assert!(s.faults.elastic.enabled);
     assert_eq!(s.faults.elastic.per_joint(6).unwrap()[0].len(), 6);
-    assert_eq!(Scene::new(&s).unwrap().nominal.nq(), 6);
+    assert_eq!(Scene::new(&s).unwrap().nominal().nq(), 6);
 }

@@ -91,16 +91,15 @@ impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
             self.h_icp = reg.transform;
         }
         *update = accepted.then_some(reg.transform);
-        Ok(IcpRecord {
-            time_s: m.time,
-            points: self.points.len(),
-            iterations: reg.iterations,
-            rms_m: reg.rms,
-            status: reg.status,
-            latency_us: started.elapsed().as_secs_f64() * 1e6,
+        let compute = started.elapsed().as_secs_f64();
+        Ok(IcpRecord::of(
+            m.time,
+            self.points.len(),
+            &reg,
+            compute,
             accepted,
-            event: None,
-        })
+            None,
+        ))
     }
 }
 

@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix6, Point3};
 use scanservo_control::FilteredPose;
-use scanservo_icp::Status;
+use scanservo_icp::{Registration, Status};
 use scanservo_kinematics::Kinematics;
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
@@ -120,6 +120,30 @@ pub struct IcpRecord {
     pub accepted: bool,
     /// What the estimator made of it, where that changed its state.
     pub event: Option<EstimatorEvent>,
+}
+
+impl IcpRecord {
+    /// The record of the registration `reg` of a profile captured at `time` with `points`
+    /// valid points, computed in `compute_s` (s).
+    pub fn of(
+        time: f64,
+        points: usize,
+        reg: &Registration,
+        compute_s: f64,
+        accepted: bool,
+        event: Option<EstimatorEvent>,
+    ) -> Self {
+        Self {
+            time_s: time,
+            points,
+            iterations: reg.iterations,
+            rms_m: reg.rms,
+            status: reg.status,
+            latency_us: compute_s * 1e6,
+            accepted,
+            event,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -31,27 +31,27 @@ struct ScannerStage {
 
 impl ScannerStage {
     fn new(scene: &Scene) -> Result<Self> {
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         let mut faults = Faults::new(&s.faults, s.seed, s.duration())?;
         if s.faults.occlusion.tool {
             // The tool's axis pointing away from the workpiece at the start.
-            let mut data = Data::new(&scene.nominal);
-            let fk = forward_kinematics(&scene.nominal, &mut data, &scene.q0)
+            let mut data = Data::new(scene.nominal());
+            let fk = forward_kinematics(scene.nominal(), &mut data, scene.q0())
                 .map_err(|e| SimError::Setup(e.to_string()))?;
-            let iso_w_o = scene.setup.iso_w_b
-                * fk.frame_pose(scene.nominal.tip())
+            let iso_w_o = scene.setup().iso_w_b
+                * fk.frame_pose(scene.nominal().tip())
                     .map_err(|e| SimError::Setup(e.to_string()))?;
-            let (lo, hi) = scene.mesh.bounding_box();
+            let (lo, hi) = scene.mesh().bounding_box();
             let centre = iso_w_o * Point3::from((lo.coords + hi.coords) * 0.5);
-            let tool = Point3::from(scene.setup.iso_w_t.translation.vector);
-            let z = scene.setup.iso_w_t.rotation * Vector3::z();
+            let tool = Point3::from(scene.setup().iso_w_t.translation.vector);
+            let z = scene.setup().iso_w_t.rotation * Vector3::z();
             let axis = if z.dot(&(centre - tool)) > 0.0 { -z } else { z };
             faults.place_occluder(&tool, &axis)?;
             if let Some(occluder) = faults.occluder() {
                 occluder.bvh(); // built now, not in the first scan
             }
         }
-        let iso_w_s_true = scene.iso_w_s * faults.mounting();
+        let iso_w_s_true = scene.iso_w_s() * faults.mounting();
         Ok(Self {
             scanner: LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?,
             rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed),
@@ -78,17 +78,17 @@ impl ScannerStage {
         };
         let scanned = match self.faults.occluder() {
             Some(occluder) => self.scanner.scan_into(
-                &[(&*scene.mesh, iso_s_o), (occluder, self.iso_s_w)],
+                &[(scene.mesh(), iso_s_o), (occluder, self.iso_s_w)],
                 noise,
                 profile,
             ),
             None => self
                 .scanner
-                .scan_into(&[(&*scene.mesh, iso_s_o)], noise, profile),
+                .scan_into(&[(scene.mesh(), iso_s_o)], noise, profile),
         };
         scanned.map_err(|e| fail(time, e))?;
         let mut corrupted = self.faults.corrupt(time, self.scanner.params(), profile);
-        corrupted.masked_points = self.faults.mask(&scene.iso_w_s, profile);
+        corrupted.masked_points = self.faults.mask(&scene.iso_w_s(), profile);
         metrics.faults.corrupted(&corrupted, c.jitter);
         Ok(())
     }
@@ -107,11 +107,11 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     steps: &mut usize,
     progress: &mut P,
 ) -> Result<()> {
-    let s = &scene.scenario;
+    let s = &scene.scenario();
     let dt = s.run.controller_dt;
     let (total, scan_every, record_every) =
         (s.controller_steps(), s.scan_every(), s.run.record_every);
-    let nominal = &scene.nominal;
+    let nominal = &scene.nominal();
     let Parts {
         mut plant,
         mut sensors,
@@ -135,7 +135,7 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         )?;
         let mut fk = forward_kinematics(nominal, &mut data, sensed.q()).map_err(|e| fail(t, e))?;
         let iso_b_e_nom = fk.frame_pose(nominal.tip()).map_err(|e| fail(t, e))?;
-        let iso_w_o_nom = scene.setup.iso_w_b * iso_b_e_nom;
+        let iso_w_o_nom = scene.setup().iso_w_b * iso_b_e_nom;
         // Scanner and estimator (3.22, 3.27-3.28), unless the profile never arrives.
         if s.run.estimation && k % scan_every == 0 {
             let now = Now {
@@ -188,11 +188,11 @@ struct Parts<'s, const N: usize> {
 
 impl<'s, const N: usize> Parts<'s, N> {
     fn new(scene: &'s Scene) -> Result<Self> {
-        let (s, nominal) = (&scene.scenario, &scene.nominal);
+        let (s, nominal) = (&scene.scenario(), &scene.nominal());
         Ok(Self {
             plant: Plant::new(
-                &scene.real,
-                &scene.q0,
+                scene.real(),
+                scene.q0(),
                 s.run.plant_substeps,
                 &s.faults.elastic,
             )?,
@@ -231,14 +231,14 @@ fn measure(
     recorder: &mut dyn Recorder,
     bodies: &mut Vec<Isometry3<f64>>,
 ) -> Result<Errors> {
-    let s = &scene.scenario;
+    let s = &scene.scenario();
     let correction = p.estimate.correction.pose;
     let frames = Frames::new(
         &p.world.iso_w_o_real,
         &p.iso_w_o_nom,
         &correction,
         &p.desired.pose,
-        &scene.setup.iso_w_t,
+        &scene.setup().iso_w_t,
     );
     let errors = metrics.update(p.t, &frames, p.desired);
     let record_every = s.run.record_every;
@@ -287,11 +287,11 @@ impl World {
         recorder: &mut dyn Recorder,
         time: f64,
     ) -> Result<Self> {
-        let (iso_w_b, flange) = (scene.setup.iso_w_b, scene.nominal.tip());
-        let iso_b_t = iso_w_b.inverse() * scene.setup.iso_w_t;
+        let (iso_w_b, flange) = (scene.setup().iso_w_b, scene.nominal().tip());
+        let iso_b_t = iso_w_b.inverse() * scene.setup().iso_w_t;
         let iso_b_e_real = sensed.frame_pose(flange, time)?;
         let f_b = scene
-            .scenario
+            .scenario()
             .faults
             .process_force
             .force_in_base(&iso_b_t, time);
@@ -318,7 +318,7 @@ impl World {
 
     /// The real workpiece on the flange (moved by any slip).
     fn iso_e_o_real(&self, scene: &Scene) -> Isometry3<f64> {
-        let iso_e_o = scene.setup.iso_e_o;
+        let iso_e_o = scene.setup().iso_e_o;
         self.slip.map_or(iso_e_o, |slip| iso_e_o * slip)
     }
 }
@@ -361,7 +361,7 @@ fn take_profile(
         metrics.faults.dropped();
         return Ok(());
     }
-    let nominal = &scene.nominal;
+    let nominal = &scene.nominal();
     let jitter = scanner.faults.jitter();
     let jittered = (jitter != 0.0)
         .then(|| readings_off.kinematics(nominal, now.sensed, jitter, t))
@@ -369,7 +369,7 @@ fn take_profile(
     let (paired, iso_w_o_paired) = match &jittered {
         Some(fk_j) => {
             let iso_b_e = fk_j.frame_pose(nominal.tip()).map_err(|e| fail(t, e))?;
-            (fk_j, scene.setup.iso_w_b * iso_b_e)
+            (fk_j, scene.setup().iso_w_b * iso_b_e)
         }
         None => (now.fk, now.iso_w_o_nom),
     };
@@ -378,7 +378,7 @@ fn take_profile(
         frame: now.frame,
         jitter,
         iso_s_o: scanner.iso_s_w * now.world.iso_w_o_real,
-        iso_o_s: iso_w_o_paired.inverse() * scene.iso_w_s,
+        iso_o_s: iso_w_o_paired.inverse() * scene.iso_w_s(),
         nominal: paired,
         // The torques of now, not of the jittered moment: over a fraction of a
         // millisecond they change by little.
@@ -402,17 +402,17 @@ struct ControlStage<const N: usize> {
 
 impl<const N: usize> ControlStage<N> {
     fn new(scene: &Scene) -> Result<Self> {
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
-        let nominal = &scene.nominal;
+        let nominal = &scene.nominal();
         let mut ctrl = Controller::<N>::new(s.controller).map_err(|e| setup_err(&e))?;
         if s.run.null_space_to_initial {
-            ctrl.set_null_space_target(&scene.q0)
+            ctrl.set_null_space_target(scene.q0())
                 .map_err(|e| setup_err(&e))?;
         }
         Ok(Self {
             ctrl,
-            traj: Trajectory::new(s.trajectory, &scene.path).map_err(|e| setup_err(&e))?,
+            traj: Trajectory::new(s.trajectory, scene.path()).map_err(|e| setup_err(&e))?,
             data_calibrated: Data::new(nominal),
             limits: nominal.joints().iter().map(|j| j.effort_limit).collect(),
             tau: vec![0.0; nominal.nq()],
@@ -445,9 +445,9 @@ impl<const N: usize> ControlStage<N> {
         metrics: &mut Metrics,
         t: f64,
     ) -> Result<Desired> {
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         self.traj.step();
-        let desired = self.traj.desired(&scene.path);
+        let desired = self.traj.desired(scene.path());
         let mut calibrated = match calibrated_model.zip(estimate.residual.as_ref()) {
             Some((model, residual)) if s.run.estimation => Some((
                 forward_kinematics(model, &mut self.data_calibrated, sensed.q())
@@ -459,7 +459,7 @@ impl<const N: usize> ControlStage<N> {
         let out = match calibrated.as_mut() {
             Some((fk_calibrated, residual)) => self.ctrl.step_at(
                 fk_calibrated,
-                &scene.setup,
+                scene.setup(),
                 sensed.v(),
                 &desired,
                 Some(*residual),
@@ -467,7 +467,7 @@ impl<const N: usize> ControlStage<N> {
             None => {
                 let fused = s.run.estimation.then_some(&estimate.correction);
                 self.ctrl
-                    .step_at(fk, &scene.setup, sensed.v(), &desired, fused)
+                    .step_at(fk, scene.setup(), sensed.v(), &desired, fused)
             }
         }
         .map_err(|e| match e {
@@ -513,12 +513,12 @@ fn feed_forward_force(
     t: f64,
 ) -> Result<()> {
     feedforward.fill(0.0);
-    let force = &scene.scenario.faults.process_force;
+    let force = &scene.scenario().faults.process_force;
     if !force.feedforward || world.f_b == Vector3::zeros() {
         return Ok(());
     }
-    let flange = scene.nominal.tip();
-    let iso_b_t = scene.setup.iso_w_b.inverse() * scene.setup.iso_w_t;
+    let flange = scene.nominal().tip();
+    let iso_b_t = scene.setup().iso_w_b.inverse() * scene.setup().iso_w_t;
     let iso_b_e = fk.frame_pose(flange).map_err(|e| fail(t, e))?;
     let contact = contact_on_flange(&iso_b_e, &iso_b_t);
     let scale = -(1.0 + force.measurement_error);

@@ -32,10 +32,14 @@ pub(crate) fn report(
         locked_at_s: estimator.locked_at(),
         twists,
         sd,
-        compliance_truth: true_compliance(&scene.scenario, scene.nominal.nq(), compliance.len())?,
+        compliance_truth: true_compliance(
+            scene.scenario(),
+            scene.nominal().nq(),
+            compliance.len(),
+        )?,
         compliance,
         compliance_sd,
-        truth: true_twists(&scene.nominal, &scene.real, estimator.bodies()),
+        truth: true_twists(scene.nominal(), scene.real(), estimator.bodies()),
         course_error_mm,
         course_error_deg,
     })
@@ -49,17 +53,17 @@ fn course_error(
     recording: &Recording,
 ) -> Result<(f64, f64)> {
     let setup = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
-    let s = &scene.scenario;
-    let mut course = Trajectory::new(s.trajectory, &scene.path).map_err(|e| setup(&e))?;
+    let s = &scene.scenario();
+    let mut course = Trajectory::new(s.trajectory, scene.path()).map_err(|e| setup(&e))?;
     let mut steps = 0;
-    let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
+    let (mut nominal, mut real) = (Data::new(scene.nominal()), Data::new(scene.real()));
     let (mut worst_mm, mut worst_deg) = (0.0f64, 0.0f64);
     let object = |fk: &scanservo_kinematics::Kinematics<'_>| {
         Ok::<_, SimError>(
-            fk.frame_pose(scene.setup.flange).map_err(|e| setup(&e))? * scene.setup.iso_e_o,
+            fk.frame_pose(scene.setup().flange).map_err(|e| setup(&e))? * scene.setup().iso_e_o,
         )
     };
-    let samples = recording.q.chunks_exact(scene.nominal.nq());
+    let samples = recording.q.chunks_exact(scene.nominal().nq());
     for (time, q) in recording.time_s.iter().zip(samples) {
         // The loop's period k has stepped the trajectory k + 1 times.
         let k = (time / s.run.controller_dt).round() as usize;
@@ -67,11 +71,11 @@ fn course_error(
             course.step();
             steps += 1;
         }
-        let iso_o_k = course.desired(&scene.path).pose;
-        let fk = forward_kinematics(&scene.nominal, &mut nominal, q).map_err(|e| setup(&e))?;
+        let iso_o_k = course.desired(scene.path()).pose;
+        let fk = forward_kinematics(scene.nominal(), &mut nominal, q).map_err(|e| setup(&e))?;
         let predicted = estimator.geometric_correction(&fk).map_err(|e| setup(&e))?;
         let iso_b_o_nominal = object(&fk)?;
-        let fk_real = forward_kinematics(&scene.real, &mut real, q).map_err(|e| setup(&e))?;
+        let fk_real = forward_kinematics(scene.real(), &mut real, q).map_err(|e| setup(&e))?;
         let iso_b_o_real = object(&fk_real)?;
         let (mm, deg) = frame_error(
             &(iso_b_o_nominal * predicted.inverse() * iso_o_k),
@@ -145,7 +149,7 @@ mod tests {
 
     /// The workpiece's pose in the base of the kinematics `fk`.
     fn object(scene: &Scene, fk: &Kinematics<'_>) -> Isometry3<f64> {
-        fk.frame_pose(scene.setup.flange).unwrap() * scene.setup.iso_e_o
+        fk.frame_pose(scene.setup().flange).unwrap() * scene.setup().iso_e_o
     }
 
     /// The scene's calibrating estimator started from the error twists `twists` and the
@@ -163,7 +167,7 @@ mod tests {
                 .map(|i| (0..dim).map(|j| if i == j { 1e12 } else { 0.0 }).collect())
                 .collect(),
         };
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         CalibratingEstimator::new(&scene.cell(), s.icp, s.estimator.calibration, Some(&start))
             .unwrap()
     }
@@ -178,20 +182,20 @@ mod tests {
         scenario.robot.model_error_d_y = vec![1e-3, -2e-3, 1.5e-3, 2e-3, -1e-3, 0.5e-3, -1.5e-3];
         scenario.robot.model_error_q_deg = vec![0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0];
         let scene = Scene::new(&scenario).unwrap();
-        let truth = true_twists(&scene.nominal, &scene.real, scene.nominal.nq());
+        let truth = true_twists(scene.nominal(), scene.real(), scene.nominal().nq());
         let est = started_from(&scene, truth, vec![]);
-        let (mut nominal, mut real) = (Data::new(&scene.nominal), Data::new(&scene.real));
+        let (mut nominal, mut real) = (Data::new(scene.nominal()), Data::new(scene.real()));
         for k in 0..5 {
             let q: Vec<f64> = scene
-                .q0
+                .q0()
                 .iter()
                 .enumerate()
                 .map(|(i, q)| q + 0.5 * ((3 * k + i) as f64).sin())
                 .collect();
-            let fk = forward_kinematics(&scene.nominal, &mut nominal, &q).unwrap();
+            let fk = forward_kinematics(scene.nominal(), &mut nominal, &q).unwrap();
             let predicted = est.geometric_correction(&fk).unwrap();
             let o_nominal = object(&scene, &fk);
-            let fk_real = forward_kinematics(&scene.real, &mut real, &q).unwrap();
+            let fk_real = forward_kinematics(scene.real(), &mut real, &q).unwrap();
             let o_real = object(&scene, &fk_real);
             let truth = o_real.inverse() * o_nominal;
             let e = far(&(truth * predicted.inverse()));
@@ -210,39 +214,39 @@ mod tests {
         scenario.robot.model_error_d_y = vec![1e-3, -2e-3, 1.5e-3, 2e-3, -1e-3, 0.5e-3, -1.5e-3];
         scenario.robot.model_error_q_deg = vec![0.5, -1.0, 0.8, 1.0, -0.7, 0.3, 1.0];
         let scene = Scene::new(&scenario).unwrap();
-        let bodies = scene.nominal.nq();
-        let errors: Vec<_> = true_twists(&scene.nominal, &scene.real, bodies)
+        let bodies = scene.nominal().nq();
+        let errors: Vec<_> = true_twists(scene.nominal(), scene.real(), bodies)
             .iter()
             .map(transform_of)
             .collect();
-        let mut calibrated = scene.nominal.clone();
+        let mut calibrated = scene.nominal().clone();
         calibrated
-            .set_placement_errors(&scene.nominal, &errors)
+            .set_placement_errors(scene.nominal(), &errors)
             .unwrap();
-        let (mut dc, mut dr) = (Data::new(&calibrated), Data::new(&scene.real));
+        let (mut dc, mut dr) = (Data::new(&calibrated), Data::new(scene.real()));
         for k in 0..5 {
             let q: Vec<f64> = (0..7)
-                .map(|i| scene.q0[i] + 0.5 * ((3 * k + i) as f64).sin())
+                .map(|i| scene.q0()[i] + 0.5 * ((3 * k + i) as f64).sin())
                 .collect();
             let qd: Vec<f64> = (0..7)
                 .map(|i| 0.3 * ((5 * k + 2 * i) as f64).cos())
                 .collect();
-            let c = tool_output::<7>(&calibrated, &mut dc, &scene.setup, &q, &qd).unwrap();
-            let r = tool_output::<7>(&scene.real, &mut dr, &scene.setup, &q, &qd).unwrap();
+            let c = tool_output::<7>(&calibrated, &mut dc, scene.setup(), &q, &qd).unwrap();
+            let r = tool_output::<7>(scene.real(), &mut dr, scene.setup(), &q, &qd).unwrap();
             let pose = far(&(c.pose * r.pose.inverse()));
             assert!(pose < 1e-12, "q #{k}: pose {pose}");
             assert!((c.jacobian - r.jacobian).amax() < 1e-12, "q #{k}: J");
             assert!((c.bias - r.bias).amax() < 1e-10, "q #{k}: J̇ q̇");
         }
         // Wrong sizes and non-finite errors are refused, naming them.
-        let mut m = scene.nominal.clone();
+        let mut m = scene.nominal().clone();
         let e = m
-            .set_placement_errors(&scene.nominal, &errors[..7])
+            .set_placement_errors(scene.nominal(), &errors[..7])
             .unwrap_err();
         assert!(e.to_string().contains("placement errors"), "{e}");
         let mut bad = errors.clone();
         bad[3].translation.vector.x = f64::NAN;
-        let e = m.set_placement_errors(&scene.nominal, &bad).unwrap_err();
+        let e = m.set_placement_errors(scene.nominal(), &bad).unwrap_err();
         assert!(e.to_string().contains("placement error 3"), "{e}");
     }
 
@@ -264,22 +268,22 @@ mod tests {
         assert!((truth[1] - (1.0 / 2e4 - 1.0 / 2.2e4)).abs() < 1e-15);
         let mut est = started_from(&scene, vec![[0.0; 6]; 8], truth);
         let mut rigid = started_from(&scene, vec![[0.0; 6]; 8], vec![0.0; 7]);
-        let mut data = Data::new(&scene.real);
+        let mut data = Data::new(scene.real());
         let (joints, q_links) = crate::elastic::ElasticJoints::at_rest(
             &scenario.faults.elastic,
-            &scene.real,
+            scene.real(),
             &mut data,
-            &scene.q0,
+            scene.q0(),
         )
         .unwrap();
-        let fk = forward_kinematics(&scene.nominal, &mut data, joints.q()).unwrap();
+        let fk = forward_kinematics(scene.nominal(), &mut data, joints.q()).unwrap();
         let read_object = object(&scene, &fk);
         let predicted = est.correction_at(&fk, joints.tau()).unwrap();
-        let fk_links = forward_kinematics(&scene.nominal, &mut data, &q_links).unwrap();
+        let fk_links = forward_kinematics(scene.nominal(), &mut data, &q_links).unwrap();
         let truth = object(&scene, &fk_links).inverse() * read_object;
         let off = far(&(predicted * truth.inverse()));
         assert!(off < 1e-12, "{off}");
-        let fk = forward_kinematics(&scene.nominal, &mut data, joints.q()).unwrap();
+        let fk = forward_kinematics(scene.nominal(), &mut data, joints.q()).unwrap();
         let rigid = rigid.correction_at(&fk, joints.tau()).unwrap();
         let off = far(&(rigid * truth.inverse()));
         assert!(off > 1e-5, "the deflection left is {off}");

@@ -344,14 +344,14 @@ impl Drop for FoxgloveRecorder {
 
 impl Recorder for FoxgloveRecorder {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
-        let setup = &scene.setup;
-        self.fixed = Some([setup.iso_w_b, setup.iso_w_t, scene.iso_w_s]);
-        let run = &scene.scenario.run;
+        let setup = &scene.setup();
+        self.fixed = Some([setup.iso_w_b, setup.iso_w_t, scene.iso_w_s()]);
+        let run = &scene.scenario().run;
         self.scan_period = run.controller_dt * run.record_every as f64;
         self.last_scan = f64::NEG_INFINITY;
         // The bodies by the names of their URDF links.
-        let frames = scene.nominal.frames();
-        let links: Vec<String> = (0..scene.nominal.nq())
+        let frames = scene.nominal().frames();
+        let links: Vec<String> = (0..scene.nominal().nq())
             .map(|b| {
                 frames
                     .iter()
@@ -380,13 +380,13 @@ impl Recorder for FoxgloveRecorder {
         };
         let mut stl = Vec::new();
         scene
-            .mesh
+            .mesh()
             .write_stl(&mut stl, 1.0)
             .map_err(|e| io_err(Path::new("workpiece"), e))?;
         let grey = color(0.7, 0.72, 0.78, 1.0);
         let real = mesh_update("O_real", "workpiece", Bytes::from(stl), grey);
         self.latch(&self.channels.workpiece, real, 0.0);
-        let outline = outline_update("O_est", &scene.mesh.bounding_box());
+        let outline = outline_update("O_est", &scene.mesh().bounding_box());
         self.latch(&self.channels.estimate, outline, 0.0);
         self.visuals(scene, &links);
         Ok(())
@@ -514,12 +514,12 @@ impl FoxgloveRecorder {
     /// `/robot`, once: the URDF's visuals fixed in the link frames (if it has any); what
     /// cannot be drawn is a warning on `/events`.
     fn visuals(&mut self, scene: &Scene, links: &[String]) {
-        let path = Path::new(&scene.scenario.robot.urdf);
+        let path = Path::new(&scene.scenario().robot.urdf);
         if path.as_os_str().is_empty() {
             return; // the bundled iiwa has no visuals
         }
         let visuals = match std::fs::read_to_string(path) {
-            Ok(text) => robot_visuals(&text, path, &scene.nominal, links, &ros_package_path()),
+            Ok(text) => robot_visuals(&text, path, scene.nominal(), links, &ros_package_path()),
             Err(e) => Visuals {
                 warnings: vec![format!("robot visuals: {}: {e}", path.display())],
                 ..Default::default()
@@ -540,7 +540,7 @@ impl FoxgloveRecorder {
     /// origin does not move there): a line per body, once, that `/tf` moves. Otherwise one
     /// line strip in B, every sample.
     fn skeleton(&mut self, scene: &Scene, links: &[String]) {
-        let real = &scene.real;
+        let real = &scene.real();
         let orange = color(1.0, 0.45, 0.1, 1.0);
         let strip = |points| line(LineType::LineStrip, points, (0.06, false), orange);
         let revolute = real.joints().iter().all(|j| j.kind == JointType::Revolute);

@@ -142,15 +142,15 @@ struct Course<'s> {
 
 impl<'s> Course<'s> {
     fn new(scene: &'s Scene, config: &PlacementConfig) -> Result<(Self, Vec<f64>)> {
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         let n = config.course_samples.max(2);
-        let length = s.trajectory.length.min(scene.path.length());
+        let length = s.trajectory.length.min(scene.path().length());
         let course: Vec<f64> = (0..n).map(|i| length * i as f64 / (n - 1) as f64).collect();
-        let iso_w_t = scene.setup.iso_w_t;
+        let iso_w_t = scene.setup().iso_w_t;
         let iso_w_o = course
             .iter()
             .map(|&p| {
-                let f = scene.path.frame(p);
+                let f = scene.path().frame(p);
                 let iso_o_k = Isometry3::from_parts(
                     Translation3::from(f.position),
                     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
@@ -181,7 +181,7 @@ impl<'s> Course<'s> {
     /// Why `iso_w_s` collides with the tool or the workpiece, if it does.
     fn collision(&self, iso_w_s: &Isometry3<f64>, config: &PlacementConfig) -> Option<String> {
         let origin = Point3::from(iso_w_s.translation.vector);
-        let contact = Point3::from(self.scene.setup.iso_w_t.translation.vector);
+        let contact = Point3::from(self.scene.setup().iso_w_t.translation.vector);
         let d = origin - contact;
         let along = d.dot(&self.tool_axis);
         let across = (d - self.tool_axis * along).norm();
@@ -194,7 +194,7 @@ impl<'s> Course<'s> {
         }
         self.iso_w_o.iter().enumerate().find_map(|(i, iso_w_o)| {
             let p = iso_w_o.inverse() * origin;
-            let (q, _) = self.scene.mesh.closest_point(&p);
+            let (q, _) = self.scene.mesh().closest_point(&p);
             ((q - p).norm() < config.housing_radius)
                 .then(|| format!("the housing meets the workpiece at course sample {i}"))
         })
@@ -205,8 +205,8 @@ impl<'s> Course<'s> {
         // The profiles are registered without their sensor origin.
         let params = IcpParams {
             max_iterations: 1,
-            variant: self.scene.scenario.icp.variant.with_closest_points(),
-            ..self.scene.scenario.icp
+            variant: self.scene.scenario().icp.variant.with_closest_points(),
+            ..self.scene.scenario().icp
         };
         let mut ws = Workspace::with_capacity(self.scanner.params().beams);
         let iso_s_w = iso_w_s.inverse();
@@ -215,7 +215,7 @@ impl<'s> Course<'s> {
         self.iso_w_o
             .iter()
             .map(|iso_w_o| {
-                let Some(workpiece) = self.scan(&self.scene.mesh, &(iso_s_w * iso_w_o)) else {
+                let Some(workpiece) = self.scan(self.scene.mesh(), &(iso_s_w * iso_w_o)) else {
                     return (0.0, 0);
                 };
                 // The workpiece's points in O, but where the tool is nearer along the beam.
@@ -230,7 +230,7 @@ impl<'s> Course<'s> {
                     })
                     .collect();
                 let ratio = match register(
-                    &self.scene.target,
+                    self.scene.target(),
                     &points,
                     &Isometry3::identity(),
                     &params,
@@ -266,7 +266,7 @@ impl<'s> Course<'s> {
         let worst = observability.iter().copied().fold(f64::INFINITY, f64::min);
         let middle = self.iso_w_o[self.iso_w_o.len() / 2];
         let distance_m = self
-            .scan(&self.scene.mesh, &(iso_w_s.inverse() * middle))
+            .scan(self.scene.mesh(), &(iso_w_s.inverse() * middle))
             .map_or(f64::NAN, |p| p.distance[p.distance.len() / 2]);
         let beam = iso_w_s.rotation * Vector3::y();
         let normal = self.tool_axis;
@@ -339,11 +339,11 @@ pub fn placement_search(config: &PlacementConfig) -> Result<PlacementSearch> {
     // A.1's pose as configured, so that its closed loop is the preset's to the bit.
     let appendix = Candidate {
         pose: scenario.poses.sensor,
-        ..course.candidate("A.1".into(), &scene.iso_w_s, c)
+        ..course.candidate("A.1".into(), &scene.iso_w_s(), c)
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(c.seed);
     let drawn: Vec<Isometry3<f64>> = (0..c.candidates)
-        .map(|_| draw(&mut rng, &scene.setup.iso_w_t, c).0)
+        .map(|_| draw(&mut rng, &scene.setup().iso_w_t, c).0)
         .collect();
     let mut candidates: Vec<Candidate> = drawn
         .par_iter()
@@ -414,7 +414,7 @@ mod tests {
     fn drawn_poses_lie_in_the_region_and_aim_at_the_contact() {
         let scene = scene();
         let c = PlacementConfig::default();
-        let iso_w_t = scene.setup.iso_w_t;
+        let iso_w_t = scene.setup().iso_w_t;
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
         for _ in 0..200 {
             let (iso_w_s, distance) = draw(&mut rng, &iso_w_t, &c);
@@ -441,7 +441,7 @@ mod tests {
         let scene = scene();
         let course = course(&scene);
         let c = PlacementConfig::default();
-        let a1 = course.candidate("A.1".into(), &scene.iso_w_s, &c);
+        let a1 = course.candidate("A.1".into(), &scene.iso_w_s(), &c);
         assert!(a1.infeasible.is_none());
         assert_eq!(a1.observability.len(), 5);
         assert!(a1.points.iter().all(|&n| n > 100), "{:?}", a1.points);
@@ -451,8 +451,8 @@ mod tests {
         assert!((a1.tilt_deg - 30.0).abs() < 0.1, "{}", a1.tilt_deg);
         // The sensor inside the tool: infeasible, and not rated.
         let inside = Isometry3::from_parts(
-            Translation3::from(scene.setup.iso_w_t * Point3::new(0.0, 0.0, 0.04)),
-            scene.iso_w_s.rotation,
+            Translation3::from(scene.setup().iso_w_t * Point3::new(0.0, 0.0, 0.04)),
+            scene.iso_w_s().rotation,
         );
         let hit = course.candidate("in".into(), &inside, &c);
         assert_eq!(
@@ -462,8 +462,8 @@ mod tests {
         assert!(hit.observability.is_empty() && hit.worst_observability == 0.0);
         // Looking away from the workpiece: nothing to register, observability 0.
         let away = Isometry3::from_parts(
-            scene.iso_w_s.translation,
-            scene.iso_w_s.rotation
+            scene.iso_w_s().translation,
+            scene.iso_w_s().rotation
                 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
         );
         let blind = course.candidate("away".into(), &away, &c);
@@ -484,7 +484,7 @@ mod tests {
             .map(|i| {
                 course.candidate(
                     format!("pose {i}"),
-                    &draw(&mut rng, &scene.setup.iso_w_t, &c).0,
+                    &draw(&mut rng, &scene.setup().iso_w_t, &c).0,
                     &c,
                 )
             })
@@ -493,15 +493,15 @@ mod tests {
             config: c,
             course_m: vec![],
             appendix: Candidate {
-                pose: scene.scenario.poses.sensor,
-                ..course.candidate("A.1".into(), &scene.iso_w_s, &PlacementConfig::default())
+                pose: scene.scenario().poses.sensor,
+                ..course.candidate("A.1".into(), &scene.iso_w_s(), &PlacementConfig::default())
             },
             candidates,
         };
         let spec = crate::SweepSpec::from_toml(&search.closed_loop_spec(2, 5), None).unwrap();
         assert_eq!((spec.cell_count(), spec.len()), (3, 6));
         let s = spec.scenario(0).unwrap();
-        assert_eq!(s.poses.sensor, scene.scenario.poses.sensor);
+        assert_eq!(s.poses.sensor, scene.scenario().poses.sensor);
         let s = spec.scenario(3).unwrap();
         assert_eq!(s.poses.sensor, search.candidates[0].pose);
         assert_eq!(spec.cell_label(3), "pose 0");

@@ -32,7 +32,7 @@ pub fn simulate_with(
     recorder: Option<&mut dyn Recorder>,
     progress: impl FnMut(f64) -> bool,
 ) -> RunResult {
-    let s = &scene.scenario;
+    let s = &scene.scenario();
     match s.estimator.kind {
         EstimatorKind::Thesis => run(scene, &mut scene.filtering_estimator(), recorder, progress),
         EstimatorKind::Calibrating => {
@@ -78,10 +78,10 @@ pub fn run_halves<U: Send, P: FnMut(f64) -> bool>(
     recorder: Option<&mut dyn Recorder>,
     progress: P,
 ) -> RunResult {
-    let r = &scene.scenario.run;
+    let r = &scene.scenario().run;
     let pipelined = r.pipelined.unwrap_or(cores() >= 2) && r.estimation && !r.icp_latency_measured;
     let ran = if pipelined {
-        Pipelined::with(&scene.nominal, registrar, output, r, |stage| {
+        Pipelined::with(scene.nominal(), registrar, output, r, |stage| {
             drive(scene, stage, recorder, progress)
         })
     } else {
@@ -111,7 +111,7 @@ fn drive<P: FnMut(f64) -> bool>(
     recorder: Option<&mut dyn Recorder>,
     mut progress: P,
 ) -> Ran {
-    let s = &scene.scenario;
+    let s = &scene.scenario();
     let started = Instant::now();
     let mut recording = Recording::default();
     let mut metrics = Metrics::new(s);
@@ -121,7 +121,7 @@ fn drive<P: FnMut(f64) -> bool>(
         extra: recorder,
     };
     // The controller's matrices are sized at compile time: one loop per joint count.
-    let looped: Option<LoopFn<P>> = match scene.nominal.nq() {
+    let looped: Option<LoopFn<P>> = match scene.nominal().nq() {
         6 => Some(run_loop::<6, P>),
         7 => Some(run_loop::<7, P>),
         _ => None,
@@ -138,7 +138,7 @@ fn drive<P: FnMut(f64) -> bool>(
         .err(),
         None => Some(SimError::Setup(format!(
             "the task-space controller runs arms of {SUPPORTED_JOINTS:?} joints, not {}",
-            scene.nominal.nq()
+            scene.nominal().nq()
         ))),
     };
     // The registrations still in flight, also after a failure: they ran.
@@ -160,7 +160,7 @@ fn drive<P: FnMut(f64) -> bool>(
 impl Ran {
     /// The summary of what ran.
     fn finish(self, scene: &Scene) -> RunResult {
-        let s = &scene.scenario;
+        let s = &scene.scenario();
         let Ran {
             started,
             recording,
@@ -238,8 +238,8 @@ impl RunResult {
     pub(crate) fn not_started(scene: &Scene, error: SimError) -> Self {
         Self {
             summary: Summary {
-                preset: scene.scenario.preset.clone(),
-                seed: scene.scenario.seed,
+                preset: scene.scenario().preset.clone(),
+                seed: scene.scenario().seed,
                 ..Summary::default()
             },
             recording: Recording::default(),

@@ -343,16 +343,10 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         update.locked_at = self.locked_at;
         update.covariance = self.covariance;
         let compute = started.elapsed().as_secs_f64();
-        Ok(IcpRecord {
-            time_s: m.time,
-            points: self.points.len(),
-            iterations: reg.iterations,
-            rms_m: reg.rms,
-            status: reg.status,
-            latency_us: compute * 1e6,
-            accepted,
-            event: self.event.take(),
-        })
+        let (points, event) = (self.points.len(), self.event.take());
+        Ok(IcpRecord::of(
+            m.time, points, &reg, compute, accepted, event,
+        ))
     }
 }
 

@@ -26,25 +26,25 @@ pub use workpiece::Workpieces;
 /// Everything built once for a run.
 pub struct Scene {
     /// The scenario.
-    pub scenario: Scenario,
+    scenario: Scenario,
     /// Controller model (nominal).
-    pub nominal: Model,
+    nominal: Model,
     /// Plant model (real: model error applied when enabled).
-    pub real: Model,
+    real: Model,
     /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
-    pub mesh: Arc<Mesh>,
+    mesh: Arc<Mesh>,
     /// ICP target of the workpiece (shared by the scenes of a [`Workpieces`] cache).
-    pub target: Arc<Target>,
+    target: Arc<Target>,
     /// The path on the workpiece.
-    pub path: Path,
+    path: Path,
     /// Poses of base, tool and sensor in W.
-    pub setup: Setup,
+    setup: Setup,
     /// Pose of S in W.
-    pub iso_w_s: Isometry3<f64>,
+    iso_w_s: Isometry3<f64>,
     /// The initial joint configuration (IK onto the path start).
-    pub q0: Vec<f64>,
+    q0: Vec<f64>,
     /// The calibration the calibrating estimator starts from (`[estimator] start_from`).
-    pub calibration: Option<Calibration>,
+    calibration: Option<Calibration>,
 }
 
 impl Scene {
@@ -126,5 +126,58 @@ impl Scene {
             s.estimator.calibration,
             start,
         )?)
+    }
+}
+
+impl Scene {
+    /// The scenario it was built from.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The controller's model (nominal, with the workpiece as payload).
+    pub fn nominal(&self) -> &Model {
+        &self.nominal
+    }
+
+    /// The plant's model (real: the nominal with the kinematic error when
+    /// `[loop] model_error`). Simulation only: no estimator gets it.
+    pub fn real(&self) -> &Model {
+        &self.real
+    }
+
+    /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
+    pub fn mesh(&self) -> &Arc<Mesh> {
+        &self.mesh
+    }
+
+    /// The ICP target of the workpiece (shared by the scenes of a [`Workpieces`] cache).
+    pub fn target(&self) -> &Arc<Target> {
+        &self.target
+    }
+
+    /// The course on the workpiece.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The poses of base and tool in W, the flange frame and the workpiece on it.
+    pub fn setup(&self) -> &Setup {
+        &self.setup
+    }
+
+    /// Pose of S in W.
+    pub fn iso_w_s(&self) -> Isometry3<f64> {
+        self.iso_w_s
+    }
+
+    /// The initial joint configuration (IK onto the path start).
+    pub fn q0(&self) -> &[f64] {
+        &self.q0
+    }
+
+    /// The calibration the calibrating estimator starts from (`[estimator] start_from`).
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
     }
 }
