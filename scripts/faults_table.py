@@ -30,8 +30,8 @@ ELASTIC = (
 # What realistic sets in the calibrating estimator for the elastic arm (the thesis's
 # estimator has none of it).
 ELASTIC_ESTIMATOR = (
-    "[estimator.calibration]\ncompliance_prior = 1e-5\nbias_sigma_translation = 2e-5\n"
-    "bias_sigma_rotation = 3e-4\nlock_on_time_constant = 0.15\n"
+    "[estimator.calibration]\ncompliance.prior = 1e-5\nkeyframes.bias_sigma_translation = 2e-5\n"
+    "keyframes.bias_sigma_rotation = 3e-4\noutput.lock_on_time_constant = 0.15\n"
 )
 
 EFFECTS = [

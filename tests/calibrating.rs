@@ -125,11 +125,11 @@ fn a_later_run_starts_from_the_calibration() {
         .expect("7 compliances for 0")
         .to_string();
     assert!(
-        err.contains("joint compliances") && err.contains("compliance_prior"),
+        err.contains("joint compliances") && err.contains("compliance.prior"),
         "{err}"
     );
     // A scenario that identifies them starts from them.
-    let identifying = format!("{short}\n{start}[estimator.calibration]\ncompliance_prior = 1e-5\n");
+    let identifying = format!("{short}\n{start}[estimator.calibration]\ncompliance.prior = 1e-5\n");
     let scene = Scene::new(&Scenario::from_toml(&identifying, "precision").unwrap()).unwrap();
     let started = scene.calibrating_estimator().unwrap().calibration();
     assert_eq!(started.compliance, compliant.compliance);
@@ -180,7 +180,7 @@ fn the_calibrated_model_follows_the_course_at_five_times_the_speed() {
     let (mm, deg, _) = max_total(fast);
     assert!(mm < 0.05 && deg < 0.05, "{mm} mm, {deg} deg");
     let fused = run(&format!(
-        "{fast}[estimator.calibration]\ncalibrated_control = false\n"
+        "{fast}[estimator.calibration]\noutput.calibrated_control = false\n"
     ))
     .summary;
     assert!(
@@ -327,7 +327,7 @@ fn a_late_result_updates_the_calibration_as_of_its_capture() {
     );
 }
 
-/// `lock_on_time_constant`: the lock-on's correction of centimetres reaches the output as
+/// `output.lock_on_time_constant`: the lock-on's correction of centimetres reaches the output as
 /// a blend, not a step: the estimate moves at most its remaining step times the sample
 /// period over the time constant per sample, where without it it jumps at once.
 #[test]
@@ -344,7 +344,8 @@ fn a_lock_on_blend_has_no_step() {
         (jump, dt, e[0])
     };
     let (step, _, at_start) = largest_jump("");
-    let (blend, dt, _) = largest_jump("[estimator.calibration]\nlock_on_time_constant = 0.15\n");
+    let (blend, dt, _) =
+        largest_jump("[estimator.calibration]\noutput.lock_on_time_constant = 0.15\n");
     assert!(
         at_start > 10.0 && step > 10.0,
         "{at_start} mm, jump {step} mm"

@@ -148,7 +148,7 @@ fn bad_configuration_names_the_key() {
     );
     assert!(Scenario::from_toml(along, "precision").is_ok());
     // The calibrating estimator's acquisition settings, each by its key.
-    for key in ["acquisition_damping", "acquisition_prior"] {
+    for key in ["acquisition.damping", "acquisition.prior"] {
         let toml = format!("[estimator.calibration]\n{key} = -1.0\n");
         let e = Scenario::from_toml(&toml, "precision")
             .unwrap_err()

@@ -254,9 +254,9 @@ fn an_uncompensated_elastic_arm_keeps_the_target_with_its_compliance_identified(
     // times and reached 0.122 mm.
     let example = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/elastic.toml");
     let toml = format!(
-        "seed = 5\n{}\n[estimator.calibration]\ncompliance_prior = 5e-5\n\
-         bias_sigma_translation = 2e-5\nbias_sigma_rotation = 3e-4\n\
-         lock_on_time_constant = 0.15\n",
+        "seed = 5\n{}\n[estimator.calibration]\ncompliance.prior = 5e-5\n\
+         keyframes.bias_sigma_translation = 2e-5\nkeyframes.bias_sigma_rotation = 3e-4\n\
+         output.lock_on_time_constant = 0.15\n",
         std::fs::read_to_string(example)
             .unwrap()
             .replace("compensation = true", "compensation = false")

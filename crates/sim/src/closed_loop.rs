@@ -525,9 +525,13 @@ fn feed_forward_force(
     add_force_torques(fk, flange, &contact, &world.f_b, scale, feedforward).map_err(|e| fail(t, e))
 }
 
-/// The controller no longer follows the path: its control error beyond 100 mm.
+/// A control error (mm) beyond which the controller no longer follows the path: two orders
+/// above the model error any preset corrects, so no run that recovers is stopped.
+const DIVERGED_MM: f64 = 100.0;
+
+/// The controller no longer follows the path: its control error beyond [`DIVERGED_MM`].
 fn diverged(errors: &Errors, time: f64) -> Result<()> {
-    if errors.control.0 > 100.0 {
+    if errors.control.0 > DIVERGED_MM {
         return Err(SimError::Diverged {
             time,
             control_error_mm: errors.control.0,

@@ -17,7 +17,7 @@ pub const ESTIMATORS: [(&str, &str, &str); 3] = [
     (
         "precision, fused control",
         "precision",
-        "[estimator.calibration]\ncalibrated_control = false\n",
+        "[estimator.calibration]\noutput.calibrated_control = false\n",
     ),
 ];
 

@@ -258,7 +258,7 @@ mod tests {
     fn the_true_compliance_predicts_the_compensated_elastic_links() {
         let mut scenario = Scenario::from_toml(
             "[faults.elastic]\nenabled = true\ncompensation = true\n\
-             [estimator.calibration]\ncompliance_prior = 1e-5\n",
+             [estimator.calibration]\ncompliance.prior = 1e-5\n",
             "precision",
         )
         .unwrap();

@@ -483,7 +483,7 @@ impl Scenario {
         // most 58 µm while tracking, where the plain one is 51): a wrong minimum whose
         // outliers the weights hide passes 100 µm (98 µm seen, on a line the tool cut
         // short), so the lock-on asks for 1.5 times the median.
-        self.estimator.calibration.lock_rms = 7e-5;
+        self.estimator.calibration.acquisition.lock_rms = 7e-5;
         let f = &mut self.faults;
         f.outliers.fraction = 0.03;
         f.outliers.burst_probability = 0.05;
@@ -515,10 +515,10 @@ impl Scenario {
         // misses, so the θ̂ solves do not fit it with weakly observed parameters; the
         // lock-on's step blended in rather than swinging the elastic arm at once.
         let c = &mut self.estimator.calibration;
-        c.compliance_prior = 1e-5;
-        c.bias_sigma_translation = 2e-5;
-        c.bias_sigma_rotation = 3e-4;
-        c.lock_on_time_constant = 0.15;
+        c.compliance.prior = 1e-5;
+        c.keyframes.bias_sigma_translation = 2e-5;
+        c.keyframes.bias_sigma_rotation = 3e-4;
+        c.output.lock_on_time_constant = 0.15;
     }
 
     /// Parses TOML on top of a preset's defaults (`preset` key or `base`).

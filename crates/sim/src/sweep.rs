@@ -690,7 +690,7 @@ mod tests {
         let s = spec(
             "samples = 2\n[[cases]]\nname = \"thesis\"\npreset = \"estimation\"\n\
              [[cases]]\nname = \"fused\"\npreset = \"precision\"\n\
-             estimator.calibration.calibrated_control = false\n\
+             estimator.calibration.output.calibrated_control = false\n\
              [grid]\ntrajectory.speed = [0.01, 0.02]\n",
         )
         .unwrap();
@@ -701,7 +701,7 @@ mod tests {
             (sc.preset.as_str(), sc.trajectory.speed),
             ("precision", 0.02)
         );
-        assert!(!sc.estimator.calibration.calibrated_control);
+        assert!(!sc.estimator.calibration.output.calibrated_control);
         let (_, columns) = s.run_keys(1).unwrap();
         assert_eq!(columns[2], ("case".into(), Json::from("thesis")));
         assert_eq!(SweepSpec::from_toml(&s.to_toml(), None).unwrap(), s);

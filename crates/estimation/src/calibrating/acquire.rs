@@ -107,7 +107,7 @@ pub(super) const fn grid_hypotheses() -> [[f64; 3]; 124] {
 impl Calibrator<'_> {
     /// A profile while acquiring (its state `acquisition`), predicted as `predicted`:
     /// registered from the next starting hypothesis; a converged registration whose RMS is
-    /// below `lock_rms` locks on.
+    /// below `acquisition.lock_rms` locks on.
     pub(super) fn acquire_profile(
         &mut self,
         mut acquisition: Acquisition,
@@ -125,7 +125,7 @@ impl Calibrator<'_> {
         }
         self.mode = Mode::Acquiring(acquisition);
         let converged = reg.status == Status::Converged;
-        let locks = good && converged && reg.rms < self.params.lock_rms;
+        let locks = good && converged && reg.rms < self.params.acquisition.lock_rms;
         if locks {
             self.lock_on(acquisition.relock, &reg, predicted, sensor_origin, time)?;
         }

@@ -1,7 +1,7 @@
 //! [`CalibratingEstimator`]: the correction as a function of the configuration. It learns
 //! the arm's kinematic error from the registrations along the course and predicts the
 //! correction for the current joint readings, instead of filtering the last results.
-//! With `compliance_prior` > 0 it also learns each joint's compliance: the joint yields by
+//! With `compliance.prior` > 0 it also learns each joint's compliance: the joint yields by
 //! cⱼ τⱼ from its reading, τⱼ its torque reading (what an elastic joint does, or what its
 //! torque sensor's compensation leaves of it).
 //!
@@ -122,7 +122,7 @@ impl<'s> CalibratingEstimator<'s> {
         self.registrar.identified()
     }
 
-    /// The identified joint compliances (rad/Nm or m/N; none unless `compliance_prior` >
+    /// The identified joint compliances (rad/Nm or m/N; none unless `compliance.prior` >
     /// 0) and their standard deviations.
     pub fn compliance(&self) -> (Vec<f64>, Vec<f64>) {
         let c0 = 6 * self.registrar.state.errors.len();

@@ -34,14 +34,14 @@ pub(super) struct CalibratedOutput<'s> {
     pub(super) rates: (Vector3<f64>, Vector3<f64>),
     pub(super) updated: bool,
     /// The correction last given (none before the first lock-on), and a lock-on's step
-    /// from it with its time, blended in over [`LockOnBlend`] (`lock_on_time_constant`).
+    /// from it with its time, blended in over [`LockOnBlend`] (`output.lock_on_time_constant`).
     pub(super) last_output: Isometry3<f64>,
     pub(super) lock_step: (f64, Vector6<f64>),
     /// The nominal model, and the calibrated one (the nominal with the errors Eᵢ, as of the
     /// last tick) for the controller.
     pub(super) nominal: &'s Model,
     pub(super) model: Model,
-    /// The errors of `model`, following θ̂ (`model_time_constant`); the residual of the
+    /// The errors of `model`, following θ̂ (`output.model_time_constant`); the residual of the
     /// correction on top of it and its time, for its rates.
     pub(super) model_errors: Vec<Isometry3<f64>>,
     pub(super) last_residual: Option<(f64, Isometry3<f64>)>,
@@ -97,7 +97,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
-        (self.params.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
+        (self.params.output.calibrated_control && self.locked_at.is_some()).then_some(&self.model)
     }
 
     fn tick(&mut self, time: f64, nominal: &Kinematics<'_>, torques: JointTorques<'_>) -> Estimate {
@@ -109,9 +109,9 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         let p = &self.params;
         let torques = self.torques.feed(
             time,
-            p.compliance_time_constant,
+            p.compliance.time_constant,
             torques,
-            p.compliance_feedforward,
+            p.compliance.feedforward,
         );
         self.state
             .deflected(&self.joint_twists, torques, &mut self.deflected);
@@ -122,7 +122,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
             Err(_) => self.last.map_or(Isometry3::identity(), |(_, p)| p),
         };
         let blend = LockOnBlend {
-            tau: self.params.lock_on_time_constant,
+            tau: self.params.output.lock_on_time_constant,
         };
         if self.last.is_none() && blend.tau > 0.0 {
             // A lock-on (a first one, or anew after a forgotten one): its step from the
@@ -140,7 +140,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
                 Vector6::zeros()
             }
         };
-        let decay = rate(&self.offset, self.params.output_time_constant) + lock_step * left_rate;
+        let decay = rate(&self.offset, self.params.output.time_constant) + lock_step * left_rate;
         self.last_output = pose;
         self.updated = false;
         self.last = Some((time, model));
@@ -152,7 +152,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
         Estimate {
             correction,
             covariance: self.covariance,
-            residual: if self.params.calibrated_control {
+            residual: if self.params.output.calibrated_control {
                 self.follow_model(time, nominal, &pose).ok()
             } else {
                 None
@@ -165,7 +165,7 @@ impl CalibratedOutput<'_> {
     /// The correction before the first lock-on: none; with a lock-on blend, the last one
     /// held (a lock that was forgotten leaves it until the next).
     fn held(&self) -> Estimate {
-        let held = if self.params.lock_on_time_constant > 0.0 {
+        let held = if self.params.output.lock_on_time_constant > 0.0 {
             self.last_output
         } else {
             Isometry3::identity()
@@ -183,7 +183,7 @@ impl CalibratedOutput<'_> {
 
     /// The model's prediction `model` at `time` after the last one: where θ̂ changed, the
     /// step joins the offset still to blend in; else the rates of C(q(t); θ̂) are updated.
-    /// The offset decays by `output_time_constant`.
+    /// The offset decays by `output.time_constant`.
     fn advance(&mut self, time: f64, model: &Isometry3<f64>) {
         let Some((t0, m0)) = self.last.filter(|(t0, _)| time > *t0) else {
             return;
@@ -204,14 +204,14 @@ impl CalibratedOutput<'_> {
             let angular = (model.rotation * m0.rotation.inverse()).scaled_axis() / dt;
             self.rates = (velocity, angular);
         }
-        let tau = self.params.output_time_constant;
+        let tau = self.params.output.time_constant;
         self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
     }
 }
 
 impl CalibratedOutput<'_> {
     /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
-    /// `model_time_constant` on each error twist): its dynamics are the controller's, and a
+    /// `output.model_time_constant` on each error twist): its dynamics are the controller's, and a
     /// step of them would be a step of the torques. Returns the correction `pose` on top of
     /// it, `pose · C(q; θ_model)⁻¹`, with its rates by difference. The joints' deflections
     /// stay in it: they change with the torques, which no fixed model has.
@@ -224,7 +224,7 @@ impl CalibratedOutput<'_> {
         let dt = self
             .last_residual
             .map_or(0.0, |(t0, _)| (time - t0).max(0.0));
-        let tau = self.params.model_time_constant;
+        let tau = self.params.output.model_time_constant;
         let step = if tau > 0.0 {
             1.0 - (-dt / tau).exp()
         } else {

@@ -5,54 +5,62 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{EstimationError, Result};
 
-/// Settings of the [`super::CalibratingEstimator`] (`[estimator.calibration]` in a scenario).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Settings of the [`super::CalibratingEstimator`] (`[estimator.calibration]` in a scenario),
+/// one table per part of the estimator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CalibrationParams {
+    /// The prior of a calibration from nothing.
+    pub prior: PriorParams,
+    /// How registrations are weighted and merged into keyframes.
+    pub keyframes: KeyframeParams,
+    /// The Gauss-Newton solve for θ̂.
+    pub solve: SolveParams,
+    /// Acquisition until a registration locks on.
+    pub acquisition: AcquisitionParams,
+    /// Tracking: which registrations are used, when a lock is lost or confirmed.
+    pub tracking: TrackingParams,
+    /// What the controller gets.
+    pub output: OutputParams,
+    /// The joints' compliance.
+    pub compliance: ComplianceParams,
+}
+
+/// The prior of a calibration from nothing (`[estimator.calibration.prior]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PriorParams {
     /// Prior standard deviation of the translation of the error twists at the base and the
     /// joints (m). Default 2e-3.
-    pub prior_translation: f64,
+    pub translation: f64,
     /// Prior standard deviation of their rotation (rad). Default 1 deg.
-    pub prior_rotation: f64,
+    pub rotation: f64,
     /// Prior standard deviation of the translation of the last twist, after the flange's
     /// joint: a constant correction of the object pose (mounting, tool), where the part of
     /// the error that does not change with q goes (m). Default 0.05.
-    pub prior_object_translation: f64,
+    pub object_translation: f64,
     /// Its rotation (rad). Default 10 deg.
-    pub prior_object_rotation: f64,
+    pub object_rotation: f64,
+}
+
+impl Default for PriorParams {
+    fn default() -> Self {
+        Self {
+            translation: 2e-3,
+            rotation: 1f64.to_radians(),
+            object_translation: 0.05,
+            object_rotation: 10f64.to_radians(),
+        }
+    }
+}
+
+/// How registrations are weighted and merged into keyframes (`[estimator.calibration.keyframes]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeyframeParams {
     /// Floor of a registration's residual standard deviation when weighting it (m), so a
     /// noise-free profile does not count infinitely. Default 5e-6.
     pub min_sigma: f64,
-    /// A registration locks on when it converged with an RMS residual below this (m): about
-    /// three times the scanner's noise (σ = 65 µm gives an RMS near 51 µm), so a profile
-    /// that slid to a wrong minimum (RMS of 0.2 mm and more) does not. Default 1.5e-4.
-    pub lock_rms: f64,
-    /// A tracked registration whose RMS residual exceeds this many times `lock_rms`, or
-    /// this many times the recent used ones' (their running mean over about 50, at least
-    /// `lock_rms / 3`), is not used: the prediction no longer
-    /// fits the profile (the workpiece moved in its holder, the registration slid off). The
-    /// RMS of a profile of hundreds of points varies by a few per cent, so a slip of a
-    /// tenth of a millimetre along the surface, which the χ² gate lets through where the
-    /// profile barely constrains it, loses the lock and is measured instead of being
-    /// learnt as a change of the arm. Default 1.5.
-    pub track_rms_ratio: f64,
-    /// ICP iterations before lock-on. Default 100.
-    pub acquisition_iterations: usize,
-    /// Translation gate (3.21) before lock-on (m). Default 0.1.
-    pub acquisition_max_translation: f64,
-    /// Rotation gate (3.21) before lock-on (rad). Default π (none): from a large offset the
-    /// iteration passes rotations far beyond the answer on its way (the thesis's 5° gate
-    /// rejects those runs); the lock-on test judges the result instead.
-    pub acquisition_max_rotation: f64,
-    /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
-    pub acquisition_prior: f64,
-    /// The ICP's `damping` before lock-on and while a slip is measured, where the start
-    /// may be millimetres off (the tracking's is the scenario's `icp.damping`). Default 3.
-    pub acquisition_damping: f64,
-    /// Gauss-Newton passes of one update (at the lock-on 4 x max(this, 5)). Default 1: the
-    /// estimate changes little from one profile to the next, so the solves of consecutive
-    /// profiles continue one iteration (3 passes gave the same errors at 1.6x the cost).
-    pub update_iterations: usize,
     /// A bias every registration of the same patch shares (mesh faceting, correspondence
     /// approximations): translation (m). Default 5e-6.
     pub bias_sigma_translation: f64,
@@ -61,6 +69,97 @@ pub struct CalibrationParams {
     /// How far a profile must move across the part to be a new, independent measurement
     /// (m); nearer ones count in proportion. Default 1e-3.
     pub correlation_length: f64,
+    /// How far the model may move a registration to its keyframe's configuration, the
+    /// predicted change of the correction between the two (m; a rotation counts by its
+    /// effect over `keyframes.correlation_length`). Default 2e-5: the model's error on such a move is
+    /// far below the bias floor.
+    pub max_transport: f64,
+}
+
+impl Default for KeyframeParams {
+    fn default() -> Self {
+        Self {
+            min_sigma: 5e-6,
+            bias_sigma_translation: 5e-6,
+            bias_sigma_rotation: 1e-4,
+            correlation_length: 1e-3,
+            max_transport: 2e-5,
+        }
+    }
+}
+
+/// The Gauss-Newton solve for θ̂ (`[estimator.calibration.solve]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolveParams {
+    /// Gauss-Newton passes of one update (at the lock-on 4 x max(this, 5)). Default 1: the
+    /// estimate changes little from one profile to the next, so the solves of consecutive
+    /// profiles continue one iteration (3 passes gave the same errors at 1.6x the cost).
+    pub update_iterations: usize,
+    /// The closed keyframes' normal equations are kept at one linearisation point and
+    /// rebuilt at the estimate when it has moved from there by more than this (largest
+    /// entry of the difference, rad or m). Default 1e-3.
+    pub relinearise_after: f64,
+}
+
+impl Default for SolveParams {
+    fn default() -> Self {
+        Self {
+            update_iterations: 1,
+            relinearise_after: 1e-3,
+        }
+    }
+}
+
+/// Acquisition until a registration locks on (`[estimator.calibration.acquisition]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AcquisitionParams {
+    /// ICP iterations before lock-on. Default 100.
+    pub iterations: usize,
+    /// Translation gate (3.21) before lock-on (m). Default 0.1.
+    pub max_translation: f64,
+    /// Rotation gate (3.21) before lock-on (rad). Default π (none): from a large offset the
+    /// iteration passes rotations far beyond the answer on its way (the thesis's 5° gate
+    /// rejects those runs); the lock-on test judges the result instead.
+    pub max_rotation: f64,
+    /// The ICP's `prior` before lock-on (toward the last attempt). Default 1e-3.
+    pub prior: f64,
+    /// The ICP's `damping` before lock-on and while a slip is measured, where the start
+    /// may be millimetres off (the tracking's is the scenario's `icp.damping`). Default 3.
+    pub damping: f64,
+    /// A registration locks on when it converged with an RMS residual below this (m): about
+    /// three times the scanner's noise (σ = 65 µm gives an RMS near 51 µm), so a profile
+    /// that slid to a wrong minimum (RMS of 0.2 mm and more) does not. Default 1.5e-4.
+    pub lock_rms: f64,
+}
+
+impl Default for AcquisitionParams {
+    fn default() -> Self {
+        Self {
+            iterations: 100,
+            max_translation: 0.1,
+            max_rotation: std::f64::consts::PI,
+            prior: 1e-3,
+            damping: 3.0,
+            lock_rms: 1.5e-4,
+        }
+    }
+}
+
+/// Tracking: which registrations are used, when a lock is lost or confirmed (`[estimator.calibration.tracking]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackingParams {
+    /// A tracked registration whose RMS residual exceeds this many times `acquisition.lock_rms`, or
+    /// this many times the recent used ones' (their running mean over about 50, at least
+    /// `lock_rms / 3`), is not used: the prediction no longer
+    /// fits the profile (the workpiece moved in its holder, the registration slid off). The
+    /// RMS of a profile of hundreds of points varies by a few per cent, so a slip of a
+    /// tenth of a millimetre along the surface, which the χ² gate lets through where the
+    /// profile barely constrains it, loses the lock and is measured instead of being
+    /// learnt as a change of the arm. Default 1.5.
+    pub rms_ratio: f64,
     /// A registration whose χ² against the prediction (its own covariance and the
     /// prediction's, six degrees of freedom) exceeds this is not used, and counts as a
     /// failure: against gross outliers (a profile slid to a wrong minimum within the gates
@@ -68,19 +167,35 @@ pub struct CalibrationParams {
     /// is near 7 where 5.3 is expected, and the prediction's spread assumes the bias floor),
     /// so a tight gate rejects good registrations of noise-free profiles. Default 1000.
     pub gate_chi2: f64,
-    /// How far the model may move a registration to its keyframe's configuration, the
-    /// predicted change of the correction between the two (m; a rotation counts by its
-    /// effect over `correlation_length`). Default 2e-5: the model's error on such a move is
-    /// far below the bias floor.
-    pub max_transport: f64,
-    /// The closed keyframes' normal equations are kept at one linearisation point and
-    /// rebuilt at the estimate when it has moved from there by more than this (largest
-    /// entry of the difference, rad or m). Default 1e-3.
-    pub relinearise_after: f64,
+    /// After this many registrations in a row without an estimate the lock is lost and
+    /// acquisition starts again. After a lock held `tracking.confirm_lock`, the profiles tracking
+    /// rejects are also registered from the prediction as a slip's, and until 30 of them
+    /// fit (a slip detected, or not) only those that fit neither way count. Default 40.
+    pub lose_lock_after: usize,
+    /// A lock lost within this time (s) of its lock-on is forgotten (its keyframes and
+    /// estimate): it was a wrong minimum that passed the lock-on test. Default 1.
+    pub confirm_lock: f64,
+}
+
+impl Default for TrackingParams {
+    fn default() -> Self {
+        Self {
+            rms_ratio: 1.5,
+            gate_chi2: 1000.0,
+            lose_lock_after: 40,
+            confirm_lock: 1.0,
+        }
+    }
+}
+
+/// What the controller gets (`[estimator.calibration.output]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputParams {
     /// A change of the estimate reaches the output with this time constant (s): a step of
     /// the correction where θ̂ changed would be a step of the controller's target. 0: at
     /// once. Default 0.02.
-    pub output_time_constant: f64,
+    pub time_constant: f64,
     /// A lock-on's step from the correction given before it reaches the output with this
     /// time constant (s), ending after four of them (an exponential lowered to end: a
     /// lock that long before T_init leaves none of its step there), and a lock that is
@@ -89,14 +204,6 @@ pub struct CalibrationParams {
     /// not have, which lose the lock again. 0: steps at once, and no correction without a
     /// lock. Default 0.
     pub lock_on_time_constant: f64,
-    /// After this many registrations in a row without an estimate the lock is lost and
-    /// acquisition starts again. After a lock held `confirm_lock`, the profiles tracking
-    /// rejects are also registered from the prediction as a slip's, and until 30 of them
-    /// fit (a slip detected, or not) only those that fit neither way count. Default 40.
-    pub lose_lock_after: usize,
-    /// A lock lost within this time (s) of its lock-on is forgotten (its keyframes and
-    /// estimate): it was a wrong minimum that passed the lock-on test. Default 1.
-    pub confirm_lock: f64,
     /// The controller uses the calibrated model (the nominal one with the identified
     /// errors) once locked on, so its Jacobian and J̇ q̇ include how the correction changes
     /// with q; false: it fuses the correction with the nominal model's output (4.14)-(4.17)
@@ -108,53 +215,45 @@ pub struct CalibrationParams {
     /// the residual carries what the lagging kinematics miss. Default 0.3
     /// (docs/estimation.md has the measurements).
     pub model_time_constant: f64,
+}
+
+impl Default for OutputParams {
+    fn default() -> Self {
+        Self {
+            time_constant: 0.02,
+            lock_on_time_constant: 0.0,
+            calibrated_control: true,
+            model_time_constant: 0.3,
+        }
+    }
+}
+
+/// The joints' compliance (`[estimator.calibration.compliance]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ComplianceParams {
     /// Prior standard deviation of each joint's compliance (rad/Nm, m/N for a prismatic
     /// joint): the link lags its position reading by this times its torque reading, as an
     /// elastic joint's does (what a torque sensor's compensation leaves of it, or all of
     /// it). 0: not identified, the joints are taken as rigid. Default 0.
-    pub compliance_prior: f64,
+    pub prior: f64,
     /// The torque readings of the correction given to the controller pass a low-pass of
     /// this time constant (s) before the compliances deflect the joints by them. Default
     /// 0.05.
-    pub compliance_time_constant: f64,
+    pub time_constant: f64,
     /// Whether the torques that deflect the joints of the correction add to the readings'
     /// low-pass the high-pass of the torques the loop expects along the desired motion
     /// (a complementary filter: the readings' mean, the model's lead, neither's lag or
     /// the arm's vibration). Without expected torques the low-pass alone. Default true.
-    pub compliance_feedforward: bool,
+    pub feedforward: bool,
 }
 
-impl Default for CalibrationParams {
+impl Default for ComplianceParams {
     fn default() -> Self {
         Self {
-            prior_translation: 2e-3,
-            prior_rotation: 1f64.to_radians(),
-            prior_object_translation: 0.05,
-            prior_object_rotation: 10f64.to_radians(),
-            min_sigma: 5e-6,
-            lock_rms: 1.5e-4,
-            track_rms_ratio: 1.5,
-            acquisition_iterations: 100,
-            acquisition_max_translation: 0.1,
-            acquisition_max_rotation: std::f64::consts::PI,
-            acquisition_prior: 1e-3,
-            acquisition_damping: 3.0,
-            update_iterations: 1,
-            lose_lock_after: 40,
-            confirm_lock: 1.0,
-            gate_chi2: 1000.0,
-            max_transport: 2e-5,
-            relinearise_after: 1e-3,
-            output_time_constant: 0.02,
-            lock_on_time_constant: 0.0,
-            bias_sigma_translation: 5e-6,
-            bias_sigma_rotation: 1e-4,
-            correlation_length: 1e-3,
-            calibrated_control: true,
-            model_time_constant: 0.3,
-            compliance_prior: 0.0,
-            compliance_time_constant: 0.05,
-            compliance_feedforward: true,
+            prior: 0.0,
+            time_constant: 0.05,
+            feedforward: true,
         }
     }
 }
@@ -168,37 +267,52 @@ impl CalibrationParams {
             )))
         };
         let positive = [
-            ("prior_translation", self.prior_translation),
-            ("prior_rotation", self.prior_rotation),
-            ("prior_object_translation", self.prior_object_translation),
-            ("prior_object_rotation", self.prior_object_rotation),
-            ("min_sigma", self.min_sigma),
-            ("bias_sigma_translation", self.bias_sigma_translation),
-            ("bias_sigma_rotation", self.bias_sigma_rotation),
-            ("correlation_length", self.correlation_length),
-            ("lock_rms", self.lock_rms),
-            ("track_rms_ratio", self.track_rms_ratio),
-            ("gate_chi2", self.gate_chi2),
-            ("max_transport", self.max_transport),
-            ("relinearise_after", self.relinearise_after),
+            ("prior.translation", self.prior.translation),
+            ("prior.rotation", self.prior.rotation),
+            ("prior.object_translation", self.prior.object_translation),
+            ("prior.object_rotation", self.prior.object_rotation),
+            ("keyframes.min_sigma", self.keyframes.min_sigma),
             (
-                "acquisition_max_translation",
-                self.acquisition_max_translation,
+                "keyframes.bias_sigma_translation",
+                self.keyframes.bias_sigma_translation,
             ),
-            ("acquisition_max_rotation", self.acquisition_max_rotation),
+            (
+                "keyframes.bias_sigma_rotation",
+                self.keyframes.bias_sigma_rotation,
+            ),
+            (
+                "keyframes.correlation_length",
+                self.keyframes.correlation_length,
+            ),
+            ("acquisition.lock_rms", self.acquisition.lock_rms),
+            ("tracking.rms_ratio", self.tracking.rms_ratio),
+            ("tracking.gate_chi2", self.tracking.gate_chi2),
+            ("keyframes.max_transport", self.keyframes.max_transport),
+            ("solve.relinearise_after", self.solve.relinearise_after),
+            (
+                "acquisition.max_translation",
+                self.acquisition.max_translation,
+            ),
+            ("acquisition.max_rotation", self.acquisition.max_rotation),
         ];
         if let Some((key, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return bad(key, v.to_string(), "must be positive and finite");
         }
         let non_negative = [
-            ("output_time_constant", self.output_time_constant),
-            ("lock_on_time_constant", self.lock_on_time_constant),
-            ("model_time_constant", self.model_time_constant),
-            ("confirm_lock", self.confirm_lock),
-            ("compliance_prior", self.compliance_prior),
-            ("compliance_time_constant", self.compliance_time_constant),
-            ("acquisition_prior", self.acquisition_prior),
-            ("acquisition_damping", self.acquisition_damping),
+            ("output.time_constant", self.output.time_constant),
+            (
+                "output.lock_on_time_constant",
+                self.output.lock_on_time_constant,
+            ),
+            (
+                "output.model_time_constant",
+                self.output.model_time_constant,
+            ),
+            ("tracking.confirm_lock", self.tracking.confirm_lock),
+            ("compliance.prior", self.compliance.prior),
+            ("compliance.time_constant", self.compliance.time_constant),
+            ("acquisition.prior", self.acquisition.prior),
+            ("acquisition.damping", self.acquisition.damping),
         ];
         if let Some((key, v)) = non_negative
             .iter()
@@ -207,9 +321,9 @@ impl CalibrationParams {
             return bad(key, v.to_string(), "must be finite and at least 0");
         }
         let counts = [
-            ("acquisition_iterations", self.acquisition_iterations),
-            ("update_iterations", self.update_iterations),
-            ("lose_lock_after", self.lose_lock_after),
+            ("acquisition.iterations", self.acquisition.iterations),
+            ("solve.update_iterations", self.solve.update_iterations),
+            ("tracking.lose_lock_after", self.tracking.lose_lock_after),
         ];
         if let Some((key, v)) = counts.iter().find(|(_, v)| *v == 0) {
             return bad(key, v.to_string(), "must be at least 1");
@@ -228,7 +342,7 @@ pub struct Calibration {
     /// holds the object's mounting error.
     pub twists: Vec<[f64; 6]>,
     /// The joints' compliances (rad/Nm or m/N; empty where they were not identified,
-    /// `compliance_prior` 0).
+    /// `compliance.prior` 0).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub compliance: Vec<f64>,
     /// The information matrix of the error state (a twist applied on the right of each
@@ -265,7 +379,7 @@ impl Calibration {
         if self.compliance.len() != compliances {
             return bad(format!(
                 "{} joint compliances, the scenario identifies {compliances} \
-                 (`estimator.calibration.compliance_prior` > 0: one per joint up to the flange)",
+                 (`estimator.calibration.compliance.prior` > 0: one per joint up to the flange)",
                 self.compliance.len()
             ));
         }

@@ -6,9 +6,9 @@ use scanservo_kinematics::{FrameId, Model};
 use super::params::CalibrationParams;
 
 /// How many joint compliances the calibrating estimator identifies for the arm `model`
-/// with the object on `flange`: one per joint up to the flange if `compliance_prior` > 0.
+/// with the object on `flange`: one per joint up to the flange if `compliance.prior` > 0.
 pub fn identified_compliances(p: &CalibrationParams, model: &Model, flange: FrameId) -> usize {
-    if p.compliance_prior > 0.0 {
+    if p.compliance.prior > 0.0 {
         model.frames()[flange].body.map_or(0, |b| b + 1)
     } else {
         0
@@ -16,7 +16,7 @@ pub fn identified_compliances(p: &CalibrationParams, model: &Model, flange: Fram
 }
 
 /// The prior of a calibration from nothing: 2 mm / 1° (by default) per twist at the base
-/// and the joints, wider for the last, the object's mounting, and `compliance_prior` for
+/// and the joints, wider for the last, the object's mounting, and `compliance.prior` for
 /// each of the `compliances`. A rotation about a joint's axis and a translation along it
 /// commute with the joint's motion: in the twist after the motion they equal the same in
 /// the twist before it, so they are held at zero there (σ = 1e-6): otherwise the estimate
@@ -36,12 +36,12 @@ pub(super) fn default_prior(
             return 0.0;
         }
         if i >= c0 {
-            return p.compliance_prior.powi(-2);
+            return p.compliance.prior.powi(-2);
         }
         let (rotation, translation) = if i / 6 == bodies {
-            (p.prior_object_rotation, p.prior_object_translation)
+            (p.prior.object_rotation, p.prior.object_translation)
         } else {
-            (p.prior_rotation, p.prior_translation)
+            (p.prior.rotation, p.prior.translation)
         };
         let sd = if i % 6 < 3 { rotation } else { translation };
         1.0 / (sd * sd)

@@ -217,14 +217,14 @@ const KEYFRAMES_RESERVED: usize = 4096;
 /// (a real arm may be 25 mm and 3° off), closest points.
 fn acquisition_icp(icp: &IcpParams, p: &CalibrationParams) -> IcpParams {
     IcpParams {
-        max_iterations: p.acquisition_iterations,
-        max_translation: p.acquisition_max_translation,
-        max_rotation: p.acquisition_max_rotation,
+        max_iterations: p.acquisition.iterations,
+        max_translation: p.acquisition.max_translation,
+        max_rotation: p.acquisition.max_rotation,
         // Far from the answer the correspondences are wrong and a weakly constrained
         // rotation can run off in one step: a prior toward the last attempt keeps each
         // step modest, the resting arm's next profiles continue from there.
-        prior: p.acquisition_prior,
-        damping: p.acquisition_damping,
+        prior: p.acquisition.prior,
+        damping: p.acquisition.damping,
         variant: icp.variant.with_closest_points(),
         ..*icp
     }
@@ -263,8 +263,8 @@ fn prior(
 /// The bias floor of the settings `p`: a covariance about a patch's centroid.
 fn bias_floor(p: &CalibrationParams) -> Matrix6<f64> {
     let (br, bt) = (
-        p.bias_sigma_rotation.powi(2),
-        p.bias_sigma_translation.powi(2),
+        p.keyframes.bias_sigma_rotation.powi(2),
+        p.keyframes.bias_sigma_translation.powi(2),
     );
     Matrix6::from_diagonal(&Vector6::new(br, br, br, bt, bt, bt))
 }

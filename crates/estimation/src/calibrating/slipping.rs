@@ -16,7 +16,7 @@ impl Calibrator<'_> {
     /// slipped in its holder. Its registration from the prediction joins those of the
     /// misses before it ([`Self::slip_profile`]); once [`SLIP_PROFILES`] of them fit and
     /// their mean is beyond the gate, the slip is detected there, without waiting for the
-    /// lock to be lost (`lose_lock_after` misses) and acquired again. A slip too large to
+    /// lock to be lost (`tracking.lose_lock_after` misses) and acquired again. A slip too large to
     /// fit from the prediction is measured after the next lock-on ([`Self::measure_slip`]).
     /// Whether it was detected.
     pub(super) fn watch_for_slip(
@@ -55,7 +55,7 @@ impl Calibrator<'_> {
                 self.event = Some(EstimatorEvent::LockedOn);
                 self.start_tracking(Some((&reg, predicted)), time)?;
             }
-        } else if slip.failures >= self.params.lose_lock_after {
+        } else if slip.failures >= self.params.tracking.lose_lock_after {
             self.mode = Mode::Acquiring(Acquisition {
                 relock: true,
                 ..Acquisition::default()
@@ -89,9 +89,9 @@ impl Calibrator<'_> {
             .map_err(|source| registration(time, source))?;
         // Judged by its fit: in a direction the line barely constrains the iteration may
         // still creep at its last step.
-        let fits = reg.status.has_estimate() && reg.rms < self.params.lock_rms;
+        let fits = reg.status.has_estimate() && reg.rms < self.params.acquisition.lock_rms;
         if fits {
-            let info = information_at_origin(&reg, reg.rms.max(self.params.min_sigma));
+            let info = information_at_origin(&reg, reg.rms.max(self.params.keyframes.min_sigma));
             slip.add(
                 &info,
                 &(offset + log_small(&(reg.transform * predicted.inverse()))),
@@ -114,7 +114,7 @@ impl Calibrator<'_> {
         time: f64,
     ) -> Result<bool> {
         let mean = slip.mean();
-        if mean.dot(&(slip.info * mean)) <= self.params.gate_chi2 {
+        if mean.dot(&(slip.info * mean)) <= self.params.tracking.gate_chi2 {
             return Ok(false);
         }
         let bias = covariance_at_origin(&self.bias, &reg.centroid);

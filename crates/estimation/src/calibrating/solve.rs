@@ -22,7 +22,7 @@ impl Calibrator<'_> {
     /// next one when it shows new surface; then the estimate is solved again.
     pub(super) fn update(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> Result<()> {
         let p = self.params;
-        let info = information_at_origin(reg, reg.rms.max(p.min_sigma));
+        let info = information_at_origin(reg, reg.rms.max(p.keyframes.min_sigma));
         let nominal_object = self.captured_object;
         // Joins the open keyframe if it shows the same patch and the model moves it there
         // by little (H' = H C(q)⁻¹ C(q_ref)): a transport the model would get wrong by more
@@ -33,9 +33,9 @@ impl Calibrator<'_> {
         });
         let joins = transport.filter(|(k, moved)| {
             let (dw, dv) = (moved.rotation.angle(), moved.translation.vector.norm());
-            (reg.centroid - k.centroid).norm() < p.correlation_length
-                && dv < p.max_transport
-                && dw * p.correlation_length < p.max_transport
+            (reg.centroid - k.centroid).norm() < p.keyframes.correlation_length
+                && dv < p.keyframes.max_transport
+                && dw * p.keyframes.correlation_length < p.keyframes.max_transport
         });
         if let (Some((_, moved)), Some(open)) = (joins, self.keyframes.open.as_mut()) {
             let d = log_small(&(reg.transform * moved * open.reference.inverse()));
@@ -48,10 +48,10 @@ impl Calibrator<'_> {
                 .open_at(keyframe, &self.captured, &self.captured_torques);
         }
         let iterations = if matches!(self.mode, Mode::Tracking(_)) {
-            p.update_iterations
+            p.solve.update_iterations
         } else {
             // The lock-on: from the prior, which may be far.
-            4 * p.update_iterations.max(5)
+            4 * p.solve.update_iterations.max(5)
         };
         self.solve(iterations)?;
         self.changed = true;
@@ -69,7 +69,7 @@ impl Calibrator<'_> {
         reg: &Registration,
         predicted: &Isometry3<f64>,
     ) -> f64 {
-        let info = information_at_origin(reg, reg.rms.max(self.params.min_sigma));
+        let info = information_at_origin(reg, reg.rms.max(self.params.keyframes.min_sigma));
         let (_, w) = capped(&info, &covariance_at_origin(&self.bias, &reg.centroid));
         // X = L⁻¹ Jᵀ with Λ = L Lᵀ (the factor `work` holds after a solve): S = Xᵀ X.
         self.gate.tr_copy_from(&self.predictor.jac);
@@ -98,14 +98,14 @@ impl Calibrator<'_> {
     }
 
     /// Rebuilds the closed keyframes' normal equations at the current estimate if it has
-    /// moved from their linearisation point by more than `relinearise_after` (true if it
+    /// moved from their linearisation point by more than `solve.relinearise_after` (true if it
     /// did); otherwise leaves that difference in `shift`. Checked after every Gauss-Newton
     /// step: along the weakly observed combinations a few steps can take the estimate far
     /// (0.05 at a time, seen at the start of a course), where the kept normal equations no
     /// longer describe the keyframes and the iteration diverged.
     pub(super) fn relinearise_if_moved(&mut self) -> bool {
         self.state.difference(&self.linearised_at, &mut self.shift);
-        if self.reach(&self.shift) <= self.params.relinearise_after {
+        if self.reach(&self.shift) <= self.params.solve.relinearise_after {
             return false;
         }
         self.relinearise();

@@ -7,7 +7,7 @@ use scanservo_kinematics::{JointType, Model};
 use super::twist::{difference, exp_small, log_small};
 
 /// What the calibration estimates: the error transforms Eᵢ = exp(θᵢ) (base first), the
-/// identified joints' compliances cⱼ (none unless `compliance_prior` > 0) and the last
+/// identified joints' compliances cⱼ (none unless `compliance.prior` > 0) and the last
 /// slip of the workpiece in its holder `slip` (d: every correction before it was d⁻¹ C
 /// of the correction C the errors give now; the identity before a slip). Its chart: a
 /// twist on the right of each error, the compliances' differences, then a twist on the

@@ -42,12 +42,12 @@ impl Calibrator<'_> {
         } else {
             self.icp
         };
-        // Along the beams only once a lock held (`confirm_lock`): until then the
+        // Along the beams only once a lock held (`tracking.confirm_lock`): until then the
         // prediction may be millimetres off, where the beams meet the model far from the
         // points and the one step slides to a wrong fit (docs/icp.md).
         let held = self
             .locked_at
-            .is_some_and(|t| time - t >= self.params.confirm_lock);
+            .is_some_and(|t| time - t >= self.params.tracking.confirm_lock);
         if !held {
             icp.variant = icp.variant.with_closest_points();
         }
@@ -95,14 +95,14 @@ impl Calibrator<'_> {
         let good = reg.status.has_estimate();
         // A fit far worse than a lock-on's, or than the recent ones, is not the profile of
         // the predicted pose. The recent ones count as no better than the noise that
-        // `lock_rms` assumes (a third of it): a noise-free profile's RMS of micrometres
+        // `acquisition.lock_rms` assumes (a third of it): a noise-free profile's RMS of micrometres
         // varies by more than the ratio.
-        let ratio = self.params.track_rms_ratio;
-        let fits = reg.rms <= ratio * self.params.lock_rms
-            && self
-                .rms_level
-                .is_none_or(|level| reg.rms <= ratio * level.max(self.params.lock_rms / 3.0));
-        if good && fits && self.innovation_chi2(reg, predicted) <= self.params.gate_chi2 {
+        let ratio = self.params.tracking.rms_ratio;
+        let fits = reg.rms <= ratio * self.params.acquisition.lock_rms
+            && self.rms_level.is_none_or(|level| {
+                reg.rms <= ratio * level.max(self.params.acquisition.lock_rms / 3.0)
+            });
+        if good && fits && self.innovation_chi2(reg, predicted) <= self.params.tracking.gate_chi2 {
             self.update(reg, predicted)?;
             let moved = self.moved_away(reg, predicted);
             let level = self.rms_level.get_or_insert(reg.rms);
@@ -124,7 +124,7 @@ impl Calibrator<'_> {
         if confirmed && self.watch_for_slip(predicted, sensor_origin, time)? {
             return Ok(false);
         }
-        let lose_lock_after = self.params.lose_lock_after;
+        let lose_lock_after = self.params.tracking.lose_lock_after;
         let Some(tracking) = self.tracking() else {
             return Ok(false);
         };
@@ -146,8 +146,8 @@ impl Calibrator<'_> {
         Ok(false)
     }
 
-    /// `lose_lock_after` registrations in a row failed: acquire again from the prediction.
-    /// A lock that held for less than `confirm_lock` was most likely a wrong minimum that
+    /// `tracking.lose_lock_after` registrations in a row failed: acquire again from the prediction.
+    /// A lock that held for less than `tracking.confirm_lock` was most likely a wrong minimum that
     /// passed the lock-on test: its keyframes and its estimate are forgotten (kept, they
     /// pull every later solve toward it; on one random scenario the estimate then ran off
     /// by metres). A lock that held longer keeps what it learnt, and the next lock-on
@@ -218,9 +218,9 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// Whether the lock tracked now has held for `confirm_lock`: then a profile that does
+    /// Whether the lock tracked now has held for `tracking.confirm_lock`: then a profile that does
     /// not fit may be a slip's (before, the lock may have been a wrong minimum's).
     pub(super) fn lock_confirmed(&self, time: f64) -> bool {
-        matches!(self.mode, Mode::Tracking(t) if time - t.lock.time >= self.params.confirm_lock)
+        matches!(self.mode, Mode::Tracking(t) if time - t.lock.time >= self.params.tracking.confirm_lock)
     }
 }

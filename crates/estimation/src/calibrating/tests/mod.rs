@@ -57,9 +57,9 @@ fn nothing_is_identified_before_a_registration() {
     for (i, (t, s)) in twists.iter().zip(&sd).enumerate() {
         assert_eq!(t, &[0.0; 6]);
         let (r, v) = if i == f.nominal.nq() {
-            (p.prior_object_rotation, p.prior_object_translation)
+            (p.prior.object_rotation, p.prior.object_translation)
         } else {
-            (p.prior_rotation, p.prior_translation)
+            (p.prior.rotation, p.prior.translation)
         };
         // The iiwa's axes are the joint frames' z.
         let held = i > 0 && f.nominal.joints()[i - 1].axis().z.abs() == 1.0;
@@ -151,10 +151,9 @@ fn a_slip_moves_the_correction_and_keeps_the_keyframes_before_it() {
 #[test]
 fn jacobian_matches_finite_differences() {
     let f = fixture();
-    let mut est = f.calibrator(CalibrationParams {
-        compliance_prior: 1e-5,
-        ..CalibrationParams::default()
-    });
+    let mut p = CalibrationParams::default();
+    p.compliance.prior = 1e-5;
+    let mut est = f.calibrator(p);
     let torques = [40.0, -120.0, 25.0, 60.0, -8.0, 5.0, -2.0];
     let q: Vec<f64> =
         f.q0.iter()
