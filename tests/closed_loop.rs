@@ -246,3 +246,30 @@ fn initial_configuration_follows_the_whole_course() {
         r.summary.sim_time_s
     );
 }
+
+/// A part of the scene that cannot be built is named, and its own error is kept as the
+/// cause (not flattened to a string): a URDF that does not exist.
+#[test]
+fn a_setup_error_names_the_part_and_keeps_its_cause() {
+    let scenario = Scenario::from_toml(
+        "[robot]\nurdf = \"/nonexistent/arm.urdf\"\nbase_link = \"base\"\ntip_link = \"tool0\"\n",
+        "estimation",
+    )
+    .unwrap();
+    match Scene::new(&scenario) {
+        Err(e @ SimError::Part { part, .. }) => {
+            assert_eq!(part, "the URDF");
+            assert!(std::error::Error::source(&e).is_some());
+            let cause = e.part_cause().expect("the cause");
+            assert!(
+                cause
+                    .downcast_ref::<scanservo::kinematics::KinematicsError>()
+                    .is_some(),
+                "{cause}"
+            );
+            assert!(e.to_string().starts_with("setup: "), "{e}");
+        }
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("a URDF that does not exist was loaded"),
+    }
+}

@@ -37,10 +37,10 @@ impl ScannerStage {
             // The tool's axis pointing away from the workpiece at the start.
             let mut data = Data::new(scene.nominal());
             let fk = forward_kinematics(scene.nominal(), &mut data, scene.q0())
-                .map_err(|e| SimError::Setup(e.to_string()))?;
+                .map_err(SimError::part("the occluding tool's placement"))?;
             let iso_w_o = scene.setup().iso_w_b
                 * fk.frame_pose(scene.nominal().tip())
-                    .map_err(|e| SimError::Setup(e.to_string()))?;
+                    .map_err(SimError::part("the occluding tool's placement"))?;
             let (lo, hi) = scene.mesh().bounding_box();
             let centre = iso_w_o * Point3::from((lo.coords + hi.coords) * 0.5);
             let tool = Point3::from(scene.setup().iso_w_t.translation.vector);
@@ -53,7 +53,7 @@ impl ScannerStage {
         }
         let iso_w_s_true = scene.iso_w_s() * faults.mounting();
         Ok(Self {
-            scanner: LineScanner::new(s.scanner).map_err(|e| SimError::Setup(e.to_string()))?,
+            scanner: LineScanner::new(s.scanner).map_err(SimError::part("the scanner"))?,
             rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(s.seed),
             noise: s.run.noise,
             faults,
@@ -403,16 +403,17 @@ struct ControlStage<const N: usize> {
 impl<const N: usize> ControlStage<N> {
     fn new(scene: &Scene) -> Result<Self> {
         let s = &scene.scenario();
-        let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
         let nominal = &scene.nominal();
-        let mut ctrl = Controller::<N>::new(s.controller).map_err(|e| setup_err(&e))?;
+        let mut ctrl =
+            Controller::<N>::new(s.controller).map_err(SimError::part("the controller"))?;
         if s.run.null_space_to_initial {
             ctrl.set_null_space_target(scene.q0())
-                .map_err(|e| setup_err(&e))?;
+                .map_err(SimError::part("the null-space target"))?;
         }
         Ok(Self {
             ctrl,
-            traj: Trajectory::new(s.trajectory, scene.path()).map_err(|e| setup_err(&e))?,
+            traj: Trajectory::new(s.trajectory, scene.path())
+                .map_err(SimError::part("the trajectory"))?,
             data_calibrated: Data::new(nominal),
             limits: nominal.joints().iter().map(|j| j.effort_limit).collect(),
             tau: vec![0.0; nominal.nq()],

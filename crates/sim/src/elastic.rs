@@ -258,7 +258,7 @@ impl ElasticJoints {
         let mut change = f64::INFINITY;
         for _ in 0..100 {
             let g = scanservo_kinematics::gravity(model, data, &q)
-                .map_err(|e| SimError::Setup(e.to_string()))?;
+                .map_err(SimError::part("the elastic arm's rest"))?;
             change = 0.0;
             for i in 0..n {
                 let next = q0[i] - g[i] / stiffness[i];

@@ -9,9 +9,19 @@ pub enum SimError {
     /// The scenario is invalid; the message names the key.
     #[error("config: {0}")]
     Config(String),
-    /// Building the scene failed (mesh, URDF, path, IK).
+    /// Building the scene failed (mesh, URDF, path, IK) without an error of a part to name.
     #[error("setup: {0}")]
     Setup(String),
+    /// A part of the run could not be built or evaluated (`part` names it: the URDF, the
+    /// workpiece file, the course, the controller, ...); `source` is the part's own error.
+    #[error("setup: {source}")]
+    Part {
+        /// What was being built.
+        part: &'static str,
+        /// The part's error.
+        #[source]
+        source: std::sync::Arc<dyn std::error::Error + Send + Sync>,
+    },
     /// The run failed at a time; the records up to then are kept.
     #[error("run failed at t = {time:.4} s: {reason}")]
     Failed {
@@ -64,6 +74,27 @@ pub enum SimError {
         /// What happened.
         message: String,
     },
+}
+
+impl SimError {
+    /// The error of the part that failed ([`SimError::Part`]), to downcast to its own type
+    /// (`KinematicsError`, `MeshError`, ...).
+    pub fn part_cause(&self) -> Option<&(dyn std::error::Error + Send + Sync + 'static)> {
+        match self {
+            SimError::Part { source, .. } => Some(&**source),
+            _ => None,
+        }
+    }
+
+    /// `map_err` of a part's error: a [`SimError::Part`] named `part`, its cause kept.
+    pub(crate) fn part<E: std::error::Error + Send + Sync + 'static>(
+        part: &'static str,
+    ) -> impl FnOnce(E) -> SimError {
+        move |e| SimError::Part {
+            part,
+            source: std::sync::Arc::new(e),
+        }
+    }
 }
 
 /// Shorthand for results of this crate.

@@ -45,6 +45,9 @@ pub(crate) fn report(
     })
 }
 
+/// What fails in the report: the course replayed, the kinematics of a recorded reading.
+const REPORT: &str = "the calibration report";
+
 /// The largest error (mm, deg) of the real contact frame as the final model of `estimator`
 /// predicts it from the recorded joint readings of the run.
 fn course_error(
@@ -52,15 +55,16 @@ fn course_error(
     scene: &Scene,
     recording: &Recording,
 ) -> Result<(f64, f64)> {
-    let setup = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
     let s = &scene.scenario();
-    let mut course = Trajectory::new(s.trajectory, scene.path()).map_err(|e| setup(&e))?;
+    let mut course = Trajectory::new(s.trajectory, scene.path()).map_err(SimError::part(REPORT))?;
     let mut steps = 0;
     let (mut nominal, mut real) = (Data::new(scene.nominal()), Data::new(scene.real()));
     let (mut worst_mm, mut worst_deg) = (0.0f64, 0.0f64);
     let object = |fk: &scanservo_kinematics::Kinematics<'_>| {
         Ok::<_, SimError>(
-            fk.frame_pose(scene.setup().flange).map_err(|e| setup(&e))? * scene.setup().iso_e_o,
+            fk.frame_pose(scene.setup().flange)
+                .map_err(SimError::part(REPORT))?
+                * scene.setup().iso_e_o,
         )
     };
     let samples = recording.q.chunks_exact(scene.nominal().nq());
@@ -72,10 +76,14 @@ fn course_error(
             steps += 1;
         }
         let iso_o_k = course.desired(scene.path()).pose;
-        let fk = forward_kinematics(scene.nominal(), &mut nominal, q).map_err(|e| setup(&e))?;
-        let predicted = estimator.geometric_correction(&fk).map_err(|e| setup(&e))?;
+        let fk =
+            forward_kinematics(scene.nominal(), &mut nominal, q).map_err(SimError::part(REPORT))?;
+        let predicted = estimator
+            .geometric_correction(&fk)
+            .map_err(SimError::part(REPORT))?;
         let iso_b_o_nominal = object(&fk)?;
-        let fk_real = forward_kinematics(scene.real(), &mut real, q).map_err(|e| setup(&e))?;
+        let fk_real =
+            forward_kinematics(scene.real(), &mut real, q).map_err(SimError::part(REPORT))?;
         let iso_b_o_real = object(&fk_real)?;
         let (mm, deg) = frame_error(
             &(iso_b_o_nominal * predicted.inverse() * iso_o_k),

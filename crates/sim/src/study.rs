@@ -104,24 +104,24 @@ pub fn sensor_poses(count: usize) -> Vec<Isometry3<f64>> {
 
 /// Runs the study. Deterministic apart from the timings.
 pub fn icp_study(config: &IcpStudyConfig) -> crate::Result<IcpStudy> {
-    let setup = |e: &dyn std::fmt::Display| crate::SimError::Setup(e.to_string());
-    let mesh = Mesh::workpiece_with(&config.workpiece).map_err(|e| setup(&e))?;
+    let mesh =
+        Mesh::workpiece_with(&config.workpiece).map_err(crate::SimError::part("the ICP study"))?;
     let triangles = mesh.triangles().len();
-    let target = Target::new(mesh).map_err(|e| setup(&e))?;
+    let target = Target::new(mesh).map_err(crate::SimError::part("the ICP study"))?;
     // The exact variants are timed: their BVH must not be built inside the first run.
     target.prepare_exact();
     let scanner = LineScanner::new(ScannerParams {
         noise_sigma: 0.0,
         ..config.scanner
     })
-    .map_err(|e| setup(&e))?;
+    .map_err(crate::SimError::part("the ICP study"))?;
     // Profiles in S, noise-free.
     let poses = sensor_poses(config.poses);
     let mut scans = Vec::new();
     for iso_s_o in &poses {
         let profile = scanner
             .scan_exact(target.mesh(), iso_s_o)
-            .map_err(|e| setup(&e))?;
+            .map_err(crate::SimError::part("the ICP study"))?;
         scans.push((
             iso_s_o,
             profile.valid_points().collect::<Vec<Point3<f64>>>(),
@@ -165,7 +165,6 @@ fn study_row(
     timing_repeats: usize,
     ws: &mut Workspace,
 ) -> crate::Result<IcpStudyRow> {
-    let setup = |e: &dyn std::fmt::Display| crate::SimError::Setup(e.to_string());
     let variant = params.variant;
     let (mut rt, mut rr, mut times, mut its, mut points) = (Vec::new(), Vec::new(), 0.0, 0.0, 0.0);
     let mut rejected = 0;
@@ -173,11 +172,11 @@ fn study_row(
         let iso_o_s = iso_s_o.inverse();
         let o_p_v: Vec<Point3<f64>> = p_s.iter().map(|p| iso_o_s * (*h * p)).collect(); // (3.30), (3.31)
         let start = Instant::now();
-        let mut reg =
-            register(target, &o_p_v, &Isometry3::identity(), params, ws).map_err(|e| setup(&e))?;
+        let mut reg = register(target, &o_p_v, &Isometry3::identity(), params, ws)
+            .map_err(crate::SimError::part("the ICP study"))?;
         for _ in 1..timing_repeats {
             reg = register(target, &o_p_v, &Isometry3::identity(), params, ws)
-                .map_err(|e| setup(&e))?;
+                .map_err(crate::SimError::part("the ICP study"))?;
         }
         times += start.elapsed().as_secs_f64() / timing_repeats.max(1) as f64;
         its += reg.iterations as f64;

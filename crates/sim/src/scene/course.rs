@@ -41,7 +41,7 @@ pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Path> {
         pc.spacing,
         project,
     )
-    .map_err(|e| SimError::Setup(e.to_string()))
+    .map_err(SimError::part("the course"))
 }
 
 /// Smooth normals at mesh vertices (area-weighted face normals), for the path's frames.

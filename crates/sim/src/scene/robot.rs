@@ -12,10 +12,6 @@ use crate::scenario::Scenario;
 /// The joint counts the loop runs (the controller's matrices are sized at compile time).
 pub(crate) const SUPPORTED_JOINTS: [usize; 2] = [6, 7];
 
-fn setup_err(e: &dyn std::fmt::Display) -> SimError {
-    SimError::Setup(e.to_string())
-}
-
 /// The arm of `scenario`'s `[robot]`, checked: a joint count the loop runs, model errors
 /// one per joint.
 pub(super) fn load(scenario: &Scenario) -> Result<Model> {
@@ -23,7 +19,8 @@ pub(super) fn load(scenario: &Scenario) -> Result<Model> {
     let nominal = if r.urdf.is_empty() {
         Model::iiwa14()
     } else {
-        Model::from_urdf_file(&r.urdf, &r.base_link, &r.tip_link).map_err(|e| setup_err(&e))?
+        Model::from_urdf_file(&r.urdf, &r.base_link, &r.tip_link)
+            .map_err(SimError::part("the URDF"))?
     };
     let nq = nominal.nq();
     if !SUPPORTED_JOINTS.contains(&nq) {
@@ -61,14 +58,16 @@ pub(super) fn models(
     // The workpiece is the payload (O = E).
     let props = mesh
         .mass_properties(r.workpiece_mass)
-        .map_err(|e| setup_err(&e))?;
+        .map_err(SimError::part("the workpiece's mass properties"))?;
     let payload = Inertia::new(props.mass, props.com.coords, props.inertia_com);
-    nominal = nominal.with_payload(payload).map_err(|e| setup_err(&e))?;
+    nominal = nominal
+        .with_payload(payload)
+        .map_err(SimError::part("the payload"))?;
     let real = if scenario.run.model_error {
         let dq: Vec<f64> = r.model_error_q_deg.iter().map(|d| d.to_radians()).collect();
         nominal
             .with_kinematic_errors(&r.model_error_d_y, &dq)
-            .map_err(|e| setup_err(&e))?
+            .map_err(SimError::part("the model error"))?
     } else {
         nominal.clone()
     };
@@ -80,7 +79,7 @@ pub(super) fn models(
         if e.known_motor_inertia {
             nominal = nominal
                 .with_armature(&motor_inertia)
-                .map_err(|e| setup_err(&e))?;
+                .map_err(SimError::part("the motor inertias"))?;
         }
     }
     Ok((nominal, real))

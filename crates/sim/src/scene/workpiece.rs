@@ -47,11 +47,11 @@ impl Workpieces {
 
 /// Loads or generates the mesh, moves it into O and builds its ICP target.
 fn build_workpiece(config: &WorkpieceConfig) -> Result<Built> {
-    let setup_err = |e: &dyn std::fmt::Display| SimError::Setup(e.to_string());
     let mesh = if config.file.is_empty() {
-        Mesh::workpiece_with(&config.generator).map_err(|e| setup_err(&e))?
+        Mesh::workpiece_with(&config.generator)
+            .map_err(SimError::part("the generated workpiece"))?
     } else {
-        Mesh::load(&config.file, config.scale).map_err(|e| setup_err(&e))?
+        Mesh::load(&config.file, config.scale).map_err(SimError::part("the workpiece file"))?
     };
     let [x, y, z] = config.offset;
     let mesh = Arc::new(mesh.transformed(&Isometry3::translation(x, y, z)));
@@ -59,5 +59,6 @@ fn build_workpiece(config: &WorkpieceConfig) -> Result<Built> {
     // and the ICP's kd-tree over its topology are independent, built side by side, not
     // inside the first scan or registration of the loop.
     let (target, _) = rayon::join(|| Target::new(mesh.clone()), || mesh.bvh());
-    Ok((mesh, Arc::new(target.map_err(|e| setup_err(&e))?)))
+    let target = target.map_err(SimError::part("the ICP target"))?;
+    Ok((mesh, Arc::new(target)))
 }
