@@ -52,7 +52,7 @@ mod registrar;
 mod slip;
 mod slipping;
 mod solve;
-pub mod state;
+mod state;
 #[cfg(test)]
 mod tests;
 mod track;
