@@ -31,6 +31,20 @@ pub enum EstimationError {
         #[source]
         source: KinematicsError,
     },
+    /// The profile captured at `time` came with fewer joint torque readings than the
+    /// estimator identifies compliances (one per joint up to the flange).
+    #[error(
+        "run failed at t = {time:.4} s: {got} joint torque readings, the estimator needs \
+         {expected} (one per joint up to the flange)"
+    )]
+    JointTorques {
+        /// Capture time of the profile (s).
+        time: f64,
+        /// Readings given.
+        got: usize,
+        /// Readings needed.
+        expected: usize,
+    },
     /// The calibration's normal matrix lost its positive definiteness in the solve after
     /// the profile captured at `time` (its prior keeps it definite: a non-finite input got
     /// through).

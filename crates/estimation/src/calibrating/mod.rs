@@ -156,13 +156,14 @@ impl<'s> CalibratingEstimator<'s> {
     }
 
     /// The correction C(q, τ; θ̂) the registrar predicts for the nominal kinematics
-    /// `nominal` of joint readings q and the torque readings `torques` (one per joint):
-    /// the identified errors with each identified joint deflected by its compliance.
+    /// `nominal` of joint readings q and the torque readings `torques` (one per joint, at
+    /// least one per identified compliance): the identified errors with each identified
+    /// joint deflected by its compliance.
     pub fn correction_at(
         &mut self,
         nominal: &Kinematics<'_>,
         torques: &[f64],
-    ) -> KinResult<Isometry3<f64>> {
+    ) -> Result<Isometry3<f64>> {
         self.registrar.predict_now(nominal, torques)
     }
 }

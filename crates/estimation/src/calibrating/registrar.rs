@@ -304,6 +304,14 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let started = Instant::now();
         let locked = matches!(self.mode, Mode::Tracking(_));
         self.time = m.time;
+        let expected = self.predictor.joint_twists.len();
+        if m.joint_torques.len() < expected {
+            return Err(EstimationError::JointTorques {
+                time: m.time,
+                got: m.joint_torques.len(),
+                expected,
+            });
+        }
         self.capture(m.nominal, m.joint_torques)
             .map_err(|source| EstimationError::Kinematics {
                 time: m.time,
@@ -354,9 +362,11 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
 pub(super) fn registration(time: f64, source: scanservo_icp::IcpError) -> EstimationError {
     EstimationError::Registration { time, source }
 }
+
 impl Calibrator<'_> {
     /// Keeps the nominal configuration of a profile's capture (its body placements and
-    /// object pose) and its torque readings `torques`, which its registration measures.
+    /// object pose) and its torque readings `torques` (at least one per identified
+    /// compliance: the caller checks), which its registration measures.
     pub(super) fn capture(&mut self, nominal: &Kinematics<'_>, torques: &[f64]) -> KinResult<()> {
         self.captured_object = self.predictor.chain.nominal_object(nominal)?;
         self.captured.clear();
@@ -375,8 +385,20 @@ impl Calibrator<'_> {
         &mut self,
         nominal: &Kinematics<'_>,
         torques: &[f64],
-    ) -> KinResult<Isometry3<f64>> {
-        self.capture(nominal, torques)?;
+    ) -> Result<Isometry3<f64>> {
+        let expected = self.predictor.joint_twists.len();
+        if torques.len() < expected {
+            return Err(EstimationError::JointTorques {
+                time: self.time,
+                got: torques.len(),
+                expected,
+            });
+        }
+        self.capture(nominal, torques)
+            .map_err(|source| EstimationError::Kinematics {
+                time: self.time,
+                source,
+            })?;
         let object = self.captured_object;
         Ok(self.predict_placements(&object, false, Placements::Captured))
     }

@@ -237,3 +237,41 @@ fn jacobian_matches_finite_differences() {
         }
     }
 }
+
+/// A profile whose torque readings are fewer than the compliances identified is refused
+/// with an error naming both counts, not a panic; so is a prediction asked with them.
+#[test]
+fn too_few_torque_readings_are_an_error() {
+    use crate::{EstimationError, Estimator, ProfileMeasurement};
+    let f = fixture();
+    let mut p = CalibrationParams::default();
+    p.compliance.prior = 1e-5;
+    let mut est = CalibratingEstimator::new(&f.cell(), IcpParams::default(), p, None).unwrap();
+    let mut data = Data::new(&f.nominal);
+    let fk = forward_kinematics(&f.nominal, &mut data, &f.q0).unwrap();
+    let profile = scanservo_scanner::Profile::default();
+    let m = ProfileMeasurement {
+        time: 0.5,
+        frame: 0,
+        skipped: 0,
+        profile: &profile,
+        iso_o_s: Isometry3::identity(),
+        nominal: &fk,
+        joint_torques: &[0.0; 3],
+    };
+    let e = est.measure(&m).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            EstimationError::JointTorques {
+                got: 3,
+                expected: 7,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("3 joint torque readings"), "{e}");
+    assert!(est.correction_at(&fk, &[0.0; 3]).is_err());
+    assert!(est.correction_at(&fk, &[0.0; 7]).is_ok());
+}
