@@ -27,7 +27,7 @@
 //! around the best attempt so far; once locked, the scenario's ICP gates (3.21) apply to
 //! the deviation from the prediction. docs/estimation.md has the measurements.
 //!
-//! The parts, one job each: [`state`] (the arm's error state and its chart), `chain` (the
+//! The parts, one job each: `state` (the arm's error state and its chart), `chain` (the
 //! object on the chain and its pose), `keyframe` (merged registrations), `prior`,
 //! `normal_equations` and `solve` (Gauss-Newton over the prior and the keyframes), `track`
 //! (gating the tracked registrations, losing and confirming a lock), `acquire` (the
