@@ -33,13 +33,12 @@ pub use estimator_study::{
     study_scenarios,
 };
 pub use faults::{
-    Corrupted, DropoutConfig, DropoutReport, Event, EventKind, FaultLog, FaultReport, Faults,
-    FaultsConfig, LossReport, OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig,
-    SlipReport, TimingConfig,
+    DropoutConfig, DropoutReport, Event, EventKind, FaultReport, FaultsConfig, LossReport,
+    OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig, SlipReport,
+    TimingConfig,
 };
-pub use foxglove_msgs::{contact_covariance, ellipsoid};
 pub use foxglove_out::{ELLIPSOID_MAGNIFICATION, FoxgloveRecorder, LiveOptions};
-pub use metrics::{Errors, Frames, Metrics, frame_error};
+pub use metrics::Errors;
 pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};
 pub use plot::{

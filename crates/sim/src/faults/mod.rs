@@ -17,8 +17,9 @@ pub use config::{
 };
 pub use event::{Event, EventKind};
 pub(crate) use inject::cylinder;
-pub use inject::{Corrupted, Faults};
-pub use report::{DropoutReport, FaultLog, FaultReport, LossReport, SlipReport};
+pub(crate) use inject::Faults;
+pub(crate) use report::FaultLog;
+pub use report::{DropoutReport, FaultReport, LossReport, SlipReport};
 
 #[cfg(test)]
 mod tests {
