@@ -34,8 +34,7 @@ pub use estimator_study::{
 };
 pub use faults::{
     DropoutConfig, DropoutReport, Event, EventKind, FaultReport, FaultsConfig, LossReport,
-    OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig, SlipReport,
-    TimingConfig,
+    OcclusionConfig, OutlierConfig, PoseError, SLIP_RECOVERY, SlipConfig, SlipReport, TimingConfig,
 };
 pub use foxglove_out::{ELLIPSOID_MAGNIFICATION, FoxgloveRecorder, LiveOptions};
 pub use metrics::Errors;

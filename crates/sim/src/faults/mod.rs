@@ -16,8 +16,8 @@ pub use config::{
     SlipConfig, TimingConfig,
 };
 pub use event::{Event, EventKind};
-pub(crate) use inject::cylinder;
 pub(crate) use inject::Faults;
+pub(crate) use inject::cylinder;
 pub(crate) use report::FaultLog;
 pub use report::{DropoutReport, FaultReport, LossReport, SlipReport};
 
