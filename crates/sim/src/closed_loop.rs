@@ -288,7 +288,7 @@ impl World {
         time: f64,
     ) -> Result<Self> {
         let (iso_w_b, flange) = (scene.setup().iso_w_b, scene.nominal().tip());
-        let iso_b_t = iso_w_b.inverse() * scene.setup().iso_w_t;
+        let iso_b_t = scene.iso_b_t();
         let iso_b_e_real = sensed.frame_pose(flange, time)?;
         let f_b = scene
             .scenario()
@@ -519,7 +519,7 @@ fn feed_forward_force(
         return Ok(());
     }
     let flange = scene.nominal().tip();
-    let iso_b_t = scene.setup().iso_w_b.inverse() * scene.setup().iso_w_t;
+    let iso_b_t = scene.iso_b_t();
     let iso_b_e = fk.frame_pose(flange).map_err(|e| fail(t, e))?;
     let contact = contact_on_flange(&iso_b_e, &iso_b_t);
     let scale = -(1.0 + force.measurement_error);

@@ -41,6 +41,8 @@ pub struct Scene {
     setup: Setup,
     /// Pose of S in W.
     iso_w_s: Isometry3<f64>,
+    /// Pose of T in B (fixed: base and tool are stationary), for the loop's process force.
+    iso_b_t: Isometry3<f64>,
     /// The initial joint configuration (IK onto the path start).
     q0: Vec<f64>,
     /// The calibration the calibrating estimator starts from (`[estimator] start_from`).
@@ -90,6 +92,7 @@ impl Scene {
             path,
             setup,
             iso_w_s,
+            iso_b_t: setup.iso_w_b.inverse() * setup.iso_w_t,
             q0,
             calibration,
         })
@@ -169,6 +172,11 @@ impl Scene {
     /// Pose of S in W.
     pub fn iso_w_s(&self) -> Isometry3<f64> {
         self.iso_w_s
+    }
+
+    /// Pose of the tool T in the robot base B.
+    pub fn iso_b_t(&self) -> Isometry3<f64> {
+        self.iso_b_t
     }
 
     /// The initial joint configuration (IK onto the path start).
