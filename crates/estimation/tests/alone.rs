@@ -9,10 +9,11 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
+use scanservo_estimation::calibrating::tracking_icp;
 use scanservo_estimation::{
     CalibratingEstimator, CalibrationParams, Cell, Estimator, JointTorques, ProfileMeasurement,
 };
-use scanservo_icp::{IcpParams, Target, Variant};
+use scanservo_icp::{IcpParams, Target};
 use scanservo_kinematics::{Data, Model, forward_kinematics};
 use scanservo_mesh::{Mesh, WorkpieceParams};
 use scanservo_scanner::{LineScanner, ScannerParams};
@@ -26,21 +27,6 @@ fn pose(rows: [[f64; 3]; 3], t: [f64; 3]) -> Isometry3<f64> {
 
 /// The configuration of the thesis's cell at the start of its course (the simulation's IK).
 const Q0: [f64; 7] = [0.5732, -0.8526, -0.8684, 1.8960, -0.4078, 0.9587, -2.2852];
-
-/// The tracking ICP of the `precision` preset: exact correspondences along the beams, one
-/// iteration from the prediction.
-fn tracking_icp() -> IcpParams {
-    IcpParams {
-        variant: Variant::RefinedPointToPlane,
-        prior: 0.0,
-        max_iterations: 1,
-        min_step_translation: 1e-7,
-        min_step_rotation: 1e-6,
-        max_translation: 2e-3,
-        max_rotation: 0.05,
-        ..IcpParams::default()
-    }
-}
 
 #[test]
 fn the_estimator_alone_learns_the_arms_error_from_scanner_profiles() {
@@ -72,9 +58,9 @@ fn the_estimator_alone_learns_the_arms_error_from_scanner_profiles() {
         target: &target,
         profile_points: scanner.params().beams,
     };
+    let icp = tracking_icp(&IcpParams::default());
     let mut estimator =
-        CalibratingEstimator::new(&cell, tracking_icp(), CalibrationParams::default(), None)
-            .unwrap();
+        CalibratingEstimator::new(&cell, icp, CalibrationParams::default(), None).unwrap();
     let (mut data_nominal, mut data_real) = (Data::new(&nominal), Data::new(&real));
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(7);
     let torques = [0.0; 7];

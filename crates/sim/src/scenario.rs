@@ -419,22 +419,8 @@ impl Scenario {
             "model-error-only" => s.run.noise = false,
             "precision" | "realistic" => {
                 s.estimator.kind = EstimatorKind::Calibrating;
-                // Exact correspondences, no prior toward the prediction (it would bias each
-                // registration), (3.21) gates on the deviation from the prediction, a
-                // profile every millisecond. One iteration from the prediction: it is within
-                // micrometres, so the correspondences there are the answer's and the step's
-                // error is of second order (more iterations gave the same errors at 2-3x the
-                // cost; the acquisition has its own).
-                s.icp = IcpParams {
-                    variant: Variant::RefinedPointToPlane,
-                    prior: 0.0,
-                    max_iterations: 1,
-                    min_step_translation: 1e-7,
-                    min_step_rotation: 1e-6,
-                    max_translation: 2e-3,
-                    max_rotation: 0.05,
-                    ..s.icp
-                };
+                // The estimator's tracking ICP, a profile every millisecond.
+                s.icp = scanservo_estimation::calibrating::tracking_icp(&s.icp);
                 s.run.scan_period = 0.001;
                 // A real cell's profile reaches the estimator after its exposure and
                 // transfer, its result the controller after the registration: 2 ms in all

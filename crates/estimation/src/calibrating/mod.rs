@@ -63,7 +63,10 @@ use crate::error::{EstimationError, Result};
 use crate::estimator::{Estimator, Output, Registrar, Split, measure_at_once};
 use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement};
 use output::CalibratedOutput;
-pub use params::{Calibration, CalibrationParams};
+pub use params::{
+    AcquisitionParams, Calibration, CalibrationParams, ComplianceParams, KeyframeParams,
+    OutputParams, PriorParams, SolveParams, TrackingParams,
+};
 pub use prior::identified_compliances;
 pub use registrar::CalibrationUpdate;
 use registrar::Calibrator;
@@ -77,6 +80,26 @@ pub struct CalibratingEstimator<'s> {
     output: CalibratedOutput<'s>,
     /// The update of [`Estimator::measure`], applied at once.
     update: CalibrationUpdate,
+}
+
+/// The tracking ICP the calibrating estimator is made for, on top of `base` (the `precision`
+/// and `realistic` presets' `icp`): exact correspondences (RePzE), no prior toward the
+/// prediction (it would bias each registration), the (3.21) gates (2 mm, 0.05 rad) on the
+/// deviation from the prediction, and one iteration from the prediction: it is within
+/// micrometres, so the correspondences there are the answer's and the step's error is of
+/// second order (more iterations gave the same errors at 2-3x the cost; the acquisition
+/// has its own, [`AcquisitionParams`]).
+pub fn tracking_icp(base: &IcpParams) -> IcpParams {
+    IcpParams {
+        variant: scanservo_icp::Variant::RefinedPointToPlane,
+        prior: 0.0,
+        max_iterations: 1,
+        min_step_translation: 1e-7,
+        min_step_rotation: 1e-6,
+        max_translation: 2e-3,
+        max_rotation: 0.05,
+        ..*base
+    }
 }
 
 impl<'s> CalibratingEstimator<'s> {
