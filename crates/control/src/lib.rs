@@ -17,6 +17,7 @@ mod error;
 mod filter;
 mod jet;
 mod path;
+mod spans;
 mod trajectory;
 mod zoh;
 

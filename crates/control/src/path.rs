@@ -2,10 +2,11 @@
 //! sample points and their surface normals, reparametrised by arc length, and the contact
 //! frame (4.1) with its first and second derivatives along the path.
 
-use nalgebra::{DMatrix, Matrix3, Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::{ControlError, Result};
 use crate::jet::Jet3;
+use crate::spans::{self, SpanRow};
 
 /// Samples of margin before and after a course built by [`Path::on_surface`].
 const MARGIN: usize = 3;
@@ -43,29 +44,28 @@ impl Spline3 {
     /// Interpolates the values; the ends are "natural" (third and fourth derivative zero).
     fn interpolate(values: &[Vector3<f64>]) -> Result<Self> {
         let n = values.len();
-        let unknowns = n + 4; // control points c_{-2} .. c_{n+1}
-        let mut a = DMatrix::zeros(unknowns, unknowns);
-        let mut rhs = DMatrix::zeros(unknowns, 3);
+        // Unknowns: the control points c_{-2} .. c_{n+1}, at columns 0 .. n + 4. Rows: one
+        // interpolation condition per value (a band of five), then the four end conditions.
         let col = |j: i64| (j + 2) as usize;
+        let mut rows = Vec::with_capacity(n + 4);
         for i in 0..n as i64 {
-            for j in i - 2..=i + 2 {
-                a[(i as usize, col(j))] = bspline5((i - j) as f64, 0);
-            }
-            for k in 0..3 {
-                rhs[(i as usize, k)] = values[i as usize][k];
-            }
+            let band = (i - 2..=i + 2)
+                .map(|j| bspline5((i - j) as f64, 0))
+                .collect();
+            rows.push(SpanRow::new(col(i - 2), band));
         }
         let end_conditions = [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)];
-        for (row, (knot, m)) in (n..).zip(end_conditions) {
-            for j in knot - 3..=knot + 3 {
-                if (-2..=n as i64 + 1).contains(&j) {
-                    a[(row, col(j))] = bspline5((knot - j) as f64, m);
-                }
-            }
+        for (knot, m) in end_conditions {
+            let js = (knot - 3).max(-2)..=(knot + 3).min(n as i64 + 1);
+            let first = col(*js.start());
+            rows.push(SpanRow::new(
+                first,
+                js.map(|j| bspline5((knot - j) as f64, m)).collect(),
+            ));
         }
-        let c = a
-            .lu()
-            .solve(&rhs)
+        let mut rhs = values.to_vec();
+        rhs.extend([Vector3::zeros(); 4]);
+        let c = spans::solve(rows, &rhs)
             .ok_or(ControlError::Path("the spline system is singular".into()))?;
         let mut segments = Vec::with_capacity(n - 1);
         let factorial = [1.0, 1.0, 2.0, 6.0, 24.0, 120.0];
@@ -74,7 +74,7 @@ impl Spline3 {
             for (m, coeff) in seg.iter_mut().enumerate() {
                 for j in i - 2..=i + 3 {
                     let w = bspline5((i - j) as f64, m) / factorial[m];
-                    *coeff += Vector3::new(c[(col(j), 0)], c[(col(j), 1)], c[(col(j), 2)]) * w;
+                    *coeff += c[col(j)] * w;
                 }
             }
             segments.push(seg);
