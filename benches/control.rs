@@ -32,6 +32,7 @@ fn control(c: &mut Criterion) {
         acceleration: Vector6::zeros(),
         p: 0.0,
         p_dot: 0.0,
+        tangent: y.pose.rotation * nalgebra::Vector3::x(),
     };
     let mut ctrl = Controller::<7>::new(ControllerParams::pid()).unwrap();
     let filter = PoseFilter::new(

@@ -116,10 +116,7 @@ fn the_end_of_the_course_is_no_error() {
     let scene = scene();
     let r = run(&scene, &mut scene.filtering_estimator(), None, |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
-    assert_eq!(
-        r.summary.controller_steps,
-        scene.scenario().controller_steps()
-    );
+    assert_eq!(r.summary.controller_steps, scene.controller_steps());
 }
 
 #[test]

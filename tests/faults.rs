@@ -220,7 +220,7 @@ fn assert_finite(value: &serde_json::Value, path: &str, keys: &str) {
 fn realistic_until(keys: &str, seconds: f64) -> RunResult {
     let scenario = Scenario::from_toml(keys, "realistic").unwrap();
     let scene = Scene::new(&scenario).unwrap();
-    let r = simulate(&scene, |done| done * scenario.duration() < seconds);
+    let r = simulate(&scene, |done| done * scene.duration() < seconds);
     assert!(
         matches!(r.error, Some(SimError::Interrupted(_))),
         "{:?}",

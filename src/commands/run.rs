@@ -69,12 +69,19 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     let scenario = scenario_of(&args)?;
     if !args.quiet {
         eprintln!(
-            "scanservo: preset `{}`, {:.1} s simulated; building the scene ...",
-            scenario.preset,
-            scenario.duration()
+            "scanservo: preset `{}`; building the scene ...",
+            scenario.preset
         );
     }
     let scene = Scene::new(&scenario)?;
+    let duration = scene.duration();
+    if !args.quiet {
+        eprintln!(
+            "scanservo: {:.3} m of course in {} section(s), {duration:.1} s simulated",
+            scene.course().length,
+            scene.course().sections.len()
+        );
+    }
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     // Ctrl-C stops the run at the next recorded step; the MCAP file is finished and
@@ -86,7 +93,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     let recorder = recording.then_some(&mut foxglove as &mut dyn Recorder);
     let result = simulate_with(&scene, recorder, |f| {
         if !args.quiet {
-            show_progress(f, started, scenario.duration());
+            show_progress(f, started, duration);
         }
         !interrupted.load(Ordering::Relaxed)
     });

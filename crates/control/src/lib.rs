@@ -28,6 +28,6 @@ pub use controller::{
 pub use error::{ControlError, Result};
 pub use filter::{FilteredPose, PoseFilter, PoseFilterParams};
 pub use jet::{Jet, Jet3};
-pub use path::{Path, PathFrame};
-pub use trajectory::{Desired, Trajectory, TrajectoryParams, linear_speed};
+pub use path::{Heading, Path, PathFrame};
+pub use trajectory::{Desired, Stop, Trajectory, TrajectoryParams, linear_speed};
 pub use zoh::DiscreteLti;

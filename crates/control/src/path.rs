@@ -145,13 +145,14 @@ const GAUSS: [(f64, f64); 8] = [
 pub struct PathFrame {
     /// π(p): position in O.
     pub position: Vector3<f64>,
-    /// ∂π/∂p: unit tangent (= the x axis).
+    /// ∂π/∂p: unit tangent (the x axis with [`Heading::Tangent`]).
     pub d_position: Vector3<f64>,
     /// ∂²π/∂p².
     pub dd_position: Vector3<f64>,
     /// ∂³π/∂p³.
     pub ddd_position: Vector3<f64>,
-    /// Orientation [x, y, z]: x along the path, z the outward normal (orthogonalised), y = z × x.
+    /// Orientation [x, y, z]: x along the path (or the fixed heading), z the outward normal
+    /// (orthogonalised), y = z × x.
     pub rotation: Matrix3<f64>,
     /// ∂R/∂p.
     pub d_rotation: Matrix3<f64>,
@@ -172,6 +173,18 @@ pub struct Path {
     cumulative: Vec<f64>,
     /// Arc length of the spline at path parameter 0 (margin samples before the start).
     origin: f64,
+    /// Where the contact frame's x axis points.
+    heading: Heading,
+}
+
+/// Where the contact frame's x axis points along a path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Heading {
+    /// Along the path's tangent (4.1): seams, where the tool turns with the course.
+    Tangent,
+    /// A fixed direction in O, projected onto the surface's tangent plane: rasters, where
+    /// following the tangent would turn the tool half a turn at every pass end.
+    Fixed(Vector3<f64>),
 }
 
 fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
@@ -228,7 +241,56 @@ impl Path {
             normal,
             cumulative,
             origin: 0.0,
+            heading: Heading::Tangent,
         })
+    }
+
+    /// As [`Path::new`], the path starting at sample `margin` and the last `margin` samples
+    /// past its end: samples of margin keep the spline's end effects off the course.
+    pub fn with_margin(
+        points: &[Point3<f64>],
+        normals: &[Vector3<f64>],
+        margin: usize,
+    ) -> Result<Self> {
+        if points.len() < 2 * margin + 2 {
+            return Err(ControlError::Path(format!(
+                "{} points leave no course between {margin} samples of margin at each end",
+                points.len()
+            )));
+        }
+        let mut path = Self::new(points, normals)?;
+        path.origin = path.cumulative[margin * SUB];
+        Ok(path)
+    }
+
+    /// The same path with the contact frame's x axis set by `heading`. A fixed heading
+    /// must stay at least 10 degrees off the surface normal at every sample.
+    pub fn with_heading(mut self, heading: Heading) -> Result<Self> {
+        if let Heading::Fixed(h) = heading {
+            let h = h
+                .try_normalize(1e-12)
+                .filter(|h| h.iter().all(|c| c.is_finite()))
+                .ok_or_else(|| {
+                    ControlError::Path("the fixed heading is zero or not finite".into())
+                })?;
+            for (k, p) in self.knot_lengths().into_iter().enumerate() {
+                let n = self.normal.eval(k as f64)[0].normalize();
+                if h.cross(&n).norm() < 10f64.to_radians().sin() {
+                    return Err(ControlError::Path(format!(
+                        "the fixed heading is within 10 degrees of the surface normal at {p:.4} m"
+                    )));
+                }
+            }
+            self.heading = Heading::Fixed(h);
+        } else {
+            self.heading = heading;
+        }
+        Ok(self)
+    }
+
+    /// Where the contact frame's x axis points.
+    pub fn heading(&self) -> Heading {
+        self.heading
     }
 
     /// Marches a course over a surface: from `start` along `direction`, in the plane spanned
@@ -297,9 +359,7 @@ impl Path {
             .chain(std::iter::once(n0))
             .chain(after_n)
             .collect();
-        let mut path = Self::new(&points, &normals)?;
-        path.origin = path.cumulative[MARGIN * SUB];
-        Ok(path)
+        Self::with_margin(&points, &normals, MARGIN)
     }
 
     /// Arc length from the path start to the end of the spline (m).
@@ -379,8 +439,23 @@ impl Path {
             d: n1 * tp,
             dd: n2 * tp * tp + n1 * tpp,
         };
-        // (4.1): z = n orthogonalised against x, y = z × x.
-        let z = n.sub(&x.scale(n.dot(&x))).normalize();
+        let (x, z) = match self.heading {
+            // (4.1): z = n orthogonalised against x, y = z × x.
+            Heading::Tangent => {
+                let z = n.sub(&x.scale(n.dot(&x))).normalize();
+                (x, z)
+            }
+            // x the heading in the tangent plane, z the unit normal.
+            Heading::Fixed(h) => {
+                let z = n.normalize();
+                let h = Jet3 {
+                    v: h,
+                    d: Vector3::zeros(),
+                    dd: Vector3::zeros(),
+                };
+                (h.sub(&z.scale(h.dot(&z))).normalize(), z)
+            }
+        };
         let y = z.cross(&x);
         let rotation = Matrix3::from_columns(&[x.v, y.v, z.v]);
         let d_rotation = Matrix3::from_columns(&[x.d, y.d, z.d]);

@@ -84,14 +84,14 @@ pub(crate) fn solve(mut rows: Vec<SpanRow>, b: &[Vector3<f64>]) -> Option<Vec<Ve
             row.values[i - row.start] = l;
             for k in i + 1..pivot_row.end() {
                 let y = &mut row.values[k - row.start];
-                *y = -pivot_row.values[k - pivot_row.start] * l + *y;
+                *y += -pivot_row.values[k - pivot_row.start] * l;
             }
             if i + 1 < n {
                 active[i + 1].push(r);
             }
         }
     }
-    Some(substitute(&rows, &at, b)?)
+    substitute(&rows, &at, b)
 }
 
 /// The triangular solves on the factored rows at their final positions `at`: forward with
@@ -102,27 +102,21 @@ fn substitute(rows: &[SpanRow], at: &[usize], b: &[Vector3<f64>]) -> Option<Vec<
     for j in 0..n {
         let row = &rows[at[j]];
         for c in row.start..j {
-            let l = row.values[c - row.start];
-            for k in 0..3 {
-                x[j][k] = -x[c][k] * l + x[j][k];
-            }
+            let (l, xc) = (row.values[c - row.start], x[c]);
+            x[j] += -xc * l;
         }
     }
     for i in (0..n).rev() {
         let row = &rows[at[i]];
         for c in (i + 1..row.end()).rev() {
-            let u = row.values[c - row.start];
-            for k in 0..3 {
-                x[i][k] = -x[c][k] * u + x[i][k];
-            }
+            let (u, xc) = (row.values[c - row.start], x[c]);
+            x[i] += -xc * u;
         }
         let diag = row.get(i);
         if diag == 0.0 {
             return None;
         }
-        for k in 0..3 {
-            x[i][k] /= diag;
-        }
+        x[i] /= diag;
     }
     Some(x)
 }

@@ -83,12 +83,29 @@ pub struct Desired {
     pub p: f64,
     /// ṗ̄ (m/s).
     pub p_dot: f64,
+    /// The path's unit tangent ∂π/∂p in O (the x axis of the pose but with a fixed
+    /// heading).
+    pub tangent: Vector3<f64>,
+}
+
+/// A pause of the path parameter: at arc length `at` (m) for `seconds` (s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stop {
+    /// Arc length of the pause (m), in (0, length).
+    pub at: f64,
+    /// Its duration (s).
+    pub seconds: f64,
 }
 
 /// The running trajectory generator: call [`Trajectory::step`] every T_R.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
     params: TrajectoryParams,
+    /// Where the unfiltered parameter starts each stretch at constant speed: (time, p), the
+    /// first at T_init; after each stop another.
+    stretches: Vec<(f64, f64)>,
+    /// When the last stretch reaches the path length.
+    t_end: f64,
     lti: DiscreteLti<3>,
     state: SVector<f64, 3>,
     time: f64,
@@ -97,7 +114,37 @@ pub struct Trajectory {
 impl Trajectory {
     /// A trajectory at rest at the path start, for a path of at least `params.length`.
     pub fn new(params: TrajectoryParams, path: &Path) -> Result<Self> {
+        Self::with_stops(params, path, &[])
+    }
+
+    /// As [`Trajectory::new`], pausing at each of `stops` (in increasing arc length): the
+    /// unfiltered parameter (4.3) rests there for the stop's seconds.
+    pub fn with_stops(params: TrajectoryParams, path: &Path, stops: &[Stop]) -> Result<Self> {
         params.validate()?;
+        let mut stretches = vec![(params.t_init, 0.0)];
+        let mut last = 0.0;
+        for (k, stop) in stops.iter().enumerate() {
+            let fine = stop.at > last
+                && stop.at < params.length
+                && stop.seconds.is_finite()
+                && stop.seconds >= 0.0;
+            if !fine {
+                return Err(ControlError::Path(format!(
+                    "stop {k} ({} s at {} m) is not after the one before, within the length \
+                     {} m, and of a finite non-negative duration",
+                    stop.seconds, stop.at, params.length
+                )));
+            }
+            let (t0, p0) = stretches[stretches.len() - 1];
+            stretches.push((t0 + (stop.at - p0) / params.speed + stop.seconds, stop.at));
+            last = stop.at;
+        }
+        let (t0, p0) = stretches[stretches.len() - 1];
+        let t_end = if stops.is_empty() {
+            params.t_end()
+        } else {
+            t0 + (params.length - p0) / params.speed
+        };
         if params.length > path.length() + 1e-12 {
             return Err(ControlError::InvalidParameter {
                 name: "length",
@@ -107,21 +154,37 @@ impl Trajectory {
         }
         Ok(Self {
             lti: DiscreteLti::low_pass(params.filter, params.dt),
+            stretches,
+            t_end,
             params,
             state: SVector::zeros(),
             time: 0.0,
         })
     }
 
-    /// The unfiltered path parameter p(t) (4.3).
+    /// The unfiltered path parameter p(t) (4.3), resting at each stop.
     pub fn raw_parameter(&self, t: f64) -> f64 {
         if t <= self.params.t_init {
             0.0
-        } else if t <= self.params.t_end() {
-            self.params.speed * (t - self.params.t_init)
+        } else if t <= self.t_end {
+            // The stretch that started last before t; a stop's rest is the time between
+            // reaching its arc length and the next stretch's start.
+            let k = self.stretches.partition_point(|s| s.0 <= t) - 1;
+            let (t0, p0) = self.stretches[k];
+            let p = p0 + self.params.speed * (t - t0);
+            match self.stretches.get(k + 1) {
+                Some(&(_, stop)) => p.min(stop),
+                None => p,
+            }
         } else {
             self.params.length
         }
+    }
+
+    /// When the unfiltered parameter reaches the path's length: T_end of (4.2) plus the
+    /// stops (s).
+    pub fn t_end(&self) -> f64 {
+        self.t_end
     }
 
     /// Elapsed time (s).
@@ -162,6 +225,7 @@ impl Trajectory {
             acceleration: Vector6::new(lin_a.x, lin_a.y, lin_a.z, ang_a.x, ang_a.y, ang_a.z),
             p,
             p_dot: pd,
+            tangent: f.d_position,
         }
     }
 }

@@ -42,6 +42,7 @@ fn hold(pose: Isometry3<f64>) -> Desired {
         acceleration: Vector6::zeros(),
         p: 0.0,
         p_dot: 0.0,
+        tangent: pose.rotation * Vector3::x(),
     }
 }
 

@@ -32,7 +32,7 @@ struct ScannerStage {
 impl ScannerStage {
     fn new(scene: &Scene) -> Result<Self> {
         let s = &scene.scenario();
-        let mut faults = Faults::new(&s.faults, s.seed, s.duration())?;
+        let mut faults = Faults::new(&s.faults, s.seed, scene.duration())?;
         if s.faults.occlusion.tool {
             // The tool's axis pointing away from the workpiece at the start.
             let mut data = Data::new(scene.nominal());
@@ -110,7 +110,7 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     let s = &scene.scenario();
     let dt = s.run.controller_dt;
     let (total, scan_every, record_every) =
-        (s.controller_steps(), s.scan_every(), s.run.record_every);
+        (scene.controller_steps(), s.scan_every(), s.run.record_every);
     let nominal = &scene.nominal();
     let Parts {
         mut plant,
@@ -412,8 +412,7 @@ impl<const N: usize> ControlStage<N> {
         }
         Ok(Self {
             ctrl,
-            traj: Trajectory::new(s.trajectory, scene.path())
-                .map_err(SimError::part("the trajectory"))?,
+            traj: scene.trajectory()?,
             data_calibrated: Data::new(nominal),
             limits: nominal.joints().iter().map(|j| j.effort_limit).collect(),
             tau: vec![0.0; nominal.nq()],

@@ -46,13 +46,13 @@ pub use plot::{
 };
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{
-    EstimatorConfig, EstimatorKind, LoopConfig, MAX_IN_FLIGHT, PRESETS, PathConfig, PoseConfig,
-    PosesConfig, RobotConfig, Scenario, WorkpieceConfig,
+    CourseKind, EstimatorConfig, EstimatorKind, HeadingRule, LoopConfig, MAX_IN_FLIGHT, PRESETS,
+    PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig,
 };
-pub use scene::{Scene, Workpieces};
+pub use scene::{Course, Scene, Section, Workpieces};
 pub use sim::{RunResult, run, run_halves, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };
-pub use summary::{CalibrationReport, Summary};
+pub use summary::{CalibrationReport, SectionSummary, Summary};
 pub use sweep::{MACHINE_DEPENDENT, SweepRow, SweepSpec, sweep_run};

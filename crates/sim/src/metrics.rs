@@ -6,8 +6,8 @@ use nalgebra::{Isometry3, Vector3};
 use scanservo_control::Desired;
 
 use crate::faults::{Event, FaultLog};
-use crate::scenario::Scenario;
-use crate::summary::Summary;
+use crate::scene::{Course, Scene};
+use crate::summary::{SectionSummary, Summary};
 use scanservo_estimation::IcpRecord;
 
 /// Translation (mm) and rotation (deg) between two frames.
@@ -111,6 +111,11 @@ pub struct Metrics {
     last_contact: Option<Vector3<f64>>,
     /// Since when the pose-estimation error has stayed within [`LOCKED_MM`].
     locked_since: Option<f64>,
+    /// The course's sections (none for a line) and the total error over each.
+    sections: Vec<(crate::scene::Section, Stat)>,
+    /// The contact frame's x axis is the path's tangent (else the tangent is rotated into
+    /// the frame).
+    tangent_heading: bool,
     /// The faults injected and what the estimator made of them.
     pub faults: FaultLog,
 }
@@ -119,9 +124,22 @@ pub struct Metrics {
 pub const LOCKED_MM: f64 = 1.0;
 
 impl Metrics {
-    /// For a run of `scenario`.
-    pub fn new(scenario: &Scenario) -> Self {
+    /// For a run of `scene`.
+    pub fn new(scene: &Scene) -> Self {
+        let scenario = scene.scenario();
+        let course: &Course = scene.course();
+        let sections = if scenario.path.kind == crate::scenario::CourseKind::Line {
+            Vec::new()
+        } else {
+            course
+                .sections
+                .iter()
+                .map(|s| (s.clone(), Stat::default()))
+                .collect()
+        };
         Self {
+            sections,
+            tangent_heading: scene.path().heading() == scanservo_control::Heading::Tangent,
             t_init: scenario.trajectory.t_init,
             speed: scenario.trajectory.speed,
             estimating: scenario.run.estimation,
@@ -135,7 +153,7 @@ impl Metrics {
             icp_rejected: 0,
             icp_iterations: 0.0,
             icp_points: 0.0,
-            latencies: Vec::with_capacity(scenario.scans() + 1),
+            latencies: Vec::with_capacity(scene.scans() + 1),
             last_contact: None,
             locked_since: None,
             faults: FaultLog::new(scenario.run.icp_latency, &scenario.faults),
@@ -172,11 +190,20 @@ impl Metrics {
             self.control.add(errors.control);
             self.total.add(errors.total);
             self.faults.total_error(time, errors.total);
+            if !self.sections.is_empty() {
+                let k = self.sections.partition_point(|(s, _)| s.to <= desired.p);
+                let k = k.min(self.sections.len() - 1);
+                self.sections[k].1.add(errors.total);
+            }
         }
         if desired.p_dot > 0.5 * self.speed {
             // AP_p: across the path, the component along the path tangent removed.
             let d = frames.contact_real.translation.vector - frames.tool.translation.vector;
-            let tangent = frames.contact_real.rotation * Vector3::x();
+            let tangent = if self.tangent_heading {
+                frames.contact_real.rotation * Vector3::x()
+            } else {
+                frames.contact_real.rotation * (desired.pose.rotation.inverse() * desired.tangent)
+            };
             self.path_accuracy_mm = self
                 .path_accuracy_mm
                 .max((d - tangent * tangent.dot(&d)).norm() * 1e3);
@@ -247,5 +274,20 @@ impl Metrics {
         summary.path_accuracy_mm = self.path_accuracy_mm;
         summary.lock_time_s = self.locked_since;
         summary.faults = self.faults.report();
+        summary.sections = self
+            .sections
+            .iter()
+            .map(|(s, stat)| {
+                let (max_mm, max_deg, rms_mm) = stat.summary();
+                SectionSummary {
+                    name: s.name.clone(),
+                    from_m: s.from,
+                    to_m: s.to,
+                    max_total_error_mm: max_mm,
+                    max_total_error_deg: max_deg,
+                    rms_total_error_mm: rms_mm,
+                }
+            })
+            .collect();
     }
 }

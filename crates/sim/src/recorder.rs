@@ -124,7 +124,10 @@ impl Recorder for Recording {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
         let s = &scene.scenario();
         self.joints = scene.nominal().nq();
-        self.reserve(s.controller_steps() / s.run.record_every + 1, s.scans() + 1);
+        self.reserve(
+            scene.controller_steps() / s.run.record_every + 1,
+            scene.scans() + 1,
+        );
         Ok(())
     }
 

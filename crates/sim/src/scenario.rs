@@ -117,24 +117,155 @@ impl Default for WorkpieceConfig {
     }
 }
 
-/// The course over the workpiece (§5.1.1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The kind of course (docs/scenario.md, "Courses").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CourseKind {
+    /// From `start` along `direction` over the surface, `trajectory.length` long (§5.1.1).
+    #[default]
+    Line,
+    /// Straight legs between `waypoints` with their corners rounded by `corner_radius`,
+    /// projected onto the surface along `project_along`.
+    Polyline,
+    /// A smooth spline through `waypoints`, each of its samples on the closest point of
+    /// the surface.
+    Spline,
+    /// `passes` parallel passes of `pass_length` from `start` along `direction`, each the
+    /// step `pass_step` from the one before, back and forth, joined by half-circle turns of
+    /// diameter |`pass_step`|; projected onto the surface along `project_along`.
+    Raster,
+}
+
+/// Where the contact frame's x axis points along the course.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadingRule {
+    /// Along the course's tangent: the tool turns with the course (seams).
+    Tangent,
+    /// Along `heading_direction` in O, in the surface's tangent plane (rasters).
+    Fixed,
+}
+
+/// The course over the workpiece (§5.1.1 and docs/scenario.md, "Courses"). Points are in
+/// O, in metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PathConfig {
-    /// Start point above the surface in O (m); projected onto it. Default [-0.09, 0, 0.1].
+    /// `line` (the default), `polyline`, `spline` or `raster`.
+    pub kind: CourseKind,
+    /// `line` and `raster`: start point above the surface in O (m); projected onto it.
+    /// Default [-0.09, 0, 0.1].
     pub start: [f64; 3],
-    /// Direction in O. Default +x.
+    /// `line` and `raster`: direction in O (of the first pass). Default +x.
     pub direction: [f64; 3],
     /// Sample spacing of the course (m). Default 0.002.
     pub spacing: f64,
+    /// `polyline` and `spline`: the waypoints on the part in O (m), at least 2. Empty with
+    /// `file`.
+    pub waypoints: Vec<[f64; 3]>,
+    /// `polyline` and `spline`: a CSV file of waypoints instead, one `x,y,z` row each (m, in
+    /// O; a header row and `#` comments are skipped). Relative to the working directory.
+    pub file: String,
+    /// How far a waypoint (or the raster's start) may lie off the surface (m). Default 0.005.
+    pub max_offset: f64,
+    /// `polyline`: radius of the arcs that round its corners (m). Default 0.01.
+    pub corner_radius: f64,
+    /// `polyline` and `raster`: the direction along which the drawing is projected onto
+    /// the surface (toward it); unset (the default): against the surface normal at the
+    /// first waypoint (`polyline`) or the start (`raster`).
+    pub project_along: Option<[f64; 3]>,
+    /// `raster`: number of passes. Default 10.
+    pub passes: usize,
+    /// `raster`: length of each pass (m). Default 0.16.
+    pub pass_length: f64,
+    /// `raster`: from one pass to the next in O (m), across `direction`. Default
+    /// [0, 0.008, 0].
+    pub pass_step: [f64; 3],
+    /// The contact frame's heading: `tangent` or `fixed`; unset (the default): `fixed` for
+    /// `raster`, `tangent` for the others.
+    pub heading: Option<HeadingRule>,
+    /// With `heading = "fixed"`: the heading in O; unset: `direction`.
+    pub heading_direction: Option<[f64; 3]>,
+    /// Rest at each interior waypoint (`polyline`, `spline`) or at the end of each pass but
+    /// the last (`raster`), s. Default 0.
+    pub dwell: f64,
+    /// The tightest turn the tool may take: the course's radius of curvature is checked
+    /// against it (m). Default 0.002.
+    pub min_turn_radius: f64,
+}
+
+impl PathConfig {
+    /// Checks the values on their own (the course itself is checked when it is built on
+    /// the surface); the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |key: &str, why: &str| Err(SimError::Config(format!("`path.{key}`: {why}")));
+        if !(self.spacing > 0.0 && self.spacing < 0.02) {
+            return bad("spacing", "must lie in (0, 0.02) m");
+        }
+        let vectors = [
+            ("start", Some(self.start)),
+            ("direction", Some(self.direction)),
+            ("pass_step", Some(self.pass_step)),
+            ("project_along", self.project_along),
+            ("heading_direction", self.heading_direction),
+        ];
+        for (key, v) in vectors {
+            if v.is_some_and(|v| !v.iter().all(|c| c.is_finite())) {
+                return bad(key, "must be finite");
+            }
+        }
+        let positive = [
+            ("max_offset", self.max_offset),
+            ("corner_radius", self.corner_radius),
+            ("pass_length", self.pass_length),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(key, "must be positive and finite");
+            }
+        }
+        if !(self.dwell.is_finite() && self.dwell >= 0.0) {
+            return bad("dwell", "must be zero or positive (s)");
+        }
+        if !(self.min_turn_radius.is_finite() && self.min_turn_radius >= 0.0) {
+            return bad("min_turn_radius", "must be zero or positive (m)");
+        }
+        let drawn = matches!(self.kind, CourseKind::Polyline | CourseKind::Spline);
+        if !drawn && (!self.waypoints.is_empty() || !self.file.is_empty()) {
+            return bad(
+                "waypoints",
+                "only a `polyline` or `spline` course has waypoints",
+            );
+        }
+        if self.kind == CourseKind::Raster && !(1..=10_000).contains(&self.passes) {
+            return bad("passes", "must lie in 1 ..= 10000");
+        }
+        if self.heading_direction.is_some() && self.heading == Some(HeadingRule::Tangent) {
+            return bad("heading_direction", "applies to `heading = \"fixed\"` only");
+        }
+        Ok(())
+    }
 }
 
 impl Default for PathConfig {
     fn default() -> Self {
         Self {
+            kind: CourseKind::Line,
             start: [-0.09, 0.0, 0.1],
             direction: [1.0, 0.0, 0.0],
             spacing: 0.002,
+            waypoints: Vec::new(),
+            file: String::new(),
+            max_offset: 0.005,
+            corner_radius: 0.01,
+            project_along: None,
+            passes: 10,
+            pass_length: 0.16,
+            pass_step: [0.0, 0.008, 0.0],
+            heading: None,
+            heading_direction: None,
+            dwell: 0.0,
+            min_turn_radius: 0.002,
         }
     }
 }
@@ -566,9 +697,7 @@ impl Scenario {
         if self.robot.workpiece_mass.is_nan() || self.robot.workpiece_mass <= 0.0 {
             return bad("robot.workpiece_mass", "must be positive");
         }
-        if !(self.path.spacing > 0.0 && self.path.spacing < 0.02) {
-            return bad("path.spacing", "must lie in (0, 0.02) m");
-        }
+        self.path.validate()?;
         if (self.filter.dt - r.controller_dt).abs() > 1e-15
             || (self.trajectory.dt - r.controller_dt).abs() > 1e-15
             || (self.controller.dt - r.controller_dt).abs() > 1e-15
@@ -599,24 +728,9 @@ impl Scenario {
         Ok(())
     }
 
-    /// Simulated duration: T_init + l_p / v_d + settle time (s).
-    pub fn duration(&self) -> f64 {
-        self.trajectory.t_end() + self.run.settle_time
-    }
-
-    /// Controller periods of a run: the duration in steps of `loop.controller_dt`.
-    pub fn controller_steps(&self) -> usize {
-        (self.duration() / self.run.controller_dt).round() as usize
-    }
-
     /// Controller periods between two profiles.
     pub fn scan_every(&self) -> usize {
         ((self.run.scan_period / self.run.controller_dt).round() as usize).max(1)
-    }
-
-    /// Profiles a run with estimation takes.
-    pub fn scans(&self) -> usize {
-        self.controller_steps() / self.scan_every()
     }
 }
 

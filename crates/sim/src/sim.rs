@@ -111,10 +111,9 @@ fn drive<P: FnMut(f64) -> bool>(
     recorder: Option<&mut dyn Recorder>,
     mut progress: P,
 ) -> Ran {
-    let s = &scene.scenario();
     let started = Instant::now();
     let mut recording = Recording::default();
-    let mut metrics = Metrics::new(s);
+    let mut metrics = Metrics::new(scene);
     let mut steps = 0;
     let mut recorders = Recorders {
         memory: &mut recording,

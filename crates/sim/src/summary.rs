@@ -66,6 +66,27 @@ pub struct Summary {
     pub calibration: Option<CalibrationReport>,
     /// The faults injected (`[faults]`) and what the estimator made of them.
     pub faults: FaultReport,
+    /// The total error over each section of a drawn course (its passes, turns, segments;
+    /// none for a line), over t >= T_init.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sections: Vec<SectionSummary>,
+}
+
+/// The total error over one section of the course (`summary.json`'s `sections`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SectionSummary {
+    /// `pass 3`, `turn 3`, `segment 0`.
+    pub name: String,
+    /// Where it starts along the course (m).
+    pub from_m: f64,
+    /// Where it ends (m).
+    pub to_m: f64,
+    /// Largest total error while the desired contact point was on it (mm).
+    pub max_total_error_mm: f64,
+    /// Largest total error (deg).
+    pub max_total_error_deg: f64,
+    /// RMS of the total error (mm).
+    pub rms_total_error_mm: f64,
 }
 
 /// What the calibrating estimator identified (`summary.json`'s `calibration`).

@@ -5,21 +5,24 @@
 use std::sync::Arc;
 
 use nalgebra::Isometry3;
-use scanservo_control::{Path, Setup};
+use scanservo_control::{Path, Setup, Trajectory};
 use scanservo_estimation::calibrating::identified_compliances;
 use scanservo_estimation::{CalibratingEstimator, Calibration, Cell, FilteringEstimator};
 use scanservo_icp::Target;
 use scanservo_kinematics::Model;
 use scanservo_scanner::Mesh;
 
-use crate::error::Result;
+use crate::error::{Result, SimError};
 use crate::scenario::Scenario;
 
 mod course;
+mod drawing;
 mod robot;
 mod start;
+mod surface;
 mod workpiece;
 
+pub use course::{Course, Section};
 pub(crate) use robot::SUPPORTED_JOINTS;
 pub use workpiece::Workpieces;
 
@@ -35,8 +38,8 @@ pub struct Scene {
     mesh: Arc<Mesh>,
     /// ICP target of the workpiece (shared by the scenes of a [`Workpieces`] cache).
     target: Arc<Target>,
-    /// The path on the workpiece.
-    path: Path,
+    /// The course on the workpiece.
+    course: Course,
     /// Poses of base, tool and sensor in W.
     setup: Setup,
     /// Pose of S in W.
@@ -74,22 +77,24 @@ impl Scene {
         let iso_w_s = scenario.poses.sensor.isometry("poses.sensor")?;
         let (mesh, target) = workpieces.get(&scenario.workpiece)?;
         let (nominal, real) = robot::models(scenario, nominal, &iso_w_b, &mesh)?;
-        // The course: closest points on the mesh, normals interpolated from the vertices.
-        let path = course::course(scenario, &mesh)?;
+        let course = course::course(scenario, &mesh)?;
+        // The scene's scenario follows the whole course (a line's is its own length).
+        let mut scenario = scenario.clone();
+        scenario.trajectory.length = course.length;
         let setup = Setup {
             iso_w_b,
             iso_w_t,
             iso_e_o: Isometry3::identity(),
             flange: nominal.tip(),
         };
-        let q0 = start::initial_configuration(&nominal, &path, &setup)?;
+        let q0 = start::initial_configuration(&nominal, &course, &setup)?;
         Ok(Self {
-            scenario: scenario.clone(),
+            scenario,
             nominal,
             real,
             mesh,
             target,
-            path,
+            course,
             setup,
             iso_w_s,
             iso_b_t: setup.iso_w_b.inverse() * setup.iso_w_t,
@@ -159,9 +164,38 @@ impl Scene {
         &self.target
     }
 
-    /// The course on the workpiece.
+    /// The course on the workpiece: its path, length, sections and stops.
+    pub fn course(&self) -> &Course {
+        &self.course
+    }
+
+    /// The course's path.
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.course.path
+    }
+
+    /// The trajectory along the course: the scenario's, with the course's stops.
+    pub fn trajectory(&self) -> Result<Trajectory> {
+        let s = &self.scenario;
+        Trajectory::with_stops(s.trajectory, self.path(), &self.course.stops)
+            .map_err(SimError::part("the trajectory"))
+    }
+
+    /// Simulated duration: the trajectory's end (T_init, the course at its speed, the
+    /// stops) and the settle time (s).
+    pub fn duration(&self) -> f64 {
+        let stops: f64 = self.course.stops.iter().map(|s| s.seconds).sum();
+        self.scenario.trajectory.t_end() + stops + self.scenario.run.settle_time
+    }
+
+    /// Controller periods of a run: the duration in steps of `loop.controller_dt`.
+    pub fn controller_steps(&self) -> usize {
+        (self.duration() / self.scenario.run.controller_dt).round() as usize
+    }
+
+    /// Profiles a run with estimation takes.
+    pub fn scans(&self) -> usize {
+        self.controller_steps() / self.scenario.scan_every()
     }
 
     /// The poses of base and tool in W, the flange frame and the workpiece on it.

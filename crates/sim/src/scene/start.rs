@@ -3,6 +3,8 @@
 
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
 use scanservo_control::{Path, Setup};
+
+use super::course::Course;
 use scanservo_kinematics::{Data, IkParams, Model, inverse_kinematics};
 
 use crate::error::{Result, SimError};
@@ -32,9 +34,10 @@ const MIN_MARGIN: f64 = 0.05;
 /// is kept.
 pub(super) fn initial_configuration(
     nominal: &Model,
-    path: &Path,
+    course: &Course,
     setup: &Setup,
 ) -> Result<Vec<f64>> {
+    let path = &course.path;
     let search = Search {
         nominal,
         path,
@@ -51,25 +54,47 @@ pub(super) fn initial_configuration(
             "inverse kinematics found no configuration that puts the tool on the path start".into(),
         ));
     }
-    // Flange targets every 5 mm or so along the path, shared by all candidates.
-    let length = path.length();
+    // Flange targets every 5 mm or so along the course, shared by all candidates.
+    let length = course.length;
     let samples = ((length / CHECK_SPACING).ceil() as usize).max(1);
-    let targets: Vec<Isometry3<f64>> = (1..=samples)
-        .map(|i| search.flange_at(length * i as f64 / samples as f64))
-        .collect();
+    let at = |i: usize| length * i as f64 / samples as f64;
+    let targets: Vec<Isometry3<f64>> = (1..=samples).map(|i| search.flange_at(at(i))).collect();
     // Largest start margin first (a stable sort keeps the search order among ties): the
-    // first branch that follows the path is the one kept, and the rest need no check.
+    // first branch that follows the course is the one kept, and the rest need no check.
     candidates.sort_by(|a, b| search.margin(b).total_cmp(&search.margin(a)));
-    candidates
-        .into_iter()
-        .find(|q_start| search.follows(q_start, &targets, &mut data))
-        .ok_or_else(|| {
-            SimError::Setup(
-                "no inverse-kinematics branch from the path start follows the whole path \
-                 within 95 % of the joint ranges"
-                    .into(),
-            )
-        })
+    let mut farthest: Option<Stuck> = None;
+    for q_start in candidates {
+        match search.follows(&q_start, &targets, &mut data) {
+            Ok(()) => return Ok(q_start),
+            Err(stuck) if farthest.as_ref().is_none_or(|f| stuck.target > f.target) => {
+                farthest = Some(stuck);
+            }
+            Err(_) => {}
+        }
+    }
+    let stuck = farthest.expect("at least one candidate was checked");
+    let p = at(stuck.target + 1);
+    let why = match stuck.joint {
+        Some((j, q)) => format!(
+            "joint {} would reach {:.1} deg, beyond 95 % of its range (±{:.1} deg)",
+            j + 1,
+            q.to_degrees(),
+            nominal.joints()[j].upper.to_degrees()
+        ),
+        None => "inverse kinematics finds no configuration there".into(),
+    };
+    Err(SimError::Setup(format!(
+        "the arm cannot follow the course: every inverse-kinematics branch from its start \
+         stops by {p:.3} m ({}): {why}",
+        course.section_at(p).name
+    )))
+}
+
+/// Where a branch stopped following the course: the target it could not reach, and the
+/// joint that would leave the margin there (None: IK found no solution).
+struct Stuck {
+    target: usize,
+    joint: Option<(usize, f64)>,
 }
 
 /// What the search for the start needs.
@@ -139,11 +164,16 @@ impl Search<'_> {
     }
 
     /// Whether warm-started IK from `q_start`, its null space held there, reaches every
-    /// flange target of `targets` in turn within the margin.
-    fn follows(&self, q_start: &[f64], targets: &[Isometry3<f64>], data: &mut Data) -> bool {
+    /// flange target of `targets` in turn within the margin; else where it stops.
+    fn follows(
+        &self,
+        q_start: &[f64],
+        targets: &[Isometry3<f64>],
+        data: &mut Data,
+    ) -> std::result::Result<(), Stuck> {
         let mut q = q_start.to_vec();
         let tip = self.nominal.tip();
-        targets.iter().all(|iso_b_e| {
+        for (target, iso_b_e) in targets.iter().enumerate() {
             let next = inverse_kinematics(
                 self.nominal,
                 data,
@@ -152,14 +182,26 @@ impl Search<'_> {
                 &q,
                 Some(q_start),
                 &self.params,
-            );
-            match next {
-                Ok(next) if self.margin(next.as_slice()) > MIN_MARGIN => {
-                    q.copy_from_slice(next.as_slice());
-                    true
-                }
-                _ => false,
+            )
+            .map_err(|_| Stuck {
+                target,
+                joint: None,
+            })?;
+            if self.margin(next.as_slice()) <= MIN_MARGIN {
+                let joints = self.nominal.joints().iter().zip(next.iter());
+                let (j, q) = joints
+                    .enumerate()
+                    .map(|(j, (limit, q))| (j, *q, 1.0 - (q / limit.upper).abs()))
+                    .min_by(|a, b| a.2.total_cmp(&b.2))
+                    .map(|(j, q, _)| (j, q))
+                    .unwrap_or((0, 0.0));
+                return Err(Stuck {
+                    target,
+                    joint: Some((j, q)),
+                });
             }
-        })
+            q.copy_from_slice(next.as_slice());
+        }
+        Ok(())
     }
 }
