@@ -40,9 +40,20 @@ struct Spline3 {
     segments: Vec<[Vector3<f64>; 6]>,
 }
 
+/// How a spline ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ends {
+    /// Third and fourth derivative zero at the end knots.
+    Natural,
+    /// No jump of the fifth derivative at the second and third knot from each end: the
+    /// first and last three segments are one quintic each, so the spline reproduces any
+    /// quintic and its ends are as accurate as its middle (at least 6 values).
+    NotAKnot,
+}
+
 impl Spline3 {
-    /// Interpolates the values; the ends are "natural" (third and fourth derivative zero).
-    fn interpolate(values: &[Vector3<f64>]) -> Result<Self> {
+    /// Interpolates the values with the end conditions `ends`.
+    fn interpolate(values: &[Vector3<f64>], ends: Ends) -> Result<Self> {
         let n = values.len();
         // Unknowns: the control points c_{-2} .. c_{n+1}, at columns 0 .. n + 4. Rows: one
         // interpolation condition per value (a band of five), then the four end conditions.
@@ -54,14 +65,32 @@ impl Spline3 {
                 .collect();
             rows.push(SpanRow::new(col(i - 2), band));
         }
-        let end_conditions = [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)];
-        for (knot, m) in end_conditions {
-            let js = (knot - 3).max(-2)..=(knot + 3).min(n as i64 + 1);
-            let first = col(*js.start());
-            rows.push(SpanRow::new(
-                first,
-                js.map(|j| bspline5((knot - j) as f64, m)).collect(),
-            ));
+        match ends {
+            Ends::Natural => {
+                let conditions = [(0i64, 3usize), (0, 4), (n as i64 - 1, 3), (n as i64 - 1, 4)];
+                for (knot, m) in conditions {
+                    let js = (knot - 3).max(-2)..=(knot + 3).min(n as i64 + 1);
+                    let first = col(*js.start());
+                    rows.push(SpanRow::new(
+                        first,
+                        js.map(|j| bspline5((knot - j) as f64, m)).collect(),
+                    ));
+                }
+            }
+            Ends::NotAKnot => {
+                // The fifth derivative of the B-spline centred at j jumps at knot i by
+                // (-1)^(i-j+3) C(6, i-j+3).
+                let n = n as i64;
+                for knot in [1, 2, n - 3, n - 2] {
+                    let jump = (knot - 3..=knot + 3)
+                        .map(|j| {
+                            let k = (knot - j + 3) as usize;
+                            if k.is_multiple_of(2) { C6[k] } else { -C6[k] }
+                        })
+                        .collect();
+                    rows.push(SpanRow::new(col(knot - 3), jump));
+                }
+            }
         }
         let mut rhs = values.to_vec();
         rhs.extend([Vector3::zeros(); 4]);
@@ -201,9 +230,21 @@ impl Path {
     /// derivative zero) are less accurate over the first and last two samples; give a few
     /// samples of margin there ([`Path::on_surface`] does).
     pub fn new(points: &[Point3<f64>], normals: &[Vector3<f64>]) -> Result<Self> {
-        if points.len() < 4 || points.len() != normals.len() {
+        Self::interpolating(points, normals, Ends::Natural)
+    }
+
+    /// As [`Path::new`] with "not-a-knot" ends: the first and last three spline segments
+    /// are one quintic each, so the ends are as accurate as the middle and need no margin
+    /// (a curve through waypoints, whose ends are the course's). At least 6 points.
+    pub fn through(points: &[Point3<f64>], normals: &[Vector3<f64>]) -> Result<Self> {
+        Self::interpolating(points, normals, Ends::NotAKnot)
+    }
+
+    fn interpolating(points: &[Point3<f64>], normals: &[Vector3<f64>], ends: Ends) -> Result<Self> {
+        let least = if ends == Ends::Natural { 4 } else { 6 };
+        if points.len() < least || points.len() != normals.len() {
             return Err(ControlError::Path(format!(
-                "need at least 4 points with one normal each, got {} points and {} normals",
+                "need at least {least} points with one normal each, got {} points and {} normals",
                 points.len(),
                 normals.len()
             )));
@@ -228,9 +269,10 @@ impl Path {
                 i + 1
             )));
         }
-        let position = Spline3::interpolate(&points.iter().map(|p| p.coords).collect::<Vec<_>>())?;
-        let normal =
-            Spline3::interpolate(&normals.iter().map(|n| n.normalize()).collect::<Vec<_>>())?;
+        let coords: Vec<Vector3<f64>> = points.iter().map(|p| p.coords).collect();
+        let position = Spline3::interpolate(&coords, ends)?;
+        let units: Vec<Vector3<f64>> = normals.iter().map(|n| n.normalize()).collect();
+        let normal = Spline3::interpolate(&units, ends)?;
         let mut cumulative = vec![0.0];
         for k in 0..position.segments() * SUB {
             let (a, b) = (k as f64 / SUB as f64, (k + 1) as f64 / SUB as f64);

@@ -12,10 +12,6 @@ use super::surface::Surface;
 use crate::error::{Result, SimError};
 use crate::scenario::{CourseKind, HeadingRule, PathConfig, Scenario};
 
-/// Samples of margin before the start and past the end of a drawn course: the spline's
-/// natural ends are less accurate over their first samples.
-const MARGIN: usize = 3;
-
 /// A named part of the course: a pass, a turn, the segment between two waypoints.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Section {
@@ -41,6 +37,14 @@ pub struct Course {
 }
 
 impl Course {
+    /// The course `scenario` describes on the workpiece `mesh` (in O): what
+    /// [`crate::Scene::new`] builds, to look at before a run. Its length is the whole
+    /// drawing's for a drawn course, `trajectory.length` for a line.
+    pub fn new(scenario: &Scenario, mesh: &Mesh) -> Result<Self> {
+        scenario.path.validate()?;
+        course(scenario, mesh)
+    }
+
     /// The section holding arc length `p` (the last one past the end).
     pub fn section_at(&self, p: f64) -> &Section {
         let k = self.sections.partition_point(|s| s.to <= p);
@@ -59,7 +63,7 @@ pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Course> {
             let names = (0..waypoints.len() - 1)
                 .map(|k| format!("segment {k}"))
                 .collect();
-            let drawing = Drawing::polyline(&waypoints, pc.corner_radius, names, |k| k)?;
+            let drawing = Drawing::polyline(&waypoints, pc.corner_radius, names, |k| k, |_| true)?;
             let along = projection(pc, &surface, &waypoints[0])?;
             lay(&drawing, pc, |p| surface.along(p, &along, reach(pc)))?
         }
@@ -69,7 +73,8 @@ pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Course> {
                 .flat_map(|k| [format!("pass {k}"), format!("turn {k}")])
                 .take(2 * pc.passes - 1)
                 .collect();
-            let drawing = Drawing::polyline(&waypoints, radius, names, |k| k)?;
+            // Rest where a pass ends (its odd corners).
+            let drawing = Drawing::polyline(&waypoints, radius, names, |k| k, |w| w % 2 == 1)?;
             lay(&drawing, pc, |p| surface.along(p, &along, reach(pc)))?
         }
         CourseKind::Spline => {
@@ -159,7 +164,7 @@ fn read_csv(file: &str) -> Result<Vec<Vector3<f64>>> {
         path: file.to_string(),
         message: e.to_string(),
     })?;
-    let mut points = Vec::new();
+    let (mut points, mut header) = (Vec::new(), false);
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
@@ -169,7 +174,7 @@ fn read_csv(file: &str) -> Result<Vec<Vector3<f64>>> {
         let parsed: Option<Vec<f64>> = values.iter().map(|v| v.parse().ok()).collect();
         match parsed {
             Some(v) if v.len() == 3 => points.push(Vector3::new(v[0], v[1], v[2])),
-            None if points.is_empty() && i == 0 => {} // a header
+            None if points.is_empty() && !header => header = true,
             _ => {
                 return Err(SimError::Config(format!(
                     "`path.file`: {file} line {}: expected `x,y,z` in metres, got `{line}`",
@@ -287,10 +292,10 @@ fn raster(
 /// surface. The spline is uniform in the waypoint index: waypoints about evenly spaced
 /// give the smoothest course.
 fn spline(waypoints: &[Vector3<f64>], pc: &PathConfig, surface: &Surface<'_>) -> Result<Course> {
-    // The spline needs four points: two or three waypoints get points halfway between.
+    // The spline needs six points: fewer waypoints get points halfway between.
     let mut points = waypoints.to_vec();
     let mut index: Vec<f64> = (0..points.len()).map(|k| k as f64).collect();
-    while points.len() < 4 {
+    while points.len() < 6 {
         let (mut p, mut i) = (vec![points[0]], vec![index[0]]);
         for k in 1..points.len() {
             p.extend([(points[k - 1] + points[k]) / 2.0, points[k]]);
@@ -303,7 +308,7 @@ fn spline(waypoints: &[Vector3<f64>], pc: &PathConfig, surface: &Surface<'_>) ->
         .map(|p| surface.closest(&Point3::from(*p)).1)
         .collect();
     let points: Vec<Point3<f64>> = points.into_iter().map(Point3::from).collect();
-    let guide = Path::new(&points, &normals).map_err(SimError::part("the course's spline"))?;
+    let guide = Path::through(&points, &normals).map_err(SimError::part("the course's spline"))?;
     // The waypoints' arc lengths along the guide.
     let knots = guide.knot_lengths();
     let at_waypoint: Vec<f64> = (0..waypoints.len())
@@ -316,48 +321,39 @@ fn spline(waypoints: &[Vector3<f64>], pc: &PathConfig, surface: &Surface<'_>) ->
     lay(&drawing, pc, |p| Some(surface.closest(p)))
 }
 
-/// The drawing sampled every about `spacing` m (with samples of margin past both ends),
-/// each sample laid onto the surface by `project`; sections and stops placed at the
-/// samples'
-/// arc lengths along the path.
+/// The drawing sampled every about `spacing` m (at least 6 samples), each sample laid onto
+/// the surface by `project`, interpolated with ends as accurate as its middle; sections
+/// and stops placed at the samples' arc lengths along the path.
 fn lay(
     drawing: &Drawing,
     pc: &PathConfig,
     project: impl Fn(&Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)>,
 ) -> Result<Course> {
-    let n = ((drawing.length() / pc.spacing).ceil() as usize).max(1);
+    let n = ((drawing.length() / pc.spacing).ceil() as usize).max(5);
     let h = drawing.length() / n as f64;
-    let count = n + 1 + 2 * MARGIN;
     let (mut points, mut normals, mut section) = (
-        Vec::with_capacity(count),
-        Vec::with_capacity(count),
-        Vec::with_capacity(count),
+        Vec::with_capacity(n + 1),
+        Vec::with_capacity(n + 1),
+        Vec::with_capacity(n + 1),
     );
-    for j in 0..count {
-        let s = (j as f64 - MARGIN as f64) * h;
+    for j in 0..=n {
+        let s = j as f64 * h;
         let (p, _, sec) = drawing.at(s);
         let Some((q, normal)) = project(&Point3::from(p)) else {
             let name = &drawing.sections[sec];
             return Err(SimError::Config(format!(
-                "`path`: the course leaves the part at {:.3} m ({name}{})",
-                s,
-                if j < MARGIN || j > n + MARGIN {
-                    ", in the samples of margin past its ends"
-                } else {
-                    ""
-                }
+                "`path`: the course leaves the part at {s:.3} m ({name})"
             )));
         };
         points.push(q);
         normals.push(normal);
         section.push(sec);
     }
-    let path =
-        Path::with_margin(&points, &normals, MARGIN).map_err(SimError::part("the course"))?;
+    let path = Path::through(&points, &normals).map_err(SimError::part("the course"))?;
     let lengths = path.knot_lengths();
-    let length = lengths[n + MARGIN];
+    let length = lengths[n];
     let mut sections: Vec<Section> = Vec::new();
-    for j in MARGIN..=n + MARGIN {
+    for j in 0..=n {
         let name = &drawing.sections[section[j]];
         match sections.last_mut() {
             Some(last) if &last.name == name => last.to = lengths[j],
@@ -378,7 +374,7 @@ fn lay(
             .marks
             .iter()
             .map(|m| Stop {
-                at: lengths[(m / h).round() as usize + MARGIN],
+                at: lengths[((m / h).round() as usize).min(n)],
                 seconds: pc.dwell,
             })
             .filter(|s| s.at > 0.0 && s.at < length)

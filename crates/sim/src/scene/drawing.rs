@@ -130,13 +130,14 @@ impl Drawing {
     }
 
     /// Straight legs between `waypoints`, every corner rounded by an arc of `radius`; leg k
-    /// (and the corner that ends it) in section `section_of_leg(k)`. Waypoint k > 0 but the
-    /// last is a mark, at the middle of its corner.
+    /// (and the corner that ends it) in section `section_of_leg(k)`. The interior
+    /// waypoints k with `rest_at(k)` are marks, at the middle of their corners.
     pub(super) fn polyline(
         waypoints: &[Vector3<f64>],
         radius: f64,
         sections: Vec<String>,
         section_of_leg: impl Fn(usize) -> usize,
+        rest_at: impl Fn(usize) -> bool,
     ) -> Result<Self> {
         let legs = waypoints.len() - 1;
         let dir = |k: usize| (waypoints[k + 1] - waypoints[k]).normalize();
@@ -186,9 +187,11 @@ impl Drawing {
                     radius,
                     angle: turn[k + 1],
                 };
-                d.marks.push(d.length() + arc.length() / 2.0);
+                if rest_at(k + 1) {
+                    d.marks.push(d.length() + arc.length() / 2.0);
+                }
                 d.push(arc, section_of_leg(k));
-            } else if k + 1 < legs {
+            } else if k + 1 < legs && rest_at(k + 1) {
                 d.marks.push(d.length());
             }
         }
@@ -207,7 +210,7 @@ mod tests {
             Vector3::new(1.0, 0.0, 0.0),
             Vector3::new(1.0, 1.0, 0.0),
         ];
-        let d = Drawing::polyline(&w, 0.25, vec!["all".into()], |_| 0).unwrap();
+        let d = Drawing::polyline(&w, 0.25, vec!["all".into()], |_| 0, |_| true).unwrap();
         // Two legs of 0.75 and a quarter circle of radius 0.25.
         let expected = 1.5 + std::f64::consts::FRAC_PI_2 * 0.25;
         assert!((d.length() - expected).abs() < 1e-12);
@@ -230,7 +233,7 @@ mod tests {
             Vector3::new(0.01, 0.0, 0.0),
             Vector3::new(0.01, 0.01, 0.0),
         ];
-        let e = Drawing::polyline(&w, 0.05, vec!["all".into()], |_| 0).unwrap_err();
+        let e = Drawing::polyline(&w, 0.05, vec!["all".into()], |_| 0, |_| true).unwrap_err();
         assert!(e.to_string().contains("waypoint 0 to 1"), "{e}");
     }
 }
