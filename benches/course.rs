@@ -43,7 +43,9 @@ fn course(c: &mut Criterion) {
              pass_step = [0.0, 0.02, 0.0]\npasses = {passes}"
         );
         let scenario = Scenario::from_toml(&toml, "precision").expect("a valid scenario");
-        let length = Course::new(&scenario, &mesh).expect("a valid course").length;
+        let length = Course::new(&scenario, &mesh)
+            .expect("a valid course")
+            .length;
         group.bench_with_input(
             BenchmarkId::from_parameter(format!("{length:.1} m")),
             &scenario,

@@ -92,8 +92,9 @@ fn an_interrupted_run_leaves_a_readable_file() {
 fn messages_carry_the_recorded_values() {
     let (path, r) = recorded_run("values", |_| true);
     assert!(r.error.is_none(), "{:?}", r.error);
+    let scene = Scene::new(&short_scenario()).unwrap();
     let bytes = std::fs::read(&path).unwrap();
-    let (mut tfs, mut scans, mut meshes, mut outlines) = (0, 0, 0, 0);
+    let (mut tfs, mut scans, mut meshes, mut outlines, mut courses) = (0, 0, 0, 0, 0);
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         match m.channel.topic.as_str() {
@@ -138,6 +139,23 @@ fn messages_carry_the_recorded_values() {
                 assert!(n > 84 && (n - 84).is_multiple_of(50), "{n} bytes of STL");
                 meshes += 1;
             }
+            "/path" => {
+                // The whole course, a point every millimetre, from its start to its end.
+                let update = SceneUpdate::decode(&m.data[..]).unwrap();
+                let (e, strip) = (&update.entities[0], &update.entities[0].lines[0]);
+                assert_eq!(e.frame_id, "O_real");
+                let course = scene.course();
+                let samples = (course.length / 1e-3).ceil() as usize + 1;
+                assert_eq!(strip.points.len(), samples);
+                let ends = [(0, 0.0), (samples - 1, course.length)];
+                for (i, p) in ends {
+                    let want = course.path.frame(p).position;
+                    let got = &strip.points[i];
+                    let got = nalgebra::Vector3::new(got.x, got.y, got.z);
+                    assert!((got - want).norm() < 1e-12, "point {i}");
+                }
+                courses += 1;
+            }
             "/estimate" => {
                 // The thesis's estimator has no covariance: the outline only, once.
                 let update = SceneUpdate::decode(&m.data[..]).unwrap();
@@ -154,7 +172,7 @@ fn messages_carry_the_recorded_values() {
     assert_eq!(tfs, r.recording.time_s.len());
     // Profiles at 20 Hz, samples at 100 Hz: every profile is on /scan.
     assert_eq!(scans, r.recording.icp.len());
-    assert_eq!((meshes, outlines), (1, 1));
+    assert_eq!((meshes, outlines, courses), (1, 1, 1));
 }
 
 #[test]

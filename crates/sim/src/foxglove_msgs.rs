@@ -194,6 +194,27 @@ pub(crate) fn outline_update(frame: &str, (lo, hi): &(Point3<f64>, Point3<f64>))
     scene_update(vec![e])
 }
 
+/// The whole course on the real workpiece (`/path`): a line strip through points every
+/// `spacing` m of it, fixed in `frame`.
+pub(crate) fn course_update(
+    frame: &str,
+    course: &crate::scene::Course,
+    spacing: f64,
+) -> SceneUpdate {
+    let samples = ((course.length / spacing).ceil() as usize).max(1);
+    let points = (0..=samples)
+        .map(|i| {
+            let p = course.length * i as f64 / samples as f64;
+            point(&Point3::from(course.path.frame(p).position))
+        })
+        .collect();
+    let mut e = entity(0.0, frame, "course", true);
+    let orange = color(1.0, 0.55, 0.1, 1.0);
+    e.lines
+        .push(line(LineType::LineStrip, points, (2.0, true), orange));
+    scene_update(vec![e])
+}
+
 /// The covariance of the contact point K (in O) from the pose covariance Σ (translation,
 /// rotation, in O): K moves by δt − \[k\]× δθ under a small pose change.
 pub fn contact_covariance(covariance: &Matrix6<f64>, k: &Vector3<f64>) -> Matrix3<f64> {

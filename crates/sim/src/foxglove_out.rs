@@ -39,9 +39,9 @@ use scanservo_scanner::Profile;
 use crate::error::{Result, SimError};
 use crate::faults::{Event, EventKind};
 use crate::foxglove_msgs::{
-    IcpRun, Metrics, color, contact_covariance, ellipsoid, entity, frame_transform, line, log,
-    log_entry, mesh_update, nanos, outline_update, point, pose, quaternion, scene_update, stamp,
-    vector, worst_sigma,
+    IcpRun, Metrics, color, contact_covariance, course_update, ellipsoid, entity, frame_transform,
+    line, log, log_entry, mesh_update, nanos, outline_update, point, pose, quaternion,
+    scene_update, stamp, vector, worst_sigma,
 };
 use crate::recorder::{Recorder, Sample};
 use crate::scene::Scene;
@@ -83,6 +83,7 @@ struct Channels {
     tf: Channel<FrameTransforms>,
     scan: Channel<PointCloud>,
     workpiece: Arc<Channel<SceneUpdate>>,
+    path: Arc<Channel<SceneUpdate>>,
     estimate: Arc<Channel<SceneUpdate>>,
     robot: Arc<Channel<SceneUpdate>>,
     metrics: Channel<Metrics>,
@@ -96,6 +97,7 @@ impl Channels {
             tf: context.channel_builder("/tf").build(),
             scan: context.channel_builder("/scan").build(),
             workpiece: Arc::new(context.channel_builder("/workpiece").build()),
+            path: Arc::new(context.channel_builder("/path").build()),
             estimate: Arc::new(context.channel_builder("/estimate").build()),
             robot: Arc::new(context.channel_builder("/robot").build()),
             metrics: context.channel_builder("/metrics").build(),
@@ -386,6 +388,8 @@ impl Recorder for FoxgloveRecorder {
         let grey = color(0.7, 0.72, 0.78, 1.0);
         let real = mesh_update("O_real", "workpiece", Bytes::from(stl), grey);
         self.latch(&self.channels.workpiece, real, 0.0);
+        let course = course_update("O_real", scene.course(), 1e-3);
+        self.latch(&self.channels.path, course, 0.0);
         let outline = outline_update("O_est", &scene.mesh().bounding_box());
         self.latch(&self.channels.estimate, outline, 0.0);
         self.visuals(scene, &links);
