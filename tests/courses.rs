@@ -277,3 +277,31 @@ fn random_seam(rng: &mut Xoshiro256PlusPlus, mesh: &Mesh) -> Vec<[f64; 3]> {
         })
         .collect()
 }
+
+#[test]
+fn the_course_plot_colours_the_samples_by_their_error() {
+    let mesh = plate();
+    let course = Course::new(&scenario("[path]\nstart = [-0.1, 0.02, 0.01]"), &mesh).unwrap();
+    let n = 50;
+    let at = |k: usize| {
+        course
+            .path
+            .frame(course.length * k as f64 / n as f64)
+            .position
+            * 1e3
+    };
+    let recording = scanservo::sim::Recording {
+        time_s: (0..n).map(|k| 1.0 + k as f64).collect(),
+        total_error_mm: (0..n).map(|k| if k == 7 { 0.1 } else { 0.0 }).collect(),
+        contact_o_mm: (0..n).map(|k| at(k).into()).collect(),
+        ..Default::default()
+    };
+    let dir = std::env::temp_dir().join(format!("scanservo-course-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let svg = dir.join("course.svg");
+    scanservo::sim::write_course_plot(&course, &mesh, &recording, 1.0, "test", &svg).unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    // One red sample (the largest error, at the top of the scale), the rest green.
+    assert_eq!(text.matches("#F0283C").count(), 1, "{}", &text[..400]);
+    assert_eq!(text.matches("#28AA3C").count(), n - 1);
+}

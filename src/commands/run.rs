@@ -100,7 +100,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     if !args.quiet {
         finish_progress();
     }
-    write_outputs(&args, &scenario, &result)?;
+    write_outputs(&args, &scene, &result)?;
     if let Some(e) = result.error {
         if interrupted.load(Ordering::Relaxed) {
             // The shell's convention for a run ended by SIGINT.
@@ -165,8 +165,9 @@ fn show_progress(f: f64, started: Instant, duration: f64) {
 
 /// summary.json, recording.json, calibration.json (where the estimator learnt one) and
 /// errors.png into `--out`, and the table unless `--quiet`.
-fn write_outputs(args: &RunArgs, scenario: &Scenario, result: &RunResult) -> anyhow::Result<()> {
+fn write_outputs(args: &RunArgs, scene: &Scene, result: &RunResult) -> anyhow::Result<()> {
     let out = &args.out;
+    let scenario = scene.scenario();
     let summary_path = write_json(out, "summary.json", &result.summary)?;
     write_json(out, "recording.json", &result.recording)?;
     if let Some(calibration) = &result.calibration {
@@ -177,6 +178,14 @@ fn write_outputs(args: &RunArgs, scenario: &Scenario, result: &RunResult) -> any
         scenario.preset, scenario.seed
     );
     scanservo::sim::write_errors_plot(&result.recording, &title, &out.join("errors.png"))?;
+    scanservo::sim::write_course_plot(
+        scene.course(),
+        scene.mesh(),
+        &result.recording,
+        scenario.trajectory.t_init,
+        &title,
+        &out.join("course.png"),
+    )?;
     if !args.quiet {
         print_summary(&result.summary);
         let calibration = if result.calibration.is_some() {
@@ -190,7 +199,7 @@ fn write_outputs(args: &RunArgs, scenario: &Scenario, result: &RunResult) -> any
             " and run.mcap (open it in Foxglove)"
         };
         eprintln!(
-            "written {}, recording.json, errors.png{calibration}{mcap}",
+            "written {}, recording.json, errors.png, course.png{calibration}{mcap}",
             summary_path.display()
         );
     }

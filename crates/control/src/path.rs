@@ -294,13 +294,32 @@ impl Path {
         normals: &[Vector3<f64>],
         margin: usize,
     ) -> Result<Self> {
+        Self::margined(points, normals, margin, Ends::Natural)
+    }
+
+    /// As [`Path::with_margin`] with the not-a-knot ends of [`Path::through`]: a smooth
+    /// continuation of the course as margin then leaves no end effect on it to speak of.
+    pub fn through_with_margin(
+        points: &[Point3<f64>],
+        normals: &[Vector3<f64>],
+        margin: usize,
+    ) -> Result<Self> {
+        Self::margined(points, normals, margin, Ends::NotAKnot)
+    }
+
+    fn margined(
+        points: &[Point3<f64>],
+        normals: &[Vector3<f64>],
+        margin: usize,
+        ends: Ends,
+    ) -> Result<Self> {
         if points.len() < 2 * margin + 2 {
             return Err(ControlError::Path(format!(
                 "{} points leave no course between {margin} samples of margin at each end",
                 points.len()
             )));
         }
-        let mut path = Self::new(points, normals)?;
+        let mut path = Self::interpolating(points, normals, ends)?;
         path.origin = path.cumulative[margin * SUB];
         Ok(path)
     }
@@ -402,6 +421,22 @@ impl Path {
             .chain(after_n)
             .collect();
         Self::with_margin(&points, &normals, MARGIN)
+    }
+
+    /// The position at arc length `p`, continued past either end of the spline along its
+    /// end segment's polynomial (for samples of margin that carry the curve on smoothly).
+    pub fn position_continued(&self, p: f64) -> Vector3<f64> {
+        let (first, last) = (-self.origin, self.length());
+        let t = if p < first {
+            let speed = self.position.eval_d1(0.0).norm();
+            (p - first) / speed
+        } else if p > last {
+            let end = self.position.segments() as f64;
+            end + (p - last) / self.position.eval_d1(end).norm()
+        } else {
+            return self.frame(p).position;
+        };
+        self.position.eval(t)[0]
     }
 
     /// Arc length from the path start to the end of the spline (m).

@@ -41,8 +41,8 @@ pub use metrics::Errors;
 pub use placement::{Candidate, PlacementConfig, PlacementSearch, placement_search};
 pub use plant::{Plant, Sensed};
 pub use plot::{
-    DistributionPanel, PLOT_SIZE, PlacedPose, write_distribution_plot, write_errors_plot,
-    write_placement_plot,
+    DistributionPanel, PLOT_SIZE, PlacedPose, write_course_plot, write_distribution_plot,
+    write_errors_plot, write_placement_plot,
 };
 pub use recorder::{Recorder, Recording, Sample};
 pub use scenario::{

@@ -12,6 +12,8 @@ use plotters::prelude::*;
 
 use crate::error::{Result, SimError};
 use crate::recorder::Recording;
+use crate::scene::Course;
+use scanservo_scanner::Mesh;
 
 const FONT: &str = "scanservo-sans";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
@@ -165,6 +167,102 @@ impl Figure for ErrorsOverTime<'_> {
 /// Writes the error plot of `rec` to `path`: PNG or SVG by the extension.
 pub fn write_errors_plot(rec: &Recording, title: &str, path: &Path) -> Result<()> {
     write_figure(&ErrorsOverTime(rec, title), path)
+}
+
+/// `course.png`: the course on the part from above (x, y in O), every recorded sample
+/// from `t_init` on coloured by its total error.
+struct CourseOnPart<'a> {
+    course: &'a Course,
+    mesh: &'a Mesh,
+    rec: &'a Recording,
+    t_init: f64,
+    title: &'a str,
+}
+
+impl CourseOnPart<'_> {
+    /// Green at 0 to red at `top`.
+    fn colour(value: f64, top: f64) -> RGBColor {
+        let f = (value / top).clamp(0.0, 1.0);
+        RGBColor((40.0 + 200.0 * f) as u8, (170.0 - 130.0 * f) as u8, 60)
+    }
+}
+
+impl Figure for CourseOnPart<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        root.fill(&WHITE)?;
+        let root = root.titled(self.title, (FONT, 22))?;
+        // A square area, for equal scales on both axes.
+        let (w, h) = root.dim_in_pixel();
+        let side = (w.min(h) + 60).min(w);
+        let root = root.margin(0, 0, (w - side) / 2, (w - side) / 2);
+        let (lo, hi) = self.mesh.bounding_box();
+        let (cx, cy) = ((lo.x + hi.x) * 500.0, (lo.y + hi.y) * 500.0);
+        // A square around the part.
+        let half = (hi.x - lo.x).max(hi.y - lo.y) * 500.0 * 1.05;
+        let recorded: Vec<(f64, [f64; 3])> = (self.rec.time_s.iter())
+            .zip(&self.rec.contact_o_mm)
+            .zip(&self.rec.total_error_mm)
+            .filter(|((t, _), e)| **t >= self.t_init && e.is_finite())
+            .map(|((_, c), e)| (*e, *c))
+            .collect();
+        let top = nice_max(&recorded.iter().map(|r| r.0).collect::<Vec<_>>(), 0);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("the course from above, coloured by the total error (0 - {top} mm)"),
+                (FONT, 15),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)?;
+        chart
+            .configure_mesh()
+            .x_desc("x in O (mm)")
+            .y_desc("y in O (mm)")
+            .label_style((FONT, 12))
+            .axis_desc_style((FONT, 12))
+            .light_line_style(RGBColor(240, 240, 240))
+            .draw()?;
+        let part = self.mesh.vertices().iter().step_by(7);
+        let grey = RGBColor(215, 215, 220).filled();
+        chart.draw_series(part.map(|v| Circle::new((v.x * 1e3, v.y * 1e3), 1, grey)))?;
+        let samples = ((self.course.length / 5e-4).ceil() as usize).max(1);
+        let line = (0..=samples).map(|i| {
+            let p = self.course.length * i as f64 / samples as f64;
+            let at = self.course.path.frame(p).position * 1e3;
+            (at.x, at.y)
+        });
+        chart.draw_series(LineSeries::new(line, RGBColor(90, 90, 90).stroke_width(1)))?;
+        chart.draw_series(
+            recorded
+                .iter()
+                .map(|(e, c)| Circle::new((c[0], c[1]), 2, Self::colour(*e, top).filled())),
+        )?;
+        root.present()
+    }
+}
+
+/// Writes the course plot (`course.png`) of a run of `course` on `mesh` to `path`: PNG or
+/// SVG by the extension.
+pub fn write_course_plot(
+    course: &Course,
+    mesh: &Mesh,
+    rec: &Recording,
+    t_init: f64,
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    let figure = CourseOnPart {
+        course,
+        mesh,
+        rec,
+        t_init,
+        title,
+    };
+    write_figure(&figure, path)
 }
 
 /// One panel of [`write_distribution_plot`]: a quantity and, per group, its values.

@@ -86,6 +86,9 @@ pub struct Recording {
     pub path_speed_mm_s: Vec<f64>,
     /// Desired path speed (mm/s).
     pub desired_speed_mm_s: Vec<f64>,
+    /// The desired contact point K on the workpiece, in O (mm).
+    #[serde(default)]
+    pub contact_o_mm: Vec<[f64; 3]>,
     /// Joints of the arm: the row length of `torques` and `q`.
     pub joints: usize,
     /// Joint torques (N·m), `joints` per sample, sample after sample.
@@ -154,6 +157,8 @@ impl Recorder for Recording {
         self.total_error_deg.push(e.total.1);
         self.path_speed_mm_s.push(s.path_speed_mm_s);
         self.desired_speed_mm_s.push(s.desired_speed_mm_s);
+        self.contact_o_mm
+            .push((s.iso_o_k.translation.vector * 1e3).into());
         if s.tau.len() != self.joints || s.q.len() != self.joints {
             return Err(SimError::Setup(format!(
                 "the recording holds {} joints, the sample {}",

@@ -12,6 +12,11 @@ use super::surface::Surface;
 use crate::error::{Result, SimError};
 use crate::scenario::{CourseKind, HeadingRule, PathConfig, Scenario};
 
+/// Samples of margin before the start and past the end of a drawn course, on the drawing
+/// continued: they keep the spline's end effects (and a surface's noise amplified there)
+/// off the course.
+const MARGIN: usize = 3;
+
 /// A named part of the course: a pass, a turn, the segment between two waypoints.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Section {
@@ -321,39 +326,46 @@ fn spline(waypoints: &[Vector3<f64>], pc: &PathConfig, surface: &Surface<'_>) ->
     lay(&drawing, pc, |p| Some(surface.closest(p)))
 }
 
-/// The drawing sampled every about `spacing` m (at least 6 samples), each sample laid onto
-/// the surface by `project`, interpolated with ends as accurate as its middle; sections
-/// and stops placed at the samples' arc lengths along the path.
+/// The drawing sampled every about `spacing` m (and samples of margin past both ends),
+/// each sample laid onto the surface by `project`; sections and stops placed at the
+/// samples' arc lengths along the path.
 fn lay(
     drawing: &Drawing,
     pc: &PathConfig,
     project: impl Fn(&Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)>,
 ) -> Result<Course> {
-    let n = ((drawing.length() / pc.spacing).ceil() as usize).max(5);
+    let n = ((drawing.length() / pc.spacing).ceil() as usize).max(1);
     let h = drawing.length() / n as f64;
+    let count = n + 1 + 2 * MARGIN;
     let (mut points, mut normals, mut section) = (
-        Vec::with_capacity(n + 1),
-        Vec::with_capacity(n + 1),
-        Vec::with_capacity(n + 1),
+        Vec::with_capacity(count),
+        Vec::with_capacity(count),
+        Vec::with_capacity(count),
     );
-    for j in 0..=n {
-        let s = j as f64 * h;
+    for j in 0..count {
+        let s = (j as f64 - MARGIN as f64) * h;
         let (p, _, sec) = drawing.at(s);
         let Some((q, normal)) = project(&Point3::from(p)) else {
             let name = &drawing.sections[sec];
+            let margin = if j < MARGIN || j > n + MARGIN {
+                ", in the samples of margin past its ends"
+            } else {
+                ""
+            };
             return Err(SimError::Config(format!(
-                "`path`: the course leaves the part at {s:.3} m ({name})"
+                "`path`: the course leaves the part at {s:.3} m ({name}{margin})"
             )));
         };
         points.push(q);
         normals.push(normal);
         section.push(sec);
     }
-    let path = Path::through(&points, &normals).map_err(SimError::part("the course"))?;
+    let path = Path::through_with_margin(&points, &normals, MARGIN)
+        .map_err(SimError::part("the course"))?;
     let lengths = path.knot_lengths();
-    let length = lengths[n];
+    let length = lengths[n + MARGIN];
     let mut sections: Vec<Section> = Vec::new();
-    for j in 0..=n {
+    for j in MARGIN..=n + MARGIN {
         let name = &drawing.sections[section[j]];
         match sections.last_mut() {
             Some(last) if &last.name == name => last.to = lengths[j],
@@ -374,7 +386,7 @@ fn lay(
             .marks
             .iter()
             .map(|m| Stop {
-                at: lengths[((m / h).round() as usize).min(n)],
+                at: lengths[((m / h).round() as usize).min(n) + MARGIN],
                 seconds: pc.dwell,
             })
             .filter(|s| s.at > 0.0 && s.at < length)

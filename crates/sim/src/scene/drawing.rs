@@ -96,20 +96,16 @@ impl Drawing {
         }
     }
 
-    /// The point of the guide `s` m along, its tangent and section.
+    /// The point of the guide `s` m along (past its ends: its end polynomials continued),
+    /// its tangent and section.
     fn on_guide(&self, guide: &Path, s: f64) -> (Vector3<f64>, Vector3<f64>, usize) {
         let section = self.marks.partition_point(|&m| m <= s);
-        let edge = s.clamp(0.0, guide.length());
-        let f = guide.frame(edge);
-        (
-            f.position + f.d_position * (s - edge),
-            f.d_position,
-            section,
-        )
+        let f = guide.frame(s.clamp(0.0, guide.length()));
+        (guide.position_continued(s), f.d_position, section)
     }
 
     /// The point `s` m along the drawing (before its start and past its end: on the end
-    /// tangents), its unit tangent and section.
+    /// pieces continued), its unit tangent and section.
     pub(super) fn at(&self, s: f64) -> (Vector3<f64>, Vector3<f64>, usize) {
         if let Some(guide) = &self.guide {
             return self.on_guide(guide, s);
@@ -118,14 +114,8 @@ impl Drawing {
             .partition_point(|&end| end < s)
             .min(self.pieces.len() - 1);
         let (piece, section) = self.pieces[k];
-        let local = s - self.starts[k];
-        if local < 0.0 || local > piece.length() {
-            // Off the ends: straight on along the end's tangent.
-            let edge = local.clamp(0.0, piece.length());
-            let (p, t) = piece.at(edge);
-            return (p + t * (local - edge), t, section);
-        }
-        let (p, t) = piece.at(local);
+        // Off the ends the end pieces go on: a leg straight, an arc round its circle.
+        let (p, t) = piece.at(s - self.starts[k]);
         (p, t, section)
     }
 
