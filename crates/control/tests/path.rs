@@ -232,3 +232,115 @@ fn trajectory_rests_then_moves_at_v_d_then_rests() {
         .is_err()
     );
 }
+
+#[test]
+fn a_stop_rests_the_parameter_for_its_seconds() {
+    let path = test_path();
+    let params = TrajectoryParams {
+        t_init: 1.0,
+        speed: 0.01,
+        length: 0.1,
+        ..Default::default()
+    };
+    let stops = [
+        Stop {
+            at: 0.03,
+            seconds: 2.0,
+        },
+        Stop {
+            at: 0.05,
+            seconds: 0.5,
+        },
+    ];
+    let tr = Trajectory::with_stops(params, &path, &stops).unwrap();
+    // 3 s to the first stop, 2 s there, 2 s to the second, 0.5 s there, 5 s to the end.
+    for (t, p) in [
+        (1.0, 0.0),
+        (2.5, 0.015),
+        (4.0, 0.03),
+        (5.5, 0.03),
+        (6.0, 0.03),
+        (7.0, 0.04),
+        (8.0, 0.05),
+        (8.5, 0.05),
+        (9.5, 0.06),
+        (13.5, 0.1),
+        (20.0, 0.1),
+    ] {
+        assert!(
+            (tr.raw_parameter(t) - p).abs() < 1e-12,
+            "p({t}) = {}",
+            tr.raw_parameter(t)
+        );
+    }
+    assert!((tr.t_end() - 13.5).abs() < 1e-12);
+    let back = [stops[1], stops[0]];
+    assert!(Trajectory::with_stops(params, &path, &back).is_err());
+    let beyond = [Stop {
+        at: 0.2,
+        seconds: 1.0,
+    }];
+    assert!(Trajectory::with_stops(params, &path, &beyond).is_err());
+}
+
+#[test]
+fn a_fixed_heading_holds_x_in_the_tangent_plane_with_consistent_derivatives() {
+    let heading = Vector3::new(1.0, 0.3, 0.0);
+    let path = test_path().with_heading(Heading::Fixed(heading)).unwrap();
+    let h = 2e-5;
+    for k in 1..50 {
+        let p = path.length() * k as f64 / 50.0;
+        let (a, f, b) = (path.frame(p - h), path.frame(p), path.frame(p + h));
+        let (x, z) = (f.rotation.column(0), f.rotation.column(2));
+        // x is the heading with its normal part removed.
+        let along = heading - z * z.dot(&heading);
+        assert!((x - along.normalize()).norm() < 1e-12);
+        assert!(
+            (f.rotation.transpose() * f.rotation - nalgebra::Matrix3::identity()).amax() < 1e-12
+        );
+        let dr = (b.rotation - a.rotation) / (2.0 * h);
+        assert!((dr - f.d_rotation).amax() < 1e-5);
+        assert!((f.omega.cross_matrix() * f.rotation - f.d_rotation).amax() < 1e-10);
+        let domega = (b.omega - a.omega) / (2.0 * h);
+        assert!((domega - f.d_omega).norm() < 1e-3 * f.d_omega.norm().max(1.0));
+    }
+    let along_normal = test_path().with_heading(Heading::Fixed(Vector3::z()));
+    assert!(along_normal.is_err());
+}
+
+#[test]
+fn not_a_knot_ends_reproduce_a_quintic() {
+    let f = |t: f64| {
+        Vector3::new(
+            t,
+            0.3 * t * t - 0.1 * t.powi(3),
+            0.02 * t.powi(5) - 0.1 * t.powi(4),
+        )
+    };
+    let pts: Vec<Point3<f64>> = (0..9).map(|k| Point3::from(f(k as f64 * 0.25))).collect();
+    let nrm = vec![Vector3::z(); pts.len()];
+    let through = Path::through(&pts, &nrm).unwrap();
+    let natural = Path::new(&pts, &nrm).unwrap();
+    // The quintic's points between the samples, near the ends above all: exact with
+    // not-a-knot ends, not with natural ones.
+    let mut worst_natural: f64 = 0.0;
+    for (k, s) in through.knot_lengths().windows(2).enumerate() {
+        let mid = through.frame(0.5 * (s[0] + s[1])).position;
+        // The distance from `mid` to the quintic: Newton on f'(t) · (f(t) - mid) = 0.
+        let df = |t: f64| (f(t + 1e-6) - f(t - 1e-6)) / 2e-6;
+        let mut t = k as f64 * 0.25 + 0.125;
+        for _ in 0..30 {
+            let g = df(t).dot(&(f(t) - mid));
+            let dg = (df(t + 1e-6).dot(&(f(t + 1e-6) - mid))
+                - df(t - 1e-6).dot(&(f(t - 1e-6) - mid)))
+                / 2e-6;
+            t -= g / dg;
+        }
+        let nearest = (f(t) - mid).norm();
+        assert!(nearest < 1e-9, "segment {k}: {nearest}");
+        let mid_natural = natural.frame(0.5 * (s[0] + s[1])).position;
+        worst_natural = worst_natural.max((mid_natural - mid).norm());
+    }
+    assert!(worst_natural > 1e-5, "{worst_natural}");
+    assert!(Path::through(&pts[..5], &nrm[..5]).is_err());
+}
