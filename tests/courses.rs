@@ -215,13 +215,13 @@ fn a_seam_from_a_csv_file_is_the_seam_of_the_toml() {
 /// Random seams on the freeform part: a start in the region the arm reaches, a heading
 /// within ±25 deg of +x, a sideways wave, 6 to 9 waypoints on the surface; random model
 /// errors of Table 5.1's magnitude. The calibrating estimator keeps 0.1 mm / 0.1 deg on
-/// every seam the arm can follow (an unreachable one is refused before the run and drawn
-/// again).
+/// every seam the arm can follow (one refused before the run, unreachable or over a fold
+/// of the part, is drawn again).
 #[test]
 fn twenty_random_seams_within_a_tenth() {
     let mesh = freeform();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(41);
-    let (mut done, mut refused) = (0, 0);
+    let (mut done, mut refused, mut worst) = (0, 0, (0.0f64, 0.0f64));
     while done < 20 {
         let mut s = Scenario::preset("precision").unwrap();
         s.seed = rng.random_range(1..1000);
@@ -232,7 +232,13 @@ fn twenty_random_seams_within_a_tenth() {
         let scene = match Scene::new(&s) {
             Ok(scene) => scene,
             Err(e) => {
-                assert!(format!("{e}").contains("cannot follow"), "{e}");
+                // Refused before the run: beyond the arm, or over a fold of the part
+                // tighter than the tool's turn.
+                let e = format!("{e}");
+                assert!(
+                    e.contains("cannot follow") || e.contains("turns with"),
+                    "{e}"
+                );
                 refused += 1;
                 assert!(refused < 40, "most random seams are unreachable");
                 continue;
@@ -248,8 +254,16 @@ fn twenty_random_seams_within_a_tenth() {
             m.max_total_error_mm,
             m.max_total_error_deg
         );
+        worst = (
+            worst.0.max(m.max_total_error_mm),
+            worst.1.max(m.max_total_error_deg),
+        );
         done += 1;
     }
+    eprintln!(
+        "20 seams ({refused} refused before the run): worst {:.4} mm / {:.4} deg",
+        worst.0, worst.1
+    );
 }
 
 /// The presets' workpiece in O.

@@ -70,7 +70,7 @@ pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Course> {
                 .collect();
             let drawing = Drawing::polyline(&waypoints, pc.corner_radius, names, |k| k, |_| true)?;
             let along = projection(pc, &surface, &waypoints[0])?;
-            lay(&drawing, pc, |p| surface.along(p, &along, reach(pc)))?
+            lay(&drawing, pc, |p| surface.along(p, &along))?
         }
         CourseKind::Raster => {
             let (waypoints, along, radius) = raster(pc, &surface)?;
@@ -80,7 +80,7 @@ pub(super) fn course(scenario: &Scenario, mesh: &Mesh) -> Result<Course> {
                 .collect();
             // Rest where a pass ends (its odd corners).
             let drawing = Drawing::polyline(&waypoints, radius, names, |k| k, |w| w % 2 == 1)?;
-            lay(&drawing, pc, |p| surface.along(p, &along, reach(pc)))?
+            lay(&drawing, pc, |p| surface.along(p, &along))?
         }
         CourseKind::Spline => {
             let waypoints = on_surface(&waypoints(pc)?, pc, &surface)?;
@@ -131,11 +131,6 @@ fn line(scenario: &Scenario, surface: &Surface<'_>) -> Result<Course> {
         }],
         stops: Vec::new(),
     })
-}
-
-/// How far before a drawn point the projection onto the surface starts looking (m).
-fn reach(pc: &PathConfig) -> f64 {
-    0.05 + 4.0 * pc.max_offset
 }
 
 /// The waypoints of the TOML or of the CSV file, checked.
@@ -273,7 +268,7 @@ fn raster(
             }
         }
     };
-    let Some((start, _)) = surface.along(&given, &along, 1.0) else {
+    let Some((start, _)) = surface.along(&given, &along) else {
         return bad(
             "start",
             "projected along the drawing's normal it misses the part",

@@ -9,6 +9,9 @@ pub(super) struct Surface<'a> {
     mesh: &'a Mesh,
     /// Smooth normals at the vertices (area-weighted face normals).
     vertex_normals: Vec<Vector3<f64>>,
+    /// The diagonal of the mesh's bounding box (m): a ray that starts this far before a
+    /// point near the part sees all of it.
+    reach: f64,
 }
 
 impl<'a> Surface<'a> {
@@ -19,9 +22,11 @@ impl<'a> Surface<'a> {
                 n[v as usize] += mesh.normals()[t] * mesh.areas()[t];
             }
         }
+        let (lo, hi) = mesh.bounding_box();
         Self {
             mesh,
             vertex_normals: n.into_iter().map(|v| v.normalize()).collect(),
+            reach: (hi - lo).norm(),
         }
     }
 
@@ -32,16 +37,16 @@ impl<'a> Surface<'a> {
         (q, self.normal_at(&q, t))
     }
 
-    /// Where the line through `p` along the unit vector `along` meets the surface first,
-    /// coming from `reach` m before `p`, within `2 reach`; None if it misses.
+    /// Where the line through `p` (near the part) along the unit vector `along` meets the
+    /// surface first, coming from beyond the part (as a view along `along` sees it); None
+    /// if it misses.
     pub(super) fn along(
         &self,
         p: &Point3<f64>,
         along: &Vector3<f64>,
-        reach: f64,
     ) -> Option<(Point3<f64>, Vector3<f64>)> {
-        let origin = p - along * reach;
-        let (t, tri) = self.mesh.cast_ray(&origin, along, 2.0 * reach)?;
+        let origin = p - along * self.reach;
+        let (t, tri) = self.mesh.cast_ray(&origin, along, 2.0 * self.reach)?;
         let q = origin + along * t;
         Some((q, self.normal_at(&q, tri)))
     }
