@@ -117,6 +117,7 @@ impl Recording {
         ] {
             v.reserve(samples);
         }
+        self.contact_o_mm.reserve(samples);
         self.torques.reserve(samples * self.joints);
         self.q.reserve(samples * self.joints);
         self.icp.reserve(scans);
