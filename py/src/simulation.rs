@@ -115,6 +115,10 @@ pub(crate) fn series<'py>(py: Python<'py>, r: sim::Recording) -> PyResult<Bound<
     for (name, values) in columns {
         series.set_item(name, values.into_pyarray(py))?;
     }
+    // The desired contact points (N, 3), copied out of their rows.
+    let contact: Vec<f64> = r.contact_o_mm.iter().flatten().copied().collect();
+    let contact = Array2::from_shape_vec((r.contact_o_mm.len(), 3), contact).map_err(value_err)?;
+    series.set_item("contact_o_mm", contact.into_pyarray(py))?;
     let joints = r.joints.max(1);
     for (name, flat) in [("torques", r.torques), ("q", r.q)] {
         // The Rust buffer reshaped (rows, joints), handed over without a copy.

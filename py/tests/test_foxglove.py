@@ -97,7 +97,8 @@ def recorded(tmp_path_factory):
 def test_every_channel_has_a_foxglove_or_our_own_protobuf_schema(recorded):
     result, topics = recorded
     assert set(topics) == {
-        "/tf", "/scan", "/workpiece", "/estimate", "/robot", "/metrics", "/icp", "/events"
+        "/tf", "/scan", "/workpiece", "/path", "/estimate", "/robot", "/metrics", "/icp",
+        "/events",
     }
     for topic, messages in topics.items():
         (name,) = {name for _, name, _ in messages}
@@ -118,6 +119,7 @@ def test_every_channel_has_a_foxglove_or_our_own_protobuf_schema(recorded):
     assert len(result.icp) > 5 * len(kept) > 0
     np.testing.assert_allclose([t * 1e-9 for t, _, _ in topics["/scan"]], kept, atol=1e-9)
     assert len(topics["/workpiece"]) == 1
+    assert len(topics["/path"]) == 1  # the whole course, once
 
 
 def test_metrics_equal_the_recording(recorded):

@@ -462,3 +462,18 @@ def test_estimator_study_rows_are_the_runs_of_their_keys():
     assert again.summary["max_total_error_mm"] == row["max_total_error_mm"]
     with pytest.raises(ValueError, match="course_length"):
         scanservo.estimator_study(course_length=-1.0)
+
+
+def test_a_raster_course_reports_its_passes_and_contact_points():
+    course = {
+        "kind": "raster", "start": [-0.02, 0.0, 0.1], "pass_length": 0.02,
+        "pass_step": [0.0, 0.006, 0.0], "passes": 2,
+    }
+    r = scanservo.simulate({"path": course}, preset="estimation")
+    assert [s["name"] for s in r.summary["sections"]] == ["pass 0", "turn 0", "pass 1"]
+    assert r.contact_o_mm.shape == (len(r.time), 3)
+    # From the first pass's start (x = -20 mm, y = 0) back along the second, 6 mm across.
+    np.testing.assert_allclose(r.contact_o_mm[0, :2], [-20.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(r.contact_o_mm[-1, :2], [-20.0, 6.0], atol=1e-3)
+    with pytest.raises(ValueError, match="waypoint 1"):
+        scanservo.simulate({"path": {"kind": "spline", "waypoints": [[0.0, 0.01, 0.0219], [0.02, 0.01, 0.3]]}})

@@ -86,7 +86,8 @@ def _plain(value: Any, key: str) -> Any:
 
 @dataclass
 class SimResult:
-    """A run: `time` and one array per metric (mm / deg), `torques` and `q` (N, joints),
+    """A run: `time` and one array per metric (mm / deg), `contact_o_mm` (N, 3: the desired
+    contact point on the workpiece, in O, mm; `course.png` draws it), `torques` and `q` (N, joints),
     `icp` (one dict per ICP run), `summary` (the CLI's summary.json) and, for the
     calibrating estimator, `calibration` (the CLI's calibration.json: write it with
     `json.dump` and pass its path as `{"estimator": {"start_from": path}}` to start a later
@@ -104,6 +105,7 @@ class SimResult:
     total_error_deg: np.ndarray
     path_speed_mm_s: np.ndarray
     desired_speed_mm_s: np.ndarray
+    contact_o_mm: np.ndarray
     torques: np.ndarray
     q: np.ndarray
     icp: List[Dict[str, Any]] = field(default_factory=list)

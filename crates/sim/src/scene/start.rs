@@ -3,10 +3,9 @@
 
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
 use scanservo_control::{Path, Setup};
-
-use super::course::Course;
 use scanservo_kinematics::{Data, IkParams, Model, inverse_kinematics};
 
+use super::course::Course;
 use crate::error::{Result, SimError};
 
 /// Seeds of the IK search for the start: a fixed spread over ±1.2 rad per joint, enough to
@@ -72,7 +71,11 @@ pub(super) fn initial_configuration(
             Err(_) => {}
         }
     }
-    let stuck = farthest.expect("at least one candidate was checked");
+    let Some(stuck) = farthest else {
+        return Err(SimError::Setup(
+            "no inverse-kinematics branch to check".into(),
+        ));
+    };
     let p = at(stuck.target + 1);
     let why = match stuck.joint {
         Some((j, q)) => format!(
