@@ -86,7 +86,39 @@ pub(crate) fn print_summary(s: &Summary) {
         s.torque_clamped_steps,
         s.controller_steps
     );
+    print_compute(&s.compute);
     print_faults(&s.faults);
+}
+
+/// The registrations' compute time by mode (wall clock, this machine).
+fn print_compute(c: &scanservo::sim::ComputeReport) {
+    let modes = [
+        ("tracking", &c.tracking),
+        ("acquisition", &c.acquisition),
+        ("slip", &c.slip),
+    ];
+    let parts: Vec<String> = modes
+        .iter()
+        .filter(|(_, m)| m.profiles > 0)
+        .map(|(name, m)| {
+            format!(
+                "{name} {}: median {:.0} us, p99 {:.0} us, max {:.0} us, {} over",
+                m.profiles, m.median_us, m.p99_us, m.max_us, m.over_budget
+            )
+        })
+        .collect();
+    if !parts.is_empty() {
+        println!(
+            "compute per profile (budget {:.0} us): {}{}",
+            c.budget_us,
+            parts.join("; "),
+            if c.not_registered > 0 {
+                format!("; {} not registered (busy)", c.not_registered)
+            } else {
+                String::new()
+            }
+        );
+    }
 }
 
 /// The faults block of the table, when the run had any or the estimator lost its lock.

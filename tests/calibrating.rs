@@ -282,12 +282,19 @@ fn a_pipelined_run_equals_the_run_in_line() {
         );
         let in_line = run(&format!("{base}pipelined = false\n"));
         let pipelined = run(&format!("{base}pipelined = true\n"));
-        let mut s = pipelined.summary.clone();
-        s.wall_time_s = in_line.summary.wall_time_s;
-        s.realtime_factor = in_line.summary.realtime_factor;
-        s.icp_median_latency_us = in_line.summary.icp_median_latency_us;
-        assert_eq!(s, in_line.summary, "latency {latency}");
+        let s = pipelined.summary.machine_independent();
+        assert_eq!(
+            s,
+            in_line.summary.machine_independent(),
+            "latency {latency}"
+        );
         assert!(s.icp_runs > 3000, "{} registrations", s.icp_runs);
+        // Every registration in one mode: a lock-on first, then tracking; no slip here.
+        let c = &s.compute;
+        let modes = c.acquisition.profiles + c.tracking.profiles + c.slip.profiles;
+        assert_eq!(modes, s.icp_runs);
+        assert!(c.acquisition.profiles >= 1 && c.slip.profiles == 0, "{c:?}");
+        assert_eq!(c.budget_us, 1000.0);
         assert_eq!(pipelined.recording.time_s, in_line.recording.time_s);
         assert_eq!(pipelined.recording.q, in_line.recording.q);
         assert_eq!(pipelined.calibration, in_line.calibration);

@@ -96,13 +96,8 @@ fn same_seed_same_numbers() {
     let scene = Scene::new(&scenario).unwrap();
     // Scanner and ICP work on one mesh, not on copies.
     assert!(std::sync::Arc::ptr_eq(scene.mesh(), scene.target().mesh()));
-    let mut a = simulate(&scene, |_| true).summary;
-    let mut b = simulate(&scene, |_| true).summary;
-    for s in [&mut a, &mut b] {
-        s.wall_time_s = 0.0;
-        s.realtime_factor = 0.0;
-        s.icp_median_latency_us = 0.0;
-    }
+    let a = simulate(&scene, |_| true).summary.machine_independent();
+    let b = simulate(&scene, |_| true).summary.machine_independent();
     assert_eq!(a, b);
 }
 

@@ -12,7 +12,12 @@ use scanservo::sim::{Scenario, Scene, simulate};
 use serde_json::Value;
 
 /// Fields that measure the machine, not the run.
-const TIMING: [&str; 3] = ["wall_time_s", "realtime_factor", "icp_median_latency_us"];
+const TIMING: [&str; 4] = [
+    "wall_time_s",
+    "realtime_factor",
+    "icp_median_latency_us",
+    "compute",
+];
 
 fn check(preset: &str) {
     check_scenario(preset, Scenario::preset(preset).unwrap());

@@ -140,7 +140,7 @@ def _cli_summary(preset, tmp_path):
 def test_simulate_reproduces_the_cli_summary(preset, tmp_path):
     cli = _cli_summary(preset, tmp_path)
     r = scanservo.simulate(preset=preset)
-    timing = {"wall_time_s", "realtime_factor", "icp_median_latency_us"}
+    timing = {"wall_time_s", "realtime_factor", "icp_median_latency_us", "compute"}
     assert {k: v for k, v in r.summary.items() if k not in timing} == {k: v for k, v in cli.items() if k not in timing}
     n = len(r.time)
     assert n == (r.summary["controller_steps"] + 79) // 80

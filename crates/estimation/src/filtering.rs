@@ -11,7 +11,7 @@ use scanservo_kinematics::Kinematics;
 
 use crate::error::{EstimationError, Result};
 use crate::estimator::{Estimator, Output, Registrar, Split, measure_at_once};
-use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement};
+use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement, RegistrationMode};
 
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, and
 /// the pose filter of Table 3.2 on the results.
@@ -99,6 +99,7 @@ impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
             compute,
             accepted,
             None,
+            RegistrationMode::Tracking,
         ))
     }
 }

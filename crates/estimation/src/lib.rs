@@ -31,4 +31,6 @@ pub use cell::Cell;
 pub use error::{EstimationError, Result};
 pub use estimator::{Estimator, Output, Registrar, Split};
 pub use filtering::{FilteredOutput, FilteringEstimator, WarmStartedIcp};
-pub use measurement::{Estimate, EstimatorEvent, IcpRecord, JointTorques, ProfileMeasurement};
+pub use measurement::{
+    Estimate, EstimatorEvent, IcpRecord, JointTorques, ProfileMeasurement, RegistrationMode,
+};

@@ -100,6 +100,20 @@ pub enum EstimatorEvent {
     SlipDetected,
 }
 
+/// What a registration was for: the estimator's state when the profile came.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RegistrationMode {
+    /// Finding the workpiece (the calibrating estimator's lock-on and re-locking).
+    Acquisition,
+    /// Following it from the prediction (every registration of the thesis's estimator).
+    #[default]
+    Tracking,
+    /// Measuring a slip of the workpiece in its holder, and refining that measurement
+    /// while tracking resumes.
+    Slip,
+}
+
 /// One registration of a profile.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct IcpRecord {
@@ -120,11 +134,14 @@ pub struct IcpRecord {
     pub accepted: bool,
     /// What the estimator made of it, where that changed its state.
     pub event: Option<EstimatorEvent>,
+    /// What the registration was for (serialised as its name, e.g. `tracking`).
+    #[serde(default)]
+    pub mode: RegistrationMode,
 }
 
 impl IcpRecord {
-    /// The record of the registration `reg` of a profile captured at `time` with `points`
-    /// valid points, computed in `compute_s` (s).
+    /// The record of the registration `reg` for `mode` of a profile captured at `time` with
+    /// `points` valid points, computed in `compute_s` (s).
     pub fn of(
         time: f64,
         points: usize,
@@ -132,6 +149,7 @@ impl IcpRecord {
         compute_s: f64,
         accepted: bool,
         event: Option<EstimatorEvent>,
+        mode: RegistrationMode,
     ) -> Self {
         Self {
             time_s: time,
@@ -142,6 +160,7 @@ impl IcpRecord {
             latency_us: compute_s * 1e6,
             accepted,
             event,
+            mode,
         }
     }
 }

@@ -7,8 +7,8 @@ use scanservo_control::Desired;
 
 use crate::faults::{Event, FaultLog};
 use crate::scene::{Course, Scene};
-use crate::summary::{SectionSummary, Summary};
-use scanservo_estimation::IcpRecord;
+use crate::summary::{ComputeReport, ModeCompute, SectionSummary, Summary};
+use scanservo_estimation::{IcpRecord, RegistrationMode};
 
 /// Translation (mm) and rotation (deg) between two frames.
 pub fn frame_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
@@ -108,6 +108,10 @@ pub struct Metrics {
     icp_points: f64,
     /// Registration times (µs), sized for every scan of the run.
     latencies: Vec<f64>,
+    /// The same by mode: acquisition, tracking, slip (each sized for every scan).
+    by_mode: [Vec<f64>; 3],
+    /// One scan period (µs): the budget the compute report counts against.
+    budget_us: f64,
     last_contact: Option<Vector3<f64>>,
     /// Since when the pose-estimation error has stayed within [`LOCKED_MM`].
     locked_since: Option<f64>,
@@ -154,6 +158,8 @@ impl Metrics {
             icp_iterations: 0.0,
             icp_points: 0.0,
             latencies: Vec::with_capacity(scene.scans() + 1),
+            by_mode: std::array::from_fn(|_| Vec::with_capacity(scene.scans() + 1)),
+            budget_us: scenario.run.scan_period * 1e6,
             last_contact: None,
             locked_since: None,
             faults: FaultLog::new(scenario.run.icp_latency, &scenario.faults),
@@ -232,6 +238,12 @@ impl Metrics {
         self.icp_iterations += record.iterations as f64;
         self.icp_points += record.points as f64;
         self.latencies.push(record.latency_us);
+        let mode = match record.mode {
+            RegistrationMode::Acquisition => 0,
+            RegistrationMode::Tracking => 1,
+            RegistrationMode::Slip => 2,
+        };
+        self.by_mode[mode].push(record.latency_us);
         if !record.status.has_estimate() {
             self.icp_rejected += 1;
         }
@@ -274,6 +286,14 @@ impl Metrics {
         summary.path_accuracy_mm = self.path_accuracy_mm;
         summary.lock_time_s = self.locked_since;
         summary.faults = self.faults.report();
+        let [acquisition, tracking, slip] = &mut self.by_mode;
+        summary.compute = ComputeReport {
+            budget_us: self.budget_us,
+            acquisition: ModeCompute::of(acquisition, self.budget_us),
+            tracking: ModeCompute::of(tracking, self.budget_us),
+            slip: ModeCompute::of(slip, self.budget_us),
+            not_registered: summary.faults.busy_profiles,
+        };
         summary.sections = self
             .sections
             .iter()

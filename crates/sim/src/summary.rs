@@ -66,10 +66,83 @@ pub struct Summary {
     pub calibration: Option<CalibrationReport>,
     /// The faults injected (`[faults]`) and what the estimator made of them.
     pub faults: FaultReport,
+    /// The registrations' compute time by what they were for (wall clock: differs from
+    /// run to run and machine to machine).
+    pub compute: ComputeReport,
     /// The total error over each section of a drawn course (its passes, turns, segments;
     /// none for a line), over t >= T_init.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sections: Vec<SectionSummary>,
+}
+
+impl Summary {
+    /// The summary with what measures the machine rather than the run zeroed (the wall
+    /// time, the real-time factor, the registrations' compute times): what two runs of
+    /// one scenario share.
+    pub fn machine_independent(&self) -> Self {
+        let mut s = self.clone();
+        s.wall_time_s = 0.0;
+        s.realtime_factor = 0.0;
+        s.icp_median_latency_us = 0.0;
+        for m in [
+            &mut s.compute.acquisition,
+            &mut s.compute.tracking,
+            &mut s.compute.slip,
+        ] {
+            (m.median_us, m.p99_us, m.max_us, m.over_budget) = (0.0, 0.0, 0.0, 0);
+        }
+        s
+    }
+}
+
+/// The registrations' compute time (`summary.json`'s `compute`), by mode.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct ComputeReport {
+    /// What a registration is counted against: one scan period (µs).
+    pub budget_us: f64,
+    /// Registrations while finding the workpiece (lock-on, re-locking).
+    pub acquisition: ModeCompute,
+    /// Registrations while following it.
+    pub tracking: ModeCompute,
+    /// Registrations while measuring a slip.
+    pub slip: ModeCompute,
+    /// Profiles not registered: taken while a registrar that takes one at a time was
+    /// still busy (`[loop] icp_one_at_a_time`; as `faults.busy_profiles`).
+    pub not_registered: usize,
+}
+
+/// The compute time of one mode's registrations.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct ModeCompute {
+    /// Registrations.
+    pub profiles: usize,
+    /// Median compute time (µs; 0 without any).
+    pub median_us: f64,
+    /// 99th percentile (µs).
+    pub p99_us: f64,
+    /// Largest (µs).
+    pub max_us: f64,
+    /// Registrations that took longer than the budget.
+    pub over_budget: usize,
+}
+
+impl ModeCompute {
+    /// From the compute times `us` (sorted in place) against `budget_us`.
+    pub fn of(us: &mut [f64], budget_us: f64) -> Self {
+        us.sort_by(f64::total_cmp);
+        let n = us.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let at = |q: f64| us[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Self {
+            profiles: n,
+            median_us: us[n / 2],
+            p99_us: at(0.99),
+            max_us: us[n - 1],
+            over_budget: us.iter().filter(|&&t| t > budget_us).count(),
+        }
+    }
 }
 
 /// The total error over one section of the course (`summary.json`'s `sections`).
@@ -122,4 +195,26 @@ pub struct CalibrationReport {
     pub course_error_mm: f64,
     /// The same, rotation (deg).
     pub course_error_deg: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_and_the_budget_of_a_known_sample() {
+        // 1 .. 100 µs, shuffled.
+        let mut us: Vec<f64> = (1..=100).map(|k| ((k * 37) % 100 + 1) as f64).collect();
+        let m = ModeCompute::of(&mut us, 90.0);
+        assert_eq!(
+            (m.profiles, m.median_us, m.p99_us, m.max_us, m.over_budget),
+            (100, 51.0, 99.0, 100.0, 10)
+        );
+        assert_eq!(ModeCompute::of(&mut [], 1.0), ModeCompute::default());
+        let one = ModeCompute::of(&mut [7.0], 5.0);
+        assert_eq!(
+            (one.median_us, one.p99_us, one.max_us, one.over_budget),
+            (7.0, 7.0, 7.0, 1)
+        );
+    }
 }

@@ -16,8 +16,23 @@ use crate::{Scenario, Scene, Workpieces, simulate};
 
 /// Summary columns that measure the machine, not the run: they differ between two runs of
 /// the same scenario (and with them a run's row, nothing else).
-pub const MACHINE_DEPENDENT: [&str; 3] =
-    ["wall_time_s", "realtime_factor", "icp_median_latency_us"];
+pub const MACHINE_DEPENDENT: [&str; 15] = [
+    "wall_time_s",
+    "realtime_factor",
+    "icp_median_latency_us",
+    "compute.acquisition.median_us",
+    "compute.acquisition.p99_us",
+    "compute.acquisition.max_us",
+    "compute.acquisition.over_budget",
+    "compute.tracking.median_us",
+    "compute.tracking.p99_us",
+    "compute.tracking.max_us",
+    "compute.tracking.over_budget",
+    "compute.slip.median_us",
+    "compute.slip.p99_us",
+    "compute.slip.max_us",
+    "compute.slip.over_budget",
+];
 
 /// The spec as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -19,7 +19,7 @@ use super::twist::{transform_of, twist_of};
 use crate::cell::Cell;
 use crate::error::{EstimationError, Result};
 use crate::estimator::Registrar;
-use crate::measurement::{EstimatorEvent, IcpRecord, ProfileMeasurement};
+use crate::measurement::{EstimatorEvent, IcpRecord, ProfileMeasurement, RegistrationMode};
 
 /// What a registration tells the output: θ̂ after it and the state around it.
 #[derive(Clone)]
@@ -330,6 +330,13 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
             .last_frame
             .is_some_and(|last| m.missing_since(last) > 0);
         self.last_frame = Some(m.frame);
+        // A slip's measurement and its refinement while tracking resumes are slip work.
+        let mode = match &self.mode {
+            Mode::Acquiring(_) => RegistrationMode::Acquisition,
+            Mode::MeasuringSlip(_) => RegistrationMode::Slip,
+            Mode::Tracking(t) if t.slip_refining.is_some() => RegistrationMode::Slip,
+            Mode::Tracking(_) => RegistrationMode::Tracking,
+        };
         let (reg, accepted) = match &mut self.mode {
             Mode::MeasuringSlip(slip) => {
                 let slip = *slip;
@@ -353,7 +360,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         let compute = started.elapsed().as_secs_f64();
         let (points, event) = (self.points.len(), self.event.take());
         Ok(IcpRecord::of(
-            m.time, points, &reg, compute, accepted, event,
+            m.time, points, &reg, compute, accepted, event, mode,
         ))
     }
 }
