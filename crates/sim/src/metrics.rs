@@ -106,9 +106,8 @@ pub struct Metrics {
     icp_rejected: usize,
     icp_iterations: f64,
     icp_points: f64,
-    /// Registration times (µs), sized for every scan of the run.
-    latencies: Vec<f64>,
-    /// The same by mode: acquisition, tracking, slip (each sized for every scan).
+    /// Registration times (µs) by mode: acquisition, tracking, slip (each sized for every
+    /// scan of the run).
     by_mode: [Vec<f64>; 3],
     /// One scan period (µs): the budget the compute report counts against.
     budget_us: f64,
@@ -117,8 +116,9 @@ pub struct Metrics {
     locked_since: Option<f64>,
     /// The course's sections (none for a line) and the total error over each.
     sections: Vec<(crate::scene::Section, Stat)>,
-    /// The contact frame's x axis is the path's tangent (else the tangent is rotated into
-    /// the frame).
+    /// The contact frame's x axis is the path's tangent: AP_p takes it directly, as it
+    /// always has (rotating the tangent into the frame gives the same up to rounding);
+    /// with a fixed heading the tangent is rotated into the frame.
     tangent_heading: bool,
     /// The faults injected and what the estimator made of them.
     pub faults: FaultLog,
@@ -157,7 +157,6 @@ impl Metrics {
             icp_rejected: 0,
             icp_iterations: 0.0,
             icp_points: 0.0,
-            latencies: Vec::with_capacity(scene.scans() + 1),
             by_mode: std::array::from_fn(|_| Vec::with_capacity(scene.scans() + 1)),
             budget_us: scenario.run.scan_period * 1e6,
             last_contact: None,
@@ -237,7 +236,6 @@ impl Metrics {
         self.icp_runs += 1;
         self.icp_iterations += record.iterations as f64;
         self.icp_points += record.points as f64;
-        self.latencies.push(record.latency_us);
         let mode = match record.mode {
             RegistrationMode::Acquisition => 0,
             RegistrationMode::Tracking => 1,
@@ -260,8 +258,9 @@ impl Metrics {
         if self.icp_runs > 0 {
             summary.icp_mean_iterations = self.icp_iterations / self.icp_runs as f64;
             summary.icp_mean_points = self.icp_points / self.icp_runs as f64;
-            self.latencies.sort_by(f64::total_cmp);
-            summary.icp_median_latency_us = self.latencies[self.latencies.len() / 2];
+            let mut all = self.by_mode.concat();
+            all.sort_by(f64::total_cmp);
+            summary.icp_median_latency_us = all[all.len() / 2];
         }
         (
             summary.max_model_error_mm,

@@ -60,6 +60,13 @@ impl Faults {
         let mut slips = config.slips.clone();
         slips.sort_by(|a, b| a.at.total_cmp(&b.at));
         let j = config.timing.jitter;
+        let jitter = if j > 0.0 {
+            let normal = Normal::new(0.0, j)
+                .map_err(|e| SimError::Config(format!("`faults.timing.jitter`: {j} s: {e}")))?;
+            Some(normal)
+        } else {
+            None
+        };
         Ok(Self {
             config: FaultsConfig {
                 slips,
@@ -74,7 +81,7 @@ impl Faults {
             mounting: config.mounting.isometry(),
             occluder: None,
             occluder_axis: None,
-            jitter: (j > 0.0).then(|| Normal::new(0.0, j).expect("jitter validated finite")),
+            jitter,
         })
     }
 

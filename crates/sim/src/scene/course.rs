@@ -314,10 +314,10 @@ fn spline(waypoints: &[Vector3<f64>], pc: &PathConfig, surface: &Surface<'_>) ->
     let at_waypoint: Vec<f64> = (0..waypoints.len())
         .map(|w| knots[index.iter().position(|&i| i == w as f64).unwrap_or(0)])
         .collect();
-    let mut drawing = Drawing::guide(&guide, &at_waypoint);
-    drawing.sections = (0..waypoints.len() - 1)
+    let names = (0..waypoints.len() - 1)
         .map(|k| format!("segment {k}"))
         .collect();
+    let drawing = Drawing::guide(guide, &at_waypoint, names);
     lay(&drawing, pc, |p| Some(surface.closest(p)))
 }
 

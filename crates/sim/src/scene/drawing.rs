@@ -86,12 +86,13 @@ impl Drawing {
         }
     }
 
-    /// The smooth `guide` as a drawing, the sections between the arc lengths `waypoints`
+    /// The smooth `guide` as a drawing, the `sections` between the arc lengths `waypoints`
     /// (its first and last at the ends), the interior ones its marks.
-    pub(super) fn guide(guide: &Path, waypoints: &[f64]) -> Self {
+    pub(super) fn guide(guide: Path, waypoints: &[f64], sections: Vec<String>) -> Self {
         Self {
-            guide: Some(guide.clone()),
+            guide: Some(guide),
             marks: waypoints[1..waypoints.len() - 1].to_vec(),
+            sections,
             ..Self::default()
         }
     }
