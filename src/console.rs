@@ -88,6 +88,15 @@ pub(crate) fn print_summary(s: &Summary) {
     );
     print_compute(&s.compute);
     print_faults(&s.faults);
+    if let Some(stop) = &s.stopped {
+        println!(
+            "STOPPED at {:.3} s: no registration used for {:.3} s (`estimator.max_blind_s`); \
+             the motion came to rest at {:.1} mm along the course",
+            stop.at_s,
+            stop.blind_s,
+            stop.rest_at_m * 1e3
+        );
+    }
 }
 
 /// The registrations' compute time by mode (wall clock, this machine).

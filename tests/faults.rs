@@ -522,3 +522,61 @@ fn a_registrar_one_profile_at_a_time_skips_the_profiles_that_arrive_while_it_com
         assert!(err.contains(culprit), "{keys}: {err}");
     }
 }
+
+/// A workpiece the estimator cannot find again (a 50 mm slip moves it out of the fan's
+/// reach) stops the run: no registration is used for `estimator.max_blind_s`, the desired
+/// motion decelerates to rest there, the event says why and the summary marks the run as
+/// stopped, long before the course's end. A sensor silent for longer (a dropout of 0.8 s)
+/// stops it the same way; one of 0.3 s with a blind time of 0.5 s does not.
+#[test]
+fn a_lost_workpiece_stops_the_motion_after_the_blind_time() {
+    let scene = Scene::new(&precision_with("")).unwrap();
+    let planned = scene.duration();
+    for (keys, slip) in [
+        (
+            "[[faults.slips]]\nat = 4.0\ntranslation = [0.0, 0.05, 0.0]\nrotation_deg = [0.0, 0.0, 0.0]\n",
+            true,
+        ),
+        ("[faults.dropouts]\nwindows = [[4.0, 4.8]]\n", false),
+    ] {
+        let r = run(&precision_with(keys));
+        assert!(r.error.is_none(), "{keys}: {:?}", r.error);
+        let s = &r.summary;
+        let stop = s.stopped.unwrap_or_else(|| panic!("{keys}: not stopped"));
+        // Blind from the last profile used before 4.0 s (one period, plus the latency of
+        // its result) for 0.5 s.
+        assert!(
+            stop.at_s > 4.49 && stop.at_s < 4.52,
+            "{keys}: stopped at {} s",
+            stop.at_s
+        );
+        assert!(
+            stop.blind_s > 0.5 && stop.blind_s < 0.503,
+            "{}",
+            stop.blind_s
+        );
+        // At rest within 2 s, where the unfiltered parameter was held.
+        assert!(s.sim_time_s < stop.at_s + 2.0 && s.sim_time_s < planned - 1.0);
+        let speed = 0.007;
+        assert!((stop.rest_at_m - speed * (stop.at_s - 1.0)).abs() < 1e-3 * speed + 1e-9);
+        let stops: Vec<_> = (s.faults.events.iter())
+            .filter(|e| matches!(e.kind, EventKind::Stopped { .. }))
+            .collect();
+        assert_eq!(stops.len(), 1, "{keys}");
+        assert_eq!(
+            stops[0].kind,
+            EventKind::Stopped {
+                blind_s: stop.blind_s
+            }
+        );
+        assert_eq!(stops[0].time_s, stop.at_s);
+        assert_eq!(s.faults.slips.len(), usize::from(slip));
+    }
+    let r = run(&precision_with(
+        "[estimator]\nmax_blind_s = 0.5\n[faults.dropouts]\nwindows = [[4.0, 4.3]]\n",
+    ));
+    assert!(r.error.is_none(), "{:?}", r.error);
+    assert!(r.summary.stopped.is_none());
+    assert_eq!(r.summary.controller_steps, scene.controller_steps());
+    assert!(Scenario::from_toml("[estimator]\nmax_blind_s = 0.0\n", "precision").is_err());
+}

@@ -106,6 +106,8 @@ pub struct Trajectory {
     stretches: Vec<(f64, f64)>,
     /// When the last stretch reaches the path length.
     t_end: f64,
+    /// Since when (s) the unfiltered parameter is held where it was ([`Trajectory::halt`]).
+    halted: Option<(f64, f64)>,
     lti: DiscreteLti<3>,
     state: SVector<f64, 3>,
     time: f64,
@@ -156,14 +158,24 @@ impl Trajectory {
             lti: DiscreteLti::low_pass(params.filter, params.dt),
             stretches,
             t_end,
+            halted: None,
             params,
             state: SVector::zeros(),
             time: 0.0,
         })
     }
 
-    /// The unfiltered path parameter p(t) (4.3), resting at each stop.
+    /// The unfiltered path parameter p(t) (4.3), resting at each stop, and from a halt on
+    /// where it was then.
     pub fn raw_parameter(&self, t: f64) -> f64 {
+        if let Some((since, p)) = self.halted.filter(|(since, _)| t >= *since) {
+            return p.min(self.planned_parameter(since));
+        }
+        self.planned_parameter(t)
+    }
+
+    /// p(t) of the plan, without a halt.
+    fn planned_parameter(&self, t: f64) -> f64 {
         if t <= self.params.t_init {
             0.0
         } else if t <= self.t_end {
@@ -185,6 +197,22 @@ impl Trajectory {
     /// stops (s).
     pub fn t_end(&self) -> f64 {
         self.t_end
+    }
+
+    /// Stops the motion where it is now: the unfiltered parameter holds its value from
+    /// now on, so the filter (4.4) brings the desired motion to rest smoothly, its speed
+    /// falling monotonically (the filter's poles are real: (s + 10)³ by default), within
+    /// a few of its time constants and about `speed` x 0.3 s farther along the path. A
+    /// second call keeps the first halt.
+    pub fn halt(&mut self) {
+        if self.halted.is_none() {
+            self.halted = Some((self.time, self.planned_parameter(self.time)));
+        }
+    }
+
+    /// When the motion was halted ([`Trajectory::halt`]), if it was.
+    pub fn halted_at(&self) -> Option<f64> {
+        self.halted.map(|(t, _)| t)
     }
 
     /// Elapsed time (s).

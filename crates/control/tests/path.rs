@@ -283,6 +283,49 @@ fn a_stop_rests_the_parameter_for_its_seconds() {
     assert!(Trajectory::with_stops(params, &path, &beyond).is_err());
 }
 
+/// A halt holds the unfiltered parameter where it was: the filtered one comes to rest at
+/// that arc length (the filter's gain is 1), its rate falling monotonically from the path
+/// speed and never below zero, within 1.5 s; a second halt keeps the first.
+#[test]
+fn a_halt_brings_the_motion_to_rest_where_it_was() {
+    let path = test_path();
+    let params = TrajectoryParams {
+        t_init: 0.5,
+        speed: 0.02,
+        length: 0.18,
+        ..Default::default()
+    };
+    let mut tr = Trajectory::new(params, &path).unwrap();
+    let halt_at = 4.0;
+    while tr.time() < halt_at {
+        tr.step();
+    }
+    let held = tr.raw_parameter(tr.time());
+    assert!((held - 0.02 * (tr.time() - 0.5)).abs() < 1e-9, "{held}");
+    tr.halt();
+    let since = tr.halted_at().unwrap();
+    let mut last_rate = tr.parameter()[1];
+    assert!((last_rate - 0.02).abs() < 1e-6, "{last_rate}");
+    while tr.time() < since + 3.0 {
+        tr.step();
+        if tr.time() > since + 0.5 {
+            tr.halt();
+        }
+        let [p, rate, _] = tr.parameter();
+        assert!(
+            rate <= last_rate + 1e-12 && rate >= -1e-15,
+            "rate {rate} after {last_rate}"
+        );
+        assert!(p <= held + 1e-12, "{p} beyond {held}");
+        last_rate = rate;
+        if tr.time() > since + 1.5 {
+            assert!(rate < 1e-5 && (held - p) < 1e-5, "not at rest: {p} {rate}");
+        }
+    }
+    assert_eq!(tr.halted_at(), Some(since));
+    assert_eq!(tr.raw_parameter(since + 100.0), held);
+}
+
 #[test]
 fn a_fixed_heading_holds_x_in_the_tangent_plane_with_consistent_derivatives() {
     let heading = Vector3::new(1.0, 0.3, 0.0);

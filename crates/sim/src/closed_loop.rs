@@ -150,6 +150,9 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         }
         let torques = control.torques(&sensed, k);
         let estimate = stage.tick(t, &fk, torques, metrics, recorder)?;
+        if s.run.estimation {
+            halt_if_blind(scene, &mut control.traj, metrics, recorder, t)?;
+        }
         let calibrated = stage.calibrated_model();
         let desired = control.step(
             scene, calibrated, &estimate, &sensed, &mut fk, &world, metrics, t,
@@ -172,8 +175,37 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         sensed.step(&control.tau, dt, t)?;
         diverged(&errors, t)?;
         *steps = k + 1;
+        // Stopped: the run ends once the desired motion is at rest.
+        if control.traj.halted_at().is_some() && desired.p_dot.abs() < AT_REST {
+            break;
+        }
     }
     Ok(())
+}
+
+/// The desired path speed below which a halted motion counts as at rest (m/s).
+const AT_REST: f64 = 1e-6;
+
+/// Halts the trajectory `traj` when no registration was used for longer than
+/// `estimator.max_blind_s` at `t` (once): the event is logged and recorded.
+fn halt_if_blind(
+    scene: &Scene,
+    traj: &mut Trajectory,
+    metrics: &mut Metrics,
+    recorder: &mut dyn Recorder,
+    t: f64,
+) -> Result<()> {
+    let blind_s = metrics.blind_for(t);
+    if traj.halted_at().is_some() || blind_s <= scene.scenario().estimator.max_blind_s {
+        return Ok(());
+    }
+    traj.halt();
+    let event = metrics.stopped(crate::summary::StopReport {
+        at_s: t,
+        blind_s,
+        rest_at_m: traj.raw_parameter(t),
+    });
+    recorder.event(&event)
 }
 
 /// The loop's parts, built once: the plant, the sensors, the controller, the nominal

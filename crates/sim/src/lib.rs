@@ -54,5 +54,7 @@ pub use sim::{RunResult, run, run_halves, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,
 };
-pub use summary::{CalibrationReport, ComputeReport, ModeCompute, SectionSummary, Summary};
+pub use summary::{
+    CalibrationReport, ComputeReport, ModeCompute, SectionSummary, StopReport, Summary,
+};
 pub use sweep::{MACHINE_DEPENDENT, SweepRow, SweepSpec, sweep_run};

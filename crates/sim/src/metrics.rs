@@ -7,7 +7,7 @@ use scanservo_control::Desired;
 
 use crate::faults::{Event, FaultLog};
 use crate::scene::{Course, Scene};
-use crate::summary::{ComputeReport, ModeCompute, SectionSummary, Summary};
+use crate::summary::{ComputeReport, ModeCompute, SectionSummary, StopReport, Summary};
 use scanservo_estimation::{IcpRecord, RegistrationMode};
 
 /// Translation (mm) and rotation (deg) between two frames.
@@ -120,6 +120,10 @@ pub struct Metrics {
     /// always has (rotating the tangent into the frame gives the same up to rounding);
     /// with a fixed heading the tangent is rotated into the frame.
     tangent_heading: bool,
+    /// The capture time of the last registration the estimator used.
+    last_used: Option<f64>,
+    /// Where the run was stopped for want of registrations.
+    stopped: Option<StopReport>,
     /// The faults injected and what the estimator made of them.
     pub faults: FaultLog,
 }
@@ -161,6 +165,8 @@ impl Metrics {
             budget_us: scenario.run.scan_period * 1e6,
             last_contact: None,
             locked_since: None,
+            last_used: None,
+            stopped: None,
             faults: FaultLog::new(scenario.run.icp_latency, &scenario.faults),
         }
     }
@@ -242,14 +248,41 @@ impl Metrics {
             RegistrationMode::Slip => 2,
         };
         self.by_mode[mode].push(record.latency_us);
+        if record.accepted {
+            self.last_used = Some(
+                self.last_used
+                    .map_or(record.time_s, |t| t.max(record.time_s)),
+            );
+        }
         if !record.status.has_estimate() {
             self.icp_rejected += 1;
         }
         self.faults.registered(record)
     }
 
+    /// For how long no registration has been used at `time` once the motion began (s):
+    /// since the last used one's capture or T_init, whichever came later.
+    pub fn blind_for(&self, time: f64) -> f64 {
+        let since = self.last_used.map_or(self.t_init, |t| t.max(self.t_init));
+        (time - since).max(0.0)
+    }
+
+    /// The run was stopped: `report` says where; its event is logged with the faults.
+    pub fn stopped(&mut self, report: StopReport) -> Event {
+        self.stopped = Some(report);
+        let event = Event {
+            time_s: report.at_s,
+            kind: crate::faults::EventKind::Stopped {
+                blind_s: report.blind_s,
+            },
+        };
+        self.faults.injected(&event);
+        event
+    }
+
     /// The summary of the `steps` controller periods of `dt` s that ran.
     pub fn finish(&mut self, summary: &mut Summary, steps: usize, dt: f64) {
+        summary.stopped = self.stopped;
         summary.controller_steps = steps;
         summary.sim_time_s = steps as f64 * dt;
         summary.torque_clamped_steps = self.torque_clamped_steps;

@@ -457,7 +457,7 @@ pub enum EstimatorKind {
 }
 
 /// The estimator and its settings (`[estimator]`).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Which estimator. Default `thesis`.
@@ -468,6 +468,23 @@ pub struct EstimatorConfig {
     /// (what it learnt becomes the prior). Empty (the default): start from the nominal
     /// model.
     pub start_from: String,
+    /// The longest the arm moves on blind (s): once the motion has started (T_init) and no
+    /// registration was used for longer than this (the workpiece lost and not found
+    /// again, the sensor silent), the desired motion decelerates to rest where it is and
+    /// the run ends there, marked `stopped` in the summary. Default 0.5 (the longest
+    /// dropout `realistic` draws is 0.2 s); `inf` never stops.
+    pub max_blind_s: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            kind: EstimatorKind::default(),
+            calibration: CalibrationParams::default(),
+            start_from: String::new(),
+            max_blind_s: 0.5,
+        }
+    }
 }
 
 /// Everything a run needs. `Scenario::default()` is the thesis's §5.3 (estimation) run.
@@ -672,6 +689,13 @@ impl Scenario {
         let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
         self.estimator.calibration.validate()?;
         self.faults.validate()?;
+        let blind = self.estimator.max_blind_s;
+        if blind.is_nan() || blind <= 0.0 {
+            return bad(
+                "estimator.max_blind_s",
+                "must be positive (inf: never stop)",
+            );
+        }
         if !self.estimator.start_from.is_empty()
             && self.estimator.kind != EstimatorKind::Calibrating
         {

@@ -73,6 +73,21 @@ pub struct Summary {
     /// none for a line), over t >= T_init.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sections: Vec<SectionSummary>,
+    /// Where the run was stopped because the estimator was blind for longer than
+    /// `estimator.max_blind_s` (absent if it ran to its end).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped: Option<StopReport>,
+}
+
+/// A run stopped because no registration was used for too long (`summary.stopped`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StopReport {
+    /// When the motion began to decelerate (s).
+    pub at_s: f64,
+    /// For how long no registration had been used then (s).
+    pub blind_s: f64,
+    /// The arc length along the course where the desired motion came to rest (m).
+    pub rest_at_m: f64,
 }
 
 impl Summary {

@@ -83,21 +83,26 @@ pub(super) fn capped(w: &Matrix6<f64>, bias: &Matrix6<f64>) -> (Matrix6<f64>, Ma
     }
 }
 
-/// The keyframes: the closed ones with their configurations (the nominal body placements
-/// and torque readings of their first registration, `bodies` and `compliances` of them per
-/// keyframe, in a row), the open one with its, and where the last slip falls among them.
-/// Sized once for a long course.
+/// The keyframes: the window of recent closed ones with their configurations (the nominal
+/// body placements and torque readings of their first registration, `bodies` and
+/// `compliances` of them per keyframe, in a row), how many older ones were folded
+/// ([`super::fold`]), the open one with its configuration, and where the last slip falls
+/// among them. Sized once: the window never grows beyond its capacity.
 pub(super) struct KeyframeStore {
     bodies: usize,
     compliances: usize,
+    /// The window: closed keyframe `folded + k` is `closed[k]`.
     pub(super) closed: Vec<ClosedKeyframe>,
+    /// The closed keyframes before the window, folded.
+    pub(super) folded: usize,
     placements: Vec<Isometry3<f64>>,
     torques: Vec<f64>,
     /// The open keyframe, which the current registrations join.
     pub(super) open: Option<Keyframe>,
     open_placements: Vec<Isometry3<f64>>,
     open_torques: Vec<f64>,
-    /// The closed keyframes before the last slip: they see the correction through it.
+    /// The closed keyframes before the last slip (counted from the first, folded or not):
+    /// they see the correction through it.
     pub(super) slip_from: usize,
 }
 
@@ -109,6 +114,7 @@ impl KeyframeStore {
             bodies,
             compliances,
             closed: Vec::with_capacity(keyframes),
+            folded: 0,
             placements: Vec::with_capacity(keyframes * bodies),
             torques: Vec::with_capacity(keyframes * compliances),
             open: None,
@@ -118,9 +124,22 @@ impl KeyframeStore {
         }
     }
 
-    /// The closed keyframes.
+    /// The closed keyframes, folded or not.
     pub(super) fn len(&self) -> usize {
-        self.closed.len()
+        self.folded + self.closed.len()
+    }
+
+    /// Whether the window's keyframe `k` came before the last slip.
+    pub(super) fn before_slip(&self, k: usize) -> bool {
+        self.folded + k < self.slip_from
+    }
+
+    /// The window's first `n` keyframes leave it (folded by the caller).
+    pub(super) fn drop_oldest(&mut self, n: usize) {
+        self.closed.drain(..n);
+        self.placements.drain(..n * self.bodies);
+        self.torques.drain(..n * self.compliances);
+        self.folded += n;
     }
 
     /// `keyframe` is the open one now, at the configuration `placements`, `torques`.
@@ -165,8 +184,11 @@ impl KeyframeStore {
         true
     }
 
-    /// Forgets the closed keyframes from the `n`-th on, and the open one.
+    /// Forgets the closed keyframes from the `n`-th on (none folded: the caller folds
+    /// only those of a confirmed lock), and the open one.
     pub(super) fn truncate(&mut self, n: usize) {
+        debug_assert!(n >= self.folded, "a folded keyframe cannot be forgotten");
+        let n = n.saturating_sub(self.folded);
         self.open = None;
         self.closed.truncate(n);
         self.placements.truncate(n * self.bodies);
@@ -178,7 +200,7 @@ impl KeyframeStore {
         (&self.open_placements, &self.open_torques)
     }
 
-    /// Closed keyframe `k`'s configuration.
+    /// The window's keyframe `k`'s configuration.
     pub(super) fn closed_configuration(&self, k: usize) -> (&[Isometry3<f64>], &[f64]) {
         (
             &self.placements[k * self.bodies..(k + 1) * self.bodies],

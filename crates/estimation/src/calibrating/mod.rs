@@ -17,9 +17,11 @@
 //! directions a profile constrains weakly count little, well-constrained ones at once.
 //! Registrations of the same patch share a bias, so they are merged into keyframes (one
 //! per correlation length of the course), each capped by a bias floor. θ̂ is the
-//! Gauss-Newton solution over the prior and every keyframe, the closed ones relinearised
-//! when the estimate has moved (a recursive filter that kept each measurement's
-//! linearisation turned inconsistent: docs/estimation.md). The estimate of every controller
+//! Gauss-Newton solution over the prior and every keyframe, the window of recent closed
+//! ones relinearised when the estimate has moved (a recursive filter that kept each
+//! measurement's linearisation turned inconsistent: docs/estimation.md), the older ones
+//! folded into one quadratic linearised at one point, so its cost does not grow with the
+//! course. The estimate of every controller
 //! period is C(q; θ̂) of that period's joint readings, so it does not lag the moving arm.
 //!
 //! Acquisition: until a registration locks on, profiles are registered with many
@@ -28,7 +30,8 @@
 //! the deviation from the prediction. docs/estimation.md has the measurements.
 //!
 //! The parts, one job each: `state` (the arm's error state and its chart), `chain` (the
-//! object on the chain and its pose), `keyframe` (merged registrations), `prior`,
+//! object on the chain and its pose), `keyframe` (merged registrations), `fold` (the keyframes
+//! that left the window), `prior`,
 //! `normal_equations` and `solve` (Gauss-Newton over the prior and the keyframes), `track`
 //! (gating the tracked registrations, losing and confirming a lock), `acquire` (the
 //! starting hypotheses), `slip` and `slipping` (measuring a slip of the workpiece), the
@@ -41,6 +44,7 @@ use scanservo_kinematics::{Kinematics, Model, Result as KinResult};
 
 mod acquire;
 mod chain;
+mod fold;
 mod keyframe;
 mod lock;
 mod normal_equations;

@@ -74,6 +74,15 @@ pub struct KeyframeParams {
     /// effect over `keyframes.correlation_length`). Default 2e-5: the model's error on such a move is
     /// far below the bias floor.
     pub max_transport: f64,
+    /// The closed keyframes kept and relinearised at the estimate, the most recent ones:
+    /// older ones are folded into one quadratic, a quarter of this at a time, each
+    /// linearised at the estimate when it leaves, which bounds the memory and the cost of a
+    /// relinearisation (about 2.7 µs per keyframe on one core). Default 4096, about 40 s
+    /// of course at the default `max_transport`: the folded quadratic holds only near the
+    /// estimate it was taken at, and the estimate still moves by 1e-2 along directions
+    /// the course barely constrains, where a window of 256 lost 1 random scenario of 30
+    /// (docs/estimation.md). At least 4.
+    pub window: usize,
 }
 
 impl Default for KeyframeParams {
@@ -84,6 +93,7 @@ impl Default for KeyframeParams {
             bias_sigma_rotation: 1e-4,
             correlation_length: 1e-3,
             max_transport: 2e-5,
+            window: 4096,
         }
     }
 }
@@ -327,6 +337,10 @@ impl CalibrationParams {
         ];
         if let Some((key, v)) = counts.iter().find(|(_, v)| *v == 0) {
             return bad(key, v.to_string(), "must be at least 1");
+        }
+        if self.keyframes.window < 4 {
+            let v = self.keyframes.window.to_string();
+            return bad("keyframes.window", v, "must be at least 4");
         }
         Ok(())
     }

@@ -9,6 +9,7 @@ use scanservo_icp::{IcpParams, Target, Workspace};
 use scanservo_kinematics::{Kinematics, Model, Result as KinResult, to_isometry};
 
 use super::chain::ObjectChain;
+use super::fold::Folded;
 use super::keyframe::KeyframeStore;
 use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
@@ -52,15 +53,18 @@ pub(super) struct Calibrator<'s> {
     /// The information of the estimate (the last solve's normal matrix), for its spread.
     pub(super) info: DMatrix<f64>,
     pub(super) keyframes: KeyframeStore,
+    /// The closed keyframes that left the window.
+    pub(super) folded: Folded,
     /// The nominal body placements, object pose and torque readings of the profile being
     /// registered.
     pub(super) captured: Vec<Isometry3<f64>>,
     pub(super) captured_object: Isometry3<f64>,
     pub(super) captured_torques: Vec<f64>,
-    /// The closed keyframes' normal equations, linearised at `linearised_at`: relinearised
-    /// at every keyframe, so the linearisation never lags far behind the estimate (a
-    /// recursive filter that keeps each measurement's linearisation lets the redundant
-    /// combinations of the twists wander off and its information turn inconsistent).
+    /// The window's normal equations, linearised at `linearised_at`: relinearised when the
+    /// estimate moved and at every fold, so the linearisation never lags far behind the
+    /// estimate (a recursive filter that keeps each measurement's linearisation where it
+    /// was taken lets the redundant combinations of the twists wander off and its
+    /// information turn inconsistent; the folded keyframes share one point instead).
     pub(super) lin_matrix: DMatrix<f64>,
     pub(super) lin_rhs: DVector<f64>,
     pub(super) linearised_at: ArmState,
@@ -114,6 +118,7 @@ impl<'s> Calibrator<'s> {
         let dim = 6 * twists + compliances + 6;
         let bodies = frame.body.map_or(0, |b| b + 1);
         let (prior, prior_info) = prior(start, &p, model, bodies, compliances);
+        let folded = Folded::new(&prior, dim);
         Self {
             target: cell.target,
             icp,
@@ -142,7 +147,13 @@ impl<'s> Calibrator<'s> {
             info: prior_info.clone(),
             prior_info,
             torque_limits: torque_limits(model, compliances),
-            keyframes: KeyframeStore::with_capacity(bodies, compliances, KEYFRAMES_RESERVED),
+            // A fold waits for a lock to be confirmed: room for a batch more.
+            keyframes: KeyframeStore::with_capacity(
+                bodies,
+                compliances,
+                p.keyframes.window + 2 * (p.keyframes.window / 4).max(1),
+            ),
+            folded,
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
             captured_torques: Vec::with_capacity(compliances),
@@ -208,10 +219,6 @@ impl<'s> Calibrator<'s> {
         }
     }
 }
-
-/// The closed keyframes the store has room for from the start: one per correlation length
-/// of the course (1 mm by default), so a course of 4 m closes them without reallocating.
-const KEYFRAMES_RESERVED: usize = 4096;
 
 /// The ICP of the acquisition, from the tracking's `icp`: many iterations and wide gates
 /// (a real arm may be 25 mm and 3° off), closest points.

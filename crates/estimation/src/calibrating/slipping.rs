@@ -206,19 +206,25 @@ impl Calibrator<'_> {
     /// the correction through it (d⁻¹ C). What their profiles barely constrained (the turn
     /// about a short line) the course after the slip can still correct; moved by the mean
     /// instead, every keyframe before it would hold that direction there. A slip before
-    /// this one is folded into its keyframes (they move by its estimate, H' = d H).
+    /// this one is folded into its keyframes (they move by its estimate, H' = d H), and the
+    /// folded keyframes' quadratic changes variables with the state ([`Self::fold_slip`]).
     pub(super) fn slipped(&mut self, d: &Isometry3<f64>, info: &Matrix6<f64>) {
         self.close_keyframe();
         let folded = self.state.slip;
         let a_inv = adjoint(&folded.inverse());
         let a_inv_t = a_inv.transpose();
-        let before = self.keyframes.slip_from;
+        let before = (self
+            .keyframes
+            .slip_from
+            .saturating_sub(self.keyframes.folded))
+        .min(self.keyframes.closed.len());
         for keyframe in &mut self.keyframes.closed[..before] {
             let m = &mut keyframe.measurement;
             m.reference = folded * m.reference;
             m.info = a_inv_t * m.info * a_inv;
             m.rhs = a_inv_t * m.rhs;
         }
+        self.fold_slip(d);
         self.keyframes.slip_from = self.keyframes.len();
         let b = self.predictor.chain.bodies;
         let t = self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o;

@@ -1,5 +1,6 @@
-//! Gauss-Newton on the prior, the closed keyframes (kept at one linearisation point,
-//! relinearised when the estimate moved) and the open keyframe.
+//! Gauss-Newton on the prior, the folded keyframes ([`super::fold`]), the window of closed
+//! keyframes (kept at one linearisation point, relinearised when the estimate moved) and
+//! the open keyframe.
 
 use std::ops::Range;
 
@@ -86,14 +87,14 @@ impl Calibrator<'_> {
         r.dot(&(m * r))
     }
 
-    /// Moves the open keyframe to the closed ones and relinearises them all at the current
-    /// estimate.
+    /// Moves the open keyframe to the closed ones: folds the window's oldest once it is
+    /// full, adds it to the window's normal equations.
     pub(super) fn close_keyframe(&mut self) {
-        if !self.keyframes.close(&self.bias) {
+        if !self.keyframes.close(&self.bias) || self.fold_oldest() {
             return;
         }
         if !self.relinearise_if_moved() {
-            self.linearise(self.keyframes.len() - 1);
+            self.linearise(self.keyframes.closed.len() - 1);
         }
     }
 
@@ -112,18 +113,18 @@ impl Calibrator<'_> {
         true
     }
 
-    /// Rebuilds the closed keyframes' normal equations at the current estimate.
+    /// Rebuilds the window's normal equations at the current estimate.
     pub(super) fn relinearise(&mut self) {
         self.lin_matrix.fill(0.0);
         self.lin_rhs.fill(0.0);
         self.linearised_at.copy_from(&self.state);
         self.shift.fill(0.0);
-        for k in 0..self.keyframes.len() {
+        for k in 0..self.keyframes.closed.len() {
             self.linearise(k);
         }
     }
 
-    /// Adds closed keyframe `k`, linearised at the current estimate θ, to the normal
+    /// Adds the window's keyframe `k`, linearised at the current estimate θ, to the normal
     /// equations kept at θ_lin (`shift` = θ ⊖ θ_lin): its gradient there is
     /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
     pub(super) fn linearise(&mut self, k: usize) {
@@ -151,14 +152,21 @@ impl Calibrator<'_> {
         };
         let m = open.measurement(&self.bias);
         for _ in 0..iterations {
-            // The prior's and the closed keyframes' gradient at the iterate, from their
-            // quadratic models: -Λ₀ (θ ⊖ θ₀) and g_lin - A_lin (θ ⊖ θ_lin).
+            // The prior's, the folded and the window's keyframes' gradient at the iterate,
+            // from their quadratic models: -Λ₀ (θ ⊖ θ₀), g_f - A_f (θ ⊖ θ_f) and
+            // g_lin - A_lin (θ ⊖ θ_lin).
             self.state.difference(&self.prior, &mut self.shift);
             self.rhs.gemv(-1.0, &self.prior_info, &self.shift, 0.0);
+            self.work.copy_from(&self.prior_info);
+            if self.keyframes.folded > 0 {
+                self.state.difference(&self.folded.at, &mut self.shift);
+                self.rhs += &self.folded.rhs;
+                self.rhs.gemv(-1.0, &self.folded.matrix, &self.shift, 1.0);
+                self.work += &self.folded.matrix;
+            }
             self.state.difference(&self.linearised_at, &mut self.shift);
             self.rhs += &self.lin_rhs;
             self.rhs.gemv(-1.0, &self.lin_matrix, &self.shift, 1.0);
-            self.work.copy_from(&self.prior_info);
             self.work += &self.lin_matrix;
             // The open keyframe: r = log(H C⁻¹), r(θ + δ) ≈ r - J δ.
             let c = self.predict_placements(&open.nominal_object, true, Placements::Open);
@@ -189,24 +197,29 @@ impl Calibrator<'_> {
         Ok(())
     }
 
-    /// The correction closed keyframe `k` predicts, its Jacobian in `jac`, and the columns
-    /// after the twists' that it has: through the last slip if it came before it.
+    /// The correction the window's keyframe `k` predicts, its Jacobian in `jac`, and the
+    /// columns after the twists' that it has: through the last slip if it came before it.
     pub(super) fn keyframe_prediction(&mut self, k: usize) -> (Isometry3<f64>, Range<usize>) {
         let object = self.keyframes.closed[k].nominal_object;
         let c = self.predict_placements(&object, true, Placements::Closed(k));
         let c0 = 6 * self.state.errors.len();
-        if k < self.keyframes.slip_from {
-            (self.before_slip(&c), c0..self.rhs.len())
+        if self.keyframes.before_slip(k) {
+            let slip = self.state.slip;
+            (self.before_slip(&c, &slip), c0..self.rhs.len())
         } else {
             (c, c0..c0 + self.predictor.joint_twists.len())
         }
     }
 
-    /// The correction before the last slip d of a correction `c` the errors give now, d⁻¹ c,
-    /// with the Jacobian in `jac` turned to it: Ad_{d⁻¹} J in the arm's columns, -1 in the
-    /// slip's (d ← d exp(δ) moves d⁻¹ c by exp(-δ) on the left).
-    pub(super) fn before_slip(&mut self, c: &Isometry3<f64>) -> Isometry3<f64> {
-        let d_inv = self.state.slip.inverse();
+    /// The correction before the last slip `slip` (d) of a correction `c` the errors give
+    /// now, d⁻¹ c, with the Jacobian in `jac` turned to it: Ad_{d⁻¹} J in the arm's columns,
+    /// -1 in the slip's (d ← d exp(δ) moves d⁻¹ c by exp(-δ) on the left).
+    pub(super) fn before_slip(
+        &mut self,
+        c: &Isometry3<f64>,
+        slip: &Isometry3<f64>,
+    ) -> Isometry3<f64> {
+        let d_inv = slip.inverse();
         let a = adjoint(&d_inv);
         let (c0, s0) = (6 * self.state.errors.len(), self.state.slip_row());
         for col in (0..6 * (self.predictor.chain.bodies + 1)).chain(c0..s0) {

@@ -44,6 +44,12 @@ pub enum EventKind {
     /// The estimator locked on again far from its prediction: the workpiece moved in its
     /// holder. Its mounting moves by what it measured; what it knows of the arm stays.
     SlipDetected,
+    /// No registration was used for longer than `estimator.max_blind_s` after the motion
+    /// began: the desired motion decelerates to rest and the run ends.
+    Stopped {
+        /// For how long none was used (s).
+        blind_s: f64,
+    },
 }
 
 impl EventKind {
@@ -56,6 +62,7 @@ impl EventKind {
             Self::LockedOn => "locked_on",
             Self::LockLost { .. } => "lock_lost",
             Self::SlipDetected => "slip_detected",
+            Self::Stopped { .. } => "stopped",
         }
     }
 }
@@ -94,6 +101,11 @@ impl std::fmt::Display for EventKind {
             Self::SlipDetected => write!(
                 f,
                 "the estimator locked on again far from its prediction: a slip of the workpiece"
+            ),
+            Self::Stopped { blind_s } => write!(
+                f,
+                "stopped: no registration used for {blind_s:.3} s (`estimator.max_blind_s`); \
+                 the motion decelerates to rest"
             ),
         }
     }

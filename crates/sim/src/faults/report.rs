@@ -127,7 +127,7 @@ impl FaultLog {
         }
     }
 
-    /// A fault happened (a dropout began or ended, a slip).
+    /// A fault happened (a dropout began or ended, a slip), or the run was stopped.
     pub fn injected(&mut self, event: &Event) {
         let r = &mut self.report;
         let t = event.time_s;

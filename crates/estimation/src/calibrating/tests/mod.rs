@@ -167,7 +167,12 @@ fn jacobian_matches_finite_differences() {
     // Before a slip the correction is seen through it (d⁻¹ C).
     let predict = |est: &mut Calibrator, jacobian, before: bool| {
         let c = est.predict_placements(&object, jacobian, Placements::Captured);
-        if before { est.before_slip(&c) } else { c }
+        if before {
+            let slip = est.state.slip;
+            est.before_slip(&c, &slip)
+        } else {
+            c
+        }
     };
     // Errors of a real arm's size (mm, about a degree) at every twist, and a slip.
     for (i, e) in est.state.errors.iter_mut().enumerate() {
@@ -274,4 +279,119 @@ fn too_few_torque_readings_are_an_error() {
     assert!(e.to_string().contains("3 joint torque readings"), "{e}");
     assert!(est.correction_at(&fk, &[0.0; 3]).is_err());
     assert!(est.correction_at(&fk, &[0.0; 7]).is_ok());
+}
+
+/// A keyframe at the `k`-th configuration of a sweep around `q0`: its reference the
+/// prediction there moved by a few micrometres, its information of a registration's
+/// size and shape (both different for every k).
+fn push_keyframe(f: &Fixture, est: &mut Calibrator, data: &mut Data, k: usize) {
+    let q: Vec<f64> = (f.q0.iter().enumerate())
+        .map(|(i, q)| q + 0.3 * ((i + k) as f64).sin())
+        .collect();
+    let fk = forward_kinematics(&f.nominal, data, &q).unwrap();
+    est.capture(&fk, &[0.0; 7]).unwrap();
+    let object = est.captured_object;
+    let c = est.predict_placements(&object, false, Placements::Captured);
+    let kf = k as f64;
+    let offset = Isometry3::new(
+        Vector3::new(3e-6 * kf.sin(), -2e-6 * kf.cos(), 4e-6),
+        Vector3::new(1e-5 * (2.0 * kf).cos(), 2e-5, -1e-5 * kf.sin()),
+    );
+    let a = Matrix6::from_fn(|i, j| ((i * 7 + j * 3 + k) as f64).sin());
+    let scale = Matrix6::from_diagonal(&Vector6::new(1e4, 1e4, 1e4, 1e5, 1e5, 1e5));
+    let info = scale * (a * a.transpose() + Matrix6::identity()) * scale;
+    let keyframe = ClosedKeyframe {
+        nominal_object: object,
+        measurement: Measurement {
+            reference: offset * c,
+            info,
+            rhs: info * Vector6::new(1e-6, 0.0, -1e-6, 2e-6, 0.0, 1e-6),
+        },
+    };
+    let captured = est.captured.clone();
+    est.keyframes.push_closed(keyframe, &captured, &[]);
+}
+
+/// A state `step` (rad, m) from the prior along a fixed direction of every entry, the
+/// slip's too.
+fn moved_state(est: &Calibrator, step: f64, phase: f64) -> super::state::ArmState {
+    let mut state = est.state.clone();
+    let n = est.rhs.len();
+    let d = DVector::from_fn(n, |i, _| step * (phase + 1.3 * i as f64).sin());
+    state.step(&d, 1.0);
+    state
+}
+
+/// The right-hand side and normal matrix of every closed keyframe at the estimate: the
+/// folded quadratic's and the window's.
+fn keyframe_equations(est: &mut Calibrator) -> (DVector<f64>, nalgebra::DMatrix<f64>) {
+    est.relinearise();
+    let mut rhs = est.lin_rhs.clone();
+    let mut matrix = est.lin_matrix.clone();
+    if est.keyframes.folded > 0 {
+        let mut shift = DVector::zeros(rhs.len());
+        est.state.difference(&est.folded.at, &mut shift);
+        rhs += &est.folded.rhs - &est.folded.matrix * shift;
+        matrix += &est.folded.matrix;
+    }
+    (rhs, matrix)
+}
+
+/// Folded keyframes keep their normal equations: each folded at a different estimate,
+/// the folded quadratic and the window's, evaluated a little away, agree with all of them
+/// relinearised there to second order in the distance, also across a slip before the
+/// folded ones and one after (the quadratic's change of variables).
+#[test]
+fn folded_keyframes_keep_their_normal_equations() {
+    let f = fixture();
+    let mut p = CalibrationParams::default();
+    p.keyframes.window = 8;
+    let mut folding = f.calibrator(p);
+    let mut all = f.calibrator(CalibrationParams::default());
+    let mut data = Data::new(&f.nominal);
+    let slips = [
+        Isometry3::new(
+            Vector3::new(2e-4, -1e-4, 5e-4),
+            Vector3::new(5e-3, 0.0, -2e-3),
+        ),
+        Isometry3::new(
+            Vector3::new(-3e-4, 1e-4, 0.0),
+            Vector3::new(0.0, 4e-3, 1e-3),
+        ),
+    ];
+    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    let step = 1e-4;
+    let mut k = 0;
+    for (n, d) in slips.iter().enumerate() {
+        for _ in 0..12 {
+            push_keyframe(&f, &mut folding, &mut data, k);
+            push_keyframe(&f, &mut all, &mut data, k);
+            k += 1;
+            // Each fold at another estimate.
+            let state = moved_state(&folding, step, k as f64);
+            folding.state.copy_from(&state);
+            all.state.copy_from(&state);
+            folding.fold_oldest();
+        }
+        assert!(folding.keyframes.folded > 0, "slip {n}");
+        assert_eq!(all.keyframes.folded, 0);
+        folding.slipped(d, &info);
+        all.slipped(d, &info);
+        assert_eq!(folding.state, all.state);
+    }
+    let state = moved_state(&folding, step, 0.5);
+    folding.state.copy_from(&state);
+    all.state.copy_from(&state);
+    let (rhs, matrix) = keyframe_equations(&mut folding);
+    let (want_rhs, want_matrix) = keyframe_equations(&mut all);
+    // A first-order error (a missing or wrong shift, a wrong change of variables) would
+    // be of the size of the matrix times the step.
+    let first_order = want_matrix.norm() * step;
+    let rhs_error = (&rhs - &want_rhs).norm();
+    assert!(
+        rhs_error < 1e-3 * first_order,
+        "rhs {rhs_error:e} vs {first_order:e}"
+    );
+    let matrix_error = (&matrix - &want_matrix).norm() / want_matrix.norm();
+    assert!(matrix_error < 1e-2, "matrix {matrix_error:e}");
 }

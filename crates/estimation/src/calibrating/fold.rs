@@ -1,0 +1,155 @@
+//! Folding: the closed keyframes that leave the window ([`KeyframeParams::window`]) become
+//! one quadratic in the state, so the cost of a solve and the memory stay the same however
+//! long the course. The state has no variable per keyframe (every keyframe measures the
+//! same arm), so nothing needs marginalising: a folded keyframe's residual and Jacobian are
+//! evaluated once, at the estimate when it leaves the window (after the window's keyframes
+//! have moved the estimate past what it alone says), and kept as a quadratic about one
+//! point θ_f, the estimate at the first fold. Evaluated at θ_f instead (first-estimate
+//! Jacobians), the quadratic's error grows with the distance from an estimate of the
+//! course's first second, and the tool's error with it (docs/estimation.md has both).
+//! The window's keyframes are still relinearised at the estimate.
+//!
+//! [`KeyframeParams::window`]: super::params::KeyframeParams::window
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6};
+
+use super::lock::Mode;
+use super::normal_equations::add_normal_equations;
+use super::registrar::Calibrator;
+use super::state::ArmState;
+use super::twist::{adjoint, log_small};
+
+/// The folded keyframes' quadratic: at θ its right-hand side (the negative gradient) is
+/// `rhs - matrix (θ ⊖ at)` and its normal matrix `matrix`.
+pub(super) struct Folded {
+    /// θ_f: the estimate when the first keyframe was folded (moved with the state's
+    /// variables at a slip).
+    pub(super) at: ArmState,
+    pub(super) matrix: DMatrix<f64>,
+    pub(super) rhs: DVector<f64>,
+    /// Buffers of a slip's change of variables.
+    change: DMatrix<f64>,
+    product: DMatrix<f64>,
+    offset: DVector<f64>,
+}
+
+impl Folded {
+    /// Nothing folded yet, for states like `state` (of dimension `dim`).
+    pub(super) fn new(state: &ArmState, dim: usize) -> Self {
+        Self {
+            at: state.clone(),
+            matrix: DMatrix::zeros(dim, dim),
+            rhs: DVector::zeros(dim),
+            change: DMatrix::zeros(dim, dim),
+            product: DMatrix::zeros(dim, dim),
+            offset: DVector::zeros(dim),
+        }
+    }
+}
+
+impl Calibrator<'_> {
+    /// The keyframes folded at a time: a quarter of the window.
+    pub(super) fn fold_batch(&self) -> usize {
+        (self.params.keyframes.window / 4).max(1)
+    }
+
+    /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
+    /// and relinearises the rest at the estimate (true if it did). Only keyframes a lock
+    /// that is not forgotten any more made: those before the current lock, or all once it
+    /// is confirmed ([`Self::lose_lock`] forgets the keyframes of one that is not).
+    pub(super) fn fold_oldest(&mut self) -> bool {
+        let batch = self.fold_batch();
+        if self.keyframes.closed.len() < self.params.keyframes.window + batch {
+            return false;
+        }
+        let foldable = match self.mode {
+            Mode::Tracking(t) if !self.lock_confirmed(self.time) => t.lock.keyframes,
+            Mode::Tracking(_) => usize::MAX,
+            _ => self.keyframes.len(),
+        };
+        if self.keyframes.folded + batch > foldable {
+            return false;
+        }
+        if self.keyframes.folded == 0 {
+            self.folded.at.copy_from(&self.state);
+        }
+        for k in 0..batch {
+            self.fold(k);
+        }
+        self.keyframes.drop_oldest(batch);
+        self.relinearise();
+        true
+    }
+
+    /// Adds the window's keyframe `k`, linearised at the estimate θ, to the folded quadratic
+    /// about θ_f: its gradient there is g_k(θ) + A_k (θ ⊖ θ_f) to first order.
+    fn fold(&mut self, k: usize) {
+        let m = self.keyframes.closed[k].measurement;
+        let object = self.keyframes.closed[k].nominal_object;
+        let (parents, torques) = self.keyframes.closed_configuration(k);
+        let c = self
+            .predictor
+            .predict(&self.state, parents, torques, &object, true);
+        let c0 = 6 * self.state.errors.len();
+        let (c, tail) = if self.keyframes.before_slip(k) {
+            let slip = self.state.slip;
+            (self.before_slip(&c, &slip), c0..self.rhs.len())
+        } else {
+            (c, c0..c0 + self.predictor.joint_twists.len())
+        };
+        self.state.difference(&self.folded.at, &mut self.shift);
+        let r = log_small(&(m.reference * c.inverse())) + &self.predictor.jac * &self.shift;
+        add_normal_equations(
+            &self.predictor.jac,
+            self.predictor.chain.bodies + 1,
+            tail,
+            &m.info,
+            &(m.info * r + m.rhs),
+            &mut self.weighted_jac,
+            &mut self.folded.matrix,
+            &mut self.folded.rhs,
+        );
+    }
+
+    /// A slip `d` ([`Self::slipped`]) changes the state's variables: the mounting's error
+    /// absorbs it (E_b' = E_b G⁻¹, G = T d T⁻¹, T the object on the tip), the slip state
+    /// becomes d, and the slip before it is held at its estimate. Every folded keyframe came
+    /// before it, so its old variables x are those of the new ones y: x = M y + c to first
+    /// order about θ_f (its mounting block E_b' exp(y_b) T d exp(y_s) T⁻¹ = E_b exp(x_b),
+    /// x_b = Ad_{G⁻¹} y_b + Ad_T y_s; its old slip x_s = c_s, the estimate's), and the
+    /// quadratic ½ xᵀ A x - gᵀ x becomes A' = Mᵀ A M, g' = Mᵀ (g - A c) about θ_f moved
+    /// the same way. Called before the state changes.
+    pub(super) fn fold_slip(&mut self, d: &Isometry3<f64>) {
+        if self.keyframes.folded == 0 {
+            return;
+        }
+        let b = self.predictor.chain.bodies;
+        let s0 = self.state.slip_row();
+        let t = self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o;
+        let g = t * d * t.inverse();
+        let f = &mut self.folded;
+        f.change.fill_with_identity();
+        f.change
+            .fixed_view_mut::<6, 6>(6 * b, 6 * b)
+            .copy_from(&adjoint(&g.inverse()));
+        f.change
+            .fixed_view_mut::<6, 6>(6 * b, s0)
+            .copy_from(&adjoint(&t));
+        f.change
+            .fixed_view_mut::<6, 6>(s0, s0)
+            .copy_from(&Matrix6::zeros());
+        f.offset.fill(0.0);
+        f.offset
+            .fixed_rows_mut::<6>(s0)
+            .copy_from(&log_small(&(f.at.slip.inverse() * self.state.slip)));
+        // g - A c, then Mᵀ (g - A c).
+        f.rhs.gemv(-1.0, &f.matrix, &f.offset, 1.0);
+        f.offset.gemv_tr(1.0, &f.change, &f.rhs, 0.0);
+        f.rhs.copy_from(&f.offset);
+        // A M, then Mᵀ (A M).
+        f.product.gemm(1.0, &f.matrix, &f.change, 0.0);
+        f.matrix.gemm_tr(1.0, &f.change, &f.product, 0.0);
+        f.at.errors[b] *= g.inverse();
+        f.at.slip = *d;
+    }
+}
