@@ -15,6 +15,7 @@ use crate::faults::{Event, Faults};
 use crate::metrics::{Errors, Frames, Metrics};
 use crate::plant::{Plant, Sensed};
 use crate::recorder::{Recorder, Sample};
+use crate::scenario::EstimatorKind;
 use crate::scene::Scene;
 use crate::scheduler::{Capture, Stage};
 
@@ -150,7 +151,7 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         }
         let torques = control.torques(&sensed, k);
         let estimate = stage.tick(t, &fk, torques, metrics, recorder)?;
-        if s.run.estimation {
+        if s.run.estimation && s.estimator.kind == EstimatorKind::Calibrating {
             halt_if_blind(scene, &mut control.traj, metrics, recorder, t)?;
         }
         let calibrated = stage.calibrated_model();

@@ -468,11 +468,13 @@ pub struct EstimatorConfig {
     /// (what it learnt becomes the prior). Empty (the default): start from the nominal
     /// model.
     pub start_from: String,
-    /// The longest the arm moves on blind (s): once the motion has started (T_init) and no
-    /// registration was used for longer than this (the workpiece lost and not found
-    /// again, the sensor silent), the desired motion decelerates to rest where it is and
-    /// the run ends there, marked `stopped` in the summary. Default 0.5 (the longest
-    /// dropout `realistic` draws is 0.2 s); `inf` never stops.
+    /// The longest the arm moves on blind with the calibrating estimator (s): once the
+    /// motion has started (T_init) and no registration was used for longer than this (the
+    /// workpiece lost and not found again, the sensor silent), the desired motion
+    /// decelerates to rest where it is and the run ends there, marked `stopped` in the
+    /// summary. Default 0.5 (the longest dropout `realistic` draws is 0.2 s); `inf` never
+    /// stops. The thesis's filter has no lock to lose: it holds its last pose through
+    /// the registrations its gates (3.21) reject, as in the thesis, and never stops.
     pub max_blind_s: f64,
 }
 

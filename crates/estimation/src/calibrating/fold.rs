@@ -53,37 +53,30 @@ impl Calibrator<'_> {
         (self.params.keyframes.window / 4).max(1)
     }
 
-    /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
-    /// and relinearises the rest at the estimate (true if it did). Only keyframes a lock
-    /// that is not forgotten any more made: those before the current lock, or all once it
-    /// is confirmed ([`Self::lose_lock`] forgets the keyframes of one that is not).
-    pub(super) fn fold_oldest(&mut self) -> bool {
+    /// Once the window holds a batch more than `keyframes.window`, starts a pass that folds
+    /// its oldest batch and relinearises the rest at the estimate ([`super::pass`]). Only
+    /// keyframes a lock that is not forgotten any more made: those before the current lock,
+    /// or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one that
+    /// is not).
+    pub(super) fn fold_oldest(&mut self) {
         let batch = self.fold_batch();
-        if self.keyframes.closed.len() < self.params.keyframes.window + batch {
-            return false;
+        if self.pass.running() || self.keyframes.closed.len() < self.params.keyframes.window + batch
+        {
+            return;
         }
         let foldable = match self.mode {
             Mode::Tracking(t) if !self.lock_confirmed(self.time) => t.lock.keyframes,
             Mode::Tracking(_) => usize::MAX,
             _ => self.keyframes.len(),
         };
-        if self.keyframes.folded + batch > foldable {
-            return false;
+        if self.keyframes.folded + batch <= foldable {
+            self.start_pass(batch);
         }
-        if self.keyframes.folded == 0 {
-            self.folded.at.copy_from(&self.state);
-        }
-        for k in 0..batch {
-            self.fold(k);
-        }
-        self.keyframes.drop_oldest(batch);
-        self.relinearise();
-        true
     }
 
     /// Adds the window's keyframe `k`, linearised at the estimate θ, to the folded quadratic
     /// about θ_f: its gradient there is g_k(θ) + A_k (θ ⊖ θ_f) to first order.
-    fn fold(&mut self, k: usize) {
+    pub(super) fn fold(&mut self, k: usize) {
         let m = self.keyframes.closed[k].measurement;
         let object = self.keyframes.closed[k].nominal_object;
         let (parents, torques) = self.keyframes.closed_configuration(k);

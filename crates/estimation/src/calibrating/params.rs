@@ -110,6 +110,10 @@ pub struct SolveParams {
     /// rebuilt at the estimate when it has moved from there by more than this (largest
     /// entry of the difference, rad or m). Default 1e-3.
     pub relinearise_after: f64,
+    /// A relinearisation of more keyframes than this is spread over the next profiles,
+    /// this many per profile (about 2.7 µs each on one core), the solves going on with the
+    /// normal equations they have until it is done. Default 32; at least 1.
+    pub relinearise_per_profile: usize,
 }
 
 impl Default for SolveParams {
@@ -117,6 +121,7 @@ impl Default for SolveParams {
         Self {
             update_iterations: 1,
             relinearise_after: 1e-3,
+            relinearise_per_profile: 32,
         }
     }
 }
@@ -334,6 +339,10 @@ impl CalibrationParams {
             ("acquisition.iterations", self.acquisition.iterations),
             ("solve.update_iterations", self.solve.update_iterations),
             ("tracking.lose_lock_after", self.tracking.lose_lock_after),
+            (
+                "solve.relinearise_per_profile",
+                self.solve.relinearise_per_profile,
+            ),
         ];
         if let Some((key, v)) = counts.iter().find(|(_, v)| *v == 0) {
             return bad(key, v.to_string(), "must be at least 1");

@@ -13,6 +13,7 @@ use super::fold::Folded;
 use super::keyframe::KeyframeStore;
 use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
+use super::pass::Pass;
 use super::predict::Predictor;
 use super::prior::{default_prior, identified_compliances, slip_prior_info};
 use super::state::{ArmState, joint_twists};
@@ -55,6 +56,8 @@ pub(super) struct Calibrator<'s> {
     pub(super) keyframes: KeyframeStore,
     /// The closed keyframes that left the window.
     pub(super) folded: Folded,
+    /// A relinearisation spread over profiles.
+    pub(super) pass: Pass,
     /// The nominal body placements, object pose and torque readings of the profile being
     /// registered.
     pub(super) captured: Vec<Isometry3<f64>>,
@@ -119,6 +122,7 @@ impl<'s> Calibrator<'s> {
         let bodies = frame.body.map_or(0, |b| b + 1);
         let (prior, prior_info) = prior(start, &p, model, bodies, compliances);
         let folded = Folded::new(&prior, dim);
+        let pass = Pass::new(&prior, dim);
         Self {
             target: cell.target,
             icp,
@@ -154,6 +158,7 @@ impl<'s> Calibrator<'s> {
                 p.keyframes.window + 2 * (p.keyframes.window / 4).max(1),
             ),
             folded,
+            pass,
             captured: Vec::with_capacity(bodies),
             captured_object: Isometry3::identity(),
             captured_torques: Vec::with_capacity(compliances),
@@ -359,6 +364,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 self.acquire_profile(acquisition, &predicted, &sensor_origin, m.time)?
             }
         };
+        self.advance_pass(self.params.solve.relinearise_per_profile);
         update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);

@@ -87,34 +87,44 @@ impl Calibrator<'_> {
         r.dot(&(m * r))
     }
 
-    /// Moves the open keyframe to the closed ones: folds the window's oldest once it is
-    /// full, adds it to the window's normal equations.
+    /// Moves the open keyframe to the closed ones and adds it to the window's normal
+    /// equations; once the window is full, a pass starts that folds its oldest.
     pub(super) fn close_keyframe(&mut self) {
-        if !self.keyframes.close(&self.bias) || self.fold_oldest() {
+        if !self.keyframes.close(&self.bias) {
             return;
         }
+        self.fold_oldest();
         if !self.relinearise_if_moved() {
             self.linearise(self.keyframes.closed.len() - 1);
         }
     }
 
-    /// Rebuilds the closed keyframes' normal equations at the current estimate if it has
-    /// moved from their linearisation point by more than `solve.relinearise_after` (true if it
-    /// did); otherwise leaves that difference in `shift`. Checked after every Gauss-Newton
-    /// step: along the weakly observed combinations a few steps can take the estimate far
-    /// (0.05 at a time, seen at the start of a course), where the kept normal equations no
-    /// longer describe the keyframes and the iteration diverged.
+    /// Rebuilds the window's normal equations at the current estimate if it has moved from
+    /// their linearisation point by more than `solve.relinearise_after`: at once (true) if
+    /// the window has no more keyframes than one profile relinearises
+    /// (`solve.relinearise_per_profile`), else in a pass over the next profiles
+    /// ([`super::pass`]). Otherwise, and meanwhile, leaves that difference in `shift`.
+    /// Checked after every Gauss-Newton step: along the weakly observed combinations a few
+    /// steps can take the estimate far (0.05 at a time, seen at the start of a course,
+    /// where the window is short), where the kept normal equations no longer describe the
+    /// keyframes and the iteration diverged.
     pub(super) fn relinearise_if_moved(&mut self) -> bool {
         self.state.difference(&self.linearised_at, &mut self.shift);
         if self.reach(&self.shift) <= self.params.solve.relinearise_after {
+            return false;
+        }
+        if self.keyframes.closed.len() > self.params.solve.relinearise_per_profile {
+            self.start_pass(0);
             return false;
         }
         self.relinearise();
         true
     }
 
-    /// Rebuilds the window's normal equations at the current estimate.
+    /// Rebuilds the window's normal equations at the current estimate, at once (a pass
+    /// that ran is abandoned).
     pub(super) fn relinearise(&mut self) {
+        self.pass.cancel();
         self.lin_matrix.fill(0.0);
         self.lin_rhs.fill(0.0);
         self.linearised_at.copy_from(&self.state);

@@ -372,6 +372,10 @@ fn folded_keyframes_keep_their_normal_equations() {
             folding.state.copy_from(&state);
             all.state.copy_from(&state);
             folding.fold_oldest();
+            // A pass at this estimate, over two profiles.
+            folding.advance_pass(5);
+            folding.advance_pass(usize::MAX);
+            assert!(!folding.pass.running());
         }
         assert!(folding.keyframes.folded > 0, "slip {n}");
         assert_eq!(all.keyframes.folded, 0);
