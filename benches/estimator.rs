@@ -4,11 +4,16 @@
 //! profile (about the course's pace at 1 kHz); the estimator locks on over the first 100,
 //! the next 1000 are timed, then a fresh estimator starts the sweep again, so the keyframes
 //! stay those of one second of a course and the mean covers its relinearisations.
+//!
+//! And the same per profile once 10, 1,000 and 10,000 keyframes have closed (the joints
+//! swept back and forth, 0.02 rad, so the part stays in view): the window's relinearisation
+//! is spread over profiles and older keyframes are folded, so the cost does not grow with
+//! them; and an acquisition attempt, the first profile of a fresh estimator.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::Isometry3;
 use rand::SeedableRng;
 use scanservo::estimation::{CalibratingEstimator, Estimator, JointTorques, ProfileMeasurement};
@@ -100,5 +105,89 @@ fn per_profile(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, per_profile);
+/// A back-and-forth sweep of every joint (2e-5 rad per profile, 0.02 rad each way): one
+/// cycle's configurations and profiles, scanned once and taken again and again, each time
+/// at a later capture time.
+struct Sweep<'s> {
+    scene: &'s Scene,
+    cycle: Vec<(Vec<f64>, Profile)>,
+    nominal: Data,
+    k: usize,
+}
+
+impl<'s> Sweep<'s> {
+    fn new(scene: &'s Scene) -> Self {
+        let ramp = profiles(scene, RAMP);
+        let cycle = ramp.iter().chain(ramp.iter().rev()).cloned().collect();
+        Self {
+            scene,
+            cycle,
+            nominal: Data::new(scene.nominal()),
+            k: 0,
+        }
+    }
+
+    /// The next profile, measured and ticked; its compute time.
+    fn step(&mut self, estimator: &mut CalibratingEstimator<'_>) -> Duration {
+        let (scene, k) = (self.scene, self.k);
+        self.k += 1;
+        let (q, profile) = &self.cycle[k % self.cycle.len()];
+        let time = k as f64 * 1e-3;
+        let fk = forward_kinematics(scene.nominal(), &mut self.nominal, q).unwrap();
+        let iso_w_o: Isometry3<f64> =
+            scene.setup().iso_w_b * fk.frame_pose(scene.setup().flange).unwrap();
+        let m = ProfileMeasurement {
+            time,
+            frame: k as u64,
+            skipped: 0,
+            profile,
+            iso_o_s: iso_w_o.inverse() * scene.iso_w_s(),
+            nominal: &fk,
+            joint_torques: &[0.0; 7],
+        };
+        let torques = JointTorques {
+            measured: &[0.0; 7],
+            expected: None,
+        };
+        let started = Instant::now();
+        black_box(estimator.measure(&m).unwrap());
+        estimator.tick(time, &fk, torques);
+        started.elapsed()
+    }
+}
+
+/// The profiles of one way of the back-and-forth sweep.
+const RAMP: usize = 1000;
+
+fn per_profile_after_keyframes(c: &mut Criterion) {
+    let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
+    let mut group = c.benchmark_group("calibrating_estimator_after_keyframes");
+    group.sample_size(20);
+    let mut sweep = Sweep::new(&scene);
+    for keyframes in [10, 1000, 10_000] {
+        sweep.k = 0;
+        let mut estimator = scene.calibrating_estimator().unwrap();
+        while estimator.keyframes().0 < keyframes {
+            sweep.step(&mut estimator);
+        }
+        assert!(estimator.locked_at().is_some(), "locked on");
+        group.bench_function(BenchmarkId::from_parameter(keyframes), |b| {
+            b.iter_custom(|iters| (0..iters).map(|_| sweep.step(&mut estimator)).sum())
+        });
+    }
+    group.finish();
+    c.bench_function("calibrating_estimator_acquisition_attempt", |b| {
+        b.iter_custom(|iters| {
+            (0..iters)
+                .map(|_| {
+                    let mut estimator = scene.calibrating_estimator().unwrap();
+                    sweep.k = 0;
+                    sweep.step(&mut estimator)
+                })
+                .sum()
+        })
+    });
+}
+
+criterion_group!(benches, per_profile, per_profile_after_keyframes);
 criterion_main!(benches);

@@ -144,6 +144,13 @@ impl<'s> CalibratingEstimator<'s> {
         self.registrar.locked_at
     }
 
+    /// The keyframes closed so far, and of them those folded (beyond the window,
+    /// `keyframes.window`).
+    pub fn keyframes(&self) -> (usize, usize) {
+        let k = &self.registrar.keyframes;
+        (k.len(), k.folded)
+    }
+
     /// The identified error twists [ω; v] (rad, m), one per joint and one for the base
     /// (first), and their standard deviations (the prior's where the course says nothing).
     pub fn identified(&self) -> (Vec<[f64; 6]>, Vec<[f64; 6]>) {

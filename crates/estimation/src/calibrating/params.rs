@@ -112,7 +112,9 @@ pub struct SolveParams {
     pub relinearise_after: f64,
     /// A relinearisation of more keyframes than this is spread over the next profiles,
     /// this many per profile (about 2.7 µs each on one core), the solves going on with the
-    /// normal equations they have until it is done. Default 32; at least 1.
+    /// normal equations they have until it is done. Default 64 (32 gave a p99 per profile
+    /// of 140 against 210 µs, and a third more of the error a late result adds); at least
+    /// 1.
     pub relinearise_per_profile: usize,
 }
 
@@ -121,7 +123,7 @@ impl Default for SolveParams {
         Self {
             update_iterations: 1,
             relinearise_after: 1e-3,
-            relinearise_per_profile: 32,
+            relinearise_per_profile: 64,
         }
     }
 }
