@@ -6,7 +6,7 @@
 //! stay those of one second of a course and the mean covers its relinearisations.
 //!
 //! And the same per profile once 10, 1,000 and 10,000 keyframes have closed (the joints
-//! swept back and forth, 0.02 rad, so the part stays in view): the window's relinearisation
+//! swept back and forth, 0.02 rad in 400 profiles, so the part stays in view): the window's relinearisation
 //! is spread over profiles and older keyframes are folded, so the cost does not grow with
 //! them; and an acquisition attempt, the first profile of a fresh estimator.
 
@@ -22,13 +22,13 @@ use scanservo::scanner::{LineScanner, Profile};
 use scanservo::sim::{Scenario, Scene};
 
 /// The sweep's configurations and the real workpiece's profile at each.
-fn profiles(scene: &Scene, count: usize) -> Vec<(Vec<f64>, Profile)> {
+fn profiles(scene: &Scene, count: usize, step: f64) -> Vec<(Vec<f64>, Profile)> {
     let scanner = LineScanner::new(scene.scenario().scanner).unwrap();
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(1);
     let mut real = Data::new(scene.real());
     (0..count)
         .map(|k| {
-            let q: Vec<f64> = scene.q0().iter().map(|q| q + 2e-5 * k as f64).collect();
+            let q: Vec<f64> = scene.q0().iter().map(|q| q + step * k as f64).collect();
             let fk = forward_kinematics(scene.real(), &mut real, &q).unwrap();
             let iso_w_o = scene.setup().iso_w_b * fk.frame_pose(scene.setup().flange).unwrap();
             let iso_s_o = scene.iso_w_s().inverse() * iso_w_o;
@@ -46,7 +46,7 @@ const TIMED: usize = 1000;
 
 fn per_profile(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
-    let sweep = profiles(&scene, WARM_UP + TIMED);
+    let sweep = profiles(&scene, WARM_UP + TIMED, 2e-5);
     let mut nominal = Data::new(scene.nominal());
     let mut step = |estimator: &mut CalibratingEstimator<'_>, k: usize| {
         let (q, profile) = &sweep[k];
@@ -105,7 +105,7 @@ fn per_profile(c: &mut Criterion) {
     });
 }
 
-/// A back-and-forth sweep of every joint (2e-5 rad per profile, 0.02 rad each way): one
+/// A back-and-forth sweep of every joint (0.02 rad each way in 400 profiles): one
 /// cycle's configurations and profiles, scanned once and taken again and again, each time
 /// at a later capture time.
 struct Sweep<'s> {
@@ -117,7 +117,7 @@ struct Sweep<'s> {
 
 impl<'s> Sweep<'s> {
     fn new(scene: &'s Scene) -> Self {
-        let ramp = profiles(scene, RAMP);
+        let ramp = profiles(scene, RAMP, 0.02 / RAMP as f64);
         let cycle = ramp.iter().chain(ramp.iter().rev()).cloned().collect();
         Self {
             scene,
@@ -157,7 +157,7 @@ impl<'s> Sweep<'s> {
 }
 
 /// The profiles of one way of the back-and-forth sweep.
-const RAMP: usize = 1000;
+const RAMP: usize = 400;
 
 fn per_profile_after_keyframes(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
@@ -171,6 +171,10 @@ fn per_profile_after_keyframes(c: &mut Criterion) {
             sweep.step(&mut estimator);
         }
         assert!(estimator.locked_at().is_some(), "locked on");
+        eprintln!(
+            "{keyframes}: {:?} keyframes (closed, folded)",
+            estimator.keyframes()
+        );
         group.bench_function(BenchmarkId::from_parameter(keyframes), |b| {
             b.iter_custom(|iters| (0..iters).map(|_| sweep.step(&mut estimator)).sum())
         });

@@ -53,15 +53,16 @@ impl Calibrator<'_> {
         (self.params.keyframes.window / 4).max(1)
     }
 
-    /// Once the window holds a batch more than `keyframes.window`, starts a pass that folds
-    /// its oldest batch and relinearises the rest at the estimate ([`super::pass`]). Only
+    /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
+    /// and relinearises the rest at the estimate, at once (a pass, [`super::pass`], that
+    /// does not wait for the next profiles: spread over them, the lock was lost after the
+    /// fold on a fast sweep). Only
     /// keyframes a lock that is not forgotten any more made: those before the current lock,
     /// or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one that
     /// is not).
     pub(super) fn fold_oldest(&mut self) {
         let batch = self.fold_batch();
-        if self.pass.running() || self.keyframes.closed.len() < self.params.keyframes.window + batch
-        {
+        if self.keyframes.closed.len() < self.params.keyframes.window + batch {
             return;
         }
         let foldable = match self.mode {
@@ -70,7 +71,9 @@ impl Calibrator<'_> {
             _ => self.keyframes.len(),
         };
         if self.keyframes.folded + batch <= foldable {
+            self.pass.cancel();
             self.start_pass(batch);
+            self.advance_pass(usize::MAX);
         }
     }
 

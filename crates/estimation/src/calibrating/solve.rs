@@ -102,8 +102,8 @@ impl Calibrator<'_> {
     /// Rebuilds the window's normal equations at the current estimate if it has moved from
     /// their linearisation point by more than `solve.relinearise_after`: at once (true) if
     /// the window has no more keyframes than one profile relinearises
-    /// (`solve.relinearise_per_profile`), else in a pass over the next profiles
-    /// ([`super::pass`]). Otherwise, and meanwhile, leaves that difference in `shift`.
+    /// (`solve.relinearise_per_profile`) or keyframes have been folded, else in a pass
+    /// over the next profiles ([`super::pass`]). Otherwise, and meanwhile, leaves that difference in `shift`.
     /// Checked after every Gauss-Newton step: along the weakly observed combinations a few
     /// steps can take the estimate far (0.05 at a time, seen at the start of a course,
     /// where the window is short), where the kept normal equations no longer describe the
@@ -113,7 +113,12 @@ impl Calibrator<'_> {
         if self.reach(&self.shift) <= self.params.solve.relinearise_after {
             return false;
         }
-        if self.keyframes.closed.len() > self.params.solve.relinearise_per_profile {
+        // Spread over profiles only before the first fold: with folded keyframes a lagging
+        // relinearisation lost the lock on a fast sweep (`cargo bench --bench estimator`),
+        // at once it did not (docs/estimation.md).
+        let spread = self.keyframes.folded == 0
+            && self.keyframes.closed.len() > self.params.solve.relinearise_per_profile;
+        if spread {
             self.start_pass(0);
             return false;
         }
