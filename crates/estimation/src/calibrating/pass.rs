@@ -43,6 +43,7 @@ impl Pass {
     }
 
     /// Whether a pass runs.
+    #[cfg(test)]
     pub(super) fn running(&self) -> bool {
         self.next.is_some()
     }
