@@ -6,9 +6,10 @@
 //! stay those of one second of a course and the mean covers its relinearisations.
 //!
 //! And the same per profile once 10, 1,000 and 10,000 keyframes have closed (the joints
-//! swept back and forth, 0.02 rad in 400 profiles, so the part stays in view): the window's relinearisation
-//! is spread over profiles and older keyframes are folded, so the cost does not grow with
-//! them; and an acquisition attempt, the first profile of a fresh estimator.
+//! swept back and forth, 0.02 rad in 400 profiles, so the part stays in view): the
+//! window's relinearisation is spread over profiles and older keyframes are folded, so the
+//! cost does not grow with them; and an acquisition attempt, the first profile of a fresh
+//! estimator. The nominal forward kinematics of a profile is not timed.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -46,38 +47,12 @@ const TIMED: usize = 1000;
 
 fn per_profile(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
-    let sweep = profiles(&scene, WARM_UP + TIMED, 2e-5);
-    let mut nominal = Data::new(scene.nominal());
-    let mut step = |estimator: &mut CalibratingEstimator<'_>, k: usize| {
-        let (q, profile) = &sweep[k];
-        let time = k as f64 * 1e-3;
-        let fk = forward_kinematics(scene.nominal(), &mut nominal, q).unwrap();
-        let iso_w_o: Isometry3<f64> =
-            scene.setup().iso_w_b * fk.frame_pose(scene.setup().flange).unwrap();
-        let m = ProfileMeasurement {
-            time,
-            frame: k as u64,
-            skipped: 0,
-            profile,
-            iso_o_s: iso_w_o.inverse() * scene.iso_w_s(),
-            nominal: &fk,
-            joint_torques: &[0.0; 7],
-        };
-        let record = estimator.measure(&m).unwrap();
-        estimator.tick(
-            time,
-            &fk,
-            JointTorques {
-                measured: &[0.0; 7],
-                expected: None,
-            },
-        );
-        record.status
-    };
-    let fresh = |step: &mut dyn FnMut(&mut CalibratingEstimator<'_>, usize) -> _| {
+    let mut sweep = Sweep::new(&scene, profiles(&scene, WARM_UP + TIMED, 2e-5));
+    let fresh = |sweep: &mut Sweep| {
         let mut estimator = scene.calibrating_estimator().unwrap();
-        for k in 0..WARM_UP {
-            step(&mut estimator, k);
+        sweep.k = 0;
+        while sweep.k < WARM_UP {
+            sweep.step(&mut estimator);
         }
         assert!(
             estimator.locked_at().is_some(),
@@ -85,29 +60,23 @@ fn per_profile(c: &mut Criterion) {
         );
         estimator
     };
-    let mut estimator = fresh(&mut step);
-    let mut k = WARM_UP;
+    let mut estimator = fresh(&mut sweep);
     c.bench_function("calibrating_estimator_per_profile", |b| {
         b.iter_custom(|iters| {
             let mut timed = Duration::ZERO;
             for _ in 0..iters {
-                if k == WARM_UP + TIMED {
-                    estimator = fresh(&mut step);
-                    k = WARM_UP;
+                if sweep.k == WARM_UP + TIMED {
+                    estimator = fresh(&mut sweep);
                 }
-                let started = Instant::now();
-                black_box(step(&mut estimator, k));
-                timed += started.elapsed();
-                k += 1;
+                timed += sweep.step(&mut estimator);
             }
             timed
         })
     });
 }
 
-/// A back-and-forth sweep of every joint (0.02 rad each way in 400 profiles): one
-/// cycle's configurations and profiles, scanned once and taken again and again, each time
-/// at a later capture time.
+/// Configurations and their profiles, scanned once, registered one after the other and
+/// taken again from the first after the last, each time at a later capture time.
 struct Sweep<'s> {
     scene: &'s Scene,
     cycle: Vec<(Vec<f64>, Profile)>,
@@ -116,9 +85,7 @@ struct Sweep<'s> {
 }
 
 impl<'s> Sweep<'s> {
-    fn new(scene: &'s Scene) -> Self {
-        let ramp = profiles(scene, RAMP, 0.02 / RAMP as f64);
-        let cycle = ramp.iter().chain(ramp.iter().rev()).cloned().collect();
+    fn new(scene: &'s Scene, cycle: Vec<(Vec<f64>, Profile)>) -> Self {
         Self {
             scene,
             cycle,
@@ -127,7 +94,7 @@ impl<'s> Sweep<'s> {
         }
     }
 
-    /// The next profile, measured and ticked; its compute time.
+    /// The next profile, measured and ticked: the compute time of both.
     fn step(&mut self, estimator: &mut CalibratingEstimator<'_>) -> Duration {
         let (scene, k) = (self.scene, self.k);
         self.k += 1;
@@ -156,14 +123,20 @@ impl<'s> Sweep<'s> {
     }
 }
 
-/// The profiles of one way of the back-and-forth sweep.
+/// The profiles of one way of the back-and-forth sweep of every joint, 0.02 rad.
 const RAMP: usize = 400;
+
+/// One cycle of the back-and-forth sweep.
+fn back_and_forth(scene: &Scene) -> Vec<(Vec<f64>, Profile)> {
+    let ramp = profiles(scene, RAMP, 0.02 / RAMP as f64);
+    ramp.iter().chain(ramp.iter().rev()).cloned().collect()
+}
 
 fn per_profile_after_keyframes(c: &mut Criterion) {
     let scene = Scene::new(&Scenario::preset("precision").unwrap()).unwrap();
     let mut group = c.benchmark_group("calibrating_estimator_after_keyframes");
     group.sample_size(20);
-    let mut sweep = Sweep::new(&scene);
+    let mut sweep = Sweep::new(&scene, back_and_forth(&scene));
     for keyframes in [10, 1000, 10_000] {
         sweep.k = 0;
         let mut estimator = scene.calibrating_estimator().unwrap();

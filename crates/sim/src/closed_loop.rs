@@ -151,9 +151,7 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         }
         let torques = control.torques(&sensed, k);
         let estimate = stage.tick(t, &fk, torques, metrics, recorder)?;
-        if s.run.estimation && s.estimator.kind == EstimatorKind::Calibrating {
-            halt_if_blind(scene, &mut control.traj, metrics, recorder, t)?;
-        }
+        halt_if_blind(scene, &mut control.traj, metrics, recorder, t)?;
         let calibrated = stage.calibrated_model();
         let desired = control.step(
             scene, calibrated, &estimate, &sensed, &mut fk, &world, metrics, t,
@@ -176,7 +174,6 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
         sensed.step(&control.tau, dt, t)?;
         diverged(&errors, t)?;
         *steps = k + 1;
-        // Stopped: the run ends once the desired motion is at rest.
         if control.traj.halted_at().is_some() && desired.p_dot.abs() < AT_REST {
             break;
         }
@@ -184,11 +181,13 @@ pub(crate) fn run_loop<const N: usize, P: FnMut(f64) -> bool>(
     Ok(())
 }
 
-/// The desired path speed below which a halted motion counts as at rest (m/s).
+/// The desired path speed below which a halted motion counts as at rest (m/s): a stopped
+/// run ends there.
 const AT_REST: f64 = 1e-6;
 
-/// Halts the trajectory `traj` when no registration was used for longer than
-/// `estimator.max_blind_s` at `t` (once): the event is logged and recorded.
+/// Halts the trajectory `traj` when the calibrating estimator has used no registration
+/// for longer than `estimator.max_blind_s` at `t` (once): the event is logged and
+/// recorded.
 fn halt_if_blind(
     scene: &Scene,
     traj: &mut Trajectory,
@@ -196,8 +195,10 @@ fn halt_if_blind(
     recorder: &mut dyn Recorder,
     t: f64,
 ) -> Result<()> {
+    let s = scene.scenario();
+    let watched = s.run.estimation && s.estimator.kind == EstimatorKind::Calibrating;
     let blind_s = metrics.blind_for(t);
-    if traj.halted_at().is_some() || blind_s <= scene.scenario().estimator.max_blind_s {
+    if !watched || traj.halted_at().is_some() || blind_s <= s.estimator.max_blind_s {
         return Ok(());
     }
     traj.halt();

@@ -11,41 +11,12 @@
 //!
 //! [`KeyframeParams::window`]: super::params::KeyframeParams::window
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6};
+use nalgebra::{Isometry3, Matrix6};
 
 use super::lock::Mode;
 use super::normal_equations::add_normal_equations;
 use super::registrar::Calibrator;
-use super::state::ArmState;
 use super::twist::{adjoint, log_small};
-
-/// The folded keyframes' quadratic: at θ its right-hand side (the negative gradient) is
-/// `rhs - matrix (θ ⊖ at)` and its normal matrix `matrix`.
-pub(super) struct Folded {
-    /// θ_f: the estimate when the first keyframe was folded (moved with the state's
-    /// variables at a slip).
-    pub(super) at: ArmState,
-    pub(super) matrix: DMatrix<f64>,
-    pub(super) rhs: DVector<f64>,
-    /// Buffers of a slip's change of variables.
-    change: DMatrix<f64>,
-    product: DMatrix<f64>,
-    offset: DVector<f64>,
-}
-
-impl Folded {
-    /// Nothing folded yet, for states like `state` (of dimension `dim`).
-    pub(super) fn new(state: &ArmState, dim: usize) -> Self {
-        Self {
-            at: state.clone(),
-            matrix: DMatrix::zeros(dim, dim),
-            rhs: DVector::zeros(dim),
-            change: DMatrix::zeros(dim, dim),
-            product: DMatrix::zeros(dim, dim),
-            offset: DVector::zeros(dim),
-        }
-    }
-}
 
 impl Calibrator<'_> {
     /// The keyframes folded at a time: a quarter of the window.

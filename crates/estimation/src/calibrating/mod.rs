@@ -31,7 +31,8 @@
 //!
 //! The parts, one job each: `state` (the arm's error state and its chart), `chain` (the
 //! object on the chain and its pose), `keyframe` (merged registrations), `fold` (the keyframes
-//! that left the window), `pass` (a relinearisation spread over profiles), `prior`,
+//! that left the window), `pass` (a relinearisation spread over profiles), `relin` (their
+//! buffers), `prior`,
 //! `normal_equations` and `solve` (Gauss-Newton over the prior and the keyframes), `track`
 //! (gating the tracked registrations, losing and confirming a lock), `acquire` (the
 //! starting hypotheses), `slip` and `slipping` (measuring a slip of the workpiece), the
@@ -54,6 +55,7 @@ mod pass;
 mod predict;
 mod prior;
 mod registrar;
+mod relin;
 mod slip;
 mod slipping;
 mod solve;

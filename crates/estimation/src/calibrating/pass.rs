@@ -5,55 +5,7 @@
 
 use std::mem::swap;
 
-use nalgebra::{DMatrix, DVector};
-
 use super::registrar::Calibrator;
-use super::state::ArmState;
-
-/// The pass's buffers, sized once: where it linearises, the window's normal equations it
-/// builds, the folded quadratic with the batch it folds, and how far it is.
-pub(super) struct Pass {
-    /// The window's next keyframe to linearise; None while no pass runs.
-    next: Option<usize>,
-    /// The window's oldest keyframes it folds (0: a relinearisation alone).
-    fold: usize,
-    /// The estimate it linearises at.
-    at: ArmState,
-    matrix: DMatrix<f64>,
-    rhs: DVector<f64>,
-    /// The folded quadratic: the one in use plus the batch, and its point.
-    folded_at: ArmState,
-    folded_matrix: DMatrix<f64>,
-    folded_rhs: DVector<f64>,
-}
-
-impl Pass {
-    /// No pass, for states like `state` (of dimension `dim`).
-    pub(super) fn new(state: &ArmState, dim: usize) -> Self {
-        Self {
-            next: None,
-            fold: 0,
-            at: state.clone(),
-            matrix: DMatrix::zeros(dim, dim),
-            rhs: DVector::zeros(dim),
-            folded_at: state.clone(),
-            folded_matrix: DMatrix::zeros(dim, dim),
-            folded_rhs: DVector::zeros(dim),
-        }
-    }
-
-    /// Whether a pass runs.
-    #[cfg(test)]
-    pub(super) fn running(&self) -> bool {
-        self.next.is_some()
-    }
-
-    /// Abandons the pass (the window's normal equations were rebuilt at once, or the
-    /// keyframes changed under it).
-    pub(super) fn cancel(&mut self) {
-        self.next = None;
-    }
-}
 
 impl Calibrator<'_> {
     /// Starts a pass at the current estimate that also folds the window's oldest `fold`

@@ -9,13 +9,12 @@ use scanservo_icp::{IcpParams, Target, Workspace};
 use scanservo_kinematics::{Kinematics, Model, Result as KinResult, to_isometry};
 
 use super::chain::ObjectChain;
-use super::fold::Folded;
 use super::keyframe::KeyframeStore;
 use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
-use super::pass::Pass;
 use super::predict::Predictor;
 use super::prior::{default_prior, identified_compliances, slip_prior_info};
+use super::relin::{Folded, Pass};
 use super::state::{ArmState, joint_twists};
 use super::twist::{transform_of, twist_of};
 use crate::cell::Cell;
