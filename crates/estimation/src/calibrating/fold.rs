@@ -27,10 +27,9 @@ impl Calibrator<'_> {
     /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
     /// and relinearises the rest at the estimate, at once (a pass, [`super::pass`], that
     /// does not wait for the next profiles: spread over them, the lock was lost after the
-    /// fold on a fast sweep). Only
-    /// keyframes a lock that is not forgotten any more made: those before the current lock,
-    /// or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one that
-    /// is not).
+    /// fold on a fast sweep). Only keyframes a lock that is not forgotten any more made:
+    /// those before the current lock, or all once it is confirmed ([`Self::lose_lock`]
+    /// forgets the keyframes of one that is not).
     pub(super) fn fold_oldest(&mut self) {
         let batch = self.fold_batch();
         if self.keyframes.closed.len() < self.params.keyframes.window + batch {
