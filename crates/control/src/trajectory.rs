@@ -168,8 +168,8 @@ impl Trajectory {
     /// The unfiltered path parameter p(t) (4.3), resting at each stop, and from a halt on
     /// where it was then.
     pub fn raw_parameter(&self, t: f64) -> f64 {
-        if let Some((since, p)) = self.halted.filter(|(since, _)| t >= *since) {
-            return p.min(self.planned_parameter(since));
+        if let Some((_, p)) = self.halted.filter(|(since, _)| t >= *since) {
+            return p;
         }
         self.planned_parameter(t)
     }

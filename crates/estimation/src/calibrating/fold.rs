@@ -14,8 +14,8 @@
 use nalgebra::{Isometry3, Matrix6};
 
 use super::lock::Mode;
-use super::normal_equations::add_normal_equations;
 use super::registrar::Calibrator;
+use super::solve::Equations;
 use super::twist::{adjoint, log_small};
 
 impl Calibrator<'_> {
@@ -25,9 +25,9 @@ impl Calibrator<'_> {
     }
 
     /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
-    /// and relinearises the rest at the estimate, at once (a pass, [`super::pass`], that
-    /// does not wait for the next profiles: spread over them, the lock was lost after the
-    /// fold on a fast sweep). Only keyframes a lock that is not forgotten any more made:
+    /// and relinearises the rest at the estimate, at once (a pass over the next profiles,
+    /// [`super::pass`], that ran is abandoned: spread over them after a fold, the lock was
+    /// lost on a fast sweep). Only keyframes a lock that is not forgotten any more made:
     /// those before the current lock, or all once it is confirmed ([`Self::lose_lock`]
     /// forgets the keyframes of one that is not).
     pub(super) fn fold_oldest(&mut self) {
@@ -40,41 +40,19 @@ impl Calibrator<'_> {
             Mode::Tracking(_) => usize::MAX,
             _ => self.keyframes.len(),
         };
-        if self.keyframes.folded + batch <= foldable {
-            self.pass.cancel();
-            self.start_pass(batch);
-            self.advance_pass(usize::MAX);
+        if self.keyframes.folded + batch > foldable {
+            return;
         }
-    }
-
-    /// Adds the window's keyframe `k`, linearised at the estimate θ, to the folded quadratic
-    /// about θ_f: its gradient there is g_k(θ) + A_k (θ ⊖ θ_f) to first order.
-    pub(super) fn fold(&mut self, k: usize) {
-        let m = self.keyframes.closed[k].measurement;
-        let object = self.keyframes.closed[k].nominal_object;
-        let (parents, torques) = self.keyframes.closed_configuration(k);
-        let c = self
-            .predictor
-            .predict(&self.state, parents, torques, &object, true);
-        let c0 = 6 * self.state.errors.len();
-        let (c, tail) = if self.keyframes.before_slip(k) {
-            let slip = self.state.slip;
-            (self.before_slip(&c, &slip), c0..self.rhs.len())
-        } else {
-            (c, c0..c0 + self.predictor.joint_twists.len())
-        };
+        if self.keyframes.folded == 0 {
+            self.folded.at.copy_from(&self.state);
+        }
+        // Each linearised at the estimate, about θ_f: g_k(θ) + A_k (θ ⊖ θ_f).
         self.state.difference(&self.folded.at, &mut self.shift);
-        let r = log_small(&(m.reference * c.inverse())) + &self.predictor.jac * &self.shift;
-        add_normal_equations(
-            &self.predictor.jac,
-            self.predictor.chain.bodies + 1,
-            tail,
-            &m.info,
-            &(m.info * r + m.rhs),
-            &mut self.weighted_jac,
-            &mut self.folded.matrix,
-            &mut self.folded.rhs,
-        );
+        for k in 0..batch {
+            self.linearise(k, Equations::Folded);
+        }
+        self.keyframes.drop_oldest(batch);
+        self.relinearise();
     }
 
     /// A slip `d` ([`Self::slipped`]) changes the state's variables: the mounting's error

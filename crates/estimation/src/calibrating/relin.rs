@@ -34,20 +34,14 @@ impl Folded {
 }
 
 /// The pass's buffers, sized once: where it linearises, the window's normal equations it
-/// builds, the folded quadratic with the batch it folds, and how far it is.
+/// builds, and how far it is.
 pub(super) struct Pass {
     /// The window's next keyframe to linearise; None while no pass runs.
     pub(super) next: Option<usize>,
-    /// The window's oldest keyframes it folds (0: a relinearisation alone).
-    pub(super) fold: usize,
     /// The estimate it linearises at.
     pub(super) at: ArmState,
     pub(super) matrix: DMatrix<f64>,
     pub(super) rhs: DVector<f64>,
-    /// The folded quadratic: the one in use plus the batch, and its point.
-    pub(super) folded_at: ArmState,
-    pub(super) folded_matrix: DMatrix<f64>,
-    pub(super) folded_rhs: DVector<f64>,
 }
 
 impl Pass {
@@ -55,13 +49,9 @@ impl Pass {
     pub(super) fn new(state: &ArmState, dim: usize) -> Self {
         Self {
             next: None,
-            fold: 0,
             at: state.clone(),
             matrix: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
-            folded_at: state.clone(),
-            folded_matrix: DMatrix::zeros(dim, dim),
-            folded_rhs: DVector::zeros(dim),
         }
     }
 

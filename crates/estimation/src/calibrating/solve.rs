@@ -14,6 +14,14 @@ use super::registrar::{Calibrator, Placements};
 use super::twist::{adjoint, covariance_at_origin, information_at_origin, log_small};
 use crate::error::{EstimationError, Result};
 
+/// Which normal equations a keyframe's linearisation joins: the window's or the folded
+/// quadratic's.
+#[derive(Clone, Copy)]
+pub(super) enum Equations {
+    Window,
+    Folded,
+}
+
 /// The largest entry of one Gauss-Newton step (rad or m).
 pub(super) const MAX_STEP: f64 = 0.05;
 
@@ -95,7 +103,7 @@ impl Calibrator<'_> {
         }
         self.fold_oldest();
         if !self.relinearise_if_moved() {
-            self.linearise(self.keyframes.closed.len() - 1);
+            self.linearise(self.keyframes.closed.len() - 1, Equations::Window);
         }
     }
 
@@ -103,7 +111,8 @@ impl Calibrator<'_> {
     /// their linearisation point by more than `solve.relinearise_after`: at once (true) if
     /// the window has no more keyframes than one profile relinearises
     /// (`solve.relinearise_per_profile`) or keyframes have been folded, else in a pass
-    /// over the next profiles ([`super::pass`]). Otherwise, and meanwhile, leaves that difference in `shift`.
+    /// over the next profiles ([`super::pass`]). Otherwise, and meanwhile, leaves that
+    /// difference in `shift`.
     /// Checked after every Gauss-Newton step: along the weakly observed combinations a few
     /// steps can take the estimate far (0.05 at a time, seen at the start of a course,
     /// where the window is short), where the kept normal equations no longer describe the
@@ -119,7 +128,7 @@ impl Calibrator<'_> {
         let spread = self.keyframes.folded == 0
             && self.keyframes.closed.len() > self.params.solve.relinearise_per_profile;
         if spread {
-            self.start_pass(0);
+            self.start_pass();
             return false;
         }
         self.relinearise();
@@ -135,18 +144,23 @@ impl Calibrator<'_> {
         self.linearised_at.copy_from(&self.state);
         self.shift.fill(0.0);
         for k in 0..self.keyframes.closed.len() {
-            self.linearise(k);
+            self.linearise(k, Equations::Window);
         }
     }
 
     /// Adds the window's keyframe `k`, linearised at the current estimate θ, to the normal
-    /// equations kept at θ_lin (`shift` = θ ⊖ θ_lin): its gradient there is
-    /// g_k(θ) + A_k (θ ⊖ θ_lin) to first order.
-    pub(super) fn linearise(&mut self, k: usize) {
+    /// equations `into` kept at θ_lin (`shift` = θ ⊖ θ_lin: the window's linearisation
+    /// point, or the folded quadratic's): its gradient there is g_k(θ) + A_k (θ ⊖ θ_lin) to
+    /// first order.
+    pub(super) fn linearise(&mut self, k: usize, into: Equations) {
         let m = self.keyframes.closed[k].measurement;
         let (c, tail) = self.keyframe_prediction(k);
         let r = log_small(&(m.reference * c.inverse()));
         let moved = &self.predictor.jac * &self.shift;
+        let (matrix, rhs) = match into {
+            Equations::Window => (&mut self.lin_matrix, &mut self.lin_rhs),
+            Equations::Folded => (&mut self.folded.matrix, &mut self.folded.rhs),
+        };
         add_normal_equations(
             &self.predictor.jac,
             self.predictor.chain.bodies + 1,
@@ -154,8 +168,8 @@ impl Calibrator<'_> {
             &m.info,
             &(m.info * (r + moved) + m.rhs),
             &mut self.weighted_jac,
-            &mut self.lin_matrix,
-            &mut self.lin_rhs,
+            matrix,
+            rhs,
         );
     }
 
