@@ -399,3 +399,36 @@ fn folded_keyframes_keep_their_normal_equations() {
     let matrix_error = (&matrix - &want_matrix).norm() / want_matrix.norm();
     assert!(matrix_error < 1e-2, "matrix {matrix_error:e}");
 }
+
+/// A relinearisation spread over profiles gives the window's normal equations of one
+/// rebuilt at once at the pass's estimate, with a keyframe closed and the estimate moved
+/// while it runs; the estimate is left as it was.
+#[test]
+fn a_pass_over_profiles_equals_a_relinearisation_at_once() {
+    let f = fixture();
+    let mut p = CalibrationParams::default();
+    p.solve.relinearise_per_profile = 2;
+    let mut est = f.calibrator(p);
+    let mut data = Data::new(&f.nominal);
+    for k in 0..6 {
+        push_keyframe(&f, &mut est, &mut data, k);
+    }
+    let at = moved_state(&est, 1e-4, 1.0);
+    est.state.copy_from(&at);
+    est.start_pass();
+    est.advance_pass(2);
+    push_keyframe(&f, &mut est, &mut data, 6);
+    let later = moved_state(&est, 1e-4, 2.0);
+    est.state.copy_from(&later);
+    while est.pass.running() {
+        est.advance_pass(2);
+    }
+    assert_eq!(est.state, later);
+    assert_eq!(est.linearised_at, at);
+    let (matrix, rhs) = (est.lin_matrix.clone(), est.lin_rhs.clone());
+    assert!(matrix.norm() > 0.0);
+    est.state.copy_from(&at);
+    est.relinearise();
+    assert_eq!(matrix, est.lin_matrix);
+    assert_eq!(rhs, est.lin_rhs);
+}
