@@ -8,6 +8,7 @@ was going on (a dropout, a slip's aftermath, the course's start).
 
   cargo build --release && cargo run --release --example workpiece -- out/wp60k.stl 60000
   python3 scripts/random_scenarios.py 300 350 --preset precision --stl out/wp60k.stl
+  python3 scripts/random_scenarios.py 2000 2034 --preset realistic --stl out/wp60k.stl --wide
   python3 scripts/random_scenarios.py 1300 1320 --preset precision --stl out/wp60k.stl --robot examples/ur10.toml
   python3 scripts/random_scenarios.py 1300 1320 --preset realistic --stl out/wp60k.stl --robot examples/ur10_realistic.toml
 """
@@ -22,16 +23,18 @@ import subprocess
 import tomllib
 
 
-def scenario(seed, stl, extra="", robot=None):
+def scenario(seed, stl, extra="", robot=None, wide=False):
     """The scenario of `seed`; `robot`: the keys of another arm's [robot] table (its
-    model errors set how many joints draw one; the iiwa's seven without it)."""
+    model errors set how many joints draw one; the iiwa's seven without it); `wide`: model
+    errors up to +-3 mm and +-1.5 deg per joint, speeds 7-40 mm/s (beyond Table 5.1's)."""
     robot = dict(robot or {})
     joints = len(robot.pop("model_error_d_y", [0.0] * 7))
     robot.pop("model_error_q_deg", None)
     r = random.Random(seed)
-    d_y = [r.uniform(-2e-3, 2e-3) for _ in range(joints)]
-    q_deg = [r.uniform(-1.0, 1.0) for _ in range(joints)]
-    speed = r.uniform(0.007, 0.035)
+    (mm, deg, fastest) = (3e-3, 1.5, 0.040) if wide else (2e-3, 1.0, 0.035)
+    d_y = [r.uniform(-mm, mm) for _ in range(joints)]
+    q_deg = [r.uniform(-deg, deg) for _ in range(joints)]
+    speed = r.uniform(0.007, fastest)
     workpiece = r.choice(["cube_sphere", "geodesic", "stl"])
     arm = "".join(f"{key} = {json.dumps(value)}\n" for key, value in robot.items())
     text = (
@@ -46,7 +49,7 @@ def scenario(seed, stl, extra="", robot=None):
 
 
 def run(args, seed):
-    text, speed, workpiece = scenario(seed, args.stl, args.extra, args.robot)
+    text, speed, workpiece = scenario(seed, args.stl, args.extra, args.robot, args.wide)
     out = os.path.join(args.out, str(seed))
     os.makedirs(out, exist_ok=True)
     config = os.path.join(out, "scenario.toml")
@@ -73,6 +76,7 @@ def main():
     p.add_argument("--out", default="out/random")
     p.add_argument("--t-init", type=float, default=1.0, help="T_init of the preset (s)")
     p.add_argument("--keys", help="a TOML file of keys added to every scenario (sections other than robot, trajectory, workpiece)")
+    p.add_argument("--wide", action="store_true", help="model errors up to +-3 mm / +-1.5 deg per joint, speeds up to 40 mm/s")
     p.add_argument("--timeout", type=float, default=None, help="wall-clock limit of a run (s)")
     p.add_argument("--robot", help="a TOML file whose [robot] table is another arm's (e.g. examples/ur10.toml; "
                    "the model errors are drawn for as many joints as it gives); its other tables join every scenario")

@@ -176,7 +176,8 @@ pub(crate) fn print_faults(f: &scanservo::sim::FaultReport) {
             .map_or("the end".to_string(), |t| format!("{t:.3} s"));
         println!(
             "  estimate lost from {:.3} s to {to}: {}",
-            loss.from_s, loss.why
+            loss.from_s,
+            loss.why()
         );
     }
     if f.busy_profiles > 0 {

@@ -272,16 +272,24 @@ fn the_estimate_carries_the_predictions_covariance() {
 
 /// The registrations on a second thread (`[loop] pipelined`) give the same run to the bit
 /// as in the loop's thread: the output sees each update at its due time however fast the
-/// other thread runs. A short course, with the preset's 2 ms and with no latency (then the
-/// loop waits for every result).
+/// other thread runs. A short course, with the preset's 2 ms, with no latency (then the
+/// loop waits for every result), and with modelled compute times of a registrar that
+/// takes one profile at a time and a budget of 2.5 periods (so it skips profiles).
 #[test]
 fn a_pipelined_run_equals_the_run_in_line() {
-    for latency in ["0.002", "0.0"] {
+    let modelled = "icp_latency_measured = true\nicp_one_at_a_time = true\n\
+                    icp_compute = \"modelled\"\n[estimator]\nbudget_us = 2500.0\n";
+    for (latency, rest) in [("0.002", ""), ("0.0", ""), ("0.002", modelled)] {
         let base = format!(
             "[trajectory]\nlength = 0.02\n[loop]\nsettle_time = 0.2\nicp_latency = {latency}\n"
         );
-        let in_line = run(&format!("{base}pipelined = false\n"));
-        let pipelined = run(&format!("{base}pipelined = true\n"));
+        let loop_keys = |pipelined: bool| {
+            let mut keys = format!("{base}pipelined = {pipelined}\n");
+            keys.push_str(rest);
+            keys
+        };
+        let in_line = run(&loop_keys(false));
+        let pipelined = run(&loop_keys(true));
         let s = pipelined.summary.machine_independent();
         assert_eq!(
             s,
@@ -294,7 +302,12 @@ fn a_pipelined_run_equals_the_run_in_line() {
         let modes = c.acquisition.profiles + c.tracking.profiles + c.slip.profiles;
         assert_eq!(modes, s.icp_runs);
         assert!(c.acquisition.profiles >= 1 && c.slip.profiles == 0, "{c:?}");
-        assert_eq!(c.budget_us, 1000.0);
+        if rest.is_empty() {
+            assert_eq!(c.budget_us, 1000.0);
+        } else {
+            assert_eq!(c.budget_us, 2500.0);
+            assert!(c.not_registered > 0, "{c:?}");
+        }
         assert_eq!(pipelined.recording.time_s, in_line.recording.time_s);
         assert_eq!(pipelined.recording.q, in_line.recording.q);
         assert_eq!(pipelined.calibration, in_line.calibration);

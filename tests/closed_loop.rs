@@ -124,6 +124,26 @@ fn bad_configuration_names_the_key() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("scan_period"), "{e}");
+    // The compute budget and its prices.
+    for (keys, culprit) in [
+        ("[estimator]\nbudget_us = 0.0\n", "estimator.budget_us"),
+        ("[estimator]\nbudget_us = nan\n", "estimator.budget_us"),
+        (
+            "[estimator.cost]\nbeam_us = -1.0\n",
+            "estimator.cost.beam_us",
+        ),
+        (
+            "[estimator.cost]\nkeyframe_us = inf\n",
+            "estimator.cost.keyframe_us",
+        ),
+        ("[estimator.cost]\nscale = 0.0\n", "estimator.cost.scale"),
+        ("[loop]\nicp_compute = \"modelled\"\n", "loop.icp_compute"),
+    ] {
+        let e = Scenario::from_toml(keys, "estimation")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(culprit), "{keys}: {e}");
+    }
     let e = Scenario::from_toml("[scanner]\nbeams = 1\n", "estimation")
         .unwrap_err()
         .to_string();

@@ -247,16 +247,15 @@ fn a_compensated_elastic_arm_under_a_measured_force_stays_within_the_target() {
 
 #[test]
 fn an_uncompensated_elastic_arm_keeps_the_target_with_its_compliance_identified() {
-    // examples/elastic.toml without the torque sensors' compensation: the readings miss
-    // the whole deflection (1/K up to 3.3e-4 rad/Nm), which the estimator identifies
-    // (docs/faults.md; seeds 1, 3 and 7 measured while building: 0.053-0.056 mm, 0.023
-    // deg; this seed 0.053 / 0.022). Without the compliance this seed lost its lock 5
-    // times and reached 0.122 mm.
+    // examples/elastic.toml (its lock-on blended in over 0.15 s) without the torque
+    // sensors' compensation: the readings miss the whole deflection (1/K up to 3.3e-4
+    // rad/Nm), which the estimator identifies (docs/faults.md; seeds 1, 3 and 7 measured
+    // while building: 0.053-0.056 mm, 0.023 deg; this seed 0.053 / 0.022). Without the
+    // compliance this seed lost its lock 5 times and reached 0.122 mm.
     let example = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/elastic.toml");
     let toml = format!(
         "seed = 5\n{}\n[estimator.calibration]\ncompliance.prior = 5e-5\n\
-         keyframes.bias_sigma_translation = 2e-5\nkeyframes.bias_sigma_rotation = 3e-4\n\
-         output.lock_on_time_constant = 0.15\n",
+         keyframes.bias_sigma_translation = 2e-5\nkeyframes.bias_sigma_rotation = 3e-4\n",
         std::fs::read_to_string(example)
             .unwrap()
             .replace("compensation = true", "compensation = false")

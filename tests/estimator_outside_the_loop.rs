@@ -115,6 +115,7 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
     let s = &scene.scenario();
     let mut estimator =
         CalibratingEstimator::new(&cell, s.icp, s.estimator.calibration, None).unwrap();
+    estimator.set_budget(s.estimator.budget(&s.run)).unwrap();
     let (registrar, output) = estimator.halves();
     let latency = s.run.icp_latency;
     let mut data = Data::new(&nominal);
@@ -124,7 +125,7 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
         while let Some(t) = next.next_if(|t| t.time <= period.time) {
             let fk = forward_kinematics(&nominal, &mut data, &t.q).unwrap();
             let mut update = output.new_update();
-            registrar
+            let record = registrar
                 .register(
                     &ProfileMeasurement {
                         time: t.time,
@@ -138,7 +139,9 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
                     &mut update,
                 )
                 .unwrap();
-            due.push_back((t.time + latency, update));
+            // Due after the latency and the registration's (modelled) compute time.
+            let compute = s.run.compute_scale() * s.run.icp_compute.of(&record) * 1e-6;
+            due.push_back((t.time + latency + compute, update));
         }
         while due.front().is_some_and(|(at, _)| *at <= period.time) {
             let (_, update) = due.pop_front().unwrap();

@@ -1,10 +1,11 @@
 //! Every preset gives the summary it gave when the fixtures were written
 //! (tests/fixtures/presets/*.json, from `scanservo run --preset NAME [--config C]`): all
-//! numbers but the wall times and latencies equal (the thesis's to 1e-9 relative, from the
-//! CLI's release build; the others to the bit). The calibrating presets
-//! run with a fixed latency (`realistic` measures each registration's compute time by
-//! default, which no two runs share), on seeds, arms and settings besides the defaults, in
-//! line and pipelined. A change that moves a preset's results must say why and write new
+//! numbers but the wall times and measured latencies equal (the thesis's to 1e-9 relative,
+//! from the CLI's release build; the others to the bit, their modelled compute times
+//! included). The calibrating presets run with a fixed latency (`realistic` measures each
+//! registration's compute time by default, which no two runs share) or one profile at a
+//! time with modelled compute times (the same on every machine), on seeds, arms and
+//! settings besides the defaults, in line and pipelined. A change that moves a preset's results must say why and write new
 //! fixtures: `SCANSERVO_WRITE_FIXTURES=1 cargo test --test presets` writes the calibrating
 //! presets' files from the code as it is.
 
@@ -57,7 +58,9 @@ fn check_scenario(name: &str, scenario: Scenario) {
         "{preset}: the summary's fields changed"
     );
     for (key, want) in fixture {
-        if TIMING.contains(&key.as_str()) {
+        // Modelled compute times are the run's own, measured ones the machine's.
+        let modelled = key == "compute" && want["time"] == "modelled";
+        if TIMING.contains(&key.as_str()) && !modelled {
             continue;
         }
         assert_close(want, &now[key], &format!("{preset}: {key}"), tolerance);
@@ -107,6 +110,11 @@ const THESIS: [&str; 6] = [
 
 /// The registrations' results due after a fixed latency, not the machine's compute time.
 const FIXED: &str = "[loop]\nicp_latency_measured = false\n";
+
+/// A registrar that takes one profile at a time within its budget, its compute times
+/// modelled: a cell with one computer.
+const ONE_AT_A_TIME: &str =
+    "[loop]\nicp_latency_measured = true\nicp_one_at_a_time = true\nicp_compute = \"modelled\"\n";
 
 macro_rules! presets {
     ($($name:ident => $preset:literal),* $(,)?) => {
@@ -174,5 +182,25 @@ fn realistic_fixed_latency_seed_2_in_line() {
         "realistic-seed2",
         "realistic",
         &format!("seed = 2\n{FIXED}pipelined = false\n"),
+    );
+}
+
+#[test]
+fn precision_one_at_a_time() {
+    check_keys("precision-one-at-a-time", "precision", ONE_AT_A_TIME);
+}
+
+#[test]
+fn realistic_one_at_a_time() {
+    check_keys("realistic-one-at-a-time", "realistic", ONE_AT_A_TIME);
+}
+
+/// The same run with the registrar in the loop's thread.
+#[test]
+fn realistic_one_at_a_time_in_line() {
+    check_keys(
+        "realistic-one-at-a-time",
+        "realistic",
+        &format!("{ONE_AT_A_TIME}pipelined = false\n"),
     );
 }

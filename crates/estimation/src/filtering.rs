@@ -9,6 +9,7 @@ use scanservo_control::{PoseFilter, PoseFilterParams};
 use scanservo_icp::{IcpParams, Target, Workspace, register};
 use scanservo_kinematics::Kinematics;
 
+use crate::cost::{CostModel, Work};
 use crate::error::{EstimationError, Result};
 use crate::estimator::{Estimator, Output, Registrar, Split, measure_at_once};
 use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement, RegistrationMode};
@@ -29,6 +30,8 @@ pub struct WarmStartedIcp<'t> {
     points: Vec<Point3<f64>>,
     /// The warm start (3.27): the last registration with an estimate.
     h_icp: Isometry3<f64>,
+    /// The prices of its work (its records' `cost_us`).
+    cost: CostModel,
 }
 
 /// The output of [`FilteringEstimator`]: the pose filter (3.23)-(3.26) on the registrations
@@ -56,6 +59,7 @@ impl<'t> FilteringEstimator<'t> {
                 ws: Workspace::with_capacity(profile_points),
                 points: Vec::with_capacity(profile_points),
                 h_icp: Isometry3::identity(),
+                cost: CostModel::default(),
             },
             output: FilteredOutput {
                 params: filter,
@@ -64,6 +68,14 @@ impl<'t> FilteringEstimator<'t> {
             },
             update: None,
         }
+    }
+}
+
+impl FilteringEstimator<'_> {
+    /// Prices its work with `cost` (its records' `cost_us`; the default prices otherwise).
+    /// The thesis's estimator has no budget: each registration runs its iterations (3.20).
+    pub fn set_cost_model(&mut self, cost: CostModel) {
+        self.registrar.cost = cost;
     }
 }
 
@@ -92,6 +104,8 @@ impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
         }
         *update = accepted.then_some(reg.transform);
         let compute = started.elapsed().as_secs_f64();
+        let mut work = Work::default();
+        work.add_registration(&reg, self.points.len(), &self.icp);
         Ok(IcpRecord::of(
             m.time,
             self.points.len(),
@@ -100,7 +114,8 @@ impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
             accepted,
             None,
             RegistrationMode::Tracking,
-        ))
+        )
+        .priced(work, &self.cost))
     }
 }
 

@@ -21,6 +21,7 @@
 
 pub mod calibrating;
 mod cell;
+mod cost;
 mod error;
 mod estimator;
 mod filtering;
@@ -28,6 +29,7 @@ mod measurement;
 
 pub use calibrating::{CalibratingEstimator, Calibration, CalibrationParams, CalibrationUpdate};
 pub use cell::Cell;
+pub use cost::{Budget, CostModel, Work};
 pub use error::{EstimationError, Result};
 pub use estimator::{Estimator, Output, Registrar, Split};
 pub use filtering::{FilteredOutput, FilteringEstimator, WarmStartedIcp};

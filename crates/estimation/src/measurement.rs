@@ -9,6 +9,8 @@ use scanservo_kinematics::Kinematics;
 use scanservo_scanner::Profile;
 use serde::{Deserialize, Serialize};
 
+use crate::cost::{CostModel, Work};
+
 /// A profile as the estimator gets it: what a cell knows at its capture.
 #[derive(Clone, Copy)]
 pub struct ProfileMeasurement<'a> {
@@ -137,6 +139,13 @@ pub struct IcpRecord {
     /// What the registration was for (serialised as its name, e.g. `tracking`).
     #[serde(default)]
     pub mode: RegistrationMode,
+    /// The work it did.
+    #[serde(default)]
+    pub work: Work,
+    /// Its compute time as the estimator's cost model prices its work (µs; the scheduler's
+    /// with `[loop] icp_compute = "modelled"`).
+    #[serde(default)]
+    pub cost_us: f64,
 }
 
 impl IcpRecord {
@@ -161,6 +170,17 @@ impl IcpRecord {
             accepted,
             event,
             mode,
+            work: Work::default(),
+            cost_us: 0.0,
+        }
+    }
+
+    /// The record with the work it did and that work's price under `cost`.
+    pub fn priced(self, work: Work, cost: &CostModel) -> Self {
+        Self {
+            work,
+            cost_us: cost.cost_us(&work),
+            ..self
         }
     }
 }

@@ -42,6 +42,7 @@
 
 mod closest;
 mod error;
+mod pairs;
 mod params;
 mod register;
 mod target;
@@ -51,7 +52,7 @@ pub use error::{IcpError, Result};
 pub use params::{IcpParams, RobustKernel, Variant};
 pub use register::{
     Direction, Registration, RejectReason, Status, Workspace, register, register_from,
-    rotation_metric, translation_metric,
+    register_resumed, rotation_metric, translation_metric,
 };
 pub use scanservo_mesh::{Mesh, MeshError};
 pub use target::Target;

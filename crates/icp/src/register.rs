@@ -11,9 +11,9 @@ use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Rotation3, SymmetricEigen, Translation3, UnitQuaternion,
     Vector3, Vector6,
 };
-use rayon::prelude::*;
 
 use crate::error::{IcpError, Result};
+use crate::pairs::{Pair, fill_pairs};
 use crate::params::{IcpParams, RobustKernel, Variant};
 use crate::target::Target;
 
@@ -129,6 +129,9 @@ pub struct Registration {
     pub rms: f64,
     /// Correspondences used in the last iteration.
     pub num_correspondences: usize,
+    /// Beams cast at the whole mesh over all iterations (PrPzE; the others walked from
+    /// where their beam met it at the last search).
+    pub cast_beams: usize,
     /// Eigenvalues of the normal matrix of the last iteration, ascending, in coordinates
     /// where rotations are scaled by `length_scale` (so both halves are in m).
     pub eigenvalues: [f64; 6],
@@ -172,6 +175,7 @@ impl Registration {
             status,
             rms: f64::NAN,
             num_correspondences: 0,
+            cast_beams: 0,
             eigenvalues: [0.0; 6],
             eigenvectors: Matrix6::identity(),
             weak: [false; 6],
@@ -181,39 +185,6 @@ impl Registration {
         }
     }
 }
-
-/// One point's correspondence.
-#[derive(Debug, Clone, Copy, Default)]
-struct Pair {
-    /// Point on the model.
-    q: Vector3<f64>,
-    /// Plane normal at `q`.
-    n: Vector3<f64>,
-    /// Triangle of `q` (the walk's start in the next iteration).
-    tri: u32,
-    /// Robust weight; 0 for a dropped pair.
-    w: f64,
-    /// Point-to-plane residual at the last search (m); NaN for a dropped pair.
-    r: f64,
-    /// Distance from the point to `q` at the last search (squared centroid distance for
-    /// ApPzE).
-    d: f64,
-    /// ApPzE: lower bound of the squared distance to the other centroids of the 1-ring at the
-    /// last search.
-    margin: f64,
-    /// How far the point moved since the last search (m).
-    moved: f64,
-}
-
-/// Points are searched in fixed chunks: in the first iteration each chunk starts with a
-/// kd-tree query and walks on from the previous point of the scan line. Serial and rayon
-/// paths use the same chunks, so results do not depend on the thread count.
-const CHUNK: usize = 32;
-/// Consecutive points farther apart than this do not share a walk (m).
-const WALK_REACH: f64 = 0.005;
-/// Beyond this move since its last search (m), a point's walk may start from the preceding
-/// scan point's new triangle instead of its own old one.
-const START_SWITCH: f64 = 0.0005;
 
 /// Scratch for [`register`]: sized to the largest scan seen, reused across calls.
 #[derive(Debug, Clone, Default)]
@@ -263,7 +234,33 @@ pub fn register(
     params: &IcpParams,
     ws: &mut Workspace,
 ) -> Result<Registration> {
-    register_points(target, source, None, initial, params, ws)
+    register_points(
+        target,
+        source,
+        None,
+        initial,
+        params,
+        ws,
+        &mut Vector6::zeros(),
+    )
+}
+
+/// [`register`] going on from an earlier call that its `max_iterations` cut short, at that
+/// call's result `initial`: the prior (`params.prior`) keeps pulling toward the first
+/// call's initial guess, through `prior_sum`, the sum of the steps so far (zeros before
+/// the first call; updated here), instead of toward `initial`. Calls that go on this way
+/// follow the path of one call with all their iterations, but that each iteration's
+/// correspondences may come from new points (an anytime registration over successive
+/// profiles of a resting workpiece).
+pub fn register_resumed(
+    target: &Target,
+    source: &[Point3<f64>],
+    initial: &Isometry3<f64>,
+    params: &IcpParams,
+    ws: &mut Workspace,
+    prior_sum: &mut Vector6<f64>,
+) -> Result<Registration> {
+    register_points(target, source, None, initial, params, ws, prior_sum)
 }
 
 /// [`register`] for points a scanner measured along beams from `sensor_origin` (in the
@@ -285,7 +282,15 @@ pub fn register_from(
     if !sensor_origin.coords.iter().all(|c| c.is_finite()) {
         return Err(IcpError::NonFiniteSensorOrigin);
     }
-    register_points(target, source, Some(sensor_origin), initial, params, ws)
+    register_points(
+        target,
+        source,
+        Some(sensor_origin),
+        initial,
+        params,
+        ws,
+        &mut Vector6::zeros(),
+    )
 }
 
 fn register_points(
@@ -295,6 +300,7 @@ fn register_points(
     initial: &Isometry3<f64>,
     params: &IcpParams,
     ws: &mut Workspace,
+    accumulated: &mut Vector6<f64>,
 ) -> Result<Registration> {
     check_input(source, sensor_origin, initial, params)?;
     let n = source.len();
@@ -310,12 +316,14 @@ fn register_points(
     let mut correction = Isometry3::identity();
     let mut last = Registration::unregistered(initial, Status::MaxIterations, 0);
     let mut system = System::default();
-    // Sum of the scaled steps so far: the correction the prior acts on.
-    let mut accumulated = Vector6::zeros();
+    // `accumulated`: the sum of the scaled steps so far, the correction the prior acts on.
     for k in 1..=params.max_iterations {
         // 1. Correspondences P_Z,k (3.3) and normals N_Z,k.
         let origin = sensor_origin.map(|o| (correction * initial * o).coords);
         find_pairs(target, params, k == 1, origin.as_ref(), ws);
+        if params.variant == Variant::ProjectivePointToPlane {
+            last.cast_beams += ws.pairs.iter().filter(|p| p.cast).count();
+        }
         // 2.-3. Linearise around the centroid of P_{k-1} and solve.
         let c = centroid(&ws.current);
         system = accumulate(&ws.current, &ws.pairs, &c, origin.as_ref(), params.variant);
@@ -333,7 +341,7 @@ fn register_points(
         }
         let step = match params.variant {
             Variant::ExactPointToPoint => kabsch(&ws.current, &ws.pairs),
-            _ => solve_point_to_plane(&system, &c, params.damping, params.prior, &mut accumulated),
+            _ => solve_point_to_plane(&system, &c, params.damping, params.prior, accumulated),
         };
         apply_step(&step, ws);
         correction = step * correction; // (3.8): P_k = H_{k-1}^k P_{k-1}
@@ -429,8 +437,8 @@ fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
     points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64
 }
 
-/// Fills `ws.pairs` for the current points, chunk by chunk (in parallel above the
-/// threshold; each chunk writes only its own slots).
+/// Fills `ws.pairs` for the current points ([`fill_pairs`]), then the adaptive kernel's
+/// weights.
 fn find_pairs(
     target: &Target,
     params: &IcpParams,
@@ -438,46 +446,7 @@ fn find_pairs(
     origin: Option<&Vector3<f64>>,
     ws: &mut Workspace,
 ) {
-    let chunk = |points: &[Vector3<f64>], pairs: &mut [Pair]| {
-        for i in 0..points.len() {
-            let p = &points[i];
-            // The preceding scan point and its pair of this iteration (already updated).
-            let (before, rest) = pairs.split_at_mut(i);
-            let previous = before.last().map(|prev| (&points[i - 1], prev));
-            let pair = &mut rest[0];
-            match (params.variant, origin) {
-                (Variant::ProjectivePointToPlane, Some(o)) => along_beam(target, o, p, pair),
-                _ => search(target, params, p, first, previous, pair),
-            }
-            if pair.d.is_infinite() {
-                // The beam misses the model at this estimate.
-                (pair.w, pair.r) = (0.0, f64::NAN);
-                continue;
-            }
-            let r = pair.n.dot(&(pair.q - p));
-            let dist = if params.variant == Variant::ApproxPointToPlane {
-                r.abs()
-            } else {
-                (pair.q - p).norm()
-            };
-            (pair.w, pair.r) = if dist > params.max_correspondence_distance {
-                (0.0, f64::NAN)
-            } else {
-                (params.robust.weight(r), r)
-            };
-        }
-    };
-    if ws.current.len() >= params.parallel_min_points {
-        ws.current
-            .par_chunks(CHUNK)
-            .zip(ws.pairs.par_chunks_mut(CHUNK))
-            .for_each(|(p, q)| chunk(p, q));
-    } else {
-        ws.current
-            .chunks(CHUNK)
-            .zip(ws.pairs.chunks_mut(CHUNK))
-            .for_each(|(p, q)| chunk(p, q));
-    }
+    fill_pairs(target, params, first, origin, &ws.current, &mut ws.pairs);
     if params.robust.is_adaptive() {
         reweigh(&params.robust, ws);
     }
@@ -498,106 +467,6 @@ fn reweigh(kernel: &RobustKernel, ws: &mut Workspace) {
     for pair in ws.pairs.iter_mut().filter(|p| !p.r.is_nan()) {
         pair.w = kernel.weight(pair.r);
     }
-}
-
-/// The correspondence of one point. `previous` is the preceding point on the scan line
-/// and its pair of this iteration; `pair` holds this point's pair from the last iteration.
-#[inline]
-fn search(
-    target: &Target,
-    params: &IcpParams,
-    p: &Vector3<f64>,
-    first: bool,
-    previous: Option<(&Vector3<f64>, &Pair)>,
-    pair: &mut Pair,
-) {
-    // In the first iteration the preceding point's answer is a start when that point is near.
-    let neighbour = || {
-        previous
-            .filter(|(q, _)| (*q - p).norm() < WALK_REACH)
-            .map(|(_, prev)| prev)
-    };
-    // A start triangle near p: the last answer or, when the points moved far since (the
-    // first steps of a cold start), the preceding scan point's fresh one if its centroid is
-    // nearer; in the first iteration the neighbour's, or the kd-tree's.
-    let start = |pair: &Pair| match (first, previous) {
-        (false, Some((_, prev))) if pair.moved > START_SWITCH => {
-            let (own, theirs) = (pair.tri as usize, prev.tri as usize);
-            if (target.centroid(theirs) - p).norm_squared()
-                < (target.centroid(own) - p).norm_squared()
-            {
-                theirs
-            } else {
-                own
-            }
-        }
-        (false, _) => pair.tri as usize,
-        (true, _) => {
-            neighbour().map_or_else(|| target.nearest_centroid(p).0, |prev| prev.tri as usize)
-        }
-    };
-    let (q, tri) = match params.variant {
-        Variant::ExactPointToPoint | Variant::ExactPointToPlane => {
-            // The walk's answer is a point on the surface, so its distance bounds the true
-            // one: the BVH then only visits the nodes that close, and the answer is the
-            // global closest point whatever the walk found.
-            let (q_walk, _) = target.walk_closest_point(p, start(pair));
-            let bound = (q_walk - p).norm();
-            let (q, t) = target.closest_point_exact_within(p, bound * (1.0 + 1e-9) + 1e-12);
-            pair.d = (q - p).norm();
-            (q, t)
-        }
-        Variant::ApproxPointToPlane => {
-            // Skip the search when the point cannot have come nearer to a 1-ring centroid
-            // than to its own: 2 · moved < √margin - √d (triangle inequality).
-            // `d`, `margin` and `moved` stay those of the last real search.
-            if !first && 2.0 * pair.moved < pair.margin.sqrt() - pair.d.sqrt() {
-                return;
-            } else {
-                let (t, d, margin) = target.walk_nearest_centroid(p, start(pair));
-                pair.d = d;
-                pair.margin = margin;
-                (target.centroid(t), t)
-            }
-        }
-        // The projective variant searches along the beam (`along_beam`); it comes here only
-        // for a source without sensor origin, which `register_points` refuses.
-        Variant::RefinedPointToPlane | Variant::ProjectivePointToPlane => {
-            let (q, t) = target.walk_closest_point(p, start(pair));
-            pair.d = (q - p).norm();
-            (q, t)
-        }
-    };
-    pair.moved = 0.0;
-    pair.q = q;
-    pair.n = target.normals()[tri];
-    pair.tri = tri as u32;
-}
-
-/// The projective correspondence of point `p` (ProjectivePointToPlane): where its beam from
-/// the sensor origin `o` first meets the model, and that face's plane; `d` infinite when
-/// the beam misses it.
-fn along_beam(target: &Target, o: &Vector3<f64>, p: &Vector3<f64>, pair: &mut Pair) {
-    let beam = p - o;
-    let length = beam.norm();
-    if length <= 0.0 {
-        pair.d = f64::INFINITY;
-        return;
-    }
-    let dir = beam / length;
-    match target
-        .mesh()
-        .cast_ray(&Point3::from(*o), &dir, f64::INFINITY)
-    {
-        Some((t, tri)) => {
-            pair.q = o + dir * t;
-            pair.n = target.normals()[tri];
-            pair.tri = tri as u32;
-            pair.d = (t - length).abs();
-        }
-        None => pair.d = f64::INFINITY,
-    }
-    pair.moved = 0.0;
 }
 
 /// The point-to-plane normal equations `A x = b` (3.14)-(3.15), with x = [α; d] for a

@@ -275,6 +275,62 @@ impl Target {
         closest_point_on_triangle(p, a, b, c)
     }
 
+    /// Where the ray from `o` along the unit `dir` meets triangle `start`, or a triangle a
+    /// walk across the surface reaches from it in at most `steps` steps (each across the
+    /// edge beyond which the ray meets the current triangle's plane farthest): the ray's
+    /// length to the hit and the triangle. None where the walk leaves the mesh, meets a
+    /// plane the ray parallels or lies behind, or runs out of steps. The hit is on the
+    /// surface around `start`, not necessarily the first along the ray: the caller judges
+    /// whether it is (a beam that moved micrometres since it met `start`).
+    pub fn walk_ray(
+        &self,
+        o: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        start: usize,
+        steps: usize,
+    ) -> Option<(f64, usize)> {
+        let (vertices, triangles) = (self.mesh.vertices(), self.mesh.triangles());
+        let mut t = start;
+        for _ in 0..=steps {
+            let [a, b, c] = triangles[t].map(|i| vertices[i as usize].coords);
+            let n = (b - a).cross(&(c - a));
+            let along = n.dot(dir);
+            if along.abs() <= 1e-12 * n.norm() {
+                return None;
+            }
+            let length = n.dot(&(a - o)) / along;
+            if length <= 0.0 {
+                return None;
+            }
+            let hit = o + dir * length;
+            // Barycentric coordinates times |n|²; the edge opposite each corner: b-c (1),
+            // c-a (2), a-b (0) in the topology's order.
+            let weights = [
+                (c - b).cross(&(hit - b)).dot(&n),
+                (a - c).cross(&(hit - c)).dot(&n),
+                (b - a).cross(&(hit - a)).dot(&n),
+            ];
+            let (corner, least) =
+                weights
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .fold(
+                        (0, f64::INFINITY),
+                        |m, (k, w)| if w < m.1 { (k, w) } else { m },
+                    );
+            if least >= 0.0 {
+                return Some((length, t));
+            }
+            let across = self.topology.edge_neighbours(t)[(corner + 1) % 3];
+            if across == NO_NEIGHBOUR {
+                return None;
+            }
+            t = across as usize;
+        }
+        None
+    }
+
     /// Walks from triangle `start` across the surface to the triangle that holds the closest
     /// point to `p`: while the closest point on the current triangle lies on an edge, step to
     /// the neighbour across it; on a vertex, try every triangle around it; inside the face,

@@ -166,6 +166,77 @@ fn projective_correspondences_recover_a_known_transform_along_the_beams() {
     );
 }
 
+/// A beam walked across the mesh from a triangle two edges from where it meets the mesh
+/// finds the hit the BVH's ray cast finds (the same triangle and length); a registration
+/// along the beams that walks from the last one's triangles gives the transform of one
+/// that casts every beam, and casts none of them.
+#[test]
+fn a_walked_beam_meets_the_mesh_where_the_cast_one_does() {
+    let (mesh, target) = workpiece();
+    let sensor = Point3::new(0.01, -0.02, 0.35);
+    let mut walked = 0;
+    for p in sample_top(&mesh, 300, 11) {
+        let dir = (p - sensor).normalize();
+        let Some((t, tri)) = mesh.cast_ray(&sensor, &dir, 1.0) else {
+            continue;
+        };
+        let topology = mesh.topology();
+        let first = topology.edge_neighbours(tri)[0];
+        let Some(second) = (first != scanservo_mesh::NO_NEIGHBOUR)
+            .then(|| topology.edge_neighbours(first as usize))
+            .and_then(|n| {
+                n.into_iter()
+                    .find(|&o| o as usize != tri && o != scanservo_mesh::NO_NEIGHBOUR)
+            })
+        else {
+            continue;
+        };
+        let (t_walk, tri_walk) = target
+            .walk_ray(&sensor.coords, &dir, second as usize, 8)
+            .expect("a walk two edges from the hit");
+        assert_eq!(tri_walk, tri, "{p}");
+        assert!((t_walk - t).abs() < 1e-12, "{t_walk} vs {t}");
+        walked += 1;
+    }
+    assert!(walked > 250, "{walked} beams walked");
+    // Registered twice from a start micrometres off (a tracked profile's): first with
+    // every beam cast (a fresh workspace), then walking from the first registration's hits.
+    let truth = Isometry3::new(
+        Vector3::new(2e-5, -1e-5, 1e-5),
+        Vector3::new(2e-5, -1e-5, 3e-5),
+    );
+    let source: Vec<Point3<f64>> = sample_top(&mesh, 400, 12)
+        .iter()
+        .filter_map(|p| {
+            let dir = (p - sensor).normalize();
+            mesh.cast_ray(&sensor, &dir, 1.0)
+                .map(|(t, _)| truth.inverse() * (sensor + dir * t))
+        })
+        .collect();
+    let origin = truth.inverse() * sensor;
+    let params = tight(Variant::ProjectivePointToPlane);
+    let register = |ws: &mut Workspace| {
+        register_from(
+            &target,
+            &source,
+            &origin,
+            &Isometry3::identity(),
+            &params,
+            ws,
+        )
+        .unwrap()
+    };
+    let ws = &mut Workspace::new();
+    let cast = register(ws);
+    let walk = register(ws);
+    assert!(cast.cast_beams >= source.len(), "{} cast", cast.cast_beams);
+    assert_eq!(walk.cast_beams, 0);
+    let (dt, dr) = pose_error(&walk.transform, &cast.transform);
+    assert!(dt < 1e-12 && dr < 1e-12, "{dt:e} m {dr:e} rad");
+    let (dt, dr) = pose_error(&walk.transform, &truth);
+    assert!(dt < 1e-9 && dr < 1e-7, "{dt:e} m {dr:e} rad");
+}
+
 #[test]
 fn walks_agree_with_kd_tree_and_bvh() {
     let (mesh, target) = workpiece();

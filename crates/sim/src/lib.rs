@@ -12,6 +12,7 @@ mod evaluation;
 mod faults;
 mod foxglove_msgs;
 mod foxglove_out;
+mod loop_config;
 mod metrics;
 mod placement;
 mod plant;

@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Vector3};
 use scanservo_control::Desired;
 
 use crate::faults::{Event, FaultLog};
+use crate::scenario::{ComputeTime, EstimatorKind};
 use crate::scene::{Course, Scene};
 use crate::summary::{ComputeReport, ModeCompute, SectionSummary, StopReport, Summary};
 use scanservo_estimation::{IcpRecord, RegistrationMode};
@@ -109,8 +110,11 @@ pub struct Metrics {
     /// Registration times (µs) by mode: acquisition, tracking, slip (each sized for every
     /// scan of the run).
     by_mode: [Vec<f64>; 3],
-    /// One scan period (µs): the budget the compute report counts against.
+    /// The budget the compute report counts against (µs): the calibrating estimator's, else
+    /// one scan period.
     budget_us: f64,
+    /// Where the compute times come from (`[loop] icp_compute`).
+    compute: ComputeTime,
     last_contact: Option<Vector3<f64>>,
     /// Since when the pose-estimation error has stayed within [`LOCKED_MM`].
     locked_since: Option<f64>,
@@ -126,6 +130,18 @@ pub struct Metrics {
     stopped: Option<StopReport>,
     /// The faults injected and what the estimator made of them.
     pub faults: FaultLog,
+}
+
+/// What a registration's compute time is counted against (µs): the calibrating
+/// estimator's budget where it has a finite one, else one scan period.
+fn report_budget_us(s: &crate::scenario::Scenario) -> f64 {
+    let period = s.run.scan_period * 1e6;
+    match s.estimator.kind {
+        EstimatorKind::Calibrating => Some(s.estimator.budget(&s.run).us)
+            .filter(|us| us.is_finite())
+            .unwrap_or(period),
+        _ => period,
+    }
 }
 
 /// The pose-estimation error within which the estimate counts as locked on (mm).
@@ -162,7 +178,8 @@ impl Metrics {
             icp_iterations: 0.0,
             icp_points: 0.0,
             by_mode: std::array::from_fn(|_| Vec::with_capacity(scene.scans() + 1)),
-            budget_us: scenario.run.scan_period * 1e6,
+            budget_us: report_budget_us(scenario),
+            compute: scenario.run.icp_compute,
             last_contact: None,
             locked_since: None,
             last_used: None,
@@ -247,7 +264,7 @@ impl Metrics {
             RegistrationMode::Tracking => 1,
             RegistrationMode::Slip => 2,
         };
-        self.by_mode[mode].push(record.latency_us);
+        self.by_mode[mode].push(self.compute.of(record));
         if record.accepted {
             self.last_used = Some(
                 self.last_used
@@ -321,6 +338,7 @@ impl Metrics {
         let [acquisition, tracking, slip] = &mut self.by_mode;
         summary.compute = ComputeReport {
             budget_us: self.budget_us,
+            time: self.compute,
             acquisition: ModeCompute::of(acquisition, self.budget_us),
             tracking: ModeCompute::of(tracking, self.budget_us),
             slip: ModeCompute::of(slip, self.budget_us),

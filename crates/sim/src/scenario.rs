@@ -8,9 +8,10 @@ use scanservo_scanner::{ScannerParams, WorkpieceParams};
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultsConfig;
-use scanservo_estimation::CalibrationParams;
+use scanservo_estimation::{Budget, CalibrationParams, CostModel};
 
 use crate::error::{Result, SimError};
+pub use crate::loop_config::{ComputeTime, LoopConfig, MAX_IN_FLIGHT};
 
 /// A pose as translation (m) and rotation matrix rows (Appendix A.1 style).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -301,149 +302,6 @@ impl Default for PosesConfig {
     }
 }
 
-/// Rates and switches of the loop (Tables 3.1, 5.1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LoopConfig {
-    /// Controller, trajectory, filter and fusion period T_R (s). Default 125e-6.
-    pub controller_dt: f64,
-    /// Scanner and ICP period (s). Default 0.05.
-    pub scan_period: f64,
-    /// RK4 sub-steps of the plant per controller period. Default 1.
-    pub plant_substeps: usize,
-    /// Use the pose estimation (scanner, ICP, filter, fusion). Default true.
-    pub estimation: bool,
-    /// Add the scanner noise. Default true.
-    pub noise: bool,
-    /// Apply the model error to the plant. Default true.
-    pub model_error: bool,
-    /// Simulated time after the path's end (s). Default 2.
-    pub settle_time: f64,
-    /// Fixed delay before an ICP result takes effect (s). Default 0.
-    pub icp_latency: f64,
-    /// Also delay each ICP result by its measured compute time (wall clock), as a real
-    /// system would. Makes runs depend on the machine and its load. Default false.
-    pub icp_latency_measured: bool,
-    /// With `icp_latency_measured`: the registrar takes one profile at a time, as a single
-    /// registration thread does, and a profile that arrives while it still computes an
-    /// earlier one is not registered (`faults.busy_profiles`). Without it every profile is
-    /// registered, however long the ones before it took. Default false.
-    pub icp_one_at_a_time: bool,
-    /// With `icp_latency_measured`: the measured compute time counts this many times, for a
-    /// registrar on a computer faster (< 1) or slower (> 1) than the one the simulation
-    /// runs on. Default 1.
-    pub icp_compute_scale: f64,
-    /// Record every this many controller steps (80 = 100 Hz). Default 80.
-    pub record_every: usize,
-    /// Pull the null space toward the initial configuration instead of q = 0 (4.29).
-    /// With the Appendix A.1 poses the path start is far from q = 0 along the self-motion,
-    /// and pulling there keeps the arm reconfiguring all run long; its model error then
-    /// changes faster than the pose filter follows. Default true.
-    pub null_space_to_initial: bool,
-    /// Register the profiles on a second thread while the controller runs, where the
-    /// estimator can (the calibrating one) and the latency is not measured: `true`, `false`,
-    /// or unset (the default) for "if the machine has a second core". The results are the
-    /// same either way; with an `icp_latency` of a scan period or more, the registrations
-    /// overlap the simulation.
-    pub pipelined: Option<bool>,
-}
-
-impl LoopConfig {
-    /// How many times a registration's measured compute time counts in the loop:
-    /// `icp_compute_scale` with `icp_latency_measured`, else 0 (a fixed latency alone).
-    pub fn compute_scale(&self) -> f64 {
-        if self.icp_latency_measured {
-            self.icp_compute_scale
-        } else {
-            0.0
-        }
-    }
-
-    /// How many times a registration's measured compute time keeps the registrar from the
-    /// next profiles: [`Self::compute_scale`] with `icp_one_at_a_time`, else 0 (every
-    /// profile is registered).
-    pub fn busy_scale(&self) -> f64 {
-        if self.icp_one_at_a_time {
-            self.compute_scale()
-        } else {
-            0.0
-        }
-    }
-}
-
-impl LoopConfig {
-    /// Checks the loop's settings; the error names the key.
-    fn validate(&self) -> Result<()> {
-        let bad = |key: &str, why: &str| Err(SimError::Config(format!("`{key}`: {why}")));
-        let r = self;
-        if !(r.controller_dt > 0.0 && r.controller_dt <= 0.01) {
-            return bad("loop.controller_dt", "must lie in (0, 0.01] s");
-        }
-        if r.scan_period.is_nan() || r.scan_period < r.controller_dt {
-            return bad("loop.scan_period", "must be at least one controller period");
-        }
-        if r.plant_substeps == 0 || r.record_every == 0 {
-            return bad(
-                "loop.plant_substeps / loop.record_every",
-                "must be at least 1",
-            );
-        }
-        if !(r.settle_time >= 0.0 && r.icp_latency >= 0.0) {
-            return bad(
-                "loop.settle_time / loop.icp_latency",
-                "must be non-negative",
-            );
-        }
-        if !(r.icp_compute_scale.is_finite() && r.icp_compute_scale > 0.0) {
-            return bad("loop.icp_compute_scale", "must be positive and finite");
-        }
-        if r.icp_compute_scale != 1.0 && !r.icp_latency_measured {
-            return bad(
-                "loop.icp_compute_scale",
-                "needs `loop.icp_latency_measured = true` (it scales the measured compute time)",
-            );
-        }
-        if r.icp_one_at_a_time && !r.icp_latency_measured {
-            return bad(
-                "loop.icp_one_at_a_time",
-                "needs `loop.icp_latency_measured = true` (with a fixed latency alone a \
-                 registration takes no time, so the registrar is never busy)",
-            );
-        }
-        if r.icp_latency >= MAX_IN_FLIGHT as f64 * r.scan_period {
-            return bad(
-                "loop.icp_latency",
-                &format!(
-                    "must be shorter than {MAX_IN_FLIGHT} x loop.scan_period (registrations in \
-                     flight at once)"
-                ),
-            );
-        }
-        Ok(())
-    }
-}
-
-impl Default for LoopConfig {
-    fn default() -> Self {
-        Self {
-            controller_dt: 125e-6,
-            scan_period: 0.05,
-            plant_substeps: 1,
-            estimation: true,
-            noise: true,
-            model_error: true,
-            settle_time: 2.0,
-            icp_latency: 0.0,
-            icp_latency_measured: false,
-            icp_one_at_a_time: false,
-            icp_compute_scale: 1.0,
-            record_every: 80,
-            null_space_to_initial: true,
-            pipelined: None,
-        }
-    }
-}
-
 /// Which pose estimator the loop runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -476,6 +334,15 @@ pub struct EstimatorConfig {
     /// stops. The thesis's filter has no lock to lose: it holds its last pose through
     /// the registrations its gates (3.21) reject, as in the thesis, and never stops.
     pub max_blind_s: f64,
+    /// The calibrating estimator's compute budget per profile (µs): an acquisition attempt
+    /// that does not fit goes on with the next profile, priced by `[estimator.cost]`. Unset
+    /// (the default): one scan period for a registrar that takes one profile at a time
+    /// (`[loop] icp_one_at_a_time`), none for one that keeps up; `inf`: no bound.
+    pub budget_us: Option<f64>,
+    /// The prices of the estimators' work on the computer they run on (µs per unit): what
+    /// the budget is measured in, and each registration's `cost_us` (the scheduler's
+    /// compute time with `[loop] icp_compute = "modelled"`).
+    pub cost: CostModel,
 }
 
 impl Default for EstimatorConfig {
@@ -485,6 +352,23 @@ impl Default for EstimatorConfig {
             calibration: CalibrationParams::default(),
             start_from: String::new(),
             max_blind_s: 0.5,
+            budget_us: None,
+            cost: CostModel::default(),
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The budget of a profile in the loop `run` ([`Self::budget_us`]).
+    pub fn budget(&self, run: &LoopConfig) -> Budget {
+        let default = if run.icp_one_at_a_time {
+            run.scan_period * 1e6
+        } else {
+            f64::INFINITY
+        };
+        Budget {
+            us: self.budget_us.unwrap_or(default),
+            cost: self.cost,
         }
     }
 }
@@ -523,9 +407,6 @@ pub struct Scenario {
     /// Faults and unmodelled errors (all off but in `realistic`).
     pub faults: FaultsConfig,
 }
-
-/// The most registrations in flight at once (`[loop] icp_latency` over `scan_period`).
-pub const MAX_IN_FLIGHT: usize = 16;
 
 /// The presets of the thesis's chapter 5.
 pub const PRESETS: [&str; 8] = [
@@ -719,6 +600,8 @@ impl Scenario {
             );
         }
         self.run.validate()?;
+        // After the loop's: the default budget is its scan period.
+        self.estimator.budget(&self.run).validate()?;
         let r = &self.run;
         if self.robot.workpiece_mass.is_nan() || self.robot.workpiece_mass <= 0.0 {
             return bad("robot.workpiece_mass", "must be positive");

@@ -19,7 +19,7 @@ use scanservo_scanner::Profile;
 use crate::error::{Result, SimError, fail};
 use crate::metrics::Metrics;
 use crate::recorder::Recorder;
-use crate::scenario::{LoopConfig, MAX_IN_FLIGHT};
+use crate::scenario::{ComputeTime, LoopConfig, MAX_IN_FLIGHT};
 
 /// A profile taken in the loop, as the scanner and the estimator see it.
 pub(crate) struct Capture<'a, 'k> {
@@ -41,6 +41,8 @@ pub(crate) struct Schedule {
     latency: f64,
     compute_scale: f64,
     busy_scale: f64,
+    /// Where the compute time comes from (`[loop] icp_compute`).
+    compute: ComputeTime,
     /// Until when the registrar computes the last profile it took (s, simulated time).
     busy_until: f64,
     /// Profiles skipped since the last one registered.
@@ -53,6 +55,7 @@ impl Schedule {
             latency: run.icp_latency,
             compute_scale: run.compute_scale(),
             busy_scale: run.busy_scale(),
+            compute: run.icp_compute,
             busy_until: f64::NEG_INFINITY,
             skipped: 0,
         }
@@ -73,12 +76,12 @@ impl Schedule {
         std::mem::take(&mut self.skipped)
     }
 
-    /// The registration of the profile captured at `time` took `record.latency_us`: when its
-    /// result is due (`latency` after the capture, plus the compute time times
-    /// [`LoopConfig::compute_scale`]); the registrar is busy for the compute time times
-    /// [`LoopConfig::busy_scale`].
+    /// The registration of the profile captured at `time` took `record.latency_us` (or,
+    /// modelled, `record.cost_us`): when its result is due (`latency` after the capture,
+    /// plus the compute time times [`LoopConfig::compute_scale`]); the registrar is busy
+    /// for the compute time times [`LoopConfig::busy_scale`].
     fn registered(&mut self, time: f64, record: &IcpRecord) -> f64 {
-        let compute = record.latency_us * 1e-6;
+        let compute = self.compute.of(record) * 1e-6;
         self.busy_until = time + self.busy_scale * compute;
         time + self.latency + self.compute_scale * compute
     }
@@ -250,12 +253,19 @@ struct Job<U> {
     update: U,
 }
 
-/// A job back from the registrar, with its registration's record.
-type Registered<U> = (Job<U>, scanservo_estimation::Result<IcpRecord>);
+/// A job back from the registrar, with its registration's record and when its update is
+/// due; none if the registrar was busy.
+type Registered<U> = (
+    Job<U>,
+    scanservo_estimation::Result<Option<(IcpRecord, f64)>>,
+);
 
 /// The output in the loop's thread, the registrar on another. A pipelined run has no
-/// measured compute time (its results are due `latency` after their capture, known before
-/// they are back) and no busy registrar: every profile is sent.
+/// measured compute time: its results are due `latency` after their capture plus, with
+/// `[loop] icp_compute = "modelled"`, their modelled compute time, at least `latency` after
+/// it, so the loop waits for a result no sooner than that. Every profile is sent; the
+/// registrar's thread keeps the schedule, and skips those that arrive while it is busy
+/// (`[loop] icp_one_at_a_time`).
 pub(crate) struct Pipelined<'o, U> {
     output: &'o mut dyn Output<U>,
     jobs: mpsc::SyncSender<Job<U>>,
@@ -266,6 +276,9 @@ pub(crate) struct Pipelined<'o, U> {
     nq: usize,
     /// Capture times of the jobs sent and not yet back, oldest first.
     in_flight: VecDeque<f64>,
+    /// Jobs back and registered whose update is not due yet, with their due time, oldest
+    /// capture first.
+    back: VecDeque<(f64, Job<U>)>,
     latency: f64,
     spin: Duration,
 }
@@ -281,12 +294,15 @@ impl<U: Send> Pipelined<'_, U> {
         run: &LoopConfig,
         body: impl FnOnce(&mut dyn Stage) -> R,
     ) -> R {
-        debug_assert!(run.compute_scale() == 0.0 && run.busy_scale() == 0.0);
+        debug_assert!(pipelines(run));
         std::thread::scope(|scope| {
             let (jobs, jobs_in) = mpsc::sync_channel(MAX_IN_FLIGHT + 1);
             let (done_out, done) = mpsc::sync_channel(MAX_IN_FLIGHT + 1);
             let spin = if cores() >= 2 { SPIN } else { Duration::ZERO };
-            scope.spawn(move || register_jobs(nominal, registrar, jobs_in, done_out, spin));
+            let schedule = Schedule::new(run);
+            scope.spawn(move || {
+                register_jobs(nominal, registrar, schedule, jobs_in, done_out, spin)
+            });
             let mut stage = Pipelined {
                 output,
                 jobs,
@@ -295,6 +311,7 @@ impl<U: Send> Pipelined<'_, U> {
                 next: None,
                 nq: nominal.nq(),
                 in_flight: VecDeque::with_capacity(MAX_IN_FLIGHT + 1),
+                back: VecDeque::with_capacity(MAX_IN_FLIGHT + 1),
                 latency: run.icp_latency,
                 spin,
             };
@@ -304,18 +321,33 @@ impl<U: Send> Pipelined<'_, U> {
     }
 }
 
+/// Whether a run with the loop's settings `run` can register on a second thread: its
+/// compute times are known without the wall clock (none, or modelled).
+pub(crate) fn pipelines(run: &LoopConfig) -> bool {
+    !run.icp_latency_measured || run.icp_compute == ComputeTime::Modelled
+}
+
 impl<U> Pipelined<'_, U> {
-    /// The oldest job in flight, registered: recorded, and its update handed back.
-    fn receive(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<Job<U>> {
+    /// The oldest job in flight, back: recorded and queued until its update is due, or,
+    /// skipped by a busy registrar, counted and its buffers kept.
+    fn receive(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<()> {
         let (job, record) =
             receive_spinning(&self.done, self.spin).map_err(|_| SimError::Failed {
                 time: self.in_flight.front().copied().unwrap_or(0.0),
                 reason: "the registration thread stopped".into(),
             })?;
         self.in_flight.pop_front();
-        let record = record?;
-        registered(metrics, recorder, &job.profile, &record)?;
-        Ok(job)
+        match record? {
+            Some((record, due)) => {
+                registered(metrics, recorder, &job.profile, &record)?;
+                self.back.push_back((due, job));
+            }
+            None => {
+                metrics.faults.busy();
+                self.free.push(job);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -368,15 +400,24 @@ impl<U: Send> Stage for Pipelined<'_, U> {
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<Estimate> {
-        // The results due by now, in capture order (`latency` after their capture).
-        while self
-            .in_flight
-            .front()
-            .is_some_and(|t| t + self.latency <= time)
-        {
-            let job = self.receive(metrics, recorder)?;
-            self.output.apply(&job.update);
-            self.free.push(job);
+        // The results due by now, in capture order: each is due `latency` after its capture
+        // at the earliest, so the ones captured later are not waited for.
+        loop {
+            if self.back.front().is_some_and(|(due, _)| *due <= time) {
+                if let Some((_, job)) = self.back.pop_front() {
+                    self.output.apply(&job.update);
+                    self.free.push(job);
+                }
+            } else if self.back.is_empty()
+                && self
+                    .in_flight
+                    .front()
+                    .is_some_and(|t| t + self.latency <= time)
+            {
+                self.receive(metrics, recorder)?;
+            } else {
+                break;
+            }
         }
         Ok(self.output.tick(time, nominal, torques))
     }
@@ -387,8 +428,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
 
     fn drain(&mut self, metrics: &mut Metrics, recorder: &mut dyn Recorder) -> Result<()> {
         while !self.in_flight.is_empty() {
-            let job = self.receive(metrics, recorder)?;
-            self.free.push(job);
+            self.receive(metrics, recorder)?;
         }
         Ok(())
     }
@@ -426,16 +466,24 @@ pub(crate) fn cores() -> usize {
 const SPIN: Duration = Duration::from_micros(300);
 
 /// The registrar's thread: each job registered in turn, with the nominal kinematics of its
-/// joint readings, until the loop's queue closes.
+/// joint readings, when `schedule` admits it, until the loop's queue closes.
 fn register_jobs<U>(
     nominal: &Model,
     registrar: &mut dyn Registrar<U>,
+    mut schedule: Schedule,
     jobs: mpsc::Receiver<Job<U>>,
     done: mpsc::SyncSender<Registered<U>>,
     spin: Duration,
 ) {
     let mut data = Data::new(nominal);
     while let Ok(mut job) = receive_spinning(&jobs, spin) {
+        if !schedule.admits(job.time) {
+            if done.send((job, Ok(None))).is_err() {
+                return;
+            }
+            continue;
+        }
+        job.skipped = schedule.take_skipped();
         let registered = forward_kinematics(nominal, &mut data, &job.q)
             .map_err(|source| scanservo_estimation::EstimationError::Kinematics {
                 time: job.time,
@@ -452,6 +500,10 @@ fn register_jobs<U>(
                     joint_torques: &job.joint_torques,
                 };
                 registrar.register(&measurement, &mut job.update)
+            })
+            .map(|record| {
+                let due = schedule.registered(job.time, &record);
+                Some((record, due))
             });
         if done.send((job, registered)).is_err() {
             return;

@@ -16,7 +16,7 @@ use crate::metrics::Metrics;
 use crate::recorder::{Recorder, Recording, Sample};
 use crate::scenario::EstimatorKind;
 use crate::scene::{SUPPORTED_JOINTS, Scene};
-use crate::scheduler::{InLine, Pipelined, Stage, cores};
+use crate::scheduler::{InLine, Pipelined, Stage, cores, pipelines};
 use crate::summary::Summary;
 
 /// Runs the scenario with its estimator (`[estimator] kind`). `progress` is called now and
@@ -56,7 +56,8 @@ pub fn simulate_with(
 }
 
 /// Runs the scenario with any estimator in two halves ([`Split`]): its registrar in the
-/// loop's thread, or on a second one (`[loop] pipelined`, with a fixed latency), its
+/// loop's thread, or on a second one (`[loop] pipelined`, with a fixed or modelled compute
+/// time), its
 /// updates handed to the output as they fall due (the scheduler). Every exit (the end, an
 /// interrupt, a failure of a part, a state the plant cannot reach) returns the summary of
 /// the periods that ran.
@@ -79,7 +80,7 @@ pub fn run_halves<U: Send, P: FnMut(f64) -> bool>(
     progress: P,
 ) -> RunResult {
     let r = &scene.scenario().run;
-    let pipelined = r.pipelined.unwrap_or(cores() >= 2) && r.estimation && !r.icp_latency_measured;
+    let pipelined = r.pipelined.unwrap_or(cores() >= 2) && r.estimation && pipelines(r);
     let ran = if pipelined {
         Pipelined::with(scene.nominal(), registrar, output, r, |stage| {
             drive(scene, stage, recorder, progress)

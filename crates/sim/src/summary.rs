@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultReport;
+use crate::scenario::ComputeTime;
 
 /// The numbers of `summary.json`. Error maxima and RMS values are taken over t >= T_init
 /// (the motion and the final rest); the series in [`crate::Recording`] cover the whole run.
@@ -113,8 +114,12 @@ impl Summary {
 /// The registrations' compute time (`summary.json`'s `compute`), by mode.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct ComputeReport {
-    /// What a registration is counted against: one scan period (µs).
+    /// What a registration is counted against (µs): the calibrating estimator's budget
+    /// (`[estimator] budget_us`, one scan period unless set), the others' one scan period.
     pub budget_us: f64,
+    /// Whether the times are the wall clock's or the cost model's (`[loop] icp_compute`).
+    #[serde(default)]
+    pub time: ComputeTime,
     /// Registrations while finding the workpiece (lock-on, re-locking).
     pub acquisition: ModeCompute,
     /// Registrations while following it.

@@ -1,44 +1,76 @@
 //! Acquisition: registrations far from the answer, from starting hypotheses around the
 //! best attempt so far and on a grid around the prediction.
 
-use nalgebra::{Isometry3, Point3, Vector3};
-use scanservo_icp::{IcpParams, Registration, Status, Variant, register};
+use nalgebra::{Isometry3, Point3, Vector3, Vector6};
+use scanservo_icp::{IcpParams, Registration, Status, Variant, register_resumed};
 
-use super::lock::{Acquisition, Mode};
+use super::lock::{Acquisition, Attempt, Mode, Stage};
 use super::registrar::{Calibrator, registration};
 use crate::error::Result;
 
 impl Calibrator<'_> {
-    /// A registration far from the answer: exact point-to-point ICP first (closest points
-    /// and Kabsch, which cannot slide off along a weakly constrained direction the way a
+    /// As much of the acquisition attempt `attempt` as the profile's budget allows (one
+    /// iteration at least): exact point-to-point ICP first (closest points and Kabsch,
+    /// which cannot slide off along a weakly constrained direction the way a
     /// point-to-plane step from wrong correspondences can), then the scenario's variant
     /// (closest points for one along the beams) from its result; both with the
-    /// acquisition's wide gates.
+    /// acquisition's wide gates. The registration of this profile's iterations, and the
+    /// attempt if it goes on with the next profile.
     pub(super) fn acquire(
         &mut self,
-        guess: &Isometry3<f64>,
-    ) -> scanservo_icp::Result<Registration> {
-        let coarse = IcpParams {
-            variant: Variant::ExactPointToPoint,
-            ..self.acquire
-        };
-        let first = register(self.target, &self.points, guess, &coarse, &mut self.ws)?;
-        let start = if first.status.has_estimate() {
-            first.transform
-        } else {
-            *guess
-        };
-        let fine = register(
-            self.target,
-            &self.points,
-            &start,
-            &self.acquire,
-            &mut self.ws,
-        )?;
-        Ok(Registration {
-            iterations: first.iterations + fine.iterations,
-            ..fine
-        })
+        mut attempt: Attempt,
+    ) -> scanservo_icp::Result<(Registration, Option<Attempt>)> {
+        let mut iterations = 0;
+        let mut last = None;
+        loop {
+            let params = match attempt.stage {
+                Stage::Coarse => IcpParams {
+                    variant: Variant::ExactPointToPoint,
+                    ..self.acquire
+                },
+                Stage::Fine => self.acquire,
+            };
+            let points = &self.points;
+            let left = params.max_iterations - attempt.done;
+            let fits = self
+                .budget
+                .iterations(&self.spent, points.len(), &params, left);
+            let n = if iterations == 0 { fits.max(1) } else { fits };
+            if let (0, Some(reg)) = (n, last) {
+                return Ok((reg, Some(attempt)));
+            }
+            let chunk = IcpParams {
+                max_iterations: n,
+                ..params
+            };
+            let reg = register_resumed(
+                self.target,
+                points,
+                &attempt.transform,
+                &chunk,
+                &mut self.ws,
+                &mut attempt.prior_sum,
+            )?;
+            self.spent.add_registration(&reg, points.len(), &chunk);
+            attempt.done += reg.iterations;
+            iterations += reg.iterations;
+            if reg.status.has_estimate() {
+                attempt.transform = reg.transform;
+            }
+            let reg = Registration { iterations, ..reg };
+            // Cut short by the budget, not by its own iterations (3.20).
+            if reg.status == Status::MaxIterations && attempt.done < params.max_iterations {
+                return Ok((reg, Some(attempt)));
+            }
+            match attempt.stage {
+                Stage::Coarse => {
+                    (attempt.stage, attempt.done) = (Stage::Fine, 0);
+                    attempt.prior_sum = Vector6::zeros();
+                    last = Some(reg);
+                }
+                Stage::Fine => return Ok((reg, None)),
+            }
+        }
     }
 }
 
@@ -105,9 +137,9 @@ pub(super) const fn grid_hypotheses() -> [[f64; 3]; 124] {
 }
 
 impl Calibrator<'_> {
-    /// A profile while acquiring (its state `acquisition`), predicted as `predicted`:
-    /// registered from the next starting hypothesis; a converged registration whose RMS is
-    /// below `acquisition.lock_rms` locks on.
+    /// A profile while acquiring (its state `acquisition`), predicted as `predicted`: the
+    /// attempt under way goes on, or the next starting hypothesis is registered; an attempt
+    /// that converged with an RMS below `acquisition.lock_rms` locks on.
     pub(super) fn acquire_profile(
         &mut self,
         mut acquisition: Acquisition,
@@ -115,10 +147,23 @@ impl Calibrator<'_> {
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<(Registration, bool)> {
-        let guess = self.hypothesis(&mut acquisition, *predicted);
-        let reg = self
-            .acquire(&guess)
+        let attempt = match acquisition.under_way.take() {
+            Some(attempt) => attempt,
+            None => Attempt {
+                stage: Stage::Coarse,
+                done: 0,
+                transform: self.hypothesis(&mut acquisition, *predicted),
+                prior_sum: Vector6::zeros(),
+            },
+        };
+        let (reg, under_way) = self
+            .acquire(attempt)
             .map_err(|source| registration(time, source))?;
+        if under_way.is_some() {
+            acquisition.under_way = under_way;
+            self.mode = Mode::Acquiring(acquisition);
+            return Ok((reg, false));
+        }
         let good = reg.status.has_estimate();
         if good && acquisition.best.is_none_or(|(rms, _)| reg.rms < rms) {
             acquisition.best = Some((reg.rms, reg.transform));

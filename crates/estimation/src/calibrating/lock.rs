@@ -52,12 +52,35 @@ pub(super) enum Mode {
 }
 
 /// The acquisition's state: its best registration so far (RMS, transform), its attempts,
-/// and whether a confirmed lock was lost before it (the next lock-on then measures a slip).
+/// the one under way when a profile's budget ended it, and whether a confirmed lock was
+/// lost before it (the next lock-on then measures a slip).
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Acquisition {
     pub(super) best: Option<(f64, nalgebra::Isometry3<f64>)>,
     pub(super) attempts: usize,
+    pub(super) under_way: Option<Attempt>,
     pub(super) relock: bool,
+}
+
+/// An acquisition attempt's stage: exact point-to-point first, then the scenario's variant
+/// ([`super::registrar::Calibrator::acquire`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Stage {
+    Coarse,
+    Fine,
+}
+
+/// An acquisition attempt that goes on with the next profile: its stage, the iterations
+/// done in it, and where they got to (the correction H, which changes by micrometres
+/// between profiles while the arm's error is what it is), toward the stage's start.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Attempt {
+    pub(super) stage: Stage,
+    pub(super) done: usize,
+    pub(super) transform: nalgebra::Isometry3<f64>,
+    /// The stage's steps so far, which its prior pulls back
+    /// ([`scanservo_icp::register_resumed`]).
+    pub(super) prior_sum: nalgebra::Vector6<f64>,
 }
 
 /// The tracking's state: where the lock began, the misses in a row, whether the prediction

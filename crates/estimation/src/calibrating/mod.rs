@@ -66,6 +66,7 @@ mod track;
 pub mod twist;
 
 use crate::cell::Cell;
+use crate::cost::Budget;
 use crate::error::{EstimationError, Result};
 use crate::estimator::{Estimator, Output, Registrar, Split, measure_at_once};
 use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement};
@@ -139,6 +140,15 @@ impl<'s> CalibratingEstimator<'s> {
             output,
             update,
         })
+    }
+
+    /// Bounds each profile's work by `budget` (unbounded otherwise): an acquisition attempt
+    /// that does not fit goes on with the next profile. Its prices are the records'
+    /// `cost_us`. The error names a setting out of range.
+    pub fn set_budget(&mut self, budget: Budget) -> Result<()> {
+        budget.validate()?;
+        self.registrar.budget = budget;
+        Ok(())
     }
 
     /// When the estimate locked on (s), if it has.

@@ -18,6 +18,7 @@ use super::relin::{Folded, Pass};
 use super::state::{ArmState, joint_twists};
 use super::twist::{transform_of, twist_of};
 use crate::cell::Cell;
+use crate::cost::{Budget, Work};
 use crate::error::{EstimationError, Result};
 use crate::estimator::Registrar;
 use crate::measurement::{EstimatorEvent, IcpRecord, ProfileMeasurement, RegistrationMode};
@@ -101,6 +102,9 @@ pub(super) struct Calibrator<'s> {
     /// Since the last update: whether θ̂ was solved again, whether a lock was forgotten.
     pub(super) changed: bool,
     pub(super) forgot: bool,
+    /// The work a profile may do, and what the current one did so far.
+    pub(super) budget: Budget,
+    pub(super) spent: Work,
 }
 
 impl<'s> Calibrator<'s> {
@@ -180,6 +184,8 @@ impl<'s> Calibrator<'s> {
             covariance: None,
             changed: false,
             forgot: false,
+            budget: Budget::default(),
+            spent: Work::default(),
         }
     }
 
@@ -313,6 +319,7 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
     ) -> Result<IcpRecord> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
+        self.spent = Work::default();
         let locked = matches!(self.mode, Mode::Tracking(_));
         self.time = m.time;
         let expected = self.predictor.joint_twists.len();
@@ -363,7 +370,11 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 self.acquire_profile(acquisition, &predicted, &sensor_origin, m.time)?
             }
         };
-        self.advance_pass(self.params.solve.relinearise_per_profile);
+        // A pass goes on by what the budget leaves, one keyframe at least.
+        let keyframes = self
+            .budget
+            .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
+        self.advance_pass(keyframes.max(1));
         update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);
@@ -371,9 +382,10 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
         update.covariance = self.covariance;
         let compute = started.elapsed().as_secs_f64();
         let (points, event) = (self.points.len(), self.event.take());
-        Ok(IcpRecord::of(
-            m.time, points, &reg, compute, accepted, event, mode,
-        ))
+        Ok(
+            IcpRecord::of(m.time, points, &reg, compute, accepted, event, mode)
+                .priced(self.spent, &self.budget.cost),
+        )
     }
 }
 

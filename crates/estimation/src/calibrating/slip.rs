@@ -1,6 +1,6 @@
 //! A slip being measured: the mean of its registrations' innovations and its information.
 
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Isometry3, Matrix6, Vector6};
 
 use super::keyframe::capped;
 use super::prior::slip_prior_info;
@@ -19,8 +19,9 @@ pub(super) const SLIP_REFINE_PROFILES: usize = 300;
 pub(super) const SLIP_ITERATIONS: usize = 20;
 
 /// A slip being measured: Σ W_j of its registrations' information, Σ d_j and Σ d_j d_jᵀ of
-/// their innovations d_j = log(H_j C_j⁻¹) (about the origin), and the profiles that did
-/// not fit.
+/// their innovations d_j = log(H_j C_j⁻¹) (about the origin), the profiles that did not
+/// fit, and a registration the budget cut short, which goes on with the next profile
+/// (where it got to, the iterations it did).
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct SlipEstimate {
     pub(super) info: Matrix6<f64>,
@@ -28,6 +29,7 @@ pub(super) struct SlipEstimate {
     pub(super) squares: Matrix6<f64>,
     pub(super) count: usize,
     pub(super) failures: usize,
+    pub(super) under_way: Option<(Isometry3<f64>, usize)>,
 }
 
 impl SlipEstimate {

@@ -2,7 +2,7 @@
 //! over the profiles after it, refined, and folded into the state.
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
-use scanservo_icp::{IcpParams, Registration, register_from};
+use scanservo_icp::{IcpParams, Registration, Status, register_from};
 
 use super::lock::{Acquisition, Mode, Tracking};
 use super::registrar::{Calibrator, registration};
@@ -83,10 +83,16 @@ impl Calibrator<'_> {
     ) -> Result<(Registration, bool)> {
         // Each from the prediction: a direction the profile barely constrains stays near
         // it (a start moved by the mean so far would carry the first registration's error
-        // there to the next).
+        // there to the next). One the budget cut short goes on from where it got to.
+        let (start, done) = slip.under_way.take().unwrap_or((*predicted, 0));
         let reg = self
-            .refine(sensor_origin, predicted)
+            .refine(sensor_origin, &start, done)
             .map_err(|source| registration(time, source))?;
+        let done = done + reg.iterations;
+        if reg.status == Status::MaxIterations && done < self.slip_iterations() {
+            slip.under_way = Some((reg.transform, done));
+            return Ok((reg, false));
+        }
         // Judged by its fit: in a direction the line barely constrains the iteration may
         // still creep at its last step.
         let fits = reg.status.has_estimate() && reg.rms < self.params.acquisition.lock_rms;
@@ -172,30 +178,44 @@ impl Calibrator<'_> {
             .copy_from(&(a.transpose() * info * a));
     }
 
+    /// The most iterations of a slip's registration.
+    fn slip_iterations(&self) -> usize {
+        self.acquire.max_iterations.min(SLIP_ITERATIONS)
+    }
+
     /// The registration of the current points from `start` along the beams' lever arms,
     /// with the tracking's variant (a slip is measured after a lock held, where tracking
     /// pairs along the beams if it does: closest points' σ² bias in a short line's weak
     /// turn would be the slip's), the acquisition's damping and gates, and at most
-    /// [`SLIP_ITERATIONS`].
+    /// [`SLIP_ITERATIONS`] in all (`done` of them before) and what the budget leaves (one
+    /// at least).
     pub(super) fn refine(
         &mut self,
         sensor_origin: &Point3<f64>,
         start: &Isometry3<f64>,
+        done: usize,
     ) -> scanservo_icp::Result<Registration> {
-        let params = IcpParams {
+        let mut params = IcpParams {
             prior: 0.0,
             variant: self.icp.variant,
-            max_iterations: self.acquire.max_iterations.min(SLIP_ITERATIONS),
             ..self.acquire
         };
-        register_from(
+        let left = self.slip_iterations().saturating_sub(done).max(1);
+        params.max_iterations = self
+            .budget
+            .iterations(&self.spent, self.points.len(), &params, left)
+            .max(1);
+        let reg = register_from(
             self.target,
             &self.points,
             sensor_origin,
             start,
             &params,
             &mut self.ws,
-        )
+        )?;
+        self.spent
+            .add_registration(&reg, self.points.len(), &params);
+        Ok(reg)
     }
 
     /// The workpiece moved in its holder: every correction since is the old one moved by

@@ -153,6 +153,7 @@ impl Calibrator<'_> {
     /// point, or the folded quadratic's): its gradient there is g_k(θ) + A_k (θ ⊖ θ_lin) to
     /// first order.
     pub(super) fn linearise(&mut self, k: usize, into: Equations) {
+        self.spent.keyframes += 1;
         let m = self.keyframes.closed[k].measurement;
         let (c, tail) = self.keyframe_prediction(k);
         let r = log_small(&(m.reference * c.inverse()));
@@ -181,6 +182,7 @@ impl Calibrator<'_> {
         };
         let m = open.measurement(&self.bias);
         for _ in 0..iterations {
+            self.spent.solves += 1;
             // The prior's, the folded and the window's keyframes' gradient at the iterate,
             // from their quadratic models: -Λ₀ (θ ⊖ θ₀), g_f - A_f (θ ⊖ θ_f) and
             // g_lin - A_lin (θ ⊖ θ_lin).

@@ -51,6 +51,11 @@ impl Calibrator<'_> {
         if !held {
             icp.variant = icp.variant.with_closest_points();
         }
+        // Reconverging goes on with the next profile where the budget ends it.
+        icp.max_iterations = self
+            .budget
+            .iterations(&self.spent, self.points.len(), &icp, icp.max_iterations)
+            .max(1);
         let reg = register_from(
             self.target,
             &self.points,
@@ -60,6 +65,7 @@ impl Calibrator<'_> {
             &mut self.ws,
         )
         .map_err(|source| registration(time, source))?;
+        self.spent.add_registration(&reg, self.points.len(), &icp);
         // The slip the prediction held, before this profile's update moves it.
         let slip_before = tracking
             .slip_refining

@@ -47,8 +47,24 @@ pub struct LossReport {
     pub from_s: f64,
     /// To (the capture of the registration that locked on again, s); None if not.
     pub to_s: Option<f64>,
-    /// Why.
-    pub why: String,
+    /// Why: of the registrations in a row the estimator did not use, those that did not
+    /// fit the prediction (beyond their covariance or their RMS) ...
+    pub rejected: usize,
+    /// ... and those without an estimate.
+    pub failed: usize,
+}
+
+impl LossReport {
+    /// Why, in words.
+    pub fn why(&self) -> String {
+        format!(
+            "{} registrations in a row unused: {} did not fit the prediction (beyond their \
+             covariance or their RMS), {} had no estimate",
+            self.rejected + self.failed,
+            self.rejected,
+            self.failed
+        )
+    }
 }
 
 /// The `faults` section of `summary.json`: what was injected and what the estimator did.
@@ -101,6 +117,9 @@ pub struct FaultReport {
     pub events: Vec<Event>,
 }
 
+/// The events, lock losses and dropouts a run's log has room for before it allocates.
+const EVENTS_RESERVED: usize = 256;
+
 /// Builds the [`FaultReport`] during a run.
 #[derive(Debug, Default)]
 pub struct FaultLog {
@@ -116,9 +135,15 @@ impl FaultLog {
     pub fn new(latency: f64, config: &FaultsConfig) -> Self {
         let (mm, deg) = config.mounting.size();
         Self {
+            // Room for the events of a run, so that logging them does not allocate in the
+            // loop (a run that loses and finds its lock a few times logs a dozen).
             report: FaultReport {
                 mounting_error_mm: mm,
                 mounting_error_deg: deg,
+                events: Vec::with_capacity(EVENTS_RESERVED),
+                losses: Vec::with_capacity(EVENTS_RESERVED),
+                dropouts: Vec::with_capacity(EVENTS_RESERVED),
+                slips: Vec::with_capacity(config.slips.len()),
                 ..FaultReport::default()
             },
             latency,
@@ -221,11 +246,8 @@ impl FaultLog {
             EventKind::LockLost { rejected, failed } => r.losses.push(LossReport {
                 from_s: t,
                 to_s: None,
-                why: format!(
-                    "{} registrations in a row unused: {rejected} did not fit the prediction \
-                     (beyond their covariance or their RMS), {failed} had no estimate",
-                    rejected + failed
-                ),
+                rejected,
+                failed,
             }),
             EventKind::LockedOn | EventKind::SlipDetected => {
                 if let Some(loss) = r.losses.last_mut().filter(|l| l.to_s.is_none()) {

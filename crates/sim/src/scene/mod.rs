@@ -120,7 +120,9 @@ impl Scene {
     /// The thesis's estimator with the scenario's `icp` and `filter` settings.
     pub fn filtering_estimator(&self) -> FilteringEstimator<'_> {
         let s = &self.scenario;
-        FilteringEstimator::new(&self.target, s.icp, s.filter, s.scanner.beams)
+        let mut estimator = FilteringEstimator::new(&self.target, s.icp, s.filter, s.scanner.beams);
+        estimator.set_cost_model(s.estimator.cost);
+        estimator
     }
 
     /// The calibrating estimator with the scenario's `icp` and `estimator` settings, from
@@ -128,12 +130,10 @@ impl Scene {
     pub fn calibrating_estimator(&self) -> Result<CalibratingEstimator<'_>> {
         let s = &self.scenario;
         let start = self.calibration.as_ref();
-        Ok(CalibratingEstimator::new(
-            &self.cell(),
-            s.icp,
-            s.estimator.calibration,
-            start,
-        )?)
+        let mut estimator =
+            CalibratingEstimator::new(&self.cell(), s.icp, s.estimator.calibration, start)?;
+        estimator.set_budget(s.estimator.budget(&s.run))?;
+        Ok(estimator)
     }
 }
 
