@@ -175,12 +175,13 @@ def test_a_long_simulation_can_be_interrupted():
     import _thread
     import threading
 
-    # A minute of simulated rest after the course: longer than the timer on any machine.
-    # The run itself raises the interrupt it saw (its message), not Python after the run.
+    # Ten minutes of simulated rest after the course (seconds of wall time; a minute took
+    # about 0.5 s, which raced the timer): longer than the timer on any machine. The run
+    # itself raises the interrupt it saw (its message), not Python after the run.
     timer = threading.Timer(0.3, _thread.interrupt_main)
     timer.start()
     with pytest.raises(KeyboardInterrupt, match="simulation interrupted"):
-        scanservo.simulate({"loop": {"settle_time": 60.0}}, preset="no-estimation")
+        scanservo.simulate({"loop": {"settle_time": 600.0}}, preset="no-estimation")
 
 
 def test_sensor_poses_see_the_workpiece():
