@@ -192,3 +192,83 @@ impl Budget {
         ((left / each).floor().max(0.0) as usize).min(max)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The price of some work is the sum of its units' prices, times the computer's scale;
+    /// a budget's iterations are what is left over one iteration's price, rounded down, at
+    /// most the cap, none once it is spent; an infinite budget gives the cap.
+    #[test]
+    fn work_is_priced_unit_by_unit_and_the_budget_rounds_down() {
+        let cost = CostModel {
+            scale: 2.0,
+            ..CostModel::default()
+        };
+        let work = Work {
+            exact: 100,
+            centroid: 200,
+            beams: 10,
+            walked_beams: 300,
+            keyframes: 4,
+            solves: 3,
+        };
+        let want = 2.0
+            * (cost.profile_us
+                + 100.0 * cost.exact_us
+                + 200.0 * cost.centroid_us
+                + 10.0 * cost.beam_us
+                + 300.0 * cost.walked_beam_us
+                + 4.0 * cost.keyframe_us
+                + 3.0 * cost.solve_us);
+        assert!((cost.cost_us(&work) - want).abs() < 1e-9 * want);
+        let params = IcpParams::with_variant(Variant::ExactPointToPoint);
+        let budget = Budget { us: 1000.0, cost };
+        // 1000 - 2 x 15 left, 2 x 0.47 x 100 = 94 an iteration: 10.3.
+        let none = Work::default();
+        assert_eq!(budget.iterations(&none, 100, &params, 50), 10);
+        assert_eq!(budget.iterations(&none, 100, &params, 4), 4);
+        let spent = Work {
+            keyframes: 1000,
+            ..Work::default()
+        };
+        assert_eq!(budget.iterations(&spent, 100, &params, 50), 0);
+        assert_eq!(budget.keyframes(&spent, 64), 0);
+        // (1000 - 30) / (2 x 5.3) = 91.5: the cap of 64.
+        assert_eq!(budget.keyframes(&none, 64), 64);
+        assert_eq!(budget.keyframes(&none, 100), 91);
+        let unbounded = Budget::default();
+        assert_eq!(unbounded.iterations(&spent, 100, &params, 50), 50);
+    }
+
+    /// A budget or a price out of range is refused, naming its key.
+    #[test]
+    fn bad_budgets_and_prices_name_the_key() {
+        let bad_budget = |us: f64| Budget {
+            us,
+            cost: CostModel::default(),
+        };
+        for us in [0.0, -1.0, f64::NAN] {
+            let e = bad_budget(us).validate().unwrap_err().to_string();
+            assert!(e.contains("estimator.budget_us"), "{e}");
+        }
+        assert!(bad_budget(f64::INFINITY).validate().is_ok());
+        let e = CostModel {
+            walked_beam_us: -0.1,
+            ..CostModel::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("estimator.cost.walked_beam_us"), "{e}");
+        let e = CostModel {
+            scale: f64::INFINITY,
+            ..CostModel::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("estimator.cost.scale"), "{e}");
+    }
+}
