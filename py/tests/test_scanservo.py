@@ -173,15 +173,21 @@ def test_simulate_matches_the_cli_summary_and_rejects_bad_config():
 
 def test_a_long_simulation_can_be_interrupted():
     import _thread
+    import signal
     import threading
 
-    # Ten minutes of simulated rest after the course (seconds of wall time; a minute took
-    # about 0.5 s, which raced the timer): longer than the timer on any machine. The run
-    # itself raises the interrupt it saw (its message), not Python after the run.
+    # interrupt_main does nothing where SIGINT is not Python's (an earlier test's server or
+    # client may have left another handler): Python's own for this test.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    # A minute of simulated rest after the course: longer than the timer on any machine.
+    # The run itself raises the interrupt it saw (its message), not Python after the run.
     timer = threading.Timer(0.3, _thread.interrupt_main)
     timer.start()
-    with pytest.raises(KeyboardInterrupt, match="simulation interrupted"):
-        scanservo.simulate({"loop": {"settle_time": 600.0}}, preset="no-estimation")
+    try:
+        with pytest.raises(KeyboardInterrupt, match="simulation interrupted"):
+            scanservo.simulate({"loop": {"settle_time": 60.0}}, preset="no-estimation")
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_sensor_poses_see_the_workpiece():
