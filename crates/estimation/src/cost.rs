@@ -173,19 +173,18 @@ impl Budget {
     /// How many iterations of a registration of `points` points with `params` fit in what
     /// is left of the budget after `spent` (none if it is spent), at most `max`.
     pub fn iterations(&self, spent: &Work, points: usize, params: &IcpParams, max: usize) -> usize {
-        let left = self.us - self.cost.cost_us(spent);
-        let each = self.cost.iteration_us(points, params);
-        if left.is_infinite() || each <= 0.0 {
-            return max;
-        }
-        ((left / each).floor().max(0.0) as usize).min(max)
+        self.units(spent, self.cost.iteration_us(points, params), max)
     }
 
     /// How many keyframes can be linearised in what is left of the budget after `spent`
     /// (none if it is spent), at most `max`.
     pub fn keyframes(&self, spent: &Work, max: usize) -> usize {
+        self.units(spent, self.cost.scale * self.cost.keyframe_us, max)
+    }
+
+    /// How many units of `each` µs fit in what is left after `spent`, at most `max`.
+    fn units(&self, spent: &Work, each: f64, max: usize) -> usize {
         let left = self.us - self.cost.cost_us(spent);
-        let each = self.cost.scale * self.cost.keyframe_us;
         if left.is_infinite() || each <= 0.0 {
             return max;
         }

@@ -30,11 +30,10 @@ impl Calibrator<'_> {
                 },
                 Stage::Fine => self.acquire,
             };
-            let points = &self.points;
             let left = params.max_iterations - attempt.done;
             let fits = self
                 .budget
-                .iterations(&self.spent, points.len(), &params, left);
+                .iterations(&self.spent, self.points.len(), &params, left);
             let n = if iterations == 0 { fits.max(1) } else { fits };
             if let (0, Some(reg)) = (n, last) {
                 return Ok((reg, Some(attempt)));
@@ -45,13 +44,13 @@ impl Calibrator<'_> {
             };
             let reg = register_resumed(
                 self.target,
-                points,
+                &self.points,
                 &attempt.transform,
                 &chunk,
                 &mut self.ws,
                 &mut attempt.prior_sum,
             )?;
-            self.spent.add_registration(&reg, points.len(), &chunk);
+            self.spent.add_registration(&reg, self.points.len(), &chunk);
             attempt.done += reg.iterations;
             iterations += reg.iterations;
             if reg.status.has_estimate() {
