@@ -26,13 +26,14 @@ fn check(preset: &str) {
 
 /// `preset` with `keys` on top (paths relative to the repository's root), against the
 /// fixture `name`.
-fn check_keys(name: &str, preset: &str, keys: &str) {
+fn check_keys(name: &str, preset: &str, keys: &str) -> Value {
     let root = env!("CARGO_MANIFEST_DIR");
     let keys = keys.replace("examples/", &format!("{root}/examples/"));
-    check_scenario(name, Scenario::from_toml(&keys, preset).unwrap());
+    check_scenario(name, Scenario::from_toml(&keys, preset).unwrap())
 }
 
-fn check_scenario(name: &str, scenario: Scenario) {
+/// The run of `scenario` against its fixture `name`; its summary.
+fn check_scenario(name: &str, scenario: Scenario) -> Value {
     let path = format!(
         "{}/tests/fixtures/presets/{name}.json",
         env!("CARGO_MANIFEST_DIR")
@@ -44,17 +45,17 @@ fn check_scenario(name: &str, scenario: Scenario) {
     if std::env::var_os("SCANSERVO_WRITE_FIXTURES").is_some() && !THESIS.contains(&name) {
         let text = serde_json::to_string_pretty(&now).unwrap();
         std::fs::write(&path, text + "\n").unwrap();
-        return;
+        return now;
     }
     let fixture: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let preset = name;
     // The thesis's fixtures came from the CLI's release build, the others from the tests'
     // own: equal to the bit.
     let tolerance = if THESIS.contains(&name) { 1e-9 } else { 0.0 };
-    let (fixture, now) = (fixture.as_object().unwrap(), now.as_object().unwrap());
+    let (fixture, fields) = (fixture.as_object().unwrap(), now.as_object().unwrap());
     assert_eq!(
         fixture.keys().collect::<Vec<_>>(),
-        now.keys().collect::<Vec<_>>(),
+        fields.keys().collect::<Vec<_>>(),
         "{preset}: the summary's fields changed"
     );
     for (key, want) in fixture {
@@ -63,8 +64,9 @@ fn check_scenario(name: &str, scenario: Scenario) {
         if TIMING.contains(&key.as_str()) && !modelled {
             continue;
         }
-        assert_close(want, &now[key], &format!("{preset}: {key}"), tolerance);
+        assert_close(want, &fields[key], &format!("{preset}: {key}"), tolerance);
     }
+    now
 }
 
 /// Numbers equal to 1e-9 relative (the last bits may differ between build profiles),
@@ -192,7 +194,21 @@ fn precision_one_at_a_time() {
 
 #[test]
 fn realistic_one_at_a_time() {
-    check_keys("realistic-one-at-a-time", "realistic", ONE_AT_A_TIME);
+    let summary = check_keys("realistic-one-at-a-time", "realistic", ONE_AT_A_TIME);
+    // What the fixture pins, as the issue asks it (#42): the first lock within 0.2 s and
+    // held (a registrar taking one profile at a time lost it, on 5 of seeds 1-7, to the
+    // thesis's rotation gate), the slip detected within 50 ms, and the profiles left
+    // unregistered only those of the relinearisation at the slip (a few milliseconds).
+    let faults = &summary["faults"];
+    let events = faults["events"].as_array().unwrap();
+    let kinds: Vec<&str> = events.iter().map(|e| e["kind"].as_str().unwrap()).collect();
+    let first = events.iter().find(|e| e["kind"] == "locked_on").unwrap();
+    assert!(first["time_s"].as_f64().unwrap() <= 0.2, "{first}");
+    assert!(!kinds.contains(&"lock_lost"), "{kinds:?}");
+    let delay = faults["slips"][0]["detection_delay_s"].as_f64().unwrap();
+    assert!(delay <= 0.05, "slip detected after {delay} s");
+    let unregistered = summary["compute"]["not_registered"].as_u64().unwrap();
+    assert!(unregistered <= 10, "{unregistered} profiles not registered");
 }
 
 /// The same run with the registrar in the loop's thread.

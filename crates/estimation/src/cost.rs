@@ -182,8 +182,9 @@ impl Budget {
         self.units(spent, self.cost.scale * self.cost.keyframe_us, max)
     }
 
-    /// How many units of `each` µs fit in what is left after `spent`, at most `max`.
-    fn units(&self, spent: &Work, each: f64, max: usize) -> usize {
+    /// How many units of `each` µs fit in what is left after `spent` (none if it is
+    /// spent), at most `max`.
+    pub fn units(&self, spent: &Work, each: f64, max: usize) -> usize {
         let left = self.us - self.cost.cost_us(spent);
         if left.is_infinite() || each <= 0.0 {
             return max;

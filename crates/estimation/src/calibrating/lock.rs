@@ -11,6 +11,14 @@ pub(super) const RECONVERGE_ITERATIONS: usize = 10;
 /// offset one iteration closes.
 pub(super) const RECONVERGE_OFFSET: f64 = 1e-4;
 
+/// The tracking ICP's rotation gate (rad) until a lock is confirmed, under a finite
+/// budget, beyond the thesis's 0.05 (3.21): a lock-on from one profile leaves the turn
+/// about its line free to degrees, and one step from there turned by 3-4° on `realistic`,
+/// where the thesis's gate lost 5 of 7 first locks of a registrar taking one profile at a
+/// time. The translation's gate stays: with the acquisition's (0.1 m) a registration slid
+/// off the part passed the young lock's loose χ² gate and swung the arm off its course.
+pub(super) const UNCONFIRMED_MAX_ROTATION: f64 = 0.2;
+
 /// The registrations the running mean of the tracked RMS residual spans.
 pub(super) const RMS_MEMORY: f64 = 50.0;
 

@@ -188,7 +188,9 @@ impl Calibrator<'_> {
     /// pairs along the beams if it does: closest points' σ² bias in a short line's weak
     /// turn would be the slip's), the acquisition's damping and gates, and at most
     /// [`SLIP_ITERATIONS`] in all (`done` of them before) and what the budget leaves (one
-    /// at least).
+    /// at least). Under a finite budget it goes one iteration at a time, each priced at
+    /// the last one's work if that cost more than the budget assumes: from a start a slip
+    /// away the beams are cast, not walked ([`crate::CostModel::iteration_us`]).
     pub(super) fn refine(
         &mut self,
         sensor_origin: &Point3<f64>,
@@ -201,21 +203,32 @@ impl Calibrator<'_> {
             ..self.acquire
         };
         let left = self.slip_iterations().saturating_sub(done).max(1);
-        params.max_iterations = self
-            .budget
-            .iterations(&self.spent, self.points.len(), &params, left)
-            .max(1);
-        let reg = register_from(
-            self.target,
-            &self.points,
-            sensor_origin,
-            start,
-            &params,
-            &mut self.ws,
-        )?;
-        self.spent
-            .add_registration(&reg, self.points.len(), &params);
-        Ok(reg)
+        let step = if self.budget.us.is_finite() { 1 } else { left };
+        let assumed = self.budget.cost.iteration_us(self.points.len(), &params);
+        let (mut from, mut iterations, mut each) = (*start, 0, assumed);
+        loop {
+            let fits = self.budget.units(&self.spent, each, left - iterations);
+            params.max_iterations = fits.max(usize::from(iterations == 0)).min(step);
+            let before = self.budget.cost.cost_us(&self.spent);
+            let reg = register_from(
+                self.target,
+                &self.points,
+                sensor_origin,
+                &from,
+                &params,
+                &mut self.ws,
+            )?;
+            self.spent
+                .add_registration(&reg, self.points.len(), &params);
+            iterations += reg.iterations;
+            from = reg.transform;
+            let last = self.budget.cost.cost_us(&self.spent) - before;
+            each = assumed.max(last / reg.iterations.max(1) as f64);
+            let more = self.budget.units(&self.spent, each, left - iterations);
+            if reg.status != Status::MaxIterations || more == 0 {
+                return Ok(Registration { iterations, ..reg });
+            }
+        }
     }
 
     /// The workpiece moved in its holder: every correction since is the old one moved by

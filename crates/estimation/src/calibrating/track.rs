@@ -4,7 +4,10 @@
 use nalgebra::{Isometry3, Point3};
 use scanservo_icp::{Registration, register_from, translation_metric};
 
-use super::lock::{Acquisition, LockStart, Misses, Mode, RECONVERGE_OFFSET, RMS_MEMORY, Tracking};
+use super::lock::{
+    Acquisition, LockStart, Misses, Mode, RECONVERGE_OFFSET, RMS_MEMORY, Tracking,
+    UNCONFIRMED_MAX_ROTATION,
+};
 use super::registrar::{Calibrator, Placements, registration};
 use super::slip::{SLIP_PROFILES, SlipEstimate};
 use super::twist::log_small;
@@ -37,11 +40,24 @@ impl Calibrator<'_> {
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<(Registration, bool)> {
-        let mut icp = if tracking.prediction_moved {
+        // A lock not yet confirmed rests on a few keyframes: its prediction may be degrees
+        // off along what they barely constrain, where one step from it leaves the thesis's
+        // gate (3.21), and a profile after the lock-on moved the arm may lie farther from
+        // it than one step closes. A registrar that keeps up forgets such a lock and finds
+        // a better one within milliseconds (keeping it cost 6 of 40 random `realistic`
+        // scenarios their 0.1 mm); under a finite budget an acquisition takes hundreds of
+        // profiles, so there the young lock is kept: its rotation's gate wider, a miss
+        // iterated to convergence, the RMS test and the χ² gate judging the fit.
+        let young = self.budget.us.is_finite() && !self.lock_confirmed(time);
+        let missed = tracking.misses.rejected + tracking.misses.failed > 0;
+        let mut icp = if tracking.prediction_moved || (missed && young) {
             self.reconverge
         } else {
             self.icp
         };
+        if young {
+            icp.max_rotation = icp.max_rotation.max(UNCONFIRMED_MAX_ROTATION);
+        }
         // Along the beams only once a lock held (`tracking.confirm_lock`): until then the
         // prediction may be millimetres off, where the beams meet the model far from the
         // points and the one step slides to a wrong fit (docs/icp.md).
