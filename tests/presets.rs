@@ -197,8 +197,8 @@ fn realistic_one_at_a_time() {
     let summary = check_keys("realistic-one-at-a-time", "realistic", ONE_AT_A_TIME);
     // What the fixture pins, as the issue asks it (#42): the first lock within 0.2 s and
     // held (a registrar taking one profile at a time lost it, on 5 of seeds 1-7, to the
-    // thesis's rotation gate), the slip detected within 50 ms, and the profiles left
-    // unregistered only those of the relinearisation at the slip (a few milliseconds).
+    // thesis's rotation gate), the slip detected within 50 ms, and hardly a profile left
+    // unregistered (once over a hundred around the slip: its registrations overran).
     let faults = &summary["faults"];
     let events = faults["events"].as_array().unwrap();
     let kinds: Vec<&str> = events.iter().map(|e| e["kind"].as_str().unwrap()).collect();

@@ -30,10 +30,22 @@ impl Calibrator<'_> {
                 },
                 Stage::Fine => self.acquire,
             };
+            let coarse = attempt.stage == Stage::Coarse && self.budget.us.is_finite();
+            if coarse {
+                let stride = self.points.len().div_ceil(COARSE_POINTS).max(1);
+                self.coarse_points.clear();
+                self.coarse_points
+                    .extend(self.points.iter().step_by(stride).copied());
+            }
+            let points = if coarse {
+                &self.coarse_points
+            } else {
+                &self.points
+            };
             let left = params.max_iterations - attempt.done;
             let fits = self
                 .budget
-                .iterations(&self.spent, self.points.len(), &params, left);
+                .iterations(&self.spent, points.len(), &params, left);
             let n = if iterations == 0 { fits.max(1) } else { fits };
             if let (0, Some(reg)) = (n, last) {
                 return Ok((reg, Some(attempt)));
@@ -44,13 +56,13 @@ impl Calibrator<'_> {
             };
             let reg = register_resumed(
                 self.target,
-                &self.points,
+                points,
                 &attempt.transform,
                 &chunk,
                 &mut self.ws,
                 &mut attempt.prior_sum,
             )?;
-            self.spent.add_registration(&reg, self.points.len(), &chunk);
+            self.spent.add_registration(&reg, points.len(), &chunk);
             attempt.done += reg.iterations;
             iterations += reg.iterations;
             if reg.status.has_estimate() {
@@ -72,6 +84,11 @@ impl Calibrator<'_> {
         }
     }
 }
+
+/// The points of an acquisition's coarse stage under a finite budget (every few of the
+/// profile's): its exact closest points are most of an attempt's price, and the stage only
+/// has to bring the pose within the fine stage's reach.
+const COARSE_POINTS: usize = 96;
 
 /// Translations (m, in O) tried around the acquisition's best guess in turn, one per
 /// profile: a cold start 15-25 mm off may converge to a wrong minimum (the profile slid

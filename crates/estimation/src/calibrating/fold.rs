@@ -11,11 +11,12 @@
 //!
 //! [`KeyframeParams::window`]: super::params::KeyframeParams::window
 
-use nalgebra::{Isometry3, Matrix6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6};
 
 use super::lock::Mode;
 use super::registrar::Calibrator;
 use super::solve::Equations;
+use super::state::ArmState;
 use super::twist::{adjoint, log_small};
 
 impl Calibrator<'_> {
@@ -58,42 +59,103 @@ impl Calibrator<'_> {
     /// A slip `d` ([`Self::slipped`]) changes the state's variables: the mounting's error
     /// absorbs it (E_b' = E_b G⁻¹, G = T d T⁻¹, T the object on the tip), the slip state
     /// becomes d, and the slip before it is held at its estimate. Every folded keyframe came
-    /// before it, so its old variables x are those of the new ones y: x = M y + c to first
-    /// order about θ_f (its mounting block E_b' exp(y_b) T d exp(y_s) T⁻¹ = E_b exp(x_b),
-    /// x_b = Ad_{G⁻¹} y_b + Ad_T y_s; its old slip x_s = c_s, the estimate's), and the
-    /// quadratic ½ xᵀ A x - gᵀ x becomes A' = Mᵀ A M, g' = Mᵀ (g - A c) about θ_f moved
-    /// the same way. Called before the state changes.
+    /// before it, so its quadratic changes variables ([`SlipChange::apply`]). Called before
+    /// the state changes.
     pub(super) fn fold_slip(&mut self, d: &Isometry3<f64>) {
         if self.keyframes.folded == 0 {
             return;
         }
-        let b = self.predictor.chain.bodies;
-        let s0 = self.state.slip_row();
-        let t = self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o;
-        let g = t * d * t.inverse();
+        let change = self.slip_change(d);
         let f = &mut self.folded;
-        f.change.fill_with_identity();
-        f.change
+        let quadratic = Quadratic {
+            at: &mut f.at,
+            matrix: &mut f.matrix,
+            rhs: &mut f.rhs,
+        };
+        change.apply(quadratic, &mut f.change, &mut f.product, &mut f.offset);
+    }
+
+    /// As [`Self::fold_slip`], for the window's normal equations: every closed keyframe
+    /// came before the slip too, so they change variables the same way instead of being
+    /// rebuilt at once (a pass over the next profiles refreshes them).
+    pub(super) fn window_slip(&mut self, d: &Isometry3<f64>) {
+        let change = self.slip_change(d);
+        let f = &mut self.folded;
+        let quadratic = Quadratic {
+            at: &mut self.linearised_at,
+            matrix: &mut self.lin_matrix,
+            rhs: &mut self.lin_rhs,
+        };
+        change.apply(quadratic, &mut f.change, &mut f.product, &mut f.offset);
+    }
+
+    fn slip_change(&self, d: &Isometry3<f64>) -> SlipChange {
+        SlipChange {
+            d: *d,
+            body: self.predictor.chain.bodies,
+            slip_row: self.state.slip_row(),
+            object_on_tip: self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o,
+            slip_now: self.state.slip,
+        }
+    }
+}
+
+/// A quadratic ½ xᵀ A x - gᵀ x in the state's chart about `at` (the folded keyframes', or
+/// the window's).
+struct Quadratic<'a> {
+    at: &'a mut ArmState,
+    matrix: &'a mut DMatrix<f64>,
+    rhs: &'a mut DVector<f64>,
+}
+
+/// A slip `d`'s change of the state's variables: the mounting's block `body`, the slip's
+/// first row `slip_row`, the object on the tip T, the slip estimated before it.
+struct SlipChange {
+    d: Isometry3<f64>,
+    body: usize,
+    slip_row: usize,
+    object_on_tip: Isometry3<f64>,
+    slip_now: Isometry3<f64>,
+}
+
+impl SlipChange {
+    /// The quadratic `q` of keyframes before the slip in the new variables: its old ones x
+    /// are those of the new ones y, x = M y + c to first order about its point (its
+    /// mounting block E_b' exp(y_b) T d exp(y_s) T⁻¹ = E_b exp(x_b), x_b = Ad_{G⁻¹} y_b +
+    /// Ad_T y_s; its old slip x_s = c_s, the estimate's), and ½ xᵀ A x - gᵀ x becomes
+    /// A' = Mᵀ A M, g' = Mᵀ (g - A c) about its point moved the same way. `change`,
+    /// `product`, `offset`: buffers of the state's size.
+    fn apply(
+        &self,
+        q: Quadratic<'_>,
+        change: &mut DMatrix<f64>,
+        product: &mut DMatrix<f64>,
+        offset: &mut DVector<f64>,
+    ) {
+        let (b, s0, t) = (self.body, self.slip_row, self.object_on_tip);
+        let g = t * self.d * t.inverse();
+        change.fill_with_identity();
+        change
             .fixed_view_mut::<6, 6>(6 * b, 6 * b)
             .copy_from(&adjoint(&g.inverse()));
-        f.change
+        change
             .fixed_view_mut::<6, 6>(6 * b, s0)
             .copy_from(&adjoint(&t));
-        f.change
+        change
             .fixed_view_mut::<6, 6>(s0, s0)
             .copy_from(&Matrix6::zeros());
-        f.offset.fill(0.0);
-        f.offset
+        offset.fill(0.0);
+        offset
             .fixed_rows_mut::<6>(s0)
-            .copy_from(&log_small(&(f.at.slip.inverse() * self.state.slip)));
+            .copy_from(&log_small(&(q.at.slip.inverse() * self.slip_now)));
         // g - A c, then Mᵀ (g - A c).
-        f.rhs.gemv(-1.0, &f.matrix, &f.offset, 1.0);
-        f.offset.gemv_tr(1.0, &f.change, &f.rhs, 0.0);
-        f.rhs.copy_from(&f.offset);
+        q.rhs.gemv(-1.0, q.matrix, offset, 1.0);
+        offset.gemv_tr(1.0, change, q.rhs, 0.0);
+        q.rhs.copy_from(offset);
         // A M, then Mᵀ (A M).
-        f.product.gemm(1.0, &f.matrix, &f.change, 0.0);
-        f.matrix.gemm_tr(1.0, &f.change, &f.product, 0.0);
-        f.at.errors[b] *= g.inverse();
-        f.at.slip = *d;
+        product.gemm(1.0, q.matrix, change, 0.0);
+        q.matrix.gemm_tr(1.0, change, product, 0.0);
+        q.at.errors[b] *= g.inverse();
+        q.at.slip = self.d;
     }
 }

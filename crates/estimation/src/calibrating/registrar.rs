@@ -81,6 +81,8 @@ pub(super) struct Calibrator<'s> {
     pub(super) gate: DMatrix<f64>,
     pub(super) ws: Workspace,
     pub(super) points: Vec<Point3<f64>>,
+    /// Every few of `points`, for an acquisition's coarse stage under a finite budget.
+    pub(super) coarse_points: Vec<Point3<f64>>,
     /// First lock-on time, and what the next profile is for (the lock's state).
     pub(super) locked_at: Option<f64>,
     pub(super) mode: Mode,
@@ -175,6 +177,7 @@ impl<'s> Calibrator<'s> {
             gate: DMatrix::zeros(dim, 6),
             ws: Workspace::with_capacity(cell.profile_points),
             points: Vec::with_capacity(cell.profile_points),
+            coarse_points: Vec::with_capacity(cell.profile_points),
             locked_at: None,
             mode: Mode::Acquiring(Acquisition::default()),
             time: 0.0,

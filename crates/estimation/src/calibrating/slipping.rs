@@ -258,6 +258,13 @@ impl Calibrator<'_> {
             m.rhs = a_inv_t * m.rhs;
         }
         self.fold_slip(d);
+        // Under a finite budget the window changes variables as the folded keyframes do and
+        // a pass refreshes it over the next profiles: rebuilt at once, the slip's profile
+        // paid for the whole window (8 ms on `realistic`, eight profiles unregistered).
+        let spread = self.budget.us.is_finite();
+        if spread {
+            self.window_slip(d);
+        }
         self.keyframes.slip_from = self.keyframes.len();
         let b = self.predictor.chain.bodies;
         let t = self.predictor.chain.tip_placement * self.predictor.chain.iso_e_o;
@@ -267,7 +274,12 @@ impl Calibrator<'_> {
         self.prior.errors[b] *= step;
         self.state.slip = *d;
         self.set_slip_prior(d, info);
-        self.relinearise();
+        if spread {
+            self.pass.cancel();
+            self.start_pass();
+        } else {
+            self.relinearise();
+        }
         self.covariance = None;
         self.changed = true;
     }

@@ -432,3 +432,75 @@ fn a_pass_over_profiles_equals_a_relinearisation_at_once() {
     assert_eq!(matrix, est.lin_matrix);
     assert_eq!(rhs, est.lin_rhs);
 }
+
+/// The window's normal equations as kept (not rebuilt), at the estimate: their
+/// right-hand side moved by the estimate's distance from their point, their matrix.
+fn kept_window_equations(est: &Calibrator) -> (DVector<f64>, nalgebra::DMatrix<f64>) {
+    let mut shift = DVector::zeros(est.rhs.len());
+    est.state.difference(&est.linearised_at, &mut shift);
+    (
+        &est.lin_rhs - &est.lin_matrix * shift,
+        est.lin_matrix.clone(),
+    )
+}
+
+/// Under a finite budget a slip changes the window's variables instead of rebuilding it
+/// at once: evaluated a little away, its normal equations agree with the rebuilt ones
+/// to second order in the distance, across a first slip and a second (whose keyframes
+/// before the first hold it at its estimate); the estimate is the same, and a pass runs
+/// to refresh them.
+#[test]
+fn a_slip_changes_the_windows_variables_as_a_rebuild_would() {
+    let f = fixture();
+    let mut spread = f.calibrator(CalibrationParams::default());
+    spread.budget = crate::Budget {
+        us: 1000.0,
+        ..crate::Budget::default()
+    };
+    let mut at_once = f.calibrator(CalibrationParams::default());
+    let mut data = Data::new(&f.nominal);
+    let slips = [
+        Isometry3::new(
+            Vector3::new(2e-4, -1e-4, 5e-4),
+            Vector3::new(5e-3, 0.0, -2e-3),
+        ),
+        Isometry3::new(
+            Vector3::new(-3e-4, 1e-4, 0.0),
+            Vector3::new(0.0, 4e-3, 1e-3),
+        ),
+    ];
+    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    let step = 1e-4;
+    for (n, d) in slips.iter().enumerate() {
+        for k in 0..6 {
+            push_keyframe(&f, &mut spread, &mut data, 6 * n + k);
+            push_keyframe(&f, &mut at_once, &mut data, 6 * n + k);
+        }
+        let state = moved_state(&spread, step, n as f64);
+        for est in [&mut spread, &mut at_once] {
+            est.state.copy_from(&state);
+            est.relinearise();
+            est.slipped(d, &info);
+        }
+        assert_eq!(spread.state, at_once.state, "slip {n}");
+        assert!(spread.pass.running() && !at_once.pass.running(), "slip {n}");
+        let near = moved_state(&spread, step, 0.5 + n as f64);
+        spread.state.copy_from(&near);
+        at_once.state.copy_from(&near);
+        let (rhs, matrix) = kept_window_equations(&spread);
+        let (want_rhs, want_matrix) = keyframe_equations(&mut at_once);
+        // A first-order error (a wrong change of variables, none) would be of the size of
+        // the matrix times the step.
+        let first_order = want_matrix.norm() * step;
+        let rhs_error = (&rhs - &want_rhs).norm();
+        assert!(
+            rhs_error < 1e-3 * first_order,
+            "slip {n}: rhs {rhs_error:e} vs {first_order:e}"
+        );
+        let matrix_error = (&matrix - &want_matrix).norm() / want_matrix.norm();
+        assert!(matrix_error < 1e-2, "slip {n}: matrix {matrix_error:e}");
+        // The pass done, the two are one.
+        spread.advance_pass(usize::MAX);
+        spread.state.copy_from(&at_once.state);
+    }
+}
