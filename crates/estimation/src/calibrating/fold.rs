@@ -58,33 +58,25 @@ impl Calibrator<'_> {
 
     /// A slip `d` ([`Self::slipped`]) changes the state's variables: the mounting's error
     /// absorbs it (E_b' = E_b G⁻¹, G = T d T⁻¹, T the object on the tip), the slip state
-    /// becomes d, and the slip before it is held at its estimate. Every folded keyframe came
-    /// before it, so its quadratic changes variables ([`SlipChange::apply`]). Called before
-    /// the state changes.
-    pub(super) fn fold_slip(&mut self, d: &Isometry3<f64>) {
-        if self.keyframes.folded == 0 {
-            return;
-        }
+    /// becomes d, and the slip before it is held at its estimate. Every keyframe so far came
+    /// before it, so the quadratic of `which` (the folded keyframes', or the window's
+    /// normal equations, instead of rebuilding them at once) changes variables
+    /// ([`SlipChange::apply`]). Called before the state changes.
+    pub(super) fn slip_variables(&mut self, d: &Isometry3<f64>, which: Equations) {
         let change = self.slip_change(d);
         let f = &mut self.folded;
-        let quadratic = Quadratic {
-            at: &mut f.at,
-            matrix: &mut f.matrix,
-            rhs: &mut f.rhs,
-        };
-        change.apply(quadratic, &mut f.change, &mut f.product, &mut f.offset);
-    }
-
-    /// As [`Self::fold_slip`], for the window's normal equations: every closed keyframe
-    /// came before the slip too, so they change variables the same way instead of being
-    /// rebuilt at once (a pass over the next profiles refreshes them).
-    pub(super) fn window_slip(&mut self, d: &Isometry3<f64>) {
-        let change = self.slip_change(d);
-        let f = &mut self.folded;
-        let quadratic = Quadratic {
-            at: &mut self.linearised_at,
-            matrix: &mut self.lin_matrix,
-            rhs: &mut self.lin_rhs,
+        let quadratic = match which {
+            Equations::Folded if self.keyframes.folded == 0 => return,
+            Equations::Folded => Quadratic {
+                at: &mut f.at,
+                matrix: &mut f.matrix,
+                rhs: &mut f.rhs,
+            },
+            Equations::Window => Quadratic {
+                at: &mut self.linearised_at,
+                matrix: &mut self.lin_matrix,
+                rhs: &mut self.lin_rhs,
+            },
         };
         change.apply(quadratic, &mut f.change, &mut f.product, &mut f.offset);
     }

@@ -7,6 +7,7 @@ use scanservo_icp::{IcpParams, Registration, Status, register_from};
 use super::lock::{Acquisition, Mode, Tracking};
 use super::registrar::{Calibrator, registration};
 use super::slip::{SLIP_ITERATIONS, SLIP_PROFILES, SLIP_REFINE_PROFILES, SlipEstimate};
+use super::solve::Equations;
 use super::twist::{adjoint, covariance_at_origin, exp_small, information_at_origin, log_small};
 use crate::error::Result;
 use crate::measurement::EstimatorEvent;
@@ -240,7 +241,8 @@ impl Calibrator<'_> {
     /// about a short line) the course after the slip can still correct; moved by the mean
     /// instead, every keyframe before it would hold that direction there. A slip before
     /// this one is folded into its keyframes (they move by its estimate, H' = d H), and the
-    /// folded keyframes' quadratic changes variables with the state ([`Self::fold_slip`]).
+    /// folded keyframes' quadratic changes variables with the state, under a finite budget
+    /// the window's normal equations too ([`Self::slip_variables`]).
     pub(super) fn slipped(&mut self, d: &Isometry3<f64>, info: &Matrix6<f64>) {
         self.close_keyframe();
         let folded = self.state.slip;
@@ -257,13 +259,13 @@ impl Calibrator<'_> {
             m.info = a_inv_t * m.info * a_inv;
             m.rhs = a_inv_t * m.rhs;
         }
-        self.fold_slip(d);
+        self.slip_variables(d, Equations::Folded);
         // Under a finite budget the window changes variables as the folded keyframes do and
         // a pass refreshes it over the next profiles: rebuilt at once, the slip's profile
         // paid for the whole window (8 ms on `realistic`, eight profiles unregistered).
         let spread = self.budget.us.is_finite();
         if spread {
-            self.window_slip(d);
+            self.slip_variables(d, Equations::Window);
         }
         self.keyframes.slip_from = self.keyframes.len();
         let b = self.predictor.chain.bodies;

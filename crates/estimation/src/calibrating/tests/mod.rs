@@ -337,6 +337,23 @@ fn keyframe_equations(est: &mut Calibrator) -> (DVector<f64>, nalgebra::DMatrix<
     (rhs, matrix)
 }
 
+/// Two slips of a few tenths of a millimetre and degree, and the information of their
+/// measurement.
+fn two_slips() -> ([Isometry3<f64>; 2], Matrix6<f64>) {
+    let slips = [
+        Isometry3::new(
+            Vector3::new(2e-4, -1e-4, 5e-4),
+            Vector3::new(5e-3, 0.0, -2e-3),
+        ),
+        Isometry3::new(
+            Vector3::new(-3e-4, 1e-4, 0.0),
+            Vector3::new(0.0, 4e-3, 1e-3),
+        ),
+    ];
+    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    (slips, info)
+}
+
 /// Folded keyframes keep their normal equations: each folded at a different estimate,
 /// the folded quadratic and the window's, evaluated a little away, agree with all of them
 /// relinearised there to second order in the distance, also across a slip before the
@@ -349,17 +366,7 @@ fn folded_keyframes_keep_their_normal_equations() {
     let mut folding = f.calibrator(p);
     let mut all = f.calibrator(CalibrationParams::default());
     let mut data = Data::new(&f.nominal);
-    let slips = [
-        Isometry3::new(
-            Vector3::new(2e-4, -1e-4, 5e-4),
-            Vector3::new(5e-3, 0.0, -2e-3),
-        ),
-        Isometry3::new(
-            Vector3::new(-3e-4, 1e-4, 0.0),
-            Vector3::new(0.0, 4e-3, 1e-3),
-        ),
-    ];
-    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    let (slips, info) = two_slips();
     let step = 1e-4;
     let mut k = 0;
     for (n, d) in slips.iter().enumerate() {
@@ -459,17 +466,7 @@ fn a_slip_changes_the_windows_variables_as_a_rebuild_would() {
     };
     let mut at_once = f.calibrator(CalibrationParams::default());
     let mut data = Data::new(&f.nominal);
-    let slips = [
-        Isometry3::new(
-            Vector3::new(2e-4, -1e-4, 5e-4),
-            Vector3::new(5e-3, 0.0, -2e-3),
-        ),
-        Isometry3::new(
-            Vector3::new(-3e-4, 1e-4, 0.0),
-            Vector3::new(0.0, 4e-3, 1e-3),
-        ),
-    ];
-    let info = Matrix6::from_diagonal(&Vector6::new(1e8, 2e8, 3e8, 1e10, 2e10, 3e10));
+    let (slips, info) = two_slips();
     let step = 1e-4;
     for (n, d) in slips.iter().enumerate() {
         for k in 0..6 {
