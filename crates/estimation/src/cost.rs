@@ -170,6 +170,12 @@ impl Budget {
         self.cost.validate()
     }
 
+    /// Whether the budget bounds a profile's work: a registrar that takes one profile at a
+    /// time, whose unfinished work waits for the next profiles.
+    pub fn bounded(&self) -> bool {
+        self.us.is_finite()
+    }
+
     /// How many iterations of a registration of `points` points with `params` fit in what
     /// is left of the budget after `spent` (none if it is spent), at most `max`.
     pub fn iterations(&self, spent: &Work, points: usize, params: &IcpParams, max: usize) -> usize {

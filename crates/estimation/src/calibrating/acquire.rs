@@ -30,7 +30,7 @@ impl Calibrator<'_> {
                 },
                 Stage::Fine => self.acquire,
             };
-            let coarse = attempt.stage == Stage::Coarse && self.budget.us.is_finite();
+            let coarse = attempt.stage == Stage::Coarse && self.budget.bounded();
             if coarse {
                 let stride = self.points.len().div_ceil(COARSE_POINTS).max(1);
                 self.coarse_points.clear();

@@ -204,7 +204,7 @@ impl Calibrator<'_> {
             ..self.acquire
         };
         let left = self.slip_iterations().saturating_sub(done).max(1);
-        let step = if self.budget.us.is_finite() { 1 } else { left };
+        let step = if self.budget.bounded() { 1 } else { left };
         let assumed = self.budget.cost.iteration_us(self.points.len(), &params);
         let (mut from, mut iterations, mut each) = (*start, 0, assumed);
         loop {
@@ -263,7 +263,7 @@ impl Calibrator<'_> {
         // Under a finite budget the window changes variables as the folded keyframes do and
         // a pass refreshes it over the next profiles: rebuilt at once, the slip's profile
         // paid for the whole window (8 ms on `realistic`, eight profiles unregistered).
-        let spread = self.budget.us.is_finite();
+        let spread = self.budget.bounded();
         if spread {
             self.slip_variables(d, Equations::Window);
         }

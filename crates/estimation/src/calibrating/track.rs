@@ -48,7 +48,7 @@ impl Calibrator<'_> {
         // scenarios their 0.1 mm); under a finite budget an acquisition takes hundreds of
         // profiles, so there the young lock is kept: its rotation's gate wider, a miss
         // iterated to convergence, the RMS test and the χ² gate judging the fit.
-        let young = self.budget.us.is_finite() && !self.lock_confirmed(time);
+        let young = self.budget.bounded() && !self.lock_confirmed(time);
         let missed = tracking.misses.rejected + tracking.misses.failed > 0;
         let mut icp = if tracking.prediction_moved || (missed && young) {
             self.reconverge
