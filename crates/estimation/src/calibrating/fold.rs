@@ -28,7 +28,7 @@ impl Calibrator<'_> {
     /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
     /// and relinearises the rest at the estimate, at once (a pass over the next profiles,
     /// [`super::pass`], that ran is abandoned: spread over them after a fold, the lock was
-    /// lost on a fast sweep). Only keyframes a lock that is not forgotten any more made:
+    /// lost on a fast sweep), or under a finite budget in a pass that folds. Only keyframes a lock that is not forgotten any more made:
     /// those before the current lock, or all once it is confirmed ([`Self::lose_lock`]
     /// forgets the keyframes of one that is not).
     pub(super) fn fold_oldest(&mut self) {
@@ -42,6 +42,16 @@ impl Calibrator<'_> {
             _ => self.keyframes.len(),
         };
         if self.keyframes.folded + batch > foldable {
+            return;
+        }
+        // Under a finite budget a pass folds them over the next profiles: at once, the
+        // profile paid for the whole window (27 ms on a 2 m raster). A pass that only
+        // relinearises starts again as one that folds too.
+        if self.budget.bounded() {
+            if !self.pass.folding() {
+                self.pass.cancel();
+                self.start_pass_folding(batch);
+            }
             return;
         }
         if self.keyframes.folded == 0 {

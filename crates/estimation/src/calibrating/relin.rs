@@ -1,5 +1,5 @@
-//! What the folded keyframes and a relinearisation spread over profiles keep between
-//! profiles ([`super::fold`], [`super::pass`]): buffers sized once.
+//! What the folded keyframes and a relinearisation (or fold) spread over profiles keep
+//! between profiles ([`super::fold`], [`super::pass`]): buffers sized once.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -34,14 +34,19 @@ impl Folded {
 }
 
 /// The pass's buffers, sized once: where it linearises, the window's normal equations it
-/// builds, and how far it is.
+/// builds, the folded quadratic it builds if it folds, and how far it is.
 pub(super) struct Pass {
     /// The window's next keyframe to linearise; None while no pass runs.
     pub(super) next: Option<usize>,
+    /// The window's oldest keyframes it folds (none for a relinearisation alone).
+    pub(super) fold: usize,
     /// The estimate it linearises at.
     pub(super) at: ArmState,
     pub(super) matrix: DMatrix<f64>,
     pub(super) rhs: DVector<f64>,
+    /// The folded quadratic with the `fold` keyframes added (if it folds).
+    pub(super) folded_matrix: DMatrix<f64>,
+    pub(super) folded_rhs: DVector<f64>,
 }
 
 impl Pass {
@@ -49,16 +54,23 @@ impl Pass {
     pub(super) fn new(state: &ArmState, dim: usize) -> Self {
         Self {
             next: None,
+            fold: 0,
             at: state.clone(),
             matrix: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
+            folded_matrix: DMatrix::zeros(dim, dim),
+            folded_rhs: DVector::zeros(dim),
         }
     }
 
     /// Whether a pass runs.
-    #[cfg(test)]
     pub(super) fn running(&self) -> bool {
         self.next.is_some()
+    }
+
+    /// Whether a pass runs that folds.
+    pub(super) fn folding(&self) -> bool {
+        self.running() && self.fold > 0
     }
 
     /// Abandons the pass (the window's normal equations were rebuilt at once, or the

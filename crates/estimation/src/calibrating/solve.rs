@@ -131,6 +131,11 @@ impl Calibrator<'_> {
             self.start_pass();
             return false;
         }
+        // A fold running over profiles (under a finite budget) is finished first, so that
+        // a window moving on at once does not keep it from ever taking effect.
+        if self.pass.folding() {
+            self.advance_pass(usize::MAX);
+        }
         self.relinearise();
         true
     }

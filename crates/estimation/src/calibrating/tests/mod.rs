@@ -7,6 +7,7 @@ use scanservo_mesh::Mesh;
 
 use super::keyframe::{ClosedKeyframe, Measurement};
 use super::registrar::{Calibrator, Placements};
+use super::solve::Equations;
 use super::twist::{adjoint, log_small};
 use super::*;
 
@@ -438,6 +439,62 @@ fn a_pass_over_profiles_equals_a_relinearisation_at_once() {
     est.relinearise();
     assert_eq!(matrix, est.lin_matrix);
     assert_eq!(rhs, est.lin_rhs);
+}
+
+/// Under a finite budget a fold is a pass over profiles: until it is done the window
+/// keeps its keyframes and nothing is folded; done, the folded quadratic and the window's
+/// normal equations are those of a fold at once at the pass's estimate, with a keyframe
+/// closed while it runs, and the estimate is left as it was.
+#[test]
+fn a_fold_over_profiles_equals_a_fold_at_once() {
+    let f = fixture();
+    let mut p = CalibrationParams::default();
+    p.keyframes.window = 8;
+    let mut spread = f.calibrator(p);
+    spread.budget = crate::Budget {
+        us: 1000.0,
+        ..crate::Budget::default()
+    };
+    let mut at_once = f.calibrator(p);
+    let mut data = Data::new(&f.nominal);
+    for k in 0..10 {
+        push_keyframe(&f, &mut spread, &mut data, k);
+        push_keyframe(&f, &mut at_once, &mut data, k);
+    }
+    let at = moved_state(&spread, 1e-4, 1.0);
+    for est in [&mut spread, &mut at_once] {
+        est.state.copy_from(&at);
+        est.fold_oldest();
+    }
+    assert_eq!(at_once.keyframes.folded, 2);
+    assert!(spread.pass.folding());
+    spread.advance_pass(3);
+    assert_eq!(
+        (spread.keyframes.folded, spread.keyframes.closed.len()),
+        (0, 10)
+    );
+    push_keyframe(&f, &mut spread, &mut data, 10);
+    push_keyframe(&f, &mut at_once, &mut data, 10);
+    at_once.linearise(at_once.keyframes.closed.len() - 1, Equations::Window);
+    let later = moved_state(&spread, 1e-4, 2.0);
+    spread.state.copy_from(&later);
+    // A second fold due meanwhile waits for this one.
+    spread.fold_oldest();
+    while spread.pass.running() {
+        spread.advance_pass(3);
+    }
+    assert_eq!(spread.state, later);
+    assert_eq!(
+        (spread.keyframes.folded, spread.keyframes.closed.len()),
+        (2, 9)
+    );
+    assert_eq!(spread.linearised_at, at);
+    assert_eq!(spread.folded.at, at_once.folded.at);
+    assert!(spread.folded.matrix.norm() > 0.0);
+    assert_eq!(spread.folded.matrix, at_once.folded.matrix);
+    assert_eq!(spread.folded.rhs, at_once.folded.rhs);
+    assert_eq!(spread.lin_matrix, at_once.lin_matrix);
+    assert_eq!(spread.lin_rhs, at_once.lin_rhs);
 }
 
 /// The window's normal equations as kept (not rebuilt), at the estimate: their
