@@ -373,11 +373,14 @@ impl Registrar<CalibrationUpdate> for Calibrator<'_> {
                 self.acquire_profile(acquisition, &predicted, &sensor_origin, m.time)?
             }
         };
-        // A pass goes on by what the budget leaves, one keyframe at least.
+        // A pass goes on by what the budget leaves, one keyframe at least; one that folds
+        // two, so that it gains on the keyframes closing meanwhile (one per profile at
+        // most) and ends.
         let keyframes = self
             .budget
             .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
-        self.advance_pass(keyframes.max(1));
+        let least = if self.pass.folding() { 2 } else { 1 };
+        self.advance_pass(keyframes.max(least));
         update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);
