@@ -90,6 +90,13 @@ impl Calibrator<'_> {
 /// has to bring the pose within the fine stage's reach.
 const COARSE_POINTS: usize = 96;
 
+/// The most points of a profile [`Calibrator::rank_grid`] scores the grid's starts with.
+const RANK_POINTS: usize = 12;
+
+/// The largest distance of one point [`Calibrator::rank_grid`] counts (m): a spurious
+/// point or one beyond the part's edge counts no more than one off by this.
+const RANK_CAP: f64 = 0.01;
+
 /// Translations (m, in O) tried around the acquisition's best guess in turn, one per
 /// profile: a cold start 15-25 mm off may converge to a wrong minimum (the profile slid
 /// along the surface, RMS far above the noise), from which warm starts never leave.
@@ -163,6 +170,10 @@ impl Calibrator<'_> {
         sensor_origin: &Point3<f64>,
         time: f64,
     ) -> Result<(Registration, bool)> {
+        if self.budget.bounded() && !acquisition.ranked && !self.points.is_empty() {
+            self.rank_grid(predicted);
+            acquisition.ranked = true;
+        }
         let attempt = match acquisition.under_way.take() {
             Some(attempt) => attempt,
             None => Attempt {
@@ -193,12 +204,54 @@ impl Calibrator<'_> {
         Ok((reg, locks))
     }
 
+    /// Orders the grid's starts ([`GRID_HYPOTHESES`] around the prediction `predicted`) by
+    /// how near the surface every few of the profile's points lie from each: their mean
+    /// squared distance (in `grid_scores`), each capped at [`RANK_CAP`]; ties in the grid's
+    /// order. Under a finite budget an attempt takes about 10 profiles, and in the grid's
+    /// own order, nearest first, a model error 20 mm off waited a second for its start. A
+    /// point of the true surface moved by δ lies within |δ| of it, so the start nearest
+    /// the truth scores low, and a start millimetres above or below the surface high;
+    /// along the surface the score tells less. As many points as the budget leaves,
+    /// [`RANK_POINTS`] at most.
+    pub(super) fn rank_grid(&mut self, predicted: &Isometry3<f64>) {
+        let cost = &self.budget.cost;
+        let per_point = cost.scale * cost.exact_us * GRID_HYPOTHESES.len() as f64;
+        let points = self
+            .budget
+            .units(&self.spent, per_point, RANK_POINTS)
+            .clamp(1, RANK_POINTS);
+        let stride = self.points.len().div_ceil(points).max(1);
+        let scored = self.points.iter().step_by(stride).count();
+        self.target.prepare_exact();
+        for (score, [x, y, z]) in self.grid_scores.iter_mut().zip(GRID_HYPOTHESES) {
+            let start = Isometry3::translation(x, y, z) * predicted;
+            let sum: f64 = self
+                .points
+                .iter()
+                .step_by(stride)
+                .map(|p| {
+                    let q = (start * p).coords;
+                    let (c, _) = self.target.closest_point_exact(&q);
+                    (c - q).norm_squared().min(RANK_CAP * RANK_CAP)
+                })
+                .sum();
+            *score = sum / scored.max(1) as f64;
+        }
+        self.spent.exact += (scored * GRID_HYPOTHESES.len()) as u64;
+        let scores = &self.grid_scores;
+        for (k, slot) in self.grid_order.iter_mut().enumerate() {
+            *slot = k;
+        }
+        self.grid_order
+            .sort_unstable_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
+    }
+
     /// The start of the next acquisition attempt. Odd attempts: the best registration so
     /// far (or the model's prediction `predicted`) moved by the next of [`HYPOTHESES`];
     /// after each full cycle of them, also turned about the profile's centroid by the next
     /// of [`ROTATIONS`] (a wrong minimum the translations all fall back into may be one a
     /// rotation leaves). Even attempts: the prediction moved by the next of
-    /// [`GRID_HYPOTHESES`].
+    /// [`GRID_HYPOTHESES`], under a finite budget in [`Self::rank_grid`]'s order.
     pub(super) fn hypothesis(
         &self,
         acquisition: &mut Acquisition,
@@ -209,6 +262,11 @@ impl Calibrator<'_> {
         // best-so-far starts can stay among wrong minima that are all far from the truth.
         if acquisition.attempts.is_multiple_of(2) {
             let k = (acquisition.attempts / 2 - 1) % GRID_HYPOTHESES.len();
+            let k = if acquisition.ranked {
+                self.grid_order[k]
+            } else {
+                k
+            };
             let [x, y, z] = GRID_HYPOTHESES[k];
             return Isometry3::translation(x, y, z) * predicted;
         }

@@ -68,6 +68,11 @@ pub(super) struct Acquisition {
     pub(super) attempts: usize,
     pub(super) under_way: Option<Attempt>,
     pub(super) relock: bool,
+    /// Whether the grid's starts are in the order [`rank_grid`] gave them (under a finite
+    /// budget).
+    ///
+    /// [`rank_grid`]: super::registrar::Calibrator::rank_grid
+    pub(super) ranked: bool,
 }
 
 /// An acquisition attempt's stage: exact point-to-point first, then the scenario's variant

@@ -558,3 +558,51 @@ fn a_slip_changes_the_windows_variables_as_a_rebuild_would() {
         spread.state.copy_from(&at_once.state);
     }
 }
+
+/// Under a finite budget the acquisition's grid is tried in the order of its starts'
+/// scores: with the profile's points on the surface from one of the grid's starts (on the
+/// three faces at a corner of the cube, so that no other start leaves them all on it), that
+/// start comes first, the scores rise along the order, and the order is the grid's,
+/// permuted.
+#[test]
+fn the_grid_start_that_puts_the_profile_on_the_surface_is_tried_first() {
+    let f = fixture();
+    let mut est = f.calibrator(CalibrationParams::default());
+    est.budget = crate::Budget {
+        us: 1000.0,
+        ..crate::Budget::default()
+    };
+    // Four points on each face x = 0.05, y = 0.05, z = 0.05 of the cube, within 30 mm of
+    // its corner, the faces in turn (the ranking scores every few points).
+    est.points = (0..12)
+        .map(|i| {
+            let (a, b) = (
+                0.02 + 0.007 * (i / 3) as f64,
+                0.045 - 0.006 * (i / 3) as f64,
+            );
+            let p = match i % 3 {
+                0 => [0.05, a, b],
+                1 => [b, 0.05, a],
+                _ => [a, b, 0.05],
+            };
+            nalgebra::Point3::from(p)
+        })
+        .collect();
+    let grid = super::acquire::GRID_HYPOTHESES;
+    for k in [0, 17, 60, grid.len() - 1] {
+        let [x, y, z] = grid[k];
+        // A profile's budget, all of it left: every point scored.
+        est.spent = crate::Work::default();
+        est.rank_grid(&Isometry3::translation(-x, -y, -z));
+        assert_eq!(est.spent.exact, 12 * grid.len() as u64);
+        let g = &est.grid_scores;
+        assert_eq!(est.grid_order[0], k);
+        assert!(g[k] < 1e-24, "{}", g[k]);
+        let second = g[est.grid_order[1]];
+        assert!(second > 1e-6, "start {k}: the next scores {second:e}");
+        assert!(est.grid_order.windows(2).all(|w| g[w[0]] <= g[w[1]]));
+        let mut order = est.grid_order.clone();
+        order.sort_unstable();
+        assert_eq!(order, (0..grid.len()).collect::<Vec<_>>());
+    }
+}
