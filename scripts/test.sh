@@ -20,6 +20,9 @@ mkdir -p target
   # The Foxglove view: the official MCAP reader with its protobuf decoder, and a WebSocket
   # client for the live view's protocol test.
   "$venv/bin/pip" install --quiet mcap mcap-protobuf-support websockets
+  # ROS 2 bags: foreign readers of what `--ros2-bag` writes (rosbags: rosbag2, MCAP and CDR
+  # of its own with ROS 2 Humble's types; mcap-ros2-support: decodes by the file's schemas).
+  "$venv/bin/pip" install --quiet rosbags mcap-ros2-support
 ) > target/test-venv.log 2>&1 &
 venv_pid=$!
 trap 'kill "$venv_pid" 2>/dev/null || true' EXIT

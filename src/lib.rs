@@ -6,7 +6,8 @@
 //! share, its loaders and the generated workpiece), [`scanner`] (the line scanner),
 //! [`icp`] (model-based registration), [`control`] (path, trajectory, filter, controller),
 //! [`estimation`] (the pose estimators, on their own: no simulation inside)
-//! and [`sim`] (studies and the closed loop).
+//! [`sim`] (studies and the closed loop) and [`ros2`] (ROS 2 messages, CDR and rosbag2
+//! bags in MCAP).
 #![warn(missing_docs)]
 
 pub use scanservo_control as control;
@@ -14,6 +15,7 @@ pub use scanservo_estimation as estimation;
 pub use scanservo_icp as icp;
 pub use scanservo_kinematics as kinematics;
 pub use scanservo_mesh as mesh;
+pub use scanservo_ros2 as ros2;
 pub use scanservo_scanner as scanner;
 pub use scanservo_sim as sim;
 

@@ -32,13 +32,14 @@ pub(crate) fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 /// what ran also when it stopped early. `config` holds keys on top of the
 /// preset, as plain Python values. Interruptible (KeyboardInterrupt).
 #[pyfunction]
-#[pyo3(signature = (config = None, preset = "estimation", mcap = None, live = None))]
+#[pyo3(signature = (config = None, preset = "estimation", mcap = None, live = None, ros2_bag = None))]
 pub(crate) fn simulate_native<'py>(
     py: Python<'py>,
     config: Option<&Bound<'py, PyDict>>,
     preset: &str,
     mcap: Option<std::path::PathBuf>,
     live: Option<(String, u16, f64)>,
+    ros2_bag: Option<(std::path::PathBuf, f64)>,
 ) -> PyResult<RunTuple<'py>> {
     let scenario = match config {
         Some(c) => {
@@ -65,9 +66,20 @@ pub(crate) fn simulate_native<'py>(
                 _ => PyOSError::new_err(e.to_string()),
             })?;
         }
-        let recording = rec.has_sinks();
+        let mut bag = match &ros2_bag {
+            Some((dir, rate)) => Some(ros2_recorder(&scene, dir, *rate)?),
+            None => None,
+        };
+        let mut recorders = sim::Recorders(Vec::new());
+        if rec.has_sinks() {
+            recorders.0.push(&mut rec);
+        }
+        if let Some(bag) = bag.as_mut() {
+            recorders.0.push(bag);
+        }
         let mut last = 0.0;
-        let recorder = recording.then_some(&mut rec as &mut dyn sim::Recorder);
+        let recorder =
+            (!recorders.0.is_empty()).then_some(&mut recorders as &mut dyn sim::Recorder);
         Ok(sim::simulate_with(&scene, recorder, |f| {
             if f - last < 0.002 {
                 return true;
@@ -94,6 +106,26 @@ pub(crate) fn simulate_native<'py>(
         result.error.map(|e| e.to_string()),
         calibration,
     ))
+}
+
+/// The ROS 2 bag recorder of `simulate(ros2_bag=dir, joint_state_rate=rate)`.
+fn ros2_recorder(
+    scene: &sim::Scene,
+    dir: &std::path::Path,
+    rate: f64,
+) -> PyResult<sim::Ros2BagRecorder> {
+    let dt = scene.scenario().run.controller_dt;
+    if !(rate.is_finite() && rate > 0.0 && rate * dt <= 1.0 + 1e-9) {
+        return Err(value_err(format!(
+            "`joint_state_rate`: {rate} must be above 0 and at most the controller's {} Hz",
+            1.0 / dt
+        )));
+    }
+    let every = ((1.0 / (rate * dt)).round() as usize).max(1);
+    sim::Ros2BagRecorder::create(dir, every).map_err(|e| match e {
+        sim::SimError::Config(_) => value_err(e),
+        _ => PyOSError::new_err(format!("`ros2_bag`: {e}")),
+    })
 }
 
 /// The recorded series of `r` as a dict of numpy arrays, handed over without copying.

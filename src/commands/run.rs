@@ -7,7 +7,8 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use scanservo::sim::{
-    FoxgloveRecorder, LiveOptions, PRESETS, Recorder, RunResult, Scenario, Scene, simulate_with,
+    FoxgloveRecorder, LiveOptions, PRESETS, Recorder, Recorders, Ros2BagRecorder, RunResult,
+    Scenario, Scene, simulate_with,
 };
 
 use crate::console::{
@@ -45,6 +46,13 @@ pub(crate) struct RunArgs {
     /// Live view: address to listen on (0.0.0.0 admits other machines).
     #[arg(long, default_value = "127.0.0.1", requires = "live")]
     pub(crate) host: String,
+    /// Also write the run as a ROS 2 bag (rosbag2 folder with metadata.yaml and MCAP) in
+    /// this new folder (docs/ros2.md).
+    #[arg(long, value_name = "DIR")]
+    pub(crate) ros2_bag: Option<PathBuf>,
+    /// ROS 2 bag: joint states per second (at most the controller's rate).
+    #[arg(long, default_value_t = 1000.0, requires = "ros2_bag")]
+    pub(crate) joint_state_rate: f64,
 }
 
 impl RunArgs {
@@ -60,6 +68,8 @@ impl RunArgs {
             speed: 1.0,
             port: 8765,
             host: "127.0.0.1".into(),
+            ros2_bag: None,
+            joint_state_rate: 1000.0,
         }
     }
 }
@@ -88,9 +98,16 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     // everything recorded so far is written.
     let interrupted = ctrl_c_flag()?;
     let mut foxglove = foxglove_for(&args)?;
+    let mut bag = bag_for(&args, &scene)?;
     let started = Instant::now();
-    let recording = foxglove.has_sinks();
-    let recorder = recording.then_some(&mut foxglove as &mut dyn Recorder);
+    let mut recorders = Recorders(Vec::new());
+    if foxglove.has_sinks() {
+        recorders.0.push(&mut foxglove);
+    }
+    if let Some(bag) = bag.as_mut() {
+        recorders.0.push(bag);
+    }
+    let recorder = (!recorders.0.is_empty()).then_some(&mut recorders as &mut dyn Recorder);
     let result = simulate_with(&scene, recorder, |f| {
         if !args.quiet {
             show_progress(f, started, duration);
@@ -150,6 +167,25 @@ fn foxglove_for(args: &RunArgs) -> anyhow::Result<FoxgloveRecorder> {
     Ok(foxglove)
 }
 
+/// The ROS 2 bag recorder of `--ros2-bag`, its joint states at `--joint-state-rate`.
+fn bag_for(args: &RunArgs, scene: &Scene) -> anyhow::Result<Option<Ros2BagRecorder>> {
+    let Some(dir) = &args.ros2_bag else {
+        return Ok(None);
+    };
+    let dt = scene.scenario().run.controller_dt;
+    let rate = args.joint_state_rate;
+    if !(rate.is_finite() && rate > 0.0 && rate * dt <= 1.0 + 1e-9) {
+        anyhow::bail!(
+            "--joint-state-rate {rate}: must be above 0 and at most the controller's {} Hz",
+            1.0 / dt
+        );
+    }
+    let every = ((1.0 / (rate * dt)).round() as usize).max(1);
+    let bag = Ros2BagRecorder::create(dir, every)
+        .with_context(|| format!("--ros2-bag {}", dir.display()))?;
+    Ok(Some(bag))
+}
+
 /// The progress bar at the simulated fraction `f` of a run of `duration` (s) started at
 /// `started`, with the time left.
 fn show_progress(f: f64, started: Instant, duration: f64) {
@@ -202,6 +238,9 @@ fn write_outputs(args: &RunArgs, scene: &Scene, result: &RunResult) -> anyhow::R
             "written {}, recording.json, errors.png, course.png{calibration}{mcap}",
             summary_path.display()
         );
+        if let Some(dir) = &args.ros2_bag {
+            eprintln!("written the ROS 2 bag {} (docs/ros2.md)", dir.display());
+        }
     }
     Ok(())
 }

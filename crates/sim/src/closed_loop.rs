@@ -14,7 +14,7 @@ use crate::error::{Result, SimError, fail};
 use crate::faults::{Event, Faults};
 use crate::metrics::{Errors, Frames, Metrics};
 use crate::plant::{Plant, Sensed};
-use crate::recorder::{Recorder, Sample};
+use crate::recorder::{JointReading, Recorder, Sample};
 use crate::scenario::EstimatorKind;
 use crate::scene::Scene;
 use crate::scheduler::{Capture, Stage};
@@ -275,6 +275,12 @@ fn measure(
         &scene.setup().iso_w_t,
     );
     let errors = metrics.update(p.t, &frames, p.desired);
+    recorder.joints(&JointReading {
+        time: p.t,
+        q: p.sensed.q(),
+        v: p.sensed.v(),
+        effort: p.sensed.joint_torques(),
+    })?;
     let record_every = s.run.record_every;
     if p.k.is_multiple_of(record_every) {
         p.sensed.body_poses(bodies);

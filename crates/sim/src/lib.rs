@@ -18,6 +18,7 @@ mod placement;
 mod plant;
 mod plot;
 mod recorder;
+mod ros2_out;
 mod scenario;
 mod scene;
 mod scheduler;
@@ -45,7 +46,8 @@ pub use plot::{
     DistributionPanel, PLOT_SIZE, PlacedPose, write_course_plot, write_distribution_plot,
     write_errors_plot, write_placement_plot,
 };
-pub use recorder::{Recorder, Recording, Sample};
+pub use recorder::{JointReading, Recorder, Recorders, Recording, Sample};
+pub use ros2_out::Ros2BagRecorder;
 pub use scenario::{
     CourseKind, EstimatorConfig, EstimatorKind, HeadingRule, LoopConfig, MAX_IN_FLIGHT, PRESETS,
     PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig,

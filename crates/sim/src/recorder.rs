@@ -45,6 +45,20 @@ pub struct Sample<'a> {
     pub bodies_b: &'a [Isometry3<f64>],
 }
 
+/// The joints' readings of one controller period (what a cell's `/joint_states` carries).
+#[derive(Debug, Clone, Copy)]
+pub struct JointReading<'a> {
+    /// Simulated time (s).
+    pub time: f64,
+    /// Joint positions as read (rad).
+    pub q: &'a [f64],
+    /// Joint velocities as read (rad/s).
+    pub v: &'a [f64],
+    /// Joint torque readings (N·m): the torque sensors' on an elastic arm, else the
+    /// torques commanded over the last period.
+    pub effort: &'a [f64],
+}
+
 /// Something that records a run.
 pub trait Recorder {
     /// Before the first period.
@@ -58,6 +72,44 @@ pub trait Recorder {
     /// Something happened: a fault, or a change of the estimator's state.
     fn event(&mut self, _event: &Event) -> Result<()> {
         Ok(())
+    }
+    /// Every controller period: the joints' readings.
+    fn joints(&mut self, _reading: &JointReading<'_>) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Several recorders as one, each told everything in turn.
+pub struct Recorders<'a>(pub Vec<&'a mut dyn Recorder>);
+
+impl Recorder for Recorders<'_> {
+    fn begin(&mut self, scene: &Scene) -> Result<()> {
+        self.0.iter_mut().try_for_each(|r| r.begin(scene))
+    }
+    fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
+        self.0
+            .iter_mut()
+            .try_for_each(|r| r.profile(profile, record))
+    }
+    fn sample(&mut self, sample: &Sample<'_>) -> Result<()> {
+        self.0.iter_mut().try_for_each(|r| r.sample(sample))
+    }
+    /// Every recorder finishes, also after one failed (the first error is returned).
+    fn finish(&mut self) -> Result<()> {
+        let mut first = Ok(());
+        for r in &mut self.0 {
+            let done = r.finish();
+            if first.is_ok() {
+                first = done;
+            }
+        }
+        first
+    }
+    fn event(&mut self, event: &Event) -> Result<()> {
+        self.0.iter_mut().try_for_each(|r| r.event(event))
+    }
+    fn joints(&mut self, reading: &JointReading<'_>) -> Result<()> {
+        self.0.iter_mut().try_for_each(|r| r.joints(reading))
     }
 }
 

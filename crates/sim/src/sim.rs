@@ -13,7 +13,7 @@ use crate::error::{Result, SimError};
 use crate::evaluation;
 use crate::faults::Event;
 use crate::metrics::Metrics;
-use crate::recorder::{Recorder, Recording, Sample};
+use crate::recorder::{JointReading, Recorder, Recording, Sample};
 use crate::scenario::EstimatorKind;
 use crate::scene::{SUPPORTED_JOINTS, Scene};
 use crate::scheduler::{InLine, Pipelined, Stage, cores, pipelines};
@@ -116,7 +116,7 @@ fn drive<P: FnMut(f64) -> bool>(
     let mut recording = Recording::default();
     let mut metrics = Metrics::new(scene);
     let mut steps = 0;
-    let mut recorders = Recorders {
+    let mut recorders = WithMemory {
         memory: &mut recording,
         extra: recorder,
     };
@@ -186,12 +186,12 @@ impl Ran {
 }
 
 /// The in-memory recording and the caller's recorder, told the same things.
-struct Recorders<'a, 'r> {
+struct WithMemory<'a, 'r> {
     memory: &'a mut Recording,
     extra: Option<&'a mut (dyn Recorder + 'r)>,
 }
 
-impl Recorder for Recorders<'_, '_> {
+impl Recorder for WithMemory<'_, '_> {
     fn begin(&mut self, scene: &Scene) -> Result<()> {
         self.memory.begin(scene)?;
         self.extra.as_mut().map_or(Ok(()), |r| r.begin(scene))
@@ -217,6 +217,9 @@ impl Recorder for Recorders<'_, '_> {
     fn event(&mut self, event: &Event) -> Result<()> {
         self.memory.event(event)?;
         self.extra.as_mut().map_or(Ok(()), |r| r.event(event))
+    }
+    fn joints(&mut self, reading: &JointReading<'_>) -> Result<()> {
+        self.extra.as_mut().map_or(Ok(()), |r| r.joints(reading))
     }
 }
 

@@ -120,6 +120,8 @@ def simulate(
     speed: float = 1.0,
     port: int = 8765,
     host: str = "127.0.0.1",
+    ros2_bag: Optional[Union[str, "os.PathLike[str]"]] = None,
+    joint_state_rate: float = 1000.0,
 ) -> SimResult:
     """Runs the closed loop (the CLI's `scanservo run`).
 
@@ -127,8 +129,10 @@ def simulate(
     are fine); an unknown key or a bad value raises ValueError naming it. `mcap` is a path
     for the Foxglove recording. `live=True` serves the run to the Foxglove app while it
     runs (Foxglove WebSocket on `host:port`, docs/foxglove.md), paced to `speed` times
-    real time. Ctrl-C interrupts with KeyboardInterrupt; a run that stops early raises
-    `SimulationError`, whose `result` holds what ran."""
+    real time. `ros2_bag` is a new folder for the run as a ROS 2 bag (rosbag2, MCAP;
+    docs/ros2.md), with joint states at `joint_state_rate` per second. Ctrl-C interrupts
+    with KeyboardInterrupt; a run that stops early raises `SimulationError`, whose `result`
+    holds what ran."""
     if config is not None and not isinstance(config, dict):
         raise TypeError("`config` must be a dict (see scanservo.default_config())")
     if not live and (speed != 1.0 or port != 8765 or host != "127.0.0.1"):
@@ -141,6 +145,7 @@ def simulate(
         preset,
         None if mcap is None else os.fspath(mcap),
         (str(host), int(port), float(speed)) if live else None,
+        None if ros2_bag is None else (os.fspath(ros2_bag), float(joint_state_rate)),
     )
     result = SimResult(summary=summary, icp=icp, calibration=calibration, **series)
     if error is not None:

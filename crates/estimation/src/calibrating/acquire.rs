@@ -4,7 +4,7 @@
 use nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use scanservo_icp::{IcpParams, Registration, Status, Variant, register_resumed};
 
-use super::lock::{Acquisition, Attempt, Mode, Stage};
+use super::lock::{Acquisition, Attempt, GRID_STARTS, Mode, Stage};
 use super::registrar::{Calibrator, registration};
 use crate::error::Result;
 
@@ -137,10 +137,10 @@ pub(super) const ROTATIONS: [[f64; 3]; 12] = [
 /// Translations (m, in O) of the model's prediction tried in turn on every other attempt:
 /// the 5 x 5 x 5 grid at 8 mm spacing without its centre, nearest first (a start within
 /// 7 mm of any offset up to 20 mm along each axis).
-pub(super) const GRID_HYPOTHESES: [[f64; 3]; 124] = grid_hypotheses();
+pub(super) const GRID_HYPOTHESES: [[f64; 3]; GRID_STARTS] = grid_hypotheses();
 
-pub(super) const fn grid_hypotheses() -> [[f64; 3]; 124] {
-    let mut out = [[0.0; 3]; 124];
+pub(super) const fn grid_hypotheses() -> [[f64; 3]; GRID_STARTS] {
+    let mut out = [[0.0; 3]; GRID_STARTS];
     let mut n = 0;
     // By squared length in grid units (1 to 12), then in index order.
     let mut shell = 1;
@@ -206,7 +206,7 @@ impl Calibrator<'_> {
 
     /// Orders the grid's starts ([`GRID_HYPOTHESES`] around the prediction `predicted`) by
     /// how near the surface every few of the profile's points lie from each: their mean
-    /// squared distance (in `grid_scores`), each capped at [`RANK_CAP`]; ties in the grid's
+    /// squared distance (in `grid.scores`), each capped at [`RANK_CAP`]; ties in the grid's
     /// order. Under a finite budget an attempt takes about 10 profiles, and in the grid's
     /// own order, nearest first, a model error 20 mm off waited a second for its start. A
     /// point of the true surface moved by δ lies within |δ| of it, so the start nearest
@@ -223,7 +223,7 @@ impl Calibrator<'_> {
         let stride = self.points.len().div_ceil(points).max(1);
         let scored = self.points.iter().step_by(stride).count();
         self.target.prepare_exact();
-        for (score, [x, y, z]) in self.grid_scores.iter_mut().zip(GRID_HYPOTHESES) {
+        for (score, [x, y, z]) in self.grid.scores.iter_mut().zip(GRID_HYPOTHESES) {
             let start = Isometry3::translation(x, y, z) * predicted;
             let sum: f64 = self
                 .points
@@ -238,11 +238,12 @@ impl Calibrator<'_> {
             *score = sum / scored.max(1) as f64;
         }
         self.spent.exact += (scored * GRID_HYPOTHESES.len()) as u64;
-        let scores = &self.grid_scores;
-        for (k, slot) in self.grid_order.iter_mut().enumerate() {
+        let scores = &self.grid.scores;
+        for (k, slot) in self.grid.order.iter_mut().enumerate() {
             *slot = k;
         }
-        self.grid_order
+        self.grid
+            .order
             .sort_unstable_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
     }
 
@@ -263,7 +264,7 @@ impl Calibrator<'_> {
         if acquisition.attempts.is_multiple_of(2) {
             let k = (acquisition.attempts / 2 - 1) % GRID_HYPOTHESES.len();
             let k = if acquisition.ranked {
-                self.grid_order[k]
+                self.grid.order[k]
             } else {
                 k
             };

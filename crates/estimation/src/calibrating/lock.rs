@@ -109,3 +109,23 @@ pub(super) struct Tracking {
     pub(super) prediction_moved: bool,
     pub(super) slip_refining: Option<SlipEstimate>,
 }
+
+/// How many starts the acquisition's grid has ([`super::acquire::GRID_HYPOTHESES`]).
+pub(super) const GRID_STARTS: usize = 124;
+
+/// The acquisition grid's starts in the order tried under a finite budget, and their
+/// scores ([`super::registrar::Calibrator::rank_grid`]): buffers sized once.
+pub(super) struct GridRank {
+    pub(super) order: Vec<usize>,
+    pub(super) scores: Vec<f64>,
+}
+
+impl GridRank {
+    /// The grid's own order.
+    pub(super) fn new() -> Self {
+        Self {
+            order: (0..GRID_STARTS).collect(),
+            scores: vec![0.0; GRID_STARTS],
+        }
+    }
+}

@@ -10,7 +10,7 @@ use scanservo_kinematics::{Kinematics, Model, Result as KinResult, to_isometry};
 
 use super::chain::ObjectChain;
 use super::keyframe::KeyframeStore;
-use super::lock::{Acquisition, Mode, RECONVERGE_ITERATIONS};
+use super::lock::{Acquisition, GridRank, Mode, RECONVERGE_ITERATIONS};
 use super::params::{Calibration, CalibrationParams};
 use super::predict::Predictor;
 use super::prior::{default_prior, identified_compliances, slip_prior_info};
@@ -83,10 +83,8 @@ pub(super) struct Calibrator<'s> {
     pub(super) points: Vec<Point3<f64>>,
     /// Every few of `points`, for an acquisition's coarse stage under a finite budget.
     pub(super) coarse_points: Vec<Point3<f64>>,
-    /// The acquisition grid's starts in the order tried under a finite budget, and their
-    /// scores ([`Self::rank_grid`]).
-    pub(super) grid_order: Vec<usize>,
-    pub(super) grid_scores: Vec<f64>,
+    /// The acquisition grid's starts in the order tried under a finite budget.
+    pub(super) grid: GridRank,
     /// First lock-on time, and what the next profile is for (the lock's state).
     pub(super) locked_at: Option<f64>,
     pub(super) mode: Mode,
@@ -182,8 +180,7 @@ impl<'s> Calibrator<'s> {
             ws: Workspace::with_capacity(cell.profile_points),
             points: Vec::with_capacity(cell.profile_points),
             coarse_points: Vec::with_capacity(cell.profile_points),
-            grid_order: (0..super::acquire::GRID_HYPOTHESES.len()).collect(),
-            grid_scores: vec![0.0; super::acquire::GRID_HYPOTHESES.len()],
+            grid: GridRank::new(),
             locked_at: None,
             mode: Mode::Acquiring(Acquisition::default()),
             time: 0.0,

@@ -595,13 +595,13 @@ fn the_grid_start_that_puts_the_profile_on_the_surface_is_tried_first() {
         est.spent = crate::Work::default();
         est.rank_grid(&Isometry3::translation(-x, -y, -z));
         assert_eq!(est.spent.exact, 12 * grid.len() as u64);
-        let g = &est.grid_scores;
-        assert_eq!(est.grid_order[0], k);
+        let g = &est.grid.scores;
+        assert_eq!(est.grid.order[0], k);
         assert!(g[k] < 1e-24, "{}", g[k]);
-        let second = g[est.grid_order[1]];
+        let second = g[est.grid.order[1]];
         assert!(second > 1e-6, "start {k}: the next scores {second:e}");
-        assert!(est.grid_order.windows(2).all(|w| g[w[0]] <= g[w[1]]));
-        let mut order = est.grid_order.clone();
+        assert!(est.grid.order.windows(2).all(|w| g[w[0]] <= g[w[1]]));
+        let mut order = est.grid.order.clone();
         order.sort_unstable();
         assert_eq!(order, (0..grid.len()).collect::<Vec<_>>());
     }
