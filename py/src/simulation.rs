@@ -115,14 +115,7 @@ fn ros2_recorder(
     rate: f64,
 ) -> PyResult<sim::Ros2BagRecorder> {
     let dt = scene.scenario().run.controller_dt;
-    if !(rate.is_finite() && rate > 0.0 && rate * dt <= 1.0 + 1e-9) {
-        return Err(value_err(format!(
-            "`joint_state_rate`: {rate} must be above 0 and at most the controller's {} Hz",
-            1.0 / dt
-        )));
-    }
-    let every = ((1.0 / (rate * dt)).round() as usize).max(1);
-    sim::Ros2BagRecorder::create(dir, every).map_err(|e| match e {
+    sim::Ros2BagRecorder::create(dir, rate, dt).map_err(|e| match e {
         sim::SimError::Config(_) => value_err(e),
         _ => PyOSError::new_err(format!("`ros2_bag`: {e}")),
     })

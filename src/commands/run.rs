@@ -173,15 +173,7 @@ fn bag_for(args: &RunArgs, scene: &Scene) -> anyhow::Result<Option<Ros2BagRecord
         return Ok(None);
     };
     let dt = scene.scenario().run.controller_dt;
-    let rate = args.joint_state_rate;
-    if !(rate.is_finite() && rate > 0.0 && rate * dt <= 1.0 + 1e-9) {
-        anyhow::bail!(
-            "--joint-state-rate {rate}: must be above 0 and at most the controller's {} Hz",
-            1.0 / dt
-        );
-    }
-    let every = ((1.0 / (rate * dt)).round() as usize).max(1);
-    let bag = Ros2BagRecorder::create(dir, every)
+    let bag = Ros2BagRecorder::create(dir, args.joint_state_rate, dt)
         .with_context(|| format!("--ros2-bag {}", dir.display()))?;
     Ok(Some(bag))
 }

@@ -67,14 +67,18 @@ fn bag_err(e: Ros2Error) -> SimError {
 }
 
 impl Ros2BagRecorder {
-    /// A bag in the new folder `dir`, with a joint state every `joint_states_every`
-    /// controller periods (1: the controller's rate).
-    pub fn create(dir: &Path, joint_states_every: usize) -> Result<Self> {
-        if joint_states_every == 0 {
-            return Err(SimError::Config(
-                "ROS 2 bag: joint_states_every must be at least 1".into(),
-            ));
+    /// A bag in the new folder `dir`, with `joint_state_rate` joint states per second (at
+    /// most the controller's, whose period is `controller_dt`; rounded to a whole number
+    /// of periods).
+    pub fn create(dir: &Path, joint_state_rate: f64, controller_dt: f64) -> Result<Self> {
+        let rate = joint_state_rate;
+        if !(rate.is_finite() && rate > 0.0 && rate * controller_dt <= 1.0 + 1e-9) {
+            return Err(SimError::Config(format!(
+                "joint_state_rate {rate}: must be above 0 and at most the controller's {} Hz",
+                1.0 / controller_dt
+            )));
         }
+        let joint_states_every = ((1.0 / (rate * controller_dt)).round() as usize).max(1);
         Ok(Self {
             bag: Some(BagWriter::create(dir).map_err(bag_err)?),
             dir: dir.into(),
