@@ -28,9 +28,10 @@ impl Calibrator<'_> {
     /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
     /// and relinearises the rest at the estimate, at once (a pass over the next profiles,
     /// [`super::pass`], that ran is abandoned: spread over them after a fold, the lock was
-    /// lost on a fast sweep), or under a finite budget in a pass that folds. Only keyframes a lock that is not forgotten any more made:
-    /// those before the current lock, or all once it is confirmed ([`Self::lose_lock`]
-    /// forgets the keyframes of one that is not).
+    /// lost on a fast sweep), or under a finite budget in a pass that folds. Only
+    /// keyframes a lock that is not forgotten any more made: those before the current
+    /// lock, or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one
+    /// that is not).
     pub(super) fn fold_oldest(&mut self) {
         let batch = self.fold_batch();
         if self.keyframes.closed.len() < self.params.keyframes.window + batch {
