@@ -40,6 +40,9 @@ enum Command {
     EstimatorStudy(commands::estimator_study::EstimatorStudyArgs),
     /// The ICP comparison of thesis §3.4 (Tables 3.4 and 3.5).
     IcpStudy(commands::icp_study::IcpStudyArgs),
+    /// An estimator on a recorded ROS 2 bag (docs/ros2.md): its profiles and joint states,
+    /// the cell from --config; nothing simulated.
+    Replay(commands::replay::ReplayArgs),
 }
 
 /// An error as the user reads it: what failed, then each cause on its own line, without
@@ -69,5 +72,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::BeamStudy(args) => commands::beam_study::run(args),
         Command::EstimatorStudy(args) => commands::estimator_study::run(args),
         Command::IcpStudy(args) => commands::icp_study::run(args),
+        Command::Replay(args) => commands::replay::run(args),
     }
 }

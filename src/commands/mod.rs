@@ -5,5 +5,6 @@ pub(crate) mod config;
 pub(crate) mod estimator_study;
 pub(crate) mod icp_study;
 pub(crate) mod placement_study;
+pub(crate) mod replay;
 pub(crate) mod run;
 pub(crate) mod sweep;

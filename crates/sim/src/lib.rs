@@ -18,6 +18,7 @@ mod placement;
 mod plant;
 mod plot;
 mod recorder;
+mod replay;
 mod ros2_out;
 mod scenario;
 mod scene;
@@ -47,12 +48,13 @@ pub use plot::{
     write_errors_plot, write_placement_plot,
 };
 pub use recorder::{JointReading, Recorder, Recorders, Recording, Sample};
+pub use replay::{ReplayResult, ReplaySummary, ReplayTopics, replay};
 pub use ros2_out::Ros2BagRecorder;
 pub use scenario::{
     CourseKind, EstimatorConfig, EstimatorKind, HeadingRule, LoopConfig, MAX_IN_FLIGHT, PRESETS,
     PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig,
 };
-pub use scene::{Course, Scene, Section, Workpieces};
+pub use scene::{CellModel, Course, Scene, Section, Workpieces};
 pub use sim::{RunResult, run, run_halves, simulate, simulate_with};
 pub use study::{
     BeamStudyRow, IcpStudy, IcpStudyConfig, IcpStudyRow, beam_study, icp_study, sensor_poses,

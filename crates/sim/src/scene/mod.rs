@@ -223,3 +223,67 @@ impl Scene {
         self.calibration.as_ref()
     }
 }
+
+/// What running an estimator on recorded data needs of a scenario: the nominal model, the
+/// workpiece and its ICP target, the poses of base and sensor, the calibration to start
+/// from. No real model, no course: nothing is simulated.
+pub struct CellModel {
+    /// The scenario (its `[estimator]`, `[icp]`, `[scanner]` settings).
+    pub scenario: Scenario,
+    /// The arm's nominal model.
+    pub nominal: Model,
+    /// The workpiece's ICP target.
+    pub target: Arc<Target>,
+    /// Base, tool and the workpiece on the flange.
+    pub setup: Setup,
+    /// Pose of the sensor S in W.
+    pub iso_w_s: Isometry3<f64>,
+    /// The calibration of `[estimator] start_from`.
+    pub calibration: Option<Calibration>,
+}
+
+impl CellModel {
+    /// The cell of `scenario`.
+    pub fn new(scenario: &Scenario) -> Result<Self> {
+        scenario.validate()?;
+        let nominal = robot::load(scenario)?;
+        let calibration = match scenario.estimator.start_from.as_str() {
+            "" => None,
+            path => {
+                let c = Calibration::load(path)?;
+                let p = &scenario.estimator.calibration;
+                c.check(
+                    nominal.nq() + 1,
+                    identified_compliances(p, &nominal, nominal.tip()),
+                )?;
+                Some(c)
+            }
+        };
+        let (_, target) = Workpieces::new().get(&scenario.workpiece)?;
+        let setup = Setup {
+            iso_w_b: scenario.poses.base.isometry("poses.base")?,
+            iso_w_t: scenario.poses.tool.isometry("poses.tool")?,
+            iso_e_o: Isometry3::identity(),
+            flange: nominal.tip(),
+        };
+        Ok(Self {
+            scenario: scenario.clone(),
+            iso_w_s: scenario.poses.sensor.isometry("poses.sensor")?,
+            nominal,
+            target,
+            setup,
+            calibration,
+        })
+    }
+
+    /// What the cell gives an estimator.
+    pub fn cell(&self) -> Cell<'_> {
+        Cell {
+            nominal: &self.nominal,
+            flange: self.setup.flange,
+            iso_e_o: self.setup.iso_e_o,
+            target: &self.target,
+            profile_points: self.scenario.scanner.beams,
+        }
+    }
+}

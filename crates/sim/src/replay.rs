@@ -1,0 +1,430 @@
+//! An estimator on recorded data ([`replay`]): a ROS 2 bag's profiles and joint states,
+//! the cell's geometry from a scenario ([`CellModel`]), nothing simulated. Each profile is
+//! paired with the joint readings interpolated to its stamp, registered, and the estimate
+//! taken right after it; where the bag carries the ground truth (a simulated run's
+//! `/sim/ground_truth/workpiece`), the estimate's error at each of its stamps.
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use scanservo_estimation::{
+    CalibratingEstimator, Calibration, Estimator, FilteringEstimator, JointTorques,
+    ProfileMeasurement,
+};
+use scanservo_kinematics::{Data, forward_kinematics};
+use scanservo_ros2::msg::{JointState, PointCloud2, PoseStamped};
+use scanservo_ros2::{BagReader, cloud_points};
+use scanservo_scanner::{BeamStatus, Profile};
+use serde::Serialize;
+
+use crate::error::{Result, SimError};
+use crate::scenario::EstimatorKind;
+use crate::scene::CellModel;
+
+/// The topics a replay reads (the drivers' defaults, docs/ros2.md).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayTopics {
+    /// The profiles (`sensor_msgs/msg/PointCloud2`, points in the sensor frame).
+    pub profiles: String,
+    /// The joint readings (`sensor_msgs/msg/JointState`, by the URDF's joint names).
+    pub joints: String,
+    /// The ground truth of a simulated run (`geometry_msgs/msg/PoseStamped`), if present.
+    pub truth: String,
+    /// Compare with the ground truth from this time on (s; None: from the first lock-on).
+    pub compare_from: Option<f64>,
+}
+
+impl Default for ReplayTopics {
+    fn default() -> Self {
+        Self {
+            profiles: "/scancontrol_pointcloud".into(),
+            joints: "/joint_states".into(),
+            truth: "/sim/ground_truth/workpiece".into(),
+            compare_from: None,
+        }
+    }
+}
+
+/// What a replay did (`replay.json`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ReplaySummary {
+    /// Profiles in the bag.
+    pub profiles_read: usize,
+    /// Registered and used by the estimator.
+    pub registered: usize,
+    /// Registered but not used (gates, acquisition attempts that did not lock).
+    pub rejected: usize,
+    /// Not registered: outside the joint states' time span.
+    pub outside_joint_states: usize,
+    /// Not registered: no valid point.
+    pub empty: usize,
+    /// Points dropped for a coordinate that is not finite.
+    pub points_dropped: usize,
+    /// Gaps between consecutive profiles longer than 1.5 median periods.
+    pub dropouts: usize,
+    /// First lock-on (s), where the estimator locks.
+    pub locked_at_s: Option<f64>,
+    /// The estimator's events, with their times (s).
+    pub events: Vec<(f64, String)>,
+    /// Against the bag's ground truth from `compare_from` (or the first lock-on) on, where
+    /// it has one: the largest error of the estimated workpiece pose (mm, deg).
+    pub max_error_mm: Option<f64>,
+    /// As `max_error_mm` (deg).
+    pub max_error_deg: Option<f64>,
+    /// Ground-truth stamps compared.
+    pub truth_compared: usize,
+}
+
+/// A replay's result: its summary, the estimated workpiece pose in W after each profile,
+/// and what a calibrating estimator learnt.
+#[derive(Debug, Clone)]
+pub struct ReplayResult {
+    /// What the replay did.
+    pub summary: ReplaySummary,
+    /// (stamp s, estimated pose of the workpiece in W).
+    pub estimates: Vec<(f64, Isometry3<f64>)>,
+    /// A calibrating estimator's calibration (`calibration.json`).
+    pub calibration: Option<Calibration>,
+}
+
+fn bag_err(e: scanservo_ros2::Ros2Error) -> SimError {
+    SimError::Io {
+        path: "ROS 2 bag".into(),
+        message: e.to_string(),
+    }
+}
+
+/// Runs the estimator of `cell.scenario` (`[estimator] kind`) on the bag at `bag`.
+pub fn replay(cell: &CellModel, bag: &Path, topics: &ReplayTopics) -> Result<ReplayResult> {
+    let reader = BagReader::open(bag).map_err(bag_err)?;
+    let clouds = reader
+        .messages::<PointCloud2>(&topics.profiles)
+        .map_err(bag_err)?;
+    let joints = JointTrack::new(
+        &reader
+            .messages::<JointState>(&topics.joints)
+            .map_err(bag_err)?,
+        cell,
+    )?;
+    let has_truth = reader
+        .topics()
+        .map_err(bag_err)?
+        .iter()
+        .any(|t| t.name == topics.truth);
+    let truth = if has_truth {
+        reader
+            .messages::<PoseStamped>(&topics.truth)
+            .map_err(bag_err)?
+    } else {
+        Vec::new()
+    };
+    let s = &cell.scenario;
+    let mut result = match s.estimator.kind {
+        EstimatorKind::Thesis => {
+            let mut e = FilteringEstimator::new(&cell.target, s.icp, s.filter, s.scanner.beams);
+            e.set_cost_model(s.estimator.cost);
+            run(cell, &mut e, &clouds, &joints)?
+        }
+        EstimatorKind::Calibrating => {
+            let mut e = CalibratingEstimator::new(
+                &cell.cell(),
+                s.icp,
+                s.estimator.calibration,
+                cell.calibration.as_ref(),
+            )?;
+            e.set_budget(s.estimator.budget(&s.run))?;
+            let mut r = run(cell, &mut e, &clouds, &joints)?;
+            r.summary.locked_at_s = e.locked_at();
+            r.calibration = Some(e.calibration());
+            r
+        }
+    };
+    let from = topics.compare_from.or(result.summary.locked_at_s);
+    compare_truth(&mut result, &truth, from.unwrap_or(f64::INFINITY));
+    Ok(result)
+}
+
+/// The joint readings by time, in the model's joint order.
+struct JointTrack {
+    times: Vec<f64>,
+    q: Vec<Vec<f64>>,
+    effort: Vec<Vec<f64>>,
+}
+
+impl JointTrack {
+    fn new(messages: &[(u64, JointState)], cell: &CellModel) -> Result<Self> {
+        let names: Vec<&str> = cell
+            .nominal
+            .joints()
+            .iter()
+            .map(|j| j.name.as_str())
+            .collect();
+        let mut track = Self {
+            times: Vec::new(),
+            q: Vec::new(),
+            effort: Vec::new(),
+        };
+        for (k, (_, m)) in messages.iter().enumerate() {
+            let index = |name: &str| m.name.iter().position(|n| n == name);
+            let order: Option<Vec<usize>> = names.iter().map(|n| index(n)).collect();
+            let order = order.ok_or_else(|| {
+                SimError::Config(format!(
+                    "joint state {k}: the URDF's joints {names:?} are not all among {:?}",
+                    m.name
+                ))
+            })?;
+            if order.iter().any(|&i| i >= m.position.len()) {
+                return Err(SimError::Config(format!(
+                    "joint state {k}: {} positions for {} names",
+                    m.position.len(),
+                    m.name.len()
+                )));
+            }
+            let t = m.header.stamp.seconds();
+            if track.times.last().is_some_and(|&last| t <= last) {
+                return Err(SimError::Config(format!(
+                    "joint state {k}: stamp {t} s is not after the one before"
+                )));
+            }
+            track.times.push(t);
+            track.q.push(order.iter().map(|&i| m.position[i]).collect());
+            track.effort.push(
+                order
+                    .iter()
+                    .map(|&i| m.effort.get(i).copied().unwrap_or(0.0))
+                    .collect(),
+            );
+        }
+        Ok(track)
+    }
+
+    /// The readings at `t`, linear between the two around it; None outside their span.
+    fn at(&self, t: f64, q: &mut [f64], effort: &mut [f64]) -> Option<()> {
+        let i = self.times.partition_point(|&s| s <= t);
+        if i == 0 || (i == self.times.len() && self.times.last() != Some(&t)) {
+            return None;
+        }
+        let (a, b) = if i == self.times.len() {
+            (i - 1, i - 1)
+        } else {
+            (i - 1, i)
+        };
+        let w = if a == b {
+            0.0
+        } else {
+            (t - self.times[a]) / (self.times[b] - self.times[a])
+        };
+        for (out, (x, y)) in q.iter_mut().zip(self.q[a].iter().zip(&self.q[b])) {
+            *out = x + w * (y - x);
+        }
+        for (out, (x, y)) in effort
+            .iter_mut()
+            .zip(self.effort[a].iter().zip(&self.effort[b]))
+        {
+            *out = x + w * (y - x);
+        }
+        Some(())
+    }
+}
+
+/// The profiles and the joint readings in time order through `estimator`, as the loop
+/// has it: each profile registered at its stamp (its joint readings interpolated there),
+/// the estimate ticked at every joint reading's stamp with the readings then, so that its
+/// output filter sees the arm's rate; the estimate after each profile is the next tick's.
+fn run<E: Estimator>(
+    cell: &CellModel,
+    estimator: &mut E,
+    clouds: &[(u64, PointCloud2)],
+    joints: &JointTrack,
+) -> Result<ReplayResult> {
+    let mut r = Replayer {
+        cell,
+        data: Data::new(&cell.nominal),
+        q: vec![0.0; cell.nominal.nq()],
+        effort: vec![0.0; cell.nominal.nq()],
+        profile: Profile::default(),
+        summary: ReplaySummary {
+            profiles_read: clouds.len(),
+            dropouts: dropouts(clouds),
+            ..ReplaySummary::default()
+        },
+        estimates: Vec::with_capacity(clouds.len()),
+    };
+    let mut next = 0;
+    let mut pending = false;
+    for (k, &t) in joints.times.iter().enumerate() {
+        while let Some((_, cloud)) = clouds.get(next) {
+            if cloud.header.stamp.seconds() > t {
+                break;
+            }
+            pending |= r.measure(estimator, next, cloud, joints)?;
+            next += 1;
+        }
+        r.q.copy_from_slice(&joints.q[k]);
+        r.effort.copy_from_slice(&joints.effort[k]);
+        let correction = r.tick(estimator, t)?;
+        if std::mem::take(&mut pending) {
+            r.estimates.push((t, correction));
+        }
+    }
+    // Profiles after the last joint reading have none to pair with.
+    r.summary.outside_joint_states += clouds.len() - next;
+    Ok(ReplayResult {
+        summary: r.summary,
+        estimates: r.estimates,
+        calibration: None,
+    })
+}
+
+/// A replay's state between profiles and ticks: buffers sized once.
+struct Replayer<'c> {
+    cell: &'c CellModel,
+    data: Data,
+    q: Vec<f64>,
+    effort: Vec<f64>,
+    profile: Profile,
+    summary: ReplaySummary,
+    estimates: Vec<(f64, Isometry3<f64>)>,
+}
+
+impl Replayer<'_> {
+    /// Registers the profile `frame` (`cloud`) with the joint readings at its stamp;
+    /// whether it was registered.
+    fn measure<E: Estimator>(
+        &mut self,
+        estimator: &mut E,
+        frame: usize,
+        cloud: &PointCloud2,
+        joints: &JointTrack,
+    ) -> Result<bool> {
+        let t = cloud.header.stamp.seconds();
+        let read = cloud_points(cloud)
+            .map_err(|what| SimError::Config(format!("profile {frame} (t = {t} s): {what}")))?;
+        self.summary.points_dropped += read.dropped;
+        if read.points.is_empty() {
+            self.summary.empty += 1;
+            return Ok(false);
+        }
+        if joints.at(t, &mut self.q, &mut self.effort).is_none() {
+            self.summary.outside_joint_states += 1;
+            return Ok(false);
+        }
+        fill_profile(&mut self.profile, &read.points);
+        let cell = self.cell;
+        let fk = forward_kinematics(&cell.nominal, &mut self.data, &self.q)
+            .map_err(SimError::part("kinematics"))?;
+        let iso_w_o = object_pose(cell, &fk)?;
+        let m = ProfileMeasurement {
+            time: t,
+            frame: frame as u64,
+            skipped: 0,
+            profile: &self.profile,
+            iso_o_s: iso_w_o.inverse() * cell.iso_w_s,
+            nominal: &fk,
+            joint_torques: &self.effort,
+        };
+        let record = estimator.measure(&m)?;
+        if record.accepted {
+            self.summary.registered += 1;
+        } else {
+            self.summary.rejected += 1;
+        }
+        if let Some(event) = &record.event {
+            self.summary.events.push((t, format!("{event:?}")));
+        }
+        Ok(true)
+    }
+
+    /// One tick at `t` with the readings in `q`, `effort`: the estimated workpiece in W.
+    fn tick<E: Estimator>(&mut self, estimator: &mut E, t: f64) -> Result<Isometry3<f64>> {
+        let cell = self.cell;
+        let fk = forward_kinematics(&cell.nominal, &mut self.data, &self.q)
+            .map_err(SimError::part("kinematics"))?;
+        let iso_w_o = object_pose(cell, &fk)?;
+        let torques = JointTorques {
+            measured: &self.effort,
+            expected: None,
+        };
+        let estimate = estimator.tick(t, &fk, torques);
+        Ok(iso_w_o * estimate.correction.pose.inverse())
+    }
+}
+
+/// The nominal workpiece in W of the nominal kinematics `fk`.
+fn object_pose(
+    cell: &CellModel,
+    fk: &scanservo_kinematics::Kinematics<'_>,
+) -> Result<Isometry3<f64>> {
+    let iso_b_e = fk
+        .frame_pose(cell.setup.flange)
+        .map_err(SimError::part("kinematics"))?;
+    Ok(cell.setup.iso_w_b * iso_b_e * cell.setup.iso_e_o)
+}
+
+/// A profile of `points` (in S), every one a valid beam.
+fn fill_profile(profile: &mut Profile, points: &[[f64; 3]]) {
+    profile.status.clear();
+    profile.t.clear();
+    profile.distance.clear();
+    profile.points.clear();
+    for p in points {
+        let p = Point3::from(*p);
+        let d = p.coords.norm();
+        profile.status.push(BeamStatus::Valid);
+        profile.t.push(d);
+        profile.distance.push(d);
+        profile.points.push(Some(p));
+    }
+}
+
+/// Gaps between consecutive profiles' stamps longer than 1.5 times their median.
+fn dropouts(clouds: &[(u64, PointCloud2)]) -> usize {
+    let stamps: Vec<f64> = clouds
+        .iter()
+        .map(|(_, c)| c.header.stamp.seconds())
+        .collect();
+    let mut gaps: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    if gaps.is_empty() {
+        return 0;
+    }
+    let mut sorted = gaps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    gaps.retain(|&g| g > 1.5 * median);
+    gaps.len()
+}
+
+/// The estimate's largest error against the ground truth from `from` (s) on: at each truth
+/// stamp, the last estimate at or before it.
+fn compare_truth(result: &mut ReplayResult, truth: &[(u64, PoseStamped)], from: f64) {
+    let (mut mm, mut deg, mut n) = (0.0f64, 0.0f64, 0);
+    for (_, m) in truth {
+        let t = m.header.stamp.seconds();
+        if t < from {
+            continue;
+        }
+        let i = result.estimates.partition_point(|(s, _)| *s <= t);
+        let Some((_, est)) = i.checked_sub(1).map(|i| result.estimates[i]) else {
+            continue;
+        };
+        let p = &m.pose;
+        let real = Isometry3::from_parts(
+            Vector3::new(p.position.x, p.position.y, p.position.z).into(),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                p.orientation.w,
+                p.orientation.x,
+                p.orientation.y,
+                p.orientation.z,
+            )),
+        );
+        let d = real.inverse() * est;
+        mm = mm.max(d.translation.vector.norm() * 1e3);
+        deg = deg.max(d.rotation.angle().to_degrees());
+        n += 1;
+    }
+    if n > 0 {
+        result.summary.max_error_mm = Some(mm);
+        result.summary.max_error_deg = Some(deg);
+        result.summary.truth_compared = n;
+    }
+}

@@ -1,0 +1,145 @@
+//! `scanservo replay`: an estimator on a recorded ROS 2 bag (docs/ros2.md), nothing
+//! simulated.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use scanservo::ros2::BagWriter;
+use scanservo::ros2::msg::{Header, Point, Pose, PoseStamped, Quaternion, Time, nanos_of};
+use scanservo::sim::{CellModel, ReplayTopics, Scenario, replay};
+
+use crate::console::write_json;
+
+/// The arguments of `scanservo replay`.
+#[derive(Args)]
+pub(crate) struct ReplayArgs {
+    /// The bag: a rosbag2 folder (metadata.yaml and its MCAP files) or a bare .mcap file.
+    pub(crate) bag: PathBuf,
+    /// The cell: scenario TOML on top of --preset (robot, poses.base, poses.sensor,
+    /// workpiece, estimator, icp, scanner.beams).
+    #[arg(long)]
+    pub(crate) config: Option<PathBuf>,
+    /// Preset the config's keys go on top of.
+    #[arg(long, default_value = "precision")]
+    pub(crate) preset: String,
+    /// Output directory: replay.json, calibration.json and the bag `estimates`.
+    #[arg(long, default_value = "out/replay")]
+    pub(crate) out: PathBuf,
+    /// Topic of the profiles (sensor_msgs/msg/PointCloud2).
+    #[arg(long, default_value = "/scancontrol_pointcloud")]
+    pub(crate) profiles_topic: String,
+    /// Topic of the joint readings (sensor_msgs/msg/JointState).
+    #[arg(long, default_value = "/joint_states")]
+    pub(crate) joints_topic: String,
+    /// Topic of a simulated run's ground truth (geometry_msgs/msg/PoseStamped), if any.
+    #[arg(long, default_value = "/sim/ground_truth/workpiece")]
+    pub(crate) truth_topic: String,
+    /// Compare with the ground truth from this time on (s; default: the first lock-on).
+    #[arg(long)]
+    pub(crate) compare_from: Option<f64>,
+}
+
+/// Replays the bag of `args` and writes what came out.
+pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    let scenario = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            Scenario::from_toml(&text, &args.preset)
+                .with_context(|| format!("in {}", path.display()))?
+        }
+        None => Scenario::preset(&args.preset)?,
+    };
+    let cell = CellModel::new(&scenario)?;
+    let topics = ReplayTopics {
+        profiles: args.profiles_topic.clone(),
+        joints: args.joints_topic.clone(),
+        truth: args.truth_topic.clone(),
+        compare_from: args.compare_from,
+    };
+    let bag_dir = args.out.join("estimates");
+    if bag_dir.exists() {
+        anyhow::bail!(
+            "{} exists already: replay writes its estimates as a new bag",
+            bag_dir.display()
+        );
+    }
+    eprintln!("scanservo: replaying {} ...", args.bag.display());
+    let result = replay(&cell, &args.bag, &topics)
+        .with_context(|| format!("replaying {}", args.bag.display()))?;
+    std::fs::create_dir_all(&args.out)?;
+    write_estimates(&bag_dir, &result.estimates)?;
+    let summary = write_json(&args.out, "replay.json", &result.summary)?;
+    if let Some(c) = &result.calibration {
+        write_json(&args.out, "calibration.json", c)?;
+    }
+    let s = &result.summary;
+    eprintln!(
+        "{} profiles: {} registered, {} rejected, {} outside the joint states, {} empty; \
+         {} points dropped (not finite); {} dropouts; first lock-on {}",
+        s.profiles_read,
+        s.registered,
+        s.rejected,
+        s.outside_joint_states,
+        s.empty,
+        s.points_dropped,
+        s.dropouts,
+        s.locked_at_s
+            .map_or("none".to_string(), |t| format!("at {t:.3} s"))
+    );
+    if let (Some(mm), Some(deg)) = (s.max_error_mm, s.max_error_deg) {
+        eprintln!(
+            "against the bag's ground truth from {} ({} stamps): {mm:.4} mm / {deg:.4} deg",
+            args.compare_from
+                .map_or("the first lock-on".to_string(), |t| format!("{t} s")),
+            s.truth_compared
+        );
+    }
+    eprintln!(
+        "written {}, {}{}",
+        summary.display(),
+        bag_dir.display(),
+        if result.calibration.is_some() {
+            ", calibration.json"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
+
+/// The estimates as a bag in `dir`: the workpiece's pose in `world` after each profile
+/// (`/scanservo/estimate`, `geometry_msgs/msg/PoseStamped`).
+fn write_estimates(
+    dir: &std::path::Path,
+    estimates: &[(f64, nalgebra::Isometry3<f64>)],
+) -> anyhow::Result<()> {
+    let mut bag = BagWriter::create(dir)?;
+    let topic = bag.topic::<PoseStamped>("/scanservo/estimate")?;
+    for (t, iso) in estimates {
+        let (p, q) = (iso.translation.vector, iso.rotation);
+        let m = PoseStamped {
+            header: Header {
+                stamp: Time::from_seconds(*t),
+                frame_id: "world".into(),
+            },
+            pose: Pose {
+                position: Point {
+                    x: p.x,
+                    y: p.y,
+                    z: p.z,
+                },
+                orientation: Quaternion {
+                    x: q.i,
+                    y: q.j,
+                    z: q.k,
+                    w: q.w,
+                },
+            },
+        };
+        bag.write(topic, nanos_of(*t), &m)?;
+    }
+    bag.finish()?;
+    Ok(())
+}

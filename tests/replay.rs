@@ -1,0 +1,103 @@
+//! `replay` of a bag exported from a simulated run: the estimator on the bag's profiles and
+//! joint states (float32 points, readings at the controller's rate) gives the loop's
+//! estimates to within a few micrometres and the loop's accuracy against the ground
+//! truth; a bag whose joints are not the URDF's, or without the profiles' topic, is an
+//! error naming it.
+
+use std::path::PathBuf;
+
+use scanservo::ros2::BagReader;
+use scanservo::ros2::msg::{PoseStamped, PoseWithCovarianceStamped};
+use scanservo::sim::{
+    CellModel, Recorder, ReplayTopics, Ros2BagRecorder, Scenario, Scene, replay, simulate_with,
+};
+
+fn short() -> Scenario {
+    let mut s = Scenario::preset("precision").unwrap();
+    s.trajectory.length = 0.02;
+    s.run.settle_time = 0.5;
+    s
+}
+
+fn exported(name: &str, rate: f64) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("scanservo-replay-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = Scene::new(&short()).unwrap();
+    let dt = scene.scenario().run.controller_dt;
+    let mut bag = Ros2BagRecorder::create(&dir, rate, dt).unwrap();
+    let result = simulate_with(&scene, Some(&mut bag as &mut dyn Recorder), |_| true);
+    assert!(result.error.is_none(), "{:?}", result.error);
+    dir
+}
+
+fn position(p: &scanservo::ros2::msg::Pose) -> [f64; 3] {
+    [p.position.x, p.position.y, p.position.z]
+}
+
+fn distance_mm(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt() * 1e3
+}
+
+#[test]
+fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
+    let bag = exported("loop", 8000.0);
+    let cell = CellModel::new(&short()).unwrap();
+    let topics = ReplayTopics {
+        compare_from: Some(0.5),
+        ..ReplayTopics::default()
+    };
+    let r = replay(&cell, &bag, &topics).unwrap();
+    let s = &r.summary;
+    assert!(s.profiles_read > 4000, "{s:?}");
+    assert_eq!(s.registered + s.rejected, s.profiles_read);
+    assert_eq!((s.outside_joint_states, s.empty, s.dropouts), (0, 0, 0));
+    assert!(s.locked_at_s.is_some_and(|t| t < 0.05), "{s:?}");
+    // The precision preset's accuracy, against the truth the bag carries.
+    assert!(
+        s.truth_compared > 300 && s.max_error_mm.unwrap() < 0.05,
+        "{s:?}"
+    );
+    // Against the loop's own estimates (in effect 2 ms after each profile there, at once
+    // here; from float64 points there, float32 here).
+    let reader = BagReader::open(&bag).unwrap();
+    let looped = reader
+        .messages::<PoseWithCovarianceStamped>("/scanservo/estimate")
+        .unwrap();
+    let mut worst = 0.0f64;
+    for (t, m) in looped.iter().filter(|(t, _)| *t >= 500_000_000) {
+        let i = r.estimates.partition_point(|(s, _)| *s <= *t as f64 * 1e-9);
+        let ours = r.estimates[i - 1].1.translation.vector;
+        worst = worst.max(distance_mm(position(&m.pose.pose), ours.into()));
+    }
+    assert!(worst < 0.01, "{worst} mm from the loop's estimates");
+    let truth = reader
+        .messages::<PoseStamped>("/sim/ground_truth/workpiece")
+        .unwrap();
+    assert_eq!(truth.len(), looped.len());
+    std::fs::remove_dir_all(&bag).unwrap();
+}
+
+#[test]
+fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
+    let bag = exported("bad", 1000.0);
+    let ur10 = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/ur10.toml"));
+    let other = Scenario::from_toml(&ur10.unwrap(), "precision").unwrap();
+    match CellModel::new(&other) {
+        Ok(cell) => {
+            let e = replay(&cell, &bag, &ReplayTopics::default()).unwrap_err();
+            assert!(e.to_string().contains("not all among"), "{e}");
+        }
+        Err(e) => panic!("the UR10 cell: {e}"),
+    }
+    let cell = CellModel::new(&short()).unwrap();
+    let topics = ReplayTopics {
+        profiles: "/nothing".into(),
+        ..ReplayTopics::default()
+    };
+    let e = replay(&cell, &bag, &topics).unwrap_err().to_string();
+    assert!(
+        e.contains("/nothing") && e.contains("not in the bag"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&bag).unwrap();
+}
