@@ -101,3 +101,82 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
     );
     std::fs::remove_dir_all(&bag).unwrap();
 }
+
+/// A hand-made bag: a profile before the joint states, one empty, one with a NaN point
+/// among valid ones: counted, not registered or with the NaN dropped; joint stamps that go
+/// back are an error naming the message.
+#[test]
+fn profiles_outside_the_joint_states_empty_or_with_nan_are_counted() {
+    use scanservo::ros2::BagWriter;
+    use scanservo::ros2::msg::{Header, JointState, PointCloud2, Time};
+
+    let cell = CellModel::new(&short()).unwrap();
+    let names: Vec<String> = cell
+        .nominal
+        .joints()
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    let write = |name: &str, stamps: &[f64]| {
+        let dir =
+            std::env::temp_dir().join(format!("scanservo-hand-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut bag = BagWriter::create(&dir).unwrap();
+        let clouds = bag.topic::<PointCloud2>("/scancontrol_pointcloud").unwrap();
+        let joints = bag.topic::<JointState>("/joint_states").unwrap();
+        for &t in stamps {
+            let m = JointState {
+                header: Header {
+                    stamp: Time::from_seconds(t),
+                    frame_id: String::new(),
+                },
+                name: names.clone(),
+                position: vec![0.3; names.len()],
+                velocity: vec![],
+                effort: vec![],
+            };
+            bag.write(joints, (t * 1e9) as u64, &m).unwrap();
+        }
+        let header = |t: f64| Header {
+            stamp: Time::from_seconds(t),
+            frame_id: "scancontrol".into(),
+        };
+        let profiles = [
+            (0.5, vec![[0.0, 0.0, 0.3f32]]),
+            (1.002, vec![]),
+            (
+                1.004,
+                vec![[0.0, 0.01, 0.3], [f32::NAN, 0.0, 0.3], [0.0, -0.01, 0.3]],
+            ),
+        ];
+        for (t, points) in profiles {
+            let cloud = PointCloud2::xyz(header(t), points);
+            bag.write(clouds, (t * 1e9) as u64, &cloud).unwrap();
+        }
+        bag.finish().unwrap()
+    };
+    let good = write("good", &[1.0, 1.001, 1.002, 1.003, 1.004, 1.005]);
+    let r = replay(&cell, &good, &ReplayTopics::default()).unwrap();
+    let s = &r.summary;
+    assert_eq!(
+        (s.profiles_read, s.outside_joint_states, s.empty),
+        (3, 1, 1),
+        "{s:?}"
+    );
+    assert_eq!(
+        (s.points_dropped, s.registered + s.rejected),
+        (1, 1),
+        "{s:?}"
+    );
+    assert_eq!(r.estimates.len(), 1);
+    let back = write("back", &[1.0, 1.002, 1.001]);
+    let e = replay(&cell, &back, &ReplayTopics::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("joint state 2") && e.contains("not after"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&good).unwrap();
+    std::fs::remove_dir_all(&back).unwrap();
+}
