@@ -103,10 +103,10 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
 }
 
 /// A hand-made bag: a profile before the joint states, one empty, one with a NaN point
-/// among valid ones: counted, not registered or with the NaN dropped; joint stamps that go
-/// back are an error naming the message.
+/// among valid ones, one stamped before the one before it: counted, not registered or with
+/// the NaN dropped; joint stamps that go back are an error naming the message.
 #[test]
-fn profiles_outside_the_joint_states_empty_or_with_nan_are_counted() {
+fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted() {
     use scanservo::ros2::BagWriter;
     use scanservo::ros2::msg::{Header, JointState, PointCloud2, Time};
 
@@ -148,6 +148,7 @@ fn profiles_outside_the_joint_states_empty_or_with_nan_are_counted() {
                 1.004,
                 vec![[0.0, 0.01, 0.3], [f32::NAN, 0.0, 0.3], [0.0, -0.01, 0.3]],
             ),
+            (1.003, vec![[0.0, 0.01, 0.3]]),
         ];
         for (t, points) in profiles {
             let cloud = PointCloud2::xyz(header(t), points);
@@ -160,9 +161,10 @@ fn profiles_outside_the_joint_states_empty_or_with_nan_are_counted() {
     let s = &r.summary;
     assert_eq!(
         (s.profiles_read, s.outside_joint_states, s.empty),
-        (3, 1, 1),
+        (4, 1, 1),
         "{s:?}"
     );
+    assert_eq!(s.out_of_order, 1, "{s:?}");
     assert_eq!(
         (s.points_dropped, s.registered + s.rejected),
         (1, 1),

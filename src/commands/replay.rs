@@ -76,13 +76,14 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
     }
     let s = &result.summary;
     eprintln!(
-        "{} profiles: {} registered, {} rejected, {} outside the joint states, {} empty; \
-         {} points dropped (not finite); {} dropouts; first lock-on {}",
+        "{} profiles: {} registered, {} rejected, {} outside the joint states, {} empty, \
+         {} out of order; {} points dropped (not finite); {} dropouts; first lock-on {}",
         s.profiles_read,
         s.registered,
         s.rejected,
         s.outside_joint_states,
         s.empty,
+        s.out_of_order,
         s.points_dropped,
         s.dropouts,
         s.locked_at_s

@@ -58,6 +58,8 @@ pub struct ReplaySummary {
     pub outside_joint_states: usize,
     /// Not registered: no valid point.
     pub empty: usize,
+    /// Not registered: stamped no later than the profile before.
+    pub out_of_order: usize,
     /// Points dropped for a coordinate that is not finite.
     pub points_dropped: usize,
     /// Gaps between consecutive profiles longer than 1.5 median periods.
@@ -250,14 +252,20 @@ fn run<E: Estimator>(
         },
         estimates: Vec::with_capacity(clouds.len()),
     };
-    let mut next = 0;
+    let (mut next, mut last) = (0, f64::NEG_INFINITY);
     let mut pending = false;
     for (k, &t) in joints.times.iter().enumerate() {
         while let Some((_, cloud)) = clouds.get(next) {
-            if cloud.header.stamp.seconds() > t {
+            let stamp = cloud.header.stamp.seconds();
+            if stamp > t {
                 break;
             }
-            pending |= r.measure(estimator, next, cloud, joints)?;
+            if stamp <= last {
+                r.summary.out_of_order += 1;
+            } else {
+                pending |= r.measure(estimator, next, cloud, joints)?;
+                last = stamp;
+            }
             next += 1;
         }
         r.q.copy_from_slice(&joints.q[k]);
