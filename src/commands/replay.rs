@@ -5,10 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use scanservo::ros2::BagWriter;
-use scanservo::ros2::msg::{Header, Point, Pose, PoseStamped, Quaternion, Time, nanos_of};
-use scanservo::sim::{CellModel, ReplayTopics, Scenario, replay};
+use scanservo::sim::{CellModel, ReplayTopics, replay, write_estimates};
 
+use crate::commands::run::load_scenario;
 use crate::console::write_json;
 
 /// The arguments of `scanservo replay`.
@@ -42,15 +41,7 @@ pub(crate) struct ReplayArgs {
 
 /// Replays the bag of `args` and writes what came out.
 pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
-    let scenario = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            Scenario::from_toml(&text, &args.preset)
-                .with_context(|| format!("in {}", path.display()))?
-        }
-        None => Scenario::preset(&args.preset)?,
-    };
+    let scenario = load_scenario(args.config.as_deref(), &args.preset)?;
     let cell = CellModel::new(&scenario)?;
     let topics = ReplayTopics {
         profiles: args.profiles_topic.clone(),
@@ -107,40 +98,5 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
             ""
         }
     );
-    Ok(())
-}
-
-/// The estimates as a bag in `dir`: the workpiece's pose in `world` after each profile
-/// (`/scanservo/estimate`, `geometry_msgs/msg/PoseStamped`).
-fn write_estimates(
-    dir: &std::path::Path,
-    estimates: &[(f64, nalgebra::Isometry3<f64>)],
-) -> anyhow::Result<()> {
-    let mut bag = BagWriter::create(dir)?;
-    let topic = bag.topic::<PoseStamped>("/scanservo/estimate")?;
-    for (t, iso) in estimates {
-        let (p, q) = (iso.translation.vector, iso.rotation);
-        let m = PoseStamped {
-            header: Header {
-                stamp: Time::from_seconds(*t),
-                frame_id: "world".into(),
-            },
-            pose: Pose {
-                position: Point {
-                    x: p.x,
-                    y: p.y,
-                    z: p.z,
-                },
-                orientation: Quaternion {
-                    x: q.i,
-                    y: q.j,
-                    z: q.k,
-                    w: q.w,
-                },
-            },
-        };
-        bag.write(topic, nanos_of(*t), &m)?;
-    }
-    bag.finish()?;
     Ok(())
 }

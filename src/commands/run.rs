@@ -134,15 +134,24 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
 
 /// The scenario of `--config` on top of `--preset`, or the preset alone.
 fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
-    Ok(match &args.config {
+    load_scenario(args.config.as_deref(), &args.preset)
+}
+
+/// The scenario of the TOML file `config` on top of the preset `preset`, or the preset
+/// alone (`run`'s and `replay`'s `--config`, `--preset`).
+pub(crate) fn load_scenario(
+    config: Option<&std::path::Path>,
+    preset: &str,
+) -> anyhow::Result<Scenario> {
+    Ok(match config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            Scenario::from_toml(&text, &args.preset)
-                .with_context(|| format!("in {}", path.display()))?
+            Scenario::from_toml(&text, preset).with_context(|| format!("in {}", path.display()))?
         }
-        None => Scenario::preset(&args.preset)
-            .with_context(|| format!("presets: {}", PRESETS.join(", ")))?,
+        None => {
+            Scenario::preset(preset).with_context(|| format!("presets: {}", PRESETS.join(", ")))?
+        }
     })
 }
 

@@ -49,7 +49,7 @@ pub use plot::{
 };
 pub use recorder::{JointReading, Recorder, Recorders, Recording, Sample};
 pub use replay::{ReplayResult, ReplaySummary, ReplayTopics, replay};
-pub use ros2_out::Ros2BagRecorder;
+pub use ros2_out::{Ros2BagRecorder, write_estimates};
 pub use scenario::{
     CourseKind, EstimatorConfig, EstimatorKind, HeadingRule, LoopConfig, MAX_IN_FLIGHT, PRESETS,
     PathConfig, PoseConfig, PosesConfig, RobotConfig, Scenario, WorkpieceConfig,

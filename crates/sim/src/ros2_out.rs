@@ -297,3 +297,20 @@ fn transform(iso: &Isometry3<f64>) -> Transform {
         rotation: p.orientation,
     }
 }
+
+/// Estimates `(stamp s, pose of the workpiece in W)` as a new bag in `dir`:
+/// `/scanservo/estimate`, `geometry_msgs/msg/PoseStamped` in `world` (`scanservo replay`'s).
+pub fn write_estimates(dir: &Path, estimates: &[(f64, Isometry3<f64>)]) -> Result<PathBuf> {
+    let mut bag = BagWriter::create(dir).map_err(bag_err)?;
+    let topic = bag
+        .topic::<PoseStamped>("/scanservo/estimate")
+        .map_err(bag_err)?;
+    for (t, iso) in estimates {
+        let m = PoseStamped {
+            header: header(*t, WORLD),
+            pose: pose(iso),
+        };
+        bag.write(topic, nanos_of(*t), &m).map_err(bag_err)?;
+    }
+    bag.finish().map_err(bag_err)
+}

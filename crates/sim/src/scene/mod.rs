@@ -62,16 +62,7 @@ impl Scene {
     pub fn with_workpieces(scenario: &Scenario, workpieces: &Workpieces) -> Result<Self> {
         scenario.validate()?;
         let nominal = robot::load(scenario)?;
-        let nq = nominal.nq();
-        let calibration = match scenario.estimator.start_from.as_str() {
-            "" => None,
-            path => {
-                let c = Calibration::load(path)?;
-                let p = &scenario.estimator.calibration;
-                c.check(nq + 1, identified_compliances(p, &nominal, nominal.tip()))?;
-                Some(c)
-            }
-        };
+        let calibration = start_calibration(scenario, &nominal)?;
         let iso_w_b = scenario.poses.base.isometry("poses.base")?;
         let iso_w_t = scenario.poses.tool.isometry("poses.tool")?;
         let iso_w_s = scenario.poses.sensor.isometry("poses.sensor")?;
@@ -247,18 +238,7 @@ impl CellModel {
     pub fn new(scenario: &Scenario) -> Result<Self> {
         scenario.validate()?;
         let nominal = robot::load(scenario)?;
-        let calibration = match scenario.estimator.start_from.as_str() {
-            "" => None,
-            path => {
-                let c = Calibration::load(path)?;
-                let p = &scenario.estimator.calibration;
-                c.check(
-                    nominal.nq() + 1,
-                    identified_compliances(p, &nominal, nominal.tip()),
-                )?;
-                Some(c)
-            }
-        };
+        let calibration = start_calibration(scenario, &nominal)?;
         let (_, target) = Workpieces::new().get(&scenario.workpiece)?;
         let setup = Setup {
             iso_w_b: scenario.poses.base.isometry("poses.base")?,
@@ -284,6 +264,23 @@ impl CellModel {
             iso_e_o: self.setup.iso_e_o,
             target: &self.target,
             profile_points: self.scenario.scanner.beams,
+        }
+    }
+}
+
+/// The calibration of `[estimator] start_from` (None if it names none), checked against
+/// the arm `nominal`.
+fn start_calibration(scenario: &Scenario, nominal: &Model) -> Result<Option<Calibration>> {
+    match scenario.estimator.start_from.as_str() {
+        "" => Ok(None),
+        path => {
+            let c = Calibration::load(path)?;
+            let p = &scenario.estimator.calibration;
+            c.check(
+                nominal.nq() + 1,
+                identified_compliances(p, nominal, nominal.tip()),
+            )?;
+            Ok(Some(c))
         }
     }
 }
