@@ -14,7 +14,8 @@
 //!   ([`calibrating`]).
 //!
 //! An estimator is built from what a real cell has ([`Cell`]: the nominal model, where the
-//! workpiece sits on the flange, its mesh) and its settings. Nothing here knows a
+//! workpiece sits on the flange, its mesh) and its settings; [`CellFeed`] gives it a
+//! cell's raw readings (a profile's points in S, the joint readings). Nothing here knows a
 //! simulation or the truth: the same code runs in the simulated loop, on recorded data and
 //! from Python.
 #![warn(missing_docs)]
@@ -24,6 +25,7 @@ mod cell;
 mod cost;
 mod error;
 mod estimator;
+mod feed;
 mod filtering;
 mod measurement;
 
@@ -32,6 +34,7 @@ pub use cell::Cell;
 pub use cost::{Budget, CostModel, Work};
 pub use error::{EstimationError, Result};
 pub use estimator::{Estimator, Output, Registrar, Split};
+pub use feed::{CellFeed, FedEstimate, JointReadings};
 pub use filtering::{FilteredOutput, FilteringEstimator, WarmStartedIcp};
 pub use measurement::{
     Estimate, EstimatorEvent, IcpRecord, JointTorques, ProfileMeasurement, RegistrationMode,

@@ -6,15 +6,12 @@
 
 use std::path::Path;
 
-use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use scanservo_estimation::{
-    CalibratingEstimator, Calibration, Estimator, FilteringEstimator, JointTorques,
-    ProfileMeasurement,
+    CalibratingEstimator, Calibration, CellFeed, Estimator, FilteringEstimator, JointReadings,
 };
-use scanservo_kinematics::{Data, forward_kinematics};
 use scanservo_ros2::msg::{JointState, PointCloud2, PoseStamped};
 use scanservo_ros2::{BagReader, cloud_points};
-use scanservo_scanner::{BeamStatus, Profile};
 use serde::Serialize;
 
 use crate::error::{Result, SimError};
@@ -240,11 +237,9 @@ fn run<E: Estimator>(
     joints: &JointTrack,
 ) -> Result<ReplayResult> {
     let mut r = Replayer {
-        cell,
-        data: Data::new(&cell.nominal),
+        feed: CellFeed::new(cell.cell(), cell.setup.iso_w_b, cell.iso_w_s),
         q: vec![0.0; cell.nominal.nq()],
         effort: vec![0.0; cell.nominal.nq()],
-        profile: Profile::default(),
         summary: ReplaySummary {
             profiles_read: clouds.len(),
             dropouts: dropouts(clouds),
@@ -286,11 +281,9 @@ fn run<E: Estimator>(
 
 /// A replay's state between profiles and ticks: buffers sized once.
 struct Replayer<'c> {
-    cell: &'c CellModel,
-    data: Data,
+    feed: CellFeed<'c>,
     q: Vec<f64>,
     effort: Vec<f64>,
-    profile: Profile,
     summary: ReplaySummary,
     estimates: Vec<(f64, Isometry3<f64>)>,
 }
@@ -317,21 +310,17 @@ impl Replayer<'_> {
             self.summary.outside_joint_states += 1;
             return Ok(false);
         }
-        fill_profile(&mut self.profile, &read.points);
-        let cell = self.cell;
-        let fk = forward_kinematics(&cell.nominal, &mut self.data, &self.q)
-            .map_err(SimError::part("kinematics"))?;
-        let iso_w_o = object_pose(cell, &fk)?;
-        let m = ProfileMeasurement {
+        let readings = JointReadings {
             time: t,
-            frame: frame as u64,
-            skipped: 0,
-            profile: &self.profile,
-            iso_o_s: iso_w_o.inverse() * cell.iso_w_s,
-            nominal: &fk,
-            joint_torques: &self.effort,
+            q: &self.q,
+            torques: &self.effort,
         };
-        let record = estimator.measure(&m)?;
+        let record = self.feed.measure(
+            estimator,
+            frame as u64,
+            readings,
+            read.points.iter().copied(),
+        )?;
         if record.accepted {
             self.summary.registered += 1;
         } else {
@@ -345,43 +334,12 @@ impl Replayer<'_> {
 
     /// One tick at `t` with the readings in `q`, `effort`: the estimated workpiece in W.
     fn tick<E: Estimator>(&mut self, estimator: &mut E, t: f64) -> Result<Isometry3<f64>> {
-        let cell = self.cell;
-        let fk = forward_kinematics(&cell.nominal, &mut self.data, &self.q)
-            .map_err(SimError::part("kinematics"))?;
-        let iso_w_o = object_pose(cell, &fk)?;
-        let torques = JointTorques {
-            measured: &self.effort,
-            expected: None,
+        let readings = JointReadings {
+            time: t,
+            q: &self.q,
+            torques: &self.effort,
         };
-        let estimate = estimator.tick(t, &fk, torques);
-        Ok(iso_w_o * estimate.correction.pose.inverse())
-    }
-}
-
-/// The nominal workpiece in W of the nominal kinematics `fk`.
-fn object_pose(
-    cell: &CellModel,
-    fk: &scanservo_kinematics::Kinematics<'_>,
-) -> Result<Isometry3<f64>> {
-    let iso_b_e = fk
-        .frame_pose(cell.setup.flange)
-        .map_err(SimError::part("kinematics"))?;
-    Ok(cell.setup.iso_w_b * iso_b_e * cell.setup.iso_e_o)
-}
-
-/// A profile of `points` (in S), every one a valid beam.
-fn fill_profile(profile: &mut Profile, points: &[[f64; 3]]) {
-    profile.status.clear();
-    profile.t.clear();
-    profile.distance.clear();
-    profile.points.clear();
-    for p in points {
-        let p = Point3::from(*p);
-        let d = p.coords.norm();
-        profile.status.push(BeamStatus::Valid);
-        profile.t.push(d);
-        profile.distance.push(d);
-        profile.points.push(Some(p));
+        Ok(self.feed.tick(estimator, readings)?.iso_w_o)
     }
 }
 
