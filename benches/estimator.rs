@@ -95,7 +95,7 @@ impl<'s> Sweep<'s> {
     }
 
     /// The next profile, measured and ticked: the compute time of both.
-    fn step(&mut self, estimator: &mut CalibratingEstimator<'_>) -> Duration {
+    fn step(&mut self, estimator: &mut CalibratingEstimator) -> Duration {
         let (scene, k) = (self.scene, self.k);
         self.k += 1;
         let (q, profile) = &self.cycle[k % self.cycle.len()];

@@ -5,6 +5,7 @@
 //! period the same correction, rates, covariance and residual, to the bit.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use nalgebra::Isometry3;
 use scanservo::estimation::{
@@ -106,10 +107,10 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
     // A fresh estimator from the cell's parts, its halves driven by hand.
     let nominal = scene.nominal().clone();
     let cell = Cell {
-        nominal: &nominal,
+        nominal: Arc::new(nominal.clone()),
         flange: nominal.tip(),
         iso_e_o: Isometry3::identity(),
-        target: scene.target(),
+        target: scene.target().clone(),
         profile_points: 640,
     };
     let s = &scene.scenario();

@@ -46,7 +46,7 @@ fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
         compare_from: Some(0.5),
         ..ReplayTopics::default()
     };
-    let r = replay(&cell, &bag, &topics).unwrap();
+    let r = replay(&cell, &bag, &topics, &mut |_| true).unwrap();
     let s = &r.summary;
     assert!(s.profiles_read > 4000, "{s:?}");
     assert_eq!(s.registered + s.rejected, s.profiles_read);
@@ -84,7 +84,7 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
     let other = Scenario::from_toml(&ur10.unwrap(), "precision").unwrap();
     match CellModel::new(&other) {
         Ok(cell) => {
-            let e = replay(&cell, &bag, &ReplayTopics::default()).unwrap_err();
+            let e = replay(&cell, &bag, &ReplayTopics::default(), &mut |_| true).unwrap_err();
             assert!(e.to_string().contains("not all among"), "{e}");
         }
         Err(e) => panic!("the UR10 cell: {e}"),
@@ -94,7 +94,9 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
         profiles: "/nothing".into(),
         ..ReplayTopics::default()
     };
-    let e = replay(&cell, &bag, &topics).unwrap_err().to_string();
+    let e = replay(&cell, &bag, &topics, &mut |_| true)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("/nothing") && e.contains("not in the bag"),
         "{e}"
@@ -157,7 +159,7 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
         bag.finish().unwrap()
     };
     let good = write("good", &[1.0, 1.001, 1.002, 1.003, 1.004, 1.005]);
-    let r = replay(&cell, &good, &ReplayTopics::default()).unwrap();
+    let r = replay(&cell, &good, &ReplayTopics::default(), &mut |_| true).unwrap();
     let s = &r.summary;
     assert_eq!(
         (s.profiles_read, s.outside_joint_states, s.empty),
@@ -172,7 +174,7 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
     );
     assert_eq!(r.estimates.len(), 1);
     let back = write("back", &[1.0, 1.002, 1.001]);
-    let e = replay(&cell, &back, &ReplayTopics::default())
+    let e = replay(&cell, &back, &ReplayTopics::default(), &mut |_| true)
         .unwrap_err()
         .to_string();
     assert!(

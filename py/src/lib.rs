@@ -3,7 +3,9 @@
 //! OSError naming the argument.
 
 mod conv;
+mod estimator;
 mod registration;
+mod replay;
 mod robot;
 mod scan;
 mod simulation;
@@ -12,6 +14,7 @@ use pyo3::prelude::*;
 use scanservo_icp as icp;
 use scanservo_sim as sim;
 
+use estimator::{CalibratingEstimator, Estimator, FilteringEstimator};
 use registration::{IcpTarget, Registration};
 use robot::Robot;
 use scan::{LineScanner, Mesh};
@@ -24,6 +27,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<IcpTarget>()?;
     m.add_class::<Registration>()?;
     m.add_class::<Robot>()?;
+    m.add_class::<Estimator>()?;
+    m.add_class::<CalibratingEstimator>()?;
+    m.add_class::<FilteringEstimator>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("PRESETS", sim::PRESETS.to_vec())?;
     m.add("ICP_STATUSES", icp::Status::ALL.map(|s| s.name()).to_vec())?;
@@ -36,6 +42,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(estimator_study, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_prepare, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_run, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::replay_native, m)?)?;
     m.add("MACHINE_DEPENDENT", sim::MACHINE_DEPENDENT.to_vec())?;
     m.add("ELLIPSOID_MAGNIFICATION", sim::ELLIPSOID_MAGNIFICATION)?;
     Ok(())

@@ -2,13 +2,14 @@
 //! simulated.
 
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
 
 use anyhow::Context;
 use clap::Args;
 use scanservo::sim::{CellModel, ReplayTopics, replay, write_estimates};
 
 use crate::commands::run::load_scenario;
-use crate::console::write_json;
+use crate::console::{ctrl_c_flag, finish_progress, progress_bar, write_json};
 
 /// The arguments of `scanservo replay`.
 #[derive(Args)]
@@ -57,8 +58,13 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
         );
     }
     eprintln!("scanservo: replaying {} ...", args.bag.display());
-    let result = replay(&cell, &args.bag, &topics)
-        .with_context(|| format!("replaying {}", args.bag.display()))?;
+    let interrupted = ctrl_c_flag()?;
+    let result = replay(&cell, &args.bag, &topics, &mut |fraction| {
+        progress_bar(fraction, "of the joint states");
+        !interrupted.load(Ordering::Relaxed)
+    });
+    finish_progress();
+    let result = result.with_context(|| format!("replaying {}", args.bag.display()))?;
     std::fs::create_dir_all(&args.out)?;
     write_estimates(&bag_dir, &result.estimates)?;
     let summary = write_json(&args.out, "replay.json", &result.summary)?;

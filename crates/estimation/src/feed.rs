@@ -41,21 +41,21 @@ pub struct FedEstimate {
 /// Turns a cell's readings into an estimator's measurements and ticks: the nominal
 /// kinematics of each reading, the pose of S in the nominal O, the profile's buffer. Sized
 /// once; no allocation per profile once the buffer has the profile's size.
-pub struct CellFeed<'c> {
-    cell: Cell<'c>,
+pub struct CellFeed {
+    cell: Cell,
     iso_w_b: Isometry3<f64>,
     iso_w_s: Isometry3<f64>,
     data: Data,
     profile: Profile,
 }
 
-impl<'c> CellFeed<'c> {
+impl CellFeed {
     /// The feed of `cell` with the robot base at `iso_w_b` and the sensor at `iso_w_s` (both
     /// in the world frame W).
-    pub fn new(cell: Cell<'c>, iso_w_b: Isometry3<f64>, iso_w_s: Isometry3<f64>) -> Self {
+    pub fn new(cell: Cell, iso_w_b: Isometry3<f64>, iso_w_s: Isometry3<f64>) -> Self {
         let n = cell.profile_points;
         Self {
-            data: Data::new(cell.nominal),
+            data: Data::new(&cell.nominal),
             cell,
             iso_w_b,
             iso_w_s,
@@ -69,7 +69,7 @@ impl<'c> CellFeed<'c> {
     }
 
     /// The cell this feed serves.
-    pub fn cell(&self) -> &Cell<'c> {
+    pub fn cell(&self) -> &Cell {
         &self.cell
     }
 
@@ -85,15 +85,14 @@ impl<'c> CellFeed<'c> {
     ) -> Result<IcpRecord> {
         fill_profile(&mut self.profile, points);
         let t = joints.time;
-        let (cell, iso_w_b, iso_w_s) = (self.cell, self.iso_w_b, self.iso_w_s);
-        let fk = kinematics(&cell, &mut self.data, joints)?;
-        let iso_w_o = nominal_object(&cell, iso_w_b, &fk, t)?;
+        let fk = kinematics(&self.cell, &mut self.data, joints)?;
+        let iso_w_o = nominal_object(&self.cell, self.iso_w_b, &fk, t)?;
         let m = ProfileMeasurement {
             time: t,
             frame,
             skipped: 0,
             profile: &self.profile,
-            iso_o_s: iso_w_o.inverse() * iso_w_s,
+            iso_o_s: iso_w_o.inverse() * self.iso_w_s,
             nominal: &fk,
             joint_torques: joints.torques,
         };
@@ -106,9 +105,8 @@ impl<'c> CellFeed<'c> {
         estimator: &mut E,
         joints: JointReadings<'_>,
     ) -> Result<FedEstimate> {
-        let (cell, iso_w_b) = (self.cell, self.iso_w_b);
-        let fk = kinematics(&cell, &mut self.data, joints)?;
-        let iso_w_o_nominal = nominal_object(&cell, iso_w_b, &fk, joints.time)?;
+        let fk = kinematics(&self.cell, &mut self.data, joints)?;
+        let iso_w_o_nominal = nominal_object(&self.cell, self.iso_w_b, &fk, joints.time)?;
         let torques = JointTorques {
             measured: joints.torques,
             expected: None,
@@ -124,7 +122,7 @@ impl<'c> CellFeed<'c> {
 
 /// The nominal kinematics of `joints`, their lengths checked against the model.
 fn kinematics<'d>(
-    cell: &Cell<'d>,
+    cell: &'d Cell,
     data: &'d mut Data,
     joints: JointReadings<'_>,
 ) -> Result<Kinematics<'d>> {
@@ -140,15 +138,17 @@ fn kinematics<'d>(
             )));
         }
     }
-    forward_kinematics(cell.nominal, data, joints.q).map_err(|source| EstimationError::Kinematics {
-        time: joints.time,
-        source,
+    forward_kinematics(&cell.nominal, data, joints.q).map_err(|source| {
+        EstimationError::Kinematics {
+            time: joints.time,
+            source,
+        }
     })
 }
 
 /// The nominal object frame O in W of the nominal kinematics `fk` (base · flange · O).
 fn nominal_object(
-    cell: &Cell<'_>,
+    cell: &Cell,
     iso_w_b: Isometry3<f64>,
     fk: &Kinematics<'_>,
     time: f64,

@@ -2,6 +2,7 @@
 //! warm-started from the last result (3.27)-(3.28), the results smoothed by the
 //! second-order pose filter of Table 3.2 (3.23)-(3.26).
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3};
@@ -16,15 +17,15 @@ use crate::measurement::{Estimate, IcpRecord, JointTorques, ProfileMeasurement, 
 
 /// The thesis's estimator: ApPzE (or any variant) warm-started from the last result, and
 /// the pose filter of Table 3.2 on the results.
-pub struct FilteringEstimator<'t> {
-    registrar: WarmStartedIcp<'t>,
+pub struct FilteringEstimator {
+    registrar: WarmStartedIcp,
     output: FilteredOutput,
     update: Option<Isometry3<f64>>,
 }
 
 /// The registrar of [`FilteringEstimator`]: the ICP from the last estimate (3.27).
-pub struct WarmStartedIcp<'t> {
-    target: &'t Target,
+pub struct WarmStartedIcp {
+    target: Arc<Target>,
     icp: IcpParams,
     ws: Workspace,
     points: Vec<Point3<f64>>,
@@ -42,12 +43,12 @@ pub struct FilteredOutput {
     started: bool,
 }
 
-impl<'t> FilteringEstimator<'t> {
+impl FilteringEstimator {
     /// The estimator of the workpiece `target` with the ICP's settings `icp` and the pose
     /// filter's `filter`; `profile_points` the most valid points a profile has (its buffers
     /// are sized for them).
     pub fn new(
-        target: &'t Target,
+        target: Arc<Target>,
         icp: IcpParams,
         filter: PoseFilterParams,
         profile_points: usize,
@@ -71,7 +72,7 @@ impl<'t> FilteringEstimator<'t> {
     }
 }
 
-impl FilteringEstimator<'_> {
+impl FilteringEstimator {
     /// Prices its work with `cost` (its records' `cost_us`; the default prices otherwise).
     /// The thesis's estimator has no budget: each registration runs its iterations (3.20).
     pub fn set_cost_model(&mut self, cost: CostModel) {
@@ -79,7 +80,7 @@ impl FilteringEstimator<'_> {
     }
 }
 
-impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
+impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp {
     fn register(
         &mut self,
         m: &ProfileMeasurement<'_>,
@@ -88,7 +89,7 @@ impl Registrar<Option<Isometry3<f64>>> for WarmStartedIcp<'_> {
         m.points_in_o(&mut self.points);
         let started = Instant::now();
         let reg = register(
-            self.target,
+            &self.target,
             &self.points,
             &self.h_icp,
             &self.icp,
@@ -151,7 +152,7 @@ impl Output<Option<Isometry3<f64>>> for FilteredOutput {
     }
 }
 
-impl Split for FilteringEstimator<'_> {
+impl Split for FilteringEstimator {
     type Update = Option<Isometry3<f64>>;
 
     fn halves(
@@ -164,7 +165,7 @@ impl Split for FilteringEstimator<'_> {
     }
 }
 
-impl Estimator for FilteringEstimator<'_> {
+impl Estimator for FilteringEstimator {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
         measure_at_once(&mut self.registrar, &mut self.output, &mut self.update, m)
     }

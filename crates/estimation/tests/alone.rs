@@ -7,6 +7,8 @@
 //! (0.05 mm / 0.05 deg), and a frame counter with a gap makes the next profile iterate as
 //! after a dropout without losing the lock.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
 use scanservo_estimation::calibrating::tracking_icp;
@@ -52,10 +54,10 @@ fn the_estimator_alone_learns_the_arms_error_from_scanner_profiles() {
     );
     let scanner = LineScanner::new(ScannerParams::default()).unwrap();
     let cell = Cell {
-        nominal: &nominal,
+        nominal: Arc::new(nominal.clone()),
         flange: nominal.tip(),
         iso_e_o: Isometry3::identity(),
-        target: &target,
+        target: Arc::new(target),
         profile_points: scanner.params().beams,
     };
     let icp = tracking_icp(&IcpParams::default());

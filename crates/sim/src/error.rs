@@ -66,6 +66,11 @@ pub enum SimError {
     /// nominal kinematics of its readings, the calibration's solve).
     #[error(transparent)]
     Estimation(#[from] scanservo_estimation::EstimationError),
+    /// A recording (a ROS 2 bag) does not hold what it should: a missing topic, a message
+    /// of another type or that does not decode, a truncated file, readings that do not
+    /// fit the cell. The message names the topic or message.
+    #[error("ROS 2 bag: {0}")]
+    Bag(String),
     /// Writing output failed.
     #[error("{path}: {message}")]
     Io {

@@ -21,7 +21,7 @@ use crate::summary::CalibrationReport;
 /// contact frame over the run (its joint readings, the contact frames of the course
 /// replayed).
 pub(crate) fn report(
-    estimator: &CalibratingEstimator<'_>,
+    estimator: &CalibratingEstimator,
     scene: &Scene,
     recording: &Recording,
 ) -> Result<CalibrationReport> {
@@ -51,7 +51,7 @@ const REPORT: &str = "the calibration report";
 /// The largest error (mm, deg) of the real contact frame as the final model of `estimator`
 /// predicts it from the recorded joint readings of the run.
 fn course_error(
-    estimator: &CalibratingEstimator<'_>,
+    estimator: &CalibratingEstimator,
     scene: &Scene,
     recording: &Recording,
 ) -> Result<(f64, f64)> {
@@ -166,7 +166,7 @@ mod tests {
         scene: &Scene,
         twists: Vec<[f64; 6]>,
         compliance: Vec<f64>,
-    ) -> CalibratingEstimator<'_> {
+    ) -> CalibratingEstimator {
         let dim = 6 * twists.len() + compliance.len();
         let start = Calibration {
             twists,

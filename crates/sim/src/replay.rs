@@ -87,14 +87,24 @@ pub struct ReplayResult {
 }
 
 fn bag_err(e: scanservo_ros2::Ros2Error) -> SimError {
-    SimError::Io {
-        path: "ROS 2 bag".into(),
-        message: e.to_string(),
+    match e {
+        scanservo_ros2::Ros2Error::Io { .. } => SimError::Io {
+            path: "ROS 2 bag".into(),
+            message: e.to_string(),
+        },
+        _ => SimError::Bag(e.to_string()),
     }
 }
 
 /// Runs the estimator of `cell.scenario` (`[estimator] kind`) on the bag at `bag`.
-pub fn replay(cell: &CellModel, bag: &Path, topics: &ReplayTopics) -> Result<ReplayResult> {
+/// `progress` is told the fraction done now and then (about every percent of the joint
+/// states); when it returns false the replay stops ([`SimError::Interrupted`]).
+pub fn replay(
+    cell: &CellModel,
+    bag: &Path,
+    topics: &ReplayTopics,
+    progress: &mut dyn FnMut(f64) -> bool,
+) -> Result<ReplayResult> {
     let reader = BagReader::open(bag).map_err(bag_err)?;
     let clouds = reader
         .messages::<PointCloud2>(&topics.profiles)
@@ -120,9 +130,10 @@ pub fn replay(cell: &CellModel, bag: &Path, topics: &ReplayTopics) -> Result<Rep
     let s = &cell.scenario;
     let mut result = match s.estimator.kind {
         EstimatorKind::Thesis => {
-            let mut e = FilteringEstimator::new(&cell.target, s.icp, s.filter, s.scanner.beams);
+            let mut e =
+                FilteringEstimator::new(cell.target.clone(), s.icp, s.filter, s.scanner.beams);
             e.set_cost_model(s.estimator.cost);
-            run(cell, &mut e, &clouds, &joints)?
+            run(cell, &mut e, &clouds, &joints, progress)?
         }
         EstimatorKind::Calibrating => {
             let mut e = CalibratingEstimator::new(
@@ -132,7 +143,7 @@ pub fn replay(cell: &CellModel, bag: &Path, topics: &ReplayTopics) -> Result<Rep
                 cell.calibration.as_ref(),
             )?;
             e.set_budget(s.estimator.budget(&s.run))?;
-            let mut r = run(cell, &mut e, &clouds, &joints)?;
+            let mut r = run(cell, &mut e, &clouds, &joints, progress)?;
             r.summary.locked_at_s = e.locked_at();
             r.calibration = Some(e.calibration());
             r
@@ -167,13 +178,13 @@ impl JointTrack {
             let index = |name: &str| m.name.iter().position(|n| n == name);
             let order: Option<Vec<usize>> = names.iter().map(|n| index(n)).collect();
             let order = order.ok_or_else(|| {
-                SimError::Config(format!(
+                SimError::Bag(format!(
                     "joint state {k}: the URDF's joints {names:?} are not all among {:?}",
                     m.name
                 ))
             })?;
             if order.iter().any(|&i| i >= m.position.len()) {
-                return Err(SimError::Config(format!(
+                return Err(SimError::Bag(format!(
                     "joint state {k}: {} positions for {} names",
                     m.position.len(),
                     m.name.len()
@@ -181,7 +192,7 @@ impl JointTrack {
             }
             let t = m.header.stamp.seconds();
             if track.times.last().is_some_and(|&last| t <= last) {
-                return Err(SimError::Config(format!(
+                return Err(SimError::Bag(format!(
                     "joint state {k}: stamp {t} s is not after the one before"
                 )));
             }
@@ -235,6 +246,7 @@ fn run<E: Estimator>(
     estimator: &mut E,
     clouds: &[(u64, PointCloud2)],
     joints: &JointTrack,
+    progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<ReplayResult> {
     let mut r = Replayer {
         feed: CellFeed::new(cell.cell(), cell.setup.iso_w_b, cell.iso_w_s),
@@ -249,7 +261,11 @@ fn run<E: Estimator>(
     };
     let (mut next, mut last) = (0, f64::NEG_INFINITY);
     let mut pending = false;
+    let every = (joints.times.len() / 100).max(1);
     for (k, &t) in joints.times.iter().enumerate() {
+        if k % every == 0 && !progress(k as f64 / joints.times.len() as f64) {
+            return Err(SimError::Interrupted(t));
+        }
         while let Some((_, cloud)) = clouds.get(next) {
             let stamp = cloud.header.stamp.seconds();
             if stamp > t {
@@ -280,15 +296,15 @@ fn run<E: Estimator>(
 }
 
 /// A replay's state between profiles and ticks: buffers sized once.
-struct Replayer<'c> {
-    feed: CellFeed<'c>,
+struct Replayer {
+    feed: CellFeed,
     q: Vec<f64>,
     effort: Vec<f64>,
     summary: ReplaySummary,
     estimates: Vec<(f64, Isometry3<f64>)>,
 }
 
-impl Replayer<'_> {
+impl Replayer {
     /// Registers the profile `frame` (`cloud`) with the joint readings at its stamp;
     /// whether it was registered.
     fn measure<E: Estimator>(
@@ -300,7 +316,7 @@ impl Replayer<'_> {
     ) -> Result<bool> {
         let t = cloud.header.stamp.seconds();
         let read = cloud_points(cloud)
-            .map_err(|what| SimError::Config(format!("profile {frame} (t = {t} s): {what}")))?;
+            .map_err(|what| SimError::Bag(format!("profile {frame} (t = {t} s): {what}")))?;
         self.summary.points_dropped += read.dropped;
         if read.points.is_empty() {
             self.summary.empty += 1;

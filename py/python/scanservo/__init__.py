@@ -7,6 +7,7 @@ closed-loop simulation of the scanservo project, at Rust speed with numpy in and
     >>> result = scanservo.simulate(preset="no-estimation")
     >>> result.summary["max_total_error_mm"]
     >>> table = scanservo.sweep("examples/sweep.toml")   # a pandas DataFrame, a row per run
+    >>> estimates = scanservo.replay("out/run/bag")        # a recorded ROS 2 bag, replayed
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ import numpy as np
 
 from . import _native
 from ._native import (
+    CalibratingEstimator,
+    Estimator,
+    FilteringEstimator,
     ICP_STATUSES,
     MACHINE_DEPENDENT,
     ELLIPSOID_MAGNIFICATION,
@@ -47,6 +51,10 @@ __all__ = [
     "IcpTarget",
     "Registration",
     "Robot",
+    "Estimator",
+    "CalibratingEstimator",
+    "FilteringEstimator",
+    "replay",
     "default_config",
     "icp_defaults",
     "simulate",
@@ -229,6 +237,49 @@ def sweep(
         if own:
             executor.shutdown(cancel_futures=True)
     return pd.DataFrame.from_records(rows)
+
+
+def replay(
+    bag: Union[str, "os.PathLike[str]"],
+    config: Optional[Union[Dict[str, Any], str, "os.PathLike[str]"]] = None,
+    preset: str = "precision",
+    profiles_topic: str = "/scancontrol_pointcloud",
+    joints_topic: str = "/joint_states",
+    truth_topic: str = "/sim/ground_truth/workpiece",
+    compare_from: Optional[float] = None,
+):
+    """Runs an estimator on a recorded ROS 2 bag (the CLI's `scanservo replay`,
+    docs/ros2.md) and returns a pandas DataFrame of its estimates, a row per registered
+    profile: `t` (s, the stamp of the joint reading the estimate was given at), `x`, `y`,
+    `z` (m) and `qx`, `qy`, `qz`, `qw` of the estimated workpiece pose in W.
+    `df.attrs["summary"]` is `replay.json`'s dict (profiles read, registered, rejected,
+    dropouts, first lock-on, events, the errors against the bag's ground truth where it
+    has one), `df.attrs["calibration"]` the calibration a calibrating estimator learnt
+    (`calibration.json`'s dict) or None.
+
+    `bag` is a rosbag2 folder or a bare .mcap. `config` is the cell's scenario: a TOML
+    file's path, or a dict of keys on top of `preset` (robot, poses.base, poses.sensor,
+    workpiece, estimator, icp, scanner.beams). Topics as the CLI's flags; `compare_from`
+    (s) compares with the ground truth from then on (default: the first lock-on).
+    Ctrl-C interrupts with KeyboardInterrupt."""
+    try:
+        import pandas as pd
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("scanservo.replay returns a pandas DataFrame: pip install pandas") from e
+    as_dict = isinstance(config, dict)
+    summary, times, poses, calibration = _native.replay_native(
+        os.fspath(bag),
+        _plain(config, "") if as_dict else None,
+        None if as_dict or config is None else os.fspath(config),
+        preset,
+        (profiles_topic, joints_topic, truth_topic),
+        compare_from,
+    )
+    df = pd.DataFrame(poses, columns=["x", "y", "z", "qx", "qy", "qz", "qw"])
+    df.insert(0, "t", times)
+    df.attrs["summary"] = summary
+    df.attrs["calibration"] = calibration
+    return df
 
 
 class RayExecutor(concurrent.futures.Executor):

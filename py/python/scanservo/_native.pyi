@@ -194,6 +194,112 @@ class Robot:
         squares within the joint limits, null space toward q = 0). ValueError if it does not
         converge."""
 
+class Estimator:
+    """A pose estimator driven by hand from a cell's readings (Rust: an `Estimator` fed by
+    `CellFeed`): `add_profile` for each profile, `tick` (or `correction`) for each
+    controller period. Build one as `CalibratingEstimator` or `FilteringEstimator`."""
+
+    def add_profile(
+        self,
+        t: float,
+        points: ArrayLike,
+        q: ArrayLike,
+        tau: Optional[ArrayLike] = None,
+        frame: Optional[int] = None,
+    ) -> Dict[str, Any]:
+        """Registers a profile captured at `t` (s, after the last profile's): `points`
+        (N, 3) in the sensor frame S (m; a row that is not finite is a beam without a
+        point), `q` the joint positions then (rad, m; length nq), `tau` the joint torques
+        then (N m, N; zeros if None), `frame` the scanner's frame counter (default one more
+        than the last; a gap is a dropout). In effect from the next `tick`. Returns the
+        registration's record: `time_s`, `points`, `iterations`, `rms_m`, `status`,
+        `accepted`, `event` (None or a dict with `kind`, e.g. "locked_on"), `mode`
+        ("acquisition", "tracking", ...), `work`, `cost_us`, `latency_us`."""
+    def tick(self, t: float, q: ArrayLike, tau: Optional[ArrayLike] = None) -> Dict[str, Any]:
+        """One controller period at `t` (s, not before the last tick's) with the joint
+        readings then. Returns `correction` (4x4, H̄_icp: maps the nominal object frame O
+        onto the measured one, thesis (3.6)), `workpiece` (4x4, the estimated pose of O in
+        W = `nominal` @ inv(`correction`)), `nominal` (4x4, O in W from the nominal
+        kinematics of `q`), `covariance` (6x6 of the correction: translation m², then
+        rotation rad²; None where the estimator has none)."""
+    def correction(
+        self, q: ArrayLike, t: Optional[float] = None, tau: Optional[ArrayLike] = None
+    ) -> Array:
+        """The correction H̄_icp (4x4) for the joint readings `q`: one `tick` at `t`
+        (default: the time of the last profile or tick)."""
+    @property
+    def profiles(self) -> int:
+        """Profiles given so far."""
+    @property
+    def accepted(self) -> int:
+        """Of them, those whose registration the estimator used."""
+
+class CalibratingEstimator(Estimator):
+    """The calibrating estimator: learns the arm's kinematic error (and, with
+    `compliance={"prior": ...}`, its joints' compliances) online from the profiles, and
+    predicts the correction from the joint readings (docs/estimator.md)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        target: Union[IcpTarget, Mesh],
+        sensor_pose: ArrayLike,
+        base_pose: Optional[ArrayLike] = None,
+        object_pose: Optional[ArrayLike] = None,
+        preset: Preset = "precision",
+        icp: Optional[Dict[str, Any]] = None,
+        budget_us: Optional[float] = None,
+        start: Optional[Dict[str, Any]] = None,
+        **params: Any,
+    ) -> None:
+        """`robot`: the arm's nominal model; `target`: the workpiece (in its frame O, m),
+        held at `object_pose` (O on the robot's tip; default identity); `sensor_pose`: the
+        sensor frame S in the world W; `base_pose`: the robot base in W (default
+        identity). A pose is a 4x4 matrix or `[x, y, z, qx, qy, qz, qw]` as a tf message
+        has it (a unit quaternion is taken to the bit, e.g. from a bag's /tf_static). Every setting defaults to the scenario
+        `preset`'s: `icp` (IcpParams fields, the tracking ICP), `budget_us` (µs of modelled
+        compute per profile; None: the preset's, unbounded for "precision"), `start` (a
+        `calibration()` dict of an earlier run), and `params`: sections of
+        `[estimator.calibration]` as dicts (`prior`, `keyframes`, `solve`, `acquisition`,
+        `tracking`, `output`, `compliance`), each key optional. An unknown key raises
+        TypeError naming it, a bad value ValueError."""
+    def calibration(self) -> Dict[str, Any]:
+        """What it learnt, as `calibration.json` holds it (`start=` of a later one)."""
+    def identified(self) -> Tuple[Array, Array]:
+        """The identified error twists [ω; v] (rad, m), the base's first then one per joint
+        (nq + 1, 6), and their standard deviations (nq + 1, 6)."""
+    @property
+    def locked_at(self) -> Optional[float]:
+        """When the estimate first locked on (s), or None."""
+
+class FilteringEstimator(Estimator):
+    """The thesis's estimator: each profile registered from the last result (3.27)-(3.28),
+    the pose filter of Table 3.2 (3.23)-(3.26) on the results."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        target: Union[IcpTarget, Mesh],
+        sensor_pose: ArrayLike,
+        base_pose: Optional[ArrayLike] = None,
+        object_pose: Optional[ArrayLike] = None,
+        preset: Preset = "estimation",
+        icp: Optional[Dict[str, Any]] = None,
+        **params: Any,
+    ) -> None:
+        """Arguments as `CalibratingEstimator`'s; `params` are the pose filter's (`b0`
+        1/s², `b1` 1/s, `dt` s: the period `tick` is called at), defaults the preset's."""
+
+def replay_native(
+    bag: PathLike,
+    config: Optional[Dict[str, Any]] = None,
+    config_path: Optional[PathLike] = None,
+    preset: str = "precision",
+    topics: Tuple[str, str, str] = ...,
+    compare_from: Optional[float] = None,
+) -> Tuple[Dict[str, Any], Array, Array, Optional[Dict[str, Any]]]:
+    """An estimator on a recorded ROS 2 bag; use `scanservo.replay`."""
+
 def default_config(preset: Preset = "estimation") -> Dict[str, Any]:
     """The full scenario of a preset as a nested dict (the CLI's `scanservo config`)."""
 

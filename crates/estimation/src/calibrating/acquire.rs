@@ -8,7 +8,7 @@ use super::lock::{Acquisition, Attempt, GRID_STARTS, Mode, Stage};
 use super::registrar::{Calibrator, registration};
 use crate::error::Result;
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// As much of the acquisition attempt `attempt` as the profile's budget allows (one
     /// iteration at least): exact point-to-point ICP first (closest points and Kabsch,
     /// which cannot slide off along a weakly constrained direction the way a
@@ -55,7 +55,7 @@ impl Calibrator<'_> {
                 ..params
             };
             let reg = register_resumed(
-                self.target,
+                &self.target,
                 points,
                 &attempt.transform,
                 &chunk,
@@ -159,7 +159,7 @@ pub(super) const fn grid_hypotheses() -> [[f64; 3]; GRID_STARTS] {
     out
 }
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// A profile while acquiring (its state `acquisition`), predicted as `predicted`: the
     /// attempt under way goes on, or the next starting hypothesis is registered; an attempt
     /// that converged with an RMS below `acquisition.lock_rms` locks on.

@@ -19,7 +19,7 @@ use super::solve::Equations;
 use super::state::ArmState;
 use super::twist::{adjoint, log_small};
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// The keyframes folded at a time: a quarter of the window.
     pub(super) fn fold_batch(&self) -> usize {
         (self.params.keyframes.window / 4).max(1)

@@ -83,9 +83,9 @@ use registrar::Calibrator;
 /// calibration, which registers the profiles and solves for θ̂, and the output, which
 /// predicts the correction for every period's joint readings from the θ̂ of the updates
 /// applied by then.
-pub struct CalibratingEstimator<'s> {
-    registrar: Calibrator<'s>,
-    output: CalibratedOutput<'s>,
+pub struct CalibratingEstimator {
+    registrar: Calibrator,
+    output: CalibratedOutput,
     /// The update of [`Estimator::measure`], applied at once.
     update: CalibrationUpdate,
 }
@@ -110,13 +110,13 @@ pub fn tracking_icp(base: &IcpParams) -> IcpParams {
     }
 }
 
-impl<'s> CalibratingEstimator<'s> {
+impl CalibratingEstimator {
     /// The estimator of `cell` with the tracking ICP `icp` (the acquisition's is derived
     /// from it and `params`), starting from the calibration `start` of an earlier run (its
     /// twists and compliances the prior's mean, its information the prior's) or, without
     /// one, from the nominal model. Errors name the setting or what does not fit the arm.
     pub fn new(
-        cell: &Cell<'s>,
+        cell: &Cell,
         icp: IcpParams,
         params: CalibrationParams,
         start: Option<&Calibration>,
@@ -129,11 +129,11 @@ impl<'s> CalibratingEstimator<'s> {
             )));
         }
         if let Some(c) = start {
-            let compliances = identified_compliances(&params, cell.nominal, cell.flange);
+            let compliances = identified_compliances(&params, &cell.nominal, cell.flange);
             c.check(cell.nominal.nq() + 1, compliances)?;
         }
         let registrar = Calibrator::new(cell, icp, params, start);
-        let output = CalibratedOutput::new(&registrar, cell.nominal);
+        let output = CalibratedOutput::new(&registrar, cell.nominal.clone());
         let update = output.new_update();
         Ok(Self {
             registrar,
@@ -215,7 +215,7 @@ impl<'s> CalibratingEstimator<'s> {
     }
 }
 
-impl Split for CalibratingEstimator<'_> {
+impl Split for CalibratingEstimator {
     type Update = CalibrationUpdate;
 
     fn halves(
@@ -228,7 +228,7 @@ impl Split for CalibratingEstimator<'_> {
     }
 }
 
-impl Estimator for CalibratingEstimator<'_> {
+impl Estimator for CalibratingEstimator {
     fn measure(&mut self, m: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
         measure_at_once(&mut self.registrar, &mut self.output, &mut self.update, m)
     }

@@ -2,6 +2,8 @@
 //! applied by then, blended where θ̂ changed or a lock began, and the calibrated model
 //! for the controller.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Matrix6, UnitQuaternion, Vector3, Vector6};
 use scanservo_control::FilteredPose;
 use scanservo_kinematics::{Kinematics, Model, Result as KinResult};
@@ -15,7 +17,7 @@ use crate::estimator::Output;
 use crate::measurement::{Estimate, JointTorques};
 
 /// The output half: the correction for every period from the θ̂ due by then.
-pub(super) struct CalibratedOutput<'s> {
+pub(super) struct CalibratedOutput {
     pub(super) params: CalibrationParams,
     pub(super) chain: ObjectChain,
     /// θ̂ and the state of the last update applied; the unit twists of the joints whose
@@ -39,7 +41,7 @@ pub(super) struct CalibratedOutput<'s> {
     pub(super) lock_step: (f64, Vector6<f64>),
     /// The nominal model, and the calibrated one (the nominal with the errors Eᵢ, as of the
     /// last tick) for the controller.
-    pub(super) nominal: &'s Model,
+    pub(super) nominal: Arc<Model>,
     pub(super) model: Model,
     /// The errors of `model`, following θ̂ (`output.model_time_constant`); the residual of the
     /// correction on top of it and its time, for its rates.
@@ -47,9 +49,9 @@ pub(super) struct CalibratedOutput<'s> {
     pub(super) last_residual: Option<(f64, Isometry3<f64>)>,
 }
 
-impl<'s> CalibratedOutput<'s> {
+impl CalibratedOutput {
     /// The output of `registrar`, before any update, of the nominal model `nominal`.
-    pub(super) fn new(registrar: &Calibrator<'_>, nominal: &'s Model) -> Self {
+    pub(super) fn new(registrar: &Calibrator, nominal: Arc<Model>) -> Self {
         Self {
             params: registrar.params,
             chain: registrar.predictor.chain,
@@ -65,15 +67,15 @@ impl<'s> CalibratedOutput<'s> {
             lock_step: (0.0, Vector6::zeros()),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
+            model: (*nominal).clone(),
             nominal,
-            model: nominal.clone(),
             model_errors: vec![Isometry3::identity(); registrar.state.errors.len()],
             last_residual: None,
         }
     }
 }
 
-impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
+impl Output<CalibrationUpdate> for CalibratedOutput {
     fn new_update(&self) -> CalibrationUpdate {
         CalibrationUpdate {
             state: self.state.clone(),
@@ -161,7 +163,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput<'_> {
     }
 }
 
-impl CalibratedOutput<'_> {
+impl CalibratedOutput {
     /// The correction before the first lock-on: none; with a lock-on blend, the last one
     /// held (a lock that was forgotten leaves it until the next).
     fn held(&self) -> Estimate {
@@ -209,7 +211,7 @@ impl CalibratedOutput<'_> {
     }
 }
 
-impl CalibratedOutput<'_> {
+impl CalibratedOutput {
     /// The calibrated model for the controller moves toward θ̂ (a first-order lag of
     /// `output.model_time_constant` on each error twist): its dynamics are the controller's, and a
     /// step of them would be a step of the torques. Returns the correction `pose` on top of
@@ -240,7 +242,7 @@ impl CalibratedOutput<'_> {
             *m *= exp_small(&(log_small(&(m.inverse() * e)) * step));
         }
         self.model
-            .set_placement_errors(self.nominal, &self.model_errors)?;
+            .set_placement_errors(&self.nominal, &self.model_errors)?;
         let c_model = self.chain.correction(&self.model_errors, nominal)?;
         let residual = pose * c_model.inverse();
         let (velocity, angular_velocity) = match self.last_residual {

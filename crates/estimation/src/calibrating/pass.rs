@@ -11,7 +11,7 @@ use std::mem::swap;
 use super::registrar::Calibrator;
 use super::solve::Equations;
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// Starts a pass at the current estimate (unless one runs).
     pub(super) fn start_pass(&mut self) {
         self.start_pass_folding(0);

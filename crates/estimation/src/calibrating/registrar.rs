@@ -2,6 +2,7 @@
 //! in the mode the lock is in (acquiring, tracking, measuring a slip), the keyframes and
 //! the solve for θ̂; what it changed goes to the output in a [`CalibrationUpdate`].
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Cholesky, DMatrix, DVector, Isometry3, Matrix6, Matrix6xX, Point3, Vector6};
@@ -36,8 +37,8 @@ pub struct CalibrationUpdate {
 }
 
 /// The calibration half: registration, keyframes and the solve for θ̂.
-pub(super) struct Calibrator<'s> {
-    pub(super) target: &'s Target,
+pub(super) struct Calibrator {
+    pub(super) target: Arc<Target>,
     pub(super) icp: IcpParams,
     /// The tracking ICP iterated to convergence ([`RECONVERGE_ITERATIONS`]).
     pub(super) reconverge: IcpParams,
@@ -111,16 +112,16 @@ pub(super) struct Calibrator<'s> {
     pub(super) spent: Work,
 }
 
-impl<'s> Calibrator<'s> {
+impl Calibrator {
     /// The registrar of `cell` with the tracking ICP `icp` and the settings `p`, starting
     /// from `start` (checked against the arm by the caller).
     pub(super) fn new(
-        cell: &Cell<'s>,
+        cell: &Cell,
         icp: IcpParams,
         p: CalibrationParams,
         start: Option<&Calibration>,
     ) -> Self {
-        let model = cell.nominal;
+        let model = &*cell.nominal;
         let frame = &model.frames()[cell.flange];
         let twists = model.nq() + 1;
         let compliances = identified_compliances(&p, model, cell.flange);
@@ -131,7 +132,7 @@ impl<'s> Calibrator<'s> {
         let folded = Folded::new(&prior, dim);
         let pass = Pass::new(&prior, dim);
         Self {
-            target: cell.target,
+            target: cell.target.clone(),
             icp,
             reconverge: IcpParams {
                 max_iterations: RECONVERGE_ITERATIONS.max(icp.max_iterations),
@@ -317,7 +318,7 @@ pub(super) enum Placements {
     Captured,
 }
 
-impl Registrar<CalibrationUpdate> for Calibrator<'_> {
+impl Registrar<CalibrationUpdate> for Calibrator {
     fn register(
         &mut self,
         m: &ProfileMeasurement<'_>,
@@ -403,7 +404,7 @@ pub(super) fn registration(time: f64, source: scanservo_icp::IcpError) -> Estima
     EstimationError::Registration { time, source }
 }
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// Keeps the nominal configuration of a profile's capture (its body placements and
     /// object pose) and its torque readings `torques` (at least one per identified
     /// compliance: the caller checks), which its registration measures.
@@ -418,7 +419,7 @@ impl Calibrator<'_> {
     }
 }
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// The correction C(q, τ; θ̂) now for the nominal kinematics `nominal` and the torque
     /// readings `torques` ([`super::CalibratingEstimator::correction_at`]).
     pub(super) fn predict_now(

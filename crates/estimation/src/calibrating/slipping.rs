@@ -12,7 +12,7 @@ use super::twist::{adjoint, covariance_at_origin, exp_small, information_at_orig
 use crate::error::Result;
 use crate::measurement::EstimatorEvent;
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// A profile tracking did not use after a confirmed lock: the workpiece may have
     /// slipped in its holder. Its registration from the prediction joins those of the
     /// misses before it ([`Self::slip_profile`]); once [`SLIP_PROFILES`] of them fit and
@@ -212,7 +212,7 @@ impl Calibrator<'_> {
             params.max_iterations = fits.max(usize::from(iterations == 0)).min(step);
             let before = self.budget.cost.cost_us(&self.spent);
             let reg = register_from(
-                self.target,
+                &self.target,
                 &self.points,
                 sensor_origin,
                 &from,

@@ -25,7 +25,7 @@ pub(super) enum Equations {
 /// The largest entry of one Gauss-Newton step (rad or m).
 pub(super) const MAX_STEP: f64 = 0.05;
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// A registration `reg` of the profile of the last capture (`captured`) and the model's
     /// prediction `predicted` for it: it joins the open keyframe, or closes it and opens the
     /// next one when it shows new surface; then the estimate is solved again.

@@ -14,7 +14,7 @@ use super::twist::log_small;
 use crate::error::Result;
 use crate::measurement::EstimatorEvent;
 
-impl Calibrator<'_> {
+impl Calibrator {
     /// Whether the update by `reg` (predicted as `predicted`) left the prediction of its own
     /// capture farther from it than before, and beyond [`RECONVERGE_OFFSET`]: a solve that
     /// fitted the other keyframes (one closing, say) moved it by more than one ICP
@@ -73,7 +73,7 @@ impl Calibrator<'_> {
             .iterations(&self.spent, self.points.len(), &icp, icp.max_iterations)
             .max(1);
         let reg = register_from(
-            self.target,
+            &self.target,
             &self.points,
             sensor_origin,
             predicted,

@@ -31,7 +31,7 @@ pub struct Scene {
     /// The scenario.
     scenario: Scenario,
     /// Controller model (nominal).
-    nominal: Model,
+    nominal: Arc<Model>,
     /// Plant model (real: model error applied when enabled).
     real: Model,
     /// The workpiece mesh in O, scanned by the scanner and shared with the ICP target.
@@ -81,7 +81,7 @@ impl Scene {
         let q0 = start::initial_configuration(&nominal, &course, &setup)?;
         Ok(Self {
             scenario,
-            nominal,
+            nominal: Arc::new(nominal),
             real,
             mesh,
             target,
@@ -98,27 +98,28 @@ impl Scene {
 impl Scene {
     /// What the scene's cell gives an estimator: the nominal model, the workpiece on the
     /// flange, its ICP target, the scanner's beams.
-    pub fn cell(&self) -> Cell<'_> {
+    pub fn cell(&self) -> Cell {
         Cell {
-            nominal: &self.nominal,
+            nominal: self.nominal.clone(),
             flange: self.setup.flange,
             iso_e_o: self.setup.iso_e_o,
-            target: &self.target,
+            target: self.target.clone(),
             profile_points: self.scenario.scanner.beams,
         }
     }
 
     /// The thesis's estimator with the scenario's `icp` and `filter` settings.
-    pub fn filtering_estimator(&self) -> FilteringEstimator<'_> {
+    pub fn filtering_estimator(&self) -> FilteringEstimator {
         let s = &self.scenario;
-        let mut estimator = FilteringEstimator::new(&self.target, s.icp, s.filter, s.scanner.beams);
+        let mut estimator =
+            FilteringEstimator::new(self.target.clone(), s.icp, s.filter, s.scanner.beams);
         estimator.set_cost_model(s.estimator.cost);
         estimator
     }
 
     /// The calibrating estimator with the scenario's `icp` and `estimator` settings, from
     /// the calibration of `[estimator] start_from` if it names one.
-    pub fn calibrating_estimator(&self) -> Result<CalibratingEstimator<'_>> {
+    pub fn calibrating_estimator(&self) -> Result<CalibratingEstimator> {
         let s = &self.scenario;
         let start = self.calibration.as_ref();
         let mut estimator =
@@ -222,7 +223,7 @@ pub struct CellModel {
     /// The scenario (its `[estimator]`, `[icp]`, `[scanner]` settings).
     pub scenario: Scenario,
     /// The arm's nominal model.
-    pub nominal: Model,
+    pub nominal: Arc<Model>,
     /// The workpiece's ICP target.
     pub target: Arc<Target>,
     /// Base, tool and the workpiece on the flange.
@@ -249,7 +250,7 @@ impl CellModel {
         Ok(Self {
             scenario: scenario.clone(),
             iso_w_s: scenario.poses.sensor.isometry("poses.sensor")?,
-            nominal,
+            nominal: Arc::new(nominal),
             target,
             setup,
             calibration,
@@ -257,12 +258,12 @@ impl CellModel {
     }
 
     /// What the cell gives an estimator.
-    pub fn cell(&self) -> Cell<'_> {
+    pub fn cell(&self) -> Cell {
         Cell {
-            nominal: &self.nominal,
+            nominal: self.nominal.clone(),
             flange: self.setup.flange,
             iso_e_o: self.setup.iso_e_o,
-            target: &self.target,
+            target: self.target.clone(),
             profile_points: self.scenario.scanner.beams,
         }
     }

@@ -1,5 +1,7 @@
 //! The registrar's internals: its prior, its slip, its Jacobian.
 
+use std::sync::Arc;
+
 use nalgebra::{DVector, Isometry3, Matrix6, Vector3, Vector6};
 use scanservo_icp::{IcpParams, Target};
 use scanservo_kinematics::{Data, Model, forward_kinematics};
@@ -14,31 +16,31 @@ use super::*;
 /// The iiwa's nominal model, a cube for the target, and a configuration of the
 /// arm's workspace: what the registrar's internals need (no profile is registered).
 struct Fixture {
-    nominal: Model,
-    target: Target,
+    nominal: Arc<Model>,
+    target: Arc<Target>,
     q0: Vec<f64>,
 }
 
 fn fixture() -> Fixture {
     Fixture {
-        nominal: Model::iiwa14(),
-        target: Target::new(Mesh::cuboid([0.1, 0.1, 0.1]).unwrap()).unwrap(),
+        nominal: Arc::new(Model::iiwa14()),
+        target: Arc::new(Target::new(Mesh::cuboid([0.1, 0.1, 0.1]).unwrap()).unwrap()),
         q0: vec![0.1, 0.6, -0.2, -1.2, 0.3, 0.9, -0.4],
     }
 }
 
 impl Fixture {
-    fn cell(&self) -> Cell<'_> {
+    fn cell(&self) -> Cell {
         Cell {
-            nominal: &self.nominal,
+            nominal: self.nominal.clone(),
             flange: self.nominal.tip(),
             iso_e_o: Isometry3::identity(),
-            target: &self.target,
+            target: self.target.clone(),
             profile_points: 640,
         }
     }
 
-    fn calibrator(&self, params: CalibrationParams) -> Calibrator<'_> {
+    fn calibrator(&self, params: CalibrationParams) -> Calibrator {
         Calibrator::new(&self.cell(), IcpParams::default(), params, None)
     }
 }
