@@ -101,6 +101,17 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
         e.contains("/nothing") && e.contains("not in the bag"),
         "{e}"
     );
+    let topics = ReplayTopics {
+        sensor_frame: "laser".into(),
+        ..ReplayTopics::default()
+    };
+    let e = replay(&cell, &bag, &topics, &mut |_| true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("profile 0") && e.contains("`scancontrol`, not the cell's sensor frame `laser`"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&bag).unwrap();
 }
 
@@ -183,4 +194,115 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
     );
     std::fs::remove_dir_all(&good).unwrap();
     std::fs::remove_dir_all(&back).unwrap();
+}
+
+/// Joint states at 125 Hz, 500 Hz and 1 kHz, each stamp jittered by up to 30 % of its
+/// period (an arm's driver publishes at its own rate, not in step with the scanner), the
+/// readings those of their stamps: what the estimator learns is within 0.01 mm and 0.001 deg
+/// of what it learns from the readings of every controller period, over the course's
+/// configurations.
+#[test]
+fn joint_states_at_lower_rates_with_jitter_give_the_synchronous_calibration() {
+    use scanservo::estimation::CalibratingEstimator;
+    use scanservo::kinematics::{Data, forward_kinematics};
+    use scanservo::ros2::BagWriter;
+    use scanservo::ros2::msg::{JointState, PointCloud2};
+
+    let sync = exported("sync", 8000.0);
+    let cell = CellModel::new(&short()).unwrap();
+    let topics = ReplayTopics::default();
+    let reference = replay(&cell, &sync, &topics, &mut |_| true).unwrap();
+    let reader = BagReader::open(&sync).unwrap();
+    let joints = reader.messages::<JointState>("/joint_states").unwrap();
+    let clouds = reader
+        .messages::<PointCloud2>("/scancontrol_pointcloud")
+        .unwrap();
+    let dt = 1.0 / 8000.0;
+    let s = &cell.scenario;
+    let predictor = |calibration: &scanservo::estimation::Calibration| {
+        CalibratingEstimator::new(
+            &cell.cell(),
+            s.icp,
+            s.estimator.calibration,
+            Some(calibration),
+        )
+        .unwrap()
+    };
+    let synchronous = predictor(reference.calibration.as_ref().unwrap());
+    let mut data = Data::new(&cell.nominal);
+    for rate in [125.0, 500.0, 1000.0] {
+        let dir = std::env::temp_dir().join(format!(
+            "scanservo-replay-rate{rate}-{}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut bag = BagWriter::create(&dir).unwrap();
+        let cloud_topic = bag.topic::<PointCloud2>("/scancontrol_pointcloud").unwrap();
+        let joint_topic = bag.topic::<JointState>("/joint_states").unwrap();
+        let end = joints.last().unwrap().1.header.stamp.seconds();
+        let mut picked = Vec::new();
+        for k in 0.. {
+            // A deterministic jitter within ±30 % of the period (a golden-ratio sequence).
+            let jitter = ((k as f64 * 0.618_034).fract() - 0.5) * 0.6 / rate;
+            let t = (k as f64 / rate + jitter).max(0.0);
+            if t > end {
+                break;
+            }
+            // The reading of the controller period nearest that time, at its own stamp.
+            let i = ((t / dt).round() as usize).min(joints.len() - 1);
+            if picked.last() != Some(&i) {
+                picked.push(i);
+            }
+        }
+        // Profiles and joint states in stamp order, as a recorder receives them.
+        let (mut c, mut j) = (clouds.iter().peekable(), picked.iter().peekable());
+        loop {
+            let next_joint = j.peek().map(|&&i| joints[i].0);
+            let cloud_first = match (c.peek(), next_joint) {
+                (Some((tc, _)), Some(tj)) => *tc <= tj,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
+                (None, None) => break,
+            };
+            if cloud_first {
+                let (tc, cloud) = c.next().unwrap();
+                bag.write(cloud_topic, *tc, cloud).unwrap();
+            } else {
+                let i = *j.next().unwrap();
+                bag.write(joint_topic, joints[i].0, &joints[i].1).unwrap();
+            }
+        }
+        let dir = bag.finish().unwrap();
+        let r = replay(&cell, &dir, &topics, &mut |_| true).unwrap();
+        let sr = &r.summary;
+        // Only the profiles after the last joint state (within two periods) lack
+        // readings to pair with.
+        assert_eq!(
+            sr.registered + sr.rejected + sr.outside_joint_states,
+            sr.profiles_read,
+            "{rate} Hz: {sr:?}"
+        );
+        assert!(
+            sr.outside_joint_states as f64 <= 2e3 / rate + 1.0,
+            "{rate} Hz: {sr:?}"
+        );
+        assert!(sr.locked_at_s.is_some(), "{rate} Hz: {sr:?}");
+        let learnt = predictor(r.calibration.as_ref().unwrap());
+        let (mut mm, mut deg) = (0.0f64, 0.0f64);
+        for (_, m) in joints.iter().step_by(80) {
+            let fk = forward_kinematics(&cell.nominal, &mut data, &m.position).unwrap();
+            let a = synchronous.geometric_correction(&fk).unwrap();
+            let b = learnt.geometric_correction(&fk).unwrap();
+            let d = a.inverse() * b;
+            mm = mm.max(d.translation.vector.norm() * 1e3);
+            deg = deg.max(d.rotation.angle().to_degrees());
+        }
+        eprintln!(
+            "{rate} Hz: {} joint states, {mm:.2e} mm, {deg:.2e} deg",
+            picked.len()
+        );
+        assert!(mm < 0.01 && deg < 1e-3, "{rate} Hz: {mm} mm, {deg} deg");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    std::fs::remove_dir_all(&sync).unwrap();
 }

@@ -25,14 +25,15 @@ type ReplayTuple<'py> = (
 #[pyfunction]
 #[pyo3(signature = (bag, config = None, config_path = None, preset = "precision",
     topics = ("/scancontrol_pointcloud".to_string(), "/joint_states".to_string(),
-    "/sim/ground_truth/workpiece".to_string()), compare_from = None))]
+    "/sim/ground_truth/workpiece".to_string(), "scancontrol".to_string()),
+    compare_from = None))]
 pub(crate) fn replay_native<'py>(
     py: Python<'py>,
     bag: std::path::PathBuf,
     config: Option<&Bound<'py, PyDict>>,
     config_path: Option<std::path::PathBuf>,
     preset: &str,
-    topics: (String, String, String),
+    topics: (String, String, String, String),
     compare_from: Option<f64>,
 ) -> PyResult<ReplayTuple<'py>> {
     let scenario = match (config, &config_path) {
@@ -60,6 +61,7 @@ pub(crate) fn replay_native<'py>(
         profiles: topics.0,
         joints: topics.1,
         truth: topics.2,
+        sensor_frame: topics.3,
         compare_from,
     };
     let mut interrupted = false;

@@ -35,6 +35,9 @@ pub(crate) struct ReplayArgs {
     /// Topic of a simulated run's ground truth (geometry_msgs/msg/PoseStamped), if any.
     #[arg(long, default_value = "/sim/ground_truth/workpiece")]
     pub(crate) truth_topic: String,
+    /// The frame the profiles must be in (their header's frame_id); "" accepts any.
+    #[arg(long, default_value = "scancontrol")]
+    pub(crate) sensor_frame: String,
     /// Compare with the ground truth from this time on (s; default: the first lock-on).
     #[arg(long)]
     pub(crate) compare_from: Option<f64>,
@@ -48,6 +51,7 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
         profiles: args.profiles_topic.clone(),
         joints: args.joints_topic.clone(),
         truth: args.truth_topic.clone(),
+        sensor_frame: args.sensor_frame.clone(),
         compare_from: args.compare_from,
     };
     let bag_dir = args.out.join("estimates");

@@ -27,6 +27,9 @@ pub struct ReplayTopics {
     pub joints: String,
     /// The ground truth of a simulated run (`geometry_msgs/msg/PoseStamped`), if present.
     pub truth: String,
+    /// The frame the profiles must be in (their `header.frame_id`), the sensor frame S of
+    /// the cell's `poses.sensor`; empty: any.
+    pub sensor_frame: String,
     /// Compare with the ground truth from this time on (s; None: from the first lock-on).
     pub compare_from: Option<f64>,
 }
@@ -37,6 +40,7 @@ impl Default for ReplayTopics {
             profiles: "/scancontrol_pointcloud".into(),
             joints: "/joint_states".into(),
             truth: "/sim/ground_truth/workpiece".into(),
+            sensor_frame: "scancontrol".into(),
             compare_from: None,
         }
     }
@@ -109,6 +113,7 @@ pub fn replay(
     let clouds = reader
         .messages::<PointCloud2>(&topics.profiles)
         .map_err(bag_err)?;
+    check_frames(&clouds, topics)?;
     let joints = JointTrack::new(
         &reader
             .messages::<JointState>(&topics.joints)
@@ -154,10 +159,31 @@ pub fn replay(
     Ok(result)
 }
 
+/// Every profile in the sensor frame `topics.sensor_frame` (where it names one): a profile
+/// in another frame would be registered as if it were in S.
+fn check_frames(clouds: &[(u64, PointCloud2)], topics: &ReplayTopics) -> Result<()> {
+    if topics.sensor_frame.is_empty() {
+        return Ok(());
+    }
+    match clouds
+        .iter()
+        .position(|(_, c)| c.header.frame_id != topics.sensor_frame)
+    {
+        None => Ok(()),
+        Some(k) => Err(SimError::Bag(format!(
+            "profile {k} on `{}` is in frame `{}`, not the cell's sensor frame `{}` (the \
+             sensor frame to expect is configurable; empty accepts any)",
+            topics.profiles, clouds[k].1.header.frame_id, topics.sensor_frame
+        ))),
+    }
+}
+
 /// The joint readings by time, in the model's joint order.
 struct JointTrack {
     times: Vec<f64>,
     q: Vec<Vec<f64>>,
+    /// The velocities, where a message has one finite per joint.
+    velocity: Vec<Option<Vec<f64>>>,
     effort: Vec<Vec<f64>>,
 }
 
@@ -172,6 +198,7 @@ impl JointTrack {
         let mut track = Self {
             times: Vec::new(),
             q: Vec::new(),
+            velocity: Vec::new(),
             effort: Vec::new(),
         };
         for (k, (_, m)) in messages.iter().enumerate() {
@@ -198,6 +225,11 @@ impl JointTrack {
             }
             track.times.push(t);
             track.q.push(order.iter().map(|&i| m.position[i]).collect());
+            let velocity: Option<Vec<f64>> =
+                order.iter().map(|&i| m.velocity.get(i).copied()).collect();
+            track
+                .velocity
+                .push(velocity.filter(|v| v.iter().all(|x| x.is_finite())));
             track.effort.push(
                 order
                     .iter()
@@ -208,7 +240,10 @@ impl JointTrack {
         Ok(track)
     }
 
-    /// The readings at `t`, linear between the two around it; None outside their span.
+    /// The readings at `t` between the two around it (None outside their span): the
+    /// positions by cubic Hermite interpolation where both have velocities (an arm's
+    /// vibration between readings a few milliseconds apart is no straight line), linearly
+    /// otherwise; the torques linearly. At a reading's own stamp, that reading exactly.
     fn at(&self, t: f64, q: &mut [f64], effort: &mut [f64]) -> Option<()> {
         let i = self.times.partition_point(|&s| s <= t);
         if i == 0 || (i == self.times.len() && self.times.last() != Some(&t)) {
@@ -224,8 +259,23 @@ impl JointTrack {
         } else {
             (t - self.times[a]) / (self.times[b] - self.times[a])
         };
-        for (out, (x, y)) in q.iter_mut().zip(self.q[a].iter().zip(&self.q[b])) {
-            *out = x + w * (y - x);
+        match (&self.velocity[a], &self.velocity[b]) {
+            (Some(va), Some(vb)) if a != b => {
+                let h = self.times[b] - self.times[a];
+                let (w2, w3) = (w * w, w * w * w);
+                let h00 = 2.0 * w3 - 3.0 * w2 + 1.0;
+                let h10 = (w3 - 2.0 * w2 + w) * h;
+                let h01 = -2.0 * w3 + 3.0 * w2;
+                let h11 = (w3 - w2) * h;
+                for (j, out) in q.iter_mut().enumerate() {
+                    *out = h00 * self.q[a][j] + h10 * va[j] + h01 * self.q[b][j] + h11 * vb[j];
+                }
+            }
+            _ => {
+                for (out, (x, y)) in q.iter_mut().zip(self.q[a].iter().zip(&self.q[b])) {
+                    *out = x + w * (y - x);
+                }
+            }
         }
         for (out, (x, y)) in effort
             .iter_mut()

@@ -246,6 +246,7 @@ def replay(
     profiles_topic: str = "/scancontrol_pointcloud",
     joints_topic: str = "/joint_states",
     truth_topic: str = "/sim/ground_truth/workpiece",
+    sensor_frame: str = "scancontrol",
     compare_from: Optional[float] = None,
 ):
     """Runs an estimator on a recorded ROS 2 bag (the CLI's `scanservo replay`,
@@ -259,8 +260,9 @@ def replay(
 
     `bag` is a rosbag2 folder or a bare .mcap. `config` is the cell's scenario: a TOML
     file's path, or a dict of keys on top of `preset` (robot, poses.base, poses.sensor,
-    workpiece, estimator, icp, scanner.beams). Topics as the CLI's flags; `compare_from`
-    (s) compares with the ground truth from then on (default: the first lock-on).
+    workpiece, estimator, icp, scanner.beams). Topics as the CLI's flags; a profile whose
+    `frame_id` is not `sensor_frame` is an error ("" accepts any); `compare_from` (s)
+    compares with the ground truth from then on (default: the first lock-on).
     Ctrl-C interrupts with KeyboardInterrupt."""
     try:
         import pandas as pd
@@ -272,7 +274,7 @@ def replay(
         _plain(config, "") if as_dict else None,
         None if as_dict or config is None else os.fspath(config),
         preset,
-        (profiles_topic, joints_topic, truth_topic),
+        (profiles_topic, joints_topic, truth_topic, sensor_frame),
         compare_from,
     )
     df = pd.DataFrame(poses, columns=["x", "y", "z", "qx", "qy", "qz", "qw"])

@@ -295,7 +295,7 @@ def replay_native(
     config: Optional[Dict[str, Any]] = None,
     config_path: Optional[PathLike] = None,
     preset: str = "precision",
-    topics: Tuple[str, str, str] = ...,
+    topics: Tuple[str, str, str, str] = ...,
     compare_from: Optional[float] = None,
 ) -> Tuple[Dict[str, Any], Array, Array, Optional[Dict[str, Any]]]:
     """An estimator on a recorded ROS 2 bag; use `scanservo.replay`."""
