@@ -76,6 +76,43 @@ def test_replay_returns_the_estimates_as_a_dataframe(bag):
     assert df.attrs["calibration"]["twists"], df.attrs["calibration"].keys()
 
 
+def test_a_bag_written_by_rosbags_replays_to_the_same_estimates(bag, tmp_path):
+    """The same recording written by a foreign writer (rosbags: its own rosbag2 folder,
+    MCAP writer and CDR serialiser), the profiles re-laid as a scanCONTROL driver lays
+    them (x, y, z and an intensity, 16 bytes a point): the same estimates, to the bit."""
+    writer_mod = require_module("rosbags.rosbag2")
+    store = typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)
+    PointField = store.types["sensor_msgs/msg/PointField"]
+    PointCloud2 = store.types["sensor_msgs/msg/PointCloud2"]
+    foreign = tmp_path / "foreign"
+    with rosbag2.Reader(bag) as reader, writer_mod.Writer(
+        foreign, version=8, storage_plugin=writer_mod.StoragePlugin.MCAP
+    ) as writer:
+        out = {}
+        for c in reader.connections:
+            if c.topic in ("/scancontrol_pointcloud", "/joint_states"):
+                out[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=store)
+        fields = [PointField(name=n, offset=o, datatype=7, count=1)
+                  for n, o in (("x", 0), ("y", 4), ("z", 8), ("intensity", 12))]
+        for connection, t, raw in reader.messages():
+            if connection.id not in out:
+                continue
+            msg = store.deserialize_cdr(raw, connection.msgtype)
+            if connection.topic == "/scancontrol_pointcloud":
+                xyz = np.frombuffer(msg.data.tobytes(), "<f4").reshape(-1, 3)
+                points = np.hstack([xyz, np.full((len(xyz), 1), 7.0, "<f4")])
+                msg = PointCloud2(
+                    header=msg.header, height=1, width=len(points), fields=fields,
+                    is_bigendian=False, point_step=16, row_step=16 * len(points),
+                    data=np.frombuffer(points.tobytes(), np.uint8), is_dense=True)
+            writer.write(out[connection.id], t, store.serialize_cdr(msg, connection.msgtype))
+    ours = scanservo.replay(bag, config=SHORT)
+    theirs = scanservo.replay(foreign, config=SHORT)
+    pd.testing.assert_frame_equal(ours, theirs, check_exact=True)
+    s, f = ours.attrs["summary"], theirs.attrs["summary"]
+    assert f["truth_compared"] == 0 and s["registered"] == f["registered"]
+
+
 def test_replay_names_what_is_wrong(bag, tmp_path):
     with pytest.raises(OSError, match="does not exist"):
         scanservo.replay(tmp_path / "nothing")
