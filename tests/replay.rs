@@ -200,7 +200,8 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
 /// period (an arm's driver publishes at its own rate, not in step with the scanner), the
 /// readings those of their stamps: what the estimator learns is within 0.01 mm and 0.001 deg
 /// of what it learns from the readings of every controller period, over the course's
-/// configurations.
+/// configurations, and so are its estimates (the estimator's output ticked only as often as
+/// the profiles come, or less often).
 #[test]
 fn joint_states_at_lower_rates_with_jitter_give_the_synchronous_calibration() {
     use scanservo::estimation::CalibratingEstimator;
@@ -302,6 +303,27 @@ fn joint_states_at_lower_rates_with_jitter_give_the_synchronous_calibration() {
             picked.len()
         );
         assert!(mm < 0.01 && deg < 1e-3, "{rate} Hz: {mm} mm, {deg} deg");
+        // The estimates themselves, after the first half second: against the synchronous
+        // replay's (a millisecond apart), interpolated to each estimate's time.
+        let sync_estimates = &reference.estimates;
+        let mut worst = 0.0f64;
+        for (t, pose) in r.estimates.iter().filter(|(t, _)| *t >= 0.5) {
+            let i = sync_estimates.partition_point(|(s, _)| s <= t);
+            let Some(((ta, a), (tb, b))) = sync_estimates
+                .get(i.wrapping_sub(1))
+                .zip(sync_estimates.get(i))
+            else {
+                continue;
+            };
+            let w = (t - ta) / (tb - ta);
+            let at_t = a.translation.vector.lerp(&b.translation.vector, w);
+            worst = worst.max((pose.translation.vector - at_t).norm() * 1e3);
+        }
+        eprintln!("{rate} Hz: estimates within {worst:.2e} mm of the synchronous ones");
+        assert!(
+            worst < 0.01,
+            "{rate} Hz: the estimates {worst} mm from the synchronous ones"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
     std::fs::remove_dir_all(&sync).unwrap();

@@ -35,6 +35,10 @@ pub(super) struct CalibratedOutput {
     pub(super) offset: Vector6<f64>,
     pub(super) rates: (Vector3<f64>, Vector3<f64>),
     pub(super) updated: bool,
+    /// Whether `rates` are those of the interval up to the last tick (a tick without a
+    /// change of θ̂ measured them): not when every tick brings a change (ticks no faster
+    /// than the profiles, as a cell's joint states may come).
+    pub(super) rates_fresh: bool,
     /// The correction last given (none before the first lock-on), and a lock-on's step
     /// from it with its time, blended in over [`LockOnBlend`] (`output.lock_on_time_constant`).
     pub(super) last_output: Isometry3<f64>,
@@ -67,6 +71,7 @@ impl CalibratedOutput {
             lock_step: (0.0, Vector6::zeros()),
             rates: (Vector3::zeros(), Vector3::zeros()),
             updated: false,
+            rates_fresh: false,
             model: (*nominal).clone(),
             nominal,
             model_errors: vec![Isometry3::identity(); registrar.state.errors.len()],
@@ -91,6 +96,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput {
         self.updated |= update.changed;
         if update.forgot {
             self.last = None;
+            self.rates_fresh = false;
             self.last_residual = None;
             self.offset = Vector6::zeros();
         }
@@ -115,6 +121,14 @@ impl Output<CalibrationUpdate> for CalibratedOutput {
             torques,
             p.compliance.feedforward,
         );
+        // Where θ̂ changed and the rates are stale, the old θ̂'s prediction now (its errors
+        // as deflected at the last tick) tells where the old model would be: no rates to
+        // extrapolate it with.
+        let old_now = if self.updated && !self.rates_fresh && self.last.is_some() {
+            self.chain.correction(&self.deflected, nominal).ok()
+        } else {
+            None
+        };
         self.state
             .deflected(&self.joint_twists, torques, &mut self.deflected);
         // A prediction that fails (a non-finite reading) keeps the last one: the plant's
@@ -131,7 +145,7 @@ impl Output<CalibrationUpdate> for CalibratedOutput {
             // correction given so far is blended in, not handed to the controller at once.
             self.lock_step = (time, log_small(&(self.last_output * model.inverse())));
         }
-        self.advance(time, &model);
+        self.advance(time, &model, old_now);
         let (lock_time, lock_step) = self.lock_step;
         let (left, left_rate) = blend.left(time - lock_time);
         let pose = exp_small(&(lock_step * left)) * exp_small(&self.offset) * model;
@@ -185,26 +199,42 @@ impl CalibratedOutput {
 
     /// The model's prediction `model` at `time` after the last one: where θ̂ changed, the
     /// step joins the offset still to blend in; else the rates of C(q(t); θ̂) are updated.
-    /// The offset decays by `output.time_constant`.
-    fn advance(&mut self, time: f64, model: &Isometry3<f64>) {
+    /// `old_now` is the old θ̂'s prediction now where the rates are stale. The offset
+    /// decays by `output.time_constant`.
+    fn advance(&mut self, time: f64, model: &Isometry3<f64>, old_now: Option<Isometry3<f64>>) {
         let Some((t0, m0)) = self.last.filter(|(t0, _)| time > *t0) else {
             return;
         };
         let dt = time - t0;
+        let rates = |to: &Isometry3<f64>| {
+            // Rates of C(q(t); θ̂) at fixed θ̂, from m0 to `to`.
+            let velocity = (to.translation.vector - m0.translation.vector) / dt;
+            let angular = (to.rotation * m0.rotation.inverse()).scaled_axis() / dt;
+            (velocity, angular)
+        };
         if self.updated {
             // θ̂ changed: the output continues from where the old model would be now
-            // (its last pose moved by its rates), the step is blended in.
-            let (v, w) = self.rates;
-            let old_here = Isometry3::from_parts(
-                (m0.translation.vector + v * dt).into(),
-                UnitQuaternion::from_scaled_axis(w * dt) * m0.rotation,
-            );
+            // (its last pose moved by its rates, or its prediction now where they are
+            // stale), the step is blended in.
+            let old_here = match old_now {
+                Some(old) => {
+                    self.rates = rates(&old);
+                    self.rates_fresh = true;
+                    old
+                }
+                None => {
+                    let (v, w) = self.rates;
+                    self.rates_fresh = false;
+                    Isometry3::from_parts(
+                        (m0.translation.vector + v * dt).into(),
+                        UnitQuaternion::from_scaled_axis(w * dt) * m0.rotation,
+                    )
+                }
+            };
             self.offset = log_small(&(exp_small(&self.offset) * old_here * model.inverse()));
         } else {
-            // Rates of C(q(t); θ̂) at fixed θ̂.
-            let velocity = (model.translation.vector - m0.translation.vector) / dt;
-            let angular = (model.rotation * m0.rotation.inverse()).scaled_axis() / dt;
-            self.rates = (velocity, angular);
+            self.rates = rates(model);
+            self.rates_fresh = true;
         }
         let tau = self.params.output.time_constant;
         self.offset *= if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
