@@ -10,4 +10,4 @@ pub mod read;
 
 pub use bag::{BagWriter, TopicId};
 pub use error::{Result, Ros2Error};
-pub use read::{BagReader, CloudPoints, TopicInfo, cloud_points};
+pub use read::{BagReader, CloudPoints, RawMessage, TopicInfo, cloud_points};

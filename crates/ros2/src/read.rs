@@ -8,9 +8,10 @@ use crate::cdr::decode;
 use crate::error::{Result, Ros2Error};
 use crate::msg::{Message, PointCloud2, PointField};
 
-/// The MCAP files of a bag, read into memory.
+/// The MCAP files of a bag, read as streams: a message at a time, so a bag of any length
+/// is read in bounded memory.
 pub struct BagReader {
-    files: Vec<(PathBuf, Vec<u8>)>,
+    files: Vec<PathBuf>,
 }
 
 /// A topic of a bag: its name, its type and how many messages it has.
@@ -21,14 +22,47 @@ pub struct TopicInfo {
     pub count: usize,
 }
 
+/// One message of a bag as stored: its topic, type, encoding, log time (ns) and bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct RawMessage<'a> {
+    pub topic: &'a str,
+    pub type_name: &'a str,
+    pub encoding: &'a str,
+    pub log_time: u64,
+    pub data: &'a [u8],
+}
+
+impl RawMessage<'_> {
+    /// The message decoded as `M`; an error names the topic if it is of another type or
+    /// does not decode (`index`: the message's place on its topic, for the error).
+    pub fn decode<M: Message>(&self, index: usize) -> Result<M> {
+        if self.type_name != M::TYPE || self.encoding != "cdr" {
+            return Err(Ros2Error::Topic {
+                topic: self.topic.into(),
+                what: format!(
+                    "{} in {}, not {} in cdr",
+                    self.type_name,
+                    self.encoding,
+                    M::TYPE
+                ),
+            });
+        }
+        decode::<M>(self.data).map_err(|e| Ros2Error::Topic {
+            topic: self.topic.into(),
+            what: format!("message {index}: {e}"),
+        })
+    }
+}
+
 impl BagReader {
-    /// The bag at `path`: a rosbag2 folder with `metadata.yaml`, or an `.mcap` file.
+    /// The bag at `path`: a rosbag2 folder with `metadata.yaml`, or an `.mcap` file. Its
+    /// files are opened when read.
     pub fn open(path: &Path) -> Result<Self> {
         let io = |path: &Path, source| Ros2Error::Io {
             path: path.into(),
             source,
         };
-        let paths = if path.is_dir() {
+        let files = if path.is_dir() {
             let meta = path.join("metadata.yaml");
             let text = std::fs::read_to_string(&meta).map_err(|e| io(&meta, e))?;
             let files = relative_file_paths(&text);
@@ -42,27 +76,21 @@ impl BagReader {
         } else {
             vec![path.to_path_buf()]
         };
-        let files = paths
-            .into_iter()
-            .map(|p| {
-                std::fs::read(&p)
-                    .map(|bytes| (p.clone(), bytes))
-                    .map_err(|e| io(&p, e))
-            })
-            .collect::<Result<_>>()?;
+        for f in &files {
+            std::fs::File::open(f).map_err(|e| io(f, e))?;
+        }
         Ok(Self { files })
     }
 
     /// Every topic with its type and message count, in the order first seen.
     pub fn topics(&self) -> Result<Vec<TopicInfo>> {
         let mut out: Vec<TopicInfo> = Vec::new();
-        self.each(|channel, _, _| {
-            let type_name = channel.schema.as_ref().map_or("", |s| s.name.as_str());
-            match out.iter_mut().find(|t| t.name == channel.topic) {
+        self.for_each(|m| {
+            match out.iter_mut().find(|t| t.name == m.topic) {
                 Some(t) => t.count += 1,
                 None => out.push(TopicInfo {
-                    name: channel.topic.clone(),
-                    type_name: type_name.into(),
+                    name: m.topic.into(),
+                    type_name: m.type_name.into(),
                     count: 1,
                 }),
             }
@@ -76,31 +104,13 @@ impl BagReader {
     /// decode.
     pub fn messages<M: Message>(&self, topic: &str) -> Result<Vec<(u64, M)>> {
         let mut out = Vec::new();
-        let mut seen = false;
-        self.each(|channel, log_time, data| {
-            if channel.topic != topic {
-                return Ok(());
+        self.for_each(|m| {
+            if m.topic == topic {
+                out.push((m.log_time, m.decode::<M>(out.len())?));
             }
-            seen = true;
-            let type_name = channel.schema.as_ref().map_or("", |s| s.name.as_str());
-            if type_name != M::TYPE || channel.message_encoding != "cdr" {
-                return Err(Ros2Error::Topic {
-                    topic: topic.into(),
-                    what: format!(
-                        "{type_name} in {}, not {} in cdr",
-                        channel.message_encoding,
-                        M::TYPE
-                    ),
-                });
-            }
-            let message = decode::<M>(data).map_err(|e| Ros2Error::Topic {
-                topic: topic.into(),
-                what: format!("message {}: {e}", out.len()),
-            })?;
-            out.push((log_time, message));
             Ok(())
         })?;
-        if !seen {
+        if out.is_empty() {
             return Err(Ros2Error::Topic {
                 topic: topic.into(),
                 what: "not in the bag".into(),
@@ -109,16 +119,30 @@ impl BagReader {
         Ok(out)
     }
 
-    /// Calls `f` with each message's channel, log time and bytes.
-    fn each(&self, mut f: impl FnMut(&mcap::Channel<'_>, u64, &[u8]) -> Result<()>) -> Result<()> {
-        for (path, bytes) in &self.files {
+    /// Calls `f` with every message in the files' order, one at a time (each file read
+    /// through a buffer, its chunks decompressed as they come); the first error `f` returns
+    /// ends the reading.
+    pub fn for_each(&self, mut f: impl FnMut(&RawMessage<'_>) -> Result<()>) -> Result<()> {
+        for path in &self.files {
             let mcap = |source| Ros2Error::Mcap {
                 path: path.clone(),
                 source,
             };
-            for message in mcap::MessageStream::new(bytes).map_err(mcap)? {
+            let file = std::fs::File::open(path).map_err(|source| Ros2Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+            let source = std::io::BufReader::with_capacity(1 << 20, file);
+            for message in mcap::io::MessageReader::new(source) {
                 let m = message.map_err(mcap)?;
-                f(&m.channel, m.log_time, &m.data)?;
+                let raw = RawMessage {
+                    topic: &m.channel.topic,
+                    type_name: m.channel.schema.as_ref().map_or("", |s| s.name.as_str()),
+                    encoding: &m.channel.message_encoding,
+                    log_time: m.log_time,
+                    data: &m.data,
+                };
+                f(&raw)?;
             }
         }
         Ok(())

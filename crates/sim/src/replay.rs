@@ -110,27 +110,11 @@ pub fn replay(
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<ReplayResult> {
     let reader = BagReader::open(bag).map_err(bag_err)?;
-    let clouds = reader
-        .messages::<PointCloud2>(&topics.profiles)
-        .map_err(bag_err)?;
-    check_frames(&clouds, topics)?;
-    let joints = JointTrack::new(
-        &reader
-            .messages::<JointState>(&topics.joints)
-            .map_err(bag_err)?,
-        cell,
-    )?;
-    let has_truth = reader
-        .topics()
-        .map_err(bag_err)?
-        .iter()
-        .any(|t| t.name == topics.truth);
-    let truth = if has_truth {
-        reader
-            .messages::<PoseStamped>(&topics.truth)
-            .map_err(bag_err)?
-    } else {
-        Vec::new()
+    let recorded = Recorded::read(&reader, topics, cell)?;
+    let Recorded { joints, truth } = &recorded;
+    let profiles = Profiles {
+        reader: &reader,
+        topics,
     };
     let s = &cell.scenario;
     let mut result = match s.estimator.kind {
@@ -138,7 +122,7 @@ pub fn replay(
             let mut e =
                 FilteringEstimator::new(cell.target.clone(), s.icp, s.filter, s.scanner.beams);
             e.set_cost_model(s.estimator.cost);
-            run(cell, &mut e, &clouds, &joints, progress)?
+            run(cell, &mut e, &profiles, joints, progress)?
         }
         EstimatorKind::Calibrating => {
             let mut e = CalibratingEstimator::new(
@@ -148,38 +132,110 @@ pub fn replay(
                 cell.calibration.as_ref(),
             )?;
             e.set_budget(s.estimator.budget(&s.run))?;
-            let mut r = run(cell, &mut e, &clouds, &joints, progress)?;
+            let mut r = run(cell, &mut e, &profiles, joints, progress)?;
             r.summary.locked_at_s = e.locked_at();
             r.calibration = Some(e.calibration());
             r
         }
     };
     let from = topics.compare_from.or(result.summary.locked_at_s);
-    compare_truth(&mut result, &truth, from.unwrap_or(f64::INFINITY));
+    compare_truth(&mut result, truth, from.unwrap_or(f64::INFINITY));
     Ok(result)
 }
 
-/// Every profile in the sensor frame `topics.sensor_frame` (where it names one): a profile
-/// in another frame would be registered as if it were in S.
-fn check_frames(clouds: &[(u64, PointCloud2)], topics: &ReplayTopics) -> Result<()> {
-    if topics.sensor_frame.is_empty() {
-        return Ok(());
+/// What a replay keeps of a bag besides its profiles, read in a first pass: the joint
+/// states and the ground truth (a few hundred bytes a message; the profiles, kilobytes
+/// each, are read one at a time in the second).
+struct Recorded {
+    joints: JointTrack,
+    truth: Vec<(u64, PoseStamped)>,
+}
+
+impl Recorded {
+    fn read(reader: &BagReader, topics: &ReplayTopics, cell: &CellModel) -> Result<Self> {
+        let mut joints = JointTrack::new(cell);
+        let mut truth = Vec::new();
+        let mut profiles = 0;
+        reader
+            .for_each(|m| {
+                if m.topic == topics.joints {
+                    let k = joints.times.len();
+                    let state = m.decode::<JointState>(k)?;
+                    joints
+                        .push(k, &state)
+                        .map_err(|what| scanservo_ros2::Ros2Error::Topic {
+                            topic: topics.joints.clone(),
+                            what,
+                        })
+                } else if m.topic == topics.truth {
+                    truth.push((m.log_time, m.decode::<PoseStamped>(truth.len())?));
+                    Ok(())
+                } else {
+                    profiles += usize::from(m.topic == topics.profiles);
+                    Ok(())
+                }
+            })
+            .map_err(bag_err)?;
+        for (topic, count) in [
+            (&topics.profiles, profiles),
+            (&topics.joints, joints.times.len()),
+        ] {
+            if count == 0 {
+                return Err(SimError::Bag(format!("topic `{topic}`: not in the bag")));
+            }
+        }
+        Ok(Self { joints, truth })
     }
-    match clouds
-        .iter()
-        .position(|(_, c)| c.header.frame_id != topics.sensor_frame)
-    {
-        None => Ok(()),
-        Some(k) => Err(SimError::Bag(format!(
-            "profile {k} on `{}` is in frame `{}`, not the cell's sensor frame `{}` (the \
-             sensor frame to expect is configurable; empty accepts any)",
-            topics.profiles, clouds[k].1.header.frame_id, topics.sensor_frame
-        ))),
+}
+
+/// The profiles of a bag, read one at a time.
+struct Profiles<'r> {
+    reader: &'r BagReader,
+    topics: &'r ReplayTopics,
+}
+
+impl Profiles<'_> {
+    /// Calls `f` with each profile (its index on the topic) in the bag's order; a profile
+    /// in another frame than `topics.sensor_frame` (where it names one) is an error: it
+    /// would be registered as if it were in S.
+    fn each(&self, mut f: impl FnMut(usize, &PointCloud2) -> Result<()>) -> Result<()> {
+        let topics = self.topics;
+        let mut k = 0;
+        let mut failed = None;
+        self.reader
+            .for_each(|m| {
+                if m.topic != topics.profiles {
+                    return Ok(());
+                }
+                let cloud = m.decode::<PointCloud2>(k)?;
+                let frame = &cloud.header.frame_id;
+                let result = if !topics.sensor_frame.is_empty() && *frame != topics.sensor_frame {
+                    Err(SimError::Bag(format!(
+                        "profile {k} on `{}` is in frame `{frame}`, not the cell's sensor frame \
+                         `{}` (the sensor frame to expect is configurable; empty accepts any)",
+                        topics.profiles, topics.sensor_frame
+                    )))
+                } else {
+                    f(k, &cloud)
+                };
+                k += 1;
+                // The caller's error ends the reading; it is handed on below.
+                result.map_err(|e| {
+                    failed = Some(e);
+                    scanservo_ros2::Ros2Error::Topic {
+                        topic: topics.profiles.clone(),
+                        what: "stopped".into(),
+                    }
+                })
+            })
+            .map_err(bag_err)
+            .or_else(|e| failed.take().map_or(Err(e), Err))
     }
 }
 
 /// The joint readings by time, in the model's joint order.
 struct JointTrack {
+    names: Vec<String>,
     times: Vec<f64>,
     q: Vec<Vec<f64>>,
     /// The velocities, where a message has one finite per joint.
@@ -188,56 +244,61 @@ struct JointTrack {
 }
 
 impl JointTrack {
-    fn new(messages: &[(u64, JointState)], cell: &CellModel) -> Result<Self> {
-        let names: Vec<&str> = cell
-            .nominal
-            .joints()
-            .iter()
-            .map(|j| j.name.as_str())
-            .collect();
-        let mut track = Self {
+    /// No readings yet, for the joints of `cell`'s model.
+    fn new(cell: &CellModel) -> Self {
+        Self {
+            names: cell
+                .nominal
+                .joints()
+                .iter()
+                .map(|j| j.name.clone())
+                .collect(),
             times: Vec::new(),
             q: Vec::new(),
             velocity: Vec::new(),
             effort: Vec::new(),
-        };
-        for (k, (_, m)) in messages.iter().enumerate() {
-            let index = |name: &str| m.name.iter().position(|n| n == name);
-            let order: Option<Vec<usize>> = names.iter().map(|n| index(n)).collect();
-            let order = order.ok_or_else(|| {
-                SimError::Bag(format!(
-                    "joint state {k}: the URDF's joints {names:?} are not all among {:?}",
-                    m.name
-                ))
-            })?;
-            if order.iter().any(|&i| i >= m.position.len()) {
-                return Err(SimError::Bag(format!(
-                    "joint state {k}: {} positions for {} names",
-                    m.position.len(),
-                    m.name.len()
-                )));
-            }
-            let t = m.header.stamp.seconds();
-            if track.times.last().is_some_and(|&last| t <= last) {
-                return Err(SimError::Bag(format!(
-                    "joint state {k}: stamp {t} s is not after the one before"
-                )));
-            }
-            track.times.push(t);
-            track.q.push(order.iter().map(|&i| m.position[i]).collect());
-            let velocity: Option<Vec<f64>> =
-                order.iter().map(|&i| m.velocity.get(i).copied()).collect();
-            track
-                .velocity
-                .push(velocity.filter(|v| v.iter().all(|x| x.is_finite())));
-            track.effort.push(
-                order
-                    .iter()
-                    .map(|&i| m.effort.get(i).copied().unwrap_or(0.0))
-                    .collect(),
-            );
         }
-        Ok(track)
+    }
+
+    /// Adds the joint state `m`, the `k`-th: the model's joints by name; an error names
+    /// what does not fit (a joint missing, too few positions, a stamp not after the last).
+    fn push(&mut self, k: usize, m: &JointState) -> std::result::Result<(), String> {
+        let fail = |what: String| format!("joint state {k}: {what}");
+        let order: Option<Vec<usize>> = self
+            .names
+            .iter()
+            .map(|n| m.name.iter().position(|x| x == n))
+            .collect();
+        let order = order.ok_or_else(|| {
+            fail(format!(
+                "the URDF's joints {:?} are not all among {:?}",
+                self.names, m.name
+            ))
+        })?;
+        if order.iter().any(|&i| i >= m.position.len()) {
+            return Err(fail(format!(
+                "{} positions for {} names",
+                m.position.len(),
+                m.name.len()
+            )));
+        }
+        let t = m.header.stamp.seconds();
+        if self.times.last().is_some_and(|&last| t <= last) {
+            return Err(fail(format!("stamp {t} s is not after the one before")));
+        }
+        self.times.push(t);
+        self.q.push(order.iter().map(|&i| m.position[i]).collect());
+        let velocity: Option<Vec<f64>> =
+            order.iter().map(|&i| m.velocity.get(i).copied()).collect();
+        self.velocity
+            .push(velocity.filter(|v| v.iter().all(|x| x.is_finite())));
+        self.effort.push(
+            order
+                .iter()
+                .map(|&i| m.effort.get(i).copied().unwrap_or(0.0))
+                .collect(),
+        );
+        Ok(())
     }
 
     /// The readings at `t` between the two around it (None outside their span): the
@@ -294,7 +355,7 @@ impl JointTrack {
 fn run<E: Estimator>(
     cell: &CellModel,
     estimator: &mut E,
-    clouds: &[(u64, PointCloud2)],
+    profiles: &Profiles<'_>,
     joints: &JointTrack,
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<ReplayResult> {
@@ -302,42 +363,39 @@ fn run<E: Estimator>(
         feed: CellFeed::new(cell.cell(), cell.setup.iso_w_b, cell.iso_w_s),
         q: vec![0.0; cell.nominal.nq()],
         effort: vec![0.0; cell.nominal.nq()],
-        summary: ReplaySummary {
-            profiles_read: clouds.len(),
-            dropouts: dropouts(clouds),
-            ..ReplaySummary::default()
-        },
-        estimates: Vec::with_capacity(clouds.len()),
+        summary: ReplaySummary::default(),
+        estimates: Vec::new(),
+        pending: false,
+        next_tick: 0,
     };
-    let (mut next, mut last) = (0, f64::NEG_INFINITY);
-    let mut pending = false;
-    let every = (joints.times.len() / 100).max(1);
-    for (k, &t) in joints.times.iter().enumerate() {
-        if k % every == 0 && !progress(k as f64 / joints.times.len() as f64) {
-            return Err(SimError::Interrupted(t));
-        }
-        while let Some((_, cloud)) = clouds.get(next) {
-            let stamp = cloud.header.stamp.seconds();
-            if stamp > t {
-                break;
+    let mut stamps = Vec::new();
+    let mut last = f64::NEG_INFINITY;
+    let n = joints.times.len();
+    let every = (n / 100).max(1);
+    profiles.each(|k, cloud| {
+        let stamp = cloud.header.stamp.seconds();
+        stamps.push(stamp);
+        r.summary.profiles_read += 1;
+        // Every joint reading before the profile ticks first: at a reading's stamp, the
+        // profiles up to it are in.
+        while r.next_tick < n && joints.times[r.next_tick] < stamp {
+            if r.next_tick.is_multiple_of(every) && !progress(r.next_tick as f64 / n as f64) {
+                return Err(SimError::Interrupted(joints.times[r.next_tick]));
             }
-            if stamp <= last {
-                r.summary.out_of_order += 1;
-            } else {
-                pending |= r.measure(estimator, next, cloud, joints)?;
-                last = stamp;
-            }
-            next += 1;
+            r.tick(estimator, joints)?;
         }
-        r.q.copy_from_slice(&joints.q[k]);
-        r.effort.copy_from_slice(&joints.effort[k]);
-        let correction = r.tick(estimator, t)?;
-        if std::mem::take(&mut pending) {
-            r.estimates.push((t, correction));
+        if stamp <= last {
+            r.summary.out_of_order += 1;
+        } else {
+            r.pending |= r.measure(estimator, k, cloud, joints)?;
+            last = stamp;
         }
+        Ok(())
+    })?;
+    while r.next_tick < n {
+        r.tick(estimator, joints)?;
     }
-    // Profiles after the last joint reading have none to pair with.
-    r.summary.outside_joint_states += clouds.len() - next;
+    r.summary.dropouts = dropouts(&stamps);
     Ok(ReplayResult {
         summary: r.summary,
         estimates: r.estimates,
@@ -352,6 +410,10 @@ struct Replayer {
     effort: Vec<f64>,
     summary: ReplaySummary,
     estimates: Vec<(f64, Isometry3<f64>)>,
+    /// A profile was registered since the last tick: the next tick's estimate is its.
+    pending: bool,
+    /// The joint reading to tick at next.
+    next_tick: usize,
 }
 
 impl Replayer {
@@ -398,23 +460,29 @@ impl Replayer {
         Ok(true)
     }
 
-    /// One tick at `t` with the readings in `q`, `effort`: the estimated workpiece in W.
-    fn tick<E: Estimator>(&mut self, estimator: &mut E, t: f64) -> Result<Isometry3<f64>> {
+    /// One tick at the next joint reading's stamp with its readings; the estimated
+    /// workpiece in W kept where a profile was registered since the last.
+    fn tick<E: Estimator>(&mut self, estimator: &mut E, joints: &JointTrack) -> Result<()> {
+        let k = self.next_tick;
+        self.q.copy_from_slice(&joints.q[k]);
+        self.effort.copy_from_slice(&joints.effort[k]);
+        let t = joints.times[k];
         let readings = JointReadings {
             time: t,
             q: &self.q,
             torques: &self.effort,
         };
-        Ok(self.feed.tick(estimator, readings)?.iso_w_o)
+        let fed = self.feed.tick(estimator, readings)?;
+        if std::mem::take(&mut self.pending) {
+            self.estimates.push((t, fed.iso_w_o));
+        }
+        self.next_tick += 1;
+        Ok(())
     }
 }
 
 /// Gaps between consecutive profiles' stamps longer than 1.5 times their median.
-fn dropouts(clouds: &[(u64, PointCloud2)]) -> usize {
-    let stamps: Vec<f64> = clouds
-        .iter()
-        .map(|(_, c)| c.header.stamp.seconds())
-        .collect();
+fn dropouts(stamps: &[f64]) -> usize {
     let mut gaps: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
     if gaps.is_empty() {
         return 0;
