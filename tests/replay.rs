@@ -20,11 +20,20 @@ fn short() -> Scenario {
 }
 
 fn exported(name: &str, rate: f64) -> PathBuf {
+    exported_as(name, rate, false)
+}
+
+/// A short `precision` run exported with joint states at `rate`, its points as float64
+/// where `float64`.
+fn exported_as(name: &str, rate: f64, float64: bool) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("scanservo-replay-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let scene = Scene::new(&short()).unwrap();
     let dt = scene.scenario().run.controller_dt;
     let mut bag = Ros2BagRecorder::create(&dir, rate, dt).unwrap();
+    if float64 {
+        bag = bag.with_float64_points();
+    }
     let result = simulate_with(&scene, Some(&mut bag as &mut dyn Recorder), |_| true);
     assert!(result.error.is_none(), "{:?}", result.error);
     dir
@@ -38,9 +47,38 @@ fn distance_mm(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt() * 1e3
 }
 
+/// The replay's `estimates` against the loop's in the bag at `bag`, at the loop's stamps
+/// (every 10 ms, each a profile's): how many compared, of how many, the largest distance
+/// (mm), and the largest after 2.5 s.
+fn against_the_loop(
+    bag: &std::path::Path,
+    estimates: &[(f64, nalgebra::Isometry3<f64>)],
+) -> (usize, usize, f64, f64) {
+    let looped = BagReader::open(bag)
+        .unwrap()
+        .messages::<PoseWithCovarianceStamped>("/scanservo/estimate")
+        .unwrap();
+    let (mut worst, mut worst_late) = (0.0f64, 0.0f64);
+    let mut compared = 0;
+    for (t, m) in &looped {
+        let i = estimates.partition_point(|(s, _)| *s <= *t as f64 * 1e-9);
+        let (at, ours) = estimates[i - 1];
+        if (at - *t as f64 * 1e-9).abs() > 1e-9 {
+            continue;
+        }
+        compared += 1;
+        let d = distance_mm(position(&m.pose.pose), ours.translation.vector.into());
+        worst = worst.max(d);
+        if *t >= 2_500_000_000 {
+            worst_late = worst_late.max(d);
+        }
+    }
+    (compared, looped.len(), worst, worst_late)
+}
+
 #[test]
 fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
-    let bag = exported("loop", 8000.0);
+    let bag = exported_as("loop", 8000.0, true);
     let cell = CellModel::new(&short()).unwrap();
     let topics = ReplayTopics {
         compare_from: Some(0.5),
@@ -57,23 +95,25 @@ fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
         s.truth_compared > 300 && s.max_error_mm.unwrap() < 0.05,
         "{s:?}"
     );
-    // Against the loop's own estimates (in effect 2 ms after each profile there, at once
-    // here; from float64 points there, float32 here).
-    let reader = BagReader::open(&bag).unwrap();
-    let looped = reader
-        .messages::<PoseWithCovarianceStamped>("/scanservo/estimate")
-        .unwrap();
-    let mut worst = 0.0f64;
-    for (t, m) in looped.iter().filter(|(t, _)| *t >= 500_000_000) {
-        let i = r.estimates.partition_point(|(s, _)| *s <= *t as f64 * 1e-9);
-        let ours = r.estimates[i - 1].1.translation.vector;
-        worst = worst.max(distance_mm(position(&m.pose.pose), ours.into()));
-    }
-    assert!(worst < 0.01, "{worst} mm from the loop's estimates");
-    let truth = reader
+    // Against the loop's own estimates at its stamps (every 10 ms, each a profile's): the
+    // same profiles (float64 points), the same joint readings (every controller period),
+    // each result in effect 2 ms after its profile in both.
+    let (compared, looped, worst, worst_late) = against_the_loop(&bag, &r.estimates);
+    eprintln!("{compared} of the loop's estimates compared: {worst:.3e} mm apart at most");
+    assert!(compared > looped * 9 / 10, "{compared} of {looped}");
+    // Within a micrometre in the first seconds (a sixth of the stamps, in nanoseconds,
+    // differ from the loop's own times in the last bit, and the young lock decides on time
+    // differences), the same to the last bits after.
+    assert!(worst < 1e-3, "{worst} mm from the loop's estimates");
+    assert!(
+        worst_late < 1e-9,
+        "{worst_late} mm from the loop's estimates after 2.5 s"
+    );
+    let truth = BagReader::open(&bag)
+        .unwrap()
         .messages::<PoseStamped>("/sim/ground_truth/workpiece")
         .unwrap();
-    assert_eq!(truth.len(), looped.len());
+    assert_eq!(truth.len(), looped);
     std::fs::remove_dir_all(&bag).unwrap();
 }
 
@@ -113,6 +153,50 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
         "{e}"
     );
     std::fs::remove_dir_all(&bag).unwrap();
+}
+
+/// A run whose registrar takes one profile at a time (its compute modelled), replayed with
+/// the same `[loop]`: the replay skips the profiles the loop's busy registrar skipped and
+/// gives the loop's estimates to 1e-9 m.
+#[test]
+fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
+    let s = Scenario::from_toml(
+        "[trajectory]\nlength = 0.02\n[loop]\nsettle_time = 0.5\nicp_latency_measured = true\n\
+         icp_one_at_a_time = true\nicp_compute = \"modelled\"\n[estimator.cost]\nscale = 4.0\n",
+        "precision",
+    )
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("scanservo-replay-busy-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = Scene::new(&s).unwrap();
+    let dt = scene.scenario().run.controller_dt;
+    let mut bag = Ros2BagRecorder::create(&dir, 8000.0, dt)
+        .unwrap()
+        .with_float64_points();
+    let run = simulate_with(&scene, Some(&mut bag as &mut dyn Recorder), |_| true);
+    assert!(run.error.is_none(), "{:?}", run.error);
+    drop(bag);
+    let busy = run.summary.faults.busy_profiles;
+    assert!(busy > 0, "the loop's registrar was never busy");
+    let r = replay(
+        &CellModel::new(&s).unwrap(),
+        &dir,
+        &ReplayTopics::default(),
+        &mut |_| true,
+    )
+    .unwrap();
+    // The bag has the profiles the loop registered; the replay skips none of them for a
+    // busy registrar: the loop's schedule is the replay's.
+    let sr = &r.summary;
+    assert_eq!(sr.busy, 0, "{sr:?}");
+    assert_eq!(sr.registered + sr.rejected, sr.profiles_read, "{sr:?}");
+    let (compared, looped, worst, _) = against_the_loop(&dir, &r.estimates);
+    eprintln!("{busy} skipped in the loop; {compared} of {looped} compared: {worst:.3e} mm");
+    assert!(
+        compared > looped * 9 / 10 && worst < 1e-3,
+        "{compared} of {looped}: {worst} mm"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A hand-made bag: a profile before the joint states, one empty, one with a NaN point

@@ -78,13 +78,15 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let s = &result.summary;
     eprintln!(
         "{} profiles: {} registered, {} rejected, {} outside the joint states, {} empty, \
-         {} out of order; {} points dropped (not finite); {} dropouts; first lock-on {}",
+         {} out of order, {} while the registrar was busy; {} points dropped (not finite); \
+         {} dropouts; first lock-on {}",
         s.profiles_read,
         s.registered,
         s.rejected,
         s.outside_joint_states,
         s.empty,
         s.out_of_order,
+        s.busy,
         s.points_dropped,
         s.dropouts,
         s.locked_at_s

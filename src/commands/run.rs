@@ -53,6 +53,10 @@ pub(crate) struct RunArgs {
     /// ROS 2 bag: joint states per second (at most the controller's rate).
     #[arg(long, default_value_t = 1000.0, requires = "ros2_bag")]
     pub(crate) joint_state_rate: f64,
+    /// ROS 2 bag: the profiles' points as float64 (the simulated points to the bit) instead
+    /// of a scanner driver's float32.
+    #[arg(long, requires = "ros2_bag")]
+    pub(crate) ros2_float64: bool,
 }
 
 impl RunArgs {
@@ -70,6 +74,7 @@ impl RunArgs {
             host: "127.0.0.1".into(),
             ros2_bag: None,
             joint_state_rate: 1000.0,
+            ros2_float64: false,
         }
     }
 }
@@ -184,7 +189,11 @@ fn bag_for(args: &RunArgs, scene: &Scene) -> anyhow::Result<Option<Ros2BagRecord
     let dt = scene.scenario().run.controller_dt;
     let bag = Ros2BagRecorder::create(dir, args.joint_state_rate, dt)
         .with_context(|| format!("--ros2-bag {}", dir.display()))?;
-    Ok(Some(bag))
+    Ok(Some(if args.ros2_float64 {
+        bag.with_float64_points()
+    } else {
+        bag
+    }))
 }
 
 /// The progress bar at the simulated fraction `f` of a run of `duration` (s) started at

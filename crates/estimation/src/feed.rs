@@ -83,6 +83,21 @@ impl CellFeed {
         joints: JointReadings<'_>,
         points: impl IntoIterator<Item = [f64; 3]>,
     ) -> Result<IcpRecord> {
+        self.measurement(frame, 0, joints, points, |m| estimator.measure(m))?
+    }
+
+    /// The measurement of the profile `points` as [`Self::measure`] makes it (`skipped`:
+    /// profiles the sensor delivered since the last one that a busy registrar did not
+    /// take), handed to `register`: for a caller that schedules the registrations itself
+    /// (a [`crate::Split`] estimator's registrar).
+    pub fn measurement<R>(
+        &mut self,
+        frame: u64,
+        skipped: u64,
+        joints: JointReadings<'_>,
+        points: impl IntoIterator<Item = [f64; 3]>,
+        register: impl FnOnce(&ProfileMeasurement<'_>) -> R,
+    ) -> Result<R> {
         fill_profile(&mut self.profile, points);
         let t = joints.time;
         let fk = kinematics(&self.cell, &mut self.data, joints)?;
@@ -90,13 +105,13 @@ impl CellFeed {
         let m = ProfileMeasurement {
             time: t,
             frame,
-            skipped: 0,
+            skipped,
             profile: &self.profile,
             iso_o_s: iso_w_o.inverse() * self.iso_w_s,
             nominal: &fk,
             joint_torques: joints.torques,
         };
-        estimator.measure(&m)
+        Ok(register(&m))
     }
 
     /// One controller period of `estimator` at `joints.time` with the readings `joints`.
@@ -105,13 +120,26 @@ impl CellFeed {
         estimator: &mut E,
         joints: JointReadings<'_>,
     ) -> Result<FedEstimate> {
+        self.period(joints, |time, fk, torques| {
+            estimator.tick(time, fk, torques)
+        })
+    }
+
+    /// One controller period at `joints.time` as [`Self::tick`] has it, the estimate from
+    /// `output` (time, the nominal kinematics of the readings, the torques): for a caller
+    /// that applies a split estimator's updates itself.
+    pub fn period(
+        &mut self,
+        joints: JointReadings<'_>,
+        output: impl FnOnce(f64, &Kinematics<'_>, JointTorques<'_>) -> Estimate,
+    ) -> Result<FedEstimate> {
         let fk = kinematics(&self.cell, &mut self.data, joints)?;
         let iso_w_o_nominal = nominal_object(&self.cell, self.iso_w_b, &fk, joints.time)?;
         let torques = JointTorques {
             measured: joints.torques,
             expected: None,
         };
-        let estimate = estimator.tick(joints.time, &fk, torques);
+        let estimate = output(joints.time, &fk, torques);
         Ok(FedEstimate {
             estimate,
             iso_w_o_nominal,

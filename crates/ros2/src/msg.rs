@@ -102,26 +102,39 @@ impl PointCloud2 {
     /// frame), all of them valid.
     pub fn xyz(header: Header, points: impl IntoIterator<Item = [f32; 3]>) -> Self {
         let mut data = Vec::new();
-        for p in points {
-            for c in p {
-                data.extend_from_slice(&c.to_le_bytes());
-            }
+        for c in points.into_iter().flatten() {
+            data.extend_from_slice(&c.to_le_bytes());
         }
-        let width = (data.len() / 12) as u32;
+        Self::xyz_fields(header, data, PointField::FLOAT32, 4)
+    }
+
+    /// As [`Self::xyz`], the coordinates as float64 (24 bytes a point): a simulated
+    /// profile's points to the bit.
+    pub fn xyz64(header: Header, points: impl IntoIterator<Item = [f64; 3]>) -> Self {
+        let mut data = Vec::new();
+        for c in points.into_iter().flatten() {
+            data.extend_from_slice(&c.to_le_bytes());
+        }
+        Self::xyz_fields(header, data, PointField::FLOAT64, 8)
+    }
+
+    fn xyz_fields(header: Header, data: Vec<u8>, datatype: u8, size: u32) -> Self {
+        let step = 3 * size;
+        let width = data.len() as u32 / step;
         let field = |name: &str, offset| PointField {
             name: name.into(),
             offset,
-            datatype: PointField::FLOAT32,
+            datatype,
             count: 1,
         };
         Self {
             header,
             height: 1,
             width,
-            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            fields: vec![field("x", 0), field("y", size), field("z", 2 * size)],
             is_bigendian: false,
-            point_step: 12,
-            row_step: 12 * width,
+            point_step: step,
+            row_step: step * width,
             data,
             is_dense: true,
         }

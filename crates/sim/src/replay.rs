@@ -8,7 +8,7 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use scanservo_estimation::{
-    CalibratingEstimator, Calibration, CellFeed, Estimator, FilteringEstimator, JointReadings,
+    CalibratingEstimator, Calibration, CellFeed, FilteringEstimator, JointReadings, Split,
 };
 use scanservo_ros2::msg::{JointState, PointCloud2, PoseStamped};
 use scanservo_ros2::{BagReader, cloud_points};
@@ -17,6 +17,7 @@ use serde::Serialize;
 use crate::error::{Result, SimError};
 use crate::scenario::EstimatorKind;
 use crate::scene::CellModel;
+use crate::scheduler::Scheduled;
 
 /// The topics a replay reads (the drivers' defaults, docs/ros2.md).
 #[derive(Debug, Clone, PartialEq)]
@@ -61,6 +62,9 @@ pub struct ReplaySummary {
     pub empty: usize,
     /// Not registered: stamped no later than the profile before.
     pub out_of_order: usize,
+    /// Not registered: the registrar was still busy with an earlier profile (`[loop]
+    /// icp_one_at_a_time`, its compute time modelled or measured).
+    pub busy: usize,
     /// Points dropped for a coordinate that is not finite.
     pub points_dropped: usize,
     /// Gaps between consecutive profiles longer than 1.5 median periods.
@@ -352,7 +356,7 @@ impl JointTrack {
 /// has it: each profile registered at its stamp (its joint readings interpolated there),
 /// the estimate ticked at every joint reading's stamp with the readings then, so that its
 /// output filter sees the arm's rate; the estimate after each profile is the next tick's.
-fn run<E: Estimator>(
+fn run<E: Split>(
     cell: &CellModel,
     estimator: &mut E,
     profiles: &Profiles<'_>,
@@ -368,6 +372,8 @@ fn run<E: Estimator>(
         pending: false,
         next_tick: 0,
     };
+    let (registrar, output) = estimator.halves();
+    let estimator = &mut Scheduled::new(registrar, output, &cell.scenario.run);
     let mut stamps = Vec::new();
     let mut last = f64::NEG_INFINITY;
     let n = joints.times.len();
@@ -419,9 +425,9 @@ struct Replayer {
 impl Replayer {
     /// Registers the profile `frame` (`cloud`) with the joint readings at its stamp;
     /// whether it was registered.
-    fn measure<E: Estimator>(
+    fn measure<U>(
         &mut self,
-        estimator: &mut E,
+        estimator: &mut Scheduled<'_, U>,
         frame: usize,
         cloud: &PointCloud2,
         joints: &JointTrack,
@@ -438,17 +444,24 @@ impl Replayer {
             self.summary.outside_joint_states += 1;
             return Ok(false);
         }
+        // As the loop: a registrar still busy with an earlier profile does not take it.
+        if !estimator.schedule.admits(t) {
+            self.summary.busy += 1;
+            return Ok(false);
+        }
         let readings = JointReadings {
             time: t,
             q: &self.q,
             torques: &self.effort,
         };
-        let record = self.feed.measure(
-            estimator,
+        let skipped = estimator.schedule.take_skipped();
+        let record = self.feed.measurement(
             frame as u64,
+            skipped,
             readings,
             read.points.iter().copied(),
-        )?;
+            |m| estimator.register(m),
+        )??;
         if record.accepted {
             self.summary.registered += 1;
         } else {
@@ -462,7 +475,7 @@ impl Replayer {
 
     /// One tick at the next joint reading's stamp with its readings; the estimated
     /// workpiece in W kept where a profile was registered since the last.
-    fn tick<E: Estimator>(&mut self, estimator: &mut E, joints: &JointTrack) -> Result<()> {
+    fn tick<U>(&mut self, estimator: &mut Scheduled<'_, U>, joints: &JointTrack) -> Result<()> {
         let k = self.next_tick;
         self.q.copy_from_slice(&joints.q[k]);
         self.effort.copy_from_slice(&joints.effort[k]);
@@ -472,7 +485,9 @@ impl Replayer {
             q: &self.q,
             torques: &self.effort,
         };
-        let fed = self.feed.tick(estimator, readings)?;
+        let fed = self.feed.period(readings, |time, fk, torques| {
+            estimator.tick(time, fk, torques)
+        })?;
         if std::mem::take(&mut self.pending) {
             self.estimates.push((t, fed.iso_w_o));
         }

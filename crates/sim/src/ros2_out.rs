@@ -57,6 +57,7 @@ pub struct Ros2BagRecorder {
     periods: usize,
     joint_state: JointState,
     iso_w_b: Isometry3<f64>,
+    float64_points: bool,
 }
 
 fn bag_err(e: Ros2Error) -> SimError {
@@ -87,7 +88,15 @@ impl Ros2BagRecorder {
             periods: 0,
             joint_state: JointState::default(),
             iso_w_b: Isometry3::identity(),
+            float64_points: false,
         })
+    }
+
+    /// The profiles' points as float64 (24 bytes a point, the simulated points to the bit)
+    /// instead of a scanner driver's float32.
+    pub fn with_float64_points(mut self) -> Self {
+        self.float64_points = true;
+        self
     }
 
     /// Finishes the bag (also done on drop, into `NAME.partial`); its folder.
@@ -157,12 +166,15 @@ impl Recorder for Ros2BagRecorder {
 
     fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
         let t = record.time_s;
-        let cloud = PointCloud2::xyz(
-            header(t, SENSOR),
-            profile
-                .valid_points()
-                .map(|p| [p.x as f32, p.y as f32, p.z as f32]),
-        );
+        let points = profile.valid_points();
+        let cloud = if self.float64_points {
+            PointCloud2::xyz64(header(t, SENSOR), points.map(|p| [p.x, p.y, p.z]))
+        } else {
+            PointCloud2::xyz(
+                header(t, SENSOR),
+                points.map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+            )
+        };
         let topic = self.topics()?.cloud;
         self.bag()?
             .write(topic, nanos_of(t), &cloud)

@@ -63,7 +63,7 @@ impl Schedule {
 
     /// Whether the registrar takes the profile captured at `time`: not while it still
     /// computes an earlier one (`[loop] icp_one_at_a_time`); a skipped one is counted.
-    fn admits(&mut self, time: f64) -> bool {
+    pub(crate) fn admits(&mut self, time: f64) -> bool {
         let free = time >= self.busy_until;
         if !free {
             self.skipped += 1;
@@ -72,7 +72,7 @@ impl Schedule {
     }
 
     /// The profiles skipped since the last one the registrar took, for its measurement.
-    fn take_skipped(&mut self) -> u64 {
+    pub(crate) fn take_skipped(&mut self) -> u64 {
         std::mem::take(&mut self.skipped)
     }
 
@@ -156,16 +156,16 @@ fn registered(
     recorder.profile(profile, record)
 }
 
-/// Both halves in the loop's thread, the updates queued until due.
-pub(crate) struct InLine<'e, U> {
+/// Both halves of a split estimator in one thread, each update queued until the schedule
+/// says it is due: the loop's [`InLine`] stage, and `replay`'s.
+pub(crate) struct Scheduled<'e, U> {
     registrar: &'e mut dyn Registrar<U>,
     output: &'e mut dyn Output<U>,
-    schedule: Schedule,
+    pub(crate) schedule: Schedule,
     in_flight: InFlight<U>,
-    profile: Profile,
 }
 
-impl<'e, U> InLine<'e, U> {
+impl<'e, U> Scheduled<'e, U> {
     pub(crate) fn new(
         registrar: &'e mut dyn Registrar<U>,
         output: &'e mut dyn Output<U>,
@@ -176,6 +176,54 @@ impl<'e, U> InLine<'e, U> {
             output,
             schedule: Schedule::new(run),
             in_flight: InFlight::new(run.icp_latency, run.scan_period),
+        }
+    }
+
+    /// Registers `measurement` (admitted by the schedule, its `skipped` taken from it) and
+    /// queues its update until due.
+    pub(crate) fn register(&mut self, measurement: &ProfileMeasurement<'_>) -> Result<IcpRecord> {
+        let output = &self.output;
+        let mut update = self
+            .in_flight
+            .spare
+            .pop()
+            .unwrap_or_else(|| output.new_update());
+        let record = self.registrar.register(measurement, &mut update)?;
+        let at = self.schedule.registered(measurement.time, &record);
+        self.in_flight.due.push_back((at, update));
+        Ok(record)
+    }
+
+    /// The estimate of the period at `time`, the updates due by then applied in capture
+    /// order.
+    pub(crate) fn tick(
+        &mut self,
+        time: f64,
+        nominal: &Kinematics<'_>,
+        torques: JointTorques<'_>,
+    ) -> Estimate {
+        while let Some(update) = self.in_flight.pop_due(time) {
+            self.output.apply(&update);
+            self.in_flight.spare.push(update);
+        }
+        self.output.tick(time, nominal, torques)
+    }
+}
+
+/// Both halves in the loop's thread, the updates queued until due.
+pub(crate) struct InLine<'e, U> {
+    scheduled: Scheduled<'e, U>,
+    profile: Profile,
+}
+
+impl<'e, U> InLine<'e, U> {
+    pub(crate) fn new(
+        registrar: &'e mut dyn Registrar<U>,
+        output: &'e mut dyn Output<U>,
+        run: &LoopConfig,
+    ) -> Self {
+        Self {
+            scheduled: Scheduled::new(registrar, output, run),
             profile: Profile::default(),
         }
     }
@@ -192,28 +240,21 @@ impl<U> Stage for InLine<'_, U> {
         metrics: &mut Metrics,
         recorder: &mut dyn Recorder,
     ) -> Result<()> {
-        if !self.schedule.admits(c.time) {
+        let s = &mut self.scheduled;
+        if !s.schedule.admits(c.time) {
             metrics.faults.busy();
             return Ok(());
         }
-        let output = &self.output;
-        let mut update = self
-            .in_flight
-            .spare
-            .pop()
-            .unwrap_or_else(|| output.new_update());
         let measurement = ProfileMeasurement {
             time: c.time,
             frame: c.frame,
-            skipped: self.schedule.take_skipped(),
+            skipped: s.schedule.take_skipped(),
             profile: &self.profile,
             iso_o_s: c.iso_o_s,
             nominal: c.nominal,
             joint_torques: c.joint_torques,
         };
-        let record = self.registrar.register(&measurement, &mut update)?;
-        let at = self.schedule.registered(c.time, &record);
-        self.in_flight.due.push_back((at, update));
+        let record = s.register(&measurement)?;
         registered(metrics, recorder, &self.profile, &record)
     }
 
@@ -225,15 +266,11 @@ impl<U> Stage for InLine<'_, U> {
         _: &mut Metrics,
         _: &mut dyn Recorder,
     ) -> Result<Estimate> {
-        while let Some(update) = self.in_flight.pop_due(time) {
-            self.output.apply(&update);
-            self.in_flight.spare.push(update);
-        }
-        Ok(self.output.tick(time, nominal, torques))
+        Ok(self.scheduled.tick(time, nominal, torques))
     }
 
     fn calibrated_model(&self) -> Option<&Model> {
-        self.output.calibrated_model()
+        self.scheduled.output.calibrated_model()
     }
 
     fn drain(&mut self, _: &mut Metrics, _: &mut dyn Recorder) -> Result<()> {
