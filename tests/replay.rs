@@ -193,7 +193,7 @@ fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
     let (compared, looped, worst, _) = against_the_loop(&dir, &r.estimates);
     eprintln!("{busy} skipped in the loop; {compared} of {looped} compared: {worst:.3e} mm");
     assert!(
-        compared > looped * 9 / 10 && worst < 1e-3,
+        compared > looped * 9 / 10 && worst < 1e-6,
         "{compared} of {looped}: {worst} mm"
     );
     std::fs::remove_dir_all(&dir).unwrap();
