@@ -171,7 +171,10 @@ def test_an_estimator_driven_by_hand_gives_replays_estimates(bag):
     assert est.profiles == len(clouds) and "locked_on" in events
     assert est.locked_at is not None and est.locked_at < 0.05
 
-    df = scanservo.replay(bag, config=SHORT)
+    # Each result in effect at once, as the object applies it (the loop's, and so replay's,
+    # 2 ms `icp_latency` set to 0).
+    at_once = {**SHORT, "loop": {**SHORT["loop"], "icp_latency": 0.0}}
+    df = scanservo.replay(bag, config=at_once)
     assert len(df) == len(estimates)
     np.testing.assert_array_equal(df["t"], [t for t, _ in estimates])
     ours = np.array([m[:3, 3] for _, m in estimates])
