@@ -89,12 +89,14 @@ pub(crate) struct Estimator {
     driven: Driven,
 }
 
-/// The cell of the constructors' arguments, and the scenario their defaults come from.
+/// The cell of the constructors' arguments, the scenario their defaults come from, and the
+/// ICP's settings (the scenario's with the `icp` dict on top).
 struct CellArgs {
     cell: est::Cell,
     iso_w_b: Isometry3<f64>,
     iso_w_s: Isometry3<f64>,
     scenario: sim::Scenario,
+    icp: icp::IcpParams,
 }
 
 /// A pose argument: a 4x4 homogeneous matrix, or (7,) `[x, y, z, qx, qy, qz, qw]` as a tf
@@ -134,6 +136,7 @@ fn cell_args(
     sensor: &Bound<'_, PyAny>,
     poses: [Option<&Bound<'_, PyAny>>; 2],
     preset: &str,
+    icp: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<CellArgs> {
     let target: Arc<icp::Target> = if let Ok(t) = target.cast::<IcpTarget>() {
         t.get().target.clone()
@@ -150,6 +153,8 @@ fn cell_args(
         ));
     };
     let scenario = sim::Scenario::preset(preset).map_err(value_err)?;
+    let icp: icp::IcpParams = merged("icp", &scenario.icp, icp)?;
+    icp.validate().map_err(value_err)?;
     let [base, object] = poses;
     let pose = |a: Option<&Bound<'_, PyAny>>, name| match a {
         Some(a) => pose_arg(a, name),
@@ -167,6 +172,7 @@ fn cell_args(
         iso_w_b: pose(base, "base_pose")?,
         iso_w_s: pose_arg(sensor, "sensor_pose")?,
         scenario,
+        icp,
     })
 }
 
@@ -400,10 +406,9 @@ impl CalibratingEstimator {
             sensor_pose,
             [base_pose, object_pose],
             preset,
+            icp,
         )?;
-        let s = &args.scenario;
-        let icp: icp::IcpParams = merged("icp", &s.icp, icp)?;
-        icp.validate().map_err(value_err)?;
+        let (s, icp) = (&args.scenario, args.icp);
         let calibration: est::CalibrationParams =
             merged("CalibratingEstimator", &s.estimator.calibration, params)?;
         let start: Option<est::Calibration> = match start {
@@ -493,10 +498,9 @@ impl FilteringEstimator {
             sensor_pose,
             [base_pose, object_pose],
             preset,
+            icp,
         )?;
-        let s = &args.scenario;
-        let icp: icp::IcpParams = merged("icp", &s.icp, icp)?;
-        icp.validate().map_err(value_err)?;
+        let (s, icp) = (&args.scenario, args.icp);
         let filter: scanservo_control::PoseFilterParams =
             merged("FilteringEstimator", &s.filter, params)?;
         for (name, v) in [("b0", filter.b0), ("b1", filter.b1), ("dt", filter.dt)] {

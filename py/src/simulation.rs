@@ -39,7 +39,7 @@ pub(crate) fn simulate_native<'py>(
     preset: &str,
     mcap: Option<std::path::PathBuf>,
     live: Option<(String, u16, f64)>,
-    ros2_bag: Option<(std::path::PathBuf, f64)>,
+    ros2_bag: Option<(std::path::PathBuf, f64, bool)>,
 ) -> PyResult<RunTuple<'py>> {
     let scenario = match config {
         Some(c) => {
@@ -67,7 +67,7 @@ pub(crate) fn simulate_native<'py>(
             })?;
         }
         let mut bag = match &ros2_bag {
-            Some((dir, rate)) => Some(ros2_recorder(&scene, dir, *rate)?),
+            Some((dir, rate, float64)) => Some(ros2_recorder(&scene, dir, *rate, *float64)?),
             None => None,
         };
         let mut recorders = sim::Recorders(Vec::new());
@@ -108,16 +108,23 @@ pub(crate) fn simulate_native<'py>(
     ))
 }
 
-/// The ROS 2 bag recorder of `simulate(ros2_bag=dir, joint_state_rate=rate)`.
+/// The ROS 2 bag recorder of `simulate(ros2_bag=dir, joint_state_rate=rate,
+/// ros2_float64=float64)`.
 fn ros2_recorder(
     scene: &sim::Scene,
     dir: &std::path::Path,
     rate: f64,
+    float64: bool,
 ) -> PyResult<sim::Ros2BagRecorder> {
     let dt = scene.scenario().run.controller_dt;
-    sim::Ros2BagRecorder::create(dir, rate, dt).map_err(|e| match e {
+    let bag = sim::Ros2BagRecorder::create(dir, rate, dt).map_err(|e| match e {
         sim::SimError::Config(_) => value_err(e),
         _ => PyOSError::new_err(format!("`ros2_bag`: {e}")),
+    })?;
+    Ok(if float64 {
+        bag.with_float64_points()
+    } else {
+        bag
     })
 }
 

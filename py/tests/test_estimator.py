@@ -263,3 +263,21 @@ def test_bad_input_names_the_argument(bag):
     est.tick(0.2, q)
     with pytest.raises(ValueError, match="not before the last"):
         est.tick(0.1, q)
+
+
+def test_a_float64_export_holds_the_float32_ones_to_the_bit(bag, tmp_path):
+    """`ros2_float64=True`: the same run's profiles as float64 fields (24 bytes a point),
+    whose float32 roundings are the default export's points."""
+    path = tmp_path / "f64"
+    scanservo.simulate(SHORT, preset="precision", ros2_bag=path, joint_state_rate=8000.0,
+                       ros2_float64=True)
+    wide = read(path)["/scancontrol_pointcloud"]
+    narrow = read(bag)["/scancontrol_pointcloud"]
+    assert len(wide) == len(narrow)
+    for a, b in zip(wide[::500], narrow[::500]):
+        assert [(f.name, f.offset, f.datatype) for f in a.fields] == [
+            ("x", 0, 8), ("y", 8, 8), ("z", 16, 8)]
+        assert a.point_step == 24 and a.width == b.width
+        x64 = np.frombuffer(a.data.tobytes(), "<f8").reshape(-1, 3)
+        x32 = np.frombuffer(b.data.tobytes(), "<f4").reshape(-1, 3)
+        np.testing.assert_array_equal(x64.astype(np.float32), x32)

@@ -130,6 +130,7 @@ def simulate(
     host: str = "127.0.0.1",
     ros2_bag: Optional[Union[str, "os.PathLike[str]"]] = None,
     joint_state_rate: float = 1000.0,
+    ros2_float64: bool = False,
 ) -> SimResult:
     """Runs the closed loop (the CLI's `scanservo run`).
 
@@ -138,7 +139,8 @@ def simulate(
     for the Foxglove recording. `live=True` serves the run to the Foxglove app while it
     runs (Foxglove WebSocket on `host:port`, docs/foxglove.md), paced to `speed` times
     real time. `ros2_bag` is a new folder for the run as a ROS 2 bag (rosbag2, MCAP;
-    docs/ros2.md), with joint states at `joint_state_rate` per second. Ctrl-C interrupts
+    docs/ros2.md), with joint states at `joint_state_rate` per second and the profiles'
+    points as float32 (a scanner driver's) or, with `ros2_float64`, float64. Ctrl-C interrupts
     with KeyboardInterrupt; a run that stops early raises `SimulationError`, whose `result`
     holds what ran."""
     if config is not None and not isinstance(config, dict):
@@ -153,7 +155,8 @@ def simulate(
         preset,
         None if mcap is None else os.fspath(mcap),
         (str(host), int(port), float(speed)) if live else None,
-        None if ros2_bag is None else (os.fspath(ros2_bag), float(joint_state_rate)),
+        None if ros2_bag is None
+        else (os.fspath(ros2_bag), float(joint_state_rate), bool(ros2_float64)),
     )
     result = SimResult(summary=summary, icp=icp, calibration=calibration, **series)
     if error is not None:

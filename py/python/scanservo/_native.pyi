@@ -330,7 +330,7 @@ def simulate_native(
     preset: str = "estimation",
     mcap: Optional[PathLike] = None,
     live: Optional[Tuple[str, int, float]] = None,
-    ros2_bag: Optional[Tuple[PathLike, float]] = None,
+    ros2_bag: Optional[Tuple[PathLike, float, bool]] = None,
 ) -> Tuple[
     Dict[str, Any], Dict[str, np.ndarray], List[Dict[str, Any]], Optional[str], Optional[Dict[str, Any]]
 ]:
