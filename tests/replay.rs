@@ -155,7 +155,8 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
     std::fs::remove_dir_all(&bag).unwrap();
 }
 
-/// A run whose registrar takes one profile at a time (its compute modelled), replayed with
+/// A run whose registrar takes one profile at a time (its compute modelled, on a computer
+/// four times slower), exported with every profile the scanner delivered and replayed with
 /// the same `[loop]`: the replay skips the profiles the loop's busy registrar skipped and
 /// gives the loop's estimates to 1e-9 m.
 #[test]
@@ -185,11 +186,15 @@ fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
         &mut |_| true,
     )
     .unwrap();
-    // The bag has the profiles the loop registered; the replay skips none of them for a
-    // busy registrar: the loop's schedule is the replay's.
+    // The bag has every profile the scanner delivered; the replay's registrar, on the
+    // loop's schedule, is busy for the same ones.
     let sr = &r.summary;
-    assert_eq!(sr.busy, 0, "{sr:?}");
-    assert_eq!(sr.registered + sr.rejected, sr.profiles_read, "{sr:?}");
+    assert_eq!(sr.busy, busy, "{sr:?}");
+    assert_eq!(
+        sr.registered + sr.rejected + busy,
+        sr.profiles_read,
+        "{sr:?}"
+    );
     let (compared, looped, worst, _) = against_the_loop(&dir, &r.estimates);
     eprintln!("{busy} skipped in the loop; {compared} of {looped} compared: {worst:.3e} mm");
     assert!(

@@ -77,6 +77,11 @@ pub trait Recorder {
     fn joints(&mut self, _reading: &JointReading<'_>) -> Result<()> {
         Ok(())
     }
+    /// A profile (in S) captured at `time` that the registrar did not take (still busy with
+    /// an earlier one, `[loop] icp_one_at_a_time`): what the scanner delivered all the same.
+    fn unregistered(&mut self, _profile: &Profile, _time: f64) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Several recorders as one, each told everything in turn.
@@ -107,6 +112,11 @@ impl Recorder for Recorders<'_> {
     }
     fn event(&mut self, event: &Event) -> Result<()> {
         self.0.iter_mut().try_for_each(|r| r.event(event))
+    }
+    fn unregistered(&mut self, profile: &Profile, time: f64) -> Result<()> {
+        self.0
+            .iter_mut()
+            .try_for_each(|r| r.unregistered(profile, time))
     }
     fn joints(&mut self, reading: &JointReading<'_>) -> Result<()> {
         self.0.iter_mut().try_for_each(|r| r.joints(reading))

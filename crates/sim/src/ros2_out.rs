@@ -113,6 +113,23 @@ impl Ros2BagRecorder {
             .ok_or_else(|| SimError::Setup("the ROS 2 bag is finished".into()))
     }
 
+    /// The profile's valid points captured at `t`, as a cloud on its topic.
+    fn cloud(&mut self, profile: &Profile, t: f64) -> Result<()> {
+        let points = profile.valid_points();
+        let cloud = if self.float64_points {
+            PointCloud2::xyz64(header(t, SENSOR), points.map(|p| [p.x, p.y, p.z]))
+        } else {
+            PointCloud2::xyz(
+                header(t, SENSOR),
+                points.map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+            )
+        };
+        let topic = self.topics()?.cloud;
+        self.bag()?
+            .write(topic, nanos_of(t), &cloud)
+            .map_err(bag_err)
+    }
+
     fn topics(&self) -> Result<&Topics> {
         self.topics
             .as_ref()
@@ -165,20 +182,12 @@ impl Recorder for Ros2BagRecorder {
     }
 
     fn profile(&mut self, profile: &Profile, record: &IcpRecord) -> Result<()> {
-        let t = record.time_s;
-        let points = profile.valid_points();
-        let cloud = if self.float64_points {
-            PointCloud2::xyz64(header(t, SENSOR), points.map(|p| [p.x, p.y, p.z]))
-        } else {
-            PointCloud2::xyz(
-                header(t, SENSOR),
-                points.map(|p| [p.x as f32, p.y as f32, p.z as f32]),
-            )
-        };
-        let topic = self.topics()?.cloud;
-        self.bag()?
-            .write(topic, nanos_of(t), &cloud)
-            .map_err(bag_err)
+        self.cloud(profile, record.time_s)
+    }
+
+    /// The scanner delivered it whether or not the registrar took it: a cell's bag has it.
+    fn unregistered(&mut self, profile: &Profile, time: f64) -> Result<()> {
+        self.cloud(profile, time)
     }
 
     fn joints(&mut self, reading: &JointReading<'_>) -> Result<()> {

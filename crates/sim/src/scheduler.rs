@@ -243,7 +243,7 @@ impl<U> Stage for InLine<'_, U> {
         let s = &mut self.scheduled;
         if !s.schedule.admits(c.time) {
             metrics.faults.busy();
-            return Ok(());
+            return recorder.unregistered(&self.profile, c.time);
         }
         let measurement = ProfileMeasurement {
             time: c.time,
@@ -381,6 +381,7 @@ impl<U> Pipelined<'_, U> {
             }
             None => {
                 metrics.faults.busy();
+                recorder.unregistered(&job.profile, job.time)?;
                 self.free.push(job);
             }
         }

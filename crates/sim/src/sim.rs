@@ -221,6 +221,11 @@ impl Recorder for WithMemory<'_, '_> {
     fn joints(&mut self, reading: &JointReading<'_>) -> Result<()> {
         self.extra.as_mut().map_or(Ok(()), |r| r.joints(reading))
     }
+    fn unregistered(&mut self, profile: &Profile, time: f64) -> Result<()> {
+        self.extra
+            .as_mut()
+            .map_or(Ok(()), |r| r.unregistered(profile, time))
+    }
 }
 
 /// The result of a run: the summary and recording of what ran, also when it failed.
