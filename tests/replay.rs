@@ -206,7 +206,8 @@ fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
 
 /// A hand-made bag: a profile before the joint states, one empty, one with a NaN point
 /// among valid ones, one stamped before the one before it: counted, not registered or with
-/// the NaN dropped; joint stamps that go back are an error naming the message.
+/// the NaN dropped, the bag unchanged; joint stamps that go back, a truncated file and a
+/// cloud without z are errors naming the message, the file or the field.
 #[test]
 fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted() {
     use scanservo::ros2::BagWriter;
@@ -259,7 +260,15 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
         bag.finish().unwrap()
     };
     let good = write("good", &[1.0, 1.001, 1.002, 1.003, 1.004, 1.005]);
+    let mcap = std::fs::read_dir(&good)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap();
+    let before = std::fs::read(&mcap).unwrap();
     let r = replay(&cell, &good, &ReplayTopics::default(), &mut |_| true).unwrap();
+    // Nothing of the input is modified.
+    assert_eq!(std::fs::read(&mcap).unwrap(), before);
     let s = &r.summary;
     assert_eq!(
         (s.profiles_read, s.outside_joint_states, s.empty),
@@ -281,8 +290,50 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
         e.contains("joint state 2") && e.contains("not after"),
         "{e}"
     );
+    // A truncated file (a recording killed), as a bare .mcap: an error naming it.
+    let cut = good.with_extension("cut.mcap");
+    std::fs::write(&cut, &before[..before.len() / 2]).unwrap();
+    let e = replay(&cell, &cut, &ReplayTopics::default(), &mut |_| true)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cut.mcap"), "{e}");
+    // A cloud without z: an error naming the profile and the field.
+    let dir = std::env::temp_dir().join(format!("scanservo-hand-noz-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut bag = BagWriter::create(&dir).unwrap();
+    let clouds = bag.topic::<PointCloud2>("/scancontrol_pointcloud").unwrap();
+    let joints = bag.topic::<JointState>("/joint_states").unwrap();
+    let mut cloud = PointCloud2::xyz(
+        Header {
+            stamp: Time::from_seconds(1.0005),
+            frame_id: "scancontrol".into(),
+        },
+        [[0.0, 0.01, 0.3f32]],
+    );
+    cloud.fields.pop();
+    for t in [1.0, 1.001] {
+        let m = JointState {
+            header: Header {
+                stamp: Time::from_seconds(t),
+                frame_id: String::new(),
+            },
+            name: names.clone(),
+            position: vec![0.3; names.len()],
+            velocity: vec![],
+            effort: vec![],
+        };
+        bag.write(joints, (t * 1e9) as u64, &m).unwrap();
+    }
+    bag.write(clouds, 1_000_500_000, &cloud).unwrap();
+    let noz = bag.finish().unwrap();
+    let e = replay(&cell, &noz, &ReplayTopics::default(), &mut |_| true)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("profile 0") && e.contains("no field `z`"), "{e}");
     std::fs::remove_dir_all(&good).unwrap();
     std::fs::remove_dir_all(&back).unwrap();
+    std::fs::remove_dir_all(&noz).unwrap();
+    std::fs::remove_file(&cut).unwrap();
 }
 
 /// Joint states at 125 Hz, 500 Hz and 1 kHz, each stamp jittered by up to 30 % of its
