@@ -1,8 +1,10 @@
 //! An estimator on recorded data ([`replay`]): a ROS 2 bag's profiles and joint states,
 //! the cell's geometry from a scenario ([`CellModel`]), nothing simulated. Each profile is
-//! paired with the joint readings interpolated to its stamp, registered, and the estimate
-//! taken right after it; where the bag carries the ground truth (a simulated run's
-//! `/sim/ground_truth/workpiece`), the estimate's error at each of its stamps.
+//! paired with the joint readings interpolated to its stamp and registered on the
+//! scenario's `[loop]` schedule (its result in effect after the latency, a busy
+//! registrar's profiles skipped), and the estimate taken at the next joint reading; where
+//! the bag carries the ground truth (a simulated run's `/sim/ground_truth/workpiece`), the
+//! estimate's error at each of its stamps. The profiles are read one at a time.
 
 use std::path::Path;
 
@@ -353,9 +355,10 @@ impl JointTrack {
 }
 
 /// The profiles and the joint readings in time order through `estimator`, as the loop
-/// has it: each profile registered at its stamp (its joint readings interpolated there),
-/// the estimate ticked at every joint reading's stamp with the readings then, so that its
-/// output filter sees the arm's rate; the estimate after each profile is the next tick's.
+/// has it: each profile registered at its stamp (its joint readings interpolated there) on
+/// the `[loop]` schedule, the estimate ticked at every joint reading's stamp with the
+/// readings then, so that its output sees the arm's rate; the estimate after each profile
+/// is the next tick's.
 fn run<E: Split>(
     cell: &CellModel,
     estimator: &mut E,
