@@ -204,6 +204,21 @@ fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The joint state of an arm at rest at 0.3 rad in every joint `names`, stamped `t`.
+fn resting(names: &[String], t: f64) -> scanservo::ros2::msg::JointState {
+    use scanservo::ros2::msg::{Header, JointState, Time};
+    JointState {
+        header: Header {
+            stamp: Time::from_seconds(t),
+            frame_id: String::new(),
+        },
+        name: names.to_vec(),
+        position: vec![0.3; names.len()],
+        velocity: vec![],
+        effort: vec![],
+    }
+}
+
 /// A hand-made bag: a profile before the joint states, one empty, one with a NaN point
 /// among valid ones, one stamped before the one before it: counted, not registered or with
 /// the NaN dropped, the bag unchanged; joint stamps that go back, a truncated file and a
@@ -228,17 +243,8 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
         let clouds = bag.topic::<PointCloud2>("/scancontrol_pointcloud").unwrap();
         let joints = bag.topic::<JointState>("/joint_states").unwrap();
         for &t in stamps {
-            let m = JointState {
-                header: Header {
-                    stamp: Time::from_seconds(t),
-                    frame_id: String::new(),
-                },
-                name: names.clone(),
-                position: vec![0.3; names.len()],
-                velocity: vec![],
-                effort: vec![],
-            };
-            bag.write(joints, (t * 1e9) as u64, &m).unwrap();
+            bag.write(joints, (t * 1e9) as u64, &resting(&names, t))
+                .unwrap();
         }
         let header = |t: f64| Header {
             stamp: Time::from_seconds(t),
@@ -312,17 +318,8 @@ fn profiles_outside_the_joint_states_empty_out_of_order_or_with_nan_are_counted(
     );
     cloud.fields.pop();
     for t in [1.0, 1.001] {
-        let m = JointState {
-            header: Header {
-                stamp: Time::from_seconds(t),
-                frame_id: String::new(),
-            },
-            name: names.clone(),
-            position: vec![0.3; names.len()],
-            velocity: vec![],
-            effort: vec![],
-        };
-        bag.write(joints, (t * 1e9) as u64, &m).unwrap();
+        bag.write(joints, (t * 1e9) as u64, &resting(&names, t))
+            .unwrap();
     }
     bag.write(clouds, 1_000_500_000, &cloud).unwrap();
     let noz = bag.finish().unwrap();

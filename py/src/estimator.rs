@@ -26,6 +26,15 @@ enum Kind {
     Calibrating(Box<est::CalibratingEstimator>),
 }
 
+impl Kind {
+    fn estimator(&mut self) -> &mut dyn est::Estimator {
+        match self {
+            Kind::Filtering(e) => e.as_mut(),
+            Kind::Calibrating(e) => e.as_mut(),
+        }
+    }
+}
+
 /// An estimator with what turns a cell's readings into its input (Rust: `CellFeed`), and
 /// the order the readings came in.
 struct Driven {
@@ -63,20 +72,13 @@ impl Driven {
         joints: est::JointReadings<'_>,
         points: &[[f64; 3]],
     ) -> est::Result<est::IcpRecord> {
-        let estimator: &mut dyn est::Estimator = match &mut self.kind {
-            Kind::Filtering(e) => e.as_mut(),
-            Kind::Calibrating(e) => e.as_mut(),
-        };
+        let estimator = self.kind.estimator();
         self.feed
             .measure(estimator, frame, joints, points.iter().copied())
     }
 
     fn tick(&mut self, joints: est::JointReadings<'_>) -> est::Result<est::FedEstimate> {
-        let estimator: &mut dyn est::Estimator = match &mut self.kind {
-            Kind::Filtering(e) => e.as_mut(),
-            Kind::Calibrating(e) => e.as_mut(),
-        };
-        self.feed.tick(estimator, joints)
+        self.feed.tick(self.kind.estimator(), joints)
     }
 }
 

@@ -85,7 +85,7 @@ impl BagReader {
     /// Every topic with its type and message count, in the order first seen.
     pub fn topics(&self) -> Result<Vec<TopicInfo>> {
         let mut out: Vec<TopicInfo> = Vec::new();
-        self.for_each(|m| {
+        self.for_each(|m| -> Result<()> {
             match out.iter_mut().find(|t| t.name == m.topic) {
                 Some(t) => t.count += 1,
                 None => out.push(TopicInfo {
@@ -104,7 +104,7 @@ impl BagReader {
     /// decode.
     pub fn messages<M: Message>(&self, topic: &str) -> Result<Vec<(u64, M)>> {
         let mut out = Vec::new();
-        self.for_each(|m| {
+        self.for_each(|m| -> Result<()> {
             if m.topic == topic {
                 out.push((m.log_time, m.decode::<M>(out.len())?));
             }
@@ -121,8 +121,11 @@ impl BagReader {
 
     /// Calls `f` with every message in the files' order, one at a time (each file read
     /// through a buffer, its chunks decompressed as they come); the first error `f` returns
-    /// ends the reading.
-    pub fn for_each(&self, mut f: impl FnMut(&RawMessage<'_>) -> Result<()>) -> Result<()> {
+    /// ends the reading and is returned, as is a bag's own (`E::from`).
+    pub fn for_each<E: From<Ros2Error>>(
+        &self,
+        mut f: impl FnMut(&RawMessage<'_>) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
         for path in &self.files {
             let mcap = |source| Ros2Error::Mcap {
                 path: path.clone(),

@@ -81,6 +81,20 @@ pub enum SimError {
     },
 }
 
+/// A bag's error: its file unreadable is an I/O error, anything else its content's
+/// ([`SimError::Bag`]).
+impl From<scanservo_ros2::Ros2Error> for SimError {
+    fn from(e: scanservo_ros2::Ros2Error) -> Self {
+        match e {
+            scanservo_ros2::Ros2Error::Io { .. } => SimError::Io {
+                path: "ROS 2 bag".into(),
+                message: e.to_string(),
+            },
+            _ => SimError::Bag(e.to_string()),
+        }
+    }
+}
+
 impl SimError {
     /// The error of the part that failed ([`SimError::Part`]), to downcast to its own type
     /// (`KinematicsError`, `MeshError`, ...).

@@ -96,16 +96,6 @@ pub struct ReplayResult {
     pub calibration: Option<Calibration>,
 }
 
-fn bag_err(e: scanservo_ros2::Ros2Error) -> SimError {
-    match e {
-        scanservo_ros2::Ros2Error::Io { .. } => SimError::Io {
-            path: "ROS 2 bag".into(),
-            message: e.to_string(),
-        },
-        _ => SimError::Bag(e.to_string()),
-    }
-}
-
 /// Runs the estimator of `cell.scenario` (`[estimator] kind`) on the bag at `bag`.
 /// `progress` is told the fraction done now and then (about every percent of the joint
 /// states); when it returns false the replay stops ([`SimError::Interrupted`]).
@@ -115,7 +105,7 @@ pub fn replay(
     topics: &ReplayTopics,
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<ReplayResult> {
-    let reader = BagReader::open(bag).map_err(bag_err)?;
+    let reader = BagReader::open(bag)?;
     let recorded = Recorded::read(&reader, topics, cell)?;
     let Recorded { joints, truth } = &recorded;
     let profiles = Profiles {
@@ -162,26 +152,24 @@ impl Recorded {
         let mut joints = JointTrack::new(cell);
         let mut truth = Vec::new();
         let mut profiles = 0;
-        reader
-            .for_each(|m| {
-                if m.topic == topics.joints {
-                    let k = joints.times.len();
-                    let state = m.decode::<JointState>(k)?;
-                    joints
-                        .push(k, &state)
-                        .map_err(|what| scanservo_ros2::Ros2Error::Topic {
-                            topic: topics.joints.clone(),
-                            what,
-                        })
-                } else if m.topic == topics.truth {
-                    truth.push((m.log_time, m.decode::<PoseStamped>(truth.len())?));
-                    Ok(())
-                } else {
-                    profiles += usize::from(m.topic == topics.profiles);
-                    Ok(())
-                }
-            })
-            .map_err(bag_err)?;
+        reader.for_each(|m| {
+            if m.topic == topics.joints {
+                let k = joints.times.len();
+                let state = m.decode::<JointState>(k)?;
+                joints
+                    .push(k, &state)
+                    .map_err(|what| scanservo_ros2::Ros2Error::Topic {
+                        topic: topics.joints.clone(),
+                        what,
+                    })
+            } else if m.topic == topics.truth {
+                truth.push((m.log_time, m.decode::<PoseStamped>(truth.len())?));
+                Ok(())
+            } else {
+                profiles += usize::from(m.topic == topics.profiles);
+                Ok(())
+            }
+        })?;
         for (topic, count) in [
             (&topics.profiles, profiles),
             (&topics.joints, joints.times.len()),
@@ -207,35 +195,23 @@ impl Profiles<'_> {
     fn each(&self, mut f: impl FnMut(usize, &PointCloud2) -> Result<()>) -> Result<()> {
         let topics = self.topics;
         let mut k = 0;
-        let mut failed = None;
-        self.reader
-            .for_each(|m| {
-                if m.topic != topics.profiles {
-                    return Ok(());
-                }
-                let cloud = m.decode::<PointCloud2>(k)?;
-                let frame = &cloud.header.frame_id;
-                let result = if !topics.sensor_frame.is_empty() && *frame != topics.sensor_frame {
-                    Err(SimError::Bag(format!(
-                        "profile {k} on `{}` is in frame `{frame}`, not the cell's sensor frame \
-                         `{}` (the sensor frame to expect is configurable; empty accepts any)",
-                        topics.profiles, topics.sensor_frame
-                    )))
-                } else {
-                    f(k, &cloud)
-                };
-                k += 1;
-                // The caller's error ends the reading; it is handed on below.
-                result.map_err(|e| {
-                    failed = Some(e);
-                    scanservo_ros2::Ros2Error::Topic {
-                        topic: topics.profiles.clone(),
-                        what: "stopped".into(),
-                    }
-                })
-            })
-            .map_err(bag_err)
-            .or_else(|e| failed.take().map_or(Err(e), Err))
+        self.reader.for_each(|m| {
+            if m.topic != topics.profiles {
+                return Ok(());
+            }
+            let cloud = m.decode::<PointCloud2>(k)?;
+            let frame = &cloud.header.frame_id;
+            if !topics.sensor_frame.is_empty() && *frame != topics.sensor_frame {
+                return Err(SimError::Bag(format!(
+                    "profile {k} on `{}` is in frame `{frame}`, not the cell's sensor frame \
+                     `{}` (the sensor frame to expect is configurable; empty accepts any)",
+                    topics.profiles, topics.sensor_frame
+                )));
+            }
+            f(k, &cloud)?;
+            k += 1;
+            Ok(())
+        })
     }
 }
 
