@@ -1,7 +1,6 @@
 //! `replay` of a bag exported from a simulated run: the estimator on the bag's profiles and
-//! joint states (float32 points, readings at the controller's rate) gives the loop's
-//! estimates to within a few micrometres and the loop's accuracy against the ground
-//! truth; a bag whose joints are not the URDF's, or without the profiles' topic, is an
+//! joint states (float64 points, readings at the controller's rate) gives the loop's
+//! estimates to the last bits and the loop's accuracy against the ground truth; a bag whose joints are not the URDF's, or without the profiles' topic, is an
 //! error naming it.
 
 use std::path::PathBuf;
@@ -48,17 +47,17 @@ fn distance_mm(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 /// The replay's `estimates` against the loop's in the bag at `bag`, at the loop's stamps
-/// (every 10 ms, each a profile's): how many compared, of how many, the largest distance
-/// (mm), and the largest after 2.5 s.
+/// (every 10 ms, each a profile's): how many compared, of how many, and the largest
+/// distance (mm).
 fn against_the_loop(
     bag: &std::path::Path,
     estimates: &[(f64, nalgebra::Isometry3<f64>)],
-) -> (usize, usize, f64, f64) {
+) -> (usize, usize, f64) {
     let looped = BagReader::open(bag)
         .unwrap()
         .messages::<PoseWithCovarianceStamped>("/scanservo/estimate")
         .unwrap();
-    let (mut worst, mut worst_late) = (0.0f64, 0.0f64);
+    let mut worst = 0.0f64;
     let mut compared = 0;
     for (t, m) in &looped {
         let i = estimates.partition_point(|(s, _)| *s <= *t as f64 * 1e-9);
@@ -69,11 +68,8 @@ fn against_the_loop(
         compared += 1;
         let d = distance_mm(position(&m.pose.pose), ours.translation.vector.into());
         worst = worst.max(d);
-        if *t >= 2_500_000_000 {
-            worst_late = worst_late.max(d);
-        }
     }
-    (compared, looped.len(), worst, worst_late)
+    (compared, looped.len(), worst)
 }
 
 #[test]
@@ -98,17 +94,13 @@ fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
     // Against the loop's own estimates at its stamps (every 10 ms, each a profile's): the
     // same profiles (float64 points), the same joint readings (every controller period),
     // each result in effect 2 ms after its profile in both.
-    let (compared, looped, worst, worst_late) = against_the_loop(&bag, &r.estimates);
+    let (compared, looped, worst) = against_the_loop(&bag, &r.estimates);
     eprintln!("{compared} of the loop's estimates compared: {worst:.3e} mm apart at most");
     assert!(compared > looped * 9 / 10, "{compared} of {looped}");
-    // Within a micrometre in the first seconds (a sixth of the stamps, in nanoseconds,
-    // differ from the loop's own times in the last bit, and the young lock decides on time
-    // differences), the same to the last bits after.
-    assert!(worst < 1e-3, "{worst} mm from the loop's estimates");
-    assert!(
-        worst_late < 1e-9,
-        "{worst_late} mm from the loop's estimates after 2.5 s"
-    );
+    // The same to the last bits: a result due at a period's start is taken in that period
+    // in both, although a sixth of the stamps (nanoseconds) differ from the loop's own
+    // times k·dt in the last bit.
+    assert!(worst < 1e-9, "{worst} mm from the loop's estimates");
     let truth = BagReader::open(&bag)
         .unwrap()
         .messages::<PoseStamped>("/sim/ground_truth/workpiece")
@@ -195,7 +187,7 @@ fn a_replay_skips_the_profiles_a_busy_registrar_skipped_in_the_loop() {
         sr.profiles_read,
         "{sr:?}"
     );
-    let (compared, looped, worst, _) = against_the_loop(&dir, &r.estimates);
+    let (compared, looped, worst) = against_the_loop(&dir, &r.estimates);
     eprintln!("{busy} skipped in the loop; {compared} of {looped} compared: {worst:.3e} mm");
     assert!(
         compared > looped * 9 / 10 && worst < 1e-6,

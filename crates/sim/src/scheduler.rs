@@ -64,7 +64,7 @@ impl Schedule {
     /// Whether the registrar takes the profile captured at `time`: not while it still
     /// computes an earlier one (`[loop] icp_one_at_a_time`); a skipped one is counted.
     pub(crate) fn admits(&mut self, time: f64) -> bool {
-        let free = time >= self.busy_until;
+        let free = due_by(self.busy_until, time);
         if !free {
             self.skipped += 1;
         }
@@ -87,6 +87,18 @@ impl Schedule {
     }
 }
 
+/// Whether a result due at `due` is due by the period starting at `time`: within a
+/// nanosecond counts. A period's start k·dt and a capture time plus a latency round apart in
+/// their last bits (and a bag's nanosecond stamps round apart from k·dt): a result due at a
+/// period's start is taken at it whichever way the roundings fall, so the loop and a replay
+/// of its bag take it in the same period.
+fn due_by(due: f64, time: f64) -> bool {
+    due <= time + CLOCK_RESOLUTION
+}
+
+/// The resolution of a ROS 2 stamp (s), below which two times are the same instant.
+const CLOCK_RESOLUTION: f64 = 1e-9;
+
 /// The updates in flight, oldest first, each with its due time, and spare buffers for the
 /// next (no allocation once it has the capacity).
 struct InFlight<U> {
@@ -107,7 +119,7 @@ impl<U> InFlight<U> {
 
     /// The oldest update if it is due by `time`.
     fn pop_due(&mut self, time: f64) -> Option<U> {
-        if self.due.front().is_some_and(|(at, _)| *at <= time) {
+        if self.due.front().is_some_and(|(at, _)| due_by(*at, time)) {
             self.due.pop_front().map(|(_, update)| update)
         } else {
             None
@@ -441,7 +453,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
         // The results due by now, in capture order: each is due `latency` after its capture
         // at the earliest, so the ones captured later are not waited for.
         loop {
-            if self.back.front().is_some_and(|(due, _)| *due <= time) {
+            if self.back.front().is_some_and(|(due, _)| due_by(*due, time)) {
                 if let Some((_, job)) = self.back.pop_front() {
                     self.output.apply(&job.update);
                     self.free.push(job);
@@ -450,7 +462,7 @@ impl<U: Send> Stage for Pipelined<'_, U> {
                 && self
                     .in_flight
                     .front()
-                    .is_some_and(|t| t + self.latency <= time)
+                    .is_some_and(|t| due_by(t + self.latency, time))
             {
                 self.receive(metrics, recorder)?;
             } else {
