@@ -86,6 +86,27 @@ fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
     assert_eq!(s.registered + s.rejected, s.profiles_read);
     assert_eq!((s.outside_joint_states, s.empty, s.dropouts), (0, 0, 0));
     assert!(s.locked_at_s.is_some_and(|t| t < 0.05), "{s:?}");
+    // The bag's /tf_static has the config's base, sensor and mounting, to the last bits.
+    let children: Vec<_> = s
+        .frames
+        .iter()
+        .map(|f| (f.parent.as_str(), f.child.as_str()))
+        .collect();
+    assert_eq!(
+        children,
+        [
+            ("world", "base_link"),
+            ("world", "scancontrol"),
+            ("iiwa_link_ee", "workpiece")
+        ]
+    );
+    assert!(
+        s.frames
+            .iter()
+            .all(|f| f.offset_mm < 1e-9 && f.offset_deg < 1e-9),
+        "{:?}",
+        s.frames
+    );
     // The precision preset's accuracy, against the truth the bag carries.
     assert!(
         s.truth_compared > 300 && s.max_error_mm.unwrap() < 0.05,
@@ -110,7 +131,7 @@ fn a_replay_of_an_exported_run_gives_the_loops_estimates() {
 }
 
 #[test]
-fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
+fn a_bag_that_does_not_fit_the_cell_is_an_error_or_a_frame_offset_naming_it() {
     let bag = exported("bad", 1000.0);
     let ur10 = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/ur10.toml"));
     let other = Scenario::from_toml(&ur10.unwrap(), "precision").unwrap();
@@ -143,6 +164,37 @@ fn a_bag_that_does_not_fit_the_cell_is_an_error_naming_it() {
     assert!(
         e.contains("profile 0") && e.contains("`scancontrol`, not the cell's sensor frame `laser`"),
         "{e}"
+    );
+    // A config whose sensor sits 2 mm off and turned 0.1 deg from where the bag's
+    // /tf_static has it: the replay runs on the config's, and says how far they differ.
+    let mut moved = short();
+    let (c, s) = (0.1f64.to_radians().cos(), 0.1f64.to_radians().sin());
+    let r = moved.poses.sensor.rotation;
+    moved.poses.sensor.rotation = [0, 1, 2].map(|i| {
+        [
+            c * r[i][0] - s * r[i][1],
+            s * r[i][0] + c * r[i][1],
+            r[i][2],
+        ]
+    });
+    moved.poses.sensor.translation[1] += 0.002;
+    let r = replay(
+        &CellModel::new(&moved).unwrap(),
+        &bag,
+        &ReplayTopics::default(),
+        &mut |_| true,
+    );
+    let frames = r.unwrap().summary.frames;
+    let sensor = frames.iter().find(|f| f.child == "scancontrol").unwrap();
+    assert_eq!(sensor.parent, "world");
+    assert!(!sensor.agrees(), "{sensor:?}");
+    assert!((sensor.offset_deg - 0.1).abs() < 1e-6, "{sensor:?}");
+    // The rotation about the sensor's origin moves it not: the 2 mm are the translation's.
+    assert!((sensor.offset_mm - 2.0).abs() < 0.01, "{sensor:?}");
+    let others: Vec<_> = frames.iter().filter(|f| f.child != "scancontrol").collect();
+    assert!(
+        others.len() == 2 && others.iter().all(|f| f.agrees()),
+        "{frames:?}"
     );
     std::fs::remove_dir_all(&bag).unwrap();
 }

@@ -38,7 +38,8 @@ pub(crate) struct ReplayArgs {
     /// The frame the profiles must be in (their header's frame_id); "" accepts any.
     #[arg(long, default_value = "scancontrol")]
     pub(crate) sensor_frame: String,
-    /// Compare with the ground truth from this time on (s; default: the first lock-on).
+    /// Compare with the ground truth from this time on (s; default: the scenario's
+    /// trajectory.t_init, as summary.json does).
     #[arg(long)]
     pub(crate) compare_from: Option<f64>,
 }
@@ -92,11 +93,17 @@ pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
         s.locked_at_s
             .map_or("none".to_string(), |t| format!("at {t:.3} s"))
     );
+    for f in s.frames.iter().filter(|f| !f.agrees()) {
+        eprintln!(
+            "warning: the bag's /tf_static has `{}` in `{}` {:.3} mm / {:.4} deg from the \
+             config's pose; the replay used the config's",
+            f.child, f.parent, f.offset_mm, f.offset_deg
+        );
+    }
     if let (Some(mm), Some(deg)) = (s.max_error_mm, s.max_error_deg) {
         eprintln!(
-            "against the bag's ground truth from {} ({} stamps): {mm:.4} mm / {deg:.4} deg",
-            args.compare_from
-                .map_or("the first lock-on".to_string(), |t| format!("{t} s")),
+            "against the bag's ground truth from {} s ({} stamps): {mm:.4} mm / {deg:.4} deg",
+            args.compare_from.unwrap_or(cell.scenario.trajectory.t_init),
             s.truth_compared
         );
     }

@@ -48,7 +48,7 @@ pub use plot::{
     write_errors_plot, write_placement_plot,
 };
 pub use recorder::{JointReading, Recorder, Recorders, Recording, Sample};
-pub use replay::{ReplayResult, ReplaySummary, ReplayTopics, replay};
+pub use replay::{FrameCheck, ReplayResult, ReplaySummary, ReplayTopics, replay};
 pub use ros2_out::{Ros2BagRecorder, write_estimates};
 pub use scenario::{
     CourseKind, EstimatorConfig, EstimatorKind, HeadingRule, LoopConfig, MAX_IN_FLIGHT, PRESETS,

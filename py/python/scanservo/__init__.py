@@ -265,7 +265,8 @@ def replay(
     file's path, or a dict of keys on top of `preset` (robot, poses.base, poses.sensor,
     workpiece, estimator, icp, scanner.beams). Topics as the CLI's flags; a profile whose
     `frame_id` is not `sensor_frame` is an error ("" accepts any); `compare_from` (s)
-    compares with the ground truth from then on (default: the first lock-on).
+    compares with the ground truth from then on (default: the scenario's
+    `trajectory.t_init`, as the summary of a run does).
     Ctrl-C interrupts with KeyboardInterrupt."""
     try:
         import pandas as pd

@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use scanservo_estimation::{
     CalibratingEstimator, Calibration, CellFeed, FilteringEstimator, JointReadings, Split,
 };
-use scanservo_ros2::msg::{JointState, PointCloud2, PoseStamped};
+use scanservo_ros2::msg::{JointState, PointCloud2, PoseStamped, TFMessage};
 use scanservo_ros2::{BagReader, cloud_points};
 use serde::Serialize;
 
@@ -20,6 +20,14 @@ use crate::error::{Result, SimError};
 use crate::scenario::EstimatorKind;
 use crate::scene::CellModel;
 use crate::scheduler::Scheduled;
+
+mod frames;
+
+pub use frames::FrameCheck;
+use frames::StaticFrames;
+
+/// The topic of the static transforms (rosbag2 records tf2's under this name).
+const TF_STATIC: &str = "/tf_static";
 
 /// The topics a replay reads (the drivers' defaults, docs/ros2.md).
 #[derive(Debug, Clone, PartialEq)]
@@ -33,7 +41,8 @@ pub struct ReplayTopics {
     /// The frame the profiles must be in (their `header.frame_id`), the sensor frame S of
     /// the cell's `poses.sensor`; empty: any.
     pub sensor_frame: String,
-    /// Compare with the ground truth from this time on (s; None: from the first lock-on).
+    /// Compare with the ground truth from this time on (s; None: from the scenario's
+    /// `trajectory.t_init`, as summary.json does).
     pub compare_from: Option<f64>,
 }
 
@@ -75,13 +84,16 @@ pub struct ReplaySummary {
     pub locked_at_s: Option<f64>,
     /// The estimator's events, with their times (s).
     pub events: Vec<(f64, String)>,
-    /// Against the bag's ground truth from `compare_from` (or the first lock-on) on, where
+    /// Against the bag's ground truth from `compare_from` (or `trajectory.t_init`) on, where
     /// it has one: the largest error of the estimated workpiece pose (mm, deg).
     pub max_error_mm: Option<f64>,
     /// As `max_error_mm` (deg).
     pub max_error_deg: Option<f64>,
     /// Ground-truth stamps compared.
     pub truth_compared: usize,
+    /// The config's fixed frames (base, sensor, workpiece mounting) found in the bag's
+    /// `/tf_static`, each with its offset from the config's pose.
+    pub frames: Vec<FrameCheck>,
 }
 
 /// A replay's result: its summary, the estimated workpiece pose in W after each profile,
@@ -107,7 +119,11 @@ pub fn replay(
 ) -> Result<ReplayResult> {
     let reader = BagReader::open(bag)?;
     let recorded = Recorded::read(&reader, topics, cell)?;
-    let Recorded { joints, truth } = &recorded;
+    let Recorded {
+        joints,
+        truth,
+        frames,
+    } = &recorded;
     let profiles = Profiles {
         reader: &reader,
         topics,
@@ -134,23 +150,26 @@ pub fn replay(
             r
         }
     };
-    let from = topics.compare_from.or(result.summary.locked_at_s);
-    compare_truth(&mut result, truth, from.unwrap_or(f64::INFINITY));
+    let from = topics.compare_from.unwrap_or(s.trajectory.t_init);
+    compare_truth(&mut result, truth, from);
+    result.summary.frames = frames.check(cell, &topics.sensor_frame);
     Ok(result)
 }
 
 /// What a replay keeps of a bag besides its profiles, read in a first pass: the joint
-/// states and the ground truth (a few hundred bytes a message; the profiles, kilobytes
-/// each, are read one at a time in the second).
+/// states, the ground truth and the static frames (a few hundred bytes a message; the
+/// profiles, kilobytes each, are read one at a time in the second).
 struct Recorded {
     joints: JointTrack,
     truth: Vec<(u64, PoseStamped)>,
+    frames: StaticFrames,
 }
 
 impl Recorded {
     fn read(reader: &BagReader, topics: &ReplayTopics, cell: &CellModel) -> Result<Self> {
         let mut joints = JointTrack::new(cell);
         let mut truth = Vec::new();
+        let (mut frames, mut tf) = (StaticFrames::default(), 0);
         let mut profiles = 0;
         reader.for_each(|m| {
             if m.topic == topics.joints {
@@ -165,6 +184,10 @@ impl Recorded {
             } else if m.topic == topics.truth {
                 truth.push((m.log_time, m.decode::<PoseStamped>(truth.len())?));
                 Ok(())
+            } else if m.topic == TF_STATIC {
+                frames.add(&m.decode::<TFMessage>(tf)?);
+                tf += 1;
+                Ok(())
             } else {
                 profiles += usize::from(m.topic == topics.profiles);
                 Ok(())
@@ -178,7 +201,11 @@ impl Recorded {
                 return Err(SimError::Bag(format!("topic `{topic}`: not in the bag")));
             }
         }
-        Ok(Self { joints, truth })
+        Ok(Self {
+            joints,
+            truth,
+            frames,
+        })
     }
 }
 
