@@ -509,3 +509,52 @@ fn joint_states_at_lower_rates_with_jitter_give_the_synchronous_calibration() {
     }
     std::fs::remove_dir_all(&sync).unwrap();
 }
+
+/// examples/cell.toml, the template of a cell's config, is the UR10 cell of
+/// examples/ur10.toml without its simulation: a bag of that run replays with it to the
+/// run's accuracy, every frame of the bag's /tf_static as the template has it.
+#[test]
+fn the_cell_template_replays_a_bag_of_its_cell() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let read = |name: &str| std::fs::read_to_string(format!("{root}/examples/{name}")).unwrap();
+    let short = "\n[trajectory]\nlength = 0.02\n";
+    let mut run = Scenario::from_toml(&(read("ur10.toml") + short), "precision").unwrap();
+    let mut cell = Scenario::from_toml(&(read("cell.toml") + short), "precision").unwrap();
+    for s in [&mut run, &mut cell] {
+        s.robot.urdf = format!("{root}/{}", s.robot.urdf);
+        s.run.settle_time = 0.5;
+    }
+    let dir = std::env::temp_dir().join(format!("scanservo-replay-cell-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = Scene::new(&run).unwrap();
+    let mut bag = Ros2BagRecorder::create(&dir, 1000.0, run.run.controller_dt).unwrap();
+    let result = simulate_with(&scene, Some(&mut bag as &mut dyn Recorder), |_| true);
+    assert!(result.error.is_none(), "{:?}", result.error);
+    let r = replay(
+        &CellModel::new(&cell).unwrap(),
+        &dir,
+        &ReplayTopics::default(),
+        &mut |_| true,
+    );
+    let s = r.unwrap().summary;
+    let frames: Vec<_> = s
+        .frames
+        .iter()
+        .map(|f| (f.parent.as_str(), f.child.as_str()))
+        .collect();
+    assert_eq!(
+        frames,
+        [
+            ("world", "base_link"),
+            ("world", "scancontrol"),
+            ("tool0", "workpiece")
+        ]
+    );
+    assert!(s.frames.iter().all(|f| f.agrees()), "{:?}", s.frames);
+    assert!(s.locked_at_s.is_some() && s.truth_compared > 100, "{s:?}");
+    assert!(
+        s.max_error_mm.unwrap() < 0.05 && s.max_error_deg.unwrap() < 0.05,
+        "{s:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

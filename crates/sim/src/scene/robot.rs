@@ -12,8 +12,7 @@ use crate::scenario::Scenario;
 /// The joint counts the loop runs (the controller's matrices are sized at compile time).
 pub(crate) const SUPPORTED_JOINTS: [usize; 2] = [6, 7];
 
-/// The arm of `scenario`'s `[robot]`, checked: a joint count the loop runs, model errors
-/// one per joint.
+/// The arm of `scenario`'s `[robot]`, checked: a joint count the loop runs.
 pub(super) fn load(scenario: &Scenario) -> Result<Model> {
     let r = &scenario.robot;
     let nominal = if r.urdf.is_empty() {
@@ -30,6 +29,20 @@ pub(super) fn load(scenario: &Scenario) -> Result<Model> {
             r.base_link, r.tip_link
         )));
     }
+    Ok(nominal)
+}
+
+/// The nominal and the real model of the arm `nominal` (from [`load`]) mounted at `iso_w_b`
+/// and carrying `mesh`, the model errors checked: one per joint.
+pub(super) fn models(
+    scenario: &Scenario,
+    mut nominal: Model,
+    iso_w_b: &Isometry3<f64>,
+    mesh: &Mesh,
+) -> Result<(Model, Model)> {
+    let r = &scenario.robot;
+    let nq = nominal.nq();
+    // The simulation's keys, one per joint; a cell (`replay`) has no use for them.
     for (key, values) in [
         ("robot.model_error_d_y", &r.model_error_d_y),
         ("robot.model_error_q_deg", &r.model_error_q_deg),
@@ -41,19 +54,6 @@ pub(super) fn load(scenario: &Scenario) -> Result<Model> {
             )));
         }
     }
-    Ok(nominal)
-}
-
-/// The nominal and the real model of the arm `nominal` (from [`load`]) mounted at `iso_w_b`
-/// and carrying `mesh`.
-pub(super) fn models(
-    scenario: &Scenario,
-    mut nominal: Model,
-    iso_w_b: &Isometry3<f64>,
-    mesh: &Mesh,
-) -> Result<(Model, Model)> {
-    let r = &scenario.robot;
-    let nq = nominal.nq();
     nominal.set_gravity(iso_w_b.rotation.inverse() * Vector3::new(0.0, 0.0, -STANDARD_GRAVITY));
     // The workpiece is the payload (O = E).
     let props = mesh
