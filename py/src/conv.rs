@@ -3,7 +3,10 @@
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use numpy::ndarray::Array2;
 use numpy::ndarray::{Dimension, Ix1, Ix2};
-use numpy::{AllowTypeChange, Element, IntoPyArray, PyArray1, PyArray2, PyArrayLike};
+use numpy::{
+    AllowTypeChange, Element, IntoPyArray, PyArray, PyArray1, PyArray2, PyArrayLike,
+    PyArrayMethods, PyReadonlyArray,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -18,10 +21,10 @@ pub(crate) fn value_err(e: impl std::fmt::Display) -> PyErr {
 /// sequences of numbers), converted once to `T`. Anything else (strings, objects, complex)
 /// is a TypeError, which pyo3 prefixes with the argument's name; shapes and values are
 /// checked by the callers (ValueError).
-pub(crate) struct Numeric<'py, T: Element, D: Dimension>(PyArrayLike<'py, T, D, AllowTypeChange>);
+pub(crate) struct Numeric<'py, T: Element, D: Dimension>(PyReadonlyArray<'py, T, D>);
 
 impl<'py, T: Element, D: Dimension> std::ops::Deref for Numeric<'py, T, D> {
-    type Target = PyArrayLike<'py, T, D, AllowTypeChange>;
+    type Target = PyReadonlyArray<'py, T, D>;
     fn deref(&self) -> &Self::Target {
         &self.0
     }
@@ -35,6 +38,8 @@ where
 {
     type Error = PyErr;
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let wrong =
+            |e: PyErr| PyTypeError::new_err(format!("expected a real numeric array-like ({e})"));
         if let Ok(dtype) = obj.getattr("dtype") {
             let kind: String = dtype
                 .getattr("kind")
@@ -45,10 +50,30 @@ where
                     "expected a real numeric array, got dtype {dtype}"
                 )));
             }
+            // An array whose data is not aligned to its type (one unpickled from an
+            // out-of-band buffer, as Dask sends them) is read from an aligned copy of the
+            // type wanted: viewing it in place is undefined.
+            let aligned = obj
+                .getattr("flags")
+                .and_then(|f| f.getattr("aligned"))
+                .and_then(|a| a.extract::<bool>())
+                .unwrap_or(true);
+            if !aligned {
+                let py = obj.py();
+                let kwargs = PyDict::new(py);
+                kwargs.set_item("dtype", numpy::dtype::<T>(py))?;
+                let copy = py
+                    .import("numpy")?
+                    .call_method("array", (obj,), Some(&kwargs))?;
+                let array = copy
+                    .cast_into::<PyArray<T, D>>()
+                    .map_err(|e| wrong(e.into()))?;
+                return Ok(Self(array.readonly()));
+            }
         }
         obj.extract::<PyArrayLike<'py, T, D, AllowTypeChange>>()
-            .map(Self)
-            .map_err(|e| PyTypeError::new_err(format!("expected a real numeric array-like ({e})")))
+            .map(|a| Self((*a).clone()))
+            .map_err(wrong)
     }
 }
 

@@ -35,6 +35,47 @@ impl Registration {
             self.status, self.iterations, self.rms
         )
     }
+    /// Pickling: its fields.
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        let (py, r) = (slf.py(), slf.get());
+        let fields = (
+            r.transform.clone_ref(py),
+            r.iterations,
+            r.status,
+            r.rms,
+            r.num_correspondences,
+            r.eigenvalues.clone_ref(py),
+            r.weak_directions.clone(),
+        );
+        Ok((
+            slf.get_type().getattr("_unpickle")?,
+            (fields.into_pyobject(py)?.into_any(),),
+        ))
+    }
+    /// The inverse of `__reduce__`.
+    #[staticmethod]
+    #[allow(clippy::type_complexity)]
+    fn _unpickle(
+        py: Python<'_>,
+        fields: (F2<'_>, usize, String, f64, usize, F1<'_>, Vec<String>),
+    ) -> PyResult<Self> {
+        let (transform, iterations, status, rms, num_correspondences, eigenvalues, weak) = fields;
+        let status = icp::Status::from_name(&status)
+            .ok_or_else(|| value_err(format!("a pickled Registration with status `{status}`")))?;
+        Ok(Self {
+            transform: transform.as_array().to_owned().into_pyarray(py).unbind(),
+            iterations,
+            status: status.name(),
+            rms,
+            num_correspondences,
+            eigenvalues: eigenvalues.as_array().to_owned().into_pyarray(py).unbind(),
+            degenerate: status == icp::Status::Degenerate,
+            weak_directions: weak,
+        })
+    }
 }
 
 /// A mesh prepared for model-based ICP (Rust: `icp::Target`).
@@ -71,6 +112,25 @@ impl IcpTarget {
         Ok(Self {
             target: Arc::new(target),
         })
+    }
+
+    /// Pickling: its mesh (prepared again on loading: the kd-tree and the 1-rings).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        let mesh = Mesh {
+            mesh: slf.get().target.mesh().clone(),
+        };
+        let mesh = Bound::new(slf.py(), mesh)?.into_any();
+        Ok((slf.get_type().into_any(), (mesh,)))
+    }
+    fn __repr__(&self) -> String {
+        let mesh = self.target.mesh();
+        format!(
+            "IcpTarget({} triangles, {:.4} m² of surface)",
+            mesh.triangles().len(),
+            mesh.surface_area()
+        )
     }
 
     /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.

@@ -13,9 +13,53 @@ use crate::conv::*;
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct Robot {
     pub(crate) model: Arc<kin::Model>,
+    /// How it was built, to build it again in another process (pickling).
+    recipe: Arc<Recipe>,
+}
+
+/// How a `Robot` was made: its source, then each `with_*` in turn.
+#[derive(Clone, Debug)]
+struct Recipe {
+    /// The URDF's text with the chain's base and tip links; None: the bundled iiwa 14.
+    urdf: Option<(String, String, String)>,
+    steps: Vec<Step>,
+}
+
+#[derive(Clone, Debug)]
+enum Step {
+    KinematicErrors(Vec<f64>, Vec<f64>),
+    Armature(Vec<f64>),
+}
+
+impl Recipe {
+    fn build(&self) -> kin::Result<kin::Model> {
+        let mut model = match &self.urdf {
+            None => kin::Model::iiwa14(),
+            Some((text, base, tip)) => kin::Model::from_urdf_str(text, base, tip)?,
+        };
+        for step in &self.steps {
+            model = match step {
+                Step::KinematicErrors(d_y, dq) => model.with_kinematic_errors(d_y, dq)?,
+                Step::Armature(a) => model.with_armature(a)?,
+            };
+        }
+        Ok(model)
+    }
+
+    fn then(&self, step: Step) -> Self {
+        let mut next = self.clone();
+        next.steps.push(step);
+        next
+    }
 }
 
 impl Robot {
+    fn built(model: kin::Model, recipe: Recipe) -> Self {
+        Self {
+            model: Arc::new(model),
+            recipe: Arc::new(recipe),
+        }
+    }
     pub(crate) fn q(&self, a: &F1<'_>, name: &str) -> PyResult<Vec<f64>> {
         vector(a, name, self.model.nq())
     }
@@ -36,9 +80,13 @@ impl Robot {
     /// The KUKA LBR iiwa 14 R820 of the thesis's Table 2.1 (Rust: `Model::iiwa14`).
     #[staticmethod]
     fn iiwa14() -> Self {
-        Self {
-            model: Arc::new(kin::Model::iiwa14()),
-        }
+        Self::built(
+            kin::Model::iiwa14(),
+            Recipe {
+                urdf: None,
+                steps: Vec::new(),
+            },
+        )
     }
     /// The serial chain from link `base` to link `tip` of a URDF file (Rust:
     /// `Model::from_urdf_file`).
@@ -52,28 +100,106 @@ impl Robot {
         let model = py
             .detach(|| kin::Model::from_urdf_file(&path, base, tip))
             .map_err(kin_err)?;
-        Ok(Self {
-            model: Arc::new(model),
-        })
+        // The file as it was read (the model is built from its text alone).
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display()))
+        })?;
+        let recipe = Recipe {
+            urdf: Some((text, base.into(), tip.into())),
+            steps: Vec::new(),
+        };
+        Ok(Self::built(model, recipe))
+    }
+    /// The serial chain from link `base` to link `tip` of a URDF given as text.
+    #[staticmethod]
+    fn from_urdf_str(py: Python<'_>, text: String, base: &str, tip: &str) -> PyResult<Self> {
+        let recipe = Recipe {
+            urdf: Some((text, base.into(), tip.into())),
+            steps: Vec::new(),
+        };
+        let model = py.detach(|| recipe.build()).map_err(kin_err)?;
+        Ok(Self::built(model, recipe))
     }
     /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
     fn with_kinematic_errors(&self, d_y: F1<'_>, q_offset: F1<'_>) -> PyResult<Self> {
         let (dy, dq) = (self.q(&d_y, "d_y")?, self.q(&q_offset, "q_offset")?);
-        Ok(Self {
-            model: Arc::new(
-                self.model
-                    .with_kinematic_errors(&dy, &dq)
-                    .map_err(kin_err)?,
-            ),
-        })
+        let model = self
+            .model
+            .with_kinematic_errors(&dy, &dq)
+            .map_err(kin_err)?;
+        Ok(Self::built(
+            model,
+            self.recipe.then(Step::KinematicErrors(dy, dq)),
+        ))
     }
     /// A copy with the drives' rotor inertias reflected to the joints (kg m²; Rust:
     /// `Model::with_armature`): on the mass matrix's diagonal and in the inverse dynamics.
     fn with_armature(&self, armature: F1<'_>) -> PyResult<Self> {
         let b = self.q(&armature, "armature")?;
-        Ok(Self {
-            model: Arc::new(self.model.with_armature(&b).map_err(kin_err)?),
-        })
+        let model = self.model.with_armature(&b).map_err(kin_err)?;
+        Ok(Self::built(model, self.recipe.then(Step::Armature(b))))
+    }
+    /// Pickling: the URDF's text (or the bundled iiwa) and each `with_*` applied since;
+    /// built again on loading, to the same model.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        let py = slf.py();
+        let r = &slf.get().recipe;
+        let steps: Vec<(String, Vec<f64>, Vec<f64>)> = r
+            .steps
+            .iter()
+            .map(|s| match s {
+                Step::KinematicErrors(a, b) => {
+                    ("kinematic_errors".to_string(), a.clone(), b.clone())
+                }
+                Step::Armature(a) => ("armature".to_string(), a.clone(), Vec::new()),
+            })
+            .collect();
+        let state = (r.urdf.clone(), steps).into_pyobject(py)?.into_any();
+        Ok((slf.get_type().getattr("_unpickle")?, (state,)))
+    }
+    /// The inverse of `__reduce__`.
+    #[staticmethod]
+    #[allow(clippy::type_complexity)]
+    fn _unpickle(
+        py: Python<'_>,
+        state: (
+            Option<(String, String, String)>,
+            Vec<(String, Vec<f64>, Vec<f64>)>,
+        ),
+    ) -> PyResult<Self> {
+        let (urdf, steps) = state;
+        let steps = steps
+            .into_iter()
+            .map(|(kind, a, b)| match kind.as_str() {
+                "kinematic_errors" => Ok(Step::KinematicErrors(a, b)),
+                "armature" => Ok(Step::Armature(a)),
+                other => Err(value_err(format!(
+                    "a pickled Robot with an unknown step `{other}`"
+                ))),
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let recipe = Recipe { urdf, steps };
+        let model = py.detach(|| recipe.build()).map_err(kin_err)?;
+        Ok(Self::built(model, recipe))
+    }
+    fn __repr__(&self) -> String {
+        let m = &*self.model;
+        let frames = m.frames();
+        let limits: Vec<String> = m
+            .joints()
+            .iter()
+            .map(|j| format!("{:.0}..{:.0}", j.lower.to_degrees(), j.upper.to_degrees()))
+            .collect();
+        format!(
+            "Robot({:?}, nq={}, {} -> {}, joint limits (deg) [{}])",
+            m.name,
+            m.nq(),
+            frames[0].name,
+            frames[m.tip()].name,
+            limits.join(", ")
+        )
     }
     /// Number of joints.
     #[getter]

@@ -134,6 +134,17 @@ impl Mesh {
             self.mesh.triangles().len()
         )
     }
+    /// Pickling: the vertices and faces (a valid mesh's, so loading keeps them as they are).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>, Bound<'py, PyAny>))> {
+        let (py, mesh) = (slf.py(), slf.get());
+        let (vertices, faces) = (mesh.vertices(py), mesh.faces(py));
+        Ok((
+            slf.get_type().into_any(),
+            (vertices.into_any(), faces.into_any()),
+        ))
+    }
 }
 
 /// The points (N, 3) of a profile and the indices of the beams they came from.
@@ -163,6 +174,30 @@ impl LineScanner {
     #[getter]
     fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         Ok(pythonize::pythonize(py, &self.params)?)
+    }
+    /// Pickling: its parameters.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+        let params = pythonize::pythonize(slf.py(), &slf.get().params)?;
+        Ok((slf.get_type().getattr("_unpickle")?, (params,)))
+    }
+    /// The inverse of `__reduce__`.
+    #[staticmethod]
+    fn _unpickle(params: &Bound<'_, PyDict>) -> PyResult<Self> {
+        Self::new(Some(params))
+    }
+    fn __repr__(&self) -> String {
+        let p = &self.params;
+        format!(
+            "LineScanner({} beams over {} deg, {:.0}-{:.0} mm, every {} ms, noise σ {} µm)",
+            p.beams,
+            p.opening_angle_deg,
+            p.l_min * 1e3,
+            p.l_max * 1e3,
+            p.period * 1e3,
+            p.noise_sigma * 1e6
+        )
     }
     /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
     #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]

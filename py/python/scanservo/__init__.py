@@ -92,7 +92,7 @@ def _plain(value: Any, key: str) -> Any:
     raise TypeError(f"config `{key}`: {type(value).__name__} {value!r} is not a bool, number, string, list or dict")
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
     """A run: `time` and one array per metric (mm / deg), `contact_o_mm` (N, 3: the desired
     contact point on the workpiece, in O, mm; `course.png` draws it), `torques` and `q` (N, joints),
@@ -118,6 +118,27 @@ class SimResult:
     q: np.ndarray
     icp: List[Dict[str, Any]] = field(default_factory=list)
     calibration: Optional[Dict[str, Any]] = None
+
+    def __repr__(self) -> str:
+        # A few lines: a notebook cell that ends in a result must not print 28,715 dicts.
+        s = self.summary
+        n = len(self.time)
+        step = f", every {1e3 * (self.time[1] - self.time[0]):.0f} ms" if n > 1 else ""
+        lines = [
+            f"SimResult(preset {s.get('preset')!r}, seed {s.get('seed')}, "
+            f"{s.get('sim_time_s', 0.0):.2f} s simulated, {s.get('icp_runs', 0)} ICP runs",
+            f"  max total error {s.get('max_total_error_mm', float('nan')):.4f} mm / "
+            f"{s.get('max_total_error_deg', float('nan')):.4f} deg (summary: from T_init, "
+            f"every controller period); estimation "
+            f"{s.get('max_pose_estimation_error_mm', float('nan')):.4f} mm, control "
+            f"{s.get('max_control_error_mm', float('nan')):.4f} mm, model "
+            f"{s.get('max_model_error_mm', float('nan')):.3f} mm",
+            f"  {n} samples{step} from t = 0: time, model/pose_estimation/control/total"
+            f"_error_mm and _deg, path_speed_mm_s, desired_speed_mm_s, contact_o_mm, torques, q",
+            f"  icp: {len(self.icp)} dicts; summary"
+            + (", calibration)" if self.calibration is not None else ")"),
+        ]
+        return "\n".join(lines)
 
 
 def simulate(

@@ -39,7 +39,8 @@ class RobustKernel(TypedDict, total=False):
 
 class Mesh:
     """A validated triangle mesh (m). Non-finite vertices, out-of-range indices and empty
-    meshes raise ValueError; zero-area faces are dropped and an inward mesh is flipped."""
+    meshes raise ValueError; zero-area faces are dropped and an inward mesh is flipped.
+    Picklable (its vertices and faces)."""
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike) -> None:
         """`vertices` (N, 3) floats, `faces` (M, 3) vertex indices."""
@@ -75,7 +76,8 @@ class Mesh:
 
 class LineScanner:
     """The 2D laser line scanner of Table 2.2: a fan of `beams` beams in the sensor's x-y
-    plane, centred on +y, measuring between `l_min` and `l_max` with Gaussian noise."""
+    plane, centred on +y, measuring between `l_min` and `l_max` with Gaussian noise.
+    Picklable (its parameters)."""
 
     def __init__(
         self,
@@ -100,7 +102,7 @@ class LineScanner:
         `mesh` placed at `pose_sensor_object` (O in S). `seed` None: noise-free."""
 
 class Registration:
-    """The result of `IcpTarget.register` (Rust `icp::Registration`)."""
+    """The result of `IcpTarget.register` (Rust `icp::Registration`). Picklable."""
 
     transform: Array
     """H_icp (4x4): maps the points onto the model (3.6). The initial guess unless the status
@@ -119,7 +121,8 @@ class Registration:
 class IcpTarget:
     """A mesh prepared for model-based ICP (Rust `icp::Target`: a kd-tree over the centroids on top of the
     Mesh's normals and 1-rings). Made from a `Mesh`, it shares that mesh with the scanner: one BVH (built on
-    the first scan or exact registration) serves both."""
+    the first scan or exact registration) serves both. Picklable (its mesh, prepared again on
+    loading)."""
 
     def __init__(self, mesh_or_vertices: Union[Mesh, ArrayLike], faces: Optional[ArrayLike] = None) -> None:
         """`IcpTarget(mesh)` or `IcpTarget(vertices (N, 3), faces (M, 3))`."""
@@ -157,7 +160,8 @@ class IcpTarget:
 
 class Robot:
     """A serial arm (Rust `Model`). Every method takes joint vectors of length `nq` and
-    releases the GIL while it computes."""
+    releases the GIL while it computes. Picklable (the URDF's text and each `with_*` since,
+    built again on loading), so process pools, Dask and Ray workers can take one."""
 
     @staticmethod
     def iiwa14() -> "Robot":
@@ -166,6 +170,9 @@ class Robot:
     def from_urdf(path: PathLike, base: str, tip: str) -> "Robot":
         """The serial chain from link `base` to link `tip` of a URDF file (fixed joints
         merged). A malformed file raises ValueError naming the element."""
+    @staticmethod
+    def from_urdf_str(text: str, base: str, tip: str) -> "Robot":
+        """As `from_urdf`, from the URDF's text."""
     def with_kinematic_errors(self, d_y: ArrayLike, q_offset: ArrayLike) -> "Robot":
         """A copy with the thesis's model error (2.25): per joint an offset `d_y` (m) along
         y of the joint frame and a joint-angle offset `q_offset` (rad)."""
