@@ -23,6 +23,8 @@ mkdir -p target
   # ROS 2 bags: foreign readers of what `--ros2-bag` writes (rosbags: rosbag2, MCAP and CDR
   # of its own with ROS 2 Humble's types; mcap-ros2-support: decodes by the file's schemas).
   "$venv/bin/pip" install --quiet rosbags mcap-ros2-support
+  # The notebooks, run from their folder in a fresh kernel.
+  "$venv/bin/pip" install --quiet nbclient nbformat ipykernel
 ) > target/test-venv.log 2>&1 &
 venv_pid=$!
 trap 'kill "$venv_pid" 2>/dev/null || true' EXIT
@@ -44,7 +46,8 @@ fi
 # The workspace's target directory (and its one Cargo.lock), in the dev profile (the tests'
 # settings, Cargo.toml): the module's dependencies carry the features the tests' build
 # turned on (py/Cargo.toml), so only pyo3, numpy and the module itself are compiled here.
-# `pip install ./py` alone builds the module in release.
-MATURIN_PEP517_ARGS="--profile dev" CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet ./py
+# `pip install ./py` alone builds the module in release. `[all]`: its extras resolve (all
+# installed above).
+MATURIN_PEP517_ARGS="--profile dev" CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet "./py[all]"
 # The CLI built by `cargo test` above: pytest checks that `simulate` reproduces its summary.
 SCANSERVO_CLI="$PWD/target/debug/scanservo" "$venv/bin/python" -m pytest -q py/tests

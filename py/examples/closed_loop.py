@@ -5,10 +5,11 @@
 # what Fig. 5.3-5.5 show: the model error, the pose-estimation, control and total error,
 # the path speed and the joint torques; then Table 5.2 (§5.6) as latency and error against
 # the scanner's beam count. Every number comes from the Rust simulation through the
-# `scanservo` package; the figures go to `$SCANSERVO_FIGURES` (default `out/notebook`).
+# `scanservo` package; the figures go to `$SCANSERVO_FIGURES` (default the repository's
+# `out/notebook`).
 #
 # This file is the plain-Python twin of `closed_loop.ipynb` (same cells); the test suite
-# runs it headless, so the example cannot rot.
+# runs the notebook headless from its folder, so the example cannot rot.
 
 # %%
 import os
@@ -19,7 +20,10 @@ import numpy as np
 
 import scanservo
 
-figures = pathlib.Path(os.environ.get("SCANSERVO_FIGURES", "out/notebook"))
+# The repository's out/notebook, from this file or from the notebook's folder (Jupyter's
+# working directory, py/examples).
+HERE = pathlib.Path(__file__).resolve().parent if "__file__" in globals() else pathlib.Path.cwd()
+figures = pathlib.Path(os.environ.get("SCANSERVO_FIGURES", HERE.parents[1] / "out/notebook"))
 figures.mkdir(parents=True, exist_ok=True)
 
 # %% [markdown]

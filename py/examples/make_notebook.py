@@ -24,9 +24,10 @@ def cells(source: str):
 
 def notebook(source: str) -> dict:
     nb_cells = []
-    for kind, lines in cells(source):
+    for i, (kind, lines) in enumerate(cells(source)):
         text = [l + "\n" for l in lines[:-1]] + [lines[-1]]
-        cell = {"cell_type": kind, "metadata": {}, "source": text}
+        # nbformat 4.5 gives every cell an id.
+        cell = {"cell_type": kind, "id": f"cell-{i}", "metadata": {}, "source": text}
         if kind == "code":
             cell.update(execution_count=None, outputs=[])
         nb_cells.append(cell)

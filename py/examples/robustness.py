@@ -11,10 +11,10 @@
 # out/robustness` (1,000 scenarios, about an hour on two cores) if it is there
 # (`$SCANSERVO_ROBUSTNESS` names another results.parquet); otherwise the same spec with
 # `$SCANSERVO_SAMPLES` (default 8) scenarios runs here through `scanservo.sweep`. Figures
-# go to `$SCANSERVO_FIGURES` (default `out/notebook`).
+# go to `$SCANSERVO_FIGURES` (default the repository's `out/notebook`).
 #
 # This file is the plain-Python twin of `robustness.ipynb` (same cells); the test suite
-# runs it headless.
+# runs the notebook headless from its folder.
 
 # %%
 import concurrent.futures
@@ -32,8 +32,13 @@ import pandas as pd
 
 import scanservo
 
-ROOT = pathlib.Path(__file__).resolve().parents[2] if "__file__" in globals() else pathlib.Path.cwd()
-figures = pathlib.Path(os.environ.get("SCANSERVO_FIGURES", "out/notebook"))
+# The repository: up from this file, or from the notebook's folder (Jupyter's working
+# directory), to the first folder with the spec.
+HERE = pathlib.Path(__file__).resolve().parent if "__file__" in globals() else pathlib.Path.cwd()
+ROOT = next((p for p in [HERE, *HERE.parents] if (p / "examples/robustness.toml").exists()), None)
+if ROOT is None:
+    raise FileNotFoundError(f"examples/robustness.toml is in none of {HERE} and its parents: run this from the repository")
+figures = pathlib.Path(os.environ.get("SCANSERVO_FIGURES", ROOT / "out/notebook"))
 figures.mkdir(parents=True, exist_ok=True)
 results = pathlib.Path(os.environ.get("SCANSERVO_ROBUSTNESS", ROOT / "out/robustness/results.parquet"))
 

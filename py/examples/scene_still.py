@@ -2,9 +2,10 @@
 profile it measures, registered back to the mesh from a guess 3 mm and 1 deg off (ApPzE,
 the library's defaults with up to 30 iterations).
 
-    python py/examples/scene_still.py [OUT.png]
+    python py/examples/scene_still.py [OUT.png]     (default: the repository's docs/img/scene.png)
 """
 
+import pathlib
 import sys
 
 import matplotlib
@@ -21,7 +22,7 @@ def transform(pose, points):
     return points @ pose[:3, :3].T + pose[:3, 3]
 
 
-def main(out="docs/img/scene.png"):
+def main(out=pathlib.Path(__file__).resolve().parents[2] / "docs/img/scene.png"):
     mesh = scanservo.Mesh.workpiece(triangles=20_000)
     pose_s_o = scanservo.sensor_poses(10)[3]
     pose_o_s = np.linalg.inv(pose_s_o)

@@ -13,6 +13,7 @@ closed-loop simulation of the scanservo project, at Rust speed with numpy in and
 from __future__ import annotations
 
 import concurrent.futures
+import importlib
 import multiprocessing
 import os
 import sys
@@ -237,7 +238,7 @@ def sweep(
     try:
         import pandas as pd
     except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("scanservo.sweep returns a pandas DataFrame: pip install pandas") from e
+        raise _missing("scanservo.sweep returns a pandas DataFrame", "pandas", "sweep") from e
     plain = _plain(spec, "") if isinstance(spec, dict) else _spec_arg(spec)
     text, runs, _ = _native.sweep_prepare(plain)
     own = executor is None
@@ -292,7 +293,7 @@ def replay(
     try:
         import pandas as pd
     except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("scanservo.replay returns a pandas DataFrame: pip install pandas") from e
+        raise _missing("scanservo.replay returns a pandas DataFrame", "pandas", "sweep") from e
     as_dict = isinstance(config, dict)
     summary, times, poses, calibration = _native.replay_native(
         os.fspath(bag),
@@ -309,13 +310,23 @@ def replay(
     return df
 
 
+def _missing(what: str, module: str, extra: str) -> ImportError:
+    """The ImportError for an optional dependency: what needs it, and the extra with it."""
+    return ImportError(
+        f"{what}, which needs {module}: pip install 'scanservo[{extra}]' (or 'scanservo[all]')"
+    )
+
+
 class RayExecutor(concurrent.futures.Executor):
     """A `concurrent.futures.Executor` over Ray tasks, for `sweep(spec, RayExecutor())`:
     each `submit` is one Ray task (`ray.init()` is called if Ray is not running yet;
     `num_cpus` per task, default 1)."""
 
     def __init__(self, num_cpus: float = 1.0) -> None:
-        import ray
+        try:
+            ray = importlib.import_module("ray")
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise _missing("RayExecutor runs on Ray", "ray", "cluster") from e
 
         if not ray.is_initialized():
             ray.init()
