@@ -77,9 +77,73 @@ where
     }
 }
 
+/// A whole number >= 0 (a count, an index, a seed) as an argument: a Python int or a numpy
+/// integer. Extracting never fails (pyo3 would not name the argument); [`Whole::get`]
+/// gives the number, or for a float a TypeError and for a negative number or one beyond
+/// the type a ValueError, each naming the argument and the range.
+pub(crate) struct Whole<T>(Result<T, (bool, String)>);
+
+impl<T: Bounded> Whole<T> {
+    /// A default in a signature.
+    pub(crate) const fn of(value: T) -> Self {
+        Self(Ok(value))
+    }
+
+    /// The number, or the error naming `name`.
+    pub(crate) fn get(self, name: &str) -> PyResult<T> {
+        self.0.map_err(|(type_error, got)| {
+            let message = format!(
+                "`{name}` must be a whole number from 0 to {}, got {got}",
+                T::MAX_TEXT
+            );
+            if type_error {
+                PyTypeError::new_err(message)
+            } else {
+                PyValueError::new_err(message)
+            }
+        })
+    }
+}
+
+impl<'a, 'py, T> FromPyObject<'a, 'py> for Whole<T>
+where
+    T: TryFrom<u64> + Bounded,
+{
+    type Error = PyErr;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let repr = || obj.repr().map(|r| r.to_string()).unwrap_or_default();
+        let Ok(index) = obj.call_method0("__index__") else {
+            return Ok(Self(Err((true, repr()))));
+        };
+        Ok(Self(
+            index
+                .extract::<u64>()
+                .ok()
+                .and_then(|v| T::try_from(v).ok())
+                .ok_or_else(|| (false, repr())),
+        ))
+    }
+}
+
+/// The largest value of an unsigned integer type, as text (for error messages).
+pub(crate) trait Bounded {
+    const MAX_TEXT: &'static str;
+}
+
+impl Bounded for u64 {
+    const MAX_TEXT: &'static str = "2**64 - 1";
+}
+
+impl Bounded for usize {
+    const MAX_TEXT: &'static str = "2**64 - 1";
+}
+
+impl Bounded for u32 {
+    const MAX_TEXT: &'static str = "2**32 - 1";
+}
+
 pub(crate) type F1<'py> = Numeric<'py, f64, Ix1>;
 pub(crate) type F2<'py> = Numeric<'py, f64, Ix2>;
-pub(crate) type I2<'py> = Numeric<'py, i64, Ix2>;
 
 /// An (N, cols) float array, checked for shape and finiteness.
 pub(crate) fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
@@ -181,6 +245,7 @@ pub(crate) fn matrix_out<
 pub(crate) fn params_from_kwargs<T>(
     function: &str,
     kwargs: Option<&Bound<'_, PyDict>>,
+    arguments: &[&str],
 ) -> PyResult<T>
 where
     T: Default + serde::Serialize + serde::de::DeserializeOwned,
@@ -192,15 +257,50 @@ where
         Ok(params) => return Ok(params),
         Err(e) => e,
     };
-    // Only on failure: an unknown key is a TypeError naming it, anything else a ValueError.
-    let known = pythonize::pythonize(kwargs.py(), &T::default())?;
+    // Only on failure: an unknown key is a TypeError naming it and every keyword there is;
+    // a bad value a ValueError naming its key, what it wants and its default.
+    let known = pythonize::pythonize(kwargs.py(), &T::default())?.cast_into::<PyDict>()?;
     for key in kwargs.keys() {
         if !known.contains(&key)? {
+            let mut names: Vec<String> = arguments.iter().map(|a| a.to_string()).collect();
+            for k in known.keys() {
+                names.push(k.to_string());
+            }
             return Err(PyTypeError::new_err(format!(
-                "{function}() got an unexpected keyword argument {key}; its parameters are {}",
-                known.cast::<PyDict>()?.keys()
+                "{function}() got an unexpected keyword argument {key}; its arguments are {}",
+                names.join(", ")
+            )));
+        }
+    }
+    for (key, value) in kwargs.iter() {
+        let one = known.copy()?;
+        one.set_item(&key, &value)?;
+        if let Err(e) = pythonize::depythonize::<T>(one.as_any()) {
+            let default = known.get_item(&key)?.expect("a known key");
+            return Err(value_err(format!(
+                "{function}(): `{key}` = {}: {} (default {}; {e})",
+                value.repr()?,
+                wanted(&default),
+                default.repr()?
             )));
         }
     }
     Err(value_err(format!("{function}(): {error}")))
+}
+
+/// What a parameter whose default is `default` takes. Every integer of the parameter
+/// structs is a count.
+fn wanted(default: &Bound<'_, PyAny>) -> &'static str {
+    use pyo3::types::{PyBool, PyFloat, PyInt, PyString};
+    if default.is_instance_of::<PyBool>() {
+        "expected True or False"
+    } else if default.is_instance_of::<PyInt>() {
+        "expected a whole number >= 0"
+    } else if default.is_instance_of::<PyFloat>() {
+        "expected a number"
+    } else if default.is_instance_of::<PyString>() {
+        "expected one of its names"
+    } else {
+        "expected a value shaped like the default"
+    }
 }

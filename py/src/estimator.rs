@@ -237,8 +237,9 @@ impl Estimator {
         points: F2<'py>,
         q: F1<'py>,
         tau: Option<F1<'py>>,
-        frame: Option<u64>,
+        frame: Option<Whole<u64>>,
     ) -> PyResult<Bound<'py, PyAny>> {
+        let frame = frame.map(|f| f.get("frame")).transpose()?;
         let d = &mut self.driven;
         if !t.is_finite() || t <= d.last_profile {
             return Err(value_err(format!(

@@ -25,6 +25,7 @@ pub(crate) struct Registration {
     pub(crate) eigenvalues: Py<PyArray1<f64>>,
     pub(crate) degenerate: bool,
     pub(crate) weak_directions: Vec<String>,
+    pub(crate) points_dropped: usize,
 }
 
 #[pymethods]
@@ -49,6 +50,7 @@ impl Registration {
             r.num_correspondences,
             r.eigenvalues.clone_ref(py),
             r.weak_directions.clone(),
+            r.points_dropped,
         );
         Ok((
             slf.get_type().getattr("_unpickle")?,
@@ -60,9 +62,19 @@ impl Registration {
     #[allow(clippy::type_complexity)]
     fn _unpickle(
         py: Python<'_>,
-        fields: (F2<'_>, usize, String, f64, usize, F1<'_>, Vec<String>),
+        fields: (
+            F2<'_>,
+            usize,
+            String,
+            f64,
+            usize,
+            F1<'_>,
+            Vec<String>,
+            usize,
+        ),
     ) -> PyResult<Self> {
-        let (transform, iterations, status, rms, num_correspondences, eigenvalues, weak) = fields;
+        let (transform, iterations, status, rms, num_correspondences, eigenvalues, weak, dropped) =
+            fields;
         let status = icp::Status::from_name(&status)
             .ok_or_else(|| value_err(format!("a pickled Registration with status `{status}`")))?;
         Ok(Self {
@@ -74,8 +86,35 @@ impl Registration {
             eigenvalues: eigenvalues.as_array().to_owned().into_pyarray(py).unbind(),
             degenerate: status == icp::Status::Degenerate,
             weak_directions: weak,
+            points_dropped: dropped,
         })
     }
+}
+
+/// The keywords `params` with a `robust` kernel given by its name (`"huber"`) as that
+/// kernel with its usual threshold (`RobustKernel::named`).
+fn robust_by_name<'py>(
+    params: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Option<Bound<'py, PyDict>>> {
+    let Some(params) = params else {
+        return Ok(None);
+    };
+    let Some(name) = params
+        .get_item("robust")?
+        .and_then(|r| r.extract::<String>().ok())
+    else {
+        return Ok(Some(params.clone()));
+    };
+    let kernel = icp::RobustKernel::named(&name).ok_or_else(|| {
+        value_err(format!(
+            "register(): `robust` = {name:?}: expected one of {} or a dict such as \
+             {{\"kind\": \"huber\", \"k\": 1e-4}}",
+            icp::RobustKernel::NAMES.join(", ")
+        ))
+    })?;
+    let copy = params.copy()?;
+    copy.set_item("robust", pythonize::pythonize(params.py(), &kernel)?)?;
+    Ok(Some(copy))
 }
 
 /// A mesh prepared for model-based ICP (Rust: `icp::Target`).
@@ -99,7 +138,7 @@ impl IcpTarget {
             (Ok(m), None) => m.get().mesh.clone(),
             (_, Some(f)) => {
                 let v: F2 = mesh_or_vertices.extract()?;
-                let f: I2 = f.extract()?;
+                let f: F2 = f.extract()?;
                 Mesh::new(v, f)?.mesh
             }
             (Err(_), None) => {
@@ -138,19 +177,19 @@ impl IcpTarget {
     /// `register_from`: no noise bias in the rotation); None: `register`. `params` are the
     /// fields of the Rust `IcpParams` (angles in radians), each defaulting to the Rust
     /// default.
-    #[pyo3(signature = (points, initial = None, sensor_origin = None, **params))]
+    /// `drop_nonfinite`: rows with a NaN or infinite coordinate (a scanner's missing beams)
+    /// are left out and counted (`points_dropped`); False: such a row is a ValueError.
+    #[pyo3(signature = (points, initial = None, sensor_origin = None, *, drop_nonfinite = true, **params))]
     fn register(
         &self,
         py: Python<'_>,
         points: F2<'_>,
         initial: Option<F2<'_>>,
         sensor_origin: Option<F1<'_>>,
+        drop_nonfinite: bool,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Registration> {
-        let pts: Vec<Point3<f64>> = rows(&points, "points", 3)?
-            .into_iter()
-            .map(Point3::from)
-            .collect();
+        let (pts, points_dropped) = profile_points(&points, drop_nonfinite)?;
         let init = match &initial {
             Some(a) => isometry(a, "initial")?,
             None => Isometry3::identity(),
@@ -159,7 +198,12 @@ impl IcpTarget {
             Some(a) => Some(Point3::from_slice(&vector(a, "sensor_origin", 3)?)),
             None => None,
         };
-        let params: icp::IcpParams = params_from_kwargs("register", params)?;
+        let params = robust_by_name(params)?;
+        let params: icp::IcpParams = params_from_kwargs(
+            "register",
+            params.as_ref(),
+            &["points", "initial", "sensor_origin", "drop_nonfinite"],
+        )?;
         params.validate().map_err(value_err)?;
         let target = self.target.clone();
         // One workspace per calling thread, reused: no allocation per call once warm, and
@@ -178,6 +222,12 @@ impl IcpTarget {
                 })
             })
             .map_err(value_err)?;
+        if !matches!(
+            r.status,
+            icp::Status::Converged | icp::Status::MaxIterations
+        ) {
+            warn_of_units(py, &pts, &self.target)?;
+        }
         Ok(Registration {
             transform: matrix4(py, &r.transform).unbind(),
             iterations: r.iterations,
@@ -187,6 +237,63 @@ impl IcpTarget {
             eigenvalues: r.eigenvalues.to_vec().into_pyarray(py).unbind(),
             degenerate: r.status == icp::Status::Degenerate,
             weak_directions: r.weak_directions().map(|d| d.to_string()).collect(),
+            points_dropped,
         })
     }
+}
+
+/// The points (N, 3) of a profile, and how many rows were dropped for a coordinate that
+/// is not finite (with `drop_nonfinite`; without, such a row is an error naming it).
+fn profile_points(points: &F2<'_>, drop_nonfinite: bool) -> PyResult<(Vec<Point3<f64>>, usize)> {
+    let v = points.as_array();
+    if v.ncols() != 3 {
+        return Err(value_err(format!(
+            "`points` must have shape (N, 3), got {:?}",
+            v.shape()
+        )));
+    }
+    let mut out = Vec::with_capacity(v.nrows());
+    for (i, r) in v.rows().into_iter().enumerate() {
+        if r.iter().all(|x| x.is_finite()) {
+            out.push(Point3::new(r[0], r[1], r[2]));
+        } else if !drop_nonfinite {
+            return Err(value_err(format!(
+                "`points` row {i} is not finite (drop_nonfinite=True leaves such rows out)"
+            )));
+        }
+    }
+    let dropped = v.nrows() - out.len();
+    Ok((out, dropped))
+}
+
+/// A registration that failed on points whose extent is far from the mesh's, by more
+/// than a part and a profile differ: a UserWarning naming the likely unit mismatch (points
+/// in mm against a mesh in m, or the other way).
+fn warn_of_units(py: Python<'_>, points: &[Point3<f64>], target: &icp::Target) -> PyResult<()> {
+    let Some(first) = points.first() else {
+        return Ok(());
+    };
+    let (lo, hi) = points
+        .iter()
+        .fold((*first, *first), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+    let (mesh_lo, mesh_hi) = target.mesh().bounding_box();
+    let (span, mesh_span) = ((hi - lo).norm(), (mesh_hi - mesh_lo).norm());
+    let ratio = span / mesh_span;
+    let hint = if ratio > 30.0 {
+        "are the points in mm and the mesh in m? (multiply the points by 1e-3)"
+    } else if ratio < 1.0 / 300.0 && span > 0.0 {
+        "is the mesh in mm and the points in m? (Mesh.load(path, scale=1e-3))"
+    } else {
+        return Ok(());
+    };
+    let message = format!(
+        "register(): the points span {span:.3e}, the mesh {mesh_span:.3e} (in the same units): {hint}"
+    );
+    let message = std::ffi::CString::new(message).expect("no NUL in the message");
+    PyErr::warn(
+        py,
+        &py.get_type::<pyo3::exceptions::PyUserWarning>(),
+        &message,
+        1,
+    )
 }

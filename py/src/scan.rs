@@ -34,7 +34,7 @@ impl Mesh {
 impl Mesh {
     /// Mesh(vertices (N, 3), faces (M, 3)): validated; zero-area faces dropped.
     #[new]
-    pub(crate) fn new(vertices: F2<'_>, faces: I2<'_>) -> PyResult<Self> {
+    pub(crate) fn new(vertices: F2<'_>, faces: F2<'_>) -> PyResult<Self> {
         let v = rows(&vertices, "vertices", 3)?;
         let f = faces.as_array();
         if f.ncols() != 3 {
@@ -45,9 +45,17 @@ impl Mesh {
         }
         let mut tris = Vec::with_capacity(f.nrows());
         for (i, r) in f.rows().into_iter().enumerate() {
-            let t: Result<Vec<u32>, _> = r.iter().map(|x| u32::try_from(*x)).collect();
-            let t = t.map_err(|_| {
-                value_err(format!("`faces` row {i} has a negative or too large index"))
+            // Indices as floats (from a CSV, say) are taken where they are whole numbers;
+            // 2.7 is no index, not vertex 2.
+            let index = |x: f64| {
+                (x.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&x)).then_some(x as u32)
+            };
+            let t: Option<Vec<u32>> = r.iter().map(|x| index(*x)).collect();
+            let t = t.ok_or_else(|| {
+                value_err(format!(
+                    "`faces` row {i} is {:?}: vertex indices are whole numbers from 0",
+                    r.to_vec()
+                ))
             })?;
             tris.push([t[0], t[1], t[2]]);
         }
@@ -70,8 +78,12 @@ impl Mesh {
     /// The generated default workpiece (m). `tessellation` is "geodesic" (near-equilateral
     /// triangles, the default) or "cube_sphere" (quads split into right triangles).
     #[staticmethod]
-    #[pyo3(signature = (triangles = 100_000, tessellation = "geodesic"))]
-    fn workpiece(py: Python<'_>, triangles: usize, tessellation: &str) -> PyResult<Self> {
+    #[pyo3(
+        signature = (triangles = Whole::of(100_000), tessellation = "geodesic"),
+        text_signature = "(triangles=100000, tessellation='geodesic')"
+    )]
+    fn workpiece(py: Python<'_>, triangles: Whole<usize>, tessellation: &str) -> PyResult<Self> {
+        let triangles = triangles.get("triangles")?;
         let tessellation = match tessellation {
             "geodesic" => sc::Tessellation::Geodesic,
             "cube_sphere" => sc::Tessellation::CubeSphere,
@@ -164,7 +176,7 @@ impl LineScanner {
     #[new]
     #[pyo3(signature = (**params))]
     fn new(params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let params: sc::ScannerParams = params_from_kwargs("LineScanner", params)?;
+        let params: sc::ScannerParams = params_from_kwargs("LineScanner", params, &[])?;
         Ok(Self {
             scanner: sc::LineScanner::new(params).map_err(value_err)?,
             params,
@@ -206,8 +218,9 @@ impl LineScanner {
         py: Python<'py>,
         mesh: &Mesh,
         pose_sensor_object: F2<'py>,
-        seed: Option<u64>,
+        seed: Option<Whole<u64>>,
     ) -> PyResult<PointsAndBeams<'py>> {
+        let seed = seed.map(|s| s.get("seed")).transpose()?;
         let iso = isometry(&pose_sensor_object, "pose_sensor_object")?;
         let target = &*mesh.mesh;
         let profile = py

@@ -172,11 +172,12 @@ pub(crate) type RunTuple<'py> = (
 
 /// The sensor poses of the §3.4 study, `pose_sensor_object` (O in S), as (count, 4, 4).
 #[pyfunction]
-#[pyo3(signature = (count = 10))]
+#[pyo3(signature = (count = Whole::of(10)), text_signature = "(count=10)")]
 pub(crate) fn sensor_poses<'py>(
     py: Python<'py>,
-    count: usize,
+    count: Whole<usize>,
 ) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+    let count = count.get("count")?;
     let poses = sim::sensor_poses(count);
     let flat: Vec<f64> = poses
         .iter()
@@ -215,13 +216,17 @@ pub(crate) fn beam_study<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'
 /// noise only, 5x speed, the geodesic mesh and `random_draws` random model errors; one dict
 /// per run (the CLI's estimator_study.json).
 #[pyfunction]
-#[pyo3(signature = (random_draws = 3, seed = 1, course_length = None))]
+#[pyo3(
+    signature = (random_draws = Whole::of(3), seed = Whole::of(1), course_length = None),
+    text_signature = "(random_draws=3, seed=1, course_length=None)"
+)]
 pub(crate) fn estimator_study(
     py: Python<'_>,
-    random_draws: usize,
-    seed: u64,
+    random_draws: Whole<usize>,
+    seed: Whole<u64>,
     course_length: Option<f64>,
 ) -> PyResult<Bound<'_, PyAny>> {
+    let (random_draws, seed) = (random_draws.get("random_draws")?, seed.get("seed")?);
     let config = sim::EstimatorStudyConfig {
         random_draws,
         seed,
@@ -280,8 +285,9 @@ pub(crate) fn sweep_prepare(
 pub(crate) fn sweep_run<'py>(
     py: Python<'py>,
     spec: &Bound<'py, PyAny>,
-    index: usize,
+    index: Whole<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let index = index.get("index")?;
     let spec = sweep_spec(spec)?;
     let mut interrupted = false;
     let mut calls = 0u32;

@@ -109,6 +109,27 @@ pub enum RobustKernel {
 }
 
 impl RobustKernel {
+    /// The kernels by name.
+    pub const NAMES: [&'static str; 4] = ["none", "huber", "tukey", "adaptive_tukey"];
+
+    /// The kernel `name` (one of [`Self::NAMES`]) with its usual threshold at the line
+    /// scanner's noise, σ = 65 µm (Table 2.2): Huber's 1.345σ and Tukey's 4.685σ, the
+    /// constants of 95 % efficiency on Gaussian residuals; the adaptive Tukey's factor
+    /// 4.685 and least threshold 50 µm (the `realistic` preset's). None for another name.
+    pub fn named(name: &str) -> Option<Self> {
+        const SIGMA: f64 = 65e-6;
+        Some(match name {
+            "none" => Self::None,
+            "huber" => Self::Huber { k: 1.345 * SIGMA },
+            "tukey" => Self::Tukey { c: 4.685 * SIGMA },
+            "adaptive_tukey" => Self::AdaptiveTukey {
+                factor: 4.685,
+                min: 50e-6,
+            },
+            _ => return None,
+        })
+    }
+
     /// The kernel of one iteration whose residuals have the median magnitude
     /// `median_abs` (m): [`RobustKernel::AdaptiveTukey`] becomes its Tukey, the others stay.
     pub fn at_scale(&self, median_abs: f64) -> Self {

@@ -22,6 +22,10 @@ Preset = Literal[
     "realistic",
 ]
 
+# Counts, indices and seeds (`seed`, `count`, `triangles`, `frame`, ...) are whole numbers
+# >= 0, a Python int or a numpy integer: a float is a TypeError, a negative number a
+# ValueError, each naming the argument.
+
 __version__: str
 """The version of the Rust crates this module was built from."""
 PRESETS: List[str]
@@ -30,12 +34,17 @@ ICP_STATUSES: List[str]
 """Every value `Registration.status` can take."""
 
 class RobustKernel(TypedDict, total=False):
-    """Down-weighting of large residuals: `{"kind": "none"}`, `{"kind": "huber", "k": m}` or
-    `{"kind": "tukey", "c": m}`."""
+    """Down-weighting of large residuals: `{"kind": "none"}`, `{"kind": "huber", "k": m}`,
+    `{"kind": "tukey", "c": m}` or `{"kind": "adaptive_tukey", "factor": f, "min": m}` (c =
+    max(min, factor · 1.4826 · median |r|) each iteration). `register(robust=...)` also
+    takes a kind's name alone, with its usual threshold at the scanner's σ = 65 µm: "huber"
+    k = 1.345σ, "tukey" c = 4.685σ, "adaptive_tukey" factor 4.685, min 50 µm."""
 
-    kind: Literal["none", "huber", "tukey"]
+    kind: Literal["none", "huber", "tukey", "adaptive_tukey"]
     k: float
     c: float
+    factor: float
+    min: float
 
 class Mesh:
     """A validated triangle mesh (m). Non-finite vertices, out-of-range indices and empty
@@ -99,7 +108,8 @@ class LineScanner:
         self, mesh: Mesh, pose_sensor_object: ArrayLike, seed: Optional[int] = None
     ) -> Tuple[Array, npt.NDArray[np.int64]]:
         """(points (N, 3) in the sensor frame S, beam indices (N,)) of the beams that hit
-        `mesh` placed at `pose_sensor_object` (O in S). `seed` None: noise-free."""
+        `mesh` placed at `pose_sensor_object` (O in S). `seed` (a whole number from 0 to
+        2**64 - 1) seeds the noise; None: noise-free."""
 
 class Registration:
     """The result of `IcpTarget.register` (Rust `icp::Registration`). Picklable."""
@@ -117,6 +127,8 @@ class Registration:
     degenerate: bool
     weak_directions: List[str]
     """The weakly constrained directions, e.g. "rotation about x (...)"."""
+    points_dropped: int
+    """Rows of `points` left out for a NaN or infinite coordinate (`drop_nonfinite`)."""
 
 class IcpTarget:
     """A mesh prepared for model-based ICP (Rust `icp::Target`: a kd-tree over the centroids on top of the
@@ -132,6 +144,7 @@ class IcpTarget:
         initial: Optional[ArrayLike] = None,
         sensor_origin: Optional[ArrayLike] = None,
         *,
+        drop_nonfinite: bool = True,
         variant: Variant = ...,
         max_iterations: int = ...,
         min_step_translation: float = ...,
@@ -139,7 +152,7 @@ class IcpTarget:
         max_translation: float = ...,
         max_rotation: float = ...,
         max_correspondence_distance: float = ...,
-        robust: RobustKernel = ...,
+        robust: Union[RobustKernel, Literal["none", "huber", "tukey", "adaptive_tukey"]] = ...,
         min_points: int = ...,
         weak_ratio: float = ...,
         degenerate_ratio: float = ...,
@@ -152,7 +165,12 @@ class IcpTarget:
         the scanner's beams start in the points' frame, each point's lever arm is taken
         where its beam meets the tangent plane (Rust `register_from`): noise along the beams
         then does not bias the rotation; `variant="projective_point_to_plane"` (which needs
-        it) pairs each point with where its beam meets the model. The keywords are the
+        it) pairs each point with where its beam meets the model. Rows with a NaN or
+        infinite coordinate (a scanner's missing beams) are left out and counted
+        (`points_dropped`); `drop_nonfinite=False` makes one a ValueError. A registration
+        that fails on points whose extent is far from the mesh's warns of a unit mismatch
+        (UserWarning). A bad keyword is a ValueError naming it, what it takes and its
+        default; an unknown one a TypeError listing every argument. The keywords are the
         fields of the Rust `IcpParams` with their names and units (angles in radians); each
         one left out keeps the Rust default, which `icp_defaults()` lists (thesis Table
         3.3). The scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
