@@ -82,10 +82,9 @@ impl Driven {
     }
 }
 
-/// A pose estimator driven by hand from a cell's readings: `add_profile` for each profile
-/// (its points in the sensor frame S, the joint readings of its capture), `tick` or
-/// `correction` for each controller period. Build one as `CalibratingEstimator` or
-/// `FilteringEstimator`.
+/// A pose estimator driven by hand from a cell's readings (Rust: an `Estimator` fed by
+/// `CellFeed`): `add_profile` for each profile, `tick` (or `correction`) for each
+/// controller period. Build one as `CalibratingEstimator` or `FilteringEstimator`.
 #[pyclass(module = "scanservo._native", subclass)]
 pub(crate) struct Estimator {
     driven: Driven,
@@ -223,12 +222,14 @@ fn profile_rows(points: &F2<'_>) -> PyResult<Vec<[f64; 3]>> {
 
 #[pymethods]
 impl Estimator {
-    /// Registers a profile captured at `t` (s, after the last profile's): `points` (N, 3)
-    /// in the sensor frame S (m; a row that is not finite is a beam without a point),
-    /// `q` the joint positions then (rad, m), `tau` the joint torques (N m, N; zeros if
-    /// None), `frame` the scanner's frame counter (default: one more than the last; a gap
-    /// is a dropout). Takes effect from the next `tick`. Returns the registration's record
-    /// (a dict: status, rms_m, iterations, accepted, event, mode, ...).
+    /// Registers a profile captured at `t` (s, after the last profile's): `points`
+    /// (N, 3) in the sensor frame S (m; a row that is not finite is a beam without a
+    /// point), `q` the joint positions then (rad, m; length nq), `tau` the joint torques
+    /// then (N m, N; zeros if None), `frame` the scanner's frame counter (default one more
+    /// than the last; a gap is a dropout). In effect from the next `tick`. Returns the
+    /// registration's record: `time_s`, `points`, `iterations`, `rms_m`, `status`,
+    /// `accepted`, `event` (None or a dict with `kind`, e.g. "locked_on"), `mode`
+    /// ("acquisition", "tracking", ...), `work`, `cost_us`, `latency_us`.
     #[pyo3(signature = (t, points, q, tau = None, frame = None))]
     fn add_profile<'py>(
         &mut self,
@@ -276,10 +277,11 @@ impl Estimator {
     }
 
     /// One controller period at `t` (s, not before the last tick's) with the joint
-    /// readings `q`, `tau` then: a dict of `correction` (4x4, H̄_icp: maps the nominal
-    /// object frame O onto the measured one, thesis (3.6)), `workpiece` (4x4, the estimated
-    /// pose of O in W), `nominal` (4x4, the nominal pose of O in W from `q`), `covariance`
-    /// (6x6 of the correction, translation m² then rotation rad², or None).
+    /// readings then. Returns `correction` (4x4, H̄_icp: maps the nominal object frame O
+    /// onto the measured one, thesis (3.6)), `workpiece` (4x4, the estimated pose of O in
+    /// W = `nominal` @ inv(`correction`)), `nominal` (4x4, O in W from the nominal
+    /// kinematics of `q`), `covariance` (6x6 of the correction: translation m², then
+    /// rotation rad²; None where the estimator has none).
     #[pyo3(signature = (t, q, tau = None))]
     fn tick<'py>(
         &mut self,
@@ -298,8 +300,8 @@ impl Estimator {
         Ok(out)
     }
 
-    /// The correction H̄_icp (4x4) to use with the joint readings `q` (and `tau`): one
-    /// `tick` at `t` (default: the time of the last profile or tick, whichever is later).
+    /// The correction H̄_icp (4x4) for the joint readings `q`: one `tick` at `t`
+    /// (default: the time of the last profile or tick).
     #[pyo3(signature = (q, t = None, tau = None))]
     fn correction<'py>(
         &mut self,
@@ -370,18 +372,21 @@ impl Estimator {
     }
 }
 
-/// The calibrating estimator (Rust: `CalibratingEstimator`): learns the arm's kinematic
-/// error (and, with `compliance={"prior": ...}`, its joints' compliances) online from the
-/// profiles and predicts the correction from the joint readings.
+/// The calibrating estimator: learns the arm's kinematic error (and, with
+/// `compliance={"prior": ...}`, its joints' compliances) online from the profiles, and
+/// predicts the correction from the joint readings (docs/estimation.md).
 ///
-/// `robot` the arm's nominal model; `target` the workpiece (IcpTarget or Mesh, in its frame
-/// O, metres), held at `object_pose` (4x4, O on the robot's tip; default identity);
-/// `sensor_pose` (4x4) the sensor S in the world W, `base_pose` (4x4) the robot base in W
-/// (default identity). Defaults of every setting from the scenario `preset`: `icp` (a dict
-/// of IcpParams fields, the tracking ICP), `budget_us` (µs of modelled compute per
-/// profile; None: unbounded), `start` (a `calibration()` dict of an earlier run to start
-/// from), and `params`: the sections of `[estimator.calibration]` as dicts (`prior`,
-/// `keyframes`, `solve`, `acquisition`, `tracking`, `output`, `compliance`).
+/// `robot`: the arm's nominal model; `target`: the workpiece (in its frame O, m),
+/// held at `object_pose` (O on the robot's tip; default identity); `sensor_pose`: the
+/// sensor frame S in the world W; `base_pose`: the robot base in W (default
+/// identity). A pose is a 4x4 matrix or `[x, y, z, qx, qy, qz, qw]` as a tf message
+/// has it (a unit quaternion is taken to the bit, e.g. from a bag's /tf_static). Every setting defaults to the scenario
+/// `preset`'s: `icp` (IcpParams fields, the tracking ICP), `budget_us` (µs of modelled
+/// compute per profile; None: the preset's, unbounded for "precision"), `start` (a
+/// `calibration()` dict of an earlier run), and `params`: sections of
+/// `[estimator.calibration]` as dicts (`prior`, `keyframes`, `solve`, `acquisition`,
+/// `tracking`, `output`, `compliance`), each key optional. An unknown key raises
+/// TypeError naming it, a bad value ValueError.
 #[pyclass(module = "scanservo._native", extends = Estimator)]
 pub(crate) struct CalibratingEstimator;
 
@@ -432,8 +437,7 @@ impl CalibratingEstimator {
         Ok(PyClassInitializer::from(Estimator { driven }).add_subclass(Self))
     }
 
-    /// What it learnt, as `calibration.json` holds it (a dict; `start=` of a later
-    /// estimator).
+    /// What it learnt, as `calibration.json` holds it (`start=` of a later one).
     fn calibration<'py>(slf: PyRef<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         let py = slf.py();
         let base = slf.as_super();
@@ -453,8 +457,8 @@ impl CalibratingEstimator {
         }
     }
 
-    /// The identified error twists [ω; v] (rad, m), the base's first then one per joint,
-    /// and their standard deviations: two arrays (nq + 1, 6).
+    /// The identified error twists [ω; v] (rad, m), the base's first then one per joint
+    /// (nq + 1, 6), and their standard deviations (nq + 1, 6).
     fn identified<'py>(
         slf: PyRef<'py, Self>,
     ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
@@ -471,11 +475,11 @@ impl CalibratingEstimator {
     }
 }
 
-/// The thesis's estimator (Rust: `FilteringEstimator`): each profile registered from the
-/// last result (3.27)-(3.28), the pose filter of Table 3.2 (3.23)-(3.26) on the results.
+/// The thesis's estimator: each profile registered from the last result (3.27)-(3.28),
+/// the pose filter of Table 3.2 (3.23)-(3.26) on the results.
 ///
-/// Arguments as `CalibratingEstimator`'s; `params` are the pose filter's settings
-/// (`[filter]`), the defaults those of `preset`.
+/// Arguments as `CalibratingEstimator`'s; `params` are the pose filter's (`b0`
+/// 1/s², `b1` 1/s, `dt` s: the period `tick` is called at), defaults the preset's.
 #[pyclass(module = "scanservo._native", extends = Estimator)]
 pub(crate) struct FilteringEstimator;
 

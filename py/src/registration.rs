@@ -13,18 +13,27 @@ use scanservo_scanner as sc;
 use crate::conv::*;
 use crate::scan::Mesh;
 
-/// The result of IcpTarget.register (Rust: `icp::Registration`; `status` is
-/// `Status::name`, `degenerate` is status "degenerate").
+/// The result of `IcpTarget.register` (Rust `icp::Registration`). Picklable.
 #[pyclass(module = "scanservo._native", frozen, get_all)]
 pub(crate) struct Registration {
+    /// H_icp (4x4): maps the points onto the model (3.6). The initial guess unless the status
+    /// is "converged" or "max_iterations".
     pub(crate) transform: Py<PyArray2<f64>>,
+    /// Iterations run.
     pub(crate) iterations: usize,
+    /// How it ended: one of `ICP_STATUSES` (Rust `Status::name`).
     pub(crate) status: &'static str,
+    /// RMS point-to-plane residual (m) at the end.
     pub(crate) rms: f64,
+    /// Point-to-plane pairs in the last iteration.
     pub(crate) num_correspondences: usize,
+    /// The 6 eigenvalues of the scaled normal matrix, ascending.
     pub(crate) eigenvalues: Py<PyArray1<f64>>,
+    /// The status is "degenerate": a direction the profile leaves unconstrained.
     pub(crate) degenerate: bool,
+    /// The weakly constrained directions, e.g. "rotation about x (...)".
     pub(crate) weak_directions: Vec<String>,
+    /// Rows of `points` left out for a NaN or infinite coordinate (`drop_nonfinite`).
     pub(crate) points_dropped: usize,
 }
 
@@ -117,7 +126,12 @@ fn robust_by_name<'py>(
     Ok(Some(copy))
 }
 
-/// A mesh prepared for model-based ICP (Rust: `icp::Target`).
+/// A mesh prepared for model-based ICP (Rust `icp::Target`: a kd-tree over the centroids on top of the
+/// Mesh's normals and 1-rings). Made from a `Mesh`, it shares that mesh with the scanner: one BVH (built on
+/// the first scan or exact registration) serves both. Picklable (its mesh, prepared again on
+/// loading).
+///
+/// `IcpTarget(mesh)` or `IcpTarget(vertices (N, 3), faces (M, 3))`.
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct IcpTarget {
     pub(crate) target: Arc<icp::Target>,
@@ -172,13 +186,43 @@ impl IcpTarget {
         )
     }
 
-    /// Registers points (N, 3) in the object's nominal frame; returns H_icp and diagnostics.
-    /// `sensor_origin` (3,): where the scanner's beams start, in the points' frame (Rust
-    /// `register_from`: no noise bias in the rotation); None: `register`. `params` are the
-    /// fields of the Rust `IcpParams` (angles in radians), each defaulting to the Rust
-    /// default.
-    /// `drop_nonfinite`: rows with a NaN or infinite coordinate (a scanner's missing beams)
-    /// are left out and counted (`points_dropped`); False: such a row is a ValueError.
+    /// Registers `points` (N, 3), given in the object's nominal frame, to the mesh,
+    /// starting from `initial` (4x4, default identity). With `sensor_origin` (3,), where
+    /// the scanner's beams start in the points' frame, each point's lever arm is taken
+    /// where its beam meets the tangent plane (Rust `register_from`): noise along the beams
+    /// then does not bias the rotation; `variant="projective_point_to_plane"` (which needs
+    /// it) pairs each point with where its beam meets the model. Rows with a NaN or
+    /// infinite coordinate (a scanner's missing beams) are left out and counted
+    /// (`points_dropped`); `drop_nonfinite=False` makes one a ValueError. A registration
+    /// that fails on points whose extent is far from the mesh's warns of a unit mismatch
+    /// (UserWarning). A bad keyword is a ValueError naming it, what it takes and its
+    /// default; an unknown one a TypeError listing every argument. The keywords are the
+    /// fields of the Rust `IcpParams` with their names and units (angles in radians); each
+    /// one left out keeps the Rust default, which `icp_defaults()` lists (thesis Table
+    /// 3.3). The scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
+    /// the GIL; each thread keeps its own workspace.
+    ///
+    /// Keywords (default):
+    /// - `variant` ("approx_point_to_plane", ApPzE): correspondences and metric, one of
+    ///   `Variant`'s names (docs/icp.md).
+    /// - `max_iterations` (6): k_max (3.20).
+    /// - `min_step_translation` (1e-4 m), `min_step_rotation` (0.1 deg in rad): a step
+    ///   below both ends the iteration as converged (3.19).
+    /// - `max_translation` (0.05 m), `max_rotation` (5 deg in rad): a total correction
+    ///   beyond either is rejected (3.21).
+    /// - `max_correspondence_distance` (inf, m): pairs farther apart are dropped.
+    /// - `robust` ("none"): down-weighting of large residuals, a `RobustKernel` dict or a
+    ///   kind's name.
+    /// - `min_points` (6): fewer usable pairs give "too_few_points".
+    /// - `weak_ratio` (1e-4): a direction whose eigenvalue over the largest is below this
+    ///   is reported in `weak_directions` (§5.5.1).
+    /// - `degenerate_ratio` (1e-10): below it the registration stops as "degenerate".
+    /// - `damping` (3): Levenberg-Marquardt-style damping `damping · (rms / L)² · tr(A)`
+    ///   of each step (L the points' spread); 0: the thesis's Gauss-Newton step.
+    /// - `prior` (0): weight of a pull of the total correction toward `initial`, which
+    ///   keeps directions a profile barely constrains near the guess.
+    /// - `parallel_min_points` (2048): correspondences searched with threads from this
+    ///   many points on (the same result either way).
     #[pyo3(signature = (points, initial = None, sensor_origin = None, *, drop_nonfinite = true, **params))]
     fn register(
         &self,

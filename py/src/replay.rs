@@ -20,8 +20,7 @@ type ReplayTuple<'py> = (
     Bound<'py, PyAny>,
 );
 
-/// Runs the estimator of the scenario (`config` keys on top of `preset`, or the TOML file
-/// `config_path`) on the bag `bag` (a rosbag2 folder or a bare .mcap). Interruptible.
+/// An estimator on a recorded ROS 2 bag; use `scanservo.replay`.
 #[pyfunction]
 #[pyo3(signature = (bag, config = None, config_path = None, preset = "precision",
     topics = ("/scancontrol_pointcloud".to_string(), "/joint_states".to_string(),

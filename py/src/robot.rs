@@ -9,7 +9,9 @@ use scanservo_kinematics as kin;
 
 use crate::conv::*;
 
-/// A serial robot (default: the iiwa 14 of Table 2.1).
+/// A serial arm (Rust `Model`). Every method takes joint vectors of length `nq` and
+/// releases the GIL while it computes. Picklable (the URDF's text and each `with_*` since,
+/// built again on loading), so process pools, Dask and Ray workers can take one.
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct Robot {
     pub(crate) model: Arc<kin::Model>,
@@ -77,7 +79,7 @@ impl Robot {
 
 #[pymethods]
 impl Robot {
-    /// The KUKA LBR iiwa 14 R820 of the thesis's Table 2.1 (Rust: `Model::iiwa14`).
+    /// The KUKA LBR iiwa 14 R820 of the thesis's Table 2.1.
     #[staticmethod]
     fn iiwa14() -> Self {
         Self::built(
@@ -88,8 +90,8 @@ impl Robot {
             },
         )
     }
-    /// The serial chain from link `base` to link `tip` of a URDF file (Rust:
-    /// `Model::from_urdf_file`).
+    /// The serial chain from link `base` to link `tip` of a URDF file (fixed joints
+    /// merged). A malformed file raises ValueError naming the element.
     #[staticmethod]
     fn from_urdf(
         py: Python<'_>,
@@ -110,7 +112,7 @@ impl Robot {
         };
         Ok(Self::built(model, recipe))
     }
-    /// The serial chain from link `base` to link `tip` of a URDF given as text.
+    /// As `from_urdf`, from the URDF's text.
     #[staticmethod]
     fn from_urdf_str(py: Python<'_>, text: String, base: &str, tip: &str) -> PyResult<Self> {
         let recipe = Recipe {
@@ -120,7 +122,8 @@ impl Robot {
         let model = py.detach(|| recipe.build()).map_err(kin_err)?;
         Ok(Self::built(model, recipe))
     }
-    /// A copy with the thesis's model error (2.25): d_y (m) and q_offset (rad) per joint.
+    /// A copy with the thesis's model error (2.25): per joint an offset `d_y` (m) along
+    /// y of the joint frame and a joint-angle offset `q_offset` (rad).
     fn with_kinematic_errors(&self, d_y: F1<'_>, q_offset: F1<'_>) -> PyResult<Self> {
         let (dy, dq) = (self.q(&d_y, "d_y")?, self.q(&q_offset, "q_offset")?);
         let model = self
@@ -132,8 +135,8 @@ impl Robot {
             self.recipe.then(Step::KinematicErrors(dy, dq)),
         ))
     }
-    /// A copy with the drives' rotor inertias reflected to the joints (kg m²; Rust:
-    /// `Model::with_armature`): on the mass matrix's diagonal and in the inverse dynamics.
+    /// A copy with the drives' rotor inertias reflected to the joints (kg m², one per
+    /// joint, >= 0): on the mass matrix's diagonal and in the inverse dynamics.
     fn with_armature(&self, armature: F1<'_>) -> PyResult<Self> {
         let b = self.q(&armature, "armature")?;
         let model = self.model.with_armature(&b).map_err(kin_err)?;
@@ -206,14 +209,13 @@ impl Robot {
     fn nq(&self) -> usize {
         self.model.nq()
     }
-    /// Flange pose (4x4) in the base (Rust: `tip_pose`).
+    /// Flange pose (4x4) in the base.
     fn fk<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let iso = self.compute(py, |m, d| kin::tip_pose(m, d, &q))?;
         Ok(matrix4(py, &iso))
     }
-    /// Geometric Jacobian (6 x n, rows [linear; angular], base axes) of the flange (Rust:
-    /// `frame_jacobian` of the tip, `Reference::BaseAligned`).
+    /// Geometric Jacobian of the flange (6 x nq, rows [linear; angular], base axes).
     fn jacobian<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let j = self.compute(py, |m, d| {
@@ -234,7 +236,7 @@ impl Robot {
         let tau = self.compute(py, |m, d| kin::rnea(m, d, &q, &qd, &qdd).cloned())?;
         Ok(vector_out(py, &tau))
     }
-    /// Joint-space mass matrix M(q) (Rust: `crba`).
+    /// Joint-space mass matrix M(q) (nq x nq).
     fn mass_matrix<'py>(&self, py: Python<'py>, q: F1<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let q = self.q(&q, "q")?;
         let mass = self.compute(py, |m, d| kin::crba(m, d, &q).cloned())?;
@@ -246,7 +248,7 @@ impl Robot {
         let g = self.compute(py, |m, d| kin::gravity(m, d, &q).cloned())?;
         Ok(vector_out(py, &g))
     }
-    /// Coriolis, centrifugal and gravity torques C(q, qd) qd + g(q).
+    /// C(q, qd) qd + g(q).
     fn nonlinear_effects<'py>(
         &self,
         py: Python<'py>,
@@ -271,8 +273,9 @@ impl Robot {
         })?;
         Ok(vector_out(py, &qdd))
     }
-    /// Joint positions putting the flange at `pose` (4x4), from `q0` (Rust:
-    /// `inverse_kinematics` with the default `IkParams`, null space toward q = 0).
+    /// Joint positions that put the flange at `pose` (4x4), from `q0` (damped least
+    /// squares within the joint limits, null space toward q = 0). ValueError if it does not
+    /// converge.
     fn ik<'py>(
         &self,
         py: Python<'py>,

@@ -15,7 +15,11 @@ use scanservo_scanner as sc;
 
 use crate::conv::*;
 
-/// A validated triangle mesh.
+/// A validated triangle mesh (m). Non-finite vertices, out-of-range indices and empty
+/// meshes raise ValueError; zero-area faces are dropped and an inward mesh is flipped.
+/// Picklable (its vertices and faces).
+///
+/// `vertices` (N, 3) floats, `faces` (M, 3) vertex indices.
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct Mesh {
     /// Shared with every `IcpTarget` made from it: one BVH and one topology for both.
@@ -63,7 +67,8 @@ impl Mesh {
             sc::Mesh::new(v.iter().map(|p| Point3::from(*p)).collect(), tris).map_err(value_err)?;
         Ok(Self::wrap(mesh))
     }
-    /// Loads STL, OBJ or PLY, coordinates multiplied by `scale`.
+    /// Loads binary or ASCII STL, OBJ or PLY, coordinates multiplied by `scale` (1e-3 for
+    /// a part in mm). A missing file raises OSError, a malformed one ValueError.
     #[staticmethod]
     #[pyo3(signature = (path, scale = 1.0))]
     fn load(py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<Self> {
@@ -75,8 +80,9 @@ impl Mesh {
             })?;
         Ok(Self::wrap(mesh))
     }
-    /// The generated default workpiece (m). `tessellation` is "geodesic" (near-equilateral
-    /// triangles, the default) or "cube_sphere" (quads split into right triangles).
+    /// The generated default workpiece (252 x 230 x 112 mm, no symmetry), with about
+    /// `triangles` triangles: near-equilateral ("geodesic") or quads split into right
+    /// triangles ("cube_sphere", the closed-loop scenario's).
     #[staticmethod]
     #[pyo3(
         signature = (triangles = Whole::of(100_000), tessellation = "geodesic"),
@@ -104,25 +110,28 @@ impl Mesh {
             .map_err(value_err)?;
         Ok(Self::wrap(m))
     }
+    /// (N, 3) vertex positions.
     #[getter]
     fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         points_array(py, self.mesh.vertices().iter().map(|p| [p.x, p.y, p.z]))
     }
-    /// (M, 3) vertex indices per triangle (Rust: `Mesh::triangles`).
+    /// (M, 3) vertex indices, counter-clockwise seen from outside (Rust `triangles`).
     #[getter]
     fn faces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
         let t = self.mesh.triangles();
         Array2::from_shape_fn((t.len(), 3), |(i, j)| t[i][j] as i64).into_pyarray(py)
     }
+    /// (M, 3) outward unit normals (2.13).
     #[getter]
     fn normals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         points_array(py, self.mesh.normals().iter().map(|n| [n.x, n.y, n.z]))
     }
+    /// (M, 3) face centroids (2.14).
     #[getter]
     fn centroids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         points_array(py, self.mesh.centroids().iter().map(|p| [p.x, p.y, p.z]))
     }
-    /// Surface area.
+    /// Surface area (m²).
     fn surface_area(&self) -> f64 {
         self.mesh.surface_area()
     }
@@ -130,7 +139,7 @@ impl Mesh {
     fn is_closed(&self) -> bool {
         self.mesh.is_closed()
     }
-    /// Writes binary STL (coordinates times `scale`).
+    /// Writes binary STL atomically, coordinates multiplied by `scale`.
     #[pyo3(signature = (path, scale = 1.0))]
     fn save_stl(&self, py: Python<'_>, path: std::path::PathBuf, scale: f64) -> PyResult<()> {
         py.detach(|| self.mesh.save_stl(&path, scale))
@@ -162,7 +171,12 @@ impl Mesh {
 /// The points (N, 3) of a profile and the indices of the beams they came from.
 pub(crate) type PointsAndBeams<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>);
 
-/// The 2D laser line scanner (Table 2.2 defaults).
+/// The 2D laser line scanner of Table 2.2: a fan of `beams` beams in the sensor's x-y
+/// plane, centred on +y, measuring between `l_min` and `l_max` with Gaussian noise.
+/// Picklable (its parameters).
+///
+/// The fields of the Rust `ScannerParams` by keyword (angle in deg, lengths in m),
+/// each defaulting to Table 2.2: 21.4 deg, 640 beams, 0.19-0.29 m, 0.3 ms, σ = 65 µm.
 #[pyclass(module = "scanservo._native", frozen)]
 pub(crate) struct LineScanner {
     pub(crate) scanner: sc::LineScanner,
@@ -182,7 +196,7 @@ impl LineScanner {
             params,
         })
     }
-    /// The parameters in use, as a dict.
+    /// The parameters in use.
     #[getter]
     fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         Ok(pythonize::pythonize(py, &self.params)?)
@@ -211,7 +225,9 @@ impl LineScanner {
             p.noise_sigma * 1e6
         )
     }
-    /// (points (N, 3) in S, beam indices (N,)) of the valid beams. `seed` None: noise-free.
+    /// (points (N, 3) in the sensor frame S, beam indices (N,)) of the beams that hit
+    /// `mesh` placed at `pose_sensor_object` (O in S). `seed` (a whole number from 0 to
+    /// 2**64 - 1) seeds the noise; None: noise-free.
     #[pyo3(signature = (mesh, pose_sensor_object, seed = None))]
     fn scan<'py>(
         &self,

@@ -11,7 +11,7 @@ use scanservo_sim as sim;
 
 use crate::conv::*;
 
-/// The scenario of a preset as a nested dict (the CLI's `scanservo config`).
+/// The full scenario of a preset as a nested dict (the CLI's `scanservo config`).
 #[pyfunction]
 #[pyo3(signature = (preset = "estimation"))]
 pub(crate) fn default_config<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'py, PyAny>> {
@@ -19,18 +19,13 @@ pub(crate) fn default_config<'py>(py: Python<'py>, preset: &str) -> PyResult<Bou
     Ok(pythonize::pythonize(py, &scenario)?)
 }
 
-/// The Rust defaults of the ICP parameters (`IcpParams::default()`, thesis Table 3.3) as a
-/// dict: the keyword arguments of `IcpTarget.register`.
+/// The Rust defaults of `IcpTarget.register`'s keywords (thesis Table 3.3).
 #[pyfunction]
 pub(crate) fn icp_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     Ok(pythonize::pythonize(py, &icp::IcpParams::default())?)
 }
 
-/// Runs the closed loop; returns (summary dict, dict of the recorded series as numpy arrays
-/// handed over without copying, list of per-ICP-run dicts, why the run stopped early or
-/// None, what a calibrating estimator learnt (the `calibration.json` dict) or None), all of
-/// what ran also when it stopped early. `config` holds keys on top of the
-/// preset, as plain Python values. Interruptible (KeyboardInterrupt).
+/// The closed loop; use `scanservo.simulate`.
 #[pyfunction]
 #[pyo3(signature = (config = None, preset = "estimation", mcap = None, live = None, ros2_bag = None))]
 pub(crate) fn simulate_native<'py>(
@@ -170,7 +165,8 @@ pub(crate) type RunTuple<'py> = (
     Bound<'py, PyAny>,
 );
 
-/// The sensor poses of the §3.4 study, `pose_sensor_object` (O in S), as (count, 4, 4).
+/// The sensor poses of the thesis's §3.4 study as `pose_sensor_object` (O in S), shape
+/// (count, 4, 4).
 #[pyfunction]
 #[pyo3(signature = (count = Whole::of(10)), text_signature = "(count=10)")]
 pub(crate) fn sensor_poses<'py>(
@@ -191,7 +187,7 @@ pub(crate) fn sensor_poses<'py>(
         .into_pyarray(py))
 }
 
-/// The §3.4 study (Tables 3.4 and 3.5) as a dict (the CLI's icp_study.json).
+/// Thesis §3.4 (Tables 3.4 and 3.5): the CLI's icp_study.json as a dict.
 #[pyfunction]
 pub(crate) fn icp_study(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     let study = py
@@ -200,8 +196,8 @@ pub(crate) fn icp_study(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     Ok(pythonize::pythonize(py, &study)?)
 }
 
-/// The §5.6 beam study (640, 320, 160, 80 beams): one dict per row (the CLI's
-/// beam_study.json).
+/// Thesis §5.6 / Table 5.2: the closed loop with 640, 320, 160 and 80 beams, one dict per
+/// row (the CLI's beam_study.json).
 #[pyfunction]
 #[pyo3(signature = (preset = "estimation"))]
 pub(crate) fn beam_study<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'py, PyAny>> {
@@ -212,9 +208,10 @@ pub(crate) fn beam_study<'py>(py: Python<'py>, preset: &str) -> PyResult<Bound<'
     Ok(pythonize::pythonize(py, &rows)?)
 }
 
-/// The estimator study (docs/estimation.md): every estimator on the thesis's scenario,
-/// noise only, 5x speed, the geodesic mesh and `random_draws` random model errors; one dict
-/// per run (the CLI's estimator_study.json).
+/// Every estimator (thesis, precision, precision with fused control) on the thesis's
+/// scenario, noise only, 5x speed, the geodesic mesh and `random_draws` scenarios with
+/// random model errors: one dict per run (the CLI's estimator_study.json), with
+/// `max_total_error_mm`, `lock_time_s`, `median_us_per_profile`, ... Runs in parallel.
 #[pyfunction]
 #[pyo3(
     signature = (random_draws = Whole::of(3), seed = Whole::of(1), course_length = None),
@@ -267,8 +264,8 @@ pub(crate) fn sweep_spec(spec: &Bound<'_, PyAny>) -> PyResult<sim::SweepSpec> {
     }
 }
 
-/// Parses and checks a sweep spec (every run's scenario); returns (the spec as
-/// self-contained TOML, its runs, each run's grid-cell label).
+/// Parses and checks a sweep spec (path, TOML text or dict): (self-contained TOML, runs,
+/// each run's grid-cell label). ValueError naming the run and key of a bad spec.
 #[pyfunction]
 pub(crate) fn sweep_prepare(
     py: Python<'_>,
@@ -280,7 +277,7 @@ pub(crate) fn sweep_prepare(
     Ok((spec.to_toml(), spec.len(), labels))
 }
 
-/// Runs run `index` of a sweep; its row as a dict in column order. Interruptible.
+/// Runs run `index` of a sweep spec; its row (column -> value, in column order).
 #[pyfunction]
 pub(crate) fn sweep_run<'py>(
     py: Python<'py>,

@@ -125,6 +125,9 @@ def test_reprs_are_short_and_say_what_the_object_is(objects):
     assert text.startswith("SimResult(preset 'precision', seed 1")
     assert f"{run.summary['max_total_error_mm']:.4f} mm" in text
     assert f"icp: {len(run.icp)} dicts" in text
+    table = run.icp_table()
+    assert len(table) == len(run.icp) and table["rms_m"].tolist() == [r["rms_m"] for r in run.icp]
+    assert table["work.centroid"].tolist() == [r["work"]["centroid"] for r in run.icp]
 
 
 def test_unaligned_arrays_are_read_as_aligned_ones(objects):

@@ -120,6 +120,17 @@ class SimResult:
     icp: List[Dict[str, Any]] = field(default_factory=list)
     calibration: Optional[Dict[str, Any]] = None
 
+    def icp_table(self):
+        """`icp` as a pandas DataFrame, a row per registration: `time_s` (s), `points`,
+        `iterations`, `rms_m` (m), `status`, `latency_us` (µs, measured), `accepted`,
+        `event`, `mode`, `cost_us` (µs, modelled) and the counted work as `work.exact`,
+        `work.centroid`, ... (docs/performance.md)."""
+        try:
+            import pandas as pd
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise _missing("SimResult.icp_table returns a pandas DataFrame", "pandas", "sweep") from e
+        return pd.json_normalize(self.icp) if self.icp else pd.DataFrame()
+
     def __repr__(self) -> str:
         # A few lines: a notebook cell that ends in a result must not print 28,715 dicts.
         s = self.summary
@@ -136,7 +147,7 @@ class SimResult:
             f"{s.get('max_model_error_mm', float('nan')):.3f} mm",
             f"  {n} samples{step} from t = 0: time, model/pose_estimation/control/total"
             f"_error_mm and _deg, path_speed_mm_s, desired_speed_mm_s, contact_o_mm, torques, q",
-            f"  icp: {len(self.icp)} dicts; summary"
+            f"  icp: {len(self.icp)} dicts (icp_table(): a DataFrame); summary"
             + (", calibration)" if self.calibration is not None else ")"),
         ]
         return "\n".join(lines)
@@ -335,6 +346,7 @@ class RayExecutor(concurrent.futures.Executor):
         self._remote: Dict[Callable[..., Any], Any] = {}
 
     def submit(self, fn, /, *args, **kwargs):
+        """`fn(*args, **kwargs)` as a Ray task; a `concurrent.futures.Future` of its result."""
         remote = self._remote.get(fn)
         if remote is None:
             remote = self._ray.remote(num_cpus=self._num_cpus)(fn)

@@ -118,13 +118,17 @@ class Registration:
     """H_icp (4x4): maps the points onto the model (3.6). The initial guess unless the status
     is "converged" or "max_iterations"."""
     iterations: int
+    """Iterations run."""
     status: Status
+    """How it ended: one of `ICP_STATUSES` (Rust `Status::name`)."""
     rms: float
     """RMS point-to-plane residual (m) at the end."""
     num_correspondences: int
+    """Point-to-plane pairs in the last iteration."""
     eigenvalues: Array
     """The 6 eigenvalues of the scaled normal matrix, ascending."""
     degenerate: bool
+    """The status is "degenerate": a direction the profile leaves unconstrained."""
     weak_directions: List[str]
     """The weakly constrained directions, e.g. "rotation about x (...)"."""
     points_dropped: int
@@ -174,7 +178,29 @@ class IcpTarget:
         fields of the Rust `IcpParams` with their names and units (angles in radians); each
         one left out keeps the Rust default, which `icp_defaults()` lists (thesis Table
         3.3). The scenario's ICP is `register(points, initial, **default_config()["icp"])`. Releases
-        the GIL; each thread keeps its own workspace."""
+        the GIL; each thread keeps its own workspace.
+
+        Keywords (default):
+        - `variant` ("approx_point_to_plane", ApPzE): correspondences and metric, one of
+          `Variant`'s names (docs/icp.md).
+        - `max_iterations` (6): k_max (3.20).
+        - `min_step_translation` (1e-4 m), `min_step_rotation` (0.1 deg in rad): a step
+          below both ends the iteration as converged (3.19).
+        - `max_translation` (0.05 m), `max_rotation` (5 deg in rad): a total correction
+          beyond either is rejected (3.21).
+        - `max_correspondence_distance` (inf, m): pairs farther apart are dropped.
+        - `robust` ("none"): down-weighting of large residuals, a `RobustKernel` dict or a
+          kind's name.
+        - `min_points` (6): fewer usable pairs give "too_few_points".
+        - `weak_ratio` (1e-4): a direction whose eigenvalue over the largest is below this
+          is reported in `weak_directions` (§5.5.1).
+        - `degenerate_ratio` (1e-10): below it the registration stops as "degenerate".
+        - `damping` (3): Levenberg-Marquardt-style damping `damping · (rms / L)² · tr(A)`
+          of each step (L the points' spread); 0: the thesis's Gauss-Newton step.
+        - `prior` (0): weight of a pull of the total correction toward `initial`, which
+          keeps directions a profile barely constrains near the guess.
+        - `parallel_min_points` (2048): correspondences searched with threads from this
+          many points on (the same result either way)."""
 
 class Robot:
     """A serial arm (Rust `Model`). Every method takes joint vectors of length `nq` and
@@ -262,7 +288,7 @@ class Estimator:
 class CalibratingEstimator(Estimator):
     """The calibrating estimator: learns the arm's kinematic error (and, with
     `compliance={"prior": ...}`, its joints' compliances) online from the profiles, and
-    predicts the correction from the joint readings (docs/estimator.md)."""
+    predicts the correction from the joint readings (docs/estimation.md)."""
 
     def __init__(
         self,
