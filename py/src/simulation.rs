@@ -142,10 +142,19 @@ pub(crate) fn series<'py>(py: Python<'py>, r: sim::Recording) -> PyResult<Bound<
     for (name, values) in columns {
         series.set_item(name, values.into_pyarray(py))?;
     }
-    // The desired contact points (N, 3), copied out of their rows.
-    let contact: Vec<f64> = r.contact_o_mm.iter().flatten().copied().collect();
-    let contact = Array2::from_shape_vec((r.contact_o_mm.len(), 3), contact).map_err(value_err)?;
-    series.set_item("contact_o_mm", contact.into_pyarray(py))?;
+    // Rows of fixed length (points, poses, 6-D errors), copied out into (N, n) arrays.
+    series.set_item("contact_o_mm", rows_array(py, &r.contact_o_mm)?)?;
+    series.set_item("contact_real_w", rows_array(py, &r.contact_real_w)?)?;
+    series.set_item(
+        "contact_estimated_w",
+        rows_array(py, &r.contact_estimated_w)?,
+    )?;
+    series.set_item("contact_nominal_w", rows_array(py, &r.contact_nominal_w)?)?;
+    series.set_item("total_error_6d", rows_array(py, &r.total_error_6d)?)?;
+    series.set_item(
+        "pose_estimation_error_6d",
+        rows_array(py, &r.pose_estimation_error_6d)?,
+    )?;
     let joints = r.joints.max(1);
     for (name, flat) in [("torques", r.torques), ("q", r.q)] {
         // The Rust buffer reshaped (rows, joints), handed over without a copy.
@@ -154,6 +163,16 @@ pub(crate) fn series<'py>(py: Python<'py>, r: sim::Recording) -> PyResult<Bound<
         series.set_item(name, array.into_pyarray(py))?;
     }
     Ok(series)
+}
+
+/// Rows of `N` numbers as an (rows, N) array.
+fn rows_array<'py, const N: usize>(
+    py: Python<'py>,
+    rows: &[[f64; N]],
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    let array = Array2::from_shape_vec((rows.len(), N), flat).map_err(value_err)?;
+    Ok(array.into_pyarray(py))
 }
 
 /// What `simulate_native` returns.

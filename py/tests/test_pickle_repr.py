@@ -143,3 +143,25 @@ def test_unaligned_arrays_are_read_as_aligned_ones(objects):
     shifted = np.frombuffer(raw, dtype=np.float64, count=points.size, offset=3).reshape(points.shape)
     shifted[:] = points
     assert np.array_equal(target.register(shifted, _start()).transform, target.register(points, _start()).transform)
+
+
+def test_the_pose_series_give_the_scalar_errors():
+    run = scanservo.simulate({"trajectory": {"length": 0.005}}, preset="precision")
+    n = len(run.time)
+    for name in ["contact_real_w", "contact_estimated_w", "contact_nominal_w"]:
+        poses = getattr(run, name)
+        assert poses.shape == (n, 7)
+        assert np.allclose(np.linalg.norm(poses[:, 3:], axis=1), 1.0)
+    for six, mm, deg in [
+        (run.total_error_6d, run.total_error_mm, run.total_error_deg),
+        (run.pose_estimation_error_6d, run.pose_estimation_error_mm, run.pose_estimation_error_deg),
+    ]:
+        assert six.shape == (n, 6)
+        assert np.allclose(np.linalg.norm(six[:, :3], axis=1), mm, rtol=1e-9, atol=1e-12)
+        assert np.allclose(np.linalg.norm(six[:, 3:], axis=1), deg, rtol=1e-9, atol=1e-9)
+    # K̃ and K̂ apart by the pose-estimation error, in W.
+    gap = np.linalg.norm(run.contact_real_w[:, :3] - run.contact_estimated_w[:, :3], axis=1) * 1e3
+    assert np.allclose(gap, run.pose_estimation_error_mm, rtol=1e-9, atol=1e-12)
+    # K and K̃ by the model error.
+    gap = np.linalg.norm(run.contact_real_w[:, :3] - run.contact_nominal_w[:, :3], axis=1) * 1e3
+    assert np.allclose(gap, run.model_error_mm, rtol=1e-9, atol=1e-12)

@@ -300,6 +300,7 @@ fn measure(
             covariance: p.estimate.covariance,
             iso_o_k: p.desired.pose,
             bodies_b: bodies,
+            frames,
         })?;
     }
     Ok(errors)

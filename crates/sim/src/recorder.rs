@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::faults::Event;
-use crate::metrics::Errors;
+use crate::metrics::{Errors, Frames};
 use crate::scene::Scene;
 use scanservo_estimation::IcpRecord;
 
@@ -43,6 +43,8 @@ pub struct Sample<'a> {
     pub iso_o_k: Isometry3<f64>,
     /// The real bodies' poses in B.
     pub bodies_b: &'a [Isometry3<f64>],
+    /// The frames the errors compare (K, K̃, K̂ and T in W).
+    pub frames: Frames,
 }
 
 /// The joints' readings of one controller period (what a cell's `/joint_states` carries).
@@ -151,6 +153,24 @@ pub struct Recording {
     /// The desired contact point K on the workpiece, in O (mm).
     #[serde(default)]
     pub contact_o_mm: Vec<[f64; 3]>,
+    /// The real contact frame K̃ in W: x, y, z (m), qx, qy, qz, qw.
+    #[serde(default)]
+    pub contact_real_w: Vec<[f64; 7]>,
+    /// The estimated contact frame K̂ in W (K without estimation), as `contact_real_w`.
+    #[serde(default)]
+    pub contact_estimated_w: Vec<[f64; 7]>,
+    /// The desired contact frame K on the nominal object in W, as `contact_real_w`.
+    #[serde(default)]
+    pub contact_nominal_w: Vec<[f64; 7]>,
+    /// The total error as a 6-vector: K̃ in the tool frame T, its translation (mm) and
+    /// rotation vector (deg), both in T's axes; their norms are `total_error_mm` and
+    /// `total_error_deg`.
+    #[serde(default)]
+    pub total_error_6d: Vec<[f64; 6]>,
+    /// The pose-estimation error as a 6-vector: K̃ in K̂, as `total_error_6d` (NaN
+    /// without estimation).
+    #[serde(default)]
+    pub pose_estimation_error_6d: Vec<[f64; 6]>,
     /// Joints of the arm: the row length of `torques` and `q`.
     pub joints: usize,
     /// Joint torques (N·m), `joints` per sample, sample after sample.
@@ -180,10 +200,34 @@ impl Recording {
             v.reserve(samples);
         }
         self.contact_o_mm.reserve(samples);
+        for v in [
+            &mut self.contact_real_w,
+            &mut self.contact_estimated_w,
+            &mut self.contact_nominal_w,
+        ] {
+            v.reserve(samples);
+        }
+        self.total_error_6d.reserve(samples);
+        self.pose_estimation_error_6d.reserve(samples);
         self.torques.reserve(samples * self.joints);
         self.q.reserve(samples * self.joints);
         self.icp.reserve(scans);
     }
+}
+
+/// A pose as x, y, z (m), qx, qy, qz, qw.
+fn pose7(iso: &Isometry3<f64>) -> [f64; 7] {
+    let (t, q) = (iso.translation.vector, iso.rotation);
+    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
+}
+
+/// A relative pose as its translation (mm) and rotation vector (deg).
+fn error6(d: &Isometry3<f64>) -> [f64; 6] {
+    let (t, r) = (
+        d.translation.vector * 1e3,
+        d.rotation.scaled_axis().map(f64::to_degrees),
+    );
+    [t.x, t.y, t.z, r.x, r.y, r.z]
 }
 
 impl Recorder for Recording {
@@ -222,6 +266,22 @@ impl Recorder for Recording {
         self.desired_speed_mm_s.push(s.desired_speed_mm_s);
         self.contact_o_mm
             .push((s.iso_o_k.translation.vector * 1e3).into());
+        let f = &s.frames;
+        let estimated = if s.estimating {
+            f.contact_estimated
+        } else {
+            f.contact_nominal
+        };
+        self.contact_real_w.push(pose7(&f.contact_real));
+        self.contact_estimated_w.push(pose7(&estimated));
+        self.contact_nominal_w.push(pose7(&f.contact_nominal));
+        self.total_error_6d
+            .push(error6(&(f.tool.inverse() * f.contact_real)));
+        self.pose_estimation_error_6d.push(if s.estimating {
+            error6(&(f.contact_estimated.inverse() * f.contact_real))
+        } else {
+            [f64::NAN; 6]
+        });
         if s.tau.len() != self.joints || s.q.len() != self.joints {
             return Err(SimError::Setup(format!(
                 "the recording holds {} joints, the sample {}",

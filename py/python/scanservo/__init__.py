@@ -95,12 +95,23 @@ def _plain(value: Any, key: str) -> Any:
 
 @dataclass(repr=False)
 class SimResult:
-    """A run: `time` and one array per metric (mm / deg), `contact_o_mm` (N, 3: the desired
-    contact point on the workpiece, in O, mm; `course.png` draws it), `torques` and `q` (N, joints),
-    `icp` (one dict per ICP run), `summary` (the CLI's summary.json) and, for the
-    calibrating estimator, `calibration` (the CLI's calibration.json: write it with
-    `json.dump` and pass its path as `{"estimator": {"start_from": path}}` to start a later
-    run from what this one learnt)."""
+    """A run. The series are sampled every `loop.record_every` controller periods (10 ms by
+    default) from t = 0, a row per sample: `time` (s) and one array per error (mm / deg,
+    §5.1.3: `model_error_*` K̃ vs K, `pose_estimation_error_*` K̃ vs K̂, `control_error_*`
+    K̂ vs T, `total_error_*` K̃ vs T), `path_speed_mm_s`, `desired_speed_mm_s`,
+    `contact_o_mm` (N, 3: the desired contact point on the workpiece, in O, mm;
+    `course.png` draws it), the contact frames in W as (N, 7) rows x, y, z (m), qx, qy,
+    qz, qw: `contact_real_w` (K̃), `contact_estimated_w` (K̂; K without estimation),
+    `contact_nominal_w` (K), the errors as (N, 6) rows of translation (mm) and rotation
+    vector (deg): `total_error_6d` (K̃ in the tool frame T, in T's axes) and
+    `pose_estimation_error_6d` (K̃ in K̂), whose norms are the `*_mm` and `*_deg` series;
+    `torques` and `q` (N, joints). `summary` (the CLI's summary.json) takes its maxima
+    and RMS over t >= `trajectory.t_init` at every controller period, so a series'
+    maximum over all its samples can be larger (the approach before T_init) or slightly
+    smaller (between samples). `icp` holds one dict per ICP run (`icp_table()`: a
+    DataFrame). For the calibrating estimator, `calibration` is the CLI's calibration.json:
+    write it with `json.dump` and pass its path as `{"estimator": {"start_from": path}}`
+    to start a later run from what this one learnt."""
 
     summary: Dict[str, Any]
     time: np.ndarray
@@ -115,6 +126,11 @@ class SimResult:
     path_speed_mm_s: np.ndarray
     desired_speed_mm_s: np.ndarray
     contact_o_mm: np.ndarray
+    contact_real_w: np.ndarray
+    contact_estimated_w: np.ndarray
+    contact_nominal_w: np.ndarray
+    total_error_6d: np.ndarray
+    pose_estimation_error_6d: np.ndarray
     torques: np.ndarray
     q: np.ndarray
     icp: List[Dict[str, Any]] = field(default_factory=list)
@@ -146,7 +162,8 @@ class SimResult:
             f"{s.get('max_control_error_mm', float('nan')):.4f} mm, model "
             f"{s.get('max_model_error_mm', float('nan')):.3f} mm",
             f"  {n} samples{step} from t = 0: time, model/pose_estimation/control/total"
-            f"_error_mm and _deg, path_speed_mm_s, desired_speed_mm_s, contact_o_mm, torques, q",
+            f"_error_mm and _deg, total/pose_estimation_error_6d, contact_real/estimated/nominal_w,"
+            f" path_speed_mm_s, desired_speed_mm_s, contact_o_mm, torques, q",
             f"  icp: {len(self.icp)} dicts (icp_table(): a DataFrame); summary"
             + (", calibration)" if self.calibration is not None else ")"),
         ]
