@@ -142,6 +142,9 @@ impl Bounded for u32 {
     const MAX_TEXT: &'static str = "2**32 - 1";
 }
 
+/// What `__reduce__` returns: the callable that rebuilds an object, and its arguments.
+pub(crate) type Reduced<'py, Args> = (Bound<'py, PyAny>, Args);
+
 pub(crate) type F1<'py> = Numeric<'py, f64, Ix1>;
 pub(crate) type F2<'py> = Numeric<'py, f64, Ix2>;
 

@@ -46,10 +46,7 @@ impl Registration {
         )
     }
     /// Pickling: its fields.
-    #[allow(clippy::type_complexity)]
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Bound<'py, PyAny>,)>> {
         let (py, r) = (slf.py(), slf.get());
         let fields = (
             r.transform.clone_ref(py),
@@ -168,9 +165,7 @@ impl IcpTarget {
     }
 
     /// Pickling: its mesh (prepared again on loading: the kd-tree and the 1-rings).
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Bound<'py, PyAny>,)>> {
         let mesh = Mesh {
             mesh: slf.get().target.mesh().clone(),
         };

@@ -144,9 +144,7 @@ impl Robot {
     }
     /// Pickling: the URDF's text (or the bundled iiwa) and each `with_*` applied since;
     /// built again on loading, to the same model.
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Bound<'py, PyAny>,)>> {
         let py = slf.py();
         let r = &slf.get().recipe;
         let steps: Vec<(String, Vec<f64>, Vec<f64>)> = r

@@ -158,7 +158,7 @@ impl Mesh {
     /// Pickling: the vertices and faces (a valid mesh's, so loading keeps them as they are).
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>, Bound<'py, PyAny>))> {
+    ) -> PyResult<Reduced<'py, (Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
         let (py, mesh) = (slf.py(), slf.get());
         let (vertices, faces) = (mesh.vertices(py), mesh.faces(py));
         Ok((
@@ -202,9 +202,7 @@ impl LineScanner {
         Ok(pythonize::pythonize(py, &self.params)?)
     }
     /// Pickling: its parameters.
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyAny>,))> {
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Bound<'py, PyAny>,)>> {
         let params = pythonize::pythonize(slf.py(), &slf.get().params)?;
         Ok((slf.get_type().getattr("_unpickle")?, (params,)))
     }
