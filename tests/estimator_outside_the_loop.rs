@@ -144,7 +144,9 @@ fn the_estimator_fed_the_loops_inputs_gives_the_loops_estimates() {
             let compute = s.run.compute_scale() * s.run.icp_compute.of(&record) * 1e-6;
             due.push_back((t.time + latency + compute, update));
         }
-        while due.front().is_some_and(|(at, _)| *at <= period.time) {
+        // Due by the period's start within a nanosecond (a stamp's resolution), as the
+        // loop's scheduler takes it: capture time plus latency and k·dt round apart.
+        while due.front().is_some_and(|(at, _)| *at <= period.time + 1e-9) {
             let (_, update) = due.pop_front().unwrap();
             output.apply(&update);
         }
