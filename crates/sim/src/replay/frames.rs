@@ -136,7 +136,15 @@ mod tests {
     use scanservo_ros2::msg::{Header, TransformStamped, Vector3};
 
     fn stamped(parent: &str, child: &str, x: f64, yaw: f64) -> TransformStamped {
-        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+        let iso = Isometry3::from_parts(
+            Translation3::new(x, 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        );
+        stamped_at(parent, child, &iso)
+    }
+
+    fn stamped_at(parent: &str, child: &str, iso: &Isometry3<f64>) -> TransformStamped {
+        let (t, q) = (iso.translation.vector, iso.rotation);
         TransformStamped {
             header: Header {
                 frame_id: parent.into(),
@@ -144,7 +152,11 @@ mod tests {
             },
             child_frame_id: child.into(),
             transform: Transform {
-                translation: Vector3 { x, y: 0.0, z: 0.0 },
+                translation: Vector3 {
+                    x: t.x,
+                    y: t.y,
+                    z: t.z,
+                },
                 rotation: scanservo_ros2::msg::Quaternion {
                     x: q.i,
                     y: q.j,
@@ -178,5 +190,37 @@ mod tests {
         });
         let b = frames.pose_in("b", "world").unwrap();
         assert!((b.translation.vector - nalgebra::Vector3::new(7.0, 0.0, 0.0)).norm() < 1e-12);
+    }
+
+    /// A tree without `world`, the sensor on the robot's base: compared in the base, the
+    /// config's sensor in W taken there; a millimetre off along the base's z is reported as
+    /// one, and the base itself, not in the tree's `world`, is not compared.
+    #[test]
+    fn a_sensor_in_a_tree_without_world_is_compared_in_the_base() {
+        let cell = CellModel::new(&crate::Scenario::preset("precision").unwrap()).unwrap();
+        let iso_b_s = cell.setup.iso_w_b.inverse() * cell.iso_w_s;
+        let mut frames = StaticFrames::default();
+        frames.add(&TFMessage {
+            transforms: vec![stamped_at(BASE, "scancontrol", &iso_b_s)],
+        });
+        let checks = frames.check(&cell, "scancontrol");
+        assert_eq!(checks.len(), 1, "{checks:?}");
+        assert_eq!(
+            (checks[0].parent.as_str(), checks[0].child.as_str()),
+            (BASE, "scancontrol")
+        );
+        assert!(
+            checks[0].offset_mm < 1e-9 && checks[0].agrees(),
+            "{checks:?}"
+        );
+        let moved = Isometry3::translation(0.0, 0.0, 1e-3) * iso_b_s;
+        frames.add(&TFMessage {
+            transforms: vec![stamped_at(BASE, "scancontrol", &moved)],
+        });
+        let checks = frames.check(&cell, "scancontrol");
+        assert!(
+            (checks[0].offset_mm - 1.0).abs() < 1e-9 && !checks[0].agrees(),
+            "{checks:?}"
+        );
     }
 }
