@@ -138,33 +138,50 @@ impl Bounded for usize {
     const MAX_TEXT: &'static str = "2**64 - 1";
 }
 
-impl Bounded for u32 {
-    const MAX_TEXT: &'static str = "2**32 - 1";
-}
-
 /// What `__reduce__` returns: the callable that rebuilds an object, and its arguments.
 pub(crate) type Reduced<'py, Args> = (Bound<'py, PyAny>, Args);
 
 pub(crate) type F1<'py> = Numeric<'py, f64, Ix1>;
 pub(crate) type F2<'py> = Numeric<'py, f64, Ix2>;
 
-/// An (N, cols) float array, checked for shape and finiteness.
-pub(crate) fn rows(a: &F2<'_>, name: &str, cols: usize) -> PyResult<Vec<[f64; 3]>> {
+/// What [`rows`] does with a row that has a coordinate that is not finite.
+pub(crate) enum NonFinite {
+    /// A ValueError naming the row, with this hint after it.
+    Refuse(&'static str),
+    /// Left out and counted (a scanner's missing beam).
+    Drop,
+    /// Kept as it is (the caller checks, or it means a missing beam).
+    Keep,
+}
+
+/// The rows of an (N, 3) float array `name`, checked for shape, and how many were dropped
+/// for a coordinate that is not finite (`nonfinite`).
+pub(crate) fn rows(
+    a: &F2<'_>,
+    name: &str,
+    nonfinite: NonFinite,
+) -> PyResult<(Vec<[f64; 3]>, usize)> {
     let v = a.as_array();
-    if v.ncols() != cols {
+    if v.ncols() != 3 {
         return Err(value_err(format!(
-            "`{name}` must have shape (N, {cols}), got {:?}",
+            "`{name}` must have shape (N, 3), got {:?}",
             v.shape()
         )));
     }
     let mut out = Vec::with_capacity(v.nrows());
     for (i, r) in v.rows().into_iter().enumerate() {
-        if !r.iter().all(|x| x.is_finite()) {
-            return Err(value_err(format!("`{name}` row {i} is not finite")));
+        if !matches!(nonfinite, NonFinite::Keep) && !r.iter().all(|x| x.is_finite()) {
+            match nonfinite {
+                NonFinite::Refuse(hint) => {
+                    return Err(value_err(format!("`{name}` row {i} is not finite{hint}")));
+                }
+                _ => continue,
+            }
         }
         out.push([r[0], r[1], r[2]]);
     }
-    Ok(out)
+    let dropped = v.nrows() - out.len();
+    Ok((out, dropped))
 }
 
 pub(crate) fn vector(a: &F1<'_>, name: &str, len: usize) -> PyResult<Vec<f64>> {

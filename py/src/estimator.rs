@@ -208,18 +208,6 @@ fn merge_into(what: &str, known: &Bound<'_, PyDict>, params: &Bound<'_, PyDict>)
     Ok(())
 }
 
-/// The rows of an (N, 3) array, non-finite ones kept (a beam without a point).
-fn profile_rows(points: &F2<'_>) -> PyResult<Vec<[f64; 3]>> {
-    let v = points.as_array();
-    if v.ncols() != 3 {
-        return Err(value_err(format!(
-            "`points` must have shape (N, 3) (metres, in the sensor frame S), got {:?}",
-            v.shape()
-        )));
-    }
-    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
-}
-
 #[pymethods]
 impl Estimator {
     /// Registers a profile captured at `t` (s, after the last profile's): `points`
@@ -260,14 +248,15 @@ impl Estimator {
             Some(a) => vector(a, "tau", d.nq)?,
             None => d.zeros.clone(),
         };
-        let rows = profile_rows(&points)?;
+        // A row not finite is a beam without a point: the feed leaves it out.
+        let (points_s, _) = rows(&points, "points", NonFinite::Keep)?;
         let joints = est::JointReadings {
             time: t,
             q: &q,
             torques: &tau,
         };
         let record = py
-            .detach(|| d.measure(frame, joints, &rows))
+            .detach(|| d.measure(frame, joints, &points_s))
             .map_err(value_err)?;
         d.frame = Some(frame);
         d.last_profile = t;

@@ -228,7 +228,14 @@ impl IcpTarget {
         drop_nonfinite: bool,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Registration> {
-        let (pts, points_dropped) = profile_points(&points, drop_nonfinite)?;
+        // Rows not finite are a scanner's missing beams, left out unless refused.
+        let nonfinite = if drop_nonfinite {
+            NonFinite::Drop
+        } else {
+            NonFinite::Refuse(" (drop_nonfinite=True leaves such rows out)")
+        };
+        let (pts, points_dropped) = rows(&points, "points", nonfinite)?;
+        let pts: Vec<Point3<f64>> = pts.into_iter().map(Point3::from).collect();
         let init = match &initial {
             Some(a) => isometry(a, "initial")?,
             None => Isometry3::identity(),
@@ -279,30 +286,6 @@ impl IcpTarget {
             points_dropped,
         })
     }
-}
-
-/// The points (N, 3) of a profile, and how many rows were dropped for a coordinate that
-/// is not finite (with `drop_nonfinite`; without, such a row is an error naming it).
-fn profile_points(points: &F2<'_>, drop_nonfinite: bool) -> PyResult<(Vec<Point3<f64>>, usize)> {
-    let v = points.as_array();
-    if v.ncols() != 3 {
-        return Err(value_err(format!(
-            "`points` must have shape (N, 3), got {:?}",
-            v.shape()
-        )));
-    }
-    let mut out = Vec::with_capacity(v.nrows());
-    for (i, r) in v.rows().into_iter().enumerate() {
-        if r.iter().all(|x| x.is_finite()) {
-            out.push(Point3::new(r[0], r[1], r[2]));
-        } else if !drop_nonfinite {
-            return Err(value_err(format!(
-                "`points` row {i} is not finite (drop_nonfinite=True leaves such rows out)"
-            )));
-        }
-    }
-    let dropped = v.nrows() - out.len();
-    Ok((out, dropped))
 }
 
 /// A registration that failed on points whose extent is far from the mesh's, by more

@@ -39,16 +39,10 @@ impl Mesh {
     /// Mesh(vertices (N, 3), faces (M, 3)): validated; zero-area faces dropped.
     #[new]
     pub(crate) fn new(vertices: F2<'_>, faces: F2<'_>) -> PyResult<Self> {
-        let v = rows(&vertices, "vertices", 3)?;
-        let f = faces.as_array();
-        if f.ncols() != 3 {
-            return Err(value_err(format!(
-                "`faces` must have shape (M, 3), got {:?}",
-                f.shape()
-            )));
-        }
-        let mut tris = Vec::with_capacity(f.nrows());
-        for (i, r) in f.rows().into_iter().enumerate() {
+        let (v, _) = rows(&vertices, "vertices", NonFinite::Refuse(""))?;
+        let (f, _) = rows(&faces, "faces", NonFinite::Keep)?;
+        let mut tris = Vec::with_capacity(f.len());
+        for (i, r) in f.iter().enumerate() {
             // Indices as floats (from a CSV, say) are taken where they are whole numbers;
             // 2.7 is no index, not vertex 2.
             let index = |x: f64| {
@@ -57,8 +51,7 @@ impl Mesh {
             let t: Option<Vec<u32>> = r.iter().map(|x| index(*x)).collect();
             let t = t.ok_or_else(|| {
                 value_err(format!(
-                    "`faces` row {i} is {:?}: vertex indices are whole numbers from 0",
-                    r.to_vec()
+                    "`faces` row {i} is {r:?}: vertex indices are whole numbers from 0"
                 ))
             })?;
             tris.push([t[0], t[1], t[2]]);
