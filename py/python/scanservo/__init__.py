@@ -141,10 +141,7 @@ class SimResult:
         `iterations`, `rms_m` (m), `status`, `latency_us` (µs, measured), `accepted`,
         `event`, `mode`, `cost_us` (µs, modelled) and the counted work as `work.exact`,
         `work.centroid`, ... (docs/performance.md)."""
-        try:
-            import pandas as pd
-        except ImportError as e:  # pragma: no cover - depends on the environment
-            raise _missing("SimResult.icp_table returns a pandas DataFrame", "pandas", "sweep") from e
+        pd = _optional("pandas", "SimResult.icp_table returns a pandas DataFrame", "sweep")
         return pd.json_normalize(self.icp) if self.icp else pd.DataFrame()
 
     def __repr__(self) -> str:
@@ -263,10 +260,7 @@ def sweep(
     `concurrent.futures.Executor`: by default a process pool over the machine's cores; a
     Dask cluster's `distributed.Client(...).get_executor()`, or `RayExecutor()` for Ray.
     `progress`: a line on stderr (True), none (False), or a callable(done, runs)."""
-    try:
-        import pandas as pd
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise _missing("scanservo.sweep returns a pandas DataFrame", "pandas", "sweep") from e
+    pd = _optional("pandas", "scanservo.sweep returns a pandas DataFrame", "sweep")
     plain = _plain(spec, "") if isinstance(spec, dict) else _spec_arg(spec)
     text, runs, _ = _native.sweep_prepare(plain)
     own = executor is None
@@ -318,10 +312,7 @@ def replay(
     compares with the ground truth from then on (default: the scenario's
     `trajectory.t_init`, as the summary of a run does).
     Ctrl-C interrupts with KeyboardInterrupt."""
-    try:
-        import pandas as pd
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise _missing("scanservo.replay returns a pandas DataFrame", "pandas", "sweep") from e
+    pd = _optional("pandas", "scanservo.replay returns a pandas DataFrame", "sweep")
     as_dict = isinstance(config, dict)
     summary, times, poses, calibration = _native.replay_native(
         os.fspath(bag),
@@ -338,11 +329,15 @@ def replay(
     return df
 
 
-def _missing(what: str, module: str, extra: str) -> ImportError:
-    """The ImportError for an optional dependency: what needs it, and the extra with it."""
-    return ImportError(
-        f"{what}, which needs {module}: pip install 'scanservo[{extra}]' (or 'scanservo[all]')"
-    )
+def _optional(module: str, what: str, extra: str):
+    """The optional dependency `module`; missing, an ImportError saying `what` needs it and
+    the extra that installs it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        raise ImportError(
+            f"{what}, which needs {module}: pip install 'scanservo[{extra}]' (or 'scanservo[all]')"
+        ) from e
 
 
 class RayExecutor(concurrent.futures.Executor):
@@ -351,10 +346,7 @@ class RayExecutor(concurrent.futures.Executor):
     `num_cpus` per task, default 1)."""
 
     def __init__(self, num_cpus: float = 1.0) -> None:
-        try:
-            ray = importlib.import_module("ray")
-        except ImportError as e:  # pragma: no cover - depends on the environment
-            raise _missing("RayExecutor runs on Ray", "ray", "cluster") from e
+        ray = _optional("ray", "RayExecutor runs on Ray", "cluster")
 
         if not ray.is_initialized():
             ray.init()
