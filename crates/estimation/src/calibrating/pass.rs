@@ -70,6 +70,7 @@ impl Calibrator {
         }
         // Done: the pass's equations take the place of those in use.
         self.pass.next = None;
+        self.pass.replaces = false;
         swap(&mut self.lin_matrix, &mut self.pass.matrix);
         swap(&mut self.lin_rhs, &mut self.pass.rhs);
         self.linearised_at.copy_from(&self.pass.at);

@@ -362,6 +362,14 @@ impl Registrar<CalibrationUpdate> for Calibrator {
             Mode::Tracking(t) if t.slip_refining.is_some() => RegistrationMode::Slip,
             Mode::Tracking(_) => RegistrationMode::Tracking,
         };
+        // A pass that replaces the window's equations (a forgotten lock's) goes first: the
+        // acquisition takes what is left of the budget.
+        if self.pass.replaces {
+            let keyframes = self
+                .budget
+                .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
+            self.advance_pass(keyframes.max(1));
+        }
         let (reg, accepted) = match &mut self.mode {
             Mode::MeasuringSlip(slip) => {
                 let slip = *slip;

@@ -40,6 +40,10 @@ pub(super) struct Pass {
     pub(super) next: Option<usize>,
     /// The window's oldest keyframes it folds (none for a relinearisation alone).
     pub(super) fold: usize,
+    /// Whether the window's equations in use are not the keyframes' until it is done (a
+    /// forgotten lock's keyframes are still in them): it is then finished before a solve
+    /// uses them, and a pass started in its place goes on replacing them.
+    pub(super) replaces: bool,
     /// The estimate it linearises at.
     pub(super) at: ArmState,
     pub(super) matrix: DMatrix<f64>,
@@ -55,6 +59,7 @@ impl Pass {
         Self {
             next: None,
             fold: 0,
+            replaces: false,
             at: state.clone(),
             matrix: DMatrix::zeros(dim, dim),
             rhs: DVector::zeros(dim),
@@ -74,7 +79,8 @@ impl Pass {
     }
 
     /// Abandons the pass (the window's normal equations were rebuilt at once, or the
-    /// keyframes changed under it).
+    /// keyframes changed under it). One that `replaces` the equations in use leaves the
+    /// next one to do so.
     pub(super) fn cancel(&mut self) {
         self.next = None;
     }

@@ -30,6 +30,11 @@ impl Calibrator {
     /// prediction `predicted` for it: it joins the open keyframe, or closes it and opens the
     /// next one when it shows new surface; then the estimate is solved again.
     pub(super) fn update(&mut self, reg: &Registration, predicted: &Isometry3<f64>) -> Result<()> {
+        // The window's equations still hold a forgotten lock's keyframes: the pass that
+        // rebuilds them finishes first.
+        if self.pass.replaces {
+            self.advance_pass(usize::MAX);
+        }
         let p = self.params;
         let info = information_at_origin(reg, reg.rms.max(p.keyframes.min_sigma));
         let nominal_object = self.captured_object;
@@ -144,6 +149,7 @@ impl Calibrator {
     /// that ran is abandoned).
     pub(super) fn relinearise(&mut self) {
         self.pass.cancel();
+        self.pass.replaces = false;
         self.lin_matrix.fill(0.0);
         self.lin_rhs.fill(0.0);
         self.linearised_at.copy_from(&self.state);

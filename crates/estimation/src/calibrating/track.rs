@@ -191,7 +191,16 @@ impl Calibrator {
         self.locked_at = lock.locked_at;
         self.covariance = None;
         self.forgot = true;
-        self.relinearise();
+        // Under a finite budget the window's equations are rebuilt over the next profiles
+        // (no solve runs before the next lock-on, which finishes the pass first): at once,
+        // this profile paid for the whole window.
+        if self.budget.bounded() {
+            self.pass.cancel();
+            self.start_pass();
+            self.pass.replaces = true;
+        } else {
+            self.relinearise();
+        }
     }
 
     /// An acquired registration passed the lock-on test: tracking starts from it. After a

@@ -443,6 +443,59 @@ fn a_pass_over_profiles_equals_a_relinearisation_at_once() {
     assert_eq!(rhs, est.lin_rhs);
 }
 
+/// Under a finite budget a forgotten lock's window is rebuilt in a pass over profiles: done,
+/// its equations are those rebuilt at once at the estimate before the lock, without the
+/// lock's keyframes.
+#[test]
+fn a_forgotten_lock_is_rebuilt_over_profiles_as_at_once() {
+    use super::lock::{LockStart, Misses, Tracking};
+    use crate::cost::Budget;
+    let f = fixture();
+    let mut p = CalibrationParams::default();
+    p.solve.relinearise_per_profile = 2;
+    let mut est = f.calibrator(p);
+    est.budget = Budget {
+        us: 1000.0,
+        ..Budget::default()
+    };
+    let mut data = Data::new(&f.nominal);
+    for k in 0..3 {
+        push_keyframe(&f, &mut est, &mut data, k);
+    }
+    let before = moved_state(&est, 1e-4, 1.0);
+    est.state.copy_from(&before);
+    est.state_at_lock.copy_from(&before);
+    est.mode = super::lock::Mode::Tracking(Tracking {
+        lock: LockStart {
+            time: 0.0,
+            keyframes: 3,
+            locked_at: None,
+        },
+        misses: Misses::default(),
+        prediction_moved: false,
+        slip_refining: None,
+    });
+    for k in 3..7 {
+        push_keyframe(&f, &mut est, &mut data, k);
+    }
+    est.state.copy_from(&moved_state(&est, 3e-4, 2.0));
+    est.relinearise();
+    est.lose_lock(1e-3);
+    assert_eq!(est.keyframes.len(), 3);
+    assert_eq!(est.state, before);
+    assert!(est.pass.replaces && est.pass.running());
+    est.advance_pass(2);
+    assert!(est.pass.replaces, "two of three keyframes");
+    est.advance_pass(2);
+    assert!(!est.pass.replaces && !est.pass.running());
+    assert_eq!(est.linearised_at, before);
+    let (matrix, rhs) = (est.lin_matrix.clone(), est.lin_rhs.clone());
+    assert!(matrix.norm() > 0.0);
+    est.relinearise();
+    assert_eq!(matrix, est.lin_matrix);
+    assert_eq!(rhs, est.lin_rhs);
+}
+
 /// Under a finite budget a fold is a pass over profiles: until it is done the window
 /// keeps its keyframes and nothing is folded; done, the folded quadratic and the window's
 /// normal equations are those of a fold at once at the pass's estimate, with a keyframe
