@@ -31,11 +31,11 @@ impl Calibrator {
     /// lost on a fast sweep), or under a finite budget in a pass that folds. Only
     /// keyframes a lock that is not forgotten any more made: those before the current
     /// lock, or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one
-    /// that is not).
-    pub(super) fn fold_oldest(&mut self) {
+    /// that is not). Whether the window was rebuilt at once.
+    pub(super) fn fold_oldest(&mut self) -> bool {
         let batch = self.fold_batch();
         if self.keyframes.closed.len() < self.params.keyframes.window + batch {
-            return;
+            return false;
         }
         let foldable = match self.mode {
             Mode::Tracking(t) if !self.lock_confirmed(self.time) => t.lock.keyframes,
@@ -43,7 +43,7 @@ impl Calibrator {
             _ => self.keyframes.len(),
         };
         if self.keyframes.folded + batch > foldable {
-            return;
+            return false;
         }
         // Under a finite budget a pass folds them over the next profiles: at once, the
         // profile paid for the whole window (27 ms on a 2 m raster). A pass that only
@@ -53,7 +53,7 @@ impl Calibrator {
                 self.pass.cancel();
                 self.start_pass_folding(batch);
             }
-            return;
+            return false;
         }
         if self.keyframes.folded == 0 {
             self.folded.at.copy_from(&self.state);
@@ -65,6 +65,7 @@ impl Calibrator {
         }
         self.keyframes.drop_oldest(batch);
         self.relinearise();
+        true
     }
 
     /// A slip `d` ([`Self::slipped`]) changes the state's variables: the mounting's error

@@ -365,10 +365,7 @@ impl Registrar<CalibrationUpdate> for Calibrator {
         // A pass that replaces the window's equations (a forgotten lock's) goes first: the
         // acquisition takes what is left of the budget.
         if self.pass.replaces {
-            let keyframes = self
-                .budget
-                .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
-            self.advance_pass(keyframes.max(1));
+            self.advance_pass_in_budget(1);
         }
         let (reg, accepted) = match &mut self.mode {
             Mode::MeasuringSlip(slip) => {
@@ -388,11 +385,7 @@ impl Registrar<CalibrationUpdate> for Calibrator {
         // A pass goes on by what the budget leaves, one keyframe at least; one that folds
         // two, so that it gains on the keyframes closing meanwhile (one per profile at
         // most) and ends.
-        let keyframes = self
-            .budget
-            .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
-        let least = if self.pass.folding() { 2 } else { 1 };
-        self.advance_pass(keyframes.max(least));
+        self.advance_pass_in_budget(if self.pass.folding() { 2 } else { 1 });
         update.state.copy_from(&self.state);
         update.changed = std::mem::take(&mut self.changed);
         update.forgot = std::mem::take(&mut self.forgot);
@@ -413,6 +406,15 @@ pub(super) fn registration(time: f64, source: scanservo_icp::IcpError) -> Estima
 }
 
 impl Calibrator {
+    /// Goes on with a running pass by as many keyframes as the budget leaves
+    /// (`solve.relinearise_per_profile` at most), `least` at least.
+    fn advance_pass_in_budget(&mut self, least: usize) {
+        let keyframes = self
+            .budget
+            .keyframes(&self.spent, self.params.solve.relinearise_per_profile);
+        self.advance_pass(keyframes.max(least));
+    }
+
     /// Keeps the nominal configuration of a profile's capture (its body placements and
     /// object pose) and its torque readings `torques` (at least one per identified
     /// compliance: the caller checks), which its registration measures.

@@ -25,6 +25,17 @@ pub(super) enum Equations {
 /// The largest entry of one Gauss-Newton step (rad or m).
 pub(super) const MAX_STEP: f64 = 0.05;
 
+/// Once keyframes are folded, while a pass rebuilds the window's normal equations, how
+/// far (in multiples of `solve.relinearise_after`) the estimate may move from the point
+/// they were linearised at: the equations in use hold only near it (shifted to first
+/// order), and the folded keyframes' never move. Unbounded, the estimate ran off along a
+/// weakly constrained direction on a fast sweep after the first fold (by 0.2 in 15
+/// profiles, and the lock was lost; `tests/long_sweep.rs`); with 5 it tracked as with the
+/// window rebuilt at once, with 10 its errors were three times as large. Before the first
+/// fold every keyframe is in the pass and no such run-off was seen; bounded there too,
+/// the random scenarios of docs/performance.md did no better.
+pub(super) const PASS_REACH: f64 = 5.0;
+
 impl Calibrator {
     /// A registration `reg` of the profile of the last capture (`captured`) and the model's
     /// prediction `predicted` for it: it joins the open keyframe, or closes it and opens the
@@ -106,8 +117,8 @@ impl Calibrator {
         if !self.keyframes.close(&self.bias) {
             return;
         }
-        self.fold_oldest();
-        if !self.relinearise_if_moved() {
+        // A fold at once rebuilt the window, the new keyframe with it.
+        if !self.fold_oldest() && !self.relinearise_if_moved() {
             self.linearise(self.keyframes.closed.len() - 1, Equations::Window);
         }
     }
@@ -127,11 +138,9 @@ impl Calibrator {
         if self.reach(&self.shift) <= self.params.solve.relinearise_after {
             return false;
         }
-        // Spread over profiles only before the first fold: with folded keyframes a lagging
-        // relinearisation lost the lock on a fast sweep (`cargo bench --bench estimator`),
-        // at once it did not (docs/estimation.md).
-        let spread = self.keyframes.folded == 0
-            && self.keyframes.closed.len() > self.params.solve.relinearise_per_profile;
+        // Spread over profiles; once keyframes are folded, the solves meanwhile kept near
+        // the equations' point ([`PASS_REACH`]).
+        let spread = self.keyframes.closed.len() > self.params.solve.relinearise_per_profile;
         if spread {
             self.start_pass();
             return false;
@@ -192,6 +201,7 @@ impl Calibrator {
             return Ok(());
         };
         let m = open.measurement(&self.bias);
+        let p = self.params;
         for _ in 0..iterations {
             self.spent.solves += 1;
             // The prior's, the folded and the window's keyframes' gradient at the iterate,
@@ -229,7 +239,15 @@ impl Calibrator {
             let step = self.reach(&self.rhs);
             // A trust region: no real arm's error moves by more in one step, and a step
             // beyond the linearisation's reach can only diverge.
-            let scale = (MAX_STEP / step).min(1.0);
+            let mut scale = (MAX_STEP / step).min(1.0);
+            if self.pass.running() && self.keyframes.folded > 0 {
+                // `shift` = θ ⊖ θ_lin still; the reach is a norm, so this bounds the next.
+                let room = PASS_REACH * p.solve.relinearise_after - self.reach(&self.shift);
+                scale = scale.min(room.max(0.0) / step);
+                if scale == 0.0 {
+                    break;
+                }
+            }
             self.state.step(&self.rhs, scale);
             self.relinearise_if_moved();
             if step < 1e-12 {
