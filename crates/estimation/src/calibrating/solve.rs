@@ -28,13 +28,14 @@ pub(super) const MAX_STEP: f64 = 0.05;
 /// Once keyframes are folded, while a pass rebuilds the window's normal equations, how
 /// far (in multiples of `solve.relinearise_after`) the estimate may move from the point
 /// they were linearised at: the equations in use hold only near it (shifted to first
-/// order), and the folded keyframes' never move. Unbounded, the estimate ran off along a
-/// weakly constrained direction on a fast sweep after the first fold (by 0.2 in 15
-/// profiles, and the lock was lost; `tests/long_sweep.rs`); with 5 it tracked as with the
-/// window rebuilt at once, with 10 its errors were three times as large. Before the first
-/// fold every keyframe is in the pass and no such run-off was seen; bounded there too,
+/// order), and the folded keyframes' never move. On a fast sweep (`tests/long_sweep.rs`)
+/// the estimate, unbounded, ran off along a weakly constrained direction after the first
+/// fold and the lock was lost; with the default window, 5 let its errors grow with every
+/// fold until the lock was lost at the fifth, 2 kept them within 0.016 mm, 1 within
+/// 0.010 mm through five folds, as the window rebuilt at once does. Before the first fold
+/// every keyframe is in the pass and no such run-off was seen; bounded there too (at 5),
 /// the random scenarios of docs/performance.md did no better.
-pub(super) const PASS_REACH: f64 = 5.0;
+pub(super) const PASS_REACH: f64 = 1.0;
 
 impl Calibrator {
     /// A registration `reg` of the profile of the last capture (`captured`) and the model's
