@@ -26,9 +26,9 @@ impl Calibrator {
     }
 
     /// Once the window holds a batch more than `keyframes.window`, folds its oldest batch
-    /// and relinearises the rest at the estimate, at once (a pass over the next profiles,
-    /// [`super::pass`], that ran is abandoned: spread over them after a fold, the lock was
-    /// lost on a fast sweep), or under a finite budget in a pass that folds. Only
+    /// and relinearises the rest at the estimate: at once for a registrar that keeps up (a
+    /// pass over the next profiles, [`super::pass`], that ran is abandoned), under a
+    /// finite budget in a pass that folds. Only
     /// keyframes a lock that is not forgotten any more made: those before the current
     /// lock, or all once it is confirmed ([`Self::lose_lock`] forgets the keyframes of one
     /// that is not). Whether the window was rebuilt at once.
