@@ -170,15 +170,14 @@ pub(crate) fn rows(
     }
     let mut out = Vec::with_capacity(v.nrows());
     for (i, r) in v.rows().into_iter().enumerate() {
-        if !matches!(nonfinite, NonFinite::Keep) && !r.iter().all(|x| x.is_finite()) {
-            match nonfinite {
-                NonFinite::Refuse(hint) => {
-                    return Err(value_err(format!("`{name}` row {i} is not finite{hint}")));
-                }
-                _ => continue,
+        let finite = r.iter().all(|x| x.is_finite());
+        match nonfinite {
+            NonFinite::Refuse(hint) if !finite => {
+                return Err(value_err(format!("`{name}` row {i} is not finite{hint}")));
             }
+            NonFinite::Drop if !finite => continue,
+            _ => out.push([r[0], r[1], r[2]]),
         }
-        out.push([r[0], r[1], r[2]]);
     }
     let dropped = v.nrows() - out.len();
     Ok((out, dropped))
