@@ -2,7 +2,7 @@
 //! counted as a miss; a lock lost, confirmed or forgotten; tracking started.
 
 use nalgebra::{Isometry3, Point3};
-use scanservo_icp::{Registration, register_from, translation_metric};
+use scanservo_icp::{Registration, Status, register_from, translation_metric};
 
 use super::lock::{
     Acquisition, LockStart, Misses, Mode, RECONVERGE_OFFSET, RMS_MEMORY, Tracking,
@@ -87,11 +87,60 @@ impl Calibrator {
             .slip_refining
             .is_some()
             .then(|| log_small(&self.state.slip));
-        let accepted = self.track(&reg, predicted, sensor_origin, time)?;
+        let accepted = if missed && young && self.supersedes_lock(&reg, predicted) {
+            self.relock(&reg, time)?;
+            true
+        } else {
+            self.track(&reg, predicted, sensor_origin, time)?
+        };
         if let Some(slip_before) = slip_before.filter(|_| accepted) {
             self.refine_slip(predicted, &slip_before, sensor_origin, time)?;
         }
         Ok((reg, accepted))
+    }
+
+    /// Whether `reg`, a young lock's registration of a profile after a miss, iterated to
+    /// convergence from the prediction `predicted`, shows that the lock-on was off: it
+    /// passes the acquisition's lock-on test (converged, its RMS below
+    /// `acquisition.lock_rms`) and the tracking's χ² gate, and lies farther from the
+    /// prediction than one iteration closes ([`RECONVERGE_OFFSET`]). Under a finite budget
+    /// a lock-on comes from an attempt spread over profiles on a subset of the points and
+    /// can sit a fraction of a millimetre off along what its profile barely constrains;
+    /// its prediction then misses every other profile, each reconverged one pulls the
+    /// estimate a little, and the lock-on's keyframe holds it back (the misses at the
+    /// course's start of docs/performance.md). A registrar that keeps up loses such a lock
+    /// and acquires a better one; this one locks on again from the better fit it has. Only
+    /// where the keyframes before the lock are few enough to relinearise within the
+    /// profile (`solve.relinearise_per_profile`): the lock-on's solve needs them.
+    pub(super) fn supersedes_lock(
+        &mut self,
+        reg: &Registration,
+        predicted: &Isometry3<f64>,
+    ) -> bool {
+        let Mode::Tracking(tracking) = self.mode else {
+            return false;
+        };
+        let locks = reg.status == Status::Converged && reg.rms < self.params.acquisition.lock_rms;
+        locks
+            && tracking.lock.keyframes <= self.params.solve.relinearise_per_profile
+            && translation_metric(&(reg.transform * predicted.inverse()), &reg.centroid)
+                > RECONVERGE_OFFSET
+            && self.innovation_chi2(reg, predicted) <= self.params.tracking.gate_chi2
+    }
+
+    /// A young lock's lock-on superseded by `reg` (see [`Self::supersedes_lock`]): the
+    /// lock's keyframes and estimate forgotten, and the lock-on's update made again from
+    /// `reg`, a lock-on at `time`.
+    pub(super) fn relock(&mut self, reg: &Registration, time: f64) -> Result<()> {
+        let Mode::Tracking(Tracking { lock, .. }) = self.mode else {
+            return Ok(());
+        };
+        self.forget_lock(lock);
+        self.mode = Mode::Acquiring(Acquisition::default());
+        let object = self.captured_object;
+        let predicted = self.predict_placements(&object, true, Placements::Captured);
+        self.event = Some(EstimatorEvent::LockedOn);
+        self.start_tracking(Some((reg, &predicted)), time)
     }
 
     /// The tracking state (the mode is [`Mode::Tracking`] wherever this is called).
@@ -183,9 +232,14 @@ impl Calibrator {
             relock: confirmed,
             ..Acquisition::default()
         });
-        if confirmed {
-            return;
+        if !confirmed {
+            self.forget_lock(lock);
         }
+    }
+
+    /// Forgets the lock that began at `lock`: the keyframes since and the estimate, back to
+    /// the state before its lock-on.
+    fn forget_lock(&mut self, lock: LockStart) {
         self.keyframes.truncate(lock.keyframes);
         self.state.copy_from(&self.state_at_lock);
         self.locked_at = lock.locked_at;

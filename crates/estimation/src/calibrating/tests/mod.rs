@@ -661,3 +661,123 @@ fn the_grid_start_that_puts_the_profile_on_the_surface_is_tried_first() {
         assert_eq!(order, (0..grid.len()).collect::<Vec<_>>());
     }
 }
+
+/// A young lock in tracking at the fixture's configuration (its lock-on after `keyframes`
+/// closed keyframes), the prediction of that capture, and a registration of it `dx` (m)
+/// along x from the prediction, converged with an RMS of 30 µm.
+fn young_lock(
+    f: &Fixture,
+    est: &mut Calibrator,
+    keyframes: usize,
+    dx: f64,
+) -> (Isometry3<f64>, scanservo_icp::Registration) {
+    use super::lock::{LockStart, Misses, Tracking};
+    est.mode = super::lock::Mode::Tracking(Tracking {
+        lock: LockStart {
+            time: 0.0,
+            keyframes,
+            locked_at: None,
+        },
+        misses: Misses::default(),
+        prediction_moved: false,
+        slip_refining: None,
+    });
+    let mut data = Data::new(&f.nominal);
+    let fk = forward_kinematics(&f.nominal, &mut data, &f.q0).unwrap();
+    est.capture(&fk, &[0.0; 7]).unwrap();
+    let object = est.captured_object;
+    let predicted = est.predict_placements(&object, true, Placements::Captured);
+    let transform = Isometry3::translation(dx, 0.0, 0.0) * predicted;
+    let reg = scanservo_icp::Registration {
+        transform,
+        iterations: 6,
+        status: scanservo_icp::Status::Converged,
+        rms: 3e-5,
+        num_correspondences: 600,
+        cast_beams: 0,
+        eigenvalues: [1.0; 6],
+        eigenvectors: Matrix6::identity(),
+        weak: [false; 6],
+        length_scale: 0.01,
+        normal_matrix: Matrix6::from_diagonal(&Vector6::new(1e2, 1e2, 1e2, 1e6, 1e6, 1e6)),
+        centroid: transform * nalgebra::Point3::new(0.0, 0.0, 0.05),
+    };
+    (predicted, reg)
+}
+
+/// A young lock is superseded by a registration that passes the lock-on test and lies
+/// farther from the prediction than one iteration closes; not by one within that reach,
+/// one not converged, one whose RMS fails the lock-on test, nor where the keyframes
+/// before the lock are more than one profile relinearises.
+#[test]
+fn a_young_lock_is_superseded_only_by_a_lock_on_fit_beyond_one_step() {
+    use super::lock::RECONVERGE_OFFSET;
+    let f = fixture();
+    let p = CalibrationParams::default();
+    let mut est = f.calibrator(p);
+    let (predicted, far) = young_lock(&f, &mut est, 0, 3.0 * RECONVERGE_OFFSET);
+    assert!(est.supersedes_lock(&far, &predicted));
+    let (predicted, near) = young_lock(&f, &mut est, 0, 0.5 * RECONVERGE_OFFSET);
+    assert!(!est.supersedes_lock(&near, &predicted));
+    let not_converged = scanservo_icp::Registration {
+        status: scanservo_icp::Status::MaxIterations,
+        ..far
+    };
+    assert!(!est.supersedes_lock(&not_converged, &predicted));
+    let loose = scanservo_icp::Registration {
+        rms: 1.01 * p.acquisition.lock_rms,
+        ..far
+    };
+    assert!(!est.supersedes_lock(&loose, &predicted));
+    let many = p.solve.relinearise_per_profile + 1;
+    let (predicted, far) = young_lock(&f, &mut est, many, 3.0 * RECONVERGE_OFFSET);
+    assert!(!est.supersedes_lock(&far, &predicted));
+}
+
+/// A superseded young lock is forgotten and locked on again from the registration: the
+/// same keyframes, equations and estimate as losing the lock and locking on from it, under
+/// a finite budget, and a lock-on of its own (confirmed `tracking.confirm_lock` after it).
+#[test]
+fn a_superseded_young_lock_is_locked_on_again_from_its_fit() {
+    use crate::cost::Budget;
+    let f = fixture();
+    let build = || {
+        let mut est = f.calibrator(CalibrationParams::default());
+        est.budget = Budget {
+            us: 1000.0,
+            ..Budget::default()
+        };
+        let mut data = Data::new(&f.nominal);
+        for k in 0..3 {
+            push_keyframe(&f, &mut est, &mut data, k);
+        }
+        est.relinearise();
+        let before = moved_state(&est, 1e-4, 1.0);
+        est.state.copy_from(&before);
+        est.state_at_lock.copy_from(&before);
+        let _ = young_lock(&f, &mut est, 3, 0.0);
+        for k in 3..7 {
+            push_keyframe(&f, &mut est, &mut data, k);
+        }
+        est.state.copy_from(&moved_state(&est, 3e-4, 2.0));
+        est.relinearise();
+        let (_, reg) = young_lock(&f, &mut est, 3, 3e-4);
+        (est, before, reg)
+    };
+    let (mut relocked, before, reg) = build();
+    relocked.relock(&reg, 0.5).unwrap();
+    let (mut reacquired, _, _) = build();
+    reacquired.lose_lock(0.5);
+    assert_eq!(reacquired.state, before);
+    let object = reacquired.captured_object;
+    let predicted = reacquired.predict_placements(&object, true, Placements::Captured);
+    reacquired
+        .start_tracking(Some((&reg, &predicted)), 0.5)
+        .unwrap();
+    assert_eq!(relocked.keyframes.len(), 3);
+    assert!(relocked.keyframes.open.is_some());
+    assert_eq!(relocked.state, reacquired.state);
+    assert_ne!(relocked.state, before, "the lock-on's update moved it");
+    assert_eq!(relocked.lin_matrix, reacquired.lin_matrix);
+    assert!(relocked.lock_confirmed(1.5) && !relocked.lock_confirmed(1.4));
+}
