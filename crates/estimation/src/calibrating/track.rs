@@ -136,6 +136,7 @@ impl Calibrator {
             return Ok(());
         };
         self.forget_lock(lock);
+        // As an acquisition's lock-on: its update iterates from the state before the lock.
         self.mode = Mode::Acquiring(Acquisition::default());
         let object = self.captured_object;
         let predicted = self.predict_placements(&object, true, Placements::Captured);
