@@ -448,38 +448,10 @@ fn a_pass_over_profiles_equals_a_relinearisation_at_once() {
 /// lock's keyframes.
 #[test]
 fn a_forgotten_lock_is_rebuilt_over_profiles_as_at_once() {
-    use super::lock::{LockStart, Misses, Tracking};
-    use crate::cost::Budget;
     let f = fixture();
     let mut p = CalibrationParams::default();
     p.solve.relinearise_per_profile = 2;
-    let mut est = f.calibrator(p);
-    est.budget = Budget {
-        us: 1000.0,
-        ..Budget::default()
-    };
-    let mut data = Data::new(&f.nominal);
-    for k in 0..3 {
-        push_keyframe(&f, &mut est, &mut data, k);
-    }
-    let before = moved_state(&est, 1e-4, 1.0);
-    est.state.copy_from(&before);
-    est.state_at_lock.copy_from(&before);
-    est.mode = super::lock::Mode::Tracking(Tracking {
-        lock: LockStart {
-            time: 0.0,
-            keyframes: 3,
-            locked_at: None,
-        },
-        misses: Misses::default(),
-        prediction_moved: false,
-        slip_refining: None,
-    });
-    for k in 3..7 {
-        push_keyframe(&f, &mut est, &mut data, k);
-    }
-    est.state.copy_from(&moved_state(&est, 3e-4, 2.0));
-    est.relinearise();
+    let (mut est, before) = young_lock_after_keyframes(&f, p);
     est.lose_lock(1e-3);
     assert_eq!(est.keyframes.len(), 3);
     assert_eq!(est.state, before);
@@ -739,28 +711,9 @@ fn a_young_lock_is_superseded_only_by_a_lock_on_fit_beyond_one_step() {
 /// a finite budget, and a lock-on of its own (confirmed `tracking.confirm_lock` after it).
 #[test]
 fn a_superseded_young_lock_is_locked_on_again_from_its_fit() {
-    use crate::cost::Budget;
     let f = fixture();
     let build = || {
-        let mut est = f.calibrator(CalibrationParams::default());
-        est.budget = Budget {
-            us: 1000.0,
-            ..Budget::default()
-        };
-        let mut data = Data::new(&f.nominal);
-        for k in 0..3 {
-            push_keyframe(&f, &mut est, &mut data, k);
-        }
-        est.relinearise();
-        let before = moved_state(&est, 1e-4, 1.0);
-        est.state.copy_from(&before);
-        est.state_at_lock.copy_from(&before);
-        let _ = young_lock(&f, &mut est, 3, 0.0);
-        for k in 3..7 {
-            push_keyframe(&f, &mut est, &mut data, k);
-        }
-        est.state.copy_from(&moved_state(&est, 3e-4, 2.0));
-        est.relinearise();
+        let (mut est, before) = young_lock_after_keyframes(&f, CalibrationParams::default());
         let (_, reg) = young_lock(&f, &mut est, 3, 3e-4);
         (est, before, reg)
     };
@@ -780,4 +733,32 @@ fn a_superseded_young_lock_is_locked_on_again_from_its_fit() {
     assert_ne!(relocked.state, before, "the lock-on's update moved it");
     assert_eq!(relocked.lin_matrix, reacquired.lin_matrix);
     assert!(relocked.lock_confirmed(1.5) && !relocked.lock_confirmed(1.4));
+}
+
+/// Under a finite budget, a young lock after three closed keyframes (the estimate before
+/// its lock-on returned), four keyframes of its own, the estimate moved since and the
+/// window relinearised there.
+fn young_lock_after_keyframes(
+    f: &Fixture,
+    p: CalibrationParams,
+) -> (Calibrator, super::state::ArmState) {
+    let mut est = f.calibrator(p);
+    est.budget = crate::cost::Budget {
+        us: 1000.0,
+        ..crate::cost::Budget::default()
+    };
+    let mut data = Data::new(&f.nominal);
+    for k in 0..3 {
+        push_keyframe(f, &mut est, &mut data, k);
+    }
+    let before = moved_state(&est, 1e-4, 1.0);
+    est.state.copy_from(&before);
+    est.state_at_lock.copy_from(&before);
+    let _ = young_lock(f, &mut est, 3, 0.0);
+    for k in 3..7 {
+        push_keyframe(f, &mut est, &mut data, k);
+    }
+    est.state.copy_from(&moved_state(&est, 3e-4, 2.0));
+    est.relinearise();
+    (est, before)
 }
