@@ -196,12 +196,16 @@ impl Calibrator {
             acquisition.best = Some((reg.rms, reg.transform));
         }
         self.mode = Mode::Acquiring(acquisition);
-        let converged = reg.status == Status::Converged;
-        let locks = good && converged && reg.rms < self.params.acquisition.lock_rms;
+        let locks = self.passes_lock_on(&reg);
         if locks {
             self.lock_on(acquisition.relock, &reg, predicted, sensor_origin, time)?;
         }
         Ok((reg, locks))
+    }
+
+    /// The lock-on test: `reg` converged with an RMS below `acquisition.lock_rms`.
+    pub(super) fn passes_lock_on(&self, reg: &Registration) -> bool {
+        reg.status == Status::Converged && reg.rms < self.params.acquisition.lock_rms
     }
 
     /// Orders the grid's starts ([`GRID_HYPOTHESES`] around the prediction `predicted`) by

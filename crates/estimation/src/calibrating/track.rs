@@ -2,7 +2,7 @@
 //! counted as a miss; a lock lost, confirmed or forgotten; tracking started.
 
 use nalgebra::{Isometry3, Point3};
-use scanservo_icp::{Registration, Status, register_from, translation_metric};
+use scanservo_icp::{Registration, register_from, translation_metric};
 
 use super::lock::{
     Acquisition, LockStart, Misses, Mode, RECONVERGE_OFFSET, RMS_MEMORY, Tracking,
@@ -101,8 +101,8 @@ impl Calibrator {
 
     /// Whether `reg`, a young lock's registration of a profile after a miss, iterated to
     /// convergence from the prediction `predicted`, shows that the lock-on was off: it
-    /// passes the acquisition's lock-on test (converged, its RMS below
-    /// `acquisition.lock_rms`) and the tracking's χ² gate, and lies farther from the
+    /// passes the acquisition's lock-on test ([`Self::passes_lock_on`]) and the tracking's
+    /// χ² gate, and lies farther from the
     /// prediction than one iteration closes ([`RECONVERGE_OFFSET`]). Under a finite budget
     /// a lock-on comes from an attempt spread over profiles on a subset of the points and
     /// can sit a fraction of a millimetre off along what its profile barely constrains;
@@ -120,8 +120,7 @@ impl Calibrator {
         let Mode::Tracking(tracking) = self.mode else {
             return false;
         };
-        let locks = reg.status == Status::Converged && reg.rms < self.params.acquisition.lock_rms;
-        locks
+        self.passes_lock_on(reg)
             && tracking.lock.keyframes <= self.params.solve.relinearise_per_profile
             && translation_metric(&(reg.transform * predicted.inverse()), &reg.centroid)
                 > RECONVERGE_OFFSET
