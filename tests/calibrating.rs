@@ -63,7 +63,13 @@ fn noise_free_calibration_reproduces_the_true_correction_over_the_course() {
         c.course_error_mm,
         c.course_error_deg
     );
-    assert_eq!(c.locked_at_s, Some(0.0));
+    // One profile at a time within a period's budget, the lock-on's attempt is spread
+    // over the first few profiles.
+    assert!(
+        c.locked_at_s.is_some_and(|t| t <= 0.01),
+        "{:?}",
+        c.locked_at_s
+    );
     assert_eq!((c.twists.len(), c.sd.len(), c.truth.len()), (8, 8, 8));
     // The truth has the thesis's errors (2.25): 2 mm d_y at each joint.
     assert!(

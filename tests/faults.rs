@@ -18,13 +18,13 @@ fn precision_with(keys: &str) -> Scenario {
 
 const ROBUST: &str = "[icp.robust]\nkind = \"adaptive_tukey\"\nfactor = 4.685\nmin = 5e-5\n";
 
-/// With the registrations' measured compute time as their latency the run depends on the
-/// machine's load (seed 1 alone: 0.044-0.050 mm; beside the rest of this suite: 0.139 mm,
-/// its lock-on later); the test takes the fixed 2 ms of `precision`, the same run on every
-/// machine (seed 1: 0.067 mm / 0.063 deg).
+/// A registrar that keeps up, every result due after a fixed 2 ms (seed 1: 0.067 mm /
+/// 0.063 deg); the preset's own run, one profile at a time, is pinned by
+/// `tests/presets.rs` (`realistic`).
 #[test]
 fn realistic_keeps_0_1_mm_and_deg_outside_the_slip_which_is_detected_within_0_1_s() {
-    let keys = "[loop]\nicp_latency_measured = false\n";
+    let keys = "[loop]\nicp_latency_measured = false\nicp_one_at_a_time = false\n\
+                icp_compute = \"measured\"\n";
     let r = run(&Scenario::from_toml(keys, "realistic").unwrap());
     assert!(r.error.is_none(), "{:?}", r.error);
     let f = &r.summary.faults;
@@ -127,16 +127,18 @@ fn a_slip_hidden_by_a_dropout_is_detected_from_the_first_profile_back() {
 
 /// A slip after a confirmed lock is measured on the very profiles tracking rejects,
 /// registered from the prediction: detected once 30 of them fit (30 ms at 1 kHz, plus 2 ms
-/// of latency), without losing the lock and acquiring again (which took 71 ms before), and
-/// the run ends within 0.1 mm / 0.1 deg of the truth once the slip's mean has spanned its
-/// 300 profiles.
+/// of latency, for a registrar that keeps up; one profile at a time a slip's
+/// registrations overrun their budget now and then and the profile after one is not
+/// registered: within 50 ms), without losing the lock and acquiring again (which took 71
+/// ms before), and the run ends within 0.1 mm / 0.1 deg of the truth once the slip's mean
+/// has spanned its 300 profiles.
 #[test]
 fn a_slip_is_detected_on_the_profiles_tracking_rejects_without_losing_the_lock() {
     let r = run(&precision_with("[[faults.slips]]\nat = 5.0\n"));
     assert!(r.error.is_none(), "{:?}", r.error);
     let f = &r.summary.faults;
     let delay = f.slips[0].detection_delay_s.expect("detected");
-    assert!((0.03..0.034).contains(&delay), "detected after {delay} s");
+    assert!((0.03..=0.05).contains(&delay), "detected after {delay} s");
     assert!(f.losses.is_empty(), "{:?}", f.losses);
     let mm = f.max_total_error_mm_outside_slips;
     let deg = f.max_total_error_deg_outside_slips;
@@ -245,7 +247,8 @@ fn a_solve_that_moves_the_prediction_off_the_fit_does_not_lose_the_lock() {
         -0.7734838389292344, 0.09871785978552494, -0.01803859279857667, 0.7963430195879615]\n\
         [trajectory]\nspeed = 0.007309561577288684\n\
         [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
-        [loop]\nicp_latency_measured = false\n";
+        [loop]\nicp_latency_measured = false\nicp_one_at_a_time = false\n\
+        icp_compute = \"measured\"\n";
     let r = realistic_until(keys, 2.5);
     let s = &r.summary;
     assert!(
@@ -273,7 +276,8 @@ fn a_dropout_as_the_arm_starts_moving_is_bridged_without_a_loss_or_a_false_slip(
         -0.5576038881919119, -0.715016408741179, 0.39955759446564487, 0.21979339595483283]\n\
         [trajectory]\nspeed = 0.033694773180854815\n\
         [workpiece.generator]\ntessellation = \"cube_sphere\"\n\
-        [loop]\nicp_latency_measured = false\n";
+        [loop]\nicp_latency_measured = false\nicp_one_at_a_time = false\n\
+        icp_compute = \"measured\"\n";
     let r = realistic_until(keys, 2.0);
     let f = &r.summary.faults;
     let dropout = f
@@ -433,7 +437,8 @@ fn a_line_cut_short_by_the_tool_does_not_lock_on_a_wrong_minimum() {
         model_error_q_deg = [-0.8678871499616791, 0.6875392221939336, -0.1975594906188134, \
         -0.7330139679197474, 0.14707121037491366, 0.47412978314525245, -0.6834089521419395]\n\
         [trajectory]\nspeed = 0.014718740102938523\n\
-        [loop]\nicp_latency_measured = false\n";
+        [loop]\nicp_latency_measured = false\nicp_one_at_a_time = false\n\
+        icp_compute = \"measured\"\n";
     let r = run(&Scenario::from_toml(keys, "realistic").unwrap());
     assert!(r.error.is_none(), "{:?}", r.error);
     let f = &r.summary.faults;

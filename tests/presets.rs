@@ -2,12 +2,12 @@
 //! (tests/fixtures/presets/*.json, from `scanservo run --preset NAME [--config C]`): all
 //! numbers but the wall times and measured latencies equal (the thesis's to 1e-9 relative,
 //! from the CLI's release build; the others to the bit, their modelled compute times
-//! included). The calibrating presets run with a fixed latency (`realistic` measures each
-//! registration's compute time by default, which no two runs share) or one profile at a
-//! time with modelled compute times (the same on every machine), on seeds, arms and
-//! settings besides the defaults, in line and pipelined. A change that moves a preset's results must say why and write new
-//! fixtures: `SCANSERVO_WRITE_FIXTURES=1 cargo test --test presets` writes the calibrating
-//! presets' files from the code as it is.
+//! included). The calibrating presets run as they are, one profile at a time with modelled
+//! compute times (the same on every machine), and with a registrar that keeps up (a fixed
+//! latency), on seeds, arms and settings besides the defaults, in line and pipelined. A
+//! change that moves a preset's results must say why and write new fixtures:
+//! `SCANSERVO_WRITE_FIXTURES=1 cargo test --test presets` writes the calibrating presets'
+//! files from the code as it is.
 
 use scanservo::sim::{Scenario, Scene, simulate};
 use serde_json::Value;
@@ -20,8 +20,8 @@ const TIMING: [&str; 4] = [
     "compute",
 ];
 
-fn check(preset: &str) {
-    check_scenario(preset, Scenario::preset(preset).unwrap());
+fn check(preset: &str) -> Value {
+    check_scenario(preset, Scenario::preset(preset).unwrap())
 }
 
 /// `preset` with `keys` on top (paths relative to the repository's root), against the
@@ -110,13 +110,11 @@ const THESIS: [&str; 6] = [
     "model-error-only",
 ];
 
-/// The registrations' results due after a fixed latency, not the machine's compute time.
-const FIXED: &str = "[loop]\nicp_latency_measured = false\n";
-
-/// A registrar that takes one profile at a time within its budget, its compute times
-/// modelled: a cell with one computer.
-const ONE_AT_A_TIME: &str =
-    "[loop]\nicp_latency_measured = true\nicp_one_at_a_time = true\nicp_compute = \"modelled\"\n";
+/// A registrar that keeps up with the scanner, however long a registration takes: every
+/// profile registered, each result due after the fixed latency alone (what the calibrating
+/// presets ran before they took one profile at a time).
+const KEEPING_UP: &str = "[loop]\nicp_latency_measured = false\nicp_one_at_a_time = false\n\
+                          icp_compute = \"measured\"\n";
 
 macro_rules! presets {
     ($($name:ident => $preset:literal),* $(,)?) => {
@@ -174,27 +172,13 @@ fn precision_elastic() {
 }
 
 #[test]
-fn realistic_fixed_latency() {
-    check_keys("realistic", "realistic", FIXED);
+fn precision_keeping_up() {
+    check_keys("precision-keeping-up", "precision", KEEPING_UP);
 }
 
 #[test]
-fn realistic_fixed_latency_seed_2_in_line() {
-    check_keys(
-        "realistic-seed2",
-        "realistic",
-        &format!("seed = 2\n{FIXED}pipelined = false\n"),
-    );
-}
-
-#[test]
-fn precision_one_at_a_time() {
-    check_keys("precision-one-at-a-time", "precision", ONE_AT_A_TIME);
-}
-
-#[test]
-fn realistic_one_at_a_time() {
-    let summary = check_keys("realistic-one-at-a-time", "realistic", ONE_AT_A_TIME);
+fn realistic() {
+    let summary = check("realistic");
     // What the fixture pins, as the issue asks it (#42): the first lock within 0.2 s and
     // held (a registrar taking one profile at a time lost it, on 5 of seeds 1-7, to the
     // thesis's rotation gate), the slip detected within 50 ms, and hardly a profile left
@@ -213,10 +197,25 @@ fn realistic_one_at_a_time() {
 
 /// The same run with the registrar in the loop's thread.
 #[test]
-fn realistic_one_at_a_time_in_line() {
+fn realistic_in_line() {
+    check_keys("realistic", "realistic", "[loop]\npipelined = false\n");
+}
+
+#[test]
+fn realistic_seed_2() {
+    check_keys("realistic-seed2", "realistic", "seed = 2\n");
+}
+
+#[test]
+fn realistic_keeping_up() {
+    check_keys("realistic-keeping-up", "realistic", KEEPING_UP);
+}
+
+#[test]
+fn realistic_keeping_up_seed_2_in_line() {
     check_keys(
-        "realistic-one-at-a-time",
+        "realistic-keeping-up-seed2",
         "realistic",
-        &format!("{ONE_AT_A_TIME}pipelined = false\n"),
+        &format!("seed = 2\n{KEEPING_UP}pipelined = false\n"),
     );
 }

@@ -50,13 +50,15 @@ pub struct LoopConfig {
     pub settle_time: f64,
     /// Fixed delay before an ICP result takes effect (s). Default 0.
     pub icp_latency: f64,
-    /// Also delay each ICP result by its measured compute time (wall clock), as a real
-    /// system would. Makes runs depend on the machine and its load. Default false.
+    /// Also delay each ICP result by its compute time (`icp_compute`: the wall clock's or
+    /// the cost model's), as a real system would; with the wall clock's the run depends on
+    /// the machine and its load. Default false; `precision` and `realistic`: true.
     pub icp_latency_measured: bool,
     /// With `icp_latency_measured`: the registrar takes one profile at a time, as a single
     /// registration thread does, and a profile that arrives while it still computes an
     /// earlier one is not registered (`faults.busy_profiles`). Without it every profile is
-    /// registered, however long the ones before it took. Default false.
+    /// registered, however long the ones before it took. Default false; `precision` and
+    /// `realistic`: true.
     pub icp_one_at_a_time: bool,
     /// With `icp_latency_measured`: the measured compute time counts this many times, for a
     /// registrar on a computer faster (< 1) or slower (> 1) than the one the simulation
@@ -65,7 +67,8 @@ pub struct LoopConfig {
     /// With `icp_latency_measured`: a registration's compute time is the wall clock's
     /// (`measured`, the default) or its work priced by `[estimator.cost]` (`modelled`: the
     /// same on any machine and under any load, so a run that takes one profile at a time
-    /// is reproducible; a slower computer is `estimator.cost.scale`).
+    /// is reproducible; a slower computer is `estimator.cost.scale`; `precision` and
+    /// `realistic` use it).
     pub icp_compute: ComputeTime,
     /// Record every this many controller steps (80 = 100 Hz). Default 80.
     pub record_every: usize,
@@ -141,13 +144,16 @@ impl LoopConfig {
             return bad(
                 "loop.icp_one_at_a_time",
                 "needs `loop.icp_latency_measured = true` (with a fixed latency alone a \
-                 registration takes no time, so the registrar is never busy)",
+                 registration takes no time, so the registrar is never busy); a registrar \
+                 that keeps up with a fixed latency: `icp_latency_measured = false`, \
+                 `icp_one_at_a_time = false`, `icp_compute = \"measured\"`",
             );
         }
         if r.icp_compute == ComputeTime::Modelled && !r.icp_latency_measured {
             return bad(
                 "loop.icp_compute",
-                "needs `loop.icp_latency_measured = true` (without it no compute time counts)",
+                "needs `loop.icp_latency_measured = true` (without it no compute time \
+                 counts); a fixed latency alone: `icp_compute = \"measured\"`",
             );
         }
         if r.icp_compute == ComputeTime::Modelled && r.icp_compute_scale != 1.0 {

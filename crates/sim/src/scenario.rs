@@ -458,6 +458,14 @@ impl Scenario {
                 // (two profiles in flight), which lets the registrations run on a second
                 // core beside the simulation (`[loop] pipelined`).
                 s.run.icp_latency = 0.002;
+                // A cell with one computer: the registrar takes one profile at a time
+                // within a budget of one scan period, each result due its compute time
+                // after the 2 ms, that time the cost model's price of the work
+                // (`[estimator.cost]`, calibrated against the wall clock) so that a run is
+                // the same on any machine and under any load.
+                s.run.icp_latency_measured = true;
+                s.run.icp_one_at_a_time = true;
+                s.run.icp_compute = ComputeTime::Modelled;
                 if name == "realistic" {
                     s.realistic();
                 }
@@ -475,9 +483,9 @@ impl Scenario {
     /// The cell of `realistic` (docs/faults.md has where each number comes from): spurious
     /// points and bursts of them, random dropouts and partial profiles, the tool in the
     /// line, a slip of the workpiece, the residual mounting error of a calibrated sensor,
-    /// capture jitter and each registration's own compute time, elastic joints with torque
-    /// sensing and a 20 N process force; robust weights in the ICP against the outliers,
-    /// and the estimator's settings for an elastic arm.
+    /// capture jitter, elastic joints with torque sensing and a 20 N process force; robust
+    /// weights in the ICP against the outliers, and the estimator's settings for an
+    /// elastic arm.
     fn realistic(&mut self) {
         // Tracking and slips along the beams (PrPzE, once a lock held; closest points
         // before): the line the tool cuts short biases closest points' weak turn by the
@@ -517,7 +525,6 @@ impl Scenario {
             rotation_deg: [0.0, 0.0, 0.005],
         };
         f.timing.jitter = 1e-4;
-        self.run.icp_latency_measured = true;
         // An elastic arm whose torque sensors' deflection is compensated through a
         // stiffness identified 10 % high (the defaults), the drives' rotor inertias known,
         // and a process force along the tool axis into the surface, measured at the tool
