@@ -171,9 +171,13 @@ def test_an_estimator_driven_by_hand_gives_replays_estimates(bag):
     assert est.profiles == len(clouds) and "locked_on" in events
     assert est.locked_at is not None and est.locked_at < 0.05
 
-    # Each result in effect at once, as the object applies it (the loop's, and so replay's,
-    # 2 ms `icp_latency` set to 0).
-    at_once = {**SHORT, "loop": {**SHORT["loop"], "icp_latency": 0.0}}
+    # Each result in effect at once and every profile registered, as the object applies
+    # them (the loop's, and so replay's, 2 ms `icp_latency` set to 0, its registrar
+    # keeping up), within the object's budget: the preset's, one scan period.
+    keeping_up = {"icp_latency": 0.0, "icp_latency_measured": False,
+                  "icp_one_at_a_time": False, "icp_compute": "measured"}
+    at_once = {**SHORT, "loop": {**SHORT["loop"], **keeping_up},
+               "estimator": {"budget_us": 1000.0}}
     df = scanservo.replay(bag, config=at_once)
     assert len(df) == len(estimates)
     np.testing.assert_array_equal(df["t"], [t for t, _ in estimates])

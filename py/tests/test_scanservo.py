@@ -389,7 +389,9 @@ def test_the_precision_preset_reports_what_it_learnt(tmp_path):
     s = r.summary
     assert s["lock_time_s"] is not None and s["lock_time_s"] < 1.0
     c = s["calibration"]
-    assert c["locked_at_s"] == 0.0
+    # One profile at a time within a period's budget: the lock-on's attempt is spread
+    # over the first profiles.
+    assert c["locked_at_s"] is not None and c["locked_at_s"] <= 0.05
     assert len(c["twists"]) == len(c["sd"]) == len(c["truth"]) == 8
     # The real arm's model error is 14 mm; the learnt model predicts it within 0.1 mm.
     assert s["max_model_error_mm"] > 10.0 and c["course_error_mm"] < 0.1

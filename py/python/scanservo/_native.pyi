@@ -309,7 +309,7 @@ class CalibratingEstimator(Estimator):
         identity). A pose is a 4x4 matrix or `[x, y, z, qx, qy, qz, qw]` as a tf message
         has it (a unit quaternion is taken to the bit, e.g. from a bag's /tf_static). Every setting defaults to the scenario
         `preset`'s: `icp` (IcpParams fields, the tracking ICP), `budget_us` (µs of modelled
-        compute per profile; None: the preset's, unbounded for "precision"), `start` (a
+        compute per profile; None: the preset's, one scan period: 1,000), `start` (a
         `calibration()` dict of an earlier run), and `params`: sections of
         `[estimator.calibration]` as dicts (`prior`, `keyframes`, `solve`, `acquisition`,
         `tracking`, `output`, `compliance`), each key optional. An unknown key raises
