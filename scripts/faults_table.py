@@ -51,7 +51,7 @@ EFFECTS = [
         "[faults.mounting]\ntranslation = [2e-4, 0.0, 0.0]\nrotation_deg = [0.0, 0.0, 0.1]\n",
     ),
     ("sensor mounting error 0.01 mm / 0.005 deg (calibrated)", MOUNTING),
-    ("jitter 0.1 ms, measured compute time", TIMING),
+    ("jitter 0.1 ms, the registrations' compute time", TIMING),
     ("elastic joints (torque-sensor compensated), 20 N process force fed forward", ELASTIC),
     ("all of the realistic preset", None),
 ]
